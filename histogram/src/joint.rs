@@ -1,0 +1,432 @@
+//! The exact joint histogram over the agent and `M` objects.
+
+use haptic_core::{
+    BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid2, GridMarginal, GridMove,
+    Reading, Result, SlamBelief, motion, try_zeroed,
+};
+
+use crate::check_normaliser;
+
+/// The exact Bayes filter over the agent and `M` static objects on a grid of `N` cells.
+///
+/// The state is the tuple `(A, O_1, ..., O_M)` and the belief a table of `N^(M+1)` masses:
+/// the literal implementation of the scenario format, and the ground truth for the other
+/// backends. The table is stored as `N^M` contiguous agent blocks, one per object
+/// configuration (object 1 varying fastest), so a move is a shift of every block and a reading
+/// multiplies each block by a product of per-object factors built incrementally.
+///
+/// Cost per step: `O(N^(M+1))` time, and the table's memory. The constructor refuses, before
+/// allocating, any table over the cell budget ([`Self::DEFAULT_CELL_BUDGET`] = 2^27 cells,
+/// 1 GiB, unless set with [`Self::with_cell_budget`]).
+///
+/// ```
+/// use haptic_core::{ContactSensor, Error, Grid2, GridMarginal};
+/// use haptic_histogram::JointHistogram;
+///
+/// // 20x20 cells and 3 objects: 400^4 = 2.56e10 cells, refused without allocating.
+/// let u = GridMarginal::uniform(Grid2::new(20, 20)?);
+/// let err = JointHistogram::new(u.clone(), vec![u.clone(), u.clone(), u], ContactSensor::perfect(1));
+/// assert!(matches!(err, Err(Error::TooLarge { .. })));
+/// # Ok::<(), haptic_core::Error>(())
+/// ```
+#[derive(Clone, Debug)]
+pub struct JointHistogram {
+    grid: Grid2,
+    sensor: ContactSensor,
+    num_objects: usize,
+    table: Vec<f64>,
+    /// `(M + 1) * N` values: the per-level factor products of a measurement.
+    levels: Vec<f64>,
+    block_a: Vec<f64>,
+    block_b: Vec<f64>,
+    along_x: Vec<f64>,
+    along_y: Vec<f64>,
+    log_evidence: f64,
+}
+
+impl JointHistogram {
+    /// The default cell budget: 2^27 cells (1 GiB of `f64`).
+    pub const DEFAULT_CELL_BUDGET: u64 = 1 << 27;
+
+    /// Number of cells of the joint table for `n` grid cells and `m` objects (saturating).
+    pub fn required_cells(n: usize, m: usize) -> u128 {
+        let mut cells: u128 = 1;
+        for _ in 0..=m {
+            cells = cells.saturating_mul(n as u128);
+        }
+        cells
+    }
+
+    /// The joint of independent priors, with the default cell budget.
+    pub fn new(
+        agent_prior: GridMarginal,
+        object_priors: Vec<GridMarginal>,
+        sensor: ContactSensor,
+    ) -> Result<Self> {
+        Self::with_cell_budget(
+            agent_prior,
+            object_priors,
+            sensor,
+            Self::DEFAULT_CELL_BUDGET,
+        )
+    }
+
+    /// The joint of independent priors, refusing a table of more than `cell_budget` cells.
+    pub fn with_cell_budget(
+        agent_prior: GridMarginal,
+        object_priors: Vec<GridMarginal>,
+        sensor: ContactSensor,
+        cell_budget: u64,
+    ) -> Result<Self> {
+        let grid = agent_prior.grid();
+        for p in &object_priors {
+            grid.ensure_same(&p.grid())?;
+        }
+        let n = grid.len();
+        let m = object_priors.len();
+        let cells = Self::required_cells(n, m);
+        if cells > u128::from(cell_budget) || cells > usize::MAX as u128 / 8 {
+            return Err(Error::TooLarge {
+                cells,
+                budget: cell_budget,
+                bytes: cells.saturating_mul(8),
+            });
+        }
+        let mut table = try_zeroed(cells as usize, "the joint table")?;
+        let blocks = cells as usize / n;
+        // Prior: pi_a(a) * prod_m pi_m(o_m), block by block.
+        for (b, block) in table.chunks_exact_mut(n).enumerate() {
+            let mut w = 1.0;
+            let mut rest = b;
+            for prior in &object_priors {
+                w *= prior.mass()[rest % n];
+                rest /= n;
+            }
+            if w != 0.0 {
+                for (t, &pa) in block.iter_mut().zip(agent_prior.mass()) {
+                    *t = w * pa;
+                }
+            }
+        }
+        debug_assert_eq!(table.len(), blocks * n);
+        Ok(JointHistogram {
+            grid,
+            sensor,
+            num_objects: m,
+            table,
+            levels: try_zeroed((m + 1) * n, "measurement factors")?,
+            block_a: vec![0.0; n],
+            block_b: vec![0.0; n],
+            along_x: vec![1.0; grid.width()],
+            along_y: vec![1.0; grid.height()],
+            log_evidence: 0.0,
+        })
+    }
+
+    /// The grid.
+    pub fn grid(&self) -> Grid2 {
+        self.grid
+    }
+
+    /// The sensor.
+    pub fn sensor(&self) -> ContactSensor {
+        self.sensor
+    }
+
+    /// The normalised joint table: index `a + N * (o_1 + N * (o_2 + ...))`.
+    pub fn table(&self) -> &[f64] {
+        &self.table
+    }
+
+    /// The joint probability of one full state.
+    pub fn probability(&self, agent: Cell, objects: &[Cell]) -> Result<f64> {
+        if objects.len() != self.num_objects {
+            return Err(Error::ShapeMismatch {
+                what: "object cells",
+                expected: self.num_objects,
+                found: objects.len(),
+            });
+        }
+        let n = self.grid.len();
+        let mut index = 0usize;
+        for o in objects.iter().rev().chain(std::iter::once(&agent)) {
+            if !self.grid.contains(*o) {
+                return Ok(0.0);
+            }
+            index = index * n + self.grid.index(*o);
+        }
+        Ok(self.table[index])
+    }
+
+    /// Entropy of the full joint in nats.
+    pub fn joint_entropy(&self) -> f64 {
+        haptic_core::logspace::entropy(&self.table)
+    }
+
+    /// Bytes held by the filter's buffers.
+    pub fn memory_bytes(&self) -> usize {
+        8 * (self.table.len()
+            + self.levels.len()
+            + self.block_a.len()
+            + self.block_b.len()
+            + self.along_x.len()
+            + self.along_y.len())
+    }
+
+    /// The agent marginal and every object marginal, in one pass over the table.
+    pub fn marginals(&self) -> (GridMarginal, Vec<GridMarginal>) {
+        let n = self.grid.len();
+        let mut agent = vec![0.0; n];
+        let mut objects = vec![vec![0.0; n]; self.num_objects];
+        for (b, block) in self.table.chunks_exact(n).enumerate() {
+            let mut s = 0.0;
+            for (acc, &p) in agent.iter_mut().zip(block) {
+                *acc += p;
+                s += p;
+            }
+            let mut rest = b;
+            for obj in objects.iter_mut() {
+                obj[rest % n] += s;
+                rest /= n;
+            }
+        }
+        let wrap = |w: Vec<f64>| {
+            GridMarginal::from_weights(self.grid, w)
+                .expect("the joint table is always normalised and non-empty")
+        };
+        (wrap(agent), objects.into_iter().map(wrap).collect())
+    }
+
+    fn agent_mass(&self) -> Vec<f64> {
+        let n = self.grid.len();
+        let mut agent = vec![0.0; n];
+        for block in self.table.chunks_exact(n) {
+            for (acc, &p) in agent.iter_mut().zip(block) {
+                *acc += p;
+            }
+        }
+        agent
+    }
+
+    /// Fills `levels[M]` with the wall factor of every agent cell and returns the smallest
+    /// factor used anywhere in this reading.
+    fn prepare_reading(&mut self, reading: &Reading) -> f64 {
+        let n = self.grid.len();
+        let w = self.grid.width();
+        self.sensor.wall_factors(
+            self.grid,
+            &reading.walls,
+            &mut self.along_x,
+            &mut self.along_y,
+        );
+        let top = &mut self.levels[self.num_objects * n..];
+        for (i, f) in top.iter_mut().enumerate() {
+            *f = self.along_x[i % w] * self.along_y[i / w];
+        }
+        let mut min = top.iter().copied().fold(1.0, f64::min);
+        for r in reading.contacts.iter().flatten() {
+            min = min
+                .min(self.sensor.likelihood(*r, true))
+                .min(self.sensor.likelihood(*r, false));
+        }
+        min
+    }
+
+    /// Visits every block with the product of its factors: `visit(block_index, factors)`.
+    fn for_each_block_factor(&mut self, reading: &Reading, visit: &mut dyn FnMut(usize, &[f64])) {
+        let n = self.grid.len();
+        let m = self.num_objects;
+        let grid = self.grid;
+        let sensor = self.sensor;
+        let radius = sensor.radius() as i64;
+        // Recursive descent over objects M..1 (object 1 varies fastest in the block index).
+        fn descend(
+            k: usize,
+            base: usize,
+            stride: usize,
+            levels: &mut [f64],
+            ctx: &Ctx<'_>,
+            visit: &mut dyn FnMut(usize, &[f64]),
+        ) {
+            let n = ctx.grid.len();
+            if k == 0 {
+                visit(base, &levels[..n]);
+                return;
+            }
+            let reading = ctx.contacts[k - 1];
+            for o in 0..n {
+                let (lower, upper) = levels.split_at_mut(k * n);
+                let src = &upper[..n];
+                let dst = &mut lower[(k - 1) * n..];
+                match reading {
+                    None => dst.copy_from_slice(src),
+                    Some(r) => {
+                        let g_far = ctx.sensor.likelihood(r, false);
+                        let g_near = ctx.sensor.likelihood(r, true);
+                        for (d, s) in dst.iter_mut().zip(src) {
+                            *d = s * g_far;
+                        }
+                        let c = ctx.grid.cell(o);
+                        let (xs, ys) = ctx.grid.clip(
+                            c.x as i64 - ctx.radius,
+                            c.y as i64 - ctx.radius,
+                            c.x as i64 + ctx.radius,
+                            c.y as i64 + ctx.radius,
+                        );
+                        let w = ctx.grid.width();
+                        for y in ys {
+                            for i in y * w + xs.start..y * w + xs.end {
+                                dst[i] = src[i] * g_near;
+                            }
+                        }
+                    }
+                }
+                let sub = stride / n;
+                descend(k - 1, base + o * sub, sub, &mut levels[..k * n], ctx, visit);
+            }
+        }
+        struct Ctx<'a> {
+            grid: Grid2,
+            sensor: ContactSensor,
+            radius: i64,
+            contacts: &'a [Option<bool>],
+        }
+        let ctx = Ctx {
+            grid,
+            sensor,
+            radius,
+            contacts: &reading.contacts,
+        };
+        // The table may be moved out by the caller: take the block count from the shape.
+        let blocks = n.pow(m as u32);
+        descend(m, 0, blocks, &mut self.levels, &ctx, visit);
+    }
+}
+
+impl Belief for JointHistogram {
+    type State = Cell;
+
+    fn map_estimate(&self) -> Cell {
+        self.grid.cell(haptic_core::argmax(&self.agent_mass()))
+    }
+
+    fn entropy(&self) -> f64 {
+        haptic_core::logspace::entropy(&self.agent_mass())
+    }
+
+    fn log_evidence(&self) -> f64 {
+        self.log_evidence
+    }
+
+    fn marginal(&self) -> GridMarginal {
+        GridMarginal::from_weights(self.grid, self.agent_mass())
+            .expect("the joint table is always normalised and non-empty")
+    }
+}
+
+impl SlamBelief for JointHistogram {
+    fn num_objects(&self) -> usize {
+        self.num_objects
+    }
+
+    fn object_marginal(&self, index: usize) -> Result<GridMarginal> {
+        if index >= self.num_objects {
+            return Err(Error::NoSuchObject {
+                index,
+                count: self.num_objects,
+            });
+        }
+        let n = self.grid.len();
+        let stride = n.pow(index as u32);
+        let mut w = vec![0.0; n];
+        for (b, block) in self.table.chunks_exact(n).enumerate() {
+            w[(b / stride) % n] += block.iter().sum::<f64>();
+        }
+        GridMarginal::from_weights(self.grid, w)
+    }
+
+    fn object_marginals(&self) -> Result<Vec<GridMarginal>> {
+        Ok(self.marginals().1)
+    }
+}
+
+impl BayesFilter for JointHistogram {
+    type Control = GridMove;
+    type Measurement = Reading;
+    type Error = Error;
+
+    /// Moves the agent in every block. The mass kept is checked on the agent marginal first,
+    /// so an impossible move leaves the table untouched.
+    fn predict(&mut self, mv: &GridMove) -> Result<()> {
+        if mv.is_identity() {
+            return Ok(());
+        }
+        let grid = self.grid;
+        let agent = self.agent_mass();
+        motion::apply_move(grid, mv, &agent, &mut self.block_a, &mut self.block_b);
+        let kept = check_normaliser(self.block_a.iter().sum(), EvidenceSource::Motion)?;
+        let inv = 1.0 / kept;
+        let n = grid.len();
+        for block in self.table.chunks_exact_mut(n) {
+            if block.iter().all(|&p| p == 0.0) {
+                continue;
+            }
+            motion::apply_move(grid, mv, block, &mut self.block_a, &mut self.block_b);
+            for (t, &s) in block.iter_mut().zip(&self.block_a) {
+                *t = s * inv;
+            }
+        }
+        self.log_evidence += kept.ln();
+        Ok(())
+    }
+
+    /// Multiplies every state by the likelihood of the reading. When some factor of the reading
+    /// is zero (a perfect sensor), the normaliser is computed in a read-only pass first, so
+    /// contradictory readings leave the table untouched.
+    fn update(&mut self, reading: &Reading) -> Result<()> {
+        reading.ensure_objects(self.num_objects)?;
+        if reading.is_empty() {
+            return Ok(());
+        }
+        let n = self.grid.len();
+        let min_factor = self.prepare_reading(reading);
+        // Every factor is >= min_factor and the largest cell >= 1 / len, so the normaliser is
+        // at least min_factor^(M+1) / len: when that cannot underflow, one pass is safe.
+        let floor = min_factor.powi(self.num_objects as i32 + 1) / self.table.len() as f64;
+        let mut table = std::mem::take(&mut self.table);
+        let z = if floor > 1e-290 {
+            let mut z = 0.0;
+            self.for_each_block_factor(reading, &mut |b, f| {
+                for (t, &l) in table[b * n..(b + 1) * n].iter_mut().zip(f) {
+                    *t *= l;
+                    z += *t;
+                }
+            });
+            // Cannot fail: z >= floor > 0 by the bound above.
+            debug_assert!(z > 0.0 && z.is_finite());
+            z
+        } else {
+            let mut z = 0.0;
+            self.for_each_block_factor(reading, &mut |b, f| {
+                for (t, &l) in table[b * n..(b + 1) * n].iter().zip(f) {
+                    z += t * l;
+                }
+            });
+            if let Err(e) = check_normaliser(z, EvidenceSource::Measurement) {
+                self.table = table;
+                return Err(e);
+            }
+            self.for_each_block_factor(reading, &mut |b, f| {
+                for (t, &l) in table[b * n..(b + 1) * n].iter_mut().zip(f) {
+                    *t *= l;
+                }
+            });
+            z
+        };
+        let inv = 1.0 / z;
+        table.iter_mut().for_each(|t| *t *= inv);
+        self.table = table;
+        self.log_evidence += z.ln();
+        Ok(())
+    }
+}

@@ -1,0 +1,47 @@
+//! # haptic-histogram
+//!
+//! Grid histogram filters over the 2D contact world of `haptic-core`:
+//!
+//! - [`HistogramFilter`]: the agent alone on a grid (pure localisation). Measured whole-cell
+//!   moves with the optional 3x3 noise kernel, wall readings, and arbitrary per-cell
+//!   likelihoods. Exact.
+//! - [`JointHistogram`]: the exact Bayes filter over the agent and `M` static objects, a table
+//!   of `N^(M+1)` cells for `N` grid cells. It is the literal implementation of the scenario
+//!   format and the ground truth every other backend is tested against. It refuses, before
+//!   allocating, a table larger than its cell budget ([`JointHistogram::DEFAULT_CELL_BUDGET`]).
+//!
+//! ```
+//! use haptic_core::{BayesFilter, Belief, ContactSensor, Grid2, GridMarginal, GridMove, Reading, SlamBelief};
+//! use haptic_histogram::JointHistogram;
+//!
+//! // A 3x1 corridor, one object, a perfect sensor of radius 0.
+//! let grid = Grid2::new(3, 1)?;
+//! let u = GridMarginal::uniform(grid);
+//! let mut joint = JointHistogram::new(u.clone(), vec![u], ContactSensor::perfect(0))?;
+//!
+//! joint.update(&Reading::contacts(vec![Some(true)]))?;   // touching the object: P = 1/3
+//! joint.predict(&GridMove::shift(1, 0))?;                // step right: P(stay inside) = 2/3
+//!
+//! assert_eq!(joint.agent_marginal().mass(), &[0.0, 0.5, 0.5]);
+//! assert_eq!(joint.object_marginal(0)?.mass(), &[0.5, 0.5, 0.0]);
+//! let expected = (1.0f64 / 3.0).ln() + (2.0f64 / 3.0).ln();
+//! assert!((joint.log_evidence() - expected).abs() < 1e-12);
+//! # Ok::<(), haptic_core::Error>(())
+//! ```
+
+mod filter;
+mod joint;
+
+pub use filter::HistogramFilter;
+pub use joint::JointHistogram;
+
+use haptic_core::{Error, EvidenceSource, Result};
+
+/// Checks a normaliser; a failed check means the update must not be committed.
+pub(crate) fn check_normaliser(z: f64, during: EvidenceSource) -> Result<f64> {
+    if z > 0.0 && z.is_finite() {
+        Ok(z)
+    } else {
+        Err(Error::ZeroEvidence { during })
+    }
+}
