@@ -10,8 +10,8 @@ pub use haptic_policy as policy;
 /// The traits and types most programs need.
 pub mod prelude {
     pub use haptic_core::{
-        BayesFilter, Belief, Cell, ContactSensor, Error, Grid2, GridMarginal, GridMove,
-        LogLikelihood, NoiseKernel, Reading, SlamBelief, WallReadings,
+        BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid2, GridMarginal,
+        GridMove, LogLikelihood, NoiseKernel, Reading, SlamBelief, Wall, WallReadings,
     };
     pub use haptic_histogram::{HistogramFilter, JointHistogram};
 }

@@ -332,6 +332,11 @@ fn readings(values: &[ReadingValue]) -> Vec<Option<bool>> {
 impl Scenario {
     /// Parses and validates a JSON document.
     pub fn from_json(text: &str) -> Result<Self> {
+        match text.trim_start().chars().next() {
+            Some('{') => {}
+            Some(_) => return Err(scenario_error("(root)", "a scenario must be a JSON object")),
+            None => return Err(scenario_error("(root)", "the document is empty")),
+        }
         let de = &mut serde_json::Deserializer::from_str(text);
         let file: ScenarioFile = serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();

@@ -1,0 +1,152 @@
+//! The `haptic` command-line tool, as a library so that it can be driven and tested in-process.
+//!
+//! ```text
+//! haptic replay [--backend joint|histogram] [--every-step] [--cell-budget N] FILE
+//! ```
+//!
+//! `replay` prints the scenario format's JSON output (agent and object marginals, log
+//! evidence) on stdout. On any error the tool prints one line on stderr and exits with
+//! status 1; on a usage error, clap's message and status 2.
+//!
+//! ```
+//! let file = std::env::temp_dir().join("haptic-cli-doc.json");
+//! std::fs::write(&file, r#"{"grid": {"width": 3, "height": 1}, "agent_prior": "uniform",
+//!   "objects": [], "sensor": {"radius": 0, "p_detect": 1.0, "p_false": 0.0},
+//!   "steps": [{"move": [1, 0], "walls": [null, true, null, null]}]}"#)?;
+//! let args = ["haptic", "replay", "--backend", "histogram", file.to_str().unwrap()];
+//! let mut out = Vec::new();
+//! haptic_cli::run(args, &mut std::io::empty(), &mut out).unwrap();
+//! let json: serde_json::Value = serde_json::from_slice(&out)?;
+//! assert_eq!(json["agent"][0][2], 1.0);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+use std::io::{Read, Write};
+
+use clap::{Parser, Subcommand, ValueEnum};
+use haptic_core::scenario::{ReplayOutput, Scenario};
+use haptic_core::{Error, SlamBelief};
+use haptic_histogram::{HistogramFilter, JointHistogram};
+
+/// Bayes filters for localisation and mapping by touch.
+#[derive(Parser, Debug)]
+#[command(name = "haptic", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Replay a scenario file (format v1) and print the filtered marginals as JSON.
+    Replay(ReplayArgs),
+}
+
+#[derive(Parser, Debug)]
+struct ReplayArgs {
+    /// The filter to run.
+    #[arg(long, value_enum, default_value_t = Backend::Joint)]
+    backend: Backend,
+    /// Also print the marginals after every step.
+    #[arg(long)]
+    every_step: bool,
+    /// Largest joint table the joint backend may allocate, in cells.
+    #[arg(long, default_value_t = JointHistogram::DEFAULT_CELL_BUDGET)]
+    cell_budget: u64,
+    /// The scenario file (`-` reads standard input).
+    file: String,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum Backend {
+    /// The exact joint histogram over agent and objects (ground truth, small grids).
+    Joint,
+    /// The agent-only histogram filter (scenarios without objects).
+    Histogram,
+}
+
+/// A failure of the tool: what to print on stderr, and the exit status.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Failure {
+    /// The message: one line for errors of the input, clap's text for usage errors.
+    pub message: String,
+    /// The process exit status to use (1 for input errors, 2 for usage errors, 0 for
+    /// `--help` and `--version`, whose text is then the message).
+    pub status: u8,
+}
+
+impl Failure {
+    fn line(message: impl Into<String>) -> Self {
+        Failure {
+            message: message.into().replace('\n', " "),
+            status: 1,
+        }
+    }
+}
+
+impl From<Error> for Failure {
+    fn from(e: Error) -> Self {
+        Failure::line(e.to_string())
+    }
+}
+
+fn read_input(file: &str, stdin: &mut dyn Read) -> Result<String, Failure> {
+    let mut text = String::new();
+    let res = if file == "-" {
+        stdin.read_to_string(&mut text).map(|_| ())
+    } else {
+        std::fs::File::open(file).and_then(|mut f| f.read_to_string(&mut text).map(|_| ()))
+    };
+    res.map_err(|e| Failure::line(format!("cannot read {file}: {e}")))?;
+    Ok(text)
+}
+
+fn replay(args: &ReplayArgs, stdin: &mut dyn Read) -> Result<ReplayOutput, Failure> {
+    let text = read_input(&args.file, stdin)?;
+    let scenario = Scenario::from_json(&text)?;
+    let prior = scenario.agent_prior().clone();
+    let out = match args.backend {
+        Backend::Joint => {
+            let mut f = JointHistogram::with_cell_budget(
+                prior,
+                scenario.object_priors().to_vec(),
+                scenario.sensor(),
+                args.cell_budget,
+            )?;
+            scenario.replay(&mut f, args.every_step)?
+        }
+        Backend::Histogram => {
+            if scenario.num_objects() > 0 {
+                return Err(Failure::line(format!(
+                    "the histogram backend tracks the agent alone, but the scenario has {} objects (use --backend joint)",
+                    scenario.num_objects()
+                )));
+            }
+            let mut f = HistogramFilter::new(prior, scenario.sensor())?;
+            debug_assert_eq!(f.num_objects(), 0);
+            scenario.replay(&mut f, args.every_step)?
+        }
+    };
+    Ok(out)
+}
+
+/// Runs the tool on `args` (program name first), reading `-` from `stdin` and writing the
+/// output to `stdout`.
+pub fn run<I, T>(args: I, stdin: &mut dyn Read, stdout: &mut dyn Write) -> Result<(), Failure>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let cli = Cli::try_parse_from(args).map_err(|e| Failure {
+        message: e.to_string(),
+        status: if e.use_stderr() { 2 } else { 0 },
+    })?;
+    match &cli.command {
+        Command::Replay(args) => {
+            let out = replay(args, stdin)?;
+            let json = serde_json::to_string(&out).map_err(|e| Failure::line(e.to_string()))?;
+            writeln!(stdout, "{json}")
+                .map_err(|e| Failure::line(format!("cannot write output: {e}")))
+        }
+    }
+}

@@ -1,0 +1,80 @@
+//! The agent-only histogram filter.
+
+use haptic::prelude::*;
+
+#[test]
+fn walls_localise_in_a_corridor() {
+    // 5x1, uniform; reading "left wall" with a perfect sensor pins the agent at x = 0.
+    let g = Grid2::new(5, 1).unwrap();
+    let mut f = HistogramFilter::new(GridMarginal::uniform(g), ContactSensor::perfect(0)).unwrap();
+    f.update(&Reading::walls([Some(true), None, None, None]))
+        .unwrap();
+    assert_eq!(f.map_estimate(), Cell::new(0, 0));
+    assert_eq!(f.entropy(), 0.0);
+    assert!((f.log_evidence() - (0.2f64).ln()).abs() < 1e-15);
+    f.predict(&GridMove::shift(3, 0)).unwrap();
+    assert_eq!(f.map_estimate(), Cell::new(3, 0));
+    assert!((f.log_evidence() - (0.2f64).ln()).abs() < 1e-15);
+}
+
+#[test]
+fn noisy_move_spreads_mass_by_the_kernel() {
+    let g = Grid2::new(5, 5).unwrap();
+    let mut f = HistogramFilter::new(
+        GridMarginal::delta(g, Cell::new(2, 2)).unwrap(),
+        ContactSensor::perfect(0),
+    )
+    .unwrap();
+    let k = NoiseKernel::new([[0.0, 0.1, 0.0], [0.05, 0.7, 0.05], [0.0, 0.1, 0.0]]).unwrap();
+    f.predict(&GridMove::shift(1, 0).with_noise(k)).unwrap();
+    let m = f.marginal();
+    assert!((m.at(Cell::new(3, 2)) - 0.7).abs() < 1e-15);
+    assert!((m.at(Cell::new(4, 2)) - 0.05).abs() < 1e-15); // +x
+    assert!((m.at(Cell::new(2, 2)) - 0.05).abs() < 1e-15); // -x
+    assert!((m.at(Cell::new(3, 3)) - 0.1).abs() < 1e-15); // +y (row j = 2)
+    assert!((m.at(Cell::new(3, 1)) - 0.1).abs() < 1e-15); // -y (row j = 0)
+    assert_eq!(f.log_evidence(), 0.0);
+    // At the edge the kernel loses mass: that loss is evidence.
+    let mut e = HistogramFilter::new(
+        GridMarginal::delta(g, Cell::new(4, 0)).unwrap(),
+        ContactSensor::perfect(0),
+    )
+    .unwrap();
+    e.predict(&GridMove::shift(0, 0).with_noise(k)).unwrap();
+    assert!((e.log_evidence() - (0.85f64).ln()).abs() < 1e-15);
+}
+
+#[test]
+fn uniform_likelihood_changes_nothing() {
+    let g = Grid2::new(4, 3).unwrap();
+    let w: Vec<f64> = (0..12).map(|i| (i * i % 7) as f64 + 0.5).collect();
+    let mut f = HistogramFilter::new(
+        GridMarginal::from_weights(g, w).unwrap(),
+        ContactSensor::perfect(0),
+    )
+    .unwrap();
+    let before = f.mass().to_vec();
+    f.update_likelihood(&[0.37; 12]).unwrap();
+    for (a, b) in f.mass().iter().zip(&before) {
+        assert!((a - b).abs() < 1e-15);
+    }
+    assert!((f.log_evidence() - 0.37f64.ln()).abs() < 1e-15);
+    f.update_log_likelihood(&|_: &Cell| -2.0).unwrap();
+    for (a, b) in f.mass().iter().zip(&before) {
+        assert!((a - b).abs() < 1e-15);
+    }
+    assert!((f.log_evidence() - (0.37f64.ln() - 2.0)).abs() < 1e-14);
+}
+
+#[test]
+fn histogram_is_a_slam_belief_with_no_objects() {
+    let g = Grid2::new(2, 2).unwrap();
+    let f = HistogramFilter::new(GridMarginal::uniform(g), ContactSensor::perfect(0)).unwrap();
+    assert_eq!(f.num_objects(), 0);
+    assert!(f.object_marginals().unwrap().is_empty());
+    assert!(matches!(
+        f.object_marginal(0),
+        Err(Error::NoSuchObject { index: 0, count: 0 })
+    ));
+    assert_eq!(f.agent_marginal(), f.marginal());
+}
