@@ -29,7 +29,7 @@ use crate::grid::GridMarginal;
 /// # Ok::<(), haptic_core::Error>(())
 /// ```
 pub trait Belief {
-    /// The state space point a MAP estimate is given in (a [`Cell`] for grid beliefs).
+    /// The state space point a MAP estimate is given in (a [`Cell`](crate::Cell) for grid beliefs).
     type State;
 
     /// The most probable state of the agent: the mode of its marginal.
