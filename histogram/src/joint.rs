@@ -39,6 +39,8 @@ pub struct JointHistogram {
     levels: Vec<f64>,
     block_a: Vec<f64>,
     block_b: Vec<f64>,
+    /// Scratch for the agent marginal in `predict`.
+    agent_buf: Vec<f64>,
     along_x: Vec<f64>,
     along_y: Vec<f64>,
     log_evidence: f64,
@@ -117,6 +119,7 @@ impl JointHistogram {
             levels: try_zeroed((m + 1) * n, "measurement factors")?,
             block_a: vec![0.0; n],
             block_b: vec![0.0; n],
+            agent_buf: vec![0.0; n],
             along_x: vec![1.0; grid.width()],
             along_y: vec![1.0; grid.height()],
             log_evidence: 0.0,
@@ -169,6 +172,7 @@ impl JointHistogram {
             + self.levels.len()
             + self.block_a.len()
             + self.block_b.len()
+            + self.agent_buf.len()
             + self.along_x.len()
             + self.along_y.len())
     }
@@ -198,13 +202,8 @@ impl JointHistogram {
     }
 
     fn agent_mass(&self) -> Vec<f64> {
-        let n = self.grid.len();
-        let mut agent = vec![0.0; n];
-        for block in self.table.chunks_exact(n) {
-            for (acc, &p) in agent.iter_mut().zip(block) {
-                *acc += p;
-            }
-        }
+        let mut agent = vec![0.0; self.grid.len()];
+        sum_blocks(&self.table, &mut agent);
         agent
     }
 
@@ -303,6 +302,16 @@ impl JointHistogram {
     }
 }
 
+/// `out = sum of the agent blocks of the table` (the agent marginal).
+fn sum_blocks(table: &[f64], out: &mut [f64]) {
+    out.fill(0.0);
+    for block in table.chunks_exact(out.len()) {
+        for (acc, &p) in out.iter_mut().zip(block) {
+            *acc += p;
+        }
+    }
+}
+
 impl Belief for JointHistogram {
     type State = Cell;
 
@@ -362,8 +371,14 @@ impl BayesFilter for JointHistogram {
             return Ok(());
         }
         let grid = self.grid;
-        let agent = self.agent_mass();
-        motion::apply_move(grid, mv, &agent, &mut self.block_a, &mut self.block_b);
+        sum_blocks(&self.table, &mut self.agent_buf);
+        motion::apply_move(
+            grid,
+            mv,
+            &self.agent_buf,
+            &mut self.block_a,
+            &mut self.block_b,
+        );
         let kept = check_normaliser(self.block_a.iter().sum(), EvidenceSource::Motion)?;
         let inv = 1.0 / kept;
         let n = grid.len();
