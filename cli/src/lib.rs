@@ -1,7 +1,7 @@
 //! The `haptic` command-line tool, as a library so that it can be driven and tested in-process.
 //!
 //! ```text
-//! haptic replay [--backend joint|histogram] [--every-step] [--cell-budget N] FILE
+//! haptic replay [--backend joint|mlmf|histogram] [--every-step] [--cell-budget N] FILE
 //! ```
 //!
 //! `replay` prints the scenario format's JSON output (agent and object marginals, log
@@ -27,6 +27,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use haptic_core::scenario::{ReplayOutput, Scenario};
 use haptic_core::{Error, SlamBelief};
 use haptic_histogram::{HistogramFilter, JointHistogram};
+use haptic_mlmf::{MeasurementMemoryFilter, MlmfConfig};
 
 /// Bayes filters for localisation and mapping by touch.
 #[derive(Parser, Debug)]
@@ -53,6 +54,9 @@ struct ReplayArgs {
     /// Largest joint table the joint backend may allocate, in cells.
     #[arg(long, default_value_t = JointHistogram::DEFAULT_CELL_BUDGET)]
     cell_budget: u64,
+    /// Noise paths the MLMF keeps under motion noise.
+    #[arg(long, default_value_t = MlmfConfig::default().max_branches)]
+    max_branches: usize,
     /// The scenario file (`-` reads standard input).
     file: String,
 }
@@ -63,6 +67,9 @@ enum Backend {
     Joint,
     /// The agent-only histogram filter (scenarios without objects).
     Histogram,
+    /// The Measurement Likelihood Memory Filter: exact SLAM marginals in linear space (an
+    /// approximation, with a reported error, under motion noise).
+    Mlmf,
 }
 
 /// A failure of the tool: what to print on stderr, and the exit status.
@@ -112,6 +119,19 @@ fn replay(args: &ReplayArgs, stdin: &mut dyn Read) -> Result<ReplayOutput, Failu
                 scenario.object_priors().to_vec(),
                 scenario.sensor(),
                 args.cell_budget,
+            )?;
+            scenario.replay(&mut f, args.every_step)?
+        }
+        Backend::Mlmf => {
+            let config = MlmfConfig {
+                max_branches: args.max_branches,
+                ..MlmfConfig::default()
+            };
+            let mut f = MeasurementMemoryFilter::with_config(
+                prior,
+                scenario.object_priors().to_vec(),
+                scenario.sensor(),
+                config,
             )?;
             scenario.replay(&mut f, args.every_step)?
         }

@@ -1,14 +1,398 @@
 //! # haptic-mlmf
 //!
-//! The Measurement Likelihood Memory Filter: SLAM over an agent and many objects under
-//! negative information, with the exact marginals of the joint histogram in space linear in the
-//! number of objects.
-//!
-//! **Status: not yet implemented.** Until it is, `haptic_histogram::JointHistogram` gives the
-//! same marginals on small grids.
+//! The Measurement Likelihood Memory Filter (MLMF): SLAM over an agent and `M` static objects
+//! under contact and no-contact readings, with the exact marginals of the joint histogram but
+//! without its `N^(M+1)` table (de Chambrier and Billard, "Non-Parametric Bayesian State Space
+//! Estimator for Negative Information", Frontiers in Robotics and AI 4, 2017,
+//! doi:10.3389/frobt.2017.00040).
 //!
 //! ```
-//! // The trait family the MLMF will implement:
-//! use haptic_core::{BayesFilter, SlamBelief};
-//! fn _accepts_any_slam_filter<F: BayesFilter + SlamBelief>(_f: &F) {}
+//! use haptic_core::{BayesFilter, Belief, ContactSensor, Grid2, GridMarginal, GridMove, Reading, SlamBelief};
+//! use haptic_mlmf::MeasurementMemoryFilter;
+//!
+//! // A 20x20 room with three objects: 400^4 cells as a joint table (205 GB), kilobytes here.
+//! let grid = Grid2::new(20, 20)?;
+//! let u = GridMarginal::uniform(grid);
+//! let sensor = ContactSensor::new(1, 0.9, 0.02)?;
+//! let mut f = MeasurementMemoryFilter::new(u.clone(), vec![u; 3], sensor)?;
+//! f.predict(&GridMove::shift(-1, 0))?;
+//! f.update(&Reading { contacts: vec![Some(false), Some(false), Some(true)], walls: Default::default() })?;
+//! let o = f.object_marginal(2)?;
+//! assert!((o.mass().iter().sum::<f64>() - 1.0).abs() < 1e-12);
+//! assert!(f.memory_bytes() < 2_000_000);
+//! # Ok::<(), haptic_core::Error>(())
 //! ```
+//!
+//! ## How it works
+//! Given the start cell `A_0`, every past agent cell is `A_0 + d_t` (the measured
+//! displacements), so the objects are independent given `A_0`, and each object's readings act
+//! only through the offset `delta = O_m - A_0`:
+//!
+//! ```text
+//! P(A_0, O | data) ∝ v(A_0) pi_a(A_0) prod_m pi_m(O_m) rho_m(O_m - A_0)
+//! ```
+//!
+//! `v` collects the agent-only factors (trajectories leaving the grid, wall readings, known-map
+//! features); `rho_m` is the memory of object m's likelihood functions, kept as counts of
+//! readings per displacement, so readings at the same displacement merge and the memory grows
+//! with the number K of distinct displacements, not with time. A perfect contact (reading 1
+//! with `p_false = 0`) is a hard constraint: `rho_m` vanishes outside its footprint.
+//! `Z_m(a) = sum_o pi_m(o) rho_m(o - a)` is updated incrementally: a reading changes `rho_m`
+//! only on its footprint `d + B`, so `Z_m` changes in `O(N |B|)`. Each incremental value
+//! carries a rounding-error bound and is recomputed from scratch when the bound reaches
+//! `1e-11` of its value, so cancellation never turns an exact zero into a small positive
+//! number. The agent marginal is `w(a) = v pi_a prod_m Z_m` shifted by `d_t`, in `O(M N)`;
+//! object marginals `pi_m(o) sum_a W_m(a) rho_m(o - a)` use prefix / suffix products for `W_m`
+//! and the cheapest of three correlations ([`Correlation`]): over the weighted start cells,
+//! over the memory's support, or by FFT. All scales live in log space; 10^5 readings neither
+//! underflow nor overflow.
+//!
+//! ## Exactness
+//! - **Deterministic motion** (the scenario format's measured moves, no noise): exact. The
+//!   marginals and the log evidence equal the joint histogram's up to rounding; the test suite
+//!   checks every cell to 1e-9 on random scenarios against the joint and an independent
+//!   brute-force filter.
+//! - **Motion noise** (a 3x3 kernel): not exact in the memory form, since the trajectory is no
+//!   longer a function of `A_0`. The filter then keeps a mixture of exact memories, one per
+//!   noise path (a Rao-Blackwellised beam): each noisy move branches every path into one child
+//!   per kernel cell, weighted by the kernel, and only the [`MlmfConfig::max_branches`] paths of
+//!   highest posterior weight are kept. Kept paths are exact; the error is the posterior mass of
+//!   the dropped paths, reported by [`MeasurementMemoryFilter::pruned_mass`]. With the default
+//!   256 branches, on the random small scenarios of the test suite the total variation to the
+//!   joint histogram's marginals stays below 0.05 (see the crate's tests and bench report).
+//!
+//! ## Costs
+//! Memory `O(M (N + K))`: per object, dense caches on the `(2W - 1) x (2H - 1)` offset grid and
+//! `Z_m`; [`MeasurementMemoryFilter::memory_bytes`] reports it. A step costs `O(M N |B|)`; the
+//! agent marginal `O(M N)`; object marginals `O(N min(|supp W|, |S|))` or `O(P log P)` by FFT.
+
+mod correlate;
+mod exact;
+mod memory;
+
+use haptic_core::{
+    BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid2, GridMarginal, GridMove,
+    LogLikelihood, Reading, Result, SlamBelief,
+};
+
+pub use exact::Correlation;
+
+use correlate::Correlator;
+use exact::Exact;
+
+/// Options of a [`MeasurementMemoryFilter`], validated at construction.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MlmfConfig {
+    /// How object marginals correlate (default: chosen by cost).
+    pub correlation: Correlation,
+    /// Most noise paths kept under motion noise (at least 1; default 256).
+    pub max_branches: usize,
+}
+
+impl Default for MlmfConfig {
+    fn default() -> Self {
+        MlmfConfig {
+            correlation: Correlation::Auto,
+            max_branches: 256,
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+struct Branch {
+    exact: Exact,
+    /// `ln P(noise path)`.
+    log_prior: f64,
+}
+
+impl Branch {
+    fn log_posterior(&self) -> f64 {
+        self.log_prior + self.exact.log_evidence()
+    }
+}
+
+/// The Measurement Likelihood Memory Filter: exact agent and object marginals for SLAM under
+/// negative information, in space linear in the number of objects (see the crate docs).
+#[derive(Clone, Debug)]
+pub struct MeasurementMemoryFilter {
+    grid: Grid2,
+    config: MlmfConfig,
+    correlator: Correlator,
+    branches: Vec<Branch>,
+    pruned: f64,
+}
+
+impl MeasurementMemoryFilter {
+    /// A filter with independent priors over the agent's start and each object.
+    pub fn new(
+        agent_prior: GridMarginal,
+        object_priors: Vec<GridMarginal>,
+        sensor: ContactSensor,
+    ) -> Result<Self> {
+        Self::with_config(agent_prior, object_priors, sensor, MlmfConfig::default())
+    }
+
+    /// A filter with options.
+    pub fn with_config(
+        agent_prior: GridMarginal,
+        object_priors: Vec<GridMarginal>,
+        sensor: ContactSensor,
+        config: MlmfConfig,
+    ) -> Result<Self> {
+        if config.max_branches == 0 {
+            return Err(Error::InvalidParameter {
+                name: "max_branches",
+                reason: "at least one branch must be kept".into(),
+            });
+        }
+        let exact = Exact::new(&agent_prior, &object_priors, sensor)?;
+        let grid = agent_prior.grid();
+        Ok(MeasurementMemoryFilter {
+            grid,
+            config,
+            correlator: Correlator::new(grid),
+            branches: vec![Branch {
+                exact,
+                log_prior: 0.0,
+            }],
+            pruned: 0.0,
+        })
+    }
+
+    /// The grid.
+    pub fn grid(&self) -> Grid2 {
+        self.grid
+    }
+
+    /// The options.
+    pub fn config(&self) -> MlmfConfig {
+        self.config
+    }
+
+    /// Bytes held by the filter's buffers (all branches).
+    pub fn memory_bytes(&self) -> usize {
+        self.branches
+            .iter()
+            .map(|b| b.exact.memory_bytes())
+            .sum::<usize>()
+            + std::mem::size_of::<Self>()
+    }
+
+    /// Distinct displacements in each object's memory (of the most probable branch).
+    pub fn memory_entries(&self) -> Vec<usize> {
+        self.best().exact.memory_entries()
+    }
+
+    /// Noise paths currently kept (1 under deterministic motion).
+    pub fn num_branches(&self) -> usize {
+        self.branches.len()
+    }
+
+    /// Posterior mass dropped by pruning noise paths so far (0 under deterministic motion): an
+    /// estimate of the approximation error.
+    pub fn pruned_mass(&self) -> f64 {
+        self.pruned
+    }
+
+    /// The measured displacement since the start (of the most probable branch).
+    pub fn displacement(&self) -> (i64, i64) {
+        self.best().exact.displacement()
+    }
+
+    fn best(&self) -> &Branch {
+        self.branches
+            .iter()
+            .max_by(|a, b| a.log_posterior().total_cmp(&b.log_posterior()))
+            .expect("a filter always has a branch")
+    }
+
+    /// Mixture weights of the branches, normalised.
+    fn weights(&self) -> Vec<f64> {
+        let lp: Vec<f64> = self.branches.iter().map(Branch::log_posterior).collect();
+        let max = lp.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let w: Vec<f64> = lp.iter().map(|l| (l - max).exp()).collect();
+        let t: f64 = w.iter().sum();
+        w.into_iter().map(|x| x / t).collect()
+    }
+
+    fn mixture(&self, per_branch: impl Fn(&Exact) -> Vec<f64>) -> Vec<f64> {
+        if self.branches.len() == 1 {
+            return per_branch(&self.branches[0].exact);
+        }
+        let mut out = vec![0.0; self.grid.len()];
+        for (b, w) in self.branches.iter().zip(self.weights()) {
+            for (o, v) in out.iter_mut().zip(per_branch(&b.exact)) {
+                *o += w * v;
+            }
+        }
+        out
+    }
+
+    fn wrap(&self, mass: Vec<f64>) -> GridMarginal {
+        GridMarginal::from_weights(self.grid, mass)
+            .expect("the filter's marginals are normalised and non-empty")
+    }
+
+    /// Every object marginal, with a chosen correlation strategy.
+    pub fn object_marginals_with(&self, how: Correlation) -> Vec<GridMarginal> {
+        let m = self.num_objects();
+        let weights = self.weights();
+        let mut out = vec![vec![0.0; self.grid.len()]; m];
+        for (b, w) in self.branches.iter().zip(weights) {
+            for (acc, mass) in out
+                .iter_mut()
+                .zip(b.exact.object_masses(how, &self.correlator))
+            {
+                for (a, v) in acc.iter_mut().zip(mass) {
+                    *a += w * v;
+                }
+            }
+        }
+        out.into_iter().map(|mass| self.wrap(mass)).collect()
+    }
+
+    /// Applies an agent-only measurement model (a known map's features, say) at the agent's
+    /// current cell.
+    pub fn update_agent_log_likelihood(&mut self, model: &impl LogLikelihood<Cell>) -> Result<()> {
+        self.apply_to_branches(|e| e.update_agent(model))
+    }
+
+    /// Runs a transactional step on every branch; branches it makes impossible are dropped,
+    /// and if it makes every branch impossible the filter is left as it was.
+    fn apply_to_branches(&mut self, mut step: impl FnMut(&mut Exact) -> Result<()>) -> Result<()> {
+        if self.branches.len() == 1 {
+            return step(&mut self.branches[0].exact);
+        }
+        let before = self.branches.clone();
+        let mut first_err = None;
+        self.branches.retain_mut(|b| match step(&mut b.exact) {
+            Ok(()) => true,
+            Err(e) => {
+                first_err.get_or_insert(e);
+                false
+            }
+        });
+        if self.branches.is_empty() {
+            self.branches = before;
+            return Err(first_err.unwrap_or(Error::ZeroEvidence {
+                during: EvidenceSource::Measurement,
+            }));
+        }
+        match first_err {
+            Some(e) if !matches!(e, Error::ZeroEvidence { .. }) => {
+                self.branches = before;
+                Err(e)
+            }
+            _ => Ok(()),
+        }
+    }
+
+    fn noisy_predict(&mut self, mv: &GridMove) -> Result<()> {
+        let kernel = mv.noise.as_ref().expect("called with noise").weights();
+        let mut children = Vec::with_capacity(self.branches.len() * 5);
+        for b in &self.branches {
+            for (j, row) in kernel.iter().enumerate() {
+                for (i, &k) in row.iter().enumerate() {
+                    if k == 0.0 {
+                        continue;
+                    }
+                    let mut child = b.clone();
+                    if child
+                        .exact
+                        .predict(mv.dx + i as i64 - 1, mv.dy + j as i64 - 1)
+                        .is_ok()
+                    {
+                        child.log_prior += k.ln();
+                        children.push(child);
+                    }
+                }
+            }
+        }
+        if children.is_empty() {
+            return Err(Error::ZeroEvidence {
+                during: EvidenceSource::Motion,
+            });
+        }
+        self.branches = children;
+        self.prune();
+        Ok(())
+    }
+
+    /// Keeps the `max_branches` paths of highest posterior weight.
+    fn prune(&mut self) {
+        if self.branches.len() <= self.config.max_branches {
+            return;
+        }
+        self.branches
+            .sort_by(|a, b| b.log_posterior().total_cmp(&a.log_posterior()));
+        let w = self.weights();
+        self.pruned += w[self.config.max_branches..].iter().sum::<f64>();
+        self.branches.truncate(self.config.max_branches);
+    }
+}
+
+impl Belief for MeasurementMemoryFilter {
+    type State = Cell;
+
+    fn map_estimate(&self) -> Cell {
+        self.marginal().map_cell()
+    }
+
+    fn entropy(&self) -> f64 {
+        self.marginal().entropy()
+    }
+
+    fn log_evidence(&self) -> f64 {
+        let lp: Vec<f64> = self.branches.iter().map(Branch::log_posterior).collect();
+        haptic_core::logspace::log_sum_exp(&lp)
+    }
+
+    fn marginal(&self) -> GridMarginal {
+        self.wrap(self.mixture(Exact::agent_mass))
+    }
+}
+
+impl SlamBelief for MeasurementMemoryFilter {
+    fn num_objects(&self) -> usize {
+        self.branches[0].exact.num_objects()
+    }
+
+    fn object_marginal(&self, index: usize) -> Result<GridMarginal> {
+        if index >= self.num_objects() {
+            return Err(Error::NoSuchObject {
+                index,
+                count: self.num_objects(),
+            });
+        }
+        Ok(self
+            .object_marginals_with(self.config.correlation)
+            .swap_remove(index))
+    }
+
+    fn object_marginals(&self) -> Result<Vec<GridMarginal>> {
+        Ok(self.object_marginals_with(self.config.correlation))
+    }
+}
+
+impl BayesFilter for MeasurementMemoryFilter {
+    type Control = GridMove;
+    type Measurement = Reading;
+    type Error = Error;
+
+    fn predict(&mut self, mv: &GridMove) -> Result<()> {
+        if mv.is_identity() {
+            return Ok(());
+        }
+        if mv.is_deterministic() {
+            return self.apply_to_branches(|e| e.predict(mv.dx, mv.dy));
+        }
+        self.noisy_predict(mv)
+    }
+
+    fn update(&mut self, reading: &Reading) -> Result<()> {
+        reading.ensure_objects(self.num_objects())?;
+        self.apply_to_branches(|e| e.update(reading))?;
+        self.prune();
+        Ok(())
+    }
+}

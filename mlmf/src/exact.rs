@@ -1,0 +1,836 @@
+//! The exact MLMF for deterministic motion: one trajectory of displacements `d_t`.
+
+use haptic_core::{
+    Cell, ContactSensor, Error, EvidenceSource, Grid2, GridMarginal, LogLikelihood, Reading,
+    Result, WallReadings,
+};
+
+use crate::correlate::Correlator;
+use crate::memory::{Counts, EntryLikelihood, Offsets};
+
+/// Relative error bound past which an incrementally updated `Z_m(a)` is recomputed exactly.
+const REFRESH_RELATIVE_ERROR: f64 = 1e-11;
+/// Magnitudes outside `[1 / RESCALE, RESCALE]` trigger a rescale of `Z_m` (and its scale).
+const RESCALE: f64 = 1e150;
+
+/// How an object marginal's correlation `C(o) = sum_a W(a) rho(o - a)` is computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Correlation {
+    /// Pick the cheapest of the three by their operation counts.
+    #[default]
+    Auto,
+    /// Over the start cells with weight: `O(|supp W| N)`, all terms positive.
+    Direct,
+    /// Over the memory's support (offsets some reading touched): `O(|S| N)`.
+    Sparse,
+    /// Zero-padded FFT convolution: `O(P log P)` for `P ~ 4N`.
+    Fft,
+}
+
+/// Undo record of one staged object reading.
+#[derive(Clone, Debug, Default)]
+struct Undo {
+    active: bool,
+    displacement: usize,
+    counts: Counts,
+    ratio: f64,
+    hard_here: bool,
+    hard: u32,
+    log_const: f64,
+    visited: usize,
+    touched: usize,
+    hard_list: usize,
+    scale: f64,
+    /// `(offset, acc, hits)` of the footprint before the change.
+    footprint: Vec<(usize, f64, u32)>,
+    z_swapped: bool,
+}
+
+/// One object's memory, its dense caches and its `Z_m`.
+#[derive(Clone, Debug)]
+struct Object {
+    prior: Vec<f64>,
+    /// Reading counts per displacement (offset grid).
+    counts: Vec<Counts>,
+    /// Cached per displacement: soft log-ratio, and whether it is a hard constraint.
+    ratio: Vec<f64>,
+    is_hard: Vec<bool>,
+    /// Displacements with readings, in the order first seen (the K entries of the memory).
+    visited: Vec<u32>,
+    /// Per offset: sum of soft log-ratios over the displacements whose footprint covers it, and
+    /// the number of hard displacements covering it.
+    acc: Vec<f64>,
+    hits: Vec<u32>,
+    hard: u32,
+    hard_list: Vec<u32>,
+    /// Offsets some reading's footprint covers (the support of `rho - base`), with a flag.
+    touched: Vec<u32>,
+    touched_flag: Vec<bool>,
+    /// `sum_soft ln g(y, 0) + sum_hard ln g(y, 1)`: the part of `ln rho` common to all offsets.
+    log_const: f64,
+    /// `rho_rel = rho / exp(log_const + scale)`; `z` holds `Z_m / exp(log_const + scale)`.
+    scale: f64,
+    z: Vec<f64>,
+    z_err: Vec<f64>,
+    z_next: Vec<f64>,
+    err_next: Vec<f64>,
+    undo: Undo,
+}
+
+impl Object {
+    fn new(prior: Vec<f64>, off: Offsets, footprint: usize) -> Self {
+        let n = prior.len();
+        let total: f64 = prior.iter().sum();
+        Object {
+            prior,
+            counts: vec![Counts::default(); off.len()],
+            ratio: vec![0.0; off.len()],
+            is_hard: vec![false; off.len()],
+            visited: Vec::new(),
+            acc: vec![0.0; off.len()],
+            hits: vec![0; off.len()],
+            hard: 0,
+            hard_list: Vec::new(),
+            touched: Vec::new(),
+            touched_flag: vec![false; off.len()],
+            log_const: 0.0,
+            scale: 0.0,
+            z: vec![total; n],
+            z_err: vec![n as f64 * f64::EPSILON * total; n],
+            z_next: vec![0.0; n],
+            err_next: vec![0.0; n],
+            undo: Undo {
+                footprint: Vec::with_capacity(footprint),
+                ..Undo::default()
+            },
+        }
+    }
+
+    /// `rho_rel` at an offset index.
+    #[inline]
+    fn rho(&self, i: usize) -> f64 {
+        if self.hits[i] == self.hard {
+            (self.acc[i] - self.scale).exp()
+        } else {
+            0.0
+        }
+    }
+
+    /// `rho_rel` at offsets no reading touched.
+    fn base(&self) -> f64 {
+        if self.hard == 0 {
+            (-self.scale).exp()
+        } else {
+            0.0
+        }
+    }
+
+    fn bytes(&self) -> usize {
+        use std::mem::size_of;
+        self.prior.len() * 8 * 5
+            + self.counts.len() * (size_of::<Counts>() + 8 + 1 + 8 + 4 + 1)
+            + (self.visited.capacity() + self.hard_list.capacity() + self.touched.capacity()) * 4
+            + self.undo.footprint.capacity() * size_of::<(usize, f64, u32)>()
+    }
+}
+
+/// The exact filter over one trajectory.
+#[derive(Clone, Debug)]
+pub(crate) struct Exact {
+    grid: Grid2,
+    off: Offsets,
+    sensor: ContactSensor,
+    radius: i64,
+    agent_prior: Vec<f64>,
+    /// Cumulative displacement `d_t`.
+    d: (i64, i64),
+    /// `v_rel(a)`: feasibility and agent-only likelihoods, scaled by `exp(v_scale)`.
+    v: Vec<f64>,
+    v_next: Vec<f64>,
+    v_scale: f64,
+    v_next_scale: f64,
+    objects: Vec<Object>,
+    /// `w_rel(a) = v pi_a prod Z`, scaled by `exp(w_scale)`, and its sum.
+    w: Vec<f64>,
+    w_next: Vec<f64>,
+    w_scale: f64,
+    w_next_scale: f64,
+    w_total: f64,
+    along_x: Vec<f64>,
+    along_y: Vec<f64>,
+}
+
+impl Exact {
+    pub fn new(
+        agent_prior: &GridMarginal,
+        object_priors: &[GridMarginal],
+        sensor: ContactSensor,
+    ) -> Result<Self> {
+        let grid = agent_prior.grid();
+        for p in object_priors {
+            grid.ensure_same(&p.grid())?;
+        }
+        let off = Offsets::new(grid);
+        let r = sensor.radius().min(grid.width().max(grid.height())) as i64;
+        let footprint = ((2 * r + 1) * (2 * r + 1)) as usize;
+        let n = grid.len();
+        let mut f = Exact {
+            grid,
+            off,
+            sensor,
+            radius: r,
+            agent_prior: agent_prior.mass().to_vec(),
+            d: (0, 0),
+            v: vec![1.0; n],
+            v_next: vec![0.0; n],
+            v_scale: 0.0,
+            v_next_scale: 0.0,
+            objects: object_priors
+                .iter()
+                .map(|p| Object::new(p.mass().to_vec(), off, footprint))
+                .collect(),
+            w: vec![0.0; n],
+            w_next: vec![0.0; n],
+            w_scale: 0.0,
+            w_next_scale: 0.0,
+            w_total: 0.0,
+            along_x: vec![1.0; grid.width()],
+            along_y: vec![1.0; grid.height()],
+        };
+        let total = f.combine(false);
+        if !(total > 0.0) {
+            return Err(Error::EmptyPrior {
+                what: "the joint prior".into(),
+            });
+        }
+        f.commit_w(total);
+        Ok(f)
+    }
+
+    pub fn num_objects(&self) -> usize {
+        self.objects.len()
+    }
+
+    pub fn displacement(&self) -> (i64, i64) {
+        self.d
+    }
+
+    /// Number of distinct displacements in each object's memory.
+    pub fn memory_entries(&self) -> Vec<usize> {
+        self.objects.iter().map(|o| o.visited.len()).collect()
+    }
+
+    pub fn memory_bytes(&self) -> usize {
+        let n = self.grid.len();
+        8 * (n * 5 + self.along_x.len() + self.along_y.len())
+            + self.objects.iter().map(Object::bytes).sum::<usize>()
+    }
+
+    /// `ln P(data)`.
+    pub fn log_evidence(&self) -> f64 {
+        self.v_scale
+            + self
+                .objects
+                .iter()
+                .map(|o| o.log_const + o.scale)
+                .sum::<f64>()
+            + self.w_scale
+            + self.w_total.ln()
+    }
+
+    /// Computes `w_next = v' pi_a prod Z'` (with `v'` = `v_next` when `walls`, and `z_next` for
+    /// each object with a staged reading) and returns its sum; redoes the product in log space
+    /// when it underflows, so that only a true zero reports zero evidence.
+    fn combine(&mut self, walls: bool) -> f64 {
+        self.w_next_scale = 0.0;
+        if self
+            .objects
+            .iter()
+            .any(|o| o.log_const == f64::NEG_INFINITY)
+        {
+            return 0.0;
+        }
+        let v = if walls { &self.v_next } else { &self.v };
+        let z_of = |o: &Object, a: usize| {
+            if o.undo.z_swapped {
+                o.z_next[a]
+            } else {
+                o.z[a]
+            }
+        };
+        let mut total = 0.0;
+        for (a, w) in self.w_next.iter_mut().enumerate() {
+            let mut p = v[a] * self.agent_prior[a];
+            if p != 0.0 {
+                for o in &self.objects {
+                    p *= z_of(o, a);
+                }
+            }
+            *w = p;
+            total += p;
+        }
+        if total > 1e-280 || total.is_nan() {
+            return total;
+        }
+        let mut max = f64::NEG_INFINITY;
+        for (a, w) in self.w_next.iter_mut().enumerate() {
+            let mut lp = v[a].ln() + self.agent_prior[a].ln();
+            if lp != f64::NEG_INFINITY {
+                for o in &self.objects {
+                    lp += z_of(o, a).ln();
+                }
+            }
+            *w = lp;
+            max = max.max(lp);
+        }
+        if max == f64::NEG_INFINITY || max.is_nan() {
+            return 0.0;
+        }
+        let mut total = 0.0;
+        for w in self.w_next.iter_mut() {
+            *w = (*w - max).exp();
+            total += *w;
+        }
+        self.w_next_scale = max;
+        total
+    }
+
+    fn commit_w(&mut self, total: f64) {
+        std::mem::swap(&mut self.w, &mut self.w_next);
+        self.w_scale = self.w_next_scale;
+        self.w_total = total;
+    }
+
+    /// The measured move: `d <- d + (dx, dy)`; start cells whose trajectory leaves the grid drop.
+    pub fn predict(&mut self, dx: i64, dy: i64) -> Result<()> {
+        let zero = Error::ZeroEvidence {
+            during: EvidenceSource::Motion,
+        };
+        let (Some(nx), Some(ny)) = (self.d.0.checked_add(dx), self.d.1.checked_add(dy)) else {
+            return Err(zero);
+        };
+        if self.off.index(nx, ny).is_none() {
+            return Err(zero);
+        }
+        let g = self.grid;
+        let inside = |a: usize| {
+            let c = g.cell(a);
+            g.offset(c, nx, ny).is_some()
+        };
+        let kept: f64 = self
+            .w
+            .iter()
+            .enumerate()
+            .filter(|&(a, _)| inside(a))
+            .map(|(_, w)| w)
+            .sum();
+        if !(kept > 0.0) {
+            return Err(zero);
+        }
+        for a in 0..g.len() {
+            if !inside(a) {
+                self.v[a] = 0.0;
+                self.w[a] = 0.0;
+            }
+        }
+        self.w_total = kept;
+        self.d = (nx, ny);
+        self.rescale_v();
+        Ok(())
+    }
+
+    fn rescale_v(&mut self) {
+        let max = self.v.iter().copied().fold(0.0, f64::max);
+        if max > 0.0 && !(1.0 / RESCALE..=RESCALE).contains(&max) {
+            self.v.iter_mut().for_each(|v| *v /= max);
+            self.v_scale += max.ln();
+        }
+    }
+
+    /// Fills `v_next` with `v(a) * f(a + d)` for an agent-only likelihood `f` given per cell.
+    fn stage_agent(&mut self, factor: impl Fn(Cell) -> f64) {
+        let g = self.grid;
+        let (dx, dy) = self.d;
+        for (a, vn) in self.v_next.iter_mut().enumerate() {
+            let v = self.v[a];
+            *vn = if v == 0.0 {
+                0.0
+            } else {
+                match g.offset(g.cell(a), dx, dy) {
+                    Some(c) => v * factor(c),
+                    None => 0.0,
+                }
+            };
+        }
+        self.v_next_scale = self.v_scale;
+        let max = self.v_next.iter().copied().fold(0.0, f64::max);
+        if max > 0.0 && !(1.0 / RESCALE..=RESCALE).contains(&max) {
+            self.v_next.iter_mut().for_each(|v| *v /= max);
+            self.v_next_scale += max.ln();
+        }
+    }
+
+    /// An agent-only log-likelihood (a known-map feature, say), evaluated at the agent's cell.
+    pub fn update_agent(&mut self, model: &dyn LogLikelihood<Cell>) -> Result<()> {
+        let g = self.grid;
+        let (dx, dy) = self.d;
+        // Validate and find the maximum over the feasible support first.
+        let mut max = f64::NEG_INFINITY;
+        for a in 0..g.len() {
+            if self.v[a] == 0.0 {
+                continue;
+            }
+            if let Some(c) = g.offset(g.cell(a), dx, dy) {
+                let l = model.log_likelihood(&c);
+                if l.is_nan() || l == f64::INFINITY {
+                    return Err(Error::InvalidLikelihood {
+                        index: g.index(c),
+                        value: l,
+                    });
+                }
+                max = max.max(l);
+            }
+        }
+        if max == f64::NEG_INFINITY {
+            return Err(Error::ZeroEvidence {
+                during: EvidenceSource::Measurement,
+            });
+        }
+        self.stage_agent(|c| (model.log_likelihood(&c) - max).exp());
+        self.v_next_scale += max;
+        let total = self.combine(true);
+        if !(total > 0.0 && total.is_finite()) {
+            return Err(Error::ZeroEvidence {
+                during: EvidenceSource::Measurement,
+            });
+        }
+        std::mem::swap(&mut self.v, &mut self.v_next);
+        self.v_scale = self.v_next_scale;
+        self.commit_w(total);
+        Ok(())
+    }
+
+    /// A reading: walls (agent-only) and one contact entry per object.
+    pub fn update(&mut self, reading: &Reading) -> Result<()> {
+        reading.ensure_objects(self.objects.len())?;
+        if reading.is_empty() {
+            return Ok(());
+        }
+        let walls = !reading.walls.is_empty();
+        if walls {
+            self.stage_walls(&reading.walls);
+        }
+        let di = self
+            .off
+            .index(self.d.0, self.d.1)
+            .expect("the displacement of a live filter lies on the offset grid");
+        for (m, y) in reading.contacts.iter().enumerate() {
+            if let Some(y) = *y {
+                self.stage_object(m, y, di);
+            }
+        }
+        let total = self.combine(walls);
+        if !(total > 0.0 && total.is_finite()) {
+            for o in &mut self.objects {
+                undo(o);
+            }
+            return Err(Error::ZeroEvidence {
+                during: EvidenceSource::Measurement,
+            });
+        }
+        for o in &mut self.objects {
+            if o.undo.z_swapped {
+                std::mem::swap(&mut o.z, &mut o.z_next);
+                std::mem::swap(&mut o.z_err, &mut o.err_next);
+            }
+            o.undo.active = false;
+            o.undo.z_swapped = false;
+        }
+        if walls {
+            std::mem::swap(&mut self.v, &mut self.v_next);
+            self.v_scale = self.v_next_scale;
+        }
+        self.commit_w(total);
+        Ok(())
+    }
+
+    fn stage_walls(&mut self, walls: &WallReadings) {
+        let (mut fx, mut fy) = (
+            std::mem::take(&mut self.along_x),
+            std::mem::take(&mut self.along_y),
+        );
+        self.sensor.wall_factors(self.grid, walls, &mut fx, &mut fy);
+        self.stage_agent(|c| fx[c.x] * fy[c.y]);
+        self.along_x = fx;
+        self.along_y = fy;
+    }
+
+    /// Adds reading `y` of object `m` at displacement index `di` to its memory (with an undo
+    /// record) and computes the tentative `Z_m` into `z_next`.
+    fn stage_object(&mut self, m: usize, y: bool, di: usize) {
+        let (pd, pf) = (self.sensor.p_detect(), self.sensor.p_false());
+        let off = self.off;
+        let r = self.radius;
+        let grid = self.grid;
+        let o = &mut self.objects[m];
+        let c0 = o.counts[di];
+        let old = EntryLikelihood::of(c0, pd, pf);
+        o.undo = Undo {
+            active: true,
+            displacement: di,
+            counts: c0,
+            ratio: o.ratio[di],
+            hard_here: o.is_hard[di],
+            hard: o.hard,
+            log_const: o.log_const,
+            visited: o.visited.len(),
+            touched: o.touched.len(),
+            hard_list: o.hard_list.len(),
+            scale: o.scale,
+            footprint: std::mem::take(&mut o.undo.footprint),
+            z_swapped: true,
+        };
+        o.undo.footprint.clear();
+        let mut c1 = c0;
+        if y {
+            c1.ones += 1;
+        } else {
+            c1.zeros += 1;
+        }
+        if c0 == Counts::default() {
+            o.visited.push(di as u32);
+        }
+        o.counts[di] = c1;
+        let new = EntryLikelihood::of(c1, pd, pf);
+        o.log_const = o.log_const - old.constant() + new.constant();
+        if new.constant() == f64::NEG_INFINITY {
+            o.log_const = f64::NEG_INFINITY;
+        }
+        let became_hard = !old.is_hard() && new.is_hard();
+        o.ratio[di] = new.log_ratio();
+        o.is_hard[di] = new.is_hard();
+        if became_hard {
+            o.hard += 1;
+            o.hard_list.push(di as u32);
+        }
+        // The footprint d + B on the offset grid: recompute its caches from the memory.
+        let (ddx, ddy) = off.offset(di);
+        let mut deltas = Vec::with_capacity(((2 * r + 1) * (2 * r + 1)) as usize);
+        for ey in -r..=r {
+            for ex in -r..=r {
+                if let Some(i) = off.index(ddx + ex, ddy + ey) {
+                    deltas.push(i);
+                }
+            }
+        }
+        let old_hard = o.undo.hard;
+        for &i in &deltas {
+            o.undo.footprint.push((i, o.acc[i], o.hits[i]));
+            let (sx, sy) = off.offset(i);
+            let (mut acc, mut hits) = (0.0, 0u32);
+            for ey in -r..=r {
+                for ex in -r..=r {
+                    if let Some(j) = off.index(sx - ex, sy - ey) {
+                        if o.is_hard[j] {
+                            hits += 1;
+                        } else {
+                            acc += o.ratio[j];
+                        }
+                    }
+                }
+            }
+            o.acc[i] = acc;
+            o.hits[i] = hits;
+            if !o.touched_flag[i] {
+                o.touched_flag[i] = true;
+                o.touched.push(i as u32);
+            }
+        }
+        // Tentative Z.
+        let n = grid.len();
+        if became_hard {
+            // Only offsets inside this footprint can survive: recompute exactly.
+            o.z_next.fill(0.0);
+            for &i in &deltas {
+                let rho = o.rho(i);
+                if rho != 0.0 {
+                    axpy_shifted(grid, off.offset(i), rho, &o.prior, &mut o.z_next);
+                }
+            }
+            o.err_next
+                .iter_mut()
+                .zip(&o.z_next)
+                .for_each(|(e, z)| *e = 4.0 * deltas.len() as f64 * f64::EPSILON * z);
+        } else {
+            o.z_next.copy_from_slice(&o.z);
+            o.err_next.copy_from_slice(&o.z_err);
+            for (k, &i) in deltas.iter().enumerate() {
+                let (_, acc_old, hits_old) = o.undo.footprint[k];
+                let rho_old = if hits_old == old_hard {
+                    (acc_old - o.scale).exp()
+                } else {
+                    0.0
+                };
+                let delta = o.rho(i) - rho_old;
+                if delta != 0.0 {
+                    let off_i = off.offset(i);
+                    axpy_shifted(grid, off_i, delta, &o.prior, &mut o.z_next);
+                    axpy_shifted(
+                        grid,
+                        off_i,
+                        2.0 * f64::EPSILON * delta.abs(),
+                        &o.prior,
+                        &mut o.err_next,
+                    );
+                }
+            }
+            for a in 0..n {
+                o.err_next[a] += 2.0 * f64::EPSILON * o.z_next[a].abs();
+                if o.z_next[a] < 0.0 || o.err_next[a] > REFRESH_RELATIVE_ERROR * o.z_next[a] {
+                    let z = z_exact(o, grid, off, r, a);
+                    o.z_next[a] = z;
+                    o.err_next[a] = grid.len() as f64 * f64::EPSILON * z;
+                }
+            }
+        }
+        // Keep the magnitudes of Z in range by moving a factor into the object's scale.
+        let max = o.z_next.iter().copied().fold(0.0, f64::max);
+        if max > 0.0 && !(1.0 / RESCALE..=RESCALE).contains(&max) {
+            o.z_next.iter_mut().for_each(|z| *z /= max);
+            o.err_next.iter_mut().for_each(|e| *e /= max);
+            o.scale += max.ln();
+        }
+    }
+}
+
+/// `out[a] += alpha * src[a + delta]` for every cell `a` with `a + delta` on the grid.
+fn axpy_shifted(grid: Grid2, delta: (i64, i64), alpha: f64, src: &[f64], out: &mut [f64]) {
+    let (w, h) = (grid.width() as i64, grid.height() as i64);
+    let (dx, dy) = delta;
+    let (x0, x1) = ((-dx).max(0), (w - dx).min(w));
+    if x0 >= x1 {
+        return;
+    }
+    let len = (x1 - x0) as usize;
+    for ay in (-dy).max(0)..(h - dy).min(h) {
+        let o = (ay * w + x0) as usize;
+        let s = ((ay + dy) * w + x0 + dx) as usize;
+        for (d, v) in out[o..o + len].iter_mut().zip(&src[s..s + len]) {
+            *d += alpha * v;
+        }
+    }
+}
+
+/// `Z_m(a) = sum_o pi_m(o) rho_rel(o - a)`, summed from scratch (all terms non-negative).
+fn z_exact(o: &Object, grid: Grid2, off: Offsets, r: i64, a: usize) -> f64 {
+    let c = grid.cell(a);
+    let (ax, ay) = (c.x as i64, c.y as i64);
+    if let Some(&first) = o.hard_list.first() {
+        // Every surviving offset lies in the footprint of each hard displacement.
+        let (hx, hy) = off.offset(first as usize);
+        let mut z = 0.0;
+        for ey in -r..=r {
+            for ex in -r..=r {
+                let (dx, dy) = (hx + ex, hy + ey);
+                if let (Some(i), Some(t)) = (off.index(dx, dy), grid.offset(c, dx, dy)) {
+                    z += o.prior[grid.index(t)] * o.rho(i);
+                }
+            }
+        }
+        z
+    } else {
+        let mut z = 0.0;
+        for (oi, &p) in o.prior.iter().enumerate() {
+            if p != 0.0 {
+                let oc = grid.cell(oi);
+                let i = off
+                    .index(oc.x as i64 - ax, oc.y as i64 - ay)
+                    .expect("offsets between cells lie on the offset grid");
+                z += p * o.rho(i);
+            }
+        }
+        z
+    }
+}
+
+/// Reverts a staged reading (no-op when none is staged).
+fn undo(o: &mut Object) {
+    if !o.undo.active {
+        return;
+    }
+    let u = &mut o.undo;
+    let di = u.displacement;
+    o.counts[di] = u.counts;
+    o.ratio[di] = u.ratio;
+    o.is_hard[di] = u.hard_here;
+    o.hard = u.hard;
+    o.log_const = u.log_const;
+    o.scale = u.scale;
+    o.visited.truncate(u.visited);
+    o.hard_list.truncate(u.hard_list);
+    for &i in &o.touched[u.touched..] {
+        o.touched_flag[i as usize] = false;
+    }
+    o.touched.truncate(u.touched);
+    for &(i, acc, hits) in &u.footprint {
+        o.acc[i] = acc;
+        o.hits[i] = hits;
+    }
+    u.active = false;
+    u.z_swapped = false;
+}
+
+impl Exact {
+    /// The agent's marginal at time t: `P(A_t = a + d) = w(a) / E`.
+    pub fn agent_mass(&self) -> Vec<f64> {
+        let g = self.grid;
+        let mut out = vec![0.0; g.len()];
+        let inv = 1.0 / self.w_total;
+        for (a, &w) in self.w.iter().enumerate() {
+            if w != 0.0 {
+                if let Some(c) = g.offset(g.cell(a), self.d.0, self.d.1) {
+                    out[g.index(c)] = w * inv;
+                }
+            }
+        }
+        out
+    }
+
+    /// `W_m(a) = v pi_a prod_{k != m} Z_k(a)` for every m at once (prefix and suffix products,
+    /// never `w / Z_m`), each scaled to a maximum of 1. Falls back to log space per cell when
+    /// the plain product underflows.
+    fn weights_excluding_all(&self) -> Vec<Vec<f64>> {
+        let m = self.objects.len();
+        let n = self.grid.len();
+        let mut out = vec![vec![0.0; n]; m];
+        let mut prefix = vec![0.0; m + 1];
+        let mut log_mode = false;
+        for a in 0..n {
+            let base = self.v[a] * self.agent_prior[a];
+            if base == 0.0 {
+                continue;
+            }
+            prefix[0] = base;
+            for k in 0..m {
+                prefix[k + 1] = prefix[k] * self.objects[k].z[a];
+            }
+            let mut suffix = 1.0;
+            for k in (0..m).rev() {
+                out[k][a] = prefix[k] * suffix;
+                suffix *= self.objects[k].z[a];
+            }
+        }
+        for (k, wk) in out.iter_mut().enumerate() {
+            let max = wk.iter().copied().fold(0.0, f64::max);
+            if max > 0.0 && max < 1e-250 {
+                log_mode = true;
+            }
+            if max == 0.0 && self.objects[k].z.iter().any(|&z| z > 0.0) {
+                log_mode = true;
+            }
+        }
+        if log_mode {
+            for (k, wk) in out.iter_mut().enumerate() {
+                let mut max = f64::NEG_INFINITY;
+                for (a, w) in wk.iter_mut().enumerate() {
+                    let mut lp = (self.v[a] * self.agent_prior[a]).ln();
+                    for (j, o) in self.objects.iter().enumerate() {
+                        if j != k {
+                            lp += o.z[a].ln();
+                        }
+                    }
+                    *w = lp;
+                    max = max.max(lp);
+                }
+                for w in wk.iter_mut() {
+                    *w = if max == f64::NEG_INFINITY {
+                        0.0
+                    } else {
+                        (*w - max).exp()
+                    };
+                }
+            }
+        }
+        out
+    }
+
+    /// The marginal of object `m` (row-major masses), with the chosen correlation.
+    pub fn object_masses(&self, how: Correlation, corr: &Correlator) -> Vec<Vec<f64>> {
+        let weights = self.weights_excluding_all();
+        self.objects
+            .iter()
+            .zip(weights)
+            .map(|(o, wm)| self.object_mass(o, &wm, how, corr))
+            .collect()
+    }
+
+    fn object_mass(&self, o: &Object, wm: &[f64], how: Correlation, corr: &Correlator) -> Vec<f64> {
+        let g = self.grid;
+        let off = self.off;
+        let n = g.len();
+        let support: Vec<usize> = (0..n).filter(|&a| wm[a] > 0.0).collect();
+        let how = match how {
+            Correlation::Auto => {
+                let direct = support.len() as f64 * n as f64;
+                let sparse = o.touched.len() as f64 * n as f64;
+                let fft = corr.cost();
+                if direct <= sparse && direct <= fft {
+                    Correlation::Direct
+                } else if sparse <= fft {
+                    Correlation::Sparse
+                } else {
+                    Correlation::Fft
+                }
+            }
+            h => h,
+        };
+        let mut c = vec![0.0; n];
+        match how {
+            Correlation::Direct | Correlation::Auto => {
+                let rho: Vec<f64> = (0..off.len()).map(|i| o.rho(i)).collect();
+                let (w, h) = (g.width(), g.height());
+                for &a in &support {
+                    let ac = g.cell(a);
+                    let wa = wm[a];
+                    for oy in 0..h {
+                        let ry = oy + h - 1 - ac.y;
+                        let row =
+                            &rho[ry * off.ow + (w - 1 - ac.x)..ry * off.ow + (w - 1 - ac.x) + w];
+                        for (cv, &r) in c[oy * w..(oy + 1) * w].iter_mut().zip(row) {
+                            *cv += wa * r;
+                        }
+                    }
+                }
+            }
+            Correlation::Sparse => {
+                let base = o.base();
+                let total: f64 = wm.iter().sum();
+                c.fill(base * total);
+                for &i in &o.touched {
+                    let i = i as usize;
+                    let delta = o.rho(i) - base;
+                    if delta != 0.0 {
+                        // C(o) += delta * W(o - offset).
+                        let (dx, dy) = off.offset(i);
+                        axpy_shifted(g, (-dx, -dy), delta, wm, &mut c);
+                    }
+                }
+                c.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+            Correlation::Fft => {
+                let rho: Vec<f64> = (0..off.len()).map(|i| o.rho(i)).collect();
+                corr.correlate(wm, &rho, &mut c);
+                c.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+        }
+        let mut total = 0.0;
+        for (cv, &p) in c.iter_mut().zip(&o.prior) {
+            *cv *= p;
+            total += *cv;
+        }
+        if total > 0.0 {
+            c.iter_mut().for_each(|v| *v /= total);
+        }
+        c
+    }
+}
