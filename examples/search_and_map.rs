@@ -1,7 +1,10 @@
-//! The search-and-map main job: an agent whose start is known only to a region searches a room
-//! by touch for several objects. A Bayes filter tracks the agent and every object from contact
-//! and no-contact readings, an information-seeking policy picks the moves, and the run prints
-//! its progress, a summary, and PNG pictures of the beliefs.
+//! The search-and-map main job: an agent whose start is known only to a region (the lower-left
+//! quarter) searches a 64x48 room by touch for four objects with uniform priors. The
+//! Measurement Likelihood Memory Filter tracks the agent and every object from contact and
+//! no-contact readings (exactly: the same marginals as the joint histogram, whose table would
+//! have 3072^5 cells), an information-seeking planner picks the moves, and the run prints its
+//! progress, a summary (objects found, steps, entropies, time per filter step), and PNG
+//! pictures of the beliefs.
 //!
 //! ```text
 //! cargo run --release --example search_and_map              # built-in defaults
@@ -17,8 +20,9 @@ use std::error::Error as StdError;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use clap::Parser;
+use clap::{Parser, ValueEnum};
 use haptic::core::scenario::{Scenario, Step};
+use haptic::mlmf::MeasurementMemoryFilter;
 use haptic::prelude::*;
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
@@ -33,22 +37,25 @@ struct Args {
     #[arg(long, default_value_t = 7)]
     seed: u64,
     /// Room width in cells.
-    #[arg(long, default_value_t = 12)]
+    #[arg(long, default_value_t = 64)]
     width: usize,
     /// Room height in cells.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 48)]
     height: usize,
     /// Number of objects hidden in the room.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 4)]
     objects: usize,
     /// Largest number of steps.
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = 3000)]
     steps: usize,
+    /// The filter: the MLMF, or the exact joint histogram (small rooms only).
+    #[arg(long, value_enum, default_value_t = Backend::Mlmf)]
+    backend: Backend,
     /// Output folder for pictures and the recorded scenario.
     #[arg(long, default_value = "out/search_and_map")]
     out: PathBuf,
     /// Write a frame every this many steps (0: only the final picture).
-    #[arg(long, default_value_t = 25)]
+    #[arg(long, default_value_t = 100)]
     frame_every: usize,
     /// Contact sensor radius in cells.
     #[arg(long, default_value_t = 1)]
@@ -66,6 +73,35 @@ struct Args {
     /// one cell of their most likely cells.
     #[arg(long, default_value_t = 0.9)]
     found_mass: f64,
+}
+
+/// The filter backends the job can run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum Backend {
+    /// The Measurement Likelihood Memory Filter (exact, linear in the number of objects).
+    Mlmf,
+    /// The joint histogram (exact, a table of N^(M+1) cells).
+    Joint,
+}
+
+/// A SLAM filter over grid moves and readings, as the job drives it.
+trait SlamFilter:
+    BayesFilter<State = Cell, Control = GridMove, Measurement = Reading, Error = Error> + SlamBelief
+{
+    /// Bytes held by the filter.
+    fn bytes(&self) -> usize;
+}
+
+impl SlamFilter for MeasurementMemoryFilter {
+    fn bytes(&self) -> usize {
+        self.memory_bytes()
+    }
+}
+
+impl SlamFilter for JointHistogram {
+    fn bytes(&self) -> usize {
+        self.memory_bytes()
+    }
 }
 
 /// The true world the simulated agent lives in.
@@ -197,47 +233,72 @@ impl Planner {
             .collect();
         hyp.sort_by(|a, b| b.0.total_cmp(&a.0));
         hyp.truncate(Self::HYPOTHESES);
-        let mut best = (f64::NEG_INFINITY, (0, 0));
-        let mut touch = vec![0.0; unfound.len()];
+        // Candidates: every displacement within reach, and the single best place anywhere to
+        // touch an unfound object (most footprint mass per step of travel).
+        let here = agent.map_cell();
+        let mut candidates: Vec<(i64, i64)> =
+            Vec::with_capacity((2 * self.reach as usize + 1).pow(2) + 1);
         for dy in -self.reach..=self.reach {
             for dx in -self.reach..=self.reach {
-                if dx == 0 && dy == 0 {
+                if (dx, dy) != (0, 0) {
+                    candidates.push((dx, dy));
+                }
+            }
+        }
+        if !unfound.is_empty() {
+            let mut far = (0.0, here);
+            for c in self.grid.cells() {
+                let i = self.grid.index(c);
+                let mass: f64 = unfound.iter().map(|&m| self.near[m][i]).sum();
+                let value = mass / (1.0 + here.chebyshev(c) as f64);
+                if value > far.0 {
+                    far = (value, c);
+                }
+            }
+            let d = (
+                far.1.x as i64 - here.x as i64,
+                far.1.y as i64 - here.y as i64,
+            );
+            if d.0.abs().max(d.1.abs()) > self.reach {
+                candidates.push(d);
+            }
+        }
+        let mut best = (f64::NEG_INFINITY, (0, 0));
+        let mut touch = vec![0.0; unfound.len()];
+        for &(dx, dy) in &candidates {
+            let (mut kept, mut total) = (0.0, 0.0);
+            touch.iter_mut().for_each(|t| *t = 0.0);
+            let mut walls = [0.0; 4];
+            for &(p, a) in &hyp {
+                total += p;
+                let Some(t) = self.grid.offset(a, dx, dy) else {
                     continue;
+                };
+                kept += p;
+                let ti = self.grid.index(t);
+                for (k, &m) in unfound.iter().enumerate() {
+                    touch[k] += p * self.near[m][ti];
                 }
-                let (mut kept, mut total) = (0.0, 0.0);
-                touch.iter_mut().for_each(|t| *t = 0.0);
-                let mut walls = [0.0; 4];
-                for &(p, a) in &hyp {
-                    total += p;
-                    let Some(t) = self.grid.offset(a, dx, dy) else {
-                        continue;
-                    };
-                    kept += p;
-                    let ti = self.grid.index(t);
-                    for (k, &m) in unfound.iter().enumerate() {
-                        touch[k] += p * self.near[m][ti];
-                    }
-                    for (w, wall) in Wall::ALL.iter().enumerate() {
-                        if self.grid.touches(t, *wall) {
-                            walls[w] += p;
-                        }
+                for (w, wall) in Wall::ALL.iter().enumerate() {
+                    if self.grid.touches(t, *wall) {
+                        walls[w] += p;
                     }
                 }
-                if kept <= 0.0 {
-                    continue;
-                }
-                let gain: f64 = touch.iter().map(|t| info(t / kept)).sum::<f64>()
-                    + walls.iter().map(|w| info(w / kept)).sum::<f64>();
-                let steps = dx.abs().max(dy.abs()) as f64;
-                let mut value = gain * (kept / total) / steps;
-                // Prefer not to undo the last step, and break ties at random.
-                if (dx.signum(), dy.signum()) == (-self.last.0, -self.last.1) {
-                    value *= 0.9;
-                }
-                value += 1e-9 * rng.random::<f64>();
-                if value > best.0 {
-                    best = (value, (dx.signum(), dy.signum()));
-                }
+            }
+            if kept <= 0.0 {
+                continue;
+            }
+            let gain: f64 = touch.iter().map(|t| info(t / kept)).sum::<f64>()
+                + walls.iter().map(|w| info(w / kept)).sum::<f64>();
+            let steps = dx.abs().max(dy.abs()) as f64;
+            let mut value = gain * (kept / total) / steps;
+            // Prefer not to undo the last step, and break ties at random.
+            if (dx.signum(), dy.signum()) == (-self.last.0, -self.last.1) {
+                value *= 0.9;
+            }
+            value += 1e-9 * rng.random::<f64>();
+            if value > best.0 {
+                best = (value, (dx.signum(), dy.signum()));
             }
         }
         self.last = best.1;
@@ -398,17 +459,28 @@ fn main() -> Result<(), Box<dyn StdError>> {
         objects,
     };
 
-    let mut filter = JointHistogram::new(agent_prior.clone(), object_priors.clone(), sensor)?;
+    let mut filter: Box<dyn SlamFilter> = match args.backend {
+        Backend::Mlmf => Box::new(MeasurementMemoryFilter::new(
+            agent_prior.clone(),
+            object_priors.clone(),
+            sensor,
+        )?),
+        Backend::Joint => Box::new(JointHistogram::new(
+            agent_prior.clone(),
+            object_priors.clone(),
+            sensor,
+        )?),
+    };
     println!(
-        "search_and_map: {}x{} room, {} objects, sensor radius {} (p_detect {}, p_false {}), joint histogram ({} cells, {:.1} MiB)",
+        "search_and_map: {}x{} room, {} objects, sensor radius {} (p_detect {}, p_false {}), {:?} filter ({:.2} MiB)",
         args.width,
         args.height,
         args.objects,
         args.radius,
         args.p_detect,
         args.p_false,
-        filter.table().len(),
-        filter.memory_bytes() as f64 / (1 << 20) as f64
+        args.backend,
+        filter.bytes() as f64 / (1 << 20) as f64
     );
     println!(
         "true start {}, objects {:?}",
@@ -426,6 +498,7 @@ fn main() -> Result<(), Box<dyn StdError>> {
     let mut recorded = Vec::new();
     let mut filter_time = Duration::ZERO;
     let mut marginal_time = Duration::ZERO;
+    let mut plan_time = Duration::ZERO;
     let bar = ProgressBar::new(args.steps as u64);
     bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")?);
 
@@ -445,7 +518,8 @@ fn main() -> Result<(), Box<dyn StdError>> {
         steps_taken = step + 1;
 
         let t = Instant::now();
-        let (agent, marginals) = filter.marginals();
+        let agent = filter.agent_marginal();
+        let marginals = filter.object_marginals()?;
         marginal_time += t.elapsed();
         // An absolute position is only known once the agent knows where it is itself.
         let localised = mass_near(&agent, agent.map_cell()) >= args.found_mass;
@@ -480,7 +554,7 @@ fn main() -> Result<(), Box<dyn StdError>> {
             args.objects
         ));
         bar.inc(1);
-        if step % 25 == 0 {
+        if step % 100 == 0 {
             say(
                 &bar,
                 format!(
@@ -508,13 +582,16 @@ fn main() -> Result<(), Box<dyn StdError>> {
         if n_found == args.objects {
             break;
         }
+        let t = Instant::now();
         let (dx, dy) = planner.choose(&agent, &marginals, &found, &mut rng);
+        plan_time += t.elapsed();
         mv = world.step(dx, dy);
         reading = world.sense(&mut rng);
     }
     bar.finish_and_clear();
 
-    let (agent, marginals) = filter.marginals();
+    let agent = filter.agent_marginal();
+    let marginals = filter.object_marginals()?;
     render(&args.out.join("final.png"), &world, &agent, &marginals)?;
     let scenario = Scenario::new(grid, agent_prior, object_priors, sensor, recorded)?;
     std::fs::write(args.out.join("scenario.json"), scenario.to_json())?;
@@ -545,11 +622,16 @@ fn main() -> Result<(), Box<dyn StdError>> {
         );
     }
     println!("  log evidence      {:.3}", filter.log_evidence());
+    println!(
+        "  filter memory     {:.2} MiB",
+        filter.bytes() as f64 / (1 << 20) as f64
+    );
     let per = |d: Duration| d.as_secs_f64() * 1e3 / steps_taken.max(1) as f64;
     println!(
-        "  time per step     filter {:.3} ms, marginals {:.3} ms",
+        "  time per step     filter {:.3} ms (move + readings), marginals {:.3} ms (agent + objects), planner {:.3} ms",
         per(filter_time),
-        per(marginal_time)
+        per(marginal_time),
+        per(plan_time)
     );
     println!(
         "  pictures          {}",

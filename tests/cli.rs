@@ -135,3 +135,55 @@ fn usage_errors_use_status_two() {
     assert_eq!(f.status, 0);
     assert!(f.message.contains("replay"));
 }
+
+#[test]
+fn mlmf_backend_matches_joint_and_runs_beyond_any_joint_table() {
+    for name in ["g02", "g06"] {
+        let j: ReplayOutput =
+            serde_json::from_str(&run(&["replay", "--backend", "joint", &golden(name)]).unwrap())
+                .unwrap();
+        let m: ReplayOutput =
+            serde_json::from_str(&run(&["replay", "--backend", "mlmf", &golden(name)]).unwrap())
+                .unwrap();
+        assert!(
+            max_diff(&flatten(&m.last.agent), &flatten(&j.last.agent)) < 1e-9,
+            "{name}"
+        );
+        for (a, b) in m.last.objects.iter().zip(&j.last.objects) {
+            assert!(max_diff(&flatten(a), &flatten(b)) < 1e-9, "{name}");
+        }
+        assert!((m.last.log_evidence - j.last.log_evidence).abs() < 1e-9);
+    }
+    let out: ReplayOutput = serde_json::from_str(
+        &run(&["replay", "--backend", "mlmf", &golden("g10-mlmf-20x20x3")]).unwrap(),
+    )
+    .unwrap();
+    let exp: ReplayOutput = serde_json::from_str(
+        &std::fs::read_to_string(data("golden/g10-mlmf-20x20x3.expected.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(out.last.objects.len(), 3);
+    assert!(
+        max_diff(
+            &flatten(&out.last.objects[2]),
+            &flatten(&exp.last.objects[2])
+        ) < 1e-9
+    );
+    let f = run(&["replay", "--backend", "mlmf", &golden("g09-contradiction")]).unwrap_err();
+    assert!(
+        f.message
+            .starts_with("steps[0]: the evidence leaves no possible hypothesis"),
+        "{}",
+        f.message
+    );
+    let f = run(&[
+        "replay",
+        "--backend",
+        "mlmf",
+        "--max-branches",
+        "0",
+        &golden("g07-noise"),
+    ])
+    .unwrap_err();
+    assert!(f.message.contains("max_branches"), "{}", f.message);
+}

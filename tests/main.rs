@@ -6,5 +6,6 @@ mod cli;
 mod golden;
 mod histogram;
 mod joint;
+mod mlmf;
 mod properties;
 mod scenario_format;

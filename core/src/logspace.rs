@@ -43,10 +43,13 @@ pub fn normalize_log_weights(log_weights: &mut [f64]) -> Option<f64> {
 
 /// Shannon entropy in nats of a probability vector (terms with `p == 0` contribute 0).
 pub fn entropy(p: &[f64]) -> f64 {
-    -p.iter()
+    let h = -p
+        .iter()
         .filter(|&&p| p > 0.0)
         .map(|&p| p * p.ln())
-        .sum::<f64>()
+        .sum::<f64>();
+    // A point mass whose value rounds to just above 1 would give -0.0 or -1e-17.
+    h.max(0.0)
 }
 
 #[cfg(test)]

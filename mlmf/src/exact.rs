@@ -10,6 +10,9 @@ use crate::memory::{Counts, EntryLikelihood, Offsets};
 
 /// Relative error bound past which an incrementally updated `Z_m(a)` is recomputed exactly.
 const REFRESH_RELATIVE_ERROR: f64 = 1e-11;
+/// Start cells with posterior weight below this fraction of `1 / N` are skipped by the object
+/// marginals' correlation.
+const SUPPORT_CUTOFF: f64 = 1e-16;
 /// Magnitudes outside `[1 / RESCALE, RESCALE]` trigger a rescale of `Z_m` (and its scale).
 const RESCALE: f64 = 1e150;
 
@@ -149,6 +152,8 @@ pub(crate) struct Exact {
     v_next: Vec<f64>,
     v_scale: f64,
     v_next_scale: f64,
+    /// `v(a) * pi_a(a)`: nonzero exactly for the start cells still possible.
+    live: Vec<f64>,
     objects: Vec<Object>,
     /// `w_rel(a) = v pi_a prod Z`, scaled by `exp(w_scale)`, and its sum.
     w: Vec<f64>,
@@ -185,6 +190,7 @@ impl Exact {
             v_next: vec![0.0; n],
             v_scale: 0.0,
             v_next_scale: 0.0,
+            live: agent_prior.mass().to_vec(),
             objects: object_priors
                 .iter()
                 .map(|p| Object::new(p.mass().to_vec(), off, footprint))
@@ -198,7 +204,7 @@ impl Exact {
             along_y: vec![1.0; grid.height()],
         };
         let total = f.combine(false);
-        if !(total > 0.0) {
+        if total.is_nan() || total <= 0.0 {
             return Err(Error::EmptyPrior {
                 what: "the joint prior".into(),
             });
@@ -324,13 +330,14 @@ impl Exact {
             .filter(|&(a, _)| inside(a))
             .map(|(_, w)| w)
             .sum();
-        if !(kept > 0.0) {
+        if kept.is_nan() || kept <= 0.0 {
             return Err(zero);
         }
         for a in 0..g.len() {
             if !inside(a) {
                 self.v[a] = 0.0;
                 self.w[a] = 0.0;
+                self.live[a] = 0.0;
             }
         }
         self.w_total = kept;
@@ -404,10 +411,17 @@ impl Exact {
                 during: EvidenceSource::Measurement,
             });
         }
-        std::mem::swap(&mut self.v, &mut self.v_next);
-        self.v_scale = self.v_next_scale;
+        self.commit_v();
         self.commit_w(total);
         Ok(())
+    }
+
+    fn commit_v(&mut self) {
+        std::mem::swap(&mut self.v, &mut self.v_next);
+        self.v_scale = self.v_next_scale;
+        for ((l, &v), &p) in self.live.iter_mut().zip(&self.v).zip(&self.agent_prior) {
+            *l = v * p;
+        }
     }
 
     /// A reading: walls (agent-only) and one contact entry per object.
@@ -447,8 +461,7 @@ impl Exact {
             o.undo.z_swapped = false;
         }
         if walls {
-            std::mem::swap(&mut self.v, &mut self.v_next);
-            self.v_scale = self.v_next_scale;
+            self.commit_v();
         }
         self.commit_w(total);
         Ok(())
@@ -465,6 +478,7 @@ impl Exact {
         self.along_y = fy;
     }
 
+    #[allow(clippy::needless_range_loop)] // indexes several per-cell arrays at once
     /// Adds reading `y` of object `m` at displacement index `di` to its memory (with an undo
     /// record) and computes the tentative `Z_m` into `z_next`.
     fn stage_object(&mut self, m: usize, y: bool, di: usize) {
@@ -472,6 +486,7 @@ impl Exact {
         let off = self.off;
         let r = self.radius;
         let grid = self.grid;
+        let live = &self.live;
         let o = &mut self.objects[m];
         let c0 = o.counts[di];
         let old = EntryLikelihood::of(c0, pd, pf);
@@ -585,12 +600,23 @@ impl Exact {
                 }
             }
             for a in 0..n {
+                if live[a] == 0.0 {
+                    continue;
+                }
                 o.err_next[a] += 2.0 * f64::EPSILON * o.z_next[a].abs();
                 if o.z_next[a] < 0.0 || o.err_next[a] > REFRESH_RELATIVE_ERROR * o.z_next[a] {
                     let z = z_exact(o, grid, off, r, a);
                     o.z_next[a] = z;
                     o.err_next[a] = grid.len() as f64 * f64::EPSILON * z;
                 }
+            }
+        }
+        // Start cells already ruled out never come back: keep their Z at zero, so that only
+        // live cells steer the rescaling below.
+        for (a, (z, e)) in o.z_next.iter_mut().zip(o.err_next.iter_mut()).enumerate() {
+            if live[a] == 0.0 {
+                *z = 0.0;
+                *e = 0.0;
             }
         }
         // Keep the magnitudes of Z in range by moving a factor into the object's scale.
@@ -696,6 +722,7 @@ impl Exact {
         out
     }
 
+    #[allow(clippy::needless_range_loop)] // indexes several per-cell arrays at once
     /// `W_m(a) = v pi_a prod_{k != m} Z_k(a)` for every m at once (prefix and suffix products,
     /// never `w / Z_m`), each scaled to a maximum of 1. Falls back to log space per cell when
     /// the plain product underflows.
@@ -755,20 +782,42 @@ impl Exact {
     }
 
     /// The marginal of object `m` (row-major masses), with the chosen correlation.
+    ///
+    /// Start cells whose posterior weight `w(a) / E` is below `1e-16 / N` are left out of the
+    /// correlation: object m's marginal is `sum_a (w(a) / E) P(O_m | A_0 = a)`, so together they
+    /// move it by less than 1e-16 in total variation.
     pub fn object_masses(&self, how: Correlation, corr: &Correlator) -> Vec<Vec<f64>> {
-        let weights = self.weights_excluding_all();
+        let mut weights = self.weights_excluding_all();
+        let n = self.grid.len();
+        let threshold = SUPPORT_CUTOFF * self.w_total / n as f64;
+        let support: Vec<usize> = (0..n).filter(|&a| self.w[a] > threshold).collect();
+        for wm in &mut weights {
+            let mut keep = vec![false; n];
+            support.iter().for_each(|&a| keep[a] = true);
+            wm.iter_mut().zip(&keep).for_each(|(w, &k)| {
+                if !k {
+                    *w = 0.0;
+                }
+            });
+        }
         self.objects
             .iter()
             .zip(weights)
-            .map(|(o, wm)| self.object_mass(o, &wm, how, corr))
+            .map(|(o, wm)| self.object_mass(o, &wm, &support, how, corr))
             .collect()
     }
 
-    fn object_mass(&self, o: &Object, wm: &[f64], how: Correlation, corr: &Correlator) -> Vec<f64> {
+    fn object_mass(
+        &self,
+        o: &Object,
+        wm: &[f64],
+        support: &[usize],
+        how: Correlation,
+        corr: &Correlator,
+    ) -> Vec<f64> {
         let g = self.grid;
         let off = self.off;
         let n = g.len();
-        let support: Vec<usize> = (0..n).filter(|&a| wm[a] > 0.0).collect();
         let how = match how {
             Correlation::Auto => {
                 let direct = support.len() as f64 * n as f64;
@@ -789,7 +838,7 @@ impl Exact {
             Correlation::Direct | Correlation::Auto => {
                 let rho: Vec<f64> = (0..off.len()).map(|i| o.rho(i)).collect();
                 let (w, h) = (g.width(), g.height());
-                for &a in &support {
+                for &a in support {
                     let ac = g.cell(a);
                     let wa = wm[a];
                     for oy in 0..h {

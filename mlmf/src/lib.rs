@@ -291,17 +291,18 @@ impl MeasurementMemoryFilter {
         let kernel = mv.noise.as_ref().expect("called with noise").weights();
         let mut children = Vec::with_capacity(self.branches.len() * 5);
         for b in &self.branches {
+            // The shift first: paths it carries off the grid are dropped before any noise.
+            let mut shifted = b.clone();
+            if shifted.exact.predict(mv.dx, mv.dy).is_err() {
+                continue;
+            }
             for (j, row) in kernel.iter().enumerate() {
                 for (i, &k) in row.iter().enumerate() {
                     if k == 0.0 {
                         continue;
                     }
-                    let mut child = b.clone();
-                    if child
-                        .exact
-                        .predict(mv.dx + i as i64 - 1, mv.dy + j as i64 - 1)
-                        .is_ok()
-                    {
+                    let mut child = shifted.clone();
+                    if child.exact.predict(i as i64 - 1, j as i64 - 1).is_ok() {
                         child.log_prior += k.ln();
                         children.push(child);
                     }

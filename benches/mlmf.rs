@@ -1,0 +1,178 @@
+//! MLMF benchmarks.
+//!
+//! - `mlmf_vs_joint`: one step (move, reading) plus every marginal, for the joint histogram and
+//!   the MLMF, over grid cells N in {25, 100, 400} and objects M in {1, 2, 3}; the joint only
+//!   where its table is small enough to run (at most 2 * 10^7 cells).
+//! - `mlmf_scaling`: a 96x96 grid, M in {1, 2, 4, 8, 16, 32}, after a history of
+//!   {10, 100, 1000} steps: `step` is one move and reading plus the agent marginal, `objects`
+//!   all object marginals.
+//!
+//! Histories are seeded random walks of a simulated agent with readings drawn from the sensor
+//! model; the agent's start is known to a 24x24 region (the whole room on smaller grids).
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use haptic::mlmf::MeasurementMemoryFilter;
+use haptic::prelude::*;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::hint::black_box;
+
+type GridFilter =
+    dyn BayesFilter<State = Cell, Control = GridMove, Measurement = Reading, Error = Error>;
+
+struct Sim {
+    grid: Grid2,
+    sensor: ContactSensor,
+    agent: Cell,
+    objects: Vec<Cell>,
+    rng: ChaCha8Rng,
+}
+
+impl Sim {
+    fn new(grid: Grid2, m: usize, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let agent = Cell::new(
+            rng.random_range(0..grid.width().min(24)),
+            rng.random_range(0..grid.height().min(24)),
+        );
+        let objects = (0..m)
+            .map(|_| {
+                Cell::new(
+                    rng.random_range(0..grid.width()),
+                    rng.random_range(0..grid.height()),
+                )
+            })
+            .collect();
+        let sensor = ContactSensor::new(1, 0.9, 0.02).expect("sensor");
+        Sim {
+            grid,
+            sensor,
+            agent,
+            objects,
+            rng,
+        }
+    }
+
+    fn priors(&self) -> (GridMarginal, Vec<GridMarginal>) {
+        let hi = Cell::new(
+            self.grid.width().min(24) - 1,
+            self.grid.height().min(24) - 1,
+        );
+        let agent = GridMarginal::uniform_box(self.grid, Cell::new(0, 0), hi).expect("box");
+        (
+            agent,
+            vec![GridMarginal::uniform(self.grid); self.objects.len()],
+        )
+    }
+
+    /// One step of a random walk: the measured move and the readings after it.
+    fn step(&mut self) -> (GridMove, Reading) {
+        let (dx, dy) = loop {
+            let d = (
+                self.rng.random_range(-1i64..=1),
+                self.rng.random_range(-1i64..=1),
+            );
+            if d != (0, 0) && self.grid.offset(self.agent, d.0, d.1).is_some() {
+                break d;
+            }
+        };
+        self.agent = self.grid.offset(self.agent, dx, dy).expect("inside");
+        let contacts = self
+            .objects
+            .iter()
+            .map(|&o| {
+                let p = if self.sensor.in_contact(self.agent, o) {
+                    self.sensor.p_detect()
+                } else {
+                    self.sensor.p_false()
+                };
+                Some(self.rng.random_bool(p))
+            })
+            .collect();
+        let walls = WallReadings(Wall::ALL.map(|w| Some(self.grid.touches(self.agent, w))));
+        (GridMove::shift(dx, dy), Reading { contacts, walls })
+    }
+
+    fn drive(&mut self, f: &mut GridFilter, steps: usize) {
+        for _ in 0..steps {
+            let (mv, r) = self.step();
+            f.predict(&mv).expect("move");
+            f.update(&r).expect("reading");
+        }
+    }
+}
+
+/// A step that keeps the displacement set fixed: there and back again, with the last reading.
+fn back_and_forth(f: &mut GridFilter, sign: &mut i64, m: usize) {
+    *sign = -*sign;
+    f.predict(&GridMove::shift(*sign, 0)).expect("move");
+    f.update(&Reading::contacts(vec![Some(false); m]))
+        .expect("reading");
+}
+
+fn mlmf_vs_joint(c: &mut Criterion) {
+    let mut g = c.benchmark_group("mlmf_vs_joint");
+    g.sample_size(10);
+    for side in [5usize, 10, 20] {
+        let grid = Grid2::new(side, side).expect("grid");
+        for m in 1..=3 {
+            let id = format!("N{}_M{m}", grid.len());
+            let mut sim = Sim::new(grid, m, 11);
+            let (agent, objects) = sim.priors();
+            let mut mlmf = MeasurementMemoryFilter::new(agent.clone(), objects.clone(), sim.sensor)
+                .expect("mlmf");
+            sim.drive(&mut mlmf, 20);
+            let mut sign = 1;
+            g.bench_function(BenchmarkId::new("mlmf", &id), |b| {
+                b.iter(|| {
+                    back_and_forth(&mut mlmf, &mut sign, m);
+                    black_box((
+                        mlmf.agent_marginal(),
+                        mlmf.object_marginals().expect("marginals"),
+                    ))
+                })
+            });
+            if JointHistogram::required_cells(grid.len(), m) <= 20_000_000 {
+                let mut sim = Sim::new(grid, m, 11);
+                let mut joint = JointHistogram::new(agent, objects, sim.sensor).expect("joint");
+                sim.drive(&mut joint, 20);
+                g.bench_function(BenchmarkId::new("joint", &id), |b| {
+                    b.iter(|| {
+                        back_and_forth(&mut joint, &mut sign, m);
+                        black_box(joint.marginals())
+                    })
+                });
+            }
+        }
+    }
+    g.finish();
+}
+
+fn mlmf_scaling(c: &mut Criterion) {
+    let mut g = c.benchmark_group("mlmf_scaling");
+    g.sample_size(20);
+    let grid = Grid2::new(96, 96).expect("grid");
+    for m in [1usize, 2, 4, 8, 16, 32] {
+        for history in [10usize, 100, 1000] {
+            let mut sim = Sim::new(grid, m, 5);
+            let (agent, objects) = sim.priors();
+            let mut f = MeasurementMemoryFilter::new(agent, objects, sim.sensor).expect("mlmf");
+            sim.drive(&mut f, history);
+            let id = format!("M{m}_K{history}");
+            let mut sign = 1;
+            g.bench_function(BenchmarkId::new("step", &id), |b| {
+                b.iter(|| {
+                    back_and_forth(&mut f, &mut sign, m);
+                    black_box(f.agent_marginal())
+                })
+            });
+            g.bench_function(BenchmarkId::new("objects", &id), |b| {
+                b.iter(|| black_box(f.object_marginals().expect("marginals")))
+            });
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, mlmf_vs_joint, mlmf_scaling);
+criterion_main!(benches);

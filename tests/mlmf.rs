@@ -1,0 +1,426 @@
+//! The MLMF against the joint histogram and the brute-force reference.
+
+use haptic::core::scenario::Scenario;
+use haptic::mlmf::{Correlation, MeasurementMemoryFilter, MlmfConfig};
+use haptic::prelude::*;
+use proptest::prelude::*;
+
+use crate::common::{Gen, Reference, data, joint_for, max_diff, random_scenario, rng};
+
+fn mlmf_for(s: &Scenario, correlation: Correlation) -> MeasurementMemoryFilter {
+    let config = MlmfConfig {
+        correlation,
+        ..MlmfConfig::default()
+    };
+    MeasurementMemoryFilter::with_config(
+        s.agent_prior().clone(),
+        s.object_priors().to_vec(),
+        s.sensor(),
+        config,
+    )
+    .unwrap()
+}
+
+fn run<F>(s: &Scenario, f: &mut F) -> Result<(), usize>
+where
+    F: BayesFilter<Control = GridMove, Measurement = Reading, Error = Error>,
+{
+    s.run(f, |_, _| Ok(())).map_err(|e| match e {
+        Error::AtStep { step, .. } => step,
+        e => panic!("unexpected error {e}"),
+    })
+}
+
+/// Largest cell difference over the agent and every object marginal, and the evidence gap.
+fn compare(a: &impl SlamBelief, b: &impl SlamBelief) -> (f64, f64) {
+    let mut d = max_diff(a.agent_marginal().mass(), b.agent_marginal().mass());
+    for (x, y) in a
+        .object_marginals()
+        .unwrap()
+        .iter()
+        .zip(b.object_marginals().unwrap())
+    {
+        d = d.max(max_diff(x.mass(), y.mass()));
+    }
+    (d, (a.log_evidence() - b.log_evidence()).abs())
+}
+
+fn max_tv(a: &impl SlamBelief, b: &impl SlamBelief) -> f64 {
+    let mut t = a
+        .agent_marginal()
+        .total_variation(&b.agent_marginal())
+        .unwrap();
+    for (x, y) in a
+        .object_marginals()
+        .unwrap()
+        .iter()
+        .zip(b.object_marginals().unwrap())
+    {
+        t = t.max(x.total_variation(&y).unwrap());
+    }
+    t
+}
+
+fn check_exact(s: &Scenario, how: Correlation) -> Result<(), TestCaseError> {
+    let mut m = mlmf_for(s, how);
+    let mut j = joint_for(s);
+    match (run(s, &mut m), run(s, &mut j)) {
+        (Ok(()), Ok(())) => {
+            let (d, e) = compare(&m, &j);
+            prop_assert!(d < 1e-9, "cells differ by {d}");
+            prop_assert!(e < 1e-9, "log evidence differs by {e}");
+        }
+        (Err(a), Err(b)) => prop_assert_eq!(a, b, "both reject, at the same step"),
+        (a, b) => prop_assert!(false, "mlmf {:?} vs joint {:?}", a, b),
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 160, failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// Deterministic motion: every cell of every marginal and the log evidence agree with the
+    /// joint histogram to 1e-9 (2D grids, M = 0..3, perfect and noisy sensors, walls, box and
+    /// weighted priors, contradictions rejected at the same step).
+    #[test]
+    fn mlmf_equals_joint_2d(seed in any::<u64>(), flip in prop_oneof![Just(0.0), Just(0.1)]) {
+        let g = Gen { max_objects: 3, max_width: 4, max_height: 4, max_steps: 12, noise: false, ..Gen::default() };
+        check_exact(&random_scenario(&mut rng(seed), g, flip), Correlation::Auto)?;
+    }
+
+    /// The same on 1D corridors, with longer histories.
+    #[test]
+    fn mlmf_equals_joint_1d(seed in any::<u64>()) {
+        let g = Gen { max_objects: 3, max_width: 11, max_height: 1, max_steps: 25, noise: false, ..Gen::default() };
+        check_exact(&random_scenario(&mut rng(seed), g, 0.05), Correlation::Auto)?;
+    }
+
+    /// Perfect sensors: every reading a hard constraint or an exact zero.
+    #[test]
+    fn mlmf_equals_joint_perfect_sensor(seed in any::<u64>()) {
+        let g = Gen { max_objects: 2, max_width: 5, max_height: 4, noise: false, perfect_sensor: true, ..Gen::default() };
+        check_exact(&random_scenario(&mut rng(seed), g, 0.0), Correlation::Auto)?;
+    }
+
+    /// Each correlation strategy gives the same object marginals.
+    #[test]
+    fn every_correlation_strategy_is_exact(seed in any::<u64>()) {
+        let g = Gen { max_objects: 2, max_width: 5, max_height: 5, noise: false, ..Gen::default() };
+        let s = random_scenario(&mut rng(seed), g, 0.0);
+        for how in [Correlation::Direct, Correlation::Sparse, Correlation::Fft] {
+            check_exact(&s, how)?;
+        }
+    }
+}
+
+#[test]
+fn mlmf_equals_the_brute_force_reference() {
+    let g = Gen {
+        max_objects: 2,
+        max_width: 4,
+        max_height: 3,
+        noise: false,
+        ..Gen::default()
+    };
+    let mut checked = 0;
+    for seed in 0..40 {
+        let s = random_scenario(&mut rng(1000 + seed), g, 0.0);
+        let mut m = mlmf_for(&s, Correlation::Auto);
+        let (Ok(()), Ok(r)) = (run(&s, &mut m), Reference::run(&s)) else {
+            continue;
+        };
+        assert!(max_diff(m.agent_marginal().mass(), &r.marginal(0)) < 1e-9);
+        for k in 0..s.num_objects() {
+            assert!(max_diff(m.object_marginal(k).unwrap().mass(), &r.marginal(k + 1)) < 1e-9);
+        }
+        assert!((m.log_evidence() - r.log_evidence).abs() < 1e-9);
+        checked += 1;
+    }
+    assert!(checked >= 30, "only {checked} scenarios were consistent");
+}
+
+#[test]
+fn golden_scenarios_including_20x20_with_3_objects() {
+    for name in ["g01", "g02", "g03", "g04", "g05", "g06", "g10-mlmf-20x20x3"] {
+        let s = Scenario::from_json(
+            &std::fs::read_to_string(data(&format!("golden/{name}.json"))).unwrap(),
+        )
+        .unwrap();
+        let exp: haptic::core::scenario::ReplayOutput = serde_json::from_str(
+            &std::fs::read_to_string(data(&format!("golden/{name}.expected.json"))).unwrap(),
+        )
+        .unwrap();
+        let out = s
+            .replay(&mut mlmf_for(&s, Correlation::Auto), false)
+            .unwrap();
+        let flat = |r: &Vec<Vec<f64>>| r.iter().flatten().copied().collect::<Vec<_>>();
+        assert!(
+            max_diff(&flat(&out.last.agent), &flat(&exp.last.agent)) < 1e-9,
+            "{name}"
+        );
+        for (a, b) in out.last.objects.iter().zip(&exp.last.objects) {
+            assert!(max_diff(&flat(a), &flat(b)) < 1e-9, "{name}");
+        }
+        assert!(
+            (out.last.log_evidence - exp.last.log_evidence).abs() < 1e-9,
+            "{name}"
+        );
+    }
+}
+
+#[test]
+fn paper_one_object_check() {
+    // N = 11, uniform object prior, one perfect no-contact reading at displacement d = 2:
+    // P(O = o) = (1 - pi_a(o - d)) / (N - 1); the agent marginal is unchanged.
+    let g = Grid2::new(11, 1).unwrap();
+    let mut w = vec![0.0; 11];
+    w[3] = 0.23;
+    w[4] = 0.5;
+    w[5] = 0.27;
+    let prior = GridMarginal::from_weights(g, w.clone()).unwrap();
+    let mut f = MeasurementMemoryFilter::new(
+        prior,
+        vec![GridMarginal::uniform(g)],
+        ContactSensor::perfect(0),
+    )
+    .unwrap();
+    f.predict(&GridMove::shift(2, 0)).unwrap();
+    f.update(&Reading::contacts(vec![Some(false)])).unwrap();
+    let o = f.object_marginal(0).unwrap();
+    for x in 0..11 {
+        let pa = if x >= 2 { w[x - 2] } else { 0.0 };
+        assert!((o.mass()[x] - (1.0 - pa) / 10.0).abs() < 1e-15, "cell {x}");
+    }
+    assert!((o.mass()[5] - 0.077).abs() < 1e-15 && (o.mass()[0] - 0.1).abs() < 1e-15);
+    let a = f.agent_marginal();
+    for x in 2..11 {
+        assert!((a.mass()[x] - w[x - 2]).abs() < 1e-15);
+    }
+}
+
+#[test]
+fn readings_at_one_displacement_merge() {
+    let g = Grid2::new(6, 5).unwrap();
+    let u = GridMarginal::uniform(g);
+    let sensor = ContactSensor::new(1, 0.8, 0.1).unwrap();
+    let mut f =
+        MeasurementMemoryFilter::new(u.clone(), vec![u.clone(), u.clone()], sensor).unwrap();
+    let mut j = JointHistogram::new(u.clone(), vec![u.clone(), u], sensor).unwrap();
+    // Walk a 2x2 square 30 times: 4 distinct displacements, 120 readings per object.
+    let moves = [(1, 0), (0, 1), (-1, 0), (0, -1)];
+    for k in 0..120 {
+        let (dx, dy) = moves[k % 4];
+        let r = Reading::contacts(vec![Some(k % 7 == 0), Some(false)]);
+        for filter in [&mut f as &mut GridFilter, &mut j] {
+            filter.predict(&GridMove::shift(dx, dy)).unwrap();
+            filter.update(&r).unwrap();
+        }
+    }
+    assert_eq!(f.memory_entries(), vec![4, 4]);
+    let (d, e) = compare(&f, &j);
+    assert!(d < 1e-9 && e < 1e-9, "{d} {e}");
+}
+
+#[test]
+fn contradiction_errors_and_leaves_the_filter_as_it_was() {
+    let g = Grid2::new(5, 4).unwrap();
+    let u = GridMarginal::uniform(g);
+    let obj = GridMarginal::delta(g, Cell::new(4, 3)).unwrap();
+    let mut f =
+        MeasurementMemoryFilter::new(u.clone(), vec![obj, u.clone()], ContactSensor::perfect(0))
+            .unwrap();
+    f.predict(&GridMove::shift(1, 1)).unwrap();
+    f.update(&Reading {
+        contacts: vec![Some(false), Some(true)],
+        walls: WallReadings::NONE,
+    })
+    .unwrap();
+    let snapshot = (
+        f.agent_marginal(),
+        f.object_marginals().unwrap(),
+        f.log_evidence(),
+        f.memory_entries(),
+    );
+    // Touching object 0 (known at (4, 3)) while feeling the left wall is impossible.
+    let bad = Reading {
+        contacts: vec![Some(true), None],
+        walls: WallReadings([Some(true), None, None, None]),
+    };
+    assert!(matches!(
+        f.update(&bad),
+        Err(Error::ZeroEvidence {
+            during: EvidenceSource::Measurement
+        })
+    ));
+    // Touching object 1 again after it was touched here, now with a "no contact": impossible.
+    let bad2 = Reading::contacts(vec![None, Some(false)]);
+    assert!(matches!(f.update(&bad2), Err(Error::ZeroEvidence { .. })));
+    assert!(matches!(
+        f.predict(&GridMove::shift(9, 0)),
+        Err(Error::ZeroEvidence {
+            during: EvidenceSource::Motion
+        })
+    ));
+    assert!(matches!(
+        f.update(&Reading::contacts(vec![None])),
+        Err(Error::ShapeMismatch { .. })
+    ));
+    assert_eq!(f.agent_marginal(), snapshot.0);
+    assert_eq!(f.object_marginals().unwrap(), snapshot.1);
+    assert_eq!(f.log_evidence(), snapshot.2);
+    assert_eq!(f.memory_entries(), snapshot.3);
+    // It still filters correctly afterwards.
+    let mut j = JointHistogram::new(
+        u.clone(),
+        vec![GridMarginal::delta(g, Cell::new(4, 3)).unwrap(), u],
+        ContactSensor::perfect(0),
+    )
+    .unwrap();
+    j.predict(&GridMove::shift(1, 1)).unwrap();
+    j.update(&Reading {
+        contacts: vec![Some(false), Some(true)],
+        walls: WallReadings::NONE,
+    })
+    .unwrap();
+    for filter in [&mut f as &mut GridFilter, &mut j] {
+        filter.predict(&GridMove::shift(1, 0)).unwrap();
+        filter
+            .update(&Reading::contacts(vec![Some(false), Some(false)]))
+            .unwrap();
+    }
+    let (d, e) = compare(&f, &j);
+    assert!(d < 1e-12 && e < 1e-12);
+}
+
+#[test]
+fn memory_is_linear_in_objects_and_flat_in_time() {
+    let g = Grid2::new(16, 12).unwrap();
+    let u = GridMarginal::uniform(g);
+    let sensor = ContactSensor::new(1, 0.9, 0.05).unwrap();
+    let moves = [(1, 0), (1, 0), (0, 1), (-1, 0), (-1, 0), (0, -1)];
+    let bytes_after = |m: usize, steps: usize| {
+        let mut f = MeasurementMemoryFilter::new(u.clone(), vec![u.clone(); m], sensor).unwrap();
+        for k in 0..steps {
+            let (dx, dy) = moves[k % moves.len()];
+            f.predict(&GridMove::shift(dx, dy)).unwrap();
+            f.update(&Reading::contacts(vec![Some(false); m])).unwrap();
+        }
+        f.memory_bytes()
+    };
+    let sizes: Vec<usize> = [1, 2, 4, 8, 16]
+        .iter()
+        .map(|&m| bytes_after(m, 60))
+        .collect();
+    let per_object = (sizes[1] - sizes[0]) as f64;
+    for (i, &m) in [1usize, 2, 4, 8, 16].iter().enumerate() {
+        let predicted = sizes[0] as f64 + per_object * (m - 1) as f64;
+        assert!(
+            (sizes[i] as f64 - predicted).abs() <= 0.01 * predicted,
+            "M = {m}: {} vs {predicted}",
+            sizes[i]
+        );
+    }
+    // Once the displacements repeat, more steps cost no memory.
+    assert_eq!(bytes_after(4, 60), bytes_after(4, 6000));
+    // And it is tiny next to the joint table (192^5 cells for M = 4).
+    assert!(sizes[2] < 1 << 22);
+}
+
+#[test]
+fn a_hundred_thousand_negative_readings_do_not_underflow() {
+    let g = Grid2::new(6, 1).unwrap();
+    let u = GridMarginal::uniform(g);
+    let sensor = ContactSensor::new(0, 0.9, 0.05).unwrap();
+    let mut f = MeasurementMemoryFilter::new(u.clone(), vec![u.clone()], sensor).unwrap();
+    let mut j = JointHistogram::new(u.clone(), vec![u], sensor).unwrap();
+    for k in 0..100_000 {
+        let dx = if (k / 5) % 2 == 0 { 1 } else { -1 };
+        for filter in [&mut f as &mut GridFilter, &mut j] {
+            filter.predict(&GridMove::shift(dx, 0)).unwrap();
+            filter
+                .update(&Reading::contacts(vec![Some(false)]))
+                .unwrap();
+        }
+    }
+    assert!(f.log_evidence().is_finite() && f.log_evidence() < -1000.0);
+    let o = f.object_marginal(0).unwrap();
+    assert!(o.mass().iter().all(|p| p.is_finite() && *p >= 0.0));
+    let (d, e) = compare(&f, &j);
+    assert!(d < 1e-9, "{d}");
+    assert!(e < 1e-6 * f.log_evidence().abs(), "{e}");
+}
+
+#[test]
+fn noisy_motion_stays_within_005_total_variation() {
+    let g = Gen {
+        max_objects: 2,
+        max_width: 5,
+        max_height: 5,
+        max_steps: 16,
+        noise: true,
+        ..Gen::default()
+    };
+    let (mut worst, mut total, mut count) = (0.0f64, 0.0, 0);
+    for seed in 0..60 {
+        let s = random_scenario(&mut rng(5000 + seed), g, 0.0);
+        if s.is_deterministic() {
+            continue;
+        }
+        let mut m = mlmf_for(&s, Correlation::Auto);
+        let mut j = joint_for(&s);
+        let (Ok(()), Ok(())) = (run(&s, &mut m), run(&s, &mut j)) else {
+            continue;
+        };
+        let tv = max_tv(&m, &j);
+        worst = worst.max(tv);
+        total += tv;
+        count += 1;
+    }
+    assert!(count >= 20, "only {count} noisy scenarios");
+    assert!(
+        worst < 0.05,
+        "worst total variation {worst} (mean {})",
+        total / count as f64
+    );
+}
+
+#[test]
+fn noise_paths_are_exact_when_none_is_pruned() {
+    // With enough branches nothing is pruned, and the mixture of exact memories is the joint.
+    let g = Gen {
+        max_objects: 1,
+        max_width: 4,
+        max_height: 3,
+        max_steps: 5,
+        noise: true,
+        ..Gen::default()
+    };
+    let mut checked = 0;
+    for seed in 0..40 {
+        let s = random_scenario(&mut rng(7000 + seed), g, 0.0);
+        let config = MlmfConfig {
+            max_branches: 100_000,
+            ..MlmfConfig::default()
+        };
+        let mut m = MeasurementMemoryFilter::with_config(
+            s.agent_prior().clone(),
+            s.object_priors().to_vec(),
+            s.sensor(),
+            config,
+        )
+        .unwrap();
+        let mut j = joint_for(&s);
+        let (Ok(()), Ok(())) = (run(&s, &mut m), run(&s, &mut j)) else {
+            continue;
+        };
+        assert_eq!(m.pruned_mass(), 0.0);
+        let (d, e) = compare(&m, &j);
+        assert!(d < 1e-9 && e < 1e-9, "seed {seed}: {d} {e}");
+        checked += 1;
+    }
+    assert!(checked >= 30);
+}
+
+/// A grid SLAM filter as a trait object, to drive two filters through the same steps.
+type GridFilter =
+    dyn BayesFilter<State = Cell, Control = GridMove, Measurement = Reading, Error = Error>;
