@@ -163,6 +163,8 @@ pub(crate) struct Exact {
     w_total: f64,
     along_x: Vec<f64>,
     along_y: Vec<f64>,
+    /// Scratch: the offsets of one reading's footprint.
+    deltas: Vec<usize>,
 }
 
 impl Exact {
@@ -202,6 +204,7 @@ impl Exact {
             w_total: 0.0,
             along_x: vec![1.0; grid.width()],
             along_y: vec![1.0; grid.height()],
+            deltas: Vec::with_capacity(footprint),
         };
         let total = f.combine(false);
         if total.is_nan() || total <= 0.0 {
@@ -487,6 +490,7 @@ impl Exact {
         let r = self.radius;
         let grid = self.grid;
         let live = &self.live;
+        let deltas = &mut self.deltas;
         let o = &mut self.objects[m];
         let c0 = o.counts[di];
         let old = EntryLikelihood::of(c0, pd, pf);
@@ -530,7 +534,7 @@ impl Exact {
         }
         // The footprint d + B on the offset grid: recompute its caches from the memory.
         let (ddx, ddy) = off.offset(di);
-        let mut deltas = Vec::with_capacity(((2 * r + 1) * (2 * r + 1)) as usize);
+        deltas.clear();
         for ey in -r..=r {
             for ex in -r..=r {
                 if let Some(i) = off.index(ddx + ex, ddy + ey) {
@@ -539,7 +543,7 @@ impl Exact {
             }
         }
         let old_hard = o.undo.hard;
-        for &i in &deltas {
+        for &i in deltas.iter() {
             o.undo.footprint.push((i, o.acc[i], o.hits[i]));
             let (sx, sy) = off.offset(i);
             let (mut acc, mut hits) = (0.0, 0u32);
@@ -566,7 +570,7 @@ impl Exact {
         if became_hard {
             // Only offsets inside this footprint can survive: recompute exactly.
             o.z_next.fill(0.0);
-            for &i in &deltas {
+            for &i in deltas.iter() {
                 let rho = o.rho(i);
                 if rho != 0.0 {
                     axpy_shifted(grid, off.offset(i), rho, &o.prior, &mut o.z_next);

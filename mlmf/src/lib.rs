@@ -56,15 +56,39 @@
 //!   longer a function of `A_0`. The filter then keeps a mixture of exact memories, one per
 //!   noise path (a Rao-Blackwellised beam): each noisy move branches every path into one child
 //!   per kernel cell, weighted by the kernel, and only the [`MlmfConfig::max_branches`] paths of
-//!   highest posterior weight are kept. Kept paths are exact; the error is the posterior mass of
-//!   the dropped paths, reported by [`MeasurementMemoryFilter::pruned_mass`]. With the default
-//!   256 branches, on the random small scenarios of the test suite the total variation to the
-//!   joint histogram's marginals stays below 0.05 (see the crate's tests and bench report).
+//!   highest posterior weight are kept. Kept paths are exact (with no pruning the mixture *is*
+//!   the joint: the test suite checks this to 1e-9); the error is the posterior mass of the
+//!   dropped paths, reported by [`MeasurementMemoryFilter::pruned_mass`]. Measured against the
+//!   joint histogram with the default 256 branches: over 48 random noisy scenarios (grids up to
+//!   5x5, up to 2 objects, up to 16 steps, a kernel on about a third of the steps) the worst
+//!   total variation of any marginal is 0.019 and the mean 0.0006; on the golden scenario
+//!   `g07-noise` (3 objects, 5 noisy steps) it is 0.0016 (0.011 with 64 branches, 0.025 with
+//!   16). Cost grows with the branches kept: use deterministic moves where the robot's odometry
+//!   allows it.
 //!
 //! ## Costs
 //! Memory `O(M (N + K))`: per object, dense caches on the `(2W - 1) x (2H - 1)` offset grid and
 //! `Z_m`; [`MeasurementMemoryFilter::memory_bytes`] reports it. A step costs `O(M N |B|)`; the
 //! agent marginal `O(M N)`; object marginals `O(N min(|supp W|, |S|))` or `O(P log P)` by FFT.
+//! Start cells whose posterior weight is below `1e-16 / N` are skipped by the object
+//! correlations (a total-variation change below 1e-16).
+//!
+//! Measured (criterion, `benches/mlmf.rs`, one core of the 2-core reference machine, radius-1
+//! sensor with `p_detect = 0.9`, `p_false = 0.02`, seeded random-walk histories):
+//!
+//! | 96x96 grid | step (move, readings, agent marginal) | all object marginals |
+//! |---|---|---|
+//! | M = 1, K = 10 / 100 / 1000 | 0.14 / 0.13 / 0.22 ms | 0.12 / 0.25 / 0.27 ms |
+//! | M = 4 | 0.23 / 0.23 / 0.21 ms | 0.64 / 1.10 / 1.03 ms |
+//! | M = 8 | 0.36 / 0.37 / 0.37 ms | 1.03 / 2.41 / 1.71 ms |
+//! | M = 16 | 1.06 / 1.01 / 0.82 ms | 2.13 / 5.51 / 4.47 ms |
+//! | M = 32 | 3.76 / 3.76 / 3.02 ms | 4.67 / 14.6 / 10.1 ms |
+//!
+//! One step plus every marginal against the joint histogram: N = 25, M = 3: 4.5 µs vs 1.9 ms;
+//! N = 100, M = 2: 12 µs vs 4.8 ms; N = 400, M = 1: 17 µs vs 0.64 ms; N = 400, M = 3 (a 205 GB
+//! joint table): 41 µs. Per object the state is about 1.7 MB on a 96x96 grid (dense caches on
+//! the offset grid); beyond 8 objects it no longer fits the last-level cache, which is why the
+//! per-object cost rises.
 
 mod correlate;
 mod exact;
