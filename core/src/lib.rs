@@ -4,7 +4,8 @@
 //! contact sensing: the trait family ([`Belief`], [`BayesFilter`], [`SlamBelief`],
 //! [`LogLikelihood`]), grid geometry ([`Grid2`], [`Cell`], [`GridMarginal`]), the 2D contact
 //! world ([`ContactSensor`], [`WallReadings`], [`Reading`], [`GridMove`]), the grid motion
-//! primitives ([`motion`]), log-space helpers ([`logspace`]), the JSON scenario format
+//! primitives ([`motion`]), continuous geometry ([`Point2`], [`GridFrame`]), the thesis's
+//! sensing models ([`sensing`]), log-space helpers ([`logspace`]), the JSON scenario format
 //! ([`scenario`], behind the default `serde` feature) and the one error type [`Error`].
 //!
 //! ```
@@ -33,15 +34,18 @@
 //! ```
 
 pub mod error;
+pub mod geometry;
 pub mod grid;
 pub mod logspace;
 pub mod motion;
 #[cfg(feature = "serde")]
 pub mod scenario;
+pub mod sensing;
 pub mod traits;
 pub mod world;
 
 pub use error::{Error, EvidenceSource, Result, try_zeroed};
+pub use geometry::{GridFrame, Point2};
 pub use grid::{Cell, Grid2, GridMarginal, Wall, argmax};
-pub use traits::{BayesFilter, Belief, LogLikelihood, SlamBelief};
+pub use traits::{BayesFilter, Belief, Compressed, LogLikelihood, SlamBelief};
 pub use world::{ContactSensor, GridMove, NoiseKernel, Reading, WallReadings};

@@ -44,6 +44,24 @@ pub trait Belief {
 
     /// The agent's marginal on the belief's grid.
     fn marginal(&self) -> GridMarginal;
+
+    /// Belief compression (thesis, sections 3.4 and 4.4.2): the most likely state and the
+    /// entropy, the features a search policy is learned on.
+    fn compress(&self) -> Compressed<Self::State> {
+        Compressed {
+            map: self.map_estimate(),
+            entropy: self.entropy(),
+        }
+    }
+}
+
+/// A belief compressed to its most likely state and its entropy (nats).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Compressed<S> {
+    /// The most likely state.
+    pub map: S,
+    /// The entropy in nats.
+    pub entropy: f64,
 }
 
 /// A belief driven by motion (`predict`) and measurements (`update`).
