@@ -143,8 +143,14 @@ mod tests {
     fn frame_maps_cells_and_points() {
         let f = GridFrame::new(Grid2::new(4, 3).unwrap(), 0.5, Point2::new(-1.0, 2.0)).unwrap();
         assert_eq!(f.world_from_cell(Cell::new(0, 0)), Point2::new(-0.75, 2.25));
-        assert_eq!(f.cell_from_world(Point2::new(-0.75, 2.25)), Some(Cell::new(0, 0)));
-        assert_eq!(f.cell_from_world(Point2::new(0.99, 3.49)), Some(Cell::new(3, 2)));
+        assert_eq!(
+            f.cell_from_world(Point2::new(-0.75, 2.25)),
+            Some(Cell::new(0, 0))
+        );
+        assert_eq!(
+            f.cell_from_world(Point2::new(0.99, 3.49)),
+            Some(Cell::new(3, 2))
+        );
         assert_eq!(f.cell_from_world(Point2::new(1.0, 2.0)), None);
         assert_eq!(f.cell_from_world(Point2::new(-1.01, 2.0)), None);
         assert_eq!(f.cell_from_world(Point2::new(f64::NAN, 2.0)), None);

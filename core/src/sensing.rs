@@ -401,7 +401,9 @@ mod tests {
         let r = s.reading(left_of_socket);
         assert!((r.likelihood(Point2::new(3.95, 2.5)) - 0.99f64.powi(5)).abs() < 1e-15);
         // Free space reads "contact, right" wrong on two entries.
-        assert!((r.likelihood(Point2::new(2.0, 2.5)) - 0.99f64.powi(3) * 0.01f64.powi(2)).abs() < 1e-15);
+        assert!(
+            (r.likelihood(Point2::new(2.0, 2.5)) - 0.99f64.powi(3) * 0.01f64.powi(2)).abs() < 1e-15
+        );
         assert!(ContactDirectionSensor::new(BoxWorld::default(), room, 0.1, 0.7).is_err());
     }
 }

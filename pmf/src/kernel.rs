@@ -1,0 +1,296 @@
+//! One-dimensional motion kernels and their application along the rows or columns of a grid.
+
+use std::sync::Arc;
+
+use realfft::num_complex::Complex;
+use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
+
+/// A 1D kernel: weight `taps[i]` moves mass by `start + i` cells.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Kernel1d {
+    /// Displacement of the first tap.
+    pub start: i64,
+    /// The weights (summing to 1).
+    pub taps: Vec<f64>,
+}
+
+impl Kernel1d {
+    /// The kernel of a shift by `u` cells (linear interpolation between the two nearest whole
+    /// shifts) followed by a sampled Gaussian of standard deviation `sigma` cells, truncated at
+    /// `floor(truncate * sigma + 0.5)` cells and normalised. `sigma = 0` is no blur.
+    pub fn shift_and_blur(u: f64, sigma: f64, truncate: f64) -> Self {
+        let n = u.floor();
+        let f = u - n;
+        let shift: Vec<f64> = if f == 0.0 {
+            vec![1.0]
+        } else {
+            vec![1.0 - f, f]
+        };
+        let r = if sigma > 0.0 {
+            (truncate * sigma + 0.5).floor() as i64
+        } else {
+            0
+        };
+        let mut gauss: Vec<f64> = (-r..=r)
+            .map(|j| {
+                if sigma > 0.0 {
+                    (-0.5 * (j as f64 / sigma).powi(2)).exp()
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        let gs: f64 = gauss.iter().sum();
+        gauss.iter_mut().for_each(|g| *g /= gs);
+        let mut taps = vec![0.0; shift.len() + gauss.len() - 1];
+        for (i, s) in shift.iter().enumerate() {
+            for (j, g) in gauss.iter().enumerate() {
+                taps[i + j] += s * g;
+            }
+        }
+        Kernel1d {
+            start: n as i64 - r,
+            taps,
+        }
+    }
+
+    /// Whether the kernel moves all mass by one whole number of cells.
+    pub fn is_whole_shift(&self) -> bool {
+        self.taps.len() == 1
+    }
+}
+
+/// What happens to mass a kernel carries past the edge.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Boundary {
+    /// It is dropped: the edges are walls, and the lost mass is evidence (the default).
+    #[default]
+    Drop,
+    /// It is kept at the edge cell it would have crossed.
+    Clamp,
+}
+
+/// `out[x + o] += w * inp[x]` over the whole line (the scatter of one tap), with the boundary.
+#[inline]
+fn scatter_tap(inp: &[f64], out: &mut [f64], o: i64, w: f64, boundary: Boundary) {
+    let n = inp.len() as i64;
+    let (x0, x1) = (o.max(0), (n + o).min(n));
+    if x0 < x1 {
+        let (d, s) = (
+            x0 as usize..x1 as usize,
+            (x0 - o) as usize..(x1 - o) as usize,
+        );
+        for (a, b) in out[d].iter_mut().zip(&inp[s]) {
+            *a += w * b;
+        }
+    }
+    if boundary == Boundary::Clamp {
+        if o < 0 {
+            let spill: f64 = inp[..((-o).min(n)) as usize].iter().sum();
+            out[0] += w * spill;
+        } else if o > 0 {
+            let spill: f64 = inp[(n - o).max(0) as usize..].iter().sum();
+            out[n as usize - 1] += w * spill;
+        }
+    }
+}
+
+/// Applies a kernel along every row (`along_rows`) or column of a `width x height` grid,
+/// reading `inp` and overwriting `out`.
+pub fn apply_direct(
+    k: &Kernel1d,
+    width: usize,
+    height: usize,
+    along_rows: bool,
+    boundary: Boundary,
+    inp: &[f64],
+    out: &mut [f64],
+) {
+    out.fill(0.0);
+    if along_rows {
+        for (ri, ro) in inp.chunks_exact(width).zip(out.chunks_exact_mut(width)) {
+            for (i, &w) in k.taps.iter().enumerate() {
+                if w != 0.0 {
+                    scatter_tap(ri, ro, k.start + i as i64, w, boundary);
+                }
+            }
+        }
+    } else {
+        // Gather per output row: out[t] = sum_i w_i inp[t - o_i], so each output row is written
+        // once and the few input rows it reads stay in cache for the next output rows.
+        let h = height as i64;
+        for t in 0..h {
+            let dst = &mut out[t as usize * width..(t as usize + 1) * width];
+            for (i, &w) in k.taps.iter().enumerate() {
+                let y = t - (k.start + i as i64);
+                if w == 0.0 || !(0..h).contains(&y) {
+                    continue;
+                }
+                let src = &inp[y as usize * width..(y as usize + 1) * width];
+                for (a, b) in dst.iter_mut().zip(src) {
+                    *a += w * b;
+                }
+            }
+        }
+        if boundary == Boundary::Clamp {
+            // Rows carried past an edge land on it.
+            for (i, &w) in k.taps.iter().enumerate() {
+                let o = k.start + i as i64;
+                for y in 0..h {
+                    let t = y + o;
+                    if (0..h).contains(&t) || w == 0.0 {
+                        continue;
+                    }
+                    let t = t.clamp(0, h - 1) as usize;
+                    let (src, dst) = (y as usize * width, t * width);
+                    for x in 0..width {
+                        out[dst + x] += w * inp[src + x];
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// FFT convolution of lines with a fixed kernel: planned once per (line length, kernel).
+#[derive(Clone)]
+pub struct FftLine {
+    len: usize,
+    fft_len: usize,
+    r2c: Arc<dyn RealToComplex<f64>>,
+    c2r: Arc<dyn ComplexToReal<f64>>,
+    kernel_spectrum: Vec<Complex<f64>>,
+    start: i64,
+    taps: usize,
+}
+
+impl std::fmt::Debug for FftLine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "FftLine(len {}, fft {})", self.len, self.fft_len)
+    }
+}
+
+/// Smallest `n' >= n` with prime factors 2, 3 and 5 only.
+fn smooth_at_least(n: usize) -> usize {
+    (n.max(1)..)
+        .find(|&m| {
+            let mut k = m;
+            for p in [2, 3, 5] {
+                while k % p == 0 {
+                    k /= p;
+                }
+            }
+            k == 1
+        })
+        .expect("smooth numbers are unbounded")
+}
+
+impl FftLine {
+    /// Plans the convolution of lines of `len` cells with `k`.
+    pub fn new(k: &Kernel1d, len: usize, planner: &mut RealFftPlanner<f64>) -> Self {
+        let fft_len = smooth_at_least(len + k.taps.len() - 1);
+        let r2c = planner.plan_fft_forward(fft_len);
+        let c2r = planner.plan_fft_inverse(fft_len);
+        let mut buf = vec![0.0; fft_len];
+        buf[..k.taps.len()].copy_from_slice(&k.taps);
+        let mut spec = r2c.make_output_vec();
+        r2c.process(&mut buf, &mut spec)
+            .expect("lengths match the plan");
+        FftLine {
+            len,
+            fft_len,
+            r2c,
+            c2r,
+            kernel_spectrum: spec,
+            start: k.start,
+            taps: k.taps.len(),
+        }
+    }
+
+    /// `out = inp (*) kernel` with the boundary; `buf` and `spec` are scratch of the plan's sizes.
+    pub fn apply(
+        &self,
+        inp: &[f64],
+        out: &mut [f64],
+        boundary: Boundary,
+        buf: &mut Vec<f64>,
+        spec: &mut Vec<Complex<f64>>,
+    ) {
+        buf.resize(self.fft_len, 0.0);
+        buf.fill(0.0);
+        buf[..self.len].copy_from_slice(inp);
+        spec.resize(self.fft_len / 2 + 1, Complex::new(0.0, 0.0));
+        self.r2c.process(buf, spec).expect("lengths match the plan");
+        for (s, k) in spec.iter_mut().zip(&self.kernel_spectrum) {
+            *s *= k;
+        }
+        spec[0].im = 0.0;
+        if self.fft_len % 2 == 0 {
+            let last = spec.len() - 1;
+            spec[last].im = 0.0;
+        }
+        self.c2r.process(spec, buf).expect("lengths match the plan");
+        let scale = 1.0 / self.fft_len as f64;
+        // Linear convolution index j holds the mass moved to cell j + start.
+        let n = self.len as i64;
+        out.fill(0.0);
+        for j in 0..(self.len + self.taps - 1) {
+            let t = j as i64 + self.start;
+            let v = buf[j] * scale;
+            if (0..n).contains(&t) {
+                out[t as usize] += v;
+            } else if boundary == Boundary::Clamp {
+                out[t.clamp(0, n - 1) as usize] += v;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kernels() {
+        let k = Kernel1d::shift_and_blur(2.0, 0.0, 4.0);
+        assert_eq!(
+            k,
+            Kernel1d {
+                start: 2,
+                taps: vec![1.0]
+            }
+        );
+        let k = Kernel1d::shift_and_blur(-0.25, 0.0, 4.0);
+        assert_eq!(k.start, -1);
+        assert!((k.taps[0] - 0.25).abs() < 1e-15 && (k.taps[1] - 0.75).abs() < 1e-15);
+        // scipy's truncation: sigma 1.5, truncate 4 -> radius 6 -> 13 taps (+1 for the shift).
+        let k = Kernel1d::shift_and_blur(1.35, 1.5, 4.0);
+        assert_eq!(k.taps.len(), 14);
+        assert_eq!(k.start, 1 - 6);
+        assert!((k.taps.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+        let mean: f64 = k
+            .taps
+            .iter()
+            .enumerate()
+            .map(|(i, w)| w * (k.start + i as i64) as f64)
+            .sum();
+        assert!((mean - 1.35).abs() < 1e-12, "{mean}");
+    }
+
+    #[test]
+    fn fft_lines_equal_direct() {
+        let k = Kernel1d::shift_and_blur(-3.4, 5.0, 4.0);
+        let inp: Vec<f64> = (0..57).map(|i| ((i * 13) % 7) as f64).collect();
+        let mut planner = RealFftPlanner::new();
+        let line = FftLine::new(&k, inp.len(), &mut planner);
+        for boundary in [Boundary::Drop, Boundary::Clamp] {
+            let mut direct = vec![0.0; inp.len()];
+            apply_direct(&k, inp.len(), 1, true, boundary, &inp, &mut direct);
+            let (mut out, mut buf, mut spec) = (vec![0.0; inp.len()], Vec::new(), Vec::new());
+            line.apply(&inp, &mut out, boundary, &mut buf, &mut spec);
+            for (a, b) in out.iter().zip(&direct) {
+                assert!((a - b).abs() < 1e-12);
+            }
+        }
+    }
+}
