@@ -3,9 +3,12 @@
 mod common;
 
 mod cli;
+mod conformance;
 mod golden;
 mod histogram;
 mod joint;
 mod mlmf;
+mod particle;
+mod pmf;
 mod properties;
 mod scenario_format;

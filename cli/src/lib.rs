@@ -1,7 +1,7 @@
 //! The `haptic` command-line tool, as a library so that it can be driven and tested in-process.
 //!
 //! ```text
-//! haptic replay [--backend joint|mlmf|histogram] [--every-step] [--cell-budget N] FILE
+//! haptic replay [--backend joint|mlmf|histogram|pmf|particle] [--every-step] [--cell-budget N] FILE
 //! ```
 //!
 //! `replay` prints the scenario format's JSON output (agent and object marginals, log
@@ -24,10 +24,16 @@
 use std::io::{Read, Write};
 
 use clap::{Parser, Subcommand, ValueEnum};
-use haptic_core::scenario::{ReplayOutput, Scenario};
-use haptic_core::{Error, SlamBelief};
+use haptic_core::scenario::{ReplayOutput, Scenario, Snapshot, Step};
+use haptic_core::{
+    BayesFilter, Belief, Cell, ContactSensor, Error, Grid2, GridFrame, Point2, Wall, WallReadings,
+};
 use haptic_histogram::{HistogramFilter, JointHistogram};
 use haptic_mlmf::{MeasurementMemoryFilter, MlmfConfig};
+use haptic_particle::{ParticleConfig, ParticleFilter};
+use haptic_pmf::{PmfConfig, PointMassFilter};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 /// Bayes filters for localisation and mapping by touch.
 #[derive(Parser, Debug)]
@@ -54,6 +60,12 @@ struct ReplayArgs {
     /// Largest joint table the joint backend may allocate, in cells.
     #[arg(long, default_value_t = JointHistogram::DEFAULT_CELL_BUDGET)]
     cell_budget: u64,
+    /// Particles of the particle backend.
+    #[arg(long, default_value_t = 100_000)]
+    particles: usize,
+    /// Seed of the particle backend's random numbers.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
     /// Noise paths the MLMF keeps under motion noise.
     #[arg(long, default_value_t = MlmfConfig::default().max_branches)]
     max_branches: usize,
@@ -67,6 +79,10 @@ enum Backend {
     Joint,
     /// The agent-only histogram filter (scenarios without objects).
     Histogram,
+    /// The point-mass filter on unit cells, no blur (exact; scenarios without objects).
+    Pmf,
+    /// A particle filter on unit cells (approximate; scenarios without objects).
+    Particle,
     /// The Measurement Likelihood Memory Filter: exact SLAM marginals in linear space (an
     /// approximation, with a reported error, under motion noise).
     Mlmf,
@@ -136,18 +152,133 @@ fn replay(args: &ReplayArgs, stdin: &mut dyn Read) -> Result<ReplayOutput, Failu
             scenario.replay(&mut f, args.every_step)?
         }
         Backend::Histogram => {
-            if scenario.num_objects() > 0 {
-                return Err(Failure::line(format!(
-                    "the histogram backend tracks the agent alone, but the scenario has {} objects (use --backend joint)",
-                    scenario.num_objects()
-                )));
-            }
+            agent_only(&scenario, "histogram")?;
             let mut f = HistogramFilter::new(prior, scenario.sensor())?;
-            debug_assert_eq!(f.num_objects(), 0);
             scenario.replay(&mut f, args.every_step)?
+        }
+        Backend::Pmf => {
+            agent_only(&scenario, "pmf")?;
+            let frame = GridFrame::unit(scenario.grid());
+            let mut f = PointMassFilter::new(frame, prior, PmfConfig::default())?;
+            replay_agent(&scenario, &mut f, args.every_step, |f, st| {
+                f.predict(&Point2::new(st.motion.dx as f64, st.motion.dy as f64))?;
+                if let Some(k) = &st.motion.noise {
+                    f.apply_noise_kernel(k)?;
+                }
+                if !st.reading.walls.is_empty() {
+                    let like =
+                        wall_likelihood(scenario.grid(), scenario.sensor(), st.reading.walls);
+                    f.update_log_likelihood(&|p: &Point2| like(p).ln())?;
+                }
+                Ok(())
+            })?
+        }
+        Backend::Particle => {
+            agent_only(&scenario, "particle")?;
+            let grid = scenario.grid();
+            let frame = GridFrame::unit(grid);
+            // The grid's unit squares are the room: particles outside are impossible.
+            let hi = Point2::new(grid.width() as f64, grid.height() as f64);
+            let config = ParticleConfig {
+                particles: args.particles,
+                bounds: Some((Point2::new(0.0, 0.0), Point2::new(hi.x - 1e-9, hi.y - 1e-9))),
+                ..ParticleConfig::default()
+            };
+            let rng = ChaCha8Rng::seed_from_u64(args.seed);
+            let mut f = ParticleFilter::from_prior(frame, &prior, config, rng)?;
+            replay_agent(&scenario, &mut f, args.every_step, |f, st| {
+                let (dx, dy) = (st.motion.dx as f64, st.motion.dy as f64);
+                match &st.motion.noise {
+                    None => f.predict_with(|_, p| Point2::new(p.x + dx, p.y + dy))?,
+                    Some(k) => {
+                        let w = *k.weights();
+                        f.predict_with(move |r, p| {
+                            // The shift, then one kernel cell drawn by its weight.
+                            let (u, mut acc) = (r.random::<f64>(), 0.0);
+                            for (j, row) in w.iter().enumerate() {
+                                for (i, &kw) in row.iter().enumerate() {
+                                    acc += kw;
+                                    if u < acc {
+                                        return Point2::new(
+                                            p.x + dx + i as f64 - 1.0,
+                                            p.y + dy + j as f64 - 1.0,
+                                        );
+                                    }
+                                }
+                            }
+                            // Rounding left u past the last weight: the kernel's centre.
+                            Point2::new(p.x + dx, p.y + dy)
+                        })?
+                    }
+                }
+                if !st.reading.walls.is_empty() {
+                    f.update_likelihood(wall_likelihood(
+                        grid,
+                        scenario.sensor(),
+                        st.reading.walls,
+                    ))?;
+                }
+                Ok(())
+            })?
         }
     };
     Ok(out)
+}
+
+/// Refuses scenarios with objects for an agent-only backend.
+fn agent_only(scenario: &Scenario, backend: &str) -> Result<(), Failure> {
+    if scenario.num_objects() > 0 {
+        return Err(Failure::line(format!(
+            "the {backend} backend tracks the agent alone, but the scenario has {} objects (use --backend joint or mlmf)",
+            scenario.num_objects()
+        )));
+    }
+    Ok(())
+}
+
+/// The likelihood of wall readings at a world point of a unit frame (by the cell it lies in).
+fn wall_likelihood(
+    grid: Grid2,
+    sensor: ContactSensor,
+    walls: WallReadings,
+) -> impl Fn(&Point2) -> f64 + Sync {
+    move |p: &Point2| {
+        let c = Cell::new(p.x.max(0.0).floor() as usize, p.y.max(0.0).floor() as usize);
+        walls
+            .0
+            .iter()
+            .zip(Wall::ALL)
+            .filter_map(|(r, wall)| r.map(|y| sensor.likelihood(y, grid.touches(c, wall))))
+            .product()
+    }
+}
+
+/// Replays an object-free scenario through an agent-only filter driven by `step`.
+fn replay_agent<F: Belief>(
+    scenario: &Scenario,
+    filter: &mut F,
+    every_step: bool,
+    mut step: impl FnMut(&mut F, &Step) -> Result<(), Error>,
+) -> Result<ReplayOutput, Failure> {
+    let snap = |f: &F| Snapshot {
+        agent: f.marginal().rows(),
+        objects: Vec::new(),
+        log_evidence: f.log_evidence(),
+    };
+    let mut steps = every_step.then(Vec::new);
+    for (k, st) in scenario.steps().iter().enumerate() {
+        step(filter, st).map_err(|e| Error::AtStep {
+            step: k,
+            error: Box::new(e),
+        })?;
+        if let Some(s) = steps.as_mut() {
+            s.push(snap(filter));
+        }
+    }
+    Ok(ReplayOutput {
+        last: snap(filter),
+        steps,
+    })
 }
 
 /// Runs the tool on `args` (program name first), reading `-` from `stdin` and writing the

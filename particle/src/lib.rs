@@ -1,12 +1,672 @@
 //! # haptic-particle
 //!
-//! SIR and regularised particle filters over continuous 2D states, with multinomial,
-//! stratified, systematic and residual resampling (thesis, chapter 3).
-//!
-//! **Status: not yet implemented.** This crate holds no filter yet.
+//! Sequential importance resampling (SIR) and regularised particle filters over continuous 2D
+//! positions (thesis, section 3.4: the regularised SIS filter of Arulampalam et al., "A tutorial
+//! on particle filters for online nonlinear/non-Gaussian Bayesian tracking", IEEE TSP 50(2),
+//! 2002, doi:10.1109/78.978374).
 //!
 //! ```
-//! // The trait family the particle filter will implement:
-//! use haptic_core::{BayesFilter, Belief};
-//! fn _accepts_any_filter<F: BayesFilter + Belief>(_f: &F) {}
+//! use haptic_core::{BayesFilter, Belief, Grid2, GridFrame, GridMarginal, Point2};
+//! use haptic_particle::{ParticleConfig, ParticleFilter};
+//! use rand::SeedableRng;
+//!
+//! let frame = GridFrame::new(Grid2::new(20, 10)?, 0.1, Point2::new(0.0, 0.0))?; // 2 m x 1 m
+//! let prior = GridMarginal::uniform(frame.grid());
+//! let config = ParticleConfig { particles: 5000, motion_sigma: 0.01, ..ParticleConfig::default() };
+//! let rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+//! let mut pf = ParticleFilter::from_prior(frame, &prior, config, rng)?;
+//!
+//! pf.predict(&Point2::new(0.3, 0.0))?;
+//! // "Nothing on my left for 1 m": the left half is unlikely.
+//! pf.update(&|p: &Point2| if p.x < 1.0 { 0.05f64.ln() } else { 0.0 })?;
+//! assert!(pf.map_estimate().x > 1.0);
+//! assert!(pf.effective_sample_size() > 0.0);
+//! # Ok::<(), haptic_core::Error>(())
 //! ```
+//!
+//! ## The filter
+//! Particles carry normalised weights. `predict` moves every particle by the measured displacement
+//! plus Gaussian noise (`motion_sigma` per axis); particles that leave the optional bounds get
+//! weight zero (the bounds are walls). `update` takes log-likelihoods, shifts them by their
+//! maximum and multiplies the weights by the exponentials (log-sum-exp normalisation: no
+//! magnitude of likelihood underflows the weights, and the log evidence is accumulated in log
+//! space); [`ParticleFilter::update_likelihood`] is the same for linear likelihoods without the
+//! per-particle logarithm. When the
+//! effective sample size `1 / sum w^2` falls below `ess_fraction * N`, the particles are
+//! resampled with the configured [`Scheme`] and, if `regularise` is set, jittered by a Gaussian
+//! kernel of bandwidth `h * sd` per axis, with `h` by Silverman's rule for two dimensions,
+//! `h = N^(-1/6)`, unless given (regularised resampling against sample depletion).
+//!
+//! ## Randomness and parallelism
+//! The RNG is passed in and owned by the filter; nothing else draws random numbers. Each motion
+//! step draws one seed from it, and chunk `c` of [`ParticleConfig::chunk`] particles uses the
+//! `rand_chacha` stream `c` of that seed, so a run is bit-identical whatever the number of
+//! threads; with the `rayon` feature the motion and weighting passes run in parallel over
+//! those chunks.
+//!
+//! ## Exact or approximate
+//! Everything here is a Monte Carlo approximation: marginals, evidence and entropy converge as
+//! the number of particles grows (the test suite checks that, binned on a grid, 2 * 10^5
+//! particles come within a stated total variation of the exact histogram filter). The
+//! [`Belief`] queries bin the weighted particles on the filter's [`GridFrame`]:
+//! [`Belief::marginal`] is that histogram, [`Belief::entropy`] its Shannon entropy over cells
+//! (nats; the estimate documented by the thesis, eq. 3.5, needs a fitted mixture, which the
+//! policy layer provides), and [`Belief::map_estimate`] the weighted mean of the particles in
+//! the most probable cell.
+
+mod normal;
+mod resample;
+
+use haptic_core::{
+    BayesFilter, Belief, Error, EvidenceSource, GridFrame, GridMarginal, LogLikelihood, Point2,
+    Result, argmax,
+};
+use rand::{Rng, RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+pub use resample::{Multinomial, Resampler, Residual, Scheme, Stratified, Systematic};
+
+/// Parameters of a [`ParticleFilter`], validated at construction.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ParticleConfig {
+    /// Number of particles.
+    pub particles: usize,
+    /// Standard deviation of the motion noise per axis, in metres.
+    pub motion_sigma: f64,
+    /// Resample when the effective sample size falls below this fraction of the particles
+    /// (0: never; 1: after every update that makes the weights unequal).
+    pub ess_fraction: f64,
+    /// The resampling scheme.
+    pub scheme: Scheme,
+    /// Jitter the particles after resampling (regularised particle filter).
+    pub regularise: bool,
+    /// Kernel bandwidth, as a multiple of the weighted standard deviation per axis
+    /// (`None`: Silverman's rule, `N^(-1/6)` in two dimensions).
+    pub bandwidth: Option<f64>,
+    /// Optional walls: particles outside `[min, max]` are impossible.
+    pub bounds: Option<(Point2, Point2)>,
+    /// Particles per random stream (fixed, so results do not depend on the thread count).
+    pub chunk: usize,
+}
+
+impl Default for ParticleConfig {
+    fn default() -> Self {
+        ParticleConfig {
+            particles: 10_000,
+            motion_sigma: 0.0,
+            ess_fraction: 0.5,
+            scheme: Scheme::Systematic,
+            regularise: false,
+            bandwidth: None,
+            bounds: None,
+            chunk: 4096,
+        }
+    }
+}
+
+impl ParticleConfig {
+    fn validate(&self) -> Result<()> {
+        let bad =
+            |name: &'static str, reason: String| Err(Error::InvalidParameter { name, reason });
+        if self.particles == 0 {
+            return bad("particles", "at least one particle is needed".into());
+        }
+        if !(self.motion_sigma.is_finite() && self.motion_sigma >= 0.0) {
+            return bad(
+                "motion_sigma",
+                format!("must be finite and non-negative, got {}", self.motion_sigma),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.ess_fraction) {
+            return Err(Error::InvalidProbability {
+                name: "ess_fraction",
+                value: self.ess_fraction,
+            });
+        }
+        if let Some(h) = self.bandwidth
+            && !(h.is_finite() && h >= 0.0)
+        {
+            return bad(
+                "bandwidth",
+                format!("must be finite and non-negative, got {h}"),
+            );
+        }
+        if let Some((lo, hi)) = self.bounds
+            && !(lo.x <= hi.x
+                && lo.y <= hi.y
+                && [lo.x, lo.y, hi.x, hi.y].iter().all(|v| v.is_finite()))
+        {
+            return bad(
+                "bounds",
+                format!("{lo:?} .. {hi:?} is not an ordered finite box"),
+            );
+        }
+        if self.chunk == 0 {
+            return bad("chunk", "must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// A particle filter over 2D positions (see the crate docs). `R` is the random number generator
+/// it was given.
+#[derive(Clone, Debug)]
+pub struct ParticleFilter<R> {
+    frame: GridFrame,
+    config: ParticleConfig,
+    particles: Vec<Point2>,
+    /// The weights (normalised between steps: `w_total` is 1 except inside an update that
+    /// resamples), and the sum of squares of the normalised weights.
+    w: Vec<f64>,
+    w_total: f64,
+    w_sq: f64,
+    next: Vec<Point2>,
+    /// Scratch: log-likelihoods or the next weights.
+    next_w: Vec<f64>,
+    ancestors: Vec<usize>,
+    /// Scratch for log-likelihoods.
+    ancestors_log: Vec<f64>,
+    rng: R,
+    log_evidence: f64,
+    resamplings: usize,
+}
+
+/// Per-chunk results of a reweighing pass.
+#[derive(Clone, Copy, Debug)]
+struct ChunkSums {
+    sum: f64,
+    squares: f64,
+    /// First invalid index, or `usize::MAX`.
+    bad: usize,
+}
+
+impl Default for ChunkSums {
+    fn default() -> Self {
+        ChunkSums {
+            sum: 0.0,
+            squares: 0.0,
+            bad: usize::MAX,
+        }
+    }
+}
+
+/// Runs `f(chunk_index, items)` over fixed-size chunks, in parallel with the `rayon` feature.
+fn for_chunks<T: Send, F>(items: &mut [T], chunk: usize, f: F)
+where
+    F: Fn(usize, &mut [T]) + Sync + Send,
+{
+    #[cfg(feature = "rayon")]
+    {
+        use rayon::prelude::*;
+        items
+            .par_chunks_mut(chunk)
+            .enumerate()
+            .for_each(|(c, s)| f(c, s));
+    }
+    #[cfg(not(feature = "rayon"))]
+    {
+        items
+            .chunks_mut(chunk)
+            .enumerate()
+            .for_each(|(c, s)| f(c, s));
+    }
+}
+
+impl<R: Rng> ParticleFilter<R> {
+    /// `config.particles` particles drawn from a grid prior: a cell by its mass, then a point
+    /// uniformly inside it.
+    pub fn from_prior(
+        frame: GridFrame,
+        prior: &GridMarginal,
+        config: ParticleConfig,
+        mut rng: R,
+    ) -> Result<Self> {
+        config.validate()?;
+        frame.grid().ensure_same(&prior.grid())?;
+        let mut cells = Vec::new();
+        Multinomial.resample(prior.mass(), config.particles, &mut rng, &mut cells);
+        let h = frame.cell_size();
+        let particles: Vec<Point2> = cells
+            .iter()
+            .map(|&i| {
+                let c = frame.world_from_cell(frame.grid().cell(i));
+                Point2::new(
+                    c.x + h * (rng.random::<f64>() - 0.5),
+                    c.y + h * (rng.random::<f64>() - 0.5),
+                )
+            })
+            .collect();
+        Self::from_particles(frame, particles, config, rng)
+    }
+
+    /// A filter from equally weighted particles (their number overrides `config.particles`).
+    pub fn from_particles(
+        frame: GridFrame,
+        particles: Vec<Point2>,
+        mut config: ParticleConfig,
+        rng: R,
+    ) -> Result<Self> {
+        if particles.is_empty() {
+            return Err(Error::EmptyPrior {
+                what: "the particle set".into(),
+            });
+        }
+        if let Some(p) = particles
+            .iter()
+            .find(|p| !(p.x.is_finite() && p.y.is_finite()))
+        {
+            return Err(Error::InvalidParameter {
+                name: "particles",
+                reason: format!("positions must be finite, got {p:?}"),
+            });
+        }
+        config.particles = particles.len();
+        config.validate()?;
+        let n = particles.len();
+        Ok(ParticleFilter {
+            frame,
+            config,
+            next: particles.clone(),
+            particles,
+            w: vec![1.0 / n as f64; n],
+            w_total: 1.0,
+            w_sq: 1.0 / n as f64,
+            next_w: vec![0.0; n],
+            ancestors: Vec::with_capacity(n),
+            ancestors_log: Vec::new(),
+            rng,
+            log_evidence: 0.0,
+            resamplings: 0,
+        })
+    }
+
+    /// The particles.
+    pub fn particles(&self) -> &[Point2] {
+        &self.particles
+    }
+
+    /// Their normalised weights.
+    pub fn weights(&self) -> &[f64] {
+        &self.w
+    }
+
+    /// The parameters.
+    pub fn config(&self) -> ParticleConfig {
+        self.config
+    }
+
+    /// The reporting frame.
+    pub fn frame(&self) -> GridFrame {
+        self.frame
+    }
+
+    /// How many times the filter has resampled.
+    pub fn resamplings(&self) -> usize {
+        self.resamplings
+    }
+
+    /// `1 / sum w^2`.
+    pub fn effective_sample_size(&self) -> f64 {
+        1.0 / self.w_sq
+    }
+
+    /// Weighted mean and standard deviation per axis.
+    pub fn moments(&self) -> (Point2, Point2) {
+        let (mut m, mut s) = (Point2::default(), Point2::default());
+        let inv = 1.0 / self.w_total;
+        for (p, &w) in self.particles.iter().zip(&self.w) {
+            m.x += inv * w * p.x;
+            m.y += inv * w * p.y;
+        }
+        for (p, &w) in self.particles.iter().zip(&self.w) {
+            s.x += inv * w * (p.x - m.x).powi(2);
+            s.y += inv * w * (p.y - m.y).powi(2);
+        }
+        (m, Point2::new(s.x.sqrt(), s.y.sqrt()))
+    }
+
+    /// Resamples now with the configured scheme (and jitter, if regularised), whatever the ESS.
+    pub fn resample(&mut self) {
+        let n = self.config.particles;
+        let sd = if self.config.regularise {
+            self.moments().1
+        } else {
+            Point2::default()
+        };
+        if self.config.scheme == Scheme::Systematic {
+            // Fused: walk the cumulative weights and copy the ancestors in one pass.
+            let u: f64 = self.rng.random();
+            let inv = self.w_total / n as f64;
+            let last = self.w.iter().rposition(|&w| w > 0.0).unwrap_or(0);
+            let (mut i, mut cum) = (0usize, self.w[0]);
+            for (k, dst) in self.next.iter_mut().enumerate() {
+                let pos = (k as f64 + u) * inv;
+                while pos >= cum && i < last {
+                    i += 1;
+                    cum += self.w[i];
+                }
+                *dst = self.particles[i];
+            }
+        } else {
+            if self.w_total != 1.0 {
+                let inv = 1.0 / self.w_total;
+                self.w.iter_mut().for_each(|w| *w *= inv);
+            }
+            self.config
+                .scheme
+                .resample(&self.w, n, &mut self.rng, &mut self.ancestors);
+            for (dst, &a) in self.next.iter_mut().zip(&self.ancestors) {
+                *dst = self.particles[a];
+            }
+        }
+        std::mem::swap(&mut self.particles, &mut self.next);
+        if self.config.regularise {
+            let h = self
+                .config
+                .bandwidth
+                .unwrap_or_else(|| (n as f64).powf(-1.0 / 6.0));
+            let (sx, sy) = (h * sd.x, h * sd.y);
+            let seed = self.rng.next_u64();
+            let bounds = self.config.bounds;
+            let normals = normal::Normals::new();
+            for_chunks(&mut self.particles, self.config.chunk, |c, ps| {
+                let mut r = ChaCha8Rng::seed_from_u64(seed);
+                r.set_stream(c as u64);
+                for p in ps {
+                    let mut q = *p;
+                    let (a, b) = normals.pair(&mut r);
+                    q.x += sx * a;
+                    q.y += sy * b;
+                    // Jitter never carries a particle through a wall.
+                    if bounds.is_none_or(|(lo, hi)| {
+                        (lo.x..=hi.x).contains(&q.x) && (lo.y..=hi.y).contains(&q.y)
+                    }) {
+                        *p = q;
+                    }
+                }
+            });
+        }
+        self.w.fill(1.0 / n as f64);
+        self.w_total = 1.0;
+        self.w_sq = 1.0 / n as f64;
+        self.resamplings += 1;
+    }
+
+    /// Makes `next_w` (unnormalised weights with sum `sum` and sum of squares `sq`, scaled by
+    /// `exp(log_scale)`) the weights, or leaves the filter as it was when they sum to zero.
+    /// Resamples when the effective sample size `sum^2 / sq` falls below the threshold (and
+    /// `may_resample`), skipping the normalisation the resampling would undo.
+    fn commit_weights(
+        &mut self,
+        sum: f64,
+        sq: f64,
+        log_scale: f64,
+        during: EvidenceSource,
+        may_resample: bool,
+    ) -> Result<()> {
+        if !(sum > 0.0 && sum.is_finite()) {
+            return Err(Error::ZeroEvidence { during });
+        }
+        self.log_evidence += log_scale + sum.ln();
+        std::mem::swap(&mut self.w, &mut self.next_w);
+        let n = self.config.particles as f64;
+        let ess = sum * sum / sq;
+        if may_resample && ess < self.config.ess_fraction * n - 1e-9 * n {
+            self.w_total = sum;
+            self.resample();
+            return Ok(());
+        }
+        let inv = 1.0 / sum;
+        self.w.iter_mut().for_each(|w| *w *= inv);
+        self.w_total = 1.0;
+        self.w_sq = sq * inv * inv;
+        Ok(())
+    }
+
+    /// `next_w[i] = w[i] * f(i, particles[i])` over fixed chunks; returns the sum and the sum of
+    /// squares (added in chunk order, so the same for any thread count), or the first index
+    /// where `f` was invalid (negative, NaN or infinite).
+    fn reweigh<F: Fn(usize, &Point2) -> f64 + Sync>(
+        &mut self,
+        f: F,
+    ) -> std::result::Result<(f64, f64), usize> {
+        let chunk = self.config.chunk;
+        let (w, particles) = (&self.w, &self.particles);
+        let mut sums = vec![ChunkSums::default(); self.next_w.len().div_ceil(chunk)];
+        let mut jobs: Vec<(&mut [f64], &mut ChunkSums)> =
+            self.next_w.chunks_mut(chunk).zip(sums.iter_mut()).collect();
+        let work = |c: usize, (ws, out): &mut (&mut [f64], &mut ChunkSums)| {
+            let base = c * chunk;
+            let (src_w, src_p) = (&w[base..base + ws.len()], &particles[base..base + ws.len()]);
+            let (mut s, mut q, mut ok) = (0.0, 0.0, true);
+            for (k, ((nw, &wi), p)) in ws.iter_mut().zip(src_w).zip(src_p).enumerate() {
+                let l = f(base + k, p);
+                ok &= l >= 0.0 && l.is_finite();
+                *nw = wi * l;
+                s += *nw;
+                q += *nw * *nw;
+            }
+            if !ok {
+                out.bad = base
+                    + ws.iter()
+                        .position(|v| !(v.is_finite() && *v >= 0.0))
+                        .unwrap_or(0);
+            }
+            out.sum = s;
+            out.squares = q;
+        };
+        #[cfg(feature = "rayon")]
+        {
+            use rayon::prelude::*;
+            jobs.par_iter_mut()
+                .enumerate()
+                .for_each(|(c, p)| work(c, p));
+        }
+        #[cfg(not(feature = "rayon"))]
+        jobs.iter_mut().enumerate().for_each(|(c, p)| work(c, p));
+        drop(jobs);
+        match sums.iter().map(|s| s.bad).min() {
+            Some(bad) if bad != usize::MAX => Err(bad),
+            _ => Ok((
+                sums.iter().map(|s| s.sum).sum(),
+                sums.iter().map(|s| s.squares).sum(),
+            )),
+        }
+    }
+
+    /// Multiplies the weights by a linear likelihood (finite, non-negative) and renormalises:
+    /// the fast path for bounded likelihoods, with no logarithm per particle.
+    pub fn update_likelihood<F: Fn(&Point2) -> f64 + Sync>(&mut self, likelihood: F) -> Result<()> {
+        let r = self.reweigh(|_, p| likelihood(p));
+        let (sum, sq) = r.map_err(|index| Error::InvalidLikelihood {
+            index,
+            value: likelihood(&self.particles[index]),
+        })?;
+        self.commit_weights(sum, sq, 0.0, EvidenceSource::Measurement, true)
+    }
+
+    /// Log-likelihoods are shifted by their maximum over the particles with weight before one
+    /// exponential each, so neither large nor tiny magnitudes lose the weights (any model,
+    /// borrowed or owned; [`BayesFilter::update`] calls this).
+    pub fn update_log_likelihood(
+        &mut self,
+        model: &(dyn LogLikelihood<Point2> + Sync),
+    ) -> Result<()> {
+        let chunk = self.config.chunk;
+        let particles = &self.particles;
+        let mut logs = std::mem::take(&mut self.ancestors_log);
+        logs.resize(particles.len(), 0.0);
+        for_chunks(&mut logs, chunk, |c, ls| {
+            for (k, l) in ls.iter_mut().enumerate() {
+                *l = model.log_likelihood(&particles[c * chunk + k]);
+            }
+        });
+        let mut max = f64::NEG_INFINITY;
+        for (i, (&l, &w)) in logs.iter().zip(&self.w).enumerate() {
+            if l.is_nan() || l == f64::INFINITY {
+                self.ancestors_log = logs;
+                return Err(Error::InvalidLikelihood { index: i, value: l });
+            }
+            if w > 0.0 && l > max {
+                max = l;
+            }
+        }
+        if max == f64::NEG_INFINITY {
+            self.ancestors_log = logs;
+            return Err(Error::ZeroEvidence {
+                during: EvidenceSource::Measurement,
+            });
+        }
+        let r = self.reweigh(|i, _| (logs[i] - max).exp());
+        self.ancestors_log = logs;
+        let (sum, sq) = r.map_err(|index| Error::InvalidLikelihood {
+            index,
+            value: f64::NAN,
+        })?;
+        self.commit_weights(sum, sq, max, EvidenceSource::Measurement, true)
+    }
+
+    /// A sampled motion model: every particle moves to `motion(rng, position)`, drawing from
+    /// the per-chunk stream (so runs stay bit-identical for any thread count). Particles that
+    /// leave the bounds get weight zero; if none is left the filter is unchanged and the
+    /// evidence error is returned.
+    pub fn predict_with<F>(&mut self, motion: F) -> Result<()>
+    where
+        F: Fn(&mut ChaCha8Rng, Point2) -> Point2 + Sync,
+    {
+        let seed = self.rng.next_u64();
+        let chunk = self.config.chunk;
+        let from = &self.particles;
+        let finite = std::sync::atomic::AtomicBool::new(true);
+        for_chunks(&mut self.next, chunk, |c, ps| {
+            let mut r = ChaCha8Rng::seed_from_u64(seed);
+            r.set_stream(c as u64);
+            let src = &from[c * chunk..c * chunk + ps.len()];
+            let mut ok = true;
+            for (p, q) in ps.iter_mut().zip(src) {
+                *p = motion(&mut r, *q);
+                ok &= p.x.is_finite() & p.y.is_finite();
+            }
+            if !ok {
+                finite.store(false, std::sync::atomic::Ordering::Relaxed);
+            }
+        });
+        if !finite.into_inner()
+            && let Some(bad) = self
+                .next
+                .iter()
+                .position(|p| !(p.x.is_finite() && p.y.is_finite()))
+        {
+            return Err(Error::InvalidParameter {
+                name: "motion",
+                reason: format!("moved particle {bad} to a non-finite position"),
+            });
+        }
+        if let Some((lo, hi)) = self.config.bounds {
+            let inside = |p: &Point2| (lo.x..=hi.x).contains(&p.x) && (lo.y..=hi.y).contains(&p.y);
+            let (mut sum, mut sq) = (0.0, 0.0);
+            for ((nw, &w), p) in self.next_w.iter_mut().zip(&self.w).zip(&self.next) {
+                *nw = if inside(p) { w } else { 0.0 };
+                sum += *nw;
+                sq += *nw * *nw;
+            }
+            // Resample after the particles move in, not before.
+            self.commit_weights(sum, sq, 0.0, EvidenceSource::Motion, false)?;
+        }
+        std::mem::swap(&mut self.particles, &mut self.next);
+        if self.config.bounds.is_some() {
+            let n = self.config.particles as f64;
+            if self.effective_sample_size() < self.config.ess_fraction * n - 1e-9 * n {
+                self.resample();
+            }
+        }
+        Ok(())
+    }
+
+    /// Binned weights on the frame (row-major), and the total weight inside it.
+    fn binned(&self) -> (Vec<f64>, f64) {
+        let mut w = vec![0.0; self.frame.grid().len()];
+        let mut total = 0.0;
+        for (p, &v) in self.particles.iter().zip(&self.w) {
+            if let Some(c) = self.frame.cell_from_world(*p) {
+                w[self.frame.grid().index(c)] += v;
+                total += v;
+            }
+        }
+        (w, total)
+    }
+}
+
+impl<R: Rng> Belief for ParticleFilter<R> {
+    type State = Point2;
+
+    /// The weighted mean of the particles in the most probable cell of the binned belief.
+    fn map_estimate(&self) -> Point2 {
+        let (w, total) = self.binned();
+        if total <= 0.0 {
+            return self.moments().0;
+        }
+        let cell = self.frame.grid().cell(argmax(&w));
+        let (mut s, mut acc) = (Point2::default(), 0.0);
+        for (p, &v) in self.particles.iter().zip(&self.w) {
+            if self.frame.cell_from_world(*p) == Some(cell) {
+                s = s + *p * v;
+                acc += v;
+            }
+        }
+        s * (1.0 / acc)
+    }
+
+    /// Shannon entropy (nats) of the particles binned on the frame.
+    fn entropy(&self) -> f64 {
+        self.marginal().entropy()
+    }
+
+    fn log_evidence(&self) -> f64 {
+        self.log_evidence
+    }
+
+    /// The particles' weights binned on the frame's cells (uniform if none lies inside it).
+    fn marginal(&self) -> GridMarginal {
+        let (w, total) = self.binned();
+        if total > 0.0 {
+            GridMarginal::from_weights(self.frame.grid(), w).expect("binned weights are valid")
+        } else {
+            GridMarginal::uniform(self.frame.grid())
+        }
+    }
+}
+
+impl<R: Rng> BayesFilter for ParticleFilter<R> {
+    /// A measured displacement in metres.
+    type Control = Point2;
+    /// Any measurement model over world points.
+    type Measurement = dyn LogLikelihood<Point2> + Sync;
+    type Error = Error;
+
+    fn predict(&mut self, v: &Point2) -> Result<()> {
+        if !(v.x.is_finite() && v.y.is_finite()) {
+            return Err(Error::InvalidParameter {
+                name: "displacement",
+                reason: format!("must be finite, got {v:?}"),
+            });
+        }
+        let sigma = self.config.motion_sigma;
+        if *v == Point2::default() && sigma == 0.0 {
+            return Ok(());
+        }
+        let v = *v;
+        if sigma == 0.0 {
+            return self.predict_with(move |_, p| p + v);
+        }
+        let normals = normal::Normals::new();
+        self.predict_with(move |r, p| {
+            let (a, b) = normals.pair(r);
+            Point2::new(p.x + v.x + sigma * a, p.y + v.y + sigma * b)
+        })
+    }
+
+    fn update(&mut self, model: &(dyn LogLikelihood<Point2> + Sync)) -> Result<()> {
+        self.update_log_likelihood(model)
+    }
+}

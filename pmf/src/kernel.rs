@@ -152,6 +152,57 @@ pub fn apply_direct(
     }
 }
 
+/// Applies `ky` along columns and then `kx` along rows in one pass over the grid: for each
+/// output row, the column taps are gathered into `row` (which stays in L1), and the row taps
+/// scatter it into the output. Returns the total mass written.
+#[allow(clippy::too_many_arguments)]
+pub fn apply_separable(
+    kx: &Kernel1d,
+    ky: &Kernel1d,
+    width: usize,
+    height: usize,
+    boundary: Boundary,
+    inp: &[f64],
+    out: &mut [f64],
+    row: &mut Vec<f64>,
+) -> f64 {
+    let h = height as i64;
+    row.resize(width, 0.0);
+    let mut total = 0.0;
+    for t in 0..h {
+        row.fill(0.0);
+        for (i, &w) in ky.taps.iter().enumerate() {
+            if w == 0.0 {
+                continue;
+            }
+            let o = ky.start + i as i64;
+            // Source rows landing on output row t: y = t - o, and with a clamped boundary also
+            // every row carried past the edge t sits on.
+            let (lo, hi) = match boundary {
+                Boundary::Clamp if t == 0 && t == h - 1 => (0, h - 1),
+                Boundary::Clamp if t == 0 => (0, (-o).min(h - 1)),
+                Boundary::Clamp if t == h - 1 => ((h - 1 - o).max(0), h - 1),
+                _ => (t - o, t - o),
+            };
+            for y in lo.max(0)..=hi.min(h - 1) {
+                let src = &inp[y as usize * width..(y as usize + 1) * width];
+                for (a, b) in row.iter_mut().zip(src) {
+                    *a += w * b;
+                }
+            }
+        }
+        let dst = &mut out[t as usize * width..(t as usize + 1) * width];
+        dst.fill(0.0);
+        for (i, &w) in kx.taps.iter().enumerate() {
+            if w != 0.0 {
+                scatter_tap(row, dst, kx.start + i as i64, w, boundary);
+            }
+        }
+        total += dst.iter().sum::<f64>();
+    }
+    total
+}
+
 /// FFT convolution of lines with a fixed kernel: planned once per (line length, kernel).
 #[derive(Clone)]
 pub struct FftLine {
@@ -234,9 +285,9 @@ impl FftLine {
         // Linear convolution index j holds the mass moved to cell j + start.
         let n = self.len as i64;
         out.fill(0.0);
-        for j in 0..(self.len + self.taps - 1) {
+        for (j, &b) in buf[..self.len + self.taps - 1].iter().enumerate() {
             let t = j as i64 + self.start;
-            let v = buf[j] * scale;
+            let v = b * scale;
             if (0..n).contains(&t) {
                 out[t as usize] += v;
             } else if boundary == Boundary::Clamp {

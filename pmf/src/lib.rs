@@ -57,7 +57,7 @@ use realfft::RealFftPlanner;
 
 pub use kernel::{Boundary, Kernel1d};
 
-use kernel::{FftLine, apply_direct};
+use kernel::{FftLine, apply_direct, apply_separable};
 
 /// Parameters of a [`PointMassFilter`], validated at construction.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -123,6 +123,7 @@ pub struct PointMassFilter {
     mass: Vec<f64>,
     scratch: Vec<f64>,
     scratch2: Vec<f64>,
+    row: Vec<f64>,
     log_evidence: f64,
 }
 
@@ -138,6 +139,7 @@ impl PointMassFilter {
             mass: prior.into_mass(),
             scratch: try_zeroed(n, "PMF scratch")?,
             scratch2: try_zeroed(n, "PMF scratch")?,
+            row: Vec::with_capacity(frame.grid().width()),
             log_evidence: 0.0,
         })
     }
@@ -235,6 +237,36 @@ impl PointMassFilter {
         self.commit(z, 0.0, EvidenceSource::Motion)
     }
 
+    /// Multiplies the belief by `exp(model.log_likelihood(cell centre))` and renormalises
+    /// (any measurement model, borrowed or owned; [`BayesFilter::update`] calls this).
+    /// `-inf` marks an impossible cell; NaN or `+inf` is rejected; log-likelihoods are shifted by
+    /// their maximum over the belief's support before exponentiating.
+    pub fn update_log_likelihood(&mut self, model: &dyn LogLikelihood<Point2>) -> Result<()> {
+        let g = self.frame.grid();
+        let mut max = f64::NEG_INFINITY;
+        for (i, (s, &p)) in self.scratch.iter_mut().zip(&self.mass).enumerate() {
+            let l = model.log_likelihood(&self.frame.world_from_cell(g.cell(i)));
+            if l.is_nan() || l == f64::INFINITY {
+                return Err(Error::InvalidLikelihood { index: i, value: l });
+            }
+            *s = l;
+            if p > 0.0 && l > max {
+                max = l;
+            }
+        }
+        if max == f64::NEG_INFINITY {
+            return Err(Error::ZeroEvidence {
+                during: EvidenceSource::Measurement,
+            });
+        }
+        let mut z = 0.0;
+        for (s, &p) in self.scratch.iter_mut().zip(&self.mass) {
+            *s = p * (*s - max).exp();
+            z += *s;
+        }
+        self.commit(z, max, EvidenceSource::Measurement)
+    }
+
     /// Multiplies the belief by a per-cell likelihood (row-major, finite, non-negative).
     pub fn update_likelihood(&mut self, likelihood: &[f64]) -> Result<()> {
         let n = self.frame.grid().len();
@@ -306,40 +338,37 @@ impl BayesFilter for PointMassFilter {
             return Ok(());
         }
         let g = self.frame.grid();
-        if kx.is_whole_shift() && ky.is_whole_shift() && self.config.boundary == Boundary::Drop {
-            motion::shift_into(g, &self.mass, &mut self.scratch, kx.start, ky.start);
-        } else {
-            self.scratch.copy_from_slice(&self.mass);
-            self.apply_axis(&kx, true);
-            self.apply_axis(&ky, false);
-        }
-        let z = self.scratch.iter().sum();
+        let (fft_x, fft_y) = (
+            kx.taps.len() > self.config.fft_taps,
+            ky.taps.len() > self.config.fft_taps,
+        );
+        let z =
+            if kx.is_whole_shift() && ky.is_whole_shift() && self.config.boundary == Boundary::Drop
+            {
+                motion::shift_into(g, &self.mass, &mut self.scratch, kx.start, ky.start);
+                self.scratch.iter().sum()
+            } else if !fft_x && !fft_y {
+                let boundary = self.config.boundary;
+                apply_separable(
+                    &kx,
+                    &ky,
+                    g.width(),
+                    g.height(),
+                    boundary,
+                    &self.mass,
+                    &mut self.scratch,
+                    &mut self.row,
+                )
+            } else {
+                self.scratch.copy_from_slice(&self.mass);
+                self.apply_axis(&kx, true);
+                self.apply_axis(&ky, false);
+                self.scratch.iter().sum()
+            };
         self.commit(z, 0.0, EvidenceSource::Motion)
     }
 
     fn update(&mut self, model: &dyn LogLikelihood<Point2>) -> Result<()> {
-        let g = self.frame.grid();
-        let mut max = f64::NEG_INFINITY;
-        for (i, (s, &p)) in self.scratch.iter_mut().zip(&self.mass).enumerate() {
-            let l = model.log_likelihood(&self.frame.world_from_cell(g.cell(i)));
-            if l.is_nan() || l == f64::INFINITY {
-                return Err(Error::InvalidLikelihood { index: i, value: l });
-            }
-            *s = l;
-            if p > 0.0 && l > max {
-                max = l;
-            }
-        }
-        if max == f64::NEG_INFINITY {
-            return Err(Error::ZeroEvidence {
-                during: EvidenceSource::Measurement,
-            });
-        }
-        let mut z = 0.0;
-        for (s, &p) in self.scratch.iter_mut().zip(&self.mass) {
-            *s = p * (*s - max).exp();
-            z += *s;
-        }
-        self.commit(z, max, EvidenceSource::Measurement)
+        self.update_log_likelihood(model)
     }
 }
