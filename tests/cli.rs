@@ -187,3 +187,54 @@ fn mlmf_backend_matches_joint_and_runs_beyond_any_joint_table() {
     .unwrap_err();
     assert!(f.message.contains("max_branches"), "{}", f.message);
 }
+
+#[test]
+fn pmf_and_particle_backends_replay_object_free_scenarios() {
+    let text = r#"{"grid": {"width": 6, "height": 4}, "agent_prior": {"box": [0, 0, 3, 3]}, "objects": [],
+        "sensor": {"radius": 0, "p_detect": 0.9, "p_false": 0.1},
+        "steps": [{"move": [1, 0], "walls": [0, 0, 1, null]},
+                  {"move": [0, 1], "walls": [null, 0, 0, 0], "noise": [[0, 0.1, 0], [0.1, 0.6, 0.1], [0, 0.1, 0]]},
+                  {"move": [2, 0], "walls": [0, null, null, 1]}]}"#;
+    let parse = |s: String| serde_json::from_str::<ReplayOutput>(&s).unwrap();
+    let hist = parse(run_stdin(&["replay", "--backend", "histogram", "-"], text).unwrap());
+    let pmf = parse(run_stdin(&["replay", "--backend", "pmf", "--every-step", "-"], text).unwrap());
+    assert!(max_diff(&flatten(&pmf.last.agent), &flatten(&hist.last.agent)) < 1e-15);
+    assert!((pmf.last.log_evidence - hist.last.log_evidence).abs() < 1e-12);
+    assert_eq!(pmf.steps.unwrap().len(), 3);
+    let args = [
+        "replay",
+        "--backend",
+        "particle",
+        "--particles",
+        "200000",
+        "--seed",
+        "3",
+        "-",
+    ];
+    let pf = parse(run_stdin(&args, text).unwrap());
+    let tv = 0.5
+        * flatten(&pf.last.agent)
+            .iter()
+            .zip(flatten(&hist.last.agent))
+            .map(|(a, b)| (a - b).abs())
+            .sum::<f64>();
+    assert!(tv < 0.02, "particle total variation {tv}");
+    assert!((pf.last.log_evidence - hist.last.log_evidence).abs() < 0.02);
+    // Same seed, same answer; objects are refused.
+    assert_eq!(
+        run_stdin(&args, text).unwrap(),
+        run_stdin(&args, text).unwrap()
+    );
+    let f = run(&["replay", "--backend", "particle", &golden("g01")]).unwrap_err();
+    assert!(
+        f.message.contains("tracks the agent alone"),
+        "{}",
+        f.message
+    );
+    let f = run_stdin(
+        &["replay", "--backend", "particle", "--particles", "0", "-"],
+        text,
+    )
+    .unwrap_err();
+    assert!(f.message.contains("particles"), "{}", f.message);
+}

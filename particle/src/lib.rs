@@ -37,6 +37,19 @@
 //! kernel of bandwidth `h * sd` per axis, with `h` by Silverman's rule for two dimensions,
 //! `h = N^(-1/6)`, unless given (regularised resampling against sample depletion).
 //!
+//! Between steps the weights are kept normalised and linear: every update computes in log
+//! space (log-likelihoods shifted by their maximum over the live particles, the log evidence
+//! accumulated as a log), so the only weights that can round to zero are those below 1e-308 of
+//! the largest, which no resampling scheme would select. [`ParticleFilter::log_weights`] gives
+//! them as logarithms.
+//!
+//! ## Speed
+//! One step of the peer task T3 (motion with noise, a box-edge likelihood, normalisation, ESS,
+//! systematic resampling) takes 0.21 / 2.2 / 24 ms for 10^4 / 10^5 / 10^6 particles on one core
+//! of the reference machine, 4.4x / 5.0x / 5.2x faster than the vectorised numpy step measured
+//! in the same session (`benches/particle.rs`, `benches/REPORT.md`). Motion noise comes from a
+//! 32-bit Marsaglia-Tsang ziggurat, two normals per 64-bit word of the ChaCha8 stream.
+//!
 //! ## Randomness and parallelism
 //! The RNG is passed in and owned by the filter; nothing else draws random numbers. Each motion
 //! step draws one seed from it, and chunk `c` of [`ParticleConfig::chunk`] particles uses the
@@ -288,6 +301,11 @@ impl<R: Rng> ParticleFilter<R> {
     /// Their normalised weights.
     pub fn weights(&self) -> &[f64] {
         &self.w
+    }
+
+    /// Their normalised weights as natural logarithms (`-inf` for weight zero).
+    pub fn log_weights(&self) -> Vec<f64> {
+        self.w.iter().map(|w| w.ln()).collect()
     }
 
     /// The parameters.

@@ -46,6 +46,13 @@
 //! fraction of the largest one after each step, which makes the filter approximate.
 //!
 //! The entropy is Shannon's over cells (nats), as for every grid backend.
+//!
+//! ## Speed
+//! One motion update is a single fused pass: per output row, the column taps are gathered into
+//! a row that stays in L1, and the row taps scatter it into the output. Measured on one core of
+//! the reference machine (`benches/pmf.rs`, `benches/REPORT.md`), shift (-0.6, 1.35) cells and
+//! sigma 1.5 cells: 0.43 / 1.8 / 8.0 ms on 256² / 512² / 1024² grids, 5.2-7.2x faster than
+//! `scipy.ndimage.shift` + `gaussian_filter` measured in the same session.
 
 mod kernel;
 
