@@ -18,6 +18,18 @@ impl Point2 {
         Point2 { x, y }
     }
 
+    /// Checks that both coordinates are finite (`name` says what the point is, in the error).
+    pub fn ensure_finite(self, name: &'static str) -> Result<Self> {
+        if self.x.is_finite() && self.y.is_finite() {
+            Ok(self)
+        } else {
+            Err(Error::InvalidParameter {
+                name,
+                reason: format!("must be finite, got {self:?}"),
+            })
+        }
+    }
+
     /// Euclidean norm.
     pub fn norm(self) -> f64 {
         self.x.hypot(self.y)

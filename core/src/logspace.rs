@@ -41,6 +41,41 @@ pub fn normalize_log_weights(log_weights: &mut [f64]) -> Option<f64> {
     Some(z)
 }
 
+/// Bayes' rule over a mass vector with log-likelihoods: `out[i] = mass[i] * exp(l(i) - max)`,
+/// where `max` is the largest `l(i)` over the cells with mass. Returns `(sum of out, max)`, so
+/// the log of the normaliser is `max + ln(sum)`.
+///
+/// `-inf` marks an impossible cell. Errors: NaN or `+inf` (`InvalidLikelihood`, naming the
+/// index), or no cell with mass possible (`ZeroEvidence`); `out` is scratch either way.
+pub fn weigh_by_log_likelihood(
+    mass: &[f64],
+    out: &mut [f64],
+    log_likelihood: impl Fn(usize) -> f64,
+) -> crate::Result<(f64, f64)> {
+    let mut max = f64::NEG_INFINITY;
+    for (i, (o, &p)) in out.iter_mut().zip(mass).enumerate() {
+        let l = log_likelihood(i);
+        if l.is_nan() || l == f64::INFINITY {
+            return Err(crate::Error::InvalidLikelihood { index: i, value: l });
+        }
+        *o = l;
+        if p > 0.0 && l > max {
+            max = l;
+        }
+    }
+    if max == f64::NEG_INFINITY {
+        return Err(crate::Error::ZeroEvidence {
+            during: crate::EvidenceSource::Measurement,
+        });
+    }
+    let mut z = 0.0;
+    for (o, &p) in out.iter_mut().zip(mass) {
+        *o = if p == 0.0 { 0.0 } else { p * (*o - max).exp() };
+        z += *o;
+    }
+    Ok((z, max))
+}
+
 /// Shannon entropy in nats of a probability vector (terms with `p == 0` contribute 0).
 pub fn entropy(p: &[f64]) -> f64 {
     let h = -p

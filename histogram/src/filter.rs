@@ -117,27 +117,10 @@ impl HistogramFilter {
     /// neither overflow nor underflow.
     pub fn update_log_likelihood(&mut self, model: &impl LogLikelihood<Cell>) -> Result<()> {
         let grid = self.grid;
-        let mut max = f64::NEG_INFINITY;
-        for (i, (s, &p)) in self.scratch.iter_mut().zip(&self.mass).enumerate() {
-            let l = model.log_likelihood(&grid.cell(i));
-            if l.is_nan() || l == f64::INFINITY {
-                return Err(Error::InvalidLikelihood { index: i, value: l });
-            }
-            *s = l;
-            if p > 0.0 && l > max {
-                max = l;
-            }
-        }
-        if max == f64::NEG_INFINITY {
-            return Err(Error::ZeroEvidence {
-                during: EvidenceSource::Measurement,
-            });
-        }
-        let mut z = 0.0;
-        for (s, &p) in self.scratch.iter_mut().zip(&self.mass) {
-            *s = p * (*s - max).exp();
-            z += *s;
-        }
+        let (z, max) =
+            haptic_core::logspace::weigh_by_log_likelihood(&self.mass, &mut self.scratch, |i| {
+                model.log_likelihood(&grid.cell(i))
+            })?;
         self.commit(z, max, EvidenceSource::Measurement)
     }
 }

@@ -373,6 +373,11 @@ impl Exact {
             };
         }
         self.v_next_scale = self.v_scale;
+        self.rescale_v_next();
+    }
+
+    /// Keeps `v_next` in range by moving a factor into its scale.
+    fn rescale_v_next(&mut self) {
         let max = self.v_next.iter().copied().fold(0.0, f64::max);
         if max > 0.0 && !(1.0 / RESCALE..=RESCALE).contains(&max) {
             self.v_next.iter_mut().for_each(|v| *v /= max);
@@ -384,30 +389,14 @@ impl Exact {
     pub fn update_agent(&mut self, model: &dyn LogLikelihood<Cell>) -> Result<()> {
         let g = self.grid;
         let (dx, dy) = self.d;
-        // Validate and find the maximum over the feasible support first.
-        let mut max = f64::NEG_INFINITY;
-        for a in 0..g.len() {
-            if self.v[a] == 0.0 {
-                continue;
-            }
-            if let Some(c) = g.offset(g.cell(a), dx, dy) {
-                let l = model.log_likelihood(&c);
-                if l.is_nan() || l == f64::INFINITY {
-                    return Err(Error::InvalidLikelihood {
-                        index: g.index(c),
-                        value: l,
-                    });
-                }
-                max = max.max(l);
-            }
-        }
-        if max == f64::NEG_INFINITY {
-            return Err(Error::ZeroEvidence {
-                during: EvidenceSource::Measurement,
-            });
-        }
-        self.stage_agent(|c| (model.log_likelihood(&c) - max).exp());
-        self.v_next_scale += max;
+        // v' (a) = v(a) * exp(l(a + d) - max), over the start cells still possible.
+        let (_, max) =
+            haptic_core::logspace::weigh_by_log_likelihood(&self.v, &mut self.v_next, |a| {
+                g.offset(g.cell(a), dx, dy)
+                    .map_or(f64::NEG_INFINITY, |c| model.log_likelihood(&c))
+            })?;
+        self.v_next_scale = self.v_scale + max;
+        self.rescale_v_next();
         let total = self.combine(true);
         if !(total > 0.0 && total.is_finite()) {
             return Err(Error::ZeroEvidence {

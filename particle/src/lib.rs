@@ -663,12 +663,7 @@ impl<R: Rng> BayesFilter for ParticleFilter<R> {
     type Error = Error;
 
     fn predict(&mut self, v: &Point2) -> Result<()> {
-        if !(v.x.is_finite() && v.y.is_finite()) {
-            return Err(Error::InvalidParameter {
-                name: "displacement",
-                reason: format!("must be finite, got {v:?}"),
-            });
-        }
+        v.ensure_finite("displacement")?;
         let sigma = self.config.motion_sigma;
         if *v == Point2::default() && sigma == 0.0 {
             return Ok(());

@@ -249,28 +249,11 @@ impl PointMassFilter {
     /// `-inf` marks an impossible cell; NaN or `+inf` is rejected; log-likelihoods are shifted by
     /// their maximum over the belief's support before exponentiating.
     pub fn update_log_likelihood(&mut self, model: &dyn LogLikelihood<Point2>) -> Result<()> {
-        let g = self.frame.grid();
-        let mut max = f64::NEG_INFINITY;
-        for (i, (s, &p)) in self.scratch.iter_mut().zip(&self.mass).enumerate() {
-            let l = model.log_likelihood(&self.frame.world_from_cell(g.cell(i)));
-            if l.is_nan() || l == f64::INFINITY {
-                return Err(Error::InvalidLikelihood { index: i, value: l });
-            }
-            *s = l;
-            if p > 0.0 && l > max {
-                max = l;
-            }
-        }
-        if max == f64::NEG_INFINITY {
-            return Err(Error::ZeroEvidence {
-                during: EvidenceSource::Measurement,
-            });
-        }
-        let mut z = 0.0;
-        for (s, &p) in self.scratch.iter_mut().zip(&self.mass) {
-            *s = p * (*s - max).exp();
-            z += *s;
-        }
+        let (frame, g) = (self.frame, self.frame.grid());
+        let (z, max) =
+            haptic_core::logspace::weigh_by_log_likelihood(&self.mass, &mut self.scratch, |i| {
+                model.log_likelihood(&frame.world_from_cell(g.cell(i)))
+            })?;
         self.commit(z, max, EvidenceSource::Measurement)
     }
 
@@ -334,13 +317,7 @@ impl BayesFilter for PointMassFilter {
     type Error = Error;
 
     fn predict(&mut self, v: &Point2) -> Result<()> {
-        if !(v.x.is_finite() && v.y.is_finite()) {
-            return Err(Error::InvalidParameter {
-                name: "displacement",
-                reason: format!("must be finite, got {v:?}"),
-            });
-        }
-        let (kx, ky) = self.kernels(*v);
+        let (kx, ky) = self.kernels(v.ensure_finite("displacement")?);
         if kx.is_whole_shift() && ky.is_whole_shift() && kx.start == 0 && ky.start == 0 {
             return Ok(());
         }
