@@ -424,3 +424,29 @@ fn noise_paths_are_exact_when_none_is_pruned() {
 /// A grid SLAM filter as a trait object, to drive two filters through the same steps.
 type GridFilter =
     dyn BayesFilter<State = Cell, Control = GridMove, Measurement = Reading, Error = Error>;
+
+#[test]
+fn memory_budget_is_checked_before_allocating() {
+    // 8192 x 8192 cells and 4 objects: about 45 GB of memories, refused up front.
+    let g = Grid2::new(8192, 8192).unwrap();
+    let u = GridMarginal::uniform(g);
+    let e = MeasurementMemoryFilter::new(u.clone(), vec![u.clone(); 4], ContactSensor::perfect(1))
+        .unwrap_err();
+    assert!(matches!(e, Error::MemoryBudget { .. }), "{e}");
+    let small = Grid2::new(16, 16).unwrap();
+    let su = GridMarginal::uniform(small);
+    let config = MlmfConfig {
+        memory_budget: 10_000,
+        ..MlmfConfig::default()
+    };
+    let e = MeasurementMemoryFilter::with_config(
+        su.clone(),
+        vec![su.clone()],
+        ContactSensor::perfect(0),
+        config,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("budget of 10000 bytes"), "{e}");
+    let f = MeasurementMemoryFilter::new(su.clone(), vec![su], ContactSensor::perfect(0)).unwrap();
+    assert!(f.memory_bytes() as u128 >= 16 * 16 * 8 * 5);
+}

@@ -98,6 +98,16 @@ pub enum Error {
         /// Bytes the table would need (saturating).
         bytes: u128,
     },
+    /// A filter's buffers would exceed its memory budget (checked before allocating).
+    #[error("{what} would need {bytes} bytes, more than the budget of {budget} bytes")]
+    MemoryBudget {
+        /// What would be allocated.
+        what: &'static str,
+        /// Bytes needed.
+        bytes: u128,
+        /// The budget in bytes.
+        budget: u64,
+    },
     /// The allocator could not provide a buffer.
     #[error("could not allocate {bytes} bytes for {what}")]
     OutOfMemory {
@@ -137,11 +147,16 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 /// Allocates a zeroed `f64` buffer of `len` values, reporting failure instead of aborting.
 pub fn try_zeroed(len: usize, what: &'static str) -> Result<Vec<f64>> {
+    try_filled(len, 0.0, what)
+}
+
+/// Allocates `len` copies of `value`, reporting failure instead of aborting.
+pub fn try_filled<T: Clone>(len: usize, value: T, what: &'static str) -> Result<Vec<T>> {
     let mut v = Vec::new();
     v.try_reserve_exact(len).map_err(|_| Error::OutOfMemory {
         what,
-        bytes: len as u128 * 8,
+        bytes: len as u128 * std::mem::size_of::<T>() as u128,
     })?;
-    v.resize(len, 0.0);
+    v.resize(len, value);
     Ok(v)
 }

@@ -7,8 +7,8 @@
 use crate::error::{Error, Result};
 use crate::logspace;
 
-/// The largest number of cells a [`Grid2`] may have (2^32).
-pub const MAX_GRID_CELLS: usize = 1 << 32;
+/// The largest number of cells a [`Grid2`] may have: 2^26 (8192 x 8192), a 512 MiB marginal.
+pub const MAX_GRID_CELLS: usize = 1 << 26;
 
 /// A cell of a grid, `0 <= x < width`, `0 <= y < height`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
@@ -378,6 +378,7 @@ mod tests {
         assert!(Grid2::new(0, 3).is_err());
         assert!(Grid2::new(usize::MAX, 2).is_err());
         assert!(Grid2::new(1 << 20, 1 << 13).is_err());
+        assert!(Grid2::new(8192, 8192).is_ok() && Grid2::new(8192, 8193).is_err());
     }
 
     #[test]

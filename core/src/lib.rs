@@ -44,7 +44,7 @@ pub mod sensing;
 pub mod traits;
 pub mod world;
 
-pub use error::{Error, EvidenceSource, Result, try_zeroed};
+pub use error::{Error, EvidenceSource, Result, try_filled, try_zeroed};
 pub use geometry::{GridFrame, Point2};
 pub use grid::{Cell, Grid2, GridMarginal, Wall, argmax};
 pub use traits::{BayesFilter, Belief, Compressed, LogLikelihood, SlamBelief};

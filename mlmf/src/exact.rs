@@ -2,7 +2,7 @@
 
 use haptic_core::{
     Cell, ContactSensor, Error, EvidenceSource, Grid2, GridMarginal, LogLikelihood, Reading,
-    Result, WallReadings,
+    Result, WallReadings, try_filled, try_zeroed,
 };
 
 use crate::correlate::Correlator;
@@ -81,32 +81,34 @@ struct Object {
 }
 
 impl Object {
-    fn new(prior: Vec<f64>, off: Offsets, footprint: usize) -> Self {
+    fn new(prior: Vec<f64>, off: Offsets, footprint: usize) -> Result<Self> {
         let n = prior.len();
         let total: f64 = prior.iter().sum();
-        Object {
+        let k = off.len();
+        let what = "an object's memory";
+        Ok(Object {
             prior,
-            counts: vec![Counts::default(); off.len()],
-            ratio: vec![0.0; off.len()],
-            is_hard: vec![false; off.len()],
+            counts: try_filled(k, Counts::default(), what)?,
+            ratio: try_zeroed(k, what)?,
+            is_hard: try_filled(k, false, what)?,
             visited: Vec::new(),
-            acc: vec![0.0; off.len()],
-            hits: vec![0; off.len()],
+            acc: try_zeroed(k, what)?,
+            hits: try_filled(k, 0u32, what)?,
             hard: 0,
             hard_list: Vec::new(),
             touched: Vec::new(),
-            touched_flag: vec![false; off.len()],
+            touched_flag: try_filled(k, false, what)?,
             log_const: 0.0,
             scale: 0.0,
-            z: vec![total; n],
-            z_err: vec![n as f64 * f64::EPSILON * total; n],
-            z_next: vec![0.0; n],
-            err_next: vec![0.0; n],
+            z: try_filled(n, total, what)?,
+            z_err: try_filled(n, n as f64 * f64::EPSILON * total, what)?,
+            z_next: try_zeroed(n, what)?,
+            err_next: try_zeroed(n, what)?,
             undo: Undo {
                 footprint: Vec::with_capacity(footprint),
                 ..Undo::default()
             },
-        }
+        })
     }
 
     /// `rho_rel` at an offset index.
@@ -196,7 +198,7 @@ impl Exact {
             objects: object_priors
                 .iter()
                 .map(|p| Object::new(p.mass().to_vec(), off, footprint))
-                .collect(),
+                .collect::<Result<_>>()?,
             w: vec![0.0; n],
             w_next: vec![0.0; n],
             w_scale: 0.0,
@@ -227,6 +229,16 @@ impl Exact {
     /// Number of distinct displacements in each object's memory.
     pub fn memory_entries(&self) -> Vec<usize> {
         self.objects.iter().map(|o| o.visited.len()).collect()
+    }
+
+    /// The bytes a filter on `grid` with `m` objects allocates up front (its memory then grows
+    /// only by the lists of visited displacements, at most the offset grid).
+    pub fn bytes_needed(grid: Grid2, m: usize) -> u128 {
+        let n = grid.len() as u128;
+        let k = Offsets::new(grid).len() as u128;
+        let per_object =
+            n * 8 * 5 + k * (std::mem::size_of::<Counts>() as u128 + 8 + 1 + 8 + 4 + 1);
+        n * 8 * 6 + m as u128 * per_object
     }
 
     pub fn memory_bytes(&self) -> usize {

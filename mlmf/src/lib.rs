@@ -111,6 +111,9 @@ pub struct MlmfConfig {
     pub correlation: Correlation,
     /// Most noise paths kept under motion noise (at least 1; default 256).
     pub max_branches: usize,
+    /// Largest memory one noise path may use, in bytes (default 8 GiB), checked before
+    /// allocating.
+    pub memory_budget: u64,
 }
 
 impl Default for MlmfConfig {
@@ -118,6 +121,7 @@ impl Default for MlmfConfig {
         MlmfConfig {
             correlation: Correlation::Auto,
             max_branches: 256,
+            memory_budget: 8 << 30,
         }
     }
 }
@@ -167,6 +171,14 @@ impl MeasurementMemoryFilter {
             return Err(Error::InvalidParameter {
                 name: "max_branches",
                 reason: "at least one branch must be kept".into(),
+            });
+        }
+        let bytes = Exact::bytes_needed(agent_prior.grid(), object_priors.len());
+        if bytes > u128::from(config.memory_budget) {
+            return Err(Error::MemoryBudget {
+                what: "the MLMF",
+                bytes,
+                budget: config.memory_budget,
             });
         }
         let exact = Exact::new(&agent_prior, &object_priors, sensor)?;
