@@ -67,10 +67,13 @@ proptest! {
         let grid = Grid2::new(w, h).unwrap();
         let weights: Vec<f64> = (0..grid.len()).map(|_| r.random::<f64>() + 0.01).collect();
         let prior = GridMarginal::from_weights(grid, weights).unwrap();
-        let v = Point2::new(r.random_range(-3.0..3.0), r.random_range(-3.0..3.0));
-        let sigma0 = [0.0, 0.4, 1.3, 3.0][r.random_range(0..4usize)];
+        // Whole-cell y displacements give the y kernel one tap fewer than the x kernel, so the
+        // middle FFT threshold below sends one axis to the FFT and the other to the direct path.
+        let vy = if r.random_bool(0.5) { r.random_range(-3i64..=3) as f64 } else { r.random_range(-3.0..3.0) };
+        let v = Point2::new(r.random_range(-3.0..3.0), vy);
+        let sigma0 = [0.0, 0.4, 1.3, 1.5, 3.0][r.random_range(0..5usize)];
         let boundary = if r.random_bool(0.5) { Boundary::Drop } else { Boundary::Clamp };
-        for fft_taps in [usize::MAX, 0] {
+        for fft_taps in [usize::MAX, 0, 11, 13] {
             let config = PmfConfig { sigma0, k: 0.2, boundary, fft_taps, ..PmfConfig::default() };
             let mut f = PointMassFilter::new(GridFrame::unit(grid), prior.clone(), config).unwrap();
             let (kx, ky) = f.kernels(v);
