@@ -69,6 +69,11 @@ fn check_exact(s: &Scenario, how: Correlation) -> Result<(), TestCaseError> {
             let (d, e) = compare(&m, &j);
             prop_assert!(d < 1e-9, "cells differ by {d}");
             prop_assert!(e < 1e-9, "log evidence differs by {e}");
+            // One object alone takes its own path: the same answer.
+            for k in 0..m.num_objects() {
+                let one = m.object_marginal(k).unwrap();
+                prop_assert!(max_diff(one.mass(), j.object_marginal(k).unwrap().mass()) < 1e-9);
+            }
         }
         (Err(a), Err(b)) => prop_assert_eq!(a, b, "both reject, at the same step"),
         (a, b) => prop_assert!(false, "mlmf {:?} vs joint {:?}", a, b),

@@ -76,6 +76,34 @@ pub fn weigh_by_log_likelihood(
     Ok((z, max))
 }
 
+/// Bayes' rule over a mass vector with a linear likelihood per cell:
+/// `out[i] = mass[i] * likelihood[i]`. Returns the sum of `out` (the normaliser).
+///
+/// Errors: a length that is not the mass's (`ShapeMismatch`), or a likelihood that is negative,
+/// NaN or infinite (`InvalidLikelihood`, naming the index); `out` is scratch either way.
+pub fn weigh_by_likelihood(
+    mass: &[f64],
+    out: &mut [f64],
+    likelihood: &[f64],
+) -> crate::Result<f64> {
+    if likelihood.len() != mass.len() {
+        return Err(crate::Error::ShapeMismatch {
+            what: "likelihood",
+            expected: mass.len(),
+            found: likelihood.len(),
+        });
+    }
+    let mut z = 0.0;
+    for (i, ((o, &p), &l)) in out.iter_mut().zip(mass).zip(likelihood).enumerate() {
+        if !(l.is_finite() && l >= 0.0) {
+            return Err(crate::Error::InvalidLikelihood { index: i, value: l });
+        }
+        *o = p * l;
+        z += *o;
+    }
+    Ok(z)
+}
+
 /// Shannon entropy in nats of a probability vector (terms with `p == 0` contribute 0).
 pub fn entropy(p: &[f64]) -> f64 {
     let h = -p

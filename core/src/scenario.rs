@@ -337,8 +337,8 @@ impl Scenario {
             Some(_) => return Err(scenario_error("(root)", "a scenario must be a JSON object")),
             None => return Err(scenario_error("(root)", "the document is empty")),
         }
-        let de = &mut serde_json::Deserializer::from_str(text);
-        let file: ScenarioFile = serde_path_to_error::deserialize(de).map_err(|e| {
+        let mut de = serde_json::Deserializer::from_str(text);
+        let file: ScenarioFile = serde_path_to_error::deserialize(&mut de).map_err(|e| {
             let path = e.path().to_string();
             let path = if path == "." {
                 "(root)".to_owned()
@@ -347,15 +347,12 @@ impl Scenario {
             };
             scenario_error(path, e.into_inner().to_string())
         })?;
-        // Reject trailing content after the document.
-        let mut rest = serde_json::Deserializer::from_str(text).into_iter::<serde_json::Value>();
-        let _ = rest.next();
-        if rest.next().is_some() {
-            return Err(scenario_error(
+        de.end().map_err(|e| {
+            scenario_error(
                 "(root)",
-                "trailing content after the scenario object",
-            ));
-        }
+                format!("trailing content after the scenario object ({e})"),
+            )
+        })?;
         Self::from_file(&file)
     }
 

@@ -86,27 +86,8 @@ impl HistogramFilter {
     /// Multiplies the belief by a per-cell likelihood (row-major, one non-negative finite value
     /// per cell) and renormalises.
     pub fn update_likelihood(&mut self, likelihood: &[f64]) -> Result<()> {
-        if likelihood.len() != self.grid.len() {
-            return Err(Error::ShapeMismatch {
-                what: "likelihood",
-                expected: self.grid.len(),
-                found: likelihood.len(),
-            });
-        }
-        let mut z = 0.0;
-        for (i, ((s, &p), &l)) in self
-            .scratch
-            .iter_mut()
-            .zip(&self.mass)
-            .zip(likelihood)
-            .enumerate()
-        {
-            if !(l.is_finite() && l >= 0.0) {
-                return Err(Error::InvalidLikelihood { index: i, value: l });
-            }
-            *s = p * l;
-            z += *s;
-        }
+        let z =
+            haptic_core::logspace::weigh_by_likelihood(&self.mass, &mut self.scratch, likelihood)?;
         self.commit(z, 0.0, EvidenceSource::Measurement)
     }
 

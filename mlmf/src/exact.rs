@@ -791,24 +791,33 @@ impl Exact {
     /// Start cells whose posterior weight `w(a) / E` is below `1e-16 / N` are left out of the
     /// correlation: object m's marginal is `sum_a (w(a) / E) P(O_m | A_0 = a)`, so together they
     /// move it by less than 1e-16 in total variation.
-    pub fn object_masses(&self, how: Correlation, corr: &Correlator) -> Vec<Vec<f64>> {
+    ///
+    /// `only`: compute just that object's marginal (the others come back empty).
+    pub fn object_masses(
+        &self,
+        how: Correlation,
+        corr: &Correlator,
+        only: Option<usize>,
+    ) -> Vec<Vec<f64>> {
         let mut weights = self.weights_excluding_all();
         let n = self.grid.len();
         let threshold = SUPPORT_CUTOFF * self.w_total / n as f64;
-        let support: Vec<usize> = (0..n).filter(|&a| self.w[a] > threshold).collect();
-        for wm in &mut weights {
-            let mut keep = vec![false; n];
-            support.iter().for_each(|&a| keep[a] = true);
-            wm.iter_mut().zip(&keep).for_each(|(w, &k)| {
-                if !k {
-                    *w = 0.0;
-                }
-            });
-        }
+        let live: Vec<bool> = self.w.iter().map(|&w| w > threshold).collect();
+        let support: Vec<usize> = (0..n).filter(|&a| live[a]).collect();
         self.objects
             .iter()
-            .zip(weights)
-            .map(|(o, wm)| self.object_mass(o, &wm, &support, how, corr))
+            .zip(weights.iter_mut())
+            .enumerate()
+            .map(|(m, (o, wm))| {
+                if only.is_some_and(|k| k != m) {
+                    return Vec::new();
+                }
+                wm.iter_mut()
+                    .zip(&live)
+                    .filter(|(_, l)| !**l)
+                    .for_each(|(w, _)| *w = 0.0);
+                self.object_mass(o, wm, &support, how, corr)
+            })
             .collect()
     }
 

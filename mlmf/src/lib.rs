@@ -271,20 +271,35 @@ impl MeasurementMemoryFilter {
 
     /// Every object marginal, with a chosen correlation strategy.
     pub fn object_marginals_with(&self, how: Correlation) -> Vec<GridMarginal> {
-        let m = self.num_objects();
-        let weights = self.weights();
-        let mut out = vec![vec![0.0; self.grid.len()]; m];
-        for (b, w) in self.branches.iter().zip(weights) {
-            for (acc, mass) in out
-                .iter_mut()
-                .zip(b.exact.object_masses(how, &self.correlator))
+        self.mix_objects(how, None)
+            .into_iter()
+            .map(|mass| self.wrap(mass))
+            .collect()
+    }
+
+    /// Mixture over branches of the object masses (`only`: just that object, the rest empty).
+    fn mix_objects(&self, how: Correlation, only: Option<usize>) -> Vec<Vec<f64>> {
+        let n = self.grid.len();
+        let mut out: Vec<Vec<f64>> = (0..self.num_objects())
+            .map(|m| {
+                if only.is_none_or(|k| k == m) {
+                    vec![0.0; n]
+                } else {
+                    Vec::new()
+                }
+            })
+            .collect();
+        for (b, w) in self.branches.iter().zip(self.weights()) {
+            for (acc, mass) in
+                out.iter_mut()
+                    .zip(b.exact.object_masses(how, &self.correlator, only))
             {
                 for (a, v) in acc.iter_mut().zip(mass) {
                     *a += w * v;
                 }
             }
         }
-        out.into_iter().map(|mass| self.wrap(mass)).collect()
+        out
     }
 
     /// Applies an agent-only measurement model (a known map's features, say) at the agent's
@@ -401,9 +416,10 @@ impl SlamBelief for MeasurementMemoryFilter {
                 count: self.num_objects(),
             });
         }
-        Ok(self
-            .object_marginals_with(self.config.correlation)
-            .swap_remove(index))
+        let mass = self
+            .mix_objects(self.config.correlation, Some(index))
+            .swap_remove(index);
+        Ok(self.wrap(mass))
     }
 
     fn object_marginals(&self) -> Result<Vec<GridMarginal>> {

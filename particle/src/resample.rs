@@ -90,10 +90,11 @@ impl Resampler for Stratified {
     ) {
         out.clear();
         let inv = 1.0 / n as f64;
-        let us: Vec<f64> = (0..n)
-            .map(|i| (i as f64 + rng.random::<f64>()) * inv)
-            .collect();
-        inverse_cdf(weights, us.into_iter(), out);
+        inverse_cdf(
+            weights,
+            (0..n).map(|i| (i as f64 + rng.random::<f64>()) * inv),
+            out,
+        );
     }
 }
 

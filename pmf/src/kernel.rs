@@ -236,12 +236,39 @@ fn smooth_at_least(n: usize) -> usize {
         .expect("smooth numbers are unbounded")
 }
 
+/// A forward and an inverse real FFT of one length.
+type Plan = (Arc<dyn RealToComplex<f64>>, Arc<dyn ComplexToReal<f64>>);
+
+/// Planned real FFTs by length, kept across motion updates (planning is the costly part).
+#[derive(Clone, Default)]
+pub struct FftPlans {
+    plans: Vec<(usize, Plan)>,
+}
+
+impl std::fmt::Debug for FftPlans {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let lens: Vec<usize> = self.plans.iter().map(|p| p.0).collect();
+        write!(f, "FftPlans({lens:?})")
+    }
+}
+
+impl FftPlans {
+    fn get(&mut self, len: usize) -> Plan {
+        if let Some((_, plan)) = self.plans.iter().find(|p| p.0 == len) {
+            return plan.clone();
+        }
+        let mut planner = RealFftPlanner::<f64>::new();
+        let plan: Plan = (planner.plan_fft_forward(len), planner.plan_fft_inverse(len));
+        self.plans.push((len, plan.clone()));
+        plan
+    }
+}
+
 impl FftLine {
     /// Plans the convolution of lines of `len` cells with `k`.
-    pub fn new(k: &Kernel1d, len: usize, planner: &mut RealFftPlanner<f64>) -> Self {
+    pub fn new(k: &Kernel1d, len: usize, plans: &mut FftPlans) -> Self {
         let fft_len = smooth_at_least(len + k.taps.len() - 1);
-        let r2c = planner.plan_fft_forward(fft_len);
-        let c2r = planner.plan_fft_inverse(fft_len);
+        let (r2c, c2r) = plans.get(fft_len);
         let mut buf = vec![0.0; fft_len];
         buf[..k.taps.len()].copy_from_slice(&k.taps);
         let mut spec = r2c.make_output_vec();
@@ -332,8 +359,7 @@ mod tests {
     fn fft_lines_equal_direct() {
         let k = Kernel1d::shift_and_blur(-3.4, 5.0, 4.0);
         let inp: Vec<f64> = (0..57).map(|i| ((i * 13) % 7) as f64).collect();
-        let mut planner = RealFftPlanner::new();
-        let line = FftLine::new(&k, inp.len(), &mut planner);
+        let line = FftLine::new(&k, inp.len(), &mut FftPlans::default());
         for boundary in [Boundary::Drop, Boundary::Clamp] {
             let mut direct = vec![0.0; inp.len()];
             apply_direct(&k, inp.len(), 1, true, boundary, &inp, &mut direct);

@@ -60,11 +60,10 @@ use haptic_core::{
     BayesFilter, Belief, Error, EvidenceSource, GridFrame, GridMarginal, LogLikelihood,
     NoiseKernel, Point2, Result, motion, try_zeroed,
 };
-use realfft::RealFftPlanner;
 
 pub use kernel::{Boundary, Kernel1d};
 
-use kernel::{FftLine, apply_direct, apply_separable};
+use kernel::{FftLine, FftPlans, apply_direct, apply_separable};
 
 /// Parameters of a [`PointMassFilter`], validated at construction.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -131,6 +130,7 @@ pub struct PointMassFilter {
     scratch: Vec<f64>,
     scratch2: Vec<f64>,
     row: Vec<f64>,
+    plans: FftPlans,
     log_evidence: f64,
 }
 
@@ -147,6 +147,7 @@ impl PointMassFilter {
             scratch: try_zeroed(n, "PMF scratch")?,
             scratch2: try_zeroed(n, "PMF scratch")?,
             row: Vec::with_capacity(frame.grid().width()),
+            plans: FftPlans::default(),
             log_evidence: 0.0,
         })
     }
@@ -194,7 +195,7 @@ impl PointMassFilter {
             );
         } else {
             let len = if along_rows { w } else { h };
-            let line = FftLine::new(k, len, &mut RealFftPlanner::new());
+            let line = FftLine::new(k, len, &mut self.plans);
             let (mut buf, mut spec) = (Vec::new(), Vec::new());
             let (mut li, mut lo) = (vec![0.0; len], vec![0.0; len]);
             let lines = if along_rows { h } else { w };
@@ -259,28 +260,8 @@ impl PointMassFilter {
 
     /// Multiplies the belief by a per-cell likelihood (row-major, finite, non-negative).
     pub fn update_likelihood(&mut self, likelihood: &[f64]) -> Result<()> {
-        let n = self.frame.grid().len();
-        if likelihood.len() != n {
-            return Err(Error::ShapeMismatch {
-                what: "likelihood",
-                expected: n,
-                found: likelihood.len(),
-            });
-        }
-        let mut z = 0.0;
-        for (i, ((s, &p), &l)) in self
-            .scratch
-            .iter_mut()
-            .zip(&self.mass)
-            .zip(likelihood)
-            .enumerate()
-        {
-            if !(l.is_finite() && l >= 0.0) {
-                return Err(Error::InvalidLikelihood { index: i, value: l });
-            }
-            *s = p * l;
-            z += *s;
-        }
+        let z =
+            haptic_core::logspace::weigh_by_likelihood(&self.mass, &mut self.scratch, likelihood)?;
         self.commit(z, 0.0, EvidenceSource::Measurement)
     }
 }
