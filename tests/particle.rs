@@ -6,7 +6,7 @@ use haptic::particle::{
     Systematic,
 };
 use haptic::prelude::*;
-use rand::SeedableRng;
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 const WEIGHTS: [f64; 6] = [0.31, 0.02, 0.17, 0.0, 0.4, 0.1];
@@ -103,6 +103,57 @@ const MULTINOMIAL: [usize; 10] = [0, 2, 2, 4, 4, 4, 4, 4, 5, 5];
 const STRATIFIED: [usize; 10] = [0, 0, 0, 2, 2, 4, 4, 4, 4, 5];
 const SYSTEMATIC: [usize; 10] = [0, 0, 0, 2, 2, 4, 4, 4, 4, 5];
 const RESIDUAL: [usize; 10] = [0, 0, 0, 1, 2, 4, 4, 4, 4, 5];
+
+/// The filter's own resampling (straight into its particle buffer, on unnormalised weights)
+/// picks exactly the ancestors of the [`Systematic`] scheme on the normalised weights, never a
+/// particle of weight zero: zeros at the front, in runs inside and at the end.
+#[test]
+fn the_filter_resamples_by_the_systematic_scheme() {
+    let frame = GridFrame::new(
+        haptic::core::Grid2::new(4, 4).expect("grid"),
+        1.0,
+        Point2::new(0.0, 0.0),
+    )
+    .expect("frame");
+    for (seed, n) in [(1u64, 1000usize), (2, 1001), (3, 7), (4, 2), (5, 4097)] {
+        let mut g = ChaCha8Rng::seed_from_u64(seed + 100);
+        let mut lik: Vec<f64> = (0..n)
+            .map(|i| {
+                let edge = i < n / 10 || i >= n - n / 10;
+                if edge || g.random::<f64>() < 0.3 {
+                    0.0
+                } else {
+                    // Over twelve orders of magnitude, in the scale of a likelihood.
+                    1e-3 * g.random::<f64>().powi(12)
+                }
+            })
+            .collect();
+        lik[n / 2] = 2e-3;
+        let particles = (0..n).map(|i| Point2::new(i as f64, 0.0)).collect();
+        let config = ParticleConfig {
+            ess_fraction: 1.0,
+            ..ParticleConfig::default()
+        };
+        let rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut pf = ParticleFilter::from_particles(frame, particles, config, rng).expect("pf");
+        pf.update_likelihood(|p| lik[p.x as usize]).expect("update");
+        assert_eq!(pf.resamplings(), 1);
+        let total: f64 = lik.iter().sum();
+        let w: Vec<f64> = lik.iter().map(|l| l / total).collect();
+        let mut want = Vec::new();
+        Systematic.resample(&w, n, &mut ChaCha8Rng::seed_from_u64(seed), &mut want);
+        let got: Vec<usize> = pf.particles().iter().map(|p| p.x as usize).collect();
+        assert_eq!(got, want, "n = {n}");
+        assert!(got.iter().all(|&i| lik[i] > 0.0), "n = {n}");
+        // Systematic: every particle gets floor or ceil of N w_i copies.
+        let mut copies = vec![0usize; n];
+        got.iter().for_each(|&i| copies[i] += 1);
+        for (c, w) in copies.iter().zip(&w) {
+            let x = n as f64 * w;
+            assert!(*c as f64 >= x.floor() - 1e-9 && *c as f64 <= x.ceil() + 1e-9);
+        }
+    }
+}
 
 /// A move and the wall readings after it.
 type StepSpec = ((i64, i64), [Option<bool>; 4]);
@@ -320,4 +371,94 @@ fn invalid_configurations_are_rejected() {
     assert_eq!(pf.particles(), &before[..]);
     assert!(pf.update_likelihood(|_: &Point2| -1.0).is_err());
     assert!(pf.predict(&Point2::new(f64::NAN, 0.0)).is_err());
+}
+
+/// A motion that leaves a particle at an infinite or NaN position is refused, names the
+/// particle, and changes nothing; so is a likelihood that is invalid at a particle of weight
+/// zero (where the product with the weight would hide it).
+#[test]
+fn bad_motion_and_hidden_bad_likelihoods_are_named() {
+    let frame = GridFrame::unit(Grid2::new(3, 3).unwrap());
+    let particles: Vec<Point2> = (0..10_000).map(|i| Point2::new(i as f64, 0.5)).collect();
+    let config = ParticleConfig {
+        motion_sigma: 0.01,
+        ess_fraction: 0.0,
+        chunk: 1000,
+        ..ParticleConfig::default()
+    };
+    let rng = ChaCha8Rng::seed_from_u64(4);
+    let mut pf = ParticleFilter::from_particles(frame, particles, config, rng).unwrap();
+    let (before, weights) = (pf.particles().to_vec(), pf.weights().to_vec());
+    let err = pf
+        .predict_with(|_, p| {
+            if p.x == 7000.0 {
+                Point2::new(f64::NAN, p.y)
+            } else {
+                p
+            }
+        })
+        .unwrap_err();
+    assert!(err.to_string().contains("particle 7000"), "{err}");
+    assert_eq!(pf.particles(), &before[..]);
+    // Overflow in the Gaussian motion itself.
+    let mut far = ParticleFilter::from_particles(
+        frame,
+        vec![Point2::new(0.0, 0.0), Point2::new(f64::MAX, 0.0)],
+        config,
+        ChaCha8Rng::seed_from_u64(5),
+    )
+    .unwrap();
+    let err = far.predict(&Point2::new(f64::MAX, 0.0)).unwrap_err();
+    assert!(err.to_string().contains("particle 1"), "{err}");
+    assert_eq!(far.particles()[1].x, f64::MAX);
+    // Particle 4321 gets weight zero, then a negative likelihood there alone.
+    pf.update_likelihood(|p| if p.x == 4321.0 { 0.0 } else { 1.0 })
+        .unwrap();
+    assert_eq!(pf.weights()[4321], 0.0);
+    assert_ne!(pf.weights(), &weights[..]);
+    let weights = pf.weights().to_vec();
+    match pf.update_likelihood(|p| if p.x == 4321.0 { -0.5 } else { 1.0 }) {
+        Err(Error::InvalidLikelihood { index, value }) => {
+            assert_eq!((index, value), (4321, -0.5));
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(pf.weights(), &weights[..]);
+}
+
+/// Systematic copies are floor or ceil of `n w_i` for any weights, heavy ones included (many
+/// copies of one particle), with as many slots as asked for, whatever the number of weights.
+#[test]
+fn systematic_copies_are_floor_or_ceil() {
+    let mut g = ChaCha8Rng::seed_from_u64(77);
+    let mut out = Vec::new();
+    for trial in 0..300 {
+        let m = 1 + trial % 37;
+        let n = 1 + (trial * 7) % 101;
+        let mut w: Vec<f64> = (0..m)
+            .map(|_| {
+                if g.random::<f64>() < 0.25 {
+                    0.0
+                } else {
+                    g.random::<f64>()
+                }
+            })
+            .collect();
+        w[trial % m] += if trial % 3 == 0 { 40.0 } else { 0.5 };
+        let total: f64 = w.iter().sum();
+        w.iter_mut().for_each(|x| *x /= total);
+        Systematic.resample(&w, n, &mut g, &mut out);
+        assert_eq!(out.len(), n);
+        assert!(out.windows(2).all(|p| p[0] <= p[1]));
+        let mut c = vec![0usize; m];
+        out.iter().for_each(|&i| c[i] += 1);
+        for (i, (&c, &w)) in c.iter().zip(&w).enumerate() {
+            let x = n as f64 * w;
+            assert!(
+                c as f64 >= x.floor() - 1e-9 && c as f64 <= x.ceil() + 1e-9,
+                "trial {trial}: particle {i} has {c} copies for n w = {x}"
+            );
+            assert!(w > 0.0 || c == 0);
+        }
+    }
 }

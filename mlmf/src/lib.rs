@@ -78,17 +78,17 @@
 //!
 //! | 96x96 grid | step (move, readings, agent marginal) | all object marginals |
 //! |---|---|---|
-//! | M = 1, K = 10 / 100 / 1000 | 0.14 / 0.13 / 0.22 ms | 0.12 / 0.25 / 0.27 ms |
-//! | M = 4 | 0.23 / 0.23 / 0.21 ms | 0.64 / 1.10 / 1.03 ms |
-//! | M = 8 | 0.36 / 0.37 / 0.37 ms | 1.03 / 2.41 / 1.71 ms |
-//! | M = 16 | 1.06 / 1.01 / 0.82 ms | 2.13 / 5.51 / 4.47 ms |
-//! | M = 32 | 3.76 / 3.76 / 3.02 ms | 4.67 / 14.6 / 10.1 ms |
+//! | M = 1, K = 10 / 100 / 1000 | 0.12 / 0.12 / 0.16 ms | 0.13 / 0.26 / 0.27 ms |
+//! | M = 4 | 0.22 / 0.21 / 0.25 ms | 0.59 / 1.09 / 0.87 ms |
+//! | M = 8 | 0.38 / 0.38 / 0.39 ms | 1.06 / 2.43 / 1.74 ms |
+//! | M = 16 | 0.64 / 0.90 / 0.72 ms | 2.37 / 5.64 / 4.68 ms |
+//! | M = 32 | 1.43 / 1.25 / 1.64 ms | 5.38 / 15.1 / 10.6 ms |
 //!
-//! One step plus every marginal against the joint histogram: N = 25, M = 3: 4.5 µs vs 1.9 ms;
-//! N = 100, M = 2: 12 µs vs 4.8 ms; N = 400, M = 1: 17 µs vs 0.64 ms; N = 400, M = 3 (a 205 GB
-//! joint table): 41 µs. Per object the state is about 1.7 MB on a 96x96 grid (dense caches on
-//! the offset grid); beyond 8 objects it no longer fits the last-level cache, which is why the
-//! per-object cost rises.
+//! One step plus every marginal against the joint histogram: N = 25, M = 3: 4.8 µs vs 2.2 ms;
+//! N = 100, M = 2: 11 µs vs 4.3 ms; N = 400, M = 1: 17 µs vs 0.64 ms; N = 400, M = 3 (a 205 GB
+//! joint table): 38 µs. Per object the state is about 1.7 MB on a 96x96 grid (dense caches on
+//! the offset grid), so beyond a few objects it outgrows the core's 2 MiB L2, which is why the
+//! per-object cost of the marginals rises slowly with M.
 
 mod correlate;
 mod exact;

@@ -45,17 +45,21 @@
 //!
 //! ## Speed
 //! One step of the peer task T3 (motion with noise, a box-edge likelihood, normalisation, ESS,
-//! systematic resampling) takes 0.21 / 2.2 / 24 ms for 10^4 / 10^5 / 10^6 particles on one core
-//! of the reference machine, 4.4x / 5.0x / 5.2x faster than the vectorised numpy step measured
+//! systematic resampling) takes 0.16 / 1.6 / 20 ms for 10^4 / 10^5 / 10^6 particles on one core
+//! of the reference machine, 5.6x / 6.7x / 6.8x faster than the vectorised numpy step measured
 //! in the same session (`benches/particle.rs`, `benches/REPORT.md`). Motion noise comes from a
-//! 32-bit Marsaglia-Tsang ziggurat, two normals per 64-bit word of the ChaCha8 stream.
+//! 32-bit, 256-layer Marsaglia-Tsang ziggurat, two normals per 64-bit word of the ChaCha8
+//! stream; the likelihood is evaluated in a loop of its own per chunk, so that nothing but the
+//! loop is live across a call to `exp`; systematic resampling has no search and almost no
+//! branch ([`Systematic`]).
 //!
 //! ## Randomness and parallelism
 //! The RNG is passed in and owned by the filter; nothing else draws random numbers. Each motion
 //! step draws one seed from it, and chunk `c` of [`ParticleConfig::chunk`] particles uses the
 //! `rand_chacha` stream `c` of that seed, so a run is bit-identical whatever the number of
 //! threads; with the `rayon` feature the motion and weighting passes run in parallel over
-//! those chunks.
+//! those chunks (serially when there is one chunk or one thread, where the hand-over to the
+//! pool would only cost time).
 //!
 //! ## Exact or approximate
 //! Everything here is a Monte Carlo approximation: marginals, evidence and entropy converge as
@@ -179,12 +183,14 @@ pub struct ParticleFilter<R> {
     ancestors: Vec<usize>,
     /// Scratch for log-likelihoods.
     ancestors_log: Vec<f64>,
+    /// Per-chunk results of the last weighting pass.
+    sums: Vec<ChunkSums>,
     rng: R,
     log_evidence: f64,
     resamplings: usize,
 }
 
-/// Per-chunk results of a reweighing pass.
+/// Per-chunk results of a weighting pass.
 #[derive(Clone, Copy, Debug)]
 struct ChunkSums {
     sum: f64,
@@ -203,25 +209,171 @@ impl Default for ChunkSums {
     }
 }
 
+/// Whether `jobs` chunks are worth handing to the thread pool: more than one chunk and more
+/// than one thread (a pool of one only adds the hand-over; the results are the same either way,
+/// as every chunk has its own stream).
+#[cfg(feature = "rayon")]
+fn in_parallel(jobs: usize) -> bool {
+    jobs > 1 && rayon::current_num_threads() > 1
+}
+
 /// Runs `f(chunk_index, items)` over fixed-size chunks, in parallel with the `rayon` feature.
 fn for_chunks<T: Send, F>(items: &mut [T], chunk: usize, f: F)
 where
     F: Fn(usize, &mut [T]) + Sync + Send,
 {
     #[cfg(feature = "rayon")]
-    {
+    if in_parallel(items.len().div_ceil(chunk)) {
         use rayon::prelude::*;
         items
             .par_chunks_mut(chunk)
             .enumerate()
             .for_each(|(c, s)| f(c, s));
+        return;
     }
-    #[cfg(not(feature = "rayon"))]
-    {
-        items
-            .chunks_mut(chunk)
+    items
+        .chunks_mut(chunk)
+        .enumerate()
+        .for_each(|(c, s)| f(c, s));
+}
+
+/// Runs `f(c, chunk_c, sums_c)` over chunk `c` of the scratch weights and entry `c` of the
+/// per-chunk sums, in parallel with the `rayon` feature.
+fn for_weight_chunks<F>(next_w: &mut [f64], sums: &mut [ChunkSums], chunk: usize, f: F)
+where
+    F: Fn(usize, &mut [f64], &mut ChunkSums) + Sync + Send,
+{
+    #[cfg(feature = "rayon")]
+    if in_parallel(sums.len()) {
+        use rayon::prelude::*;
+        next_w
+            .par_chunks_mut(chunk)
+            .zip(sums.par_iter_mut())
             .enumerate()
-            .for_each(|(c, s)| f(c, s));
+            .for_each(|(c, (w, s))| f(c, w, s));
+        return;
+    }
+    next_w
+        .chunks_mut(chunk)
+        .zip(sums.iter_mut())
+        .enumerate()
+        .for_each(|(c, (w, s))| f(c, w, s));
+}
+
+/// Stream `c` of the step's seed: the random numbers of chunk `c`.
+fn chunk_stream(seed: u64, c: usize) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(c as u64);
+    r
+}
+
+/// `ws[k] = w[k] * f(base + k, ps[k])` for one chunk, with the sum and the sum of squares (or
+/// the first invalid index: negative, NaN or infinite) in `out`.
+fn weigh_chunk<F: Fn(usize, &Point2) -> f64>(
+    f: &F,
+    base: usize,
+    w: &[f64],
+    ps: &[Point2],
+    ws: &mut [f64],
+    out: &mut ChunkSums,
+) {
+    // The new weights first, with nothing but the loop live across the calls of `f` (an
+    // opaque `exp` in it would make running sums spill every time), then their sums in a
+    // separate, vectorisable pass over the cached chunk.
+    let mut ok = true;
+    for (k, ((nw, p), &wi)) in ws.iter_mut().zip(ps).zip(w).enumerate() {
+        let l = f(base + k, p);
+        ok &= (l >= 0.0) & l.is_finite();
+        *nw = wi * l;
+    }
+    let (mut s, mut q) = ([0.0; 4], [0.0; 4]);
+    let mut quads = ws.chunks_exact(4);
+    for nw in quads.by_ref() {
+        for j in 0..4 {
+            s[j] += nw[j];
+            q[j] += nw[j] * nw[j];
+        }
+    }
+    for nw in quads.remainder() {
+        s[0] += nw;
+        q[0] += nw * nw;
+    }
+    out.sum = (s[0] + s[1]) + (s[2] + s[3]);
+    out.squares = (q[0] + q[1]) + (q[2] + q[3]);
+    out.bad = if ok {
+        usize::MAX
+    } else {
+        // Rare: evaluate again to name the first bad particle (the products can hide it, as
+        // a negative likelihood times a zero weight is a zero).
+        base + (0..ws.len())
+            .position(|k| {
+                let l = f(base + k, &ps[k]);
+                !((l >= 0.0) & l.is_finite())
+            })
+            .unwrap_or(0)
+    };
+}
+
+/// The totals over the chunks (added in chunk order, so the same for any thread count), or
+/// the first invalid index.
+fn chunk_totals(sums: &[ChunkSums]) -> std::result::Result<(f64, f64), usize> {
+    match sums.iter().map(|s| s.bad).min() {
+        Some(bad) if bad != usize::MAX => Err(bad),
+        _ => Ok((
+            sums.iter().map(|s| s.sum).sum(),
+            sums.iter().map(|s| s.squares).sum(),
+        )),
+    }
+}
+
+/// The motion model of [`BayesFilter::predict`]: the displacement plus `N(0, sigma^2)` per
+/// axis.
+#[derive(Clone, Copy)]
+struct GaussianMove {
+    v: Point2,
+    sigma: f64,
+    normals: normal::Normals,
+}
+
+impl GaussianMove {
+    /// Moves `src` into `dst` with draws from `r`; says whether every new position is finite.
+    #[inline(always)]
+    fn apply(&self, r: &mut ChaCha8Rng, src: &[Point2], dst: &mut [Point2]) -> bool {
+        let (v, sigma) = (self.v, self.sigma);
+        let mut probe = FiniteProbe::default();
+        if sigma == 0.0 {
+            for (p, q) in dst.iter_mut().zip(src) {
+                *p = *q + v;
+                probe.add(p);
+            }
+        } else {
+            for (p, q) in dst.iter_mut().zip(src) {
+                let (a, b) = self.normals.pair(r);
+                *p = Point2::new(q.x + v.x + sigma * a, q.y + v.y + sigma * b);
+                probe.add(p);
+            }
+        }
+        probe.finite()
+    }
+}
+
+/// Whether positions are all finite, at two floating-point operations each: `x - x` is zero
+/// for every finite `x` and NaN for infinities and NaN, and NaN stays in a sum.
+#[derive(Clone, Copy, Default)]
+struct FiniteProbe(f64);
+
+impl FiniteProbe {
+    #[inline(always)]
+    #[expect(
+        clippy::eq_op,
+        reason = "x - x is the test: 0 when finite, NaN otherwise"
+    )]
+    fn add(&mut self, p: &Point2) {
+        self.0 += (p.x - p.x) + (p.y - p.y);
+    }
+
+    fn finite(self) -> bool {
+        self.0 == 0.0
     }
 }
 
@@ -287,6 +439,7 @@ impl<R: Rng> ParticleFilter<R> {
             next_w: vec![0.0; n],
             ancestors: Vec::with_capacity(n),
             ancestors_log: Vec::new(),
+            sums: vec![ChunkSums::default(); n.div_ceil(config.chunk)],
             rng,
             log_evidence: 0.0,
             resamplings: 0,
@@ -352,19 +505,7 @@ impl<R: Rng> ParticleFilter<R> {
             Point2::default()
         };
         if self.config.scheme == Scheme::Systematic {
-            // Fused: walk the cumulative weights and copy the ancestors in one pass.
-            let u: f64 = self.rng.random();
-            let inv = self.w_total / n as f64;
-            let last = self.w.iter().rposition(|&w| w > 0.0).unwrap_or(0);
-            let (mut i, mut cum) = (0usize, self.w[0]);
-            for (k, dst) in self.next.iter_mut().enumerate() {
-                let pos = (k as f64 + u) * inv;
-                while pos >= cum && i < last {
-                    i += 1;
-                    cum += self.w[i];
-                }
-                *dst = self.particles[i];
-            }
+            self.systematic_into_next();
         } else {
             if self.w_total != 1.0 {
                 let inv = 1.0 / self.w_total;
@@ -388,8 +529,7 @@ impl<R: Rng> ParticleFilter<R> {
             let bounds = self.config.bounds;
             let normals = normal::Normals::new();
             for_chunks(&mut self.particles, self.config.chunk, |c, ps| {
-                let mut r = ChaCha8Rng::seed_from_u64(seed);
-                r.set_stream(c as u64);
+                let mut r = chunk_stream(seed, c);
                 for p in ps {
                     let mut q = *p;
                     let (a, b) = normals.pair(&mut r);
@@ -408,6 +548,14 @@ impl<R: Rng> ParticleFilter<R> {
         self.w_total = 1.0;
         self.w_sq = 1.0 / n as f64;
         self.resamplings += 1;
+    }
+
+    /// [`Systematic`] resampling of `particles` straight into `next`, with the weights as they
+    /// are (no normalisation pass).
+    fn systematic_into_next(&mut self) {
+        let v = Systematic::offset(&mut self.rng);
+        let from = &self.particles;
+        Systematic::fill(&self.w, self.w_total, v, &mut self.next, |i| from[i]);
     }
 
     /// Makes `next_w` (unnormalised weights with sum `sum` and sum of squares `sq`, scaled by
@@ -450,46 +598,12 @@ impl<R: Rng> ParticleFilter<R> {
     ) -> std::result::Result<(f64, f64), usize> {
         let chunk = self.config.chunk;
         let (w, particles) = (&self.w, &self.particles);
-        let mut sums = vec![ChunkSums::default(); self.next_w.len().div_ceil(chunk)];
-        let mut jobs: Vec<(&mut [f64], &mut ChunkSums)> =
-            self.next_w.chunks_mut(chunk).zip(sums.iter_mut()).collect();
-        let work = |c: usize, (ws, out): &mut (&mut [f64], &mut ChunkSums)| {
+        for_weight_chunks(&mut self.next_w, &mut self.sums, chunk, |c, ws, out| {
             let base = c * chunk;
-            let (src_w, src_p) = (&w[base..base + ws.len()], &particles[base..base + ws.len()]);
-            let (mut s, mut q, mut ok) = (0.0, 0.0, true);
-            for (k, ((nw, &wi), p)) in ws.iter_mut().zip(src_w).zip(src_p).enumerate() {
-                let l = f(base + k, p);
-                ok &= l >= 0.0 && l.is_finite();
-                *nw = wi * l;
-                s += *nw;
-                q += *nw * *nw;
-            }
-            if !ok {
-                out.bad = base
-                    + ws.iter()
-                        .position(|v| !(v.is_finite() && *v >= 0.0))
-                        .unwrap_or(0);
-            }
-            out.sum = s;
-            out.squares = q;
-        };
-        #[cfg(feature = "rayon")]
-        {
-            use rayon::prelude::*;
-            jobs.par_iter_mut()
-                .enumerate()
-                .for_each(|(c, p)| work(c, p));
-        }
-        #[cfg(not(feature = "rayon"))]
-        jobs.iter_mut().enumerate().for_each(|(c, p)| work(c, p));
-        drop(jobs);
-        match sums.iter().map(|s| s.bad).min() {
-            Some(bad) if bad != usize::MAX => Err(bad),
-            _ => Ok((
-                sums.iter().map(|s| s.sum).sum(),
-                sums.iter().map(|s| s.squares).sum(),
-            )),
-        }
+            let end = base + ws.len();
+            weigh_chunk(&f, base, &w[base..end], &particles[base..end], ws, out);
+        });
+        chunk_totals(&self.sums)
     }
 
     /// Multiplies the weights by a linear likelihood (finite, non-negative) and renormalises:
@@ -552,33 +666,63 @@ impl<R: Rng> ParticleFilter<R> {
     where
         F: Fn(&mut ChaCha8Rng, Point2) -> Point2 + Sync,
     {
+        self.move_particles(|r, src, dst| {
+            let mut probe = FiniteProbe::default();
+            for (p, q) in dst.iter_mut().zip(src) {
+                *p = motion(r, *q);
+                probe.add(p);
+            }
+            probe.finite()
+        })
+    }
+
+    /// The motion of [`BayesFilter::predict`] by `v`, or `None` when it changes nothing.
+    fn gaussian_move(&self, v: &Point2) -> Result<Option<GaussianMove>> {
+        v.ensure_finite("displacement")?;
+        let sigma = self.config.motion_sigma;
+        Ok(
+            (*v != Point2::default() || sigma != 0.0).then(|| GaussianMove {
+                v: *v,
+                sigma,
+                normals: normal::Normals::new(),
+            }),
+        )
+    }
+
+    /// The error for a motion that left a particle at a non-finite position (in `next`).
+    fn non_finite_move(&self) -> Error {
+        let bad = self
+            .next
+            .iter()
+            .position(|p| !(p.x.is_finite() && p.y.is_finite()))
+            .unwrap_or(0);
+        Error::InvalidParameter {
+            name: "motion",
+            reason: format!("moved particle {bad} to a non-finite position"),
+        }
+    }
+
+    /// The motion step: `pass(stream, from, to)` moves one chunk of particles and says whether
+    /// every new position is finite; then the walls and the resampling threshold apply.
+    fn move_particles<F>(&mut self, pass: F) -> Result<()>
+    where
+        F: Fn(&mut ChaCha8Rng, &[Point2], &mut [Point2]) -> bool + Sync,
+    {
         let seed = self.rng.next_u64();
         let chunk = self.config.chunk;
         let from = &self.particles;
         let finite = std::sync::atomic::AtomicBool::new(true);
         for_chunks(&mut self.next, chunk, |c, ps| {
-            let mut r = ChaCha8Rng::seed_from_u64(seed);
-            r.set_stream(c as u64);
-            let src = &from[c * chunk..c * chunk + ps.len()];
-            let mut ok = true;
-            for (p, q) in ps.iter_mut().zip(src) {
-                *p = motion(&mut r, *q);
-                ok &= p.x.is_finite() & p.y.is_finite();
-            }
-            if !ok {
+            if !pass(
+                &mut chunk_stream(seed, c),
+                &from[c * chunk..c * chunk + ps.len()],
+                ps,
+            ) {
                 finite.store(false, std::sync::atomic::Ordering::Relaxed);
             }
         });
-        if !finite.into_inner()
-            && let Some(bad) = self
-                .next
-                .iter()
-                .position(|p| !(p.x.is_finite() && p.y.is_finite()))
-        {
-            return Err(Error::InvalidParameter {
-                name: "motion",
-                reason: format!("moved particle {bad} to a non-finite position"),
-            });
+        if !finite.into_inner() {
+            return Err(self.non_finite_move());
         }
         if let Some((lo, hi)) = self.config.bounds {
             let inside = |p: &Point2| (lo.x..=hi.x).contains(&p.x) && (lo.y..=hi.y).contains(&p.y);
@@ -663,20 +807,10 @@ impl<R: Rng> BayesFilter for ParticleFilter<R> {
     type Error = Error;
 
     fn predict(&mut self, v: &Point2) -> Result<()> {
-        v.ensure_finite("displacement")?;
-        let sigma = self.config.motion_sigma;
-        if *v == Point2::default() && sigma == 0.0 {
-            return Ok(());
+        match self.gaussian_move(v)? {
+            Some(m) => self.move_particles(|r, src, dst| m.apply(r, src, dst)),
+            None => Ok(()),
         }
-        let v = *v;
-        if sigma == 0.0 {
-            return self.predict_with(move |_, p| p + v);
-        }
-        let normals = normal::Normals::new();
-        self.predict_with(move |r, p| {
-            let (a, b) = normals.pair(r);
-            Point2::new(p.x + v.x + sigma * a, p.y + v.y + sigma * b)
-        })
     }
 
     fn update(&mut self, model: &(dyn LogLikelihood<Point2> + Sync)) -> Result<()> {

@@ -8,7 +8,7 @@
 //! |---|---|---|---|
 //! | [`Multinomial`] | N uniforms (sorted in O(N) by exponential spacings) | highest: `N w (1 - w)` | the textbook reference |
 //! | [`Stratified`] | N uniforms, one per stratum `[i/N, (i+1)/N)` | lower | |
-//! | [`Systematic`] | 1 uniform, shared by all strata | lowest in practice | the default; not always dominated by stratified in theory |
+//! | [`Systematic`] | 1 uniform, shared by all strata | lowest in practice | the default; not always dominated by stratified in theory; no search |
 //! | [`Residual`] | `floor(N w_i)` copies deterministically, the rest multinomial on `N w_i - floor(N w_i)` | low | deterministic part costs nothing random |
 //!
 //! Every scheme takes normalised weights and writes `n` ancestor indices in increasing order.
@@ -98,9 +98,63 @@ impl Resampler for Stratified {
     }
 }
 
-/// One uniform draw shared by the `n` strata.
+/// One uniform draw shared by the `n` strata: slot `k` takes the particle whose cumulative
+/// weight interval holds `(k + u) / n`, for one offset `u` uniform on `(0, 1)`.
+///
+/// There is no search and almost no branch. With `C_i` the cumulative weights (total `W`) and
+/// `v = 1 - u`, particle `i`'s slots end at `e_i = min(floor(C_i n / W + v), n)`, so it owns
+/// the slots `e_{i-1} .. e_i`. One pass over the particles writes each into its first two
+/// slots unconditionally (a particle with fewer slots has the rest overwritten by the
+/// particles after it) and loops only for a third copy and beyond. A particle of weight zero
+/// has `C_i = C_{i-1}` exactly and keeps no slot; should rounding leave the last cumulative
+/// weight a hair below `W`, the last slots go to the last particle with weight.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Systematic;
+
+impl Systematic {
+    /// The offset `v = 1 - u`, uniform on the midpoints `(j + 1/2) 2^-52` of `(0, 1)`: never 0
+    /// (which would give a particle of weight zero at the front a slot) and never 1.
+    pub(crate) fn offset<R: Rng + ?Sized>(rng: &mut R) -> f64 {
+        ((rng.next_u64() >> 12) as f64 + 0.5) * f64::EPSILON
+    }
+
+    /// Fills `out` with `item(i)` for the ancestors `i` drawn from `weights` (of total `total`)
+    /// with offset `v` from [`Systematic::offset`]; with no positive weight, every slot gets
+    /// `item(0)`.
+    pub(crate) fn fill<T: Copy>(
+        weights: &[f64],
+        total: f64,
+        v: f64,
+        out: &mut [T],
+        item: impl Fn(usize) -> T,
+    ) {
+        let n = out.len();
+        let Some(last) = weights.iter().rposition(|&w| w > 0.0) else {
+            out.fill(item(0));
+            return;
+        };
+        let (scale, top) = (n as f64 / total, n as i64);
+        let mut cum = 0.0;
+        let mut s = 0;
+        for (i, &w) in weights[..=last].iter().enumerate() {
+            cum += w;
+            // `floor`, as the argument is positive; `as` saturates, so `e <= n` always.
+            let e = ((cum * scale + v) as i64).min(top) as usize;
+            let x = item(i);
+            if s + 1 < n {
+                out[s] = x;
+                out[s + 1] = x;
+            } else if s < n {
+                out[s] = x;
+            }
+            if e > s + 2 {
+                out[s + 2..e].fill(x);
+            }
+            s = e;
+        }
+        out[s..].fill(item(last));
+    }
+}
 
 impl Resampler for Systematic {
     fn resample<R: Rng + ?Sized>(
@@ -111,9 +165,9 @@ impl Resampler for Systematic {
         out: &mut Vec<usize>,
     ) {
         out.clear();
-        let inv = 1.0 / n as f64;
-        let u: f64 = rng.random();
-        inverse_cdf(weights, (0..n).map(|i| (i as f64 + u) * inv), out);
+        let v = Systematic::offset(rng);
+        out.resize(n, 0);
+        Systematic::fill(weights, 1.0, v, out, |i| i);
     }
 }
 

@@ -152,9 +152,98 @@ pub fn apply_direct(
     }
 }
 
+/// `dst = sum_k w_k src[s_k..s_k + n]` for the terms `(w_k, s_k)`, `n = dst.len()`: up to
+/// eight terms per pass, so that each pass reads and writes `dst` once for eight taps.
+fn weighted_sum(dst: &mut [f64], src: &[f64], terms: &[(f64, usize)]) {
+    if terms.is_empty() {
+        dst.fill(0.0);
+    }
+    for (g, group) in terms.chunks(8).enumerate() {
+        match *group {
+            [a] => sum_pass([a], dst, src, g == 0),
+            [a, b] => sum_pass([a, b], dst, src, g == 0),
+            [a, b, c] => sum_pass([a, b, c], dst, src, g == 0),
+            [a, b, c, d] => sum_pass([a, b, c, d], dst, src, g == 0),
+            [a, b, c, d, e] => sum_pass([a, b, c, d, e], dst, src, g == 0),
+            [a, b, c, d, e, f] => sum_pass([a, b, c, d, e, f], dst, src, g == 0),
+            [a, b, c, d, e, f, h] => sum_pass([a, b, c, d, e, f, h], dst, src, g == 0),
+            [a, b, c, d, e, f, h, i] => sum_pass([a, b, c, d, e, f, h, i], dst, src, g == 0),
+            _ => {
+                for (k, &t) in group.iter().enumerate() {
+                    sum_pass([t], dst, src, g == 0 && k == 0);
+                }
+            }
+        }
+    }
+}
+
+/// One pass of [`weighted_sum`] over `N` terms, writing (`first`) or adding to `dst`.
+#[inline(always)]
+fn sum_pass<const N: usize>(terms: [(f64, usize); N], dst: &mut [f64], src: &[f64], first: bool) {
+    let n = dst.len();
+    let w = terms.map(|t| t.0);
+    let x = terms.map(|t| &src[t.1..t.1 + n]);
+    let term = |i: usize| {
+        let mut s = w[0] * x[0][i];
+        for k in 1..N {
+            s += w[k] * x[k][i];
+        }
+        s
+    };
+    if first {
+        for (i, d) in dst.iter_mut().enumerate() {
+            *d = term(i);
+        }
+    } else {
+        for (i, d) in dst.iter_mut().enumerate() {
+            *d += term(i);
+        }
+    }
+}
+
+/// The sum of a slice with four running sums (no single chain of dependent additions).
+fn sum4(xs: &[f64]) -> f64 {
+    let mut s = [0.0; 4];
+    let mut quads = xs.chunks_exact(4);
+    for q in quads.by_ref() {
+        for k in 0..4 {
+            s[k] += q[k];
+        }
+    }
+    let rest: f64 = quads.remainder().iter().sum();
+    (s[0] + s[1]) + (s[2] + s[3]) + rest
+}
+
+/// Reusable buffers of [`apply_separable`], so that a motion update allocates nothing once the
+/// filter has run one.
+#[derive(Clone, Debug, Default)]
+pub struct SeparableScratch {
+    /// The zero-padded intermediate row.
+    row: Vec<f64>,
+    /// Non-zero taps `(weight, offset)` per axis.
+    tx: Vec<(f64, i64)>,
+    ty: Vec<(f64, i64)>,
+    /// Terms `(weight, start)` of the row and column passes.
+    row_terms: Vec<(f64, usize)>,
+    col_terms: Vec<(f64, usize)>,
+}
+
+/// The non-zero taps of `k` as `(weight, offset)` into `out`.
+fn nonzero_taps(k: &Kernel1d, out: &mut Vec<(f64, i64)>) {
+    out.clear();
+    out.extend(
+        k.taps
+            .iter()
+            .enumerate()
+            .filter(|t| *t.1 != 0.0)
+            .map(|(i, &w)| (w, k.start + i as i64)),
+    );
+}
+
 /// Applies `ky` along columns and then `kx` along rows in one pass over the grid: for each
-/// output row, the column taps are gathered into `row` (which stays in L1), and the row taps
-/// scatter it into the output. Returns the total mass written.
+/// output row, the column taps are gathered into the middle of a zero-padded row (which stays
+/// in L1), and the row taps are gathered from it into the output row, up to eight taps per
+/// pass in both directions. Returns the total mass written.
 #[allow(clippy::too_many_arguments)]
 pub fn apply_separable(
     kx: &Kernel1d,
@@ -164,18 +253,38 @@ pub fn apply_separable(
     boundary: Boundary,
     inp: &[f64],
     out: &mut [f64],
-    row: &mut Vec<f64>,
+    scratch: &mut SeparableScratch,
 ) -> f64 {
-    let h = height as i64;
-    row.resize(width, 0.0);
+    let (h, n) = (height as i64, width as i64);
+    let SeparableScratch {
+        row,
+        tx,
+        ty,
+        row_terms,
+        col_terms,
+    } = scratch;
+    nonzero_taps(kx, tx);
+    nonzero_taps(ky, ty);
+    // Output cell x of a row reads padded cell pad + x - o; taps reaching past the row only
+    // spill (with a clamped boundary).
+    let pad = tx
+        .iter()
+        .map(|t| t.1.unsigned_abs())
+        .max()
+        .unwrap_or(0)
+        .min(width as u64) as usize;
+    row_terms.clear();
+    row_terms.extend(
+        tx.iter()
+            .filter(|t| t.1.abs() < n)
+            .map(|&(w, o)| (w, (pad as i64 - o) as usize)),
+    );
+    row.clear();
+    row.resize(width + 2 * pad, 0.0);
     let mut total = 0.0;
     for t in 0..h {
-        row.fill(0.0);
-        for (i, &w) in ky.taps.iter().enumerate() {
-            if w == 0.0 {
-                continue;
-            }
-            let o = ky.start + i as i64;
+        col_terms.clear();
+        for &(w, o) in ty.iter() {
             // Source rows landing on output row t: y = t - o, and with a clamped boundary also
             // every row carried past the edge t sits on.
             let (lo, hi) = match boundary {
@@ -185,20 +294,23 @@ pub fn apply_separable(
                 _ => (t - o, t - o),
             };
             for y in lo.max(0)..=hi.min(h - 1) {
-                let src = &inp[y as usize * width..(y as usize + 1) * width];
-                for (a, b) in row.iter_mut().zip(src) {
-                    *a += w * b;
+                col_terms.push((w, y as usize * width));
+            }
+        }
+        weighted_sum(&mut row[pad..pad + width], inp, col_terms);
+        let dst = &mut out[t as usize * width..(t as usize + 1) * width];
+        weighted_sum(dst, row, row_terms);
+        if boundary == Boundary::Clamp {
+            let mid = &row[pad..pad + width];
+            for &(w, o) in tx.iter() {
+                if o < 0 {
+                    dst[0] += w * mid[..(-o).min(n) as usize].iter().sum::<f64>();
+                } else if o > 0 {
+                    dst[width - 1] += w * mid[(n - o).max(0) as usize..].iter().sum::<f64>();
                 }
             }
         }
-        let dst = &mut out[t as usize * width..(t as usize + 1) * width];
-        dst.fill(0.0);
-        for (i, &w) in kx.taps.iter().enumerate() {
-            if w != 0.0 {
-                scatter_tap(row, dst, kx.start + i as i64, w, boundary);
-            }
-        }
-        total += dst.iter().sum::<f64>();
+        total += sum4(dst);
     }
     total
 }

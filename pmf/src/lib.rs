@@ -49,9 +49,10 @@
 //!
 //! ## Speed
 //! One motion update is a single fused pass: per output row, the column taps are gathered into
-//! a row that stays in L1, and the row taps scatter it into the output. Measured on one core of
+//! a zero-padded row that stays in L1, and the row taps are gathered from it into the output,
+//! up to eight taps per pass over a row. Measured on one core of
 //! the reference machine (`benches/pmf.rs`, `benches/REPORT.md`), shift (-0.6, 1.35) cells and
-//! sigma 1.5 cells: 0.43 / 1.8 / 8.0 ms on 256² / 512² / 1024² grids, 5.2-7.2x faster than
+//! sigma 1.5 cells: 0.24 / 1.0 / 4.5 ms on 256² / 512² / 1024² grids, 8.8-10.5x faster than
 //! `scipy.ndimage.shift` + `gaussian_filter` measured in the same session.
 
 mod kernel;
@@ -63,7 +64,7 @@ use haptic_core::{
 
 pub use kernel::{Boundary, Kernel1d};
 
-use kernel::{FftLine, FftPlans, apply_direct, apply_separable};
+use kernel::{FftLine, FftPlans, SeparableScratch, apply_direct, apply_separable};
 
 /// Parameters of a [`PointMassFilter`], validated at construction.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -129,7 +130,7 @@ pub struct PointMassFilter {
     mass: Vec<f64>,
     scratch: Vec<f64>,
     scratch2: Vec<f64>,
-    row: Vec<f64>,
+    separable: SeparableScratch,
     plans: FftPlans,
     log_evidence: f64,
 }
@@ -146,7 +147,7 @@ impl PointMassFilter {
             mass: prior.into_mass(),
             scratch: try_zeroed(n, "PMF scratch")?,
             scratch2: try_zeroed(n, "PMF scratch")?,
-            row: Vec::with_capacity(frame.grid().width()),
+            separable: SeparableScratch::default(),
             plans: FftPlans::default(),
             log_evidence: 0.0,
         })
@@ -322,7 +323,7 @@ impl BayesFilter for PointMassFilter {
                     boundary,
                     &self.mass,
                     &mut self.scratch,
-                    &mut self.row,
+                    &mut self.separable,
                 )
             } else {
                 self.scratch.copy_from_slice(&self.mass);
