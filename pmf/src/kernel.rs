@@ -214,8 +214,8 @@ fn sum4(xs: &[f64]) -> f64 {
     (s[0] + s[1]) + (s[2] + s[3]) + rest
 }
 
-/// Reusable buffers of [`apply_separable`], so that a motion update allocates nothing once the
-/// filter has run one.
+/// Reusable buffers of [`apply_separable`], so that the pass allocates nothing once the filter
+/// has run one.
 #[derive(Clone, Debug, Default)]
 pub struct SeparableScratch {
     /// The zero-padded intermediate row.
