@@ -105,16 +105,17 @@ const SYSTEMATIC: [usize; 10] = [0, 0, 0, 2, 2, 4, 4, 4, 4, 5];
 const RESIDUAL: [usize; 10] = [0, 0, 0, 1, 2, 4, 4, 4, 4, 5];
 
 /// The filter's own resampling (straight into its particle buffer, on unnormalised weights)
-/// picks exactly the ancestors of the [`Systematic`] scheme on the normalised weights, never a
-/// particle of weight zero: zeros at the front, in runs inside and at the end.
+/// picks exactly the ancestors of its scheme on the normalised weights, never a particle of
+/// weight zero: zeros at the front, in runs inside and at the end.
 #[test]
-fn the_filter_resamples_by_the_systematic_scheme() {
-    let frame = GridFrame::new(
-        haptic::core::Grid2::new(4, 4).expect("grid"),
-        1.0,
-        Point2::new(0.0, 0.0),
-    )
-    .expect("frame");
+fn the_filter_resamples_by_its_scheme() {
+    let frame = GridFrame::unit(Grid2::new(4, 4).expect("grid"));
+    let schemes = [
+        Scheme::Systematic,
+        Scheme::Stratified,
+        Scheme::Multinomial,
+        Scheme::Residual,
+    ];
     for (seed, n) in [(1u64, 1000usize), (2, 1001), (3, 7), (4, 2), (5, 4097)] {
         let mut g = ChaCha8Rng::seed_from_u64(seed + 100);
         let mut lik: Vec<f64> = (0..n)
@@ -129,28 +130,33 @@ fn the_filter_resamples_by_the_systematic_scheme() {
             })
             .collect();
         lik[n / 2] = 2e-3;
-        let particles = (0..n).map(|i| Point2::new(i as f64, 0.0)).collect();
-        let config = ParticleConfig {
-            ess_fraction: 1.0,
-            ..ParticleConfig::default()
-        };
-        let rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut pf = ParticleFilter::from_particles(frame, particles, config, rng).expect("pf");
-        pf.update_likelihood(|p| lik[p.x as usize]).expect("update");
-        assert_eq!(pf.resamplings(), 1);
         let total: f64 = lik.iter().sum();
         let w: Vec<f64> = lik.iter().map(|l| l / total).collect();
-        let mut want = Vec::new();
-        Systematic.resample(&w, n, &mut ChaCha8Rng::seed_from_u64(seed), &mut want);
-        let got: Vec<usize> = pf.particles().iter().map(|p| p.x as usize).collect();
-        assert_eq!(got, want, "n = {n}");
-        assert!(got.iter().all(|&i| lik[i] > 0.0), "n = {n}");
-        // Systematic: every particle gets floor or ceil of N w_i copies.
-        let mut copies = vec![0usize; n];
-        got.iter().for_each(|&i| copies[i] += 1);
-        for (c, w) in copies.iter().zip(&w) {
-            let x = n as f64 * w;
-            assert!(*c as f64 >= x.floor() - 1e-9 && *c as f64 <= x.ceil() + 1e-9);
+        for scheme in schemes {
+            let particles = (0..n).map(|i| Point2::new(i as f64, 0.0)).collect();
+            let config = ParticleConfig {
+                ess_fraction: 1.0,
+                scheme,
+                ..ParticleConfig::default()
+            };
+            let rng = ChaCha8Rng::seed_from_u64(seed);
+            let mut pf = ParticleFilter::from_particles(frame, particles, config, rng).expect("pf");
+            pf.update_likelihood(|p| lik[p.x as usize]).expect("update");
+            assert_eq!(pf.resamplings(), 1);
+            let mut want = Vec::new();
+            scheme.resample(&w, n, &mut ChaCha8Rng::seed_from_u64(seed), &mut want);
+            let got: Vec<usize> = pf.particles().iter().map(|p| p.x as usize).collect();
+            assert_eq!(got, want, "{scheme:?}, n = {n}");
+            assert!(got.iter().all(|&i| lik[i] > 0.0), "{scheme:?}, n = {n}");
+            if scheme == Scheme::Systematic {
+                // Every particle gets floor or ceil of N w_i copies.
+                let mut copies = vec![0usize; n];
+                got.iter().for_each(|&i| copies[i] += 1);
+                for (c, w) in copies.iter().zip(&w) {
+                    let x = n as f64 * w;
+                    assert!(*c as f64 >= x.floor() - 1e-9 && *c as f64 <= x.ceil() + 1e-9);
+                }
+            }
         }
     }
 }
@@ -461,4 +467,30 @@ fn systematic_copies_are_floor_or_ceil() {
             assert!(w > 0.0 || c == 0);
         }
     }
+}
+
+/// A particle of weight zero may have any log-likelihood, however far above the others: it
+/// stays at weight zero and the update goes through (no `0 * inf`).
+#[test]
+fn zero_weight_particles_take_any_log_likelihood() {
+    let frame = GridFrame::unit(Grid2::new(3, 3).unwrap());
+    let particles: Vec<Point2> = (0..100).map(|i| Point2::new(i as f64, 0.0)).collect();
+    let config = ParticleConfig {
+        ess_fraction: 0.0,
+        ..ParticleConfig::default()
+    };
+    let rng = ChaCha8Rng::seed_from_u64(8);
+    let mut pf = ParticleFilter::from_particles(frame, particles, config, rng).unwrap();
+    pf.update_likelihood(|p| if p.x < 10.0 { 0.0 } else { 1.0 })
+        .unwrap();
+    let before = pf.weights().to_vec();
+    let far_above = |p: &Point2| if p.x < 10.0 { 1e4 } else { -3.0 };
+    pf.update_log_likelihood(&far_above).unwrap();
+    for (a, b) in pf.weights().iter().zip(&before) {
+        assert!(
+            (a - b).abs() < 1e-15 && (*b > 0.0 || *a == 0.0),
+            "{a} vs {b}"
+        );
+    }
+    assert!((pf.log_evidence() - (0.9f64.ln() - 3.0)).abs() < 1e-12);
 }

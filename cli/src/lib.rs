@@ -24,9 +24,9 @@
 use std::io::{Read, Write};
 
 use clap::{Parser, Subcommand, ValueEnum};
-use haptic_core::scenario::{ReplayOutput, Scenario, Snapshot, Step};
+use haptic_core::scenario::{ReplayOutput, Scenario};
 use haptic_core::{
-    BayesFilter, Belief, Cell, ContactSensor, Error, Grid2, GridFrame, Point2, Wall, WallReadings,
+    BayesFilter, Cell, ContactSensor, Error, Grid2, GridFrame, Point2, Wall, WallReadings,
 };
 use haptic_histogram::{HistogramFilter, JointHistogram};
 use haptic_mlmf::{MeasurementMemoryFilter, MlmfConfig};
@@ -160,7 +160,7 @@ fn replay(args: &ReplayArgs, stdin: &mut dyn Read) -> Result<ReplayOutput, Failu
             agent_only(&scenario, "pmf")?;
             let frame = GridFrame::unit(scenario.grid());
             let mut f = PointMassFilter::new(frame, prior, PmfConfig::default())?;
-            replay_agent(&scenario, &mut f, args.every_step, |f, st| {
+            scenario.replay_with(&mut f, args.every_step, |f, st| {
                 f.predict(&Point2::new(st.motion.dx as f64, st.motion.dy as f64))?;
                 if let Some(k) = &st.motion.noise {
                     f.apply_noise_kernel(k)?;
@@ -186,7 +186,7 @@ fn replay(args: &ReplayArgs, stdin: &mut dyn Read) -> Result<ReplayOutput, Failu
             };
             let rng = ChaCha8Rng::seed_from_u64(args.seed);
             let mut f = ParticleFilter::from_prior(frame, &prior, config, rng)?;
-            replay_agent(&scenario, &mut f, args.every_step, |f, st| {
+            scenario.replay_with(&mut f, args.every_step, |f, st| {
                 let (dx, dy) = (st.motion.dx as f64, st.motion.dy as f64);
                 match &st.motion.noise {
                     None => f.predict_with(|_, p| Point2::new(p.x + dx, p.y + dy))?,
@@ -251,34 +251,6 @@ fn wall_likelihood(
             .filter_map(|(r, wall)| r.map(|y| sensor.likelihood(y, grid.touches(c, wall))))
             .product()
     }
-}
-
-/// Replays an object-free scenario through an agent-only filter driven by `step`.
-fn replay_agent<F: Belief>(
-    scenario: &Scenario,
-    filter: &mut F,
-    every_step: bool,
-    mut step: impl FnMut(&mut F, &Step) -> Result<(), Error>,
-) -> Result<ReplayOutput, Failure> {
-    let snap = |f: &F| Snapshot {
-        agent: f.marginal().rows(),
-        objects: Vec::new(),
-        log_evidence: f.log_evidence(),
-    };
-    let mut steps = every_step.then(Vec::new);
-    for (k, st) in scenario.steps().iter().enumerate() {
-        step(filter, st).map_err(|e| Error::AtStep {
-            step: k,
-            error: Box::new(e),
-        })?;
-        if let Some(s) = steps.as_mut() {
-            s.push(snap(filter));
-        }
-    }
-    Ok(ReplayOutput {
-        last: snap(filter),
-        steps,
-    })
 }
 
 /// Runs the tool on `args` (program name first), reading `-` from `stdin` and writing the

@@ -52,13 +52,28 @@ pub fn weigh_by_log_likelihood(
     out: &mut [f64],
     log_likelihood: impl Fn(usize) -> f64,
 ) -> crate::Result<(f64, f64)> {
+    for (i, o) in out.iter_mut().enumerate().take(mass.len()) {
+        *o = log_likelihood(i);
+    }
+    let max = max_log_likelihood(mass, out)?;
+    let mut z = 0.0;
+    for (o, &p) in out.iter_mut().zip(mass) {
+        *o = if p == 0.0 { 0.0 } else { p * (*o - max).exp() };
+        z += *o;
+    }
+    Ok((z, max))
+}
+
+/// The shift for exponentiating log-likelihoods `logs[i]` against masses (or weights)
+/// `mass[i]`: the largest log-likelihood over the entries with mass. `-inf` marks an
+/// impossible entry. Errors: NaN or `+inf` (`InvalidLikelihood`, naming the first index), or
+/// no entry with mass possible (`ZeroEvidence`).
+pub fn max_log_likelihood(mass: &[f64], logs: &[f64]) -> crate::Result<f64> {
     let mut max = f64::NEG_INFINITY;
-    for (i, (o, &p)) in out.iter_mut().zip(mass).enumerate() {
-        let l = log_likelihood(i);
+    for (i, (&l, &p)) in logs.iter().zip(mass).enumerate() {
         if l.is_nan() || l == f64::INFINITY {
             return Err(crate::Error::InvalidLikelihood { index: i, value: l });
         }
-        *o = l;
         if p > 0.0 && l > max {
             max = l;
         }
@@ -68,12 +83,7 @@ pub fn weigh_by_log_likelihood(
             during: crate::EvidenceSource::Measurement,
         });
     }
-    let mut z = 0.0;
-    for (o, &p) in out.iter_mut().zip(mass) {
-        *o = if p == 0.0 { 0.0 } else { p * (*o - max).exp() };
-        z += *o;
-    }
-    Ok((z, max))
+    Ok(max)
 }
 
 /// Bayes' rule over a mass vector with a linear likelihood per cell:

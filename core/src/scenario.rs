@@ -568,27 +568,12 @@ impl Scenario {
     /// Drives `filter` through every step (move, then reading), calling `on_step(k, filter)`
     /// after step `k`. An error is reported as [`Error::AtStep`] with the filter left as it was
     /// after the last good update.
-    pub fn run<F>(
-        &self,
-        filter: &mut F,
-        mut on_step: impl FnMut(usize, &F) -> Result<()>,
-    ) -> Result<()>
+    pub fn run<F>(&self, filter: &mut F, on_step: impl FnMut(usize, &F) -> Result<()>) -> Result<()>
     where
         F: BayesFilter<Control = GridMove, Measurement = Reading> + ?Sized,
         F::Error: Into<Error>,
     {
-        let at = |step: usize| {
-            move |e: F::Error| Error::AtStep {
-                step,
-                error: Box::new(e.into()),
-            }
-        };
-        for (k, step) in self.steps.iter().enumerate() {
-            filter.predict(&step.motion).map_err(at(k))?;
-            filter.update(&step.reading).map_err(at(k))?;
-            on_step(k, filter)?;
-        }
-        Ok(())
+        self.drive(filter, grid_step, on_step)
     }
 
     /// Replays the scenario through `filter` and collects the format's output.
@@ -597,8 +582,20 @@ impl Scenario {
         F: BayesFilter<Control = GridMove, Measurement = Reading> + SlamBelief + ?Sized,
         F::Error: Into<Error>,
     {
+        self.replay_with(filter, every_step, grid_step)
+    }
+
+    /// [`Scenario::replay`] through a filter of another control or measurement type: `step`
+    /// applies one [`Step`] to it (a continuous-state filter moving by the step's
+    /// displacement, say). Errors are reported as [`Error::AtStep`].
+    pub fn replay_with<F: SlamBelief + ?Sized>(
+        &self,
+        filter: &mut F,
+        every_step: bool,
+        step: impl FnMut(&mut F, &Step) -> Result<()>,
+    ) -> Result<ReplayOutput> {
         let mut steps = every_step.then(|| Vec::with_capacity(self.steps.len()));
-        self.run(filter, |_, f| {
+        self.drive(filter, step, |_, f| {
             if let Some(s) = steps.as_mut() {
                 s.push(Snapshot::of(f)?);
             }
@@ -609,4 +606,32 @@ impl Scenario {
             steps,
         })
     }
+
+    /// Applies `step` to every step in turn, then `on_step(k, filter)`; errors of `step` are
+    /// reported as [`Error::AtStep`].
+    fn drive<F: ?Sized>(
+        &self,
+        filter: &mut F,
+        mut step: impl FnMut(&mut F, &Step) -> Result<()>,
+        mut on_step: impl FnMut(usize, &F) -> Result<()>,
+    ) -> Result<()> {
+        for (k, st) in self.steps.iter().enumerate() {
+            step(filter, st).map_err(|e| Error::AtStep {
+                step: k,
+                error: Box::new(e),
+            })?;
+            on_step(k, filter)?;
+        }
+        Ok(())
+    }
+}
+
+/// One step of a grid filter: the move, then the reading.
+fn grid_step<F>(filter: &mut F, step: &Step) -> Result<()>
+where
+    F: BayesFilter<Control = GridMove, Measurement = Reading> + ?Sized,
+    F::Error: Into<Error>,
+{
+    filter.predict(&step.motion).map_err(Into::into)?;
+    filter.update(&step.reading).map_err(Into::into)
 }

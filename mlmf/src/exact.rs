@@ -730,11 +730,14 @@ impl Exact {
     #[allow(clippy::needless_range_loop)] // indexes several per-cell arrays at once
     /// `W_m(a) = v pi_a prod_{k != m} Z_k(a)` for every m at once (prefix and suffix products,
     /// never `w / Z_m`), each scaled to a maximum of 1. Falls back to log space per cell when
-    /// the plain product underflows.
-    fn weights_excluding_all(&self) -> Vec<Vec<f64>> {
+    /// the plain product underflows. `only`: just that object's (the others come back empty).
+    fn weights_excluding(&self, only: Option<usize>) -> Vec<Vec<f64>> {
         let m = self.objects.len();
         let n = self.grid.len();
-        let mut out = vec![vec![0.0; n]; m];
+        let wanted = |k: usize| only.is_none_or(|j| j == k);
+        let mut out: Vec<Vec<f64>> = (0..m)
+            .map(|k| if wanted(k) { vec![0.0; n] } else { Vec::new() })
+            .collect();
         let mut prefix = vec![0.0; m + 1];
         let mut log_mode = false;
         for a in 0..n {
@@ -748,11 +751,13 @@ impl Exact {
             }
             let mut suffix = 1.0;
             for k in (0..m).rev() {
-                out[k][a] = prefix[k] * suffix;
+                if let Some(w) = out[k].get_mut(a) {
+                    *w = prefix[k] * suffix;
+                }
                 suffix *= self.objects[k].z[a];
             }
         }
-        for (k, wk) in out.iter_mut().enumerate() {
+        for (k, wk) in out.iter_mut().enumerate().filter(|(k, _)| wanted(*k)) {
             let max = wk.iter().copied().fold(0.0, f64::max);
             if max > 0.0 && max < 1e-250 {
                 log_mode = true;
@@ -762,7 +767,7 @@ impl Exact {
             }
         }
         if log_mode {
-            for (k, wk) in out.iter_mut().enumerate() {
+            for (k, wk) in out.iter_mut().enumerate().filter(|(k, _)| wanted(*k)) {
                 let mut max = f64::NEG_INFINITY;
                 for (a, w) in wk.iter_mut().enumerate() {
                     let mut lp = (self.v[a] * self.agent_prior[a]).ln();
@@ -799,7 +804,7 @@ impl Exact {
         corr: &Correlator,
         only: Option<usize>,
     ) -> Vec<Vec<f64>> {
-        let mut weights = self.weights_excluding_all();
+        let mut weights = self.weights_excluding(only);
         let n = self.grid.len();
         let threshold = SUPPORT_CUTOFF * self.w_total / n as f64;
         let live: Vec<bool> = self.w.iter().map(|&w| w > threshold).collect();

@@ -245,10 +245,8 @@ impl MeasurementMemoryFilter {
     /// Mixture weights of the branches, normalised.
     fn weights(&self) -> Vec<f64> {
         let lp: Vec<f64> = self.branches.iter().map(Branch::log_posterior).collect();
-        let max = lp.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let w: Vec<f64> = lp.iter().map(|l| (l - max).exp()).collect();
-        let t: f64 = w.iter().sum();
-        w.into_iter().map(|x| x / t).collect()
+        let z = haptic_core::logspace::log_sum_exp(&lp);
+        lp.iter().map(|l| (l - z).exp()).collect()
     }
 
     fn mixture(&self, per_branch: impl Fn(&Exact) -> Vec<f64>) -> Vec<f64> {

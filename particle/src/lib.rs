@@ -76,7 +76,7 @@ mod resample;
 
 use haptic_core::{
     BayesFilter, Belief, Error, EvidenceSource, GridFrame, GridMarginal, LogLikelihood, Point2,
-    Result, argmax,
+    Result, SlamBelief, argmax,
 };
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -122,6 +122,19 @@ impl Default for ParticleConfig {
 }
 
 impl ParticleConfig {
+    /// Whether `p` is inside the walls (everywhere, without them).
+    fn inside(&self, p: &Point2) -> bool {
+        self.bounds
+            .is_none_or(|(lo, hi)| (lo.x..=hi.x).contains(&p.x) && (lo.y..=hi.y).contains(&p.y))
+    }
+
+    /// Whether an effective sample size calls for resampling (below `ess_fraction` of the
+    /// particles, with a relative margin of 1e-9 so that equal weights never do).
+    fn should_resample(&self, ess: f64) -> bool {
+        let n = self.particles as f64;
+        ess < self.ess_fraction * n - 1e-9 * n
+    }
+
     fn validate(&self) -> Result<()> {
         let bad =
             |name: &'static str, reason: String| Err(Error::InvalidParameter { name, reason });
@@ -177,12 +190,11 @@ pub struct ParticleFilter<R> {
     w: Vec<f64>,
     w_total: f64,
     w_sq: f64,
+    /// Scratch: the moved or resampled particles, and the next weights.
     next: Vec<Point2>,
-    /// Scratch: log-likelihoods or the next weights.
     next_w: Vec<f64>,
-    ancestors: Vec<usize>,
     /// Scratch for log-likelihoods.
-    ancestors_log: Vec<f64>,
+    log_scratch: Vec<f64>,
     /// Per-chunk results of the last weighting pass.
     sums: Vec<ChunkSums>,
     rng: R,
@@ -437,8 +449,7 @@ impl<R: Rng> ParticleFilter<R> {
             w_total: 1.0,
             w_sq: 1.0 / n as f64,
             next_w: vec![0.0; n],
-            ancestors: Vec::with_capacity(n),
-            ancestors_log: Vec::new(),
+            log_scratch: Vec::new(),
             sums: vec![ChunkSums::default(); n.div_ceil(config.chunk)],
             rng,
             log_evidence: 0.0,
@@ -504,20 +515,10 @@ impl<R: Rng> ParticleFilter<R> {
         } else {
             Point2::default()
         };
-        if self.config.scheme == Scheme::Systematic {
-            self.systematic_into_next();
-        } else {
-            if self.w_total != 1.0 {
-                let inv = 1.0 / self.w_total;
-                self.w.iter_mut().for_each(|w| *w *= inv);
-            }
-            self.config
-                .scheme
-                .resample(&self.w, n, &mut self.rng, &mut self.ancestors);
-            for (dst, &a) in self.next.iter_mut().zip(&self.ancestors) {
-                *dst = self.particles[a];
-            }
-        }
+        // Straight into the spare buffer, from the weights as they are (no normalisation pass).
+        let from = &self.particles;
+        let (w, total) = (&self.w, self.w_total);
+        (self.config.scheme).fill(w, total, &mut self.rng, &mut self.next, |i| from[i]);
         std::mem::swap(&mut self.particles, &mut self.next);
         if self.config.regularise {
             let h = self
@@ -526,7 +527,7 @@ impl<R: Rng> ParticleFilter<R> {
                 .unwrap_or_else(|| (n as f64).powf(-1.0 / 6.0));
             let (sx, sy) = (h * sd.x, h * sd.y);
             let seed = self.rng.next_u64();
-            let bounds = self.config.bounds;
+            let config = self.config;
             let normals = normal::Normals::new();
             for_chunks(&mut self.particles, self.config.chunk, |c, ps| {
                 let mut r = chunk_stream(seed, c);
@@ -536,9 +537,7 @@ impl<R: Rng> ParticleFilter<R> {
                     q.x += sx * a;
                     q.y += sy * b;
                     // Jitter never carries a particle through a wall.
-                    if bounds.is_none_or(|(lo, hi)| {
-                        (lo.x..=hi.x).contains(&q.x) && (lo.y..=hi.y).contains(&q.y)
-                    }) {
+                    if config.inside(&q) {
                         *p = q;
                     }
                 }
@@ -548,14 +547,6 @@ impl<R: Rng> ParticleFilter<R> {
         self.w_total = 1.0;
         self.w_sq = 1.0 / n as f64;
         self.resamplings += 1;
-    }
-
-    /// [`Systematic`] resampling of `particles` straight into `next`, with the weights as they
-    /// are (no normalisation pass).
-    fn systematic_into_next(&mut self) {
-        let v = Systematic::offset(&mut self.rng);
-        let from = &self.particles;
-        Systematic::fill(&self.w, self.w_total, v, &mut self.next, |i| from[i]);
     }
 
     /// Makes `next_w` (unnormalised weights with sum `sum` and sum of squares `sq`, scaled by
@@ -575,9 +566,7 @@ impl<R: Rng> ParticleFilter<R> {
         }
         self.log_evidence += log_scale + sum.ln();
         std::mem::swap(&mut self.w, &mut self.next_w);
-        let n = self.config.particles as f64;
-        let ess = sum * sum / sq;
-        if may_resample && ess < self.config.ess_fraction * n - 1e-9 * n {
+        if may_resample && self.config.should_resample(sum * sum / sq) {
             self.w_total = sum;
             self.resample();
             return Ok(());
@@ -626,31 +615,24 @@ impl<R: Rng> ParticleFilter<R> {
     ) -> Result<()> {
         let chunk = self.config.chunk;
         let particles = &self.particles;
-        let mut logs = std::mem::take(&mut self.ancestors_log);
+        let mut logs = std::mem::take(&mut self.log_scratch);
         logs.resize(particles.len(), 0.0);
         for_chunks(&mut logs, chunk, |c, ls| {
             for (k, l) in ls.iter_mut().enumerate() {
                 *l = model.log_likelihood(&particles[c * chunk + k]);
             }
         });
-        let mut max = f64::NEG_INFINITY;
-        for (i, (&l, &w)) in logs.iter().zip(&self.w).enumerate() {
-            if l.is_nan() || l == f64::INFINITY {
-                self.ancestors_log = logs;
-                return Err(Error::InvalidLikelihood { index: i, value: l });
+        let max = match haptic_core::logspace::max_log_likelihood(&self.w, &logs) {
+            Ok(max) => max,
+            Err(e) => {
+                self.log_scratch = logs;
+                return Err(e);
             }
-            if w > 0.0 && l > max {
-                max = l;
-            }
-        }
-        if max == f64::NEG_INFINITY {
-            self.ancestors_log = logs;
-            return Err(Error::ZeroEvidence {
-                during: EvidenceSource::Measurement,
-            });
-        }
-        let r = self.reweigh(|i, _| (logs[i] - max).exp());
-        self.ancestors_log = logs;
+        };
+        // `min(0)` only matters for particles of weight zero, whose log-likelihood may exceed
+        // the shift by any amount: their factor must not overflow into `0 * inf`.
+        let r = self.reweigh(|i, _| (logs[i] - max).min(0.0).exp());
+        self.log_scratch = logs;
         let (sum, sq) = r.map_err(|index| Error::InvalidLikelihood {
             index,
             value: f64::NAN,
@@ -724,11 +706,10 @@ impl<R: Rng> ParticleFilter<R> {
         if !finite.into_inner() {
             return Err(self.non_finite_move());
         }
-        if let Some((lo, hi)) = self.config.bounds {
-            let inside = |p: &Point2| (lo.x..=hi.x).contains(&p.x) && (lo.y..=hi.y).contains(&p.y);
+        if self.config.bounds.is_some() {
             let (mut sum, mut sq) = (0.0, 0.0);
             for ((nw, &w), p) in self.next_w.iter_mut().zip(&self.w).zip(&self.next) {
-                *nw = if inside(p) { w } else { 0.0 };
+                *nw = if self.config.inside(p) { w } else { 0.0 };
                 sum += *nw;
                 sq += *nw * *nw;
             }
@@ -736,11 +717,9 @@ impl<R: Rng> ParticleFilter<R> {
             self.commit_weights(sum, sq, 0.0, EvidenceSource::Motion, false)?;
         }
         std::mem::swap(&mut self.particles, &mut self.next);
-        if self.config.bounds.is_some() {
-            let n = self.config.particles as f64;
-            if self.effective_sample_size() < self.config.ess_fraction * n - 1e-9 * n {
-                self.resample();
-            }
+        if self.config.bounds.is_some() && self.config.should_resample(self.effective_sample_size())
+        {
+            self.resample();
         }
         Ok(())
     }
@@ -796,6 +775,18 @@ impl<R: Rng> Belief for ParticleFilter<R> {
         } else {
             GridMarginal::uniform(self.frame.grid())
         }
+    }
+}
+
+/// A localisation filter is a SLAM belief with no objects, so generic SLAM code (such as
+/// [`haptic_core::scenario::Scenario::replay_with`]) can drive it.
+impl<R: Rng> SlamBelief for ParticleFilter<R> {
+    fn num_objects(&self) -> usize {
+        0
+    }
+
+    fn object_marginal(&self, index: usize) -> Result<GridMarginal> {
+        Err(Error::NoSuchObject { index, count: 0 })
     }
 }
 

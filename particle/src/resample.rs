@@ -11,11 +11,12 @@
 //! | [`Systematic`] | 1 uniform, shared by all strata | lowest in practice | the default; not always dominated by stratified in theory; no search |
 //! | [`Residual`] | `floor(N w_i)` copies deterministically, the rest multinomial on `N w_i - floor(N w_i)` | low | deterministic part costs nothing random |
 //!
-//! Every scheme takes normalised weights and writes `n` ancestor indices in increasing order.
+//! Every scheme takes non-negative weights with their total (so unnormalised weights need no
+//! normalisation pass) and fills the slots with the ancestors in increasing order.
 
 use rand::{Rng, RngExt};
 
-/// A resampling scheme: draws `n` ancestor indices from normalised `weights`.
+/// A resampling scheme: draws ancestors from weights.
 ///
 /// ```
 /// use haptic_particle::{Resampler, Systematic};
@@ -25,29 +26,56 @@ use rand::{Rng, RngExt};
 /// Systematic.resample(&[0.5, 0.25, 0.25], 4, &mut rng, &mut out);
 /// assert_eq!(out.len(), 4);
 /// assert_eq!(out.iter().filter(|&&i| i == 0).count(), 2); // systematic: exactly N w_0 = 2
+///
+/// // Straight into a buffer of particles, from unnormalised weights.
+/// let particles = ['a', 'b', 'c'];
+/// let mut next = ['-'; 4];
+/// Systematic.fill(&[2.0, 1.0, 1.0], 4.0, &mut rng, &mut next, |i| particles[i]);
+/// assert_eq!(next.iter().filter(|&&p| p == 'a').count(), 2);
 /// ```
 pub trait Resampler {
-    /// Writes `n` indices into `out` (cleared first), in increasing order.
+    /// Fills every slot of `out` with `item(i)` for its ancestor `i`, drawn from `weights`
+    /// (non-negative, summing to `total`), in increasing order of `i`.
+    fn fill<R: Rng + ?Sized, T: Copy>(
+        &self,
+        weights: &[f64],
+        total: f64,
+        rng: &mut R,
+        out: &mut [T],
+        item: impl Fn(usize) -> T,
+    );
+
+    /// Writes `n` ancestor indices drawn from normalised `weights` into `out` (cleared first),
+    /// in increasing order.
     fn resample<R: Rng + ?Sized>(
         &self,
         weights: &[f64],
         n: usize,
         rng: &mut R,
         out: &mut Vec<usize>,
-    );
+    ) {
+        out.clear();
+        out.resize(n, 0);
+        self.fill(weights, 1.0, rng, out, |i| i);
+    }
 }
 
-/// Walks the cumulative weights once for increasing positions in `[0, 1)`.
-fn inverse_cdf(weights: &[f64], positions: impl Iterator<Item = f64>, out: &mut Vec<usize>) {
+/// Walks the cumulative weights once for increasing positions in `[0, total)`, one per slot.
+fn inverse_cdf<T: Copy>(
+    weights: &[f64],
+    positions: impl Iterator<Item = f64>,
+    out: &mut [T],
+    item: impl Fn(usize) -> T,
+) {
     let last = weights.iter().rposition(|&w| w > 0.0).unwrap_or(0);
     let mut i = 0;
     let mut cum = weights.first().copied().unwrap_or(0.0);
-    for u in positions {
+    for (slot, u) in out.iter_mut().zip(positions) {
         while u >= cum && i < last {
             i += 1;
             cum += weights[i];
         }
-        out.push(i);
+        *slot = item(i);
     }
 }
 
@@ -56,14 +84,15 @@ fn inverse_cdf(weights: &[f64], positions: impl Iterator<Item = f64>, out: &mut 
 pub struct Multinomial;
 
 impl Resampler for Multinomial {
-    fn resample<R: Rng + ?Sized>(
+    fn fill<R: Rng + ?Sized, T: Copy>(
         &self,
         weights: &[f64],
-        n: usize,
+        total: f64,
         rng: &mut R,
-        out: &mut Vec<usize>,
+        out: &mut [T],
+        item: impl Fn(usize) -> T,
     ) {
-        out.clear();
+        let n = out.len();
         // n + 1 exponential spacings give n sorted uniforms: u_k = S_k / S_{n+1}.
         let mut e: Vec<f64> = (0..=n).map(|_| -(1.0 - rng.random::<f64>()).ln()).collect();
         let mut acc = 0.0;
@@ -71,8 +100,8 @@ impl Resampler for Multinomial {
             acc += *v;
             *v = acc;
         }
-        let total = e[n];
-        inverse_cdf(weights, e[..n].iter().map(|s| s / total), out);
+        let scale = total / e[n];
+        inverse_cdf(weights, e[..n].iter().map(|s| s * scale), out, item);
     }
 }
 
@@ -81,20 +110,17 @@ impl Resampler for Multinomial {
 pub struct Stratified;
 
 impl Resampler for Stratified {
-    fn resample<R: Rng + ?Sized>(
+    fn fill<R: Rng + ?Sized, T: Copy>(
         &self,
         weights: &[f64],
-        n: usize,
+        total: f64,
         rng: &mut R,
-        out: &mut Vec<usize>,
+        out: &mut [T],
+        item: impl Fn(usize) -> T,
     ) {
-        out.clear();
-        let inv = 1.0 / n as f64;
-        inverse_cdf(
-            weights,
-            (0..n).map(|i| (i as f64 + rng.random::<f64>()) * inv),
-            out,
-        );
+        let scale = total / out.len() as f64;
+        let positions = (0..out.len()).map(|i| (i as f64 + rng.random::<f64>()) * scale);
+        inverse_cdf(weights, positions, out, item);
     }
 }
 
@@ -111,23 +137,18 @@ impl Resampler for Stratified {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Systematic;
 
-impl Systematic {
-    /// The offset `v = 1 - u`, uniform on the midpoints `(j + 1/2) 2^-52` of `(0, 1)`: never 0
-    /// (which would give a particle of weight zero at the front a slot) and never 1.
-    pub(crate) fn offset<R: Rng + ?Sized>(rng: &mut R) -> f64 {
-        ((rng.next_u64() >> 12) as f64 + 0.5) * f64::EPSILON
-    }
-
-    /// Fills `out` with `item(i)` for the ancestors `i` drawn from `weights` (of total `total`)
-    /// with offset `v` from [`Systematic::offset`]; with no positive weight, every slot gets
-    /// `item(0)`.
-    pub(crate) fn fill<T: Copy>(
+impl Resampler for Systematic {
+    fn fill<R: Rng + ?Sized, T: Copy>(
+        &self,
         weights: &[f64],
         total: f64,
-        v: f64,
+        rng: &mut R,
         out: &mut [T],
         item: impl Fn(usize) -> T,
     ) {
+        // The offset `v = 1 - u`, uniform on the midpoints `(j + 1/2) 2^-52` of `(0, 1)`:
+        // never 0 (which would give a particle of weight zero at the front a slot) and never 1.
+        let v = ((rng.next_u64() >> 12) as f64 + 0.5) * f64::EPSILON;
         let n = out.len();
         let Some(last) = weights.iter().rposition(|&w| w > 0.0) else {
             out.fill(item(0));
@@ -156,36 +177,22 @@ impl Systematic {
     }
 }
 
-impl Resampler for Systematic {
-    fn resample<R: Rng + ?Sized>(
-        &self,
-        weights: &[f64],
-        n: usize,
-        rng: &mut R,
-        out: &mut Vec<usize>,
-    ) {
-        out.clear();
-        let v = Systematic::offset(rng);
-        out.resize(n, 0);
-        Systematic::fill(weights, 1.0, v, out, |i| i);
-    }
-}
-
 /// `floor(N w_i)` copies of each particle, then multinomial draws on the residuals
 /// `N w_i - floor(N w_i)`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Residual;
 
 impl Resampler for Residual {
-    fn resample<R: Rng + ?Sized>(
+    fn fill<R: Rng + ?Sized, T: Copy>(
         &self,
         weights: &[f64],
-        n: usize,
+        total: f64,
         rng: &mut R,
-        out: &mut Vec<usize>,
+        out: &mut [T],
+        item: impl Fn(usize) -> T,
     ) {
-        out.clear();
-        let nf = n as f64;
+        let n = out.len();
+        let nf = n as f64 / total;
         let mut residual = Vec::with_capacity(weights.len());
         let mut copies = Vec::with_capacity(weights.len());
         let mut assigned = 0usize;
@@ -196,26 +203,25 @@ impl Resampler for Residual {
             assigned += k;
             residual.push((x - k as f64).max(0.0));
         }
-        let rest = n.saturating_sub(assigned);
-        let mut extra = Vec::with_capacity(rest);
+        let mut extra = vec![0; n.saturating_sub(assigned)];
         let rs: f64 = residual.iter().sum();
-        if rest > 0 && rs > 0.0 {
-            residual.iter_mut().for_each(|r| *r /= rs);
-            Multinomial.resample(&residual, rest, rng, &mut extra);
-        } else if rest > 0 {
+        if extra.is_empty() {
+            // Every slot is taken deterministically: nothing to draw.
+        } else if rs > 0.0 {
+            Multinomial.fill(&residual, rs, rng, &mut extra, |i| i);
+        } else {
             // Rounding left no residual mass: give the leftovers to the heaviest particle.
-            let best = haptic_core::argmax(weights);
-            extra.resize(rest, best);
+            extra.fill(haptic_core::argmax(weights));
         }
         let mut e = extra.into_iter().peekable();
+        let mut slots = out.iter_mut();
         for (i, &k) in copies.iter().enumerate() {
-            out.extend(std::iter::repeat_n(i, k));
-            while e.peek() == Some(&i) {
-                out.push(i);
-                e.next();
-            }
+            let extras = std::iter::from_fn(|| e.next_if_eq(&i)).count();
+            slots.by_ref().take(k + extras).for_each(|s| *s = item(i));
         }
-        out.extend(e);
+        for (s, i) in slots.zip(e) {
+            *s = item(i);
+        }
     }
 }
 
@@ -234,18 +240,19 @@ pub enum Scheme {
 }
 
 impl Resampler for Scheme {
-    fn resample<R: Rng + ?Sized>(
+    fn fill<R: Rng + ?Sized, T: Copy>(
         &self,
         weights: &[f64],
-        n: usize,
+        total: f64,
         rng: &mut R,
-        out: &mut Vec<usize>,
+        out: &mut [T],
+        item: impl Fn(usize) -> T,
     ) {
         match self {
-            Scheme::Multinomial => Multinomial.resample(weights, n, rng, out),
-            Scheme::Stratified => Stratified.resample(weights, n, rng, out),
-            Scheme::Systematic => Systematic.resample(weights, n, rng, out),
-            Scheme::Residual => Residual.resample(weights, n, rng, out),
+            Scheme::Multinomial => Multinomial.fill(weights, total, rng, out, item),
+            Scheme::Stratified => Stratified.fill(weights, total, rng, out, item),
+            Scheme::Systematic => Systematic.fill(weights, total, rng, out, item),
+            Scheme::Residual => Residual.fill(weights, total, rng, out, item),
         }
     }
 }

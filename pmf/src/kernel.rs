@@ -54,6 +54,14 @@ impl Kernel1d {
         }
     }
 
+    /// The kernel that moves nothing.
+    pub fn identity() -> Self {
+        Kernel1d {
+            start: 0,
+            taps: vec![1.0],
+        }
+    }
+
     /// Whether the kernel moves all mass by one whole number of cells.
     pub fn is_whole_shift(&self) -> bool {
         self.taps.len() == 1
@@ -68,88 +76,6 @@ pub enum Boundary {
     Drop,
     /// It is kept at the edge cell it would have crossed.
     Clamp,
-}
-
-/// `out[x + o] += w * inp[x]` over the whole line (the scatter of one tap), with the boundary.
-#[inline]
-fn scatter_tap(inp: &[f64], out: &mut [f64], o: i64, w: f64, boundary: Boundary) {
-    let n = inp.len() as i64;
-    let (x0, x1) = (o.max(0), (n + o).min(n));
-    if x0 < x1 {
-        let (d, s) = (
-            x0 as usize..x1 as usize,
-            (x0 - o) as usize..(x1 - o) as usize,
-        );
-        for (a, b) in out[d].iter_mut().zip(&inp[s]) {
-            *a += w * b;
-        }
-    }
-    if boundary == Boundary::Clamp {
-        if o < 0 {
-            let spill: f64 = inp[..((-o).min(n)) as usize].iter().sum();
-            out[0] += w * spill;
-        } else if o > 0 {
-            let spill: f64 = inp[(n - o).max(0) as usize..].iter().sum();
-            out[n as usize - 1] += w * spill;
-        }
-    }
-}
-
-/// Applies a kernel along every row (`along_rows`) or column of a `width x height` grid,
-/// reading `inp` and overwriting `out`.
-pub fn apply_direct(
-    k: &Kernel1d,
-    width: usize,
-    height: usize,
-    along_rows: bool,
-    boundary: Boundary,
-    inp: &[f64],
-    out: &mut [f64],
-) {
-    out.fill(0.0);
-    if along_rows {
-        for (ri, ro) in inp.chunks_exact(width).zip(out.chunks_exact_mut(width)) {
-            for (i, &w) in k.taps.iter().enumerate() {
-                if w != 0.0 {
-                    scatter_tap(ri, ro, k.start + i as i64, w, boundary);
-                }
-            }
-        }
-    } else {
-        // Gather per output row: out[t] = sum_i w_i inp[t - o_i], so each output row is written
-        // once and the few input rows it reads stay in cache for the next output rows.
-        let h = height as i64;
-        for t in 0..h {
-            let dst = &mut out[t as usize * width..(t as usize + 1) * width];
-            for (i, &w) in k.taps.iter().enumerate() {
-                let y = t - (k.start + i as i64);
-                if w == 0.0 || !(0..h).contains(&y) {
-                    continue;
-                }
-                let src = &inp[y as usize * width..(y as usize + 1) * width];
-                for (a, b) in dst.iter_mut().zip(src) {
-                    *a += w * b;
-                }
-            }
-        }
-        if boundary == Boundary::Clamp {
-            // Rows carried past an edge land on it.
-            for (i, &w) in k.taps.iter().enumerate() {
-                let o = k.start + i as i64;
-                for y in 0..h {
-                    let t = y + o;
-                    if (0..h).contains(&t) || w == 0.0 {
-                        continue;
-                    }
-                    let t = t.clamp(0, h - 1) as usize;
-                    let (src, dst) = (y as usize * width, t * width);
-                    for x in 0..width {
-                        out[dst + x] += w * inp[src + x];
-                    }
-                }
-            }
-        }
-    }
 }
 
 /// `dst = sum_k w_k src[s_k..s_k + n]` for the terms `(w_k, s_k)`, `n = dst.len()`: up to
@@ -348,6 +274,19 @@ fn smooth_at_least(n: usize) -> usize {
         .expect("smooth numbers are unbounded")
 }
 
+/// Reusable buffers of the FFT line convolution: one line in and out, and the transform's.
+#[derive(Clone, Debug, Default)]
+pub struct LineScratch {
+    /// The line read from the grid.
+    pub inp: Vec<f64>,
+    /// Its convolution.
+    pub out: Vec<f64>,
+    /// The padded real signal.
+    pub buf: Vec<f64>,
+    /// Its spectrum.
+    pub spec: Vec<Complex<f64>>,
+}
+
 /// A forward and an inverse real FFT of one length.
 type Plan = (Arc<dyn RealToComplex<f64>>, Arc<dyn ComplexToReal<f64>>);
 
@@ -474,7 +413,9 @@ mod tests {
         let line = FftLine::new(&k, inp.len(), &mut FftPlans::default());
         for boundary in [Boundary::Drop, Boundary::Clamp] {
             let mut direct = vec![0.0; inp.len()];
-            apply_direct(&k, inp.len(), 1, true, boundary, &inp, &mut direct);
+            let id = Kernel1d::identity();
+            let (w, mut scratch) = (inp.len(), SeparableScratch::default());
+            apply_separable(&k, &id, w, 1, boundary, &inp, &mut direct, &mut scratch);
             let (mut out, mut buf, mut spec) = (vec![0.0; inp.len()], Vec::new(), Vec::new());
             line.apply(&inp, &mut out, boundary, &mut buf, &mut spec);
             for (a, b) in out.iter().zip(&direct) {

@@ -59,12 +59,12 @@ mod kernel;
 
 use haptic_core::{
     BayesFilter, Belief, Error, EvidenceSource, GridFrame, GridMarginal, LogLikelihood,
-    NoiseKernel, Point2, Result, motion, try_zeroed,
+    NoiseKernel, Point2, Result, SlamBelief, motion, try_zeroed,
 };
 
 pub use kernel::{Boundary, Kernel1d};
 
-use kernel::{FftLine, FftPlans, SeparableScratch, apply_direct, apply_separable};
+use kernel::{FftLine, FftPlans, LineScratch, SeparableScratch, apply_separable};
 
 /// Parameters of a [`PointMassFilter`], validated at construction.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -132,6 +132,7 @@ pub struct PointMassFilter {
     scratch2: Vec<f64>,
     separable: SeparableScratch,
     plans: FftPlans,
+    lines: LineScratch,
     log_evidence: f64,
 }
 
@@ -149,6 +150,7 @@ impl PointMassFilter {
             scratch2: try_zeroed(n, "PMF scratch")?,
             separable: SeparableScratch::default(),
             plans: FftPlans::default(),
+            lines: LineScratch::default(),
             log_evidence: 0.0,
         })
     }
@@ -180,33 +182,37 @@ impl PointMassFilter {
         )
     }
 
+    /// Applies one axis's kernel to `scratch` (through `scratch2`): directly by the separable
+    /// pass with the identity on the other axis, or by FFT line convolution.
     fn apply_axis(&mut self, k: &Kernel1d, along_rows: bool) {
         let g = self.frame.grid();
         let (w, h) = (g.width(), g.height());
         let boundary = self.config.boundary;
         if k.taps.len() <= self.config.fft_taps {
-            apply_direct(
-                k,
-                w,
-                h,
-                along_rows,
-                boundary,
-                &self.scratch,
-                &mut self.scratch2,
-            );
+            let id = Kernel1d::identity();
+            let (kx, ky) = if along_rows { (k, &id) } else { (&id, k) };
+            let (inp, out) = (&self.scratch, &mut self.scratch2);
+            apply_separable(kx, ky, w, h, boundary, inp, out, &mut self.separable);
         } else {
             let len = if along_rows { w } else { h };
             let line = FftLine::new(k, len, &mut self.plans);
-            let (mut buf, mut spec) = (Vec::new(), Vec::new());
-            let (mut li, mut lo) = (vec![0.0; len], vec![0.0; len]);
+            let LineScratch {
+                inp,
+                out,
+                buf,
+                spec,
+            } = &mut self.lines;
+            inp.resize(len, 0.0);
+            out.resize(len, 0.0);
             let lines = if along_rows { h } else { w };
+            let at = |l: usize, i: usize| if along_rows { l * w + i } else { i * w + l };
             for l in 0..lines {
-                for (i, v) in li.iter_mut().enumerate() {
-                    *v = self.scratch[if along_rows { l * w + i } else { i * w + l }];
+                for (i, v) in inp.iter_mut().enumerate() {
+                    *v = self.scratch[at(l, i)];
                 }
-                line.apply(&li, &mut lo, boundary, &mut buf, &mut spec);
-                for (i, v) in lo.iter().enumerate() {
-                    self.scratch2[if along_rows { l * w + i } else { i * w + l }] = *v;
+                line.apply(inp, out, boundary, buf, spec);
+                for (i, v) in out.iter().enumerate() {
+                    self.scratch2[at(l, i)] = *v;
                 }
             }
         }
@@ -288,6 +294,18 @@ impl Belief for PointMassFilter {
     fn marginal(&self) -> GridMarginal {
         GridMarginal::from_weights(self.frame.grid(), self.mass.clone())
             .expect("the filter's mass is always normalised and non-empty")
+    }
+}
+
+/// A localisation filter is a SLAM belief with no objects, so generic SLAM code (such as
+/// [`haptic_core::scenario::Scenario::replay_with`]) can drive it.
+impl SlamBelief for PointMassFilter {
+    fn num_objects(&self) -> usize {
+        0
+    }
+
+    fn object_marginal(&self, index: usize) -> Result<GridMarginal> {
+        Err(Error::NoSuchObject { index, count: 0 })
     }
 }
 
