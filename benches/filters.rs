@@ -1,5 +1,5 @@
 //! Grid filter benchmarks: the agent-only histogram filter's motion and wall updates over the
-//! grid size, and one joint-histogram step (move, reading, marginals) over grid size and
+//! grid size (2D and 3D), and one joint-histogram step (move, reading, marginals) over grid size and
 //! number of objects.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
@@ -37,6 +37,47 @@ fn histogram(c: &mut Criterion) {
     g.finish();
 }
 
+fn histogram_3d(c: &mut Criterion) {
+    let mut g = c.benchmark_group("histogram_3d");
+    for side in [50usize, 100] {
+        let grid = Grid3::new(side, side, side).expect("grid");
+        g.throughput(Throughput::Elements(grid.len() as u64));
+        let mut f = HistogramFilter::new(GridMarginal::uniform(grid), sensor()).expect("filter");
+        let mut walls = WallReadings::<3>::NONE;
+        walls.set(Wall::X_MIN, Some(false));
+        walls.set(Wall::Z_MIN, Some(false));
+        let walls = Reading::of_walls(walls);
+        g.bench_with_input(
+            BenchmarkId::new("wall_update", grid.len()),
+            &walls,
+            |b, r| b.iter(|| f.update(black_box(r)).expect("update")),
+        );
+        let mut k = [[[0.0; 3]; 3]; 3];
+        k[1][1][1] = 0.7;
+        for (l, j, i) in [
+            (0, 1, 1),
+            (2, 1, 1),
+            (1, 0, 1),
+            (1, 2, 1),
+            (1, 1, 0),
+            (1, 1, 2),
+        ] {
+            k[l][j][i] = 0.05;
+        }
+        let kernel = NoiseKernel::new_3d(k).expect("kernel");
+        let mut f = HistogramFilter::new(GridMarginal::uniform(grid), sensor()).expect("filter");
+        let mut sign = 1;
+        g.bench_function(BenchmarkId::new("noisy_move", grid.len()), |b| {
+            b.iter(|| {
+                sign = -sign;
+                f.predict(&GridMove::by([sign, 0, 0]).with_noise(kernel))
+                    .expect("move")
+            })
+        });
+    }
+    g.finish();
+}
+
 fn joint(c: &mut Criterion) {
     let mut g = c.benchmark_group("joint_step");
     g.sample_size(10);
@@ -62,5 +103,5 @@ fn joint(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, histogram, joint);
+criterion_group!(benches, histogram, histogram_3d, joint);
 criterion_main!(benches);

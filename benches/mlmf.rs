@@ -6,6 +6,7 @@
 //! - `mlmf_scaling`: a 96x96 grid, M in {1, 2, 4, 8, 16, 32}, after a history of
 //!   {10, 100, 1000} steps: `step` is one move and reading plus the agent marginal, `objects`
 //!   all object marginals.
+//! - `mlmf_3d`: the same on a 24x24x24 room, M in {1, 4, 8}.
 //!
 //! Histories are seeded random walks of a simulated agent with readings drawn from the sensor
 //! model; the agent's start is known to a 24x24 region (the whole room on smaller grids).
@@ -17,31 +18,23 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
 
-type GridFilter =
-    dyn BayesFilter<State = Cell, Control = GridMove, Measurement = Reading, Error = Error>;
-
-struct Sim {
-    grid: Grid2,
+struct Sim<const D: usize> {
+    grid: Grid<D>,
     sensor: ContactSensor,
-    agent: Cell,
-    objects: Vec<Cell>,
+    agent: Cell<D>,
+    objects: Vec<Cell<D>>,
     rng: ChaCha8Rng,
 }
 
-impl Sim {
-    fn new(grid: Grid2, m: usize, seed: u64) -> Self {
+impl<const D: usize> Sim<D> {
+    fn new(grid: Grid<D>, m: usize, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let agent = Cell::new(
-            rng.random_range(0..grid.width().min(24)),
-            rng.random_range(0..grid.height().min(24)),
-        );
+        let dims = grid.dims();
+        let agent = Cell(std::array::from_fn(|k| {
+            rng.random_range(0..dims[k].min(24))
+        }));
         let objects = (0..m)
-            .map(|_| {
-                Cell::new(
-                    rng.random_range(0..grid.width()),
-                    rng.random_range(0..grid.height()),
-                )
-            })
+            .map(|_| Cell(std::array::from_fn(|k| rng.random_range(0..dims[k]))))
             .collect();
         let sensor = ContactSensor::new(1, 0.9, 0.02).expect("sensor");
         Sim {
@@ -53,12 +46,9 @@ impl Sim {
         }
     }
 
-    fn priors(&self) -> (GridMarginal, Vec<GridMarginal>) {
-        let hi = Cell::new(
-            self.grid.width().min(24) - 1,
-            self.grid.height().min(24) - 1,
-        );
-        let agent = GridMarginal::uniform_box(self.grid, Cell::new(0, 0), hi).expect("box");
+    fn priors(&self) -> (GridMarginal<D>, Vec<GridMarginal<D>>) {
+        let hi = Cell(self.grid.dims().map(|n| n.min(24) - 1));
+        let agent = GridMarginal::uniform_box(self.grid, Cell([0; D]), hi).expect("box");
         (
             agent,
             vec![GridMarginal::uniform(self.grid); self.objects.len()],
@@ -66,17 +56,14 @@ impl Sim {
     }
 
     /// One step of a random walk: the measured move and the readings after it.
-    fn step(&mut self) -> (GridMove, Reading) {
-        let (dx, dy) = loop {
-            let d = (
-                self.rng.random_range(-1i64..=1),
-                self.rng.random_range(-1i64..=1),
-            );
-            if d != (0, 0) && self.grid.offset(self.agent, d.0, d.1).is_some() {
+    fn step(&mut self) -> (GridMove<D>, Reading<D>) {
+        let delta = loop {
+            let d: [i64; D] = std::array::from_fn(|_| self.rng.random_range(-1i64..=1));
+            if d != [0; D] && self.grid.offset(self.agent, d).is_some() {
                 break d;
             }
         };
-        self.agent = self.grid.offset(self.agent, dx, dy).expect("inside");
+        self.agent = self.grid.offset(self.agent, delta).expect("inside");
         let contacts = self
             .objects
             .iter()
@@ -89,11 +76,17 @@ impl Sim {
                 Some(self.rng.random_bool(p))
             })
             .collect();
-        let walls = WallReadings(Wall::ALL.map(|w| Some(self.grid.touches(self.agent, w))));
-        (GridMove::shift(dx, dy), Reading { contacts, walls })
+        let mut walls = WallReadings::NONE;
+        for w in Wall::all(D) {
+            walls.set(w, Some(self.grid.touches(self.agent, w)));
+        }
+        (GridMove::by(delta), Reading { contacts, walls })
     }
 
-    fn drive(&mut self, f: &mut GridFilter, steps: usize) {
+    fn drive<F>(&mut self, f: &mut F, steps: usize)
+    where
+        F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>>,
+    {
         for _ in 0..steps {
             let (mv, r) = self.step();
             f.predict(&mv).expect("move");
@@ -103,9 +96,14 @@ impl Sim {
 }
 
 /// A step that keeps the displacement set fixed: there and back again, with the last reading.
-fn back_and_forth(f: &mut GridFilter, sign: &mut i64, m: usize) {
+fn back_and_forth<const D: usize, F>(f: &mut F, sign: &mut i64, m: usize)
+where
+    F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>>,
+{
     *sign = -*sign;
-    f.predict(&GridMove::shift(*sign, 0)).expect("move");
+    let mut d = [0; D];
+    d[0] = *sign;
+    f.predict(&GridMove::by(d)).expect("move");
     f.update(&Reading::contacts(vec![Some(false); m]))
         .expect("reading");
 }
@@ -132,7 +130,7 @@ fn mlmf_vs_joint(c: &mut Criterion) {
                     ))
                 })
             });
-            if JointHistogram::required_cells(grid.len(), m) <= 20_000_000 {
+            if JointHistogram::<2>::required_cells(grid.len(), m) <= 20_000_000 {
                 let mut sim = Sim::new(grid, m, 11);
                 let mut joint = JointHistogram::new(agent, objects, sim.sensor).expect("joint");
                 sim.drive(&mut joint, 20);
@@ -148,11 +146,10 @@ fn mlmf_vs_joint(c: &mut Criterion) {
     g.finish();
 }
 
-fn mlmf_scaling(c: &mut Criterion) {
-    let mut g = c.benchmark_group("mlmf_scaling");
+fn scaling<const D: usize>(c: &mut Criterion, name: &str, grid: Grid<D>, ms: &[usize]) {
+    let mut g = c.benchmark_group(name);
     g.sample_size(20);
-    let grid = Grid2::new(96, 96).expect("grid");
-    for m in [1usize, 2, 4, 8, 16, 32] {
+    for &m in ms {
         for history in [10usize, 100, 1000] {
             let mut sim = Sim::new(grid, m, 5);
             let (agent, objects) = sim.priors();
@@ -174,5 +171,15 @@ fn mlmf_scaling(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, mlmf_vs_joint, mlmf_scaling);
+fn mlmf_scaling(c: &mut Criterion) {
+    let grid = Grid2::new(96, 96).expect("grid");
+    scaling(c, "mlmf_scaling", grid, &[1, 2, 4, 8, 16, 32]);
+}
+
+fn mlmf_3d(c: &mut Criterion) {
+    let grid = Grid3::new(24, 24, 24).expect("grid");
+    scaling(c, "mlmf_3d", grid, &[1, 4, 8]);
+}
+
+criterion_group!(benches, mlmf_vs_joint, mlmf_scaling, mlmf_3d);
 criterion_main!(benches);

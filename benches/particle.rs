@@ -5,7 +5,7 @@
 //! [0, 4] x [0, 3], normalises, computes the ESS and resamples systematically, every step.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use haptic::core::{Grid2, GridFrame, Point2};
+use haptic::core::{Grid2, GridFrame, Point2, Vector2};
 use haptic::particle::{ParticleConfig, ParticleFilter, Scheme};
 use haptic::prelude::BayesFilter;
 use rand::{RngExt, SeedableRng};
@@ -45,7 +45,7 @@ fn particle_step(c: &mut Criterion) {
         g.throughput(Throughput::Elements(n as u64));
         g.bench_function(BenchmarkId::new("sir_systematic", n), |b| {
             b.iter(|| {
-                f.predict(&Point2::new(0.01, 0.005)).expect("move");
+                f.predict(&Vector2::new(0.01, 0.005)).expect("move");
                 f.update_likelihood(box_edge).expect("update");
                 black_box(f.effective_sample_size())
             })

@@ -29,6 +29,9 @@ use plotters::prelude::*;
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+mod support;
+use support::{colour, text, text_width};
+
 /// Search a room by touch for objects, tracking agent and objects with a Bayes filter.
 #[derive(Parser, Debug)]
 #[command(name = "search_and_map")]
@@ -84,26 +87,6 @@ enum Backend {
     Joint,
 }
 
-/// A SLAM filter over grid moves and readings, as the job drives it.
-trait SlamFilter:
-    BayesFilter<State = Cell, Control = GridMove, Measurement = Reading, Error = Error> + SlamBelief
-{
-    /// Bytes held by the filter.
-    fn bytes(&self) -> usize;
-}
-
-impl SlamFilter for MeasurementMemoryFilter {
-    fn bytes(&self) -> usize {
-        self.memory_bytes()
-    }
-}
-
-impl SlamFilter for JointHistogram {
-    fn bytes(&self) -> usize {
-        self.memory_bytes()
-    }
-}
-
 /// The true world the simulated agent lives in.
 struct World {
     grid: Grid2,
@@ -115,7 +98,7 @@ struct World {
 impl World {
     /// Moves the agent by `(dx, dy)`; at a wall it stays put. Returns the measured move.
     fn step(&mut self, dx: i64, dy: i64) -> GridMove {
-        match self.grid.offset(self.agent, dx, dy) {
+        match self.grid.offset(self.agent, [dx, dy]) {
             Some(c) => {
                 self.agent = c;
                 GridMove::shift(dx, dy)
@@ -139,7 +122,10 @@ impl World {
             .iter()
             .map(|&o| read(self.sensor.in_contact(self.agent, o)))
             .collect();
-        let walls = WallReadings(Wall::ALL.map(|w| read(self.grid.touches(self.agent, w))));
+        let mut walls = WallReadings::NONE;
+        for w in Wall::all(2) {
+            walls.set(w, read(self.grid.touches(self.agent, w)));
+        }
         Reading { contacts, walls }
     }
 }
@@ -229,7 +215,7 @@ impl Planner {
             .iter()
             .enumerate()
             .filter(|p| *p.1 > 0.0)
-            .map(|(i, &p)| (p, self.grid.cell(i)))
+            .map(|(i, &p)| (p, self.grid.cell_inside(i)))
             .collect();
         hyp.sort_by(|a, b| b.0.total_cmp(&a.0));
         hyp.truncate(Self::HYPOTHESES);
@@ -248,7 +234,7 @@ impl Planner {
         if !unfound.is_empty() {
             let mut far = (0.0, here);
             for c in self.grid.cells() {
-                let i = self.grid.index(c);
+                let i = self.grid.index_inside(c);
                 let mass: f64 = unfound.iter().map(|&m| self.near[m][i]).sum();
                 let value = mass / (1.0 + here.chebyshev(c) as f64);
                 if value > far.0 {
@@ -256,8 +242,8 @@ impl Planner {
                 }
             }
             let d = (
-                far.1.x as i64 - here.x as i64,
-                far.1.y as i64 - here.y as i64,
+                far.1.x() as i64 - here.x() as i64,
+                far.1.y() as i64 - here.y() as i64,
             );
             if d.0.abs().max(d.1.abs()) > self.reach {
                 candidates.push(d);
@@ -271,16 +257,16 @@ impl Planner {
             let mut walls = [0.0; 4];
             for &(p, a) in &hyp {
                 total += p;
-                let Some(t) = self.grid.offset(a, dx, dy) else {
+                let Some(t) = self.grid.offset(a, [dx, dy]) else {
                     continue;
                 };
                 kept += p;
-                let ti = self.grid.index(t);
+                let ti = self.grid.index_inside(t);
                 for (k, &m) in unfound.iter().enumerate() {
                     touch[k] += p * self.near[m][ti];
                 }
-                for (w, wall) in Wall::ALL.iter().enumerate() {
-                    if self.grid.touches(t, *wall) {
+                for (w, wall) in Wall::all(2).enumerate() {
+                    if self.grid.touches(t, wall) {
                         walls[w] += p;
                     }
                 }
@@ -306,28 +292,6 @@ impl Planner {
     }
 }
 
-/// Maps `t` in [0, 1] to a dark-blue-to-yellow colour.
-fn colour(t: f64) -> RGBColor {
-    const STOPS: [(f64, [f64; 3]); 5] = [
-        (0.0, [13.0, 8.0, 135.0]),
-        (0.25, [84.0, 2.0, 163.0]),
-        (0.5, [185.0, 50.0, 137.0]),
-        (0.75, [249.0, 142.0, 9.0]),
-        (1.0, [240.0, 249.0, 33.0]),
-    ];
-    let t = t.clamp(0.0, 1.0);
-    let i = STOPS
-        .iter()
-        .rposition(|s| s.0 <= t)
-        .unwrap_or(0)
-        .min(STOPS.len() - 2);
-    let (t0, c0) = STOPS[i];
-    let (t1, c1) = STOPS[i + 1];
-    let f = (t - t0) / (t1 - t0);
-    let mix = |k: usize| (c0[k] + f * (c1[k] - c0[k])).round() as u8;
-    RGBColor(mix(0), mix(1), mix(2))
-}
-
 /// Draws the agent marginal and every object marginal side by side, with the true positions.
 fn render(
     path: &Path,
@@ -342,23 +306,41 @@ fn render(
     let cols = panels.min(3);
     let rows = (panels + cols - 1) / cols;
     let gap = 8;
+    // A title band on top, a caption above each panel, a legend at the bottom.
+    let (title, caption, legend) = (26, 14, 22);
     let size = (
-        (cols * (pw + gap) + gap) as u32,
-        (rows * (ph + gap) + gap) as u32,
+        (cols * (pw + gap) + gap).max(text_width(LEGEND, 1) + 2 * gap) as u32,
+        (title + rows * (ph + gap + caption) + gap + legend) as u32,
     );
     let root = BitMapBackend::new(path, size).into_drawing_area();
     root.fill(&RGBColor(30, 30, 30))?;
+    let ink = RGBColor(230, 230, 230);
+    text(
+        &root,
+        (gap, 6),
+        "Search and map by touch: marginals",
+        2,
+        ink,
+        false,
+    )?;
+    let bottom = size.1 as i32 - legend + 6;
+    text(&root, (gap, bottom), LEGEND, 1, ink, false)?;
     let centre = |ox: i32, oy: i32, c: Cell| {
         (
-            ox + c.x as i32 * cell + cell / 2,
-            oy + (grid.height() - 1 - c.y) as i32 * cell + cell / 2,
+            ox + c.x() as i32 * cell + cell / 2,
+            oy + (grid.height() - 1 - c.y()) as i32 * cell + cell / 2,
         )
     };
     for (k, marginal) in std::iter::once(agent).chain(objects).enumerate() {
         let (ox, oy) = (
             gap + (k as i32 % cols) * (pw + gap),
-            gap + (k as i32 / cols) * (ph + gap),
+            title + caption + (k as i32 / cols) * (ph + gap + caption),
         );
+        let name = match k {
+            0 => "agent".to_string(),
+            k => format!("object {}", k - 1),
+        };
+        text(&root, (ox, oy - caption + 3), &name, 1, ink, false)?;
         let max = marginal
             .mass()
             .iter()
@@ -369,8 +351,8 @@ fn render(
             // Square-root scale relative to the panel's peak, so faint mass stays visible.
             let t = (marginal.at(c) / max).sqrt();
             let (x, y) = (
-                ox + c.x as i32 * cell,
-                oy + (grid.height() - 1 - c.y) as i32 * cell,
+                ox + c.x() as i32 * cell,
+                oy + (grid.height() - 1 - c.y()) as i32 * cell,
             );
             root.draw(&Rectangle::new(
                 [(x, y), (x + cell, y + cell)],
@@ -399,22 +381,24 @@ fn render(
                 CYAN.stroke_width(2),
             ))?;
             let (x, y) = centre(ox, oy, world.agent);
-            root.draw(&Circle::new((x, y), (cell / 5).max(2), WHITE.filled()))?;
+            let h = (cell / 2).max(2);
+            root.draw(&Rectangle::new(
+                [(x - h, y - h), (x + h, y + h)],
+                WHITE.stroke_width(2),
+            ))?;
         }
     }
     root.present()?;
     Ok(())
 }
 
+/// What the markers and colours of [`render`] mean.
+const LEGEND: &str = "square: true agent. ring: true object (dots: all objects, agent panel). colour: sqrt(p / p max), blue 0 to yellow 1";
+
 /// Mass of a marginal within Chebyshev distance 1 of `c`.
 fn mass_near(m: &GridMarginal, c: Cell) -> f64 {
     let g = m.grid();
-    let (xs, ys) = g.clip(
-        c.x as i64 - 1,
-        c.y as i64 - 1,
-        c.x as i64 + 1,
-        c.y as i64 + 1,
-    );
+    let [xs, ys] = g.clip(c.0.map(|v| v as i64 - 1), c.0.map(|v| v as i64 + 1));
     ys.flat_map(|y| xs.clone().map(move |x| Cell::new(x, y)))
         .map(|c| m.at(c))
         .sum()
@@ -440,8 +424,8 @@ fn main() -> Result<(), Box<dyn StdError>> {
     let start_hi = Cell::new((args.width / 2).max(1) - 1, (args.height / 2).max(1) - 1);
     let agent_prior = GridMarginal::uniform_box(grid, Cell::new(0, 0), start_hi)?;
     let start = Cell::new(
-        rng.random_range(0..=start_hi.x),
-        rng.random_range(0..=start_hi.y),
+        rng.random_range(0..=start_hi.x()),
+        rng.random_range(0..=start_hi.y()),
     );
     let objects: Vec<Cell> = (0..args.objects)
         .map(|_| {
@@ -452,194 +436,238 @@ fn main() -> Result<(), Box<dyn StdError>> {
         })
         .collect();
     let object_priors = vec![GridMarginal::uniform(grid); args.objects];
-    let mut world = World {
+    let world = World {
         grid,
         sensor,
         agent: start,
         objects,
     };
 
-    let mut filter: Box<dyn SlamFilter> = match args.backend {
-        Backend::Mlmf => Box::new(MeasurementMemoryFilter::new(
-            agent_prior.clone(),
-            object_priors.clone(),
-            sensor,
-        )?),
-        Backend::Joint => Box::new(JointHistogram::new(
-            agent_prior.clone(),
-            object_priors.clone(),
-            sensor,
-        )?),
+    let job = Job {
+        args: &args,
+        world,
+        agent_prior,
+        object_priors,
+        sensor,
+        grid,
     };
-    println!(
-        "search_and_map: {}x{} room, {} objects, sensor radius {} (p_detect {}, p_false {}), {:?} filter ({:.2} MiB)",
-        args.width,
-        args.height,
-        args.objects,
-        args.radius,
-        args.p_detect,
-        args.p_false,
-        args.backend,
-        filter.bytes() as f64 / (1 << 20) as f64
-    );
-    println!(
-        "true start {}, objects {:?}",
-        world.agent,
-        world
-            .objects
-            .iter()
-            .map(|c| c.to_string())
-            .collect::<Vec<_>>()
-    );
+    match args.backend {
+        Backend::Mlmf => {
+            let f = MeasurementMemoryFilter::new(
+                job.agent_prior.clone(),
+                job.object_priors.clone(),
+                sensor,
+            )?;
+            job.run(f, &mut rng, |f| f.memory_bytes())
+        }
+        Backend::Joint => {
+            let f =
+                JointHistogram::new(job.agent_prior.clone(), job.object_priors.clone(), sensor)?;
+            job.run(f, &mut rng, |f| f.memory_bytes())
+        }
+    }
+}
 
-    let mut planner = Planner::new(grid, sensor, args.objects, args.reach);
-    let mut found = vec![false; args.objects];
-    let mut found_at = vec![None; args.objects];
-    let mut recorded = Vec::new();
-    let mut filter_time = Duration::ZERO;
-    let mut marginal_time = Duration::ZERO;
-    let mut plan_time = Duration::ZERO;
-    let bar = ProgressBar::new(args.steps as u64);
-    bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")?);
+/// The job's world and priors, run with any SLAM filter over grid moves and readings.
+struct Job<'a> {
+    args: &'a Args,
+    world: World,
+    agent_prior: GridMarginal,
+    object_priors: Vec<GridMarginal>,
+    sensor: ContactSensor,
+    grid: Grid2,
+}
 
-    // The first reading is taken where the agent stands.
-    let mut reading = world.sense(&mut rng);
-    let mut mv = GridMove::shift(0, 0);
-    let mut steps_taken = 0;
-    for step in 0..args.steps {
-        let t = Instant::now();
-        filter.predict(&mv)?;
-        filter.update(&reading)?;
-        filter_time += t.elapsed();
-        recorded.push(Step {
-            motion: mv,
-            reading: reading.clone(),
-        });
-        steps_taken = step + 1;
+impl Job<'_> {
+    /// Runs the search, driving `filter` through the core traits alone; `bytes` reports the
+    /// filter's memory.
+    fn run<F>(
+        self,
+        mut filter: F,
+        rng: &mut ChaCha8Rng,
+        bytes: impl Fn(&F) -> usize,
+    ) -> Result<(), Box<dyn StdError>>
+    where
+        F: BayesFilter<2, State = Cell, Control = GridMove, Measurement = Reading> + SlamBelief<2>,
+    {
+        let Job {
+            args,
+            mut world,
+            agent_prior,
+            object_priors,
+            sensor,
+            grid,
+        } = self;
+        println!(
+            "search_and_map: {}x{} room, {} objects, sensor radius {} (p_detect {}, p_false {}), {:?} filter ({:.2} MiB)",
+            args.width,
+            args.height,
+            args.objects,
+            args.radius,
+            args.p_detect,
+            args.p_false,
+            args.backend,
+            bytes(&filter) as f64 / (1 << 20) as f64
+        );
+        println!(
+            "true start {}, objects {:?}",
+            world.agent,
+            world
+                .objects
+                .iter()
+                .map(|c| c.to_string())
+                .collect::<Vec<_>>()
+        );
 
-        let t = Instant::now();
-        let agent = filter.agent_marginal();
-        let marginals = filter.object_marginals()?;
-        marginal_time += t.elapsed();
-        // An absolute position is only known once the agent knows where it is itself.
-        let localised = mass_near(&agent, agent.map_cell()) >= args.found_mass;
-        // Found is re-judged every step: later evidence may overturn an early, wrong belief.
-        for (m, o) in marginals.iter().enumerate() {
-            let c = o.map_cell();
-            let now = localised && mass_near(o, c) >= args.found_mass;
-            if now && found_at[m] != Some(c) {
+        let mut planner = Planner::new(grid, sensor, args.objects, args.reach);
+        let mut found = vec![false; args.objects];
+        let mut found_at = vec![None; args.objects];
+        let mut recorded = Vec::new();
+        let mut filter_time = Duration::ZERO;
+        let mut marginal_time = Duration::ZERO;
+        let mut plan_time = Duration::ZERO;
+        let bar = ProgressBar::new(args.steps as u64);
+        bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")?);
+
+        // The first reading is taken where the agent stands.
+        let mut reading = world.sense(rng);
+        let mut mv = GridMove::shift(0, 0);
+        let mut steps_taken = 0;
+        for step in 0..args.steps {
+            let t = Instant::now();
+            filter.predict(&mv)?;
+            filter.update(&reading)?;
+            filter_time += t.elapsed();
+            recorded.push(Step {
+                motion: mv,
+                reading: reading.clone(),
+            });
+            steps_taken = step + 1;
+
+            let t = Instant::now();
+            let agent = filter.agent_marginal();
+            let marginals = filter.object_marginals()?;
+            marginal_time += t.elapsed();
+            // An absolute position is only known once the agent knows where it is itself.
+            let localised = mass_near(&agent, agent.map_cell()) >= args.found_mass;
+            // Found is re-judged every step: later evidence may overturn an early, wrong belief.
+            for (m, o) in marginals.iter().enumerate() {
+                let c = o.map_cell();
+                let now = localised && mass_near(o, c) >= args.found_mass;
+                if now && found_at[m] != Some(c) {
+                    say(
+                        &bar,
+                        format!(
+                            "step {step:4}: object {m} found at {c} (true {}, p = {:.3} within one cell)",
+                            world.objects[m],
+                            mass_near(o, c)
+                        ),
+                    );
+                } else if !now && found[m] {
+                    say(
+                        &bar,
+                        format!("step {step:4}: object {m} no longer located, searching again"),
+                    );
+                }
+                found[m] = now;
+                found_at[m] = now.then_some(c);
+            }
+            let n_found = found.iter().filter(|&&f| f).count();
+            bar.set_message(format!(
+                "agent MAP {} (true {}) H_agent {:.2} nats, found {n_found}/{}",
+                agent.map_cell(),
+                world.agent,
+                agent.entropy(),
+                args.objects
+            ));
+            bar.inc(1);
+            if step % 100 == 0 {
                 say(
                     &bar,
                     format!(
-                        "step {step:4}: object {m} found at {c} (true {}, p = {:.3} within one cell)",
-                        world.objects[m],
-                        mass_near(o, c)
+                        "step {step:4}: agent MAP {} (true {}), H_agent {:.3}, H_objects [{}], found {n_found}/{}",
+                        agent.map_cell(),
+                        world.agent,
+                        agent.entropy(),
+                        marginals
+                            .iter()
+                            .map(|m| format!("{:.2}", m.entropy()))
+                            .collect::<Vec<_>>()
+                            .join(", "),
+                        args.objects
                     ),
                 );
-            } else if !now && found[m] {
-                say(
-                    &bar,
-                    format!("step {step:4}: object {m} no longer located, searching again"),
-                );
             }
-            found[m] = now;
-            found_at[m] = now.then_some(c);
+            if args.frame_every > 0 && step % args.frame_every == 0 {
+                render(
+                    &args.out.join(format!("frame_{step:04}.png")),
+                    &world,
+                    &agent,
+                    &marginals,
+                )?;
+            }
+            if n_found == args.objects {
+                break;
+            }
+            let t = Instant::now();
+            let (dx, dy) = planner.choose(&agent, &marginals, &found, rng);
+            plan_time += t.elapsed();
+            mv = world.step(dx, dy);
+            reading = world.sense(rng);
         }
+        bar.finish_and_clear();
+
+        let agent = filter.agent_marginal();
+        let marginals = filter.object_marginals()?;
+        render(&args.out.join("final.png"), &world, &agent, &marginals)?;
+        let scenario = Scenario::new(grid, agent_prior, object_priors, sensor, recorded)?;
+        std::fs::write(args.out.join("scenario.json"), scenario.to_json())?;
+
         let n_found = found.iter().filter(|&&f| f).count();
-        bar.set_message(format!(
-            "agent MAP {} (true {}) H_agent {:.2} nats, found {n_found}/{}",
+        let correct = (0..args.objects)
+            .filter(|&m| found_at[m].is_some_and(|c: Cell| c.chebyshev(world.objects[m]) <= 1))
+            .count();
+        println!("summary:");
+        println!("  steps             {steps_taken}");
+        println!(
+            "  objects found     {n_found}/{} ({correct} within one cell of the truth)",
+            args.objects
+        );
+        println!(
+            "  agent             MAP {} (true {}), entropy {:.3} nats",
             agent.map_cell(),
             world.agent,
-            agent.entropy(),
-            args.objects
-        ));
-        bar.inc(1);
-        if step % 100 == 0 {
-            say(
-                &bar,
-                format!(
-                    "step {step:4}: agent MAP {} (true {}), H_agent {:.3}, H_objects [{}], found {n_found}/{}",
-                    agent.map_cell(),
-                    world.agent,
-                    agent.entropy(),
-                    marginals
-                        .iter()
-                        .map(|m| format!("{:.2}", m.entropy()))
-                        .collect::<Vec<_>>()
-                        .join(", "),
-                    args.objects
-                ),
+            agent.entropy()
+        );
+        for (m, o) in marginals.iter().enumerate() {
+            println!(
+                "  object {m}          MAP {} (true {}), p(MAP) {:.3}, entropy {:.3} nats",
+                o.map_cell(),
+                world.objects[m],
+                o.at(o.map_cell()),
+                o.entropy()
             );
         }
-        if args.frame_every > 0 && step % args.frame_every == 0 {
-            render(
-                &args.out.join(format!("frame_{step:04}.png")),
-                &world,
-                &agent,
-                &marginals,
-            )?;
-        }
-        if n_found == args.objects {
-            break;
-        }
-        let t = Instant::now();
-        let (dx, dy) = planner.choose(&agent, &marginals, &found, &mut rng);
-        plan_time += t.elapsed();
-        mv = world.step(dx, dy);
-        reading = world.sense(&mut rng);
-    }
-    bar.finish_and_clear();
-
-    let agent = filter.agent_marginal();
-    let marginals = filter.object_marginals()?;
-    render(&args.out.join("final.png"), &world, &agent, &marginals)?;
-    let scenario = Scenario::new(grid, agent_prior, object_priors, sensor, recorded)?;
-    std::fs::write(args.out.join("scenario.json"), scenario.to_json())?;
-
-    let n_found = found.iter().filter(|&&f| f).count();
-    let correct = (0..args.objects)
-        .filter(|&m| found_at[m].is_some_and(|c: Cell| c.chebyshev(world.objects[m]) <= 1))
-        .count();
-    println!("summary:");
-    println!("  steps             {steps_taken}");
-    println!(
-        "  objects found     {n_found}/{} ({correct} within one cell of the truth)",
-        args.objects
-    );
-    println!(
-        "  agent             MAP {} (true {}), entropy {:.3} nats",
-        agent.map_cell(),
-        world.agent,
-        agent.entropy()
-    );
-    for (m, o) in marginals.iter().enumerate() {
+        println!("  log evidence      {:.3}", filter.log_evidence());
         println!(
-            "  object {m}          MAP {} (true {}), p(MAP) {:.3}, entropy {:.3} nats",
-            o.map_cell(),
-            world.objects[m],
-            o.at(o.map_cell()),
-            o.entropy()
+            "  filter memory     {:.2} MiB",
+            bytes(&filter) as f64 / (1 << 20) as f64
         );
+        let per = |d: Duration| d.as_secs_f64() * 1e3 / steps_taken.max(1) as f64;
+        println!(
+            "  time per step     filter {:.3} ms (move + readings), marginals {:.3} ms (agent + objects), planner {:.3} ms",
+            per(filter_time),
+            per(marginal_time),
+            per(plan_time)
+        );
+        println!(
+            "  pictures          {}",
+            args.out.join("final.png").display()
+        );
+        println!(
+            "  recorded run      {} (replay with `haptic replay`)",
+            args.out.join("scenario.json").display()
+        );
+        Ok(())
     }
-    println!("  log evidence      {:.3}", filter.log_evidence());
-    println!(
-        "  filter memory     {:.2} MiB",
-        filter.bytes() as f64 / (1 << 20) as f64
-    );
-    let per = |d: Duration| d.as_secs_f64() * 1e3 / steps_taken.max(1) as f64;
-    println!(
-        "  time per step     filter {:.3} ms (move + readings), marginals {:.3} ms (agent + objects), planner {:.3} ms",
-        per(filter_time),
-        per(marginal_time),
-        per(plan_time)
-    );
-    println!(
-        "  pictures          {}",
-        args.out.join("final.png").display()
-    );
-    println!(
-        "  recorded run      {} (replay with `haptic replay`)",
-        args.out.join("scenario.json").display()
-    );
-    Ok(())
 }

@@ -1,6 +1,6 @@
 //! The `haptic` tool, driven in-process.
 
-use haptic::core::scenario::{ReplayOutput, Scenario};
+use haptic::core::scenario::{Dim, FormatDim, ReplayOutput, Scenario};
 
 use crate::common::{data, flatten, joint_for, max_diff};
 
@@ -45,7 +45,7 @@ fn every_step_adds_one_snapshot_per_step() {
     let path = golden("g02");
     let out: ReplayOutput =
         serde_json::from_str(&run(&["replay", "--every-step", &path]).unwrap()).unwrap();
-    let s = Scenario::from_json(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let s = Scenario::<2>::from_json(&std::fs::read_to_string(&path).unwrap()).unwrap();
     let steps = out.steps.unwrap();
     assert_eq!(steps.len(), s.steps().len());
     assert_eq!(steps.last().unwrap(), &out.last);
@@ -237,4 +237,199 @@ fn pmf_and_particle_backends_replay_object_free_scenarios() {
     )
     .unwrap_err();
     assert!(f.message.contains("particles"), "{}", f.message);
+}
+
+// Version 2: 3D scenarios.
+
+fn golden_3d(name: &str) -> String {
+    data(&format!("golden-3d/{name}.json"))
+        .to_str()
+        .unwrap()
+        .to_owned()
+}
+
+fn expected_3d(name: &str) -> ReplayOutput<3> {
+    let path = data(&format!("golden-3d/{name}.expected.json"));
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn flat3(a: &<Dim<3> as FormatDim<3>>::Array) -> Vec<f64> {
+    Dim::<3>::flatten(a)
+}
+
+fn parse3(out: &str) -> ReplayOutput<3> {
+    serde_json::from_str(out).unwrap()
+}
+
+/// An object-free 3D room with walls in every axis and a 3x3x3 noise kernel.
+const ROOM_3D: &str = r#"{"grid": {"width": 4, "height": 3, "depth": 3},
+    "agent_prior": {"box": [0, 0, 0, 3, 2, 1]},
+    "sensor": {"radius": 0, "p_detect": 0.9, "p_false": 0.1},
+    "steps": [{"move": [1, 0, 0], "walls": [0, null, 1, null, null, 0]},
+              {"move": [0, 1, 1], "walls": [null, 0, 0, null, 0, null],
+               "noise": [[[0, 0, 0], [0, 0.05, 0], [0, 0, 0]],
+                         [[0, 0.05, 0], [0.05, 0.7, 0.05], [0, 0.05, 0]],
+                         [[0, 0, 0], [0, 0.05, 0], [0, 0, 0]]]},
+              {"move": [0, 0, 1], "walls": [0, 0, null, 0, null, 1]}]}"#;
+
+#[test]
+fn replay_3d_prints_z_y_x_marginals_on_every_exact_backend() {
+    let path = golden_3d("h05-agent");
+    let exp = expected_3d("h05-agent");
+    for backend in ["joint", "mlmf", "histogram", "pmf"] {
+        let out = run(&["replay", "--backend", backend, &path]).unwrap();
+        assert!(out.ends_with('\n') && out.trim_end().lines().count() == 1);
+        let json: serde_json::Value = serde_json::from_str(&out).unwrap();
+        // 4 layers of 4 rows of 4 values.
+        let agent = json["agent"].as_array().unwrap();
+        assert_eq!(agent.len(), 4, "{backend}");
+        assert!(agent.iter().all(|l| {
+            l.as_array().unwrap().len() == 4
+                && l.as_array()
+                    .unwrap()
+                    .iter()
+                    .all(|r| r.as_array().unwrap().len() == 4)
+        }));
+        let got = parse3(&out);
+        let d = max_diff(&flat3(&got.last.agent), &flat3(&exp.last.agent));
+        assert!(d < 1e-9, "{backend}: agent differs by {d}");
+        assert!(
+            (got.last.log_evidence - exp.last.log_evidence).abs() < 1e-9,
+            "{backend}"
+        );
+        assert!(got.steps.is_none());
+        let at = |k: &str| out.find(&format!("\"{k}\":")).unwrap();
+        assert!(at("agent") < at("objects") && at("objects") < at("log_evidence"));
+    }
+}
+
+#[test]
+fn replay_3d_with_objects_on_joint_and_mlmf() {
+    for name in ["h01", "h02", "h06"] {
+        let exp = expected_3d(name);
+        for backend in ["joint", "mlmf"] {
+            let got = parse3(&run(&["replay", "--backend", backend, &golden_3d(name)]).unwrap());
+            assert!(max_diff(&flat3(&got.last.agent), &flat3(&exp.last.agent)) < 1e-9);
+            assert_eq!(got.last.objects.len(), exp.last.objects.len());
+            for (a, b) in got.last.objects.iter().zip(&exp.last.objects) {
+                assert!(max_diff(&flat3(a), &flat3(b)) < 1e-9, "{name} {backend}");
+            }
+            assert!((got.last.log_evidence - exp.last.log_evidence).abs() < 1e-9);
+        }
+    }
+    // Noise with an object: the joint is exact.
+    let exp = expected_3d("h03-noise");
+    let got = parse3(&run(&["replay", &golden_3d("h03-noise")]).unwrap());
+    assert!(max_diff(&flat3(&got.last.objects[0]), &flat3(&exp.last.objects[0])) < 1e-9);
+    assert!((got.last.log_evidence - exp.last.log_evidence).abs() < 1e-9);
+}
+
+#[test]
+fn every_step_in_3d() {
+    let out = parse3(&run_stdin(&["replay", "--every-step", "-"], ROOM_3D).unwrap());
+    let steps = out.steps.as_ref().unwrap();
+    assert_eq!(steps.len(), 3);
+    assert_eq!(steps.last(), Some(&out.last));
+    assert!(
+        steps
+            .windows(2)
+            .all(|w| w[1].log_evidence <= w[0].log_evidence + 1e-12)
+    );
+    // The first snapshot is the joint after one step.
+    let s = Scenario::<3>::from_json(ROOM_3D).unwrap();
+    let mut j = joint_for(&s);
+    use haptic::prelude::*;
+    j.predict(&s.steps()[0].motion).unwrap();
+    j.update(&s.steps()[0].reading).unwrap();
+    assert!(max_diff(&flat3(&steps[0].agent), j.agent_marginal().mass()) < 1e-15);
+    assert_eq!(steps[0].agent, j.agent_marginal().layers());
+}
+
+#[test]
+fn pmf_and_particle_backends_replay_3d_rooms() {
+    let hist = parse3(&run_stdin(&["replay", "--backend", "histogram", "-"], ROOM_3D).unwrap());
+    let joint = parse3(&run_stdin(&["replay", "--backend", "joint", "-"], ROOM_3D).unwrap());
+    assert!(max_diff(&flat3(&hist.last.agent), &flat3(&joint.last.agent)) < 1e-15);
+    assert!((hist.last.log_evidence - joint.last.log_evidence).abs() < 1e-12);
+    let pmf = parse3(&run_stdin(&["replay", "--backend", "pmf", "-"], ROOM_3D).unwrap());
+    assert!(max_diff(&flat3(&pmf.last.agent), &flat3(&hist.last.agent)) < 1e-14);
+    assert!((pmf.last.log_evidence - hist.last.log_evidence).abs() < 1e-12);
+    let args = [
+        "replay",
+        "--backend",
+        "particle",
+        "--particles",
+        "200000",
+        "--seed",
+        "5",
+        "-",
+    ];
+    let pf = parse3(&run_stdin(&args, ROOM_3D).unwrap());
+    let tv = 0.5
+        * flat3(&pf.last.agent)
+            .iter()
+            .zip(flat3(&hist.last.agent))
+            .map(|(a, b)| (a - b).abs())
+            .sum::<f64>();
+    assert!(tv < 0.02, "particle total variation {tv}");
+    assert!((pf.last.log_evidence - hist.last.log_evidence).abs() < 0.02);
+    assert_eq!(
+        run_stdin(&args, ROOM_3D).unwrap(),
+        run_stdin(&args, ROOM_3D).unwrap()
+    );
+    // The particle and point-mass backends agree with the golden answer under 3D noise too.
+    let exp = expected_3d("h04-agent-noise");
+    let pmf = parse3(&run(&["replay", "--backend", "pmf", &golden_3d("h04-agent-noise")]).unwrap());
+    assert!(max_diff(&flat3(&pmf.last.agent), &flat3(&exp.last.agent)) < 1e-9);
+    assert!((pmf.last.log_evidence - exp.last.log_evidence).abs() < 1e-9);
+}
+
+#[test]
+fn agent_only_backends_refuse_3d_objects() {
+    for backend in ["histogram", "pmf", "particle"] {
+        let f = run(&["replay", "--backend", backend, &golden_3d("h02")]).unwrap_err();
+        assert_eq!(f.status, 1);
+        assert!(
+            f.message.contains("tracks the agent alone") && f.message.contains("2 objects"),
+            "{}",
+            f.message
+        );
+    }
+}
+
+#[test]
+fn errors_in_3d_files_are_one_line_naming_the_field_or_step() {
+    for backend in ["joint", "mlmf", "histogram", "pmf", "particle"] {
+        let f = run(&[
+            "replay",
+            "--backend",
+            backend,
+            &golden_3d("h07-contradiction"),
+        ])
+        .unwrap_err();
+        assert_eq!(f.status, 1);
+        assert!(
+            f.message
+                .starts_with("steps[2]: the evidence leaves no possible hypothesis")
+                || backend == "particle" && f.message.starts_with("steps[2]:"),
+            "{backend}: {}",
+            f.message
+        );
+    }
+    let mut v: serde_json::Value = serde_json::from_str(ROOM_3D).unwrap();
+    v["steps"][1]["move"] = serde_json::json!([0, 1]);
+    let f = run_stdin(&["replay", "-"], &v.to_string()).unwrap_err();
+    assert!(f.message.starts_with("steps[1].move: "), "{}", f.message);
+    assert!(!f.message.contains('\n'));
+    let mut v: serde_json::Value = serde_json::from_str(ROOM_3D).unwrap();
+    v["version"] = serde_json::json!(1);
+    let f = run_stdin(&["replay", "-"], &v.to_string()).unwrap_err();
+    assert!(f.message.starts_with("version: "), "{}", f.message);
+    let mut v: serde_json::Value = serde_json::from_str(ROOM_3D).unwrap();
+    v["steps"][0]["walls"] = serde_json::json!([0, null, 1, null]);
+    let f = run_stdin(&["replay", "-"], &v.to_string()).unwrap_err();
+    assert!(f.message.starts_with("steps[0].walls: "), "{}", f.message);
+    // A 3D joint table past the budget is refused before allocating.
+    let f = run(&["replay", "--cell-budget", "1000", &golden_3d("h02")]).unwrap_err();
+    assert!(f.message.contains("19683 cells"), "{}", f.message);
 }

@@ -78,3 +78,34 @@ fn histogram_is_a_slam_belief_with_no_objects() {
     ));
     assert_eq!(f.agent_marginal(), f.marginal());
 }
+
+#[test]
+fn three_dimensional_walls_and_noise() {
+    // 3x3x3 room, a hand at the centre; a noisy move up by one cell spreads mass along z only,
+    // and the ceiling is touched by what reached the top layer.
+    let g = Grid3::new(3, 3, 3).unwrap();
+    let mut f = HistogramFilter::new(
+        GridMarginal::delta(g, Cell::at([1, 1, 0])).unwrap(),
+        ContactSensor::new(0, 0.9, 0.1).unwrap(),
+    )
+    .unwrap();
+    let mut k = [[[0.0; 3]; 3]; 3];
+    k[1][1][1] = 0.8;
+    k[0][1][1] = 0.1; // -z
+    k[2][1][1] = 0.1; // +z
+    let k = NoiseKernel::new_3d(k).unwrap();
+    f.predict(&GridMove::by([0, 0, 1]).with_noise(k)).unwrap();
+    let m = f.marginal();
+    assert!((m.at(Cell::at([1, 1, 1])) - 0.8).abs() < 1e-15);
+    assert!((m.at(Cell::at([1, 1, 0])) - 0.1).abs() < 1e-15);
+    assert!((m.at(Cell::at([1, 1, 2])) - 0.1).abs() < 1e-15);
+    assert_eq!(f.log_evidence(), 0.0);
+    let mut walls = WallReadings::<3>::NONE;
+    walls.set(Wall::Z_MAX, Some(true));
+    f.update(&Reading::of_walls(walls)).unwrap();
+    // P(reading) = 0.1 * 0.9 + 0.9 * 0.1 = 0.18; the top layer now holds 0.09 / 0.18.
+    assert!((f.log_evidence() - 0.18f64.ln()).abs() < 1e-15);
+    assert!((f.marginal().at(Cell::at([1, 1, 2])) - 0.5).abs() < 1e-15);
+    // A 3D cell outside the grid is an error, not another cell.
+    assert!(g.index(Cell::at([3, 0, 0])).is_err());
+}

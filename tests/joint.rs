@@ -111,7 +111,7 @@ fn uninformative_sensor_changes_nothing_but_the_evidence() {
     let before = j.table().to_vec();
     j.update(&Reading {
         contacts: vec![Some(true)],
-        walls: WallReadings([Some(true), None, None, None]),
+        walls: WallReadings::new([Some(true), None, None, None]),
     })
     .unwrap();
     for (a, b) in j.table().iter().zip(&before) {
@@ -132,7 +132,7 @@ fn mass_stays_normalised_non_negative_and_evidence_never_grows() {
             GridMove::shift(0, 1),
             Reading {
                 contacts: vec![Some(true), Some(false)],
-                walls: WallReadings([None, Some(false), None, None]),
+                walls: WallReadings::new([None, Some(false), None, None]),
             },
         ),
         (
@@ -188,7 +188,7 @@ fn failed_updates_leave_the_joint_unchanged() {
     let e = j
         .update(&Reading {
             contacts: vec![Some(true)],
-            walls: WallReadings([None, None, Some(true), None]),
+            walls: WallReadings::new([None, None, Some(true), None]),
         })
         .unwrap_err();
     assert!(matches!(
@@ -250,8 +250,11 @@ fn table_budget_is_checked_before_allocating() {
     )
     .unwrap_err();
     assert!(matches!(e, Error::TooLarge { .. }));
-    assert_eq!(JointHistogram::required_cells(400, 3), 400u128.pow(4));
-    assert_eq!(JointHistogram::required_cells(usize::MAX, 40), u128::MAX);
+    assert_eq!(JointHistogram::<2>::required_cells(400, 3), 400u128.pow(4));
+    assert_eq!(
+        JointHistogram::<2>::required_cells(usize::MAX, 40),
+        u128::MAX
+    );
 }
 
 #[test]
@@ -293,4 +296,76 @@ fn long_negative_histories_do_not_underflow() {
     let o = j.object_marginal(0).unwrap();
     assert!((o.mass().iter().sum::<f64>() - 1.0).abs() < 1e-12);
     assert!(o.mass().iter().all(|p| p.is_finite()));
+}
+
+#[test]
+fn three_dimensional_contact_then_move() {
+    // 2x2x2, one object, perfect radius-0 sensor. Contact: agent == object, P = 1/8.
+    // Move +z: the four hypotheses on the top layer leave the grid, P(kept) = 1/2.
+    let g = Grid3::new(2, 2, 2).unwrap();
+    let u = GridMarginal::uniform(g);
+    let mut j = JointHistogram::new(u.clone(), vec![u], ContactSensor::perfect(0)).unwrap();
+    j.update(&Reading::contacts(vec![Some(true)])).unwrap();
+    j.predict(&GridMove::by([0, 0, 1])).unwrap();
+    let a = j.agent_marginal();
+    let o = j.object_marginal(0).unwrap();
+    for c in g.cells() {
+        let (pa, po) = if c.z() == 1 { (0.25, 0.0) } else { (0.0, 0.25) };
+        assert_eq!(a.at(c), pa, "agent {c}");
+        assert_eq!(o.at(c), po, "object {c}");
+    }
+    let expected = (1.0f64 / 8.0).ln() + 0.5f64.ln();
+    assert!((j.log_evidence() - expected).abs() < 1e-14);
+    // The agent sits right above the object.
+    let (agent, object) = (Cell::at([1, 0, 1]), Cell::at([1, 0, 0]));
+    assert_eq!(j.probability(agent, &[object]).unwrap(), 0.25);
+    assert_eq!(j.probability(agent, &[agent]).unwrap(), 0.0);
+    // The ceiling is felt everywhere now; the floor nowhere.
+    let mut walls = WallReadings::<3>::NONE;
+    walls.set(Wall::Z_MAX, Some(true));
+    walls.set(Wall::Z_MIN, Some(false));
+    let before = j.log_evidence();
+    j.update(&Reading {
+        contacts: vec![None],
+        walls,
+    })
+    .unwrap();
+    assert_eq!(j.log_evidence(), before);
+    walls.set(Wall::Z_MIN, Some(true));
+    assert!(matches!(
+        j.update(&Reading {
+            contacts: vec![None],
+            walls
+        }),
+        Err(Error::ZeroEvidence { .. })
+    ));
+}
+
+#[test]
+fn agent_likelihood_reweighs_every_object_configuration() {
+    // 3x1, one object, contact (agent == object); then ln l(a) = a: both marginals become
+    // proportional to e^a, and the evidence gains the mean of e^a under the agent marginal.
+    let g = corridor(3);
+    let u = GridMarginal::uniform(g);
+    let mut j = JointHistogram::new(u.clone(), vec![u], ContactSensor::perfect(0)).unwrap();
+    j.update(&Reading::contacts(vec![Some(true)])).unwrap();
+    j.update_log_likelihood(&|c: &Cell| c.x() as f64 - 500.0)
+        .unwrap();
+    let e: Vec<f64> = (0..3).map(|x| (x as f64).exp()).collect();
+    let total: f64 = e.iter().sum();
+    for (x, ex) in e.iter().enumerate() {
+        assert!((j.agent_marginal().mass()[x] - ex / total).abs() < 1e-15);
+        assert!((j.object_marginal(0).unwrap().mass()[x] - ex / total).abs() < 1e-15);
+    }
+    let expected = (1.0f64 / 3.0).ln() + (total / 3.0).ln() - 500.0;
+    assert!((j.log_evidence() - expected).abs() < 1e-12);
+    // NaN, +inf and an impossible likelihood are errors that leave the table as it was.
+    let table = j.table().to_vec();
+    assert!(j.update_log_likelihood(&|_: &Cell| f64::NAN).is_err());
+    assert!(j.update_log_likelihood(&|_: &Cell| f64::INFINITY).is_err());
+    assert!(
+        j.update_log_likelihood(&|_: &Cell| f64::NEG_INFINITY)
+            .is_err()
+    );
+    assert_eq!(j.table(), &table[..]);
 }

@@ -9,6 +9,7 @@ mod histogram;
 mod joint;
 mod mlmf;
 mod particle;
+mod particle_states;
 mod pmf;
 mod properties;
 mod scenario_format;

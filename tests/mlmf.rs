@@ -7,7 +7,10 @@ use proptest::prelude::*;
 
 use crate::common::{Gen, Reference, data, joint_for, max_diff, random_scenario, rng};
 
-fn mlmf_for(s: &Scenario, correlation: Correlation) -> MeasurementMemoryFilter {
+fn mlmf_for<const D: usize>(
+    s: &Scenario<D>,
+    correlation: Correlation,
+) -> MeasurementMemoryFilter<D> {
     let config = MlmfConfig {
         correlation,
         ..MlmfConfig::default()
@@ -21,9 +24,9 @@ fn mlmf_for(s: &Scenario, correlation: Correlation) -> MeasurementMemoryFilter {
     .unwrap()
 }
 
-fn run<F>(s: &Scenario, f: &mut F) -> Result<(), usize>
+fn run<const D: usize, F>(s: &Scenario<D>, f: &mut F) -> Result<(), usize>
 where
-    F: BayesFilter<Control = GridMove, Measurement = Reading, Error = Error>,
+    F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>>,
 {
     s.run(f, |_, _| Ok(())).map_err(|e| match e {
         Error::AtStep { step, .. } => step,
@@ -32,7 +35,7 @@ where
 }
 
 /// Largest cell difference over the agent and every object marginal, and the evidence gap.
-fn compare(a: &impl SlamBelief, b: &impl SlamBelief) -> (f64, f64) {
+fn compare<const D: usize>(a: &impl SlamBelief<D>, b: &impl SlamBelief<D>) -> (f64, f64) {
     let mut d = max_diff(a.agent_marginal().mass(), b.agent_marginal().mass());
     for (x, y) in a
         .object_marginals()
@@ -45,7 +48,7 @@ fn compare(a: &impl SlamBelief, b: &impl SlamBelief) -> (f64, f64) {
     (d, (a.log_evidence() - b.log_evidence()).abs())
 }
 
-fn max_tv(a: &impl SlamBelief, b: &impl SlamBelief) -> f64 {
+fn max_tv<const D: usize>(a: &impl SlamBelief<D>, b: &impl SlamBelief<D>) -> f64 {
     let mut t = a
         .agent_marginal()
         .total_variation(&b.agent_marginal())
@@ -61,7 +64,7 @@ fn max_tv(a: &impl SlamBelief, b: &impl SlamBelief) -> f64 {
     t
 }
 
-fn check_exact(s: &Scenario, how: Correlation) -> Result<(), TestCaseError> {
+fn check_exact<const D: usize>(s: &Scenario<D>, how: Correlation) -> Result<(), TestCaseError> {
     let mut m = mlmf_for(s, how);
     let mut j = joint_for(s);
     match (run(s, &mut m), run(s, &mut j)) {
@@ -90,28 +93,40 @@ proptest! {
     #[test]
     fn mlmf_equals_joint_2d(seed in any::<u64>(), flip in prop_oneof![Just(0.0), Just(0.1)]) {
         let g = Gen { max_objects: 3, max_width: 4, max_height: 4, max_steps: 12, noise: false, ..Gen::default() };
-        check_exact(&random_scenario(&mut rng(seed), g, flip), Correlation::Auto)?;
+        check_exact(&random_scenario::<2>(&mut rng(seed), g, flip), Correlation::Auto)?;
     }
 
-    /// The same on 1D corridors, with longer histories.
+    /// The same on 1D corridors (`W x 1` rooms), with longer histories.
     #[test]
     fn mlmf_equals_joint_1d(seed in any::<u64>()) {
         let g = Gen { max_objects: 3, max_width: 11, max_height: 1, max_steps: 25, noise: false, ..Gen::default() };
-        check_exact(&random_scenario(&mut rng(seed), g, 0.05), Correlation::Auto)?;
+        check_exact(&random_scenario::<2>(&mut rng(seed), g, 0.05), Correlation::Auto)?;
+    }
+
+    /// 3D rooms up to 3x3x3, up to 2 objects, six walls: exact to 1e-9 as in 2D.
+    #[test]
+    fn mlmf_equals_joint_3d(seed in any::<u64>(), flip in prop_oneof![Just(0.0), Just(0.1)]) {
+        let g = Gen { max_objects: 2, max_width: 3, max_height: 3, max_depth: 3, max_steps: 10, noise: false, ..Gen::default() };
+        check_exact(&random_scenario::<3>(&mut rng(seed), g, flip), Correlation::Auto)?;
     }
 
     /// Perfect sensors: every reading a hard constraint or an exact zero.
     #[test]
     fn mlmf_equals_joint_perfect_sensor(seed in any::<u64>()) {
         let g = Gen { max_objects: 2, max_width: 5, max_height: 4, noise: false, perfect_sensor: true, ..Gen::default() };
-        check_exact(&random_scenario(&mut rng(seed), g, 0.0), Correlation::Auto)?;
+        check_exact(&random_scenario::<2>(&mut rng(seed), g, 0.0), Correlation::Auto)?;
     }
 
     /// Each correlation strategy gives the same object marginals.
     #[test]
     fn every_correlation_strategy_is_exact(seed in any::<u64>()) {
         let g = Gen { max_objects: 2, max_width: 5, max_height: 5, noise: false, ..Gen::default() };
-        let s = random_scenario(&mut rng(seed), g, 0.0);
+        let s = random_scenario::<2>(&mut rng(seed), g, 0.0);
+        for how in [Correlation::Direct, Correlation::Sparse, Correlation::Fft] {
+            check_exact(&s, how)?;
+        }
+        let g3 = Gen { max_width: 3, max_height: 3, max_depth: 2, ..g };
+        let s = random_scenario::<3>(&mut rng(seed), g3, 0.0);
         for how in [Correlation::Direct, Correlation::Sparse, Correlation::Fft] {
             check_exact(&s, how)?;
         }
@@ -129,7 +144,7 @@ fn mlmf_equals_the_brute_force_reference() {
     };
     let mut checked = 0;
     for seed in 0..40 {
-        let s = random_scenario(&mut rng(1000 + seed), g, 0.0);
+        let s = random_scenario::<2>(&mut rng(1000 + seed), g, 0.0);
         let mut m = mlmf_for(&s, Correlation::Auto);
         let (Ok(()), Ok(r)) = (run(&s, &mut m), Reference::run(&s)) else {
             continue;
@@ -147,11 +162,11 @@ fn mlmf_equals_the_brute_force_reference() {
 #[test]
 fn golden_scenarios_including_20x20_with_3_objects() {
     for name in ["g01", "g02", "g03", "g04", "g05", "g06", "g10-mlmf-20x20x3"] {
-        let s = Scenario::from_json(
+        let s = Scenario::<2>::from_json(
             &std::fs::read_to_string(data(&format!("golden/{name}.json"))).unwrap(),
         )
         .unwrap();
-        let exp: haptic::core::scenario::ReplayOutput = serde_json::from_str(
+        let exp: haptic::core::scenario::ReplayOutput<2> = serde_json::from_str(
             &std::fs::read_to_string(data(&format!("golden/{name}.expected.json"))).unwrap(),
         )
         .unwrap();
@@ -216,10 +231,8 @@ fn readings_at_one_displacement_merge() {
     for k in 0..120 {
         let (dx, dy) = moves[k % 4];
         let r = Reading::contacts(vec![Some(k % 7 == 0), Some(false)]);
-        for filter in [&mut f as &mut GridFilter, &mut j] {
-            filter.predict(&GridMove::shift(dx, dy)).unwrap();
-            filter.update(&r).unwrap();
-        }
+        step(&mut f, &GridMove::shift(dx, dy), &r);
+        step(&mut j, &GridMove::shift(dx, dy), &r);
     }
     assert_eq!(f.memory_entries(), vec![4, 4]);
     let (d, e) = compare(&f, &j);
@@ -249,7 +262,7 @@ fn contradiction_errors_and_leaves_the_filter_as_it_was() {
     // Touching object 0 (known at (4, 3)) while feeling the left wall is impossible.
     let bad = Reading {
         contacts: vec![Some(true), None],
-        walls: WallReadings([Some(true), None, None, None]),
+        walls: WallReadings::new([Some(true), None, None, None]),
     };
     assert!(matches!(
         f.update(&bad),
@@ -287,12 +300,9 @@ fn contradiction_errors_and_leaves_the_filter_as_it_was() {
         walls: WallReadings::NONE,
     })
     .unwrap();
-    for filter in [&mut f as &mut GridFilter, &mut j] {
-        filter.predict(&GridMove::shift(1, 0)).unwrap();
-        filter
-            .update(&Reading::contacts(vec![Some(false), Some(false)]))
-            .unwrap();
-    }
+    let r = Reading::contacts(vec![Some(false), Some(false)]);
+    step(&mut f, &GridMove::shift(1, 0), &r);
+    step(&mut j, &GridMove::shift(1, 0), &r);
     let (d, e) = compare(&f, &j);
     assert!(d < 1e-12 && e < 1e-12);
 }
@@ -340,12 +350,9 @@ fn a_hundred_thousand_negative_readings_do_not_underflow() {
     let mut j = JointHistogram::new(u.clone(), vec![u], sensor).unwrap();
     for k in 0..100_000 {
         let dx = if (k / 5) % 2 == 0 { 1 } else { -1 };
-        for filter in [&mut f as &mut GridFilter, &mut j] {
-            filter.predict(&GridMove::shift(dx, 0)).unwrap();
-            filter
-                .update(&Reading::contacts(vec![Some(false)]))
-                .unwrap();
-        }
+        let r = Reading::contacts(vec![Some(false)]);
+        step(&mut f, &GridMove::shift(dx, 0), &r);
+        step(&mut j, &GridMove::shift(dx, 0), &r);
     }
     assert!(f.log_evidence().is_finite() && f.log_evidence() < -1000.0);
     let o = f.object_marginal(0).unwrap();
@@ -367,7 +374,7 @@ fn noisy_motion_stays_within_005_total_variation() {
     };
     let (mut worst, mut total, mut count) = (0.0f64, 0.0, 0);
     for seed in 0..60 {
-        let s = random_scenario(&mut rng(5000 + seed), g, 0.0);
+        let s = random_scenario::<2>(&mut rng(5000 + seed), g, 0.0);
         if s.is_deterministic() {
             continue;
         }
@@ -402,7 +409,7 @@ fn noise_paths_are_exact_when_none_is_pruned() {
     };
     let mut checked = 0;
     for seed in 0..40 {
-        let s = random_scenario(&mut rng(7000 + seed), g, 0.0);
+        let s = random_scenario::<2>(&mut rng(7000 + seed), g, 0.0);
         let config = MlmfConfig {
             max_branches: 100_000,
             ..MlmfConfig::default()
@@ -426,9 +433,14 @@ fn noise_paths_are_exact_when_none_is_pruned() {
     assert!(checked >= 30);
 }
 
-/// A grid SLAM filter as a trait object, to drive two filters through the same steps.
-type GridFilter =
-    dyn BayesFilter<State = Cell, Control = GridMove, Measurement = Reading, Error = Error>;
+/// One move and one reading.
+fn step<const D: usize, F>(f: &mut F, mv: &GridMove<D>, r: &Reading<D>)
+where
+    F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>>,
+{
+    f.predict(mv).unwrap();
+    f.update(r).unwrap();
+}
 
 #[test]
 fn memory_budget_is_checked_before_allocating() {
@@ -454,4 +466,87 @@ fn memory_budget_is_checked_before_allocating() {
     assert!(e.to_string().contains("budget of 10000 bytes"), "{e}");
     let f = MeasurementMemoryFilter::new(su.clone(), vec![su], ContactSensor::perfect(0)).unwrap();
     assert!(f.memory_bytes() as u128 >= 16 * 16 * 8 * 5);
+}
+
+#[test]
+fn noise_paths_are_exact_when_none_is_pruned_in_3d() {
+    // 3^3 kernels (mass to each axis neighbour): the unpruned mixture is the 3D joint.
+    let g = Gen {
+        max_objects: 1,
+        max_width: 3,
+        max_height: 2,
+        max_depth: 2,
+        max_steps: 4,
+        noise: true,
+        ..Gen::default()
+    };
+    let mut checked = 0;
+    for seed in 0..30 {
+        let s = random_scenario::<3>(&mut rng(9000 + seed), g, 0.0);
+        let config = MlmfConfig {
+            max_branches: usize::MAX,
+            ..MlmfConfig::default()
+        };
+        let mut m = MeasurementMemoryFilter::with_config(
+            s.agent_prior().clone(),
+            s.object_priors().to_vec(),
+            s.sensor(),
+            config,
+        )
+        .unwrap();
+        let mut j = joint_for(&s);
+        let (Ok(()), Ok(())) = (run(&s, &mut m), run(&s, &mut j)) else {
+            continue;
+        };
+        assert_eq!(m.pruned_mass(), 0.0);
+        let (d, e) = compare(&m, &j);
+        assert!(d < 1e-9 && e < 1e-9, "seed {seed}: {d} {e}");
+        checked += 1;
+    }
+    assert!(checked >= 20, "only {checked}");
+}
+
+#[test]
+fn mlmf_3d_equals_the_brute_force_reference() {
+    let g = Gen {
+        max_objects: 2,
+        max_width: 3,
+        max_height: 3,
+        max_depth: 2,
+        noise: false,
+        ..Gen::default()
+    };
+    let mut checked = 0;
+    for seed in 0..30 {
+        let s = random_scenario::<3>(&mut rng(3000 + seed), g, 0.0);
+        let mut m = mlmf_for(&s, Correlation::Auto);
+        let (Ok(()), Ok(r)) = (run(&s, &mut m), Reference::run(&s)) else {
+            continue;
+        };
+        assert!(max_diff(m.agent_marginal().mass(), &r.marginal(0)) < 1e-9);
+        for k in 0..s.num_objects() {
+            assert!(max_diff(m.object_marginal(k).unwrap().mass(), &r.marginal(k + 1)) < 1e-9);
+        }
+        assert!((m.log_evidence() - r.log_evidence).abs() < 1e-9);
+        checked += 1;
+    }
+    assert!(checked >= 20, "only {checked} scenarios were consistent");
+}
+
+#[test]
+fn agent_likelihood_is_the_one_way_in() {
+    // A known-map feature through the trait method, against the joint histogram's.
+    let g = Grid3::new(3, 2, 2).unwrap();
+    let u = GridMarginal::uniform(g);
+    let sensor = ContactSensor::new(1, 0.9, 0.1).unwrap();
+    let mut f = MeasurementMemoryFilter::new(u.clone(), vec![u.clone()], sensor).unwrap();
+    let mut j = JointHistogram::new(u.clone(), vec![u], sensor).unwrap();
+    let feature = |c: &Cell<3>| -((c.x() + 2 * c.z()) as f64);
+    let r = Reading::contacts(vec![Some(true)]);
+    step(&mut f, &GridMove::by([1, 0, 0]), &r);
+    step(&mut j, &GridMove::by([1, 0, 0]), &r);
+    f.update_log_likelihood(&feature).unwrap();
+    j.update_log_likelihood(&feature).unwrap();
+    let (d, e) = compare(&f, &j);
+    assert!(d < 1e-12 && e < 1e-12, "{d} {e}");
 }

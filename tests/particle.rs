@@ -1,6 +1,6 @@
 //! Resampling schemes and the particle filter.
 
-use haptic::core::{GridFrame, Point2};
+use haptic::core::{GridFrame, Point2, Vector2};
 use haptic::particle::{
     Multinomial, ParticleConfig, ParticleFilter, Resampler, Residual, Scheme, Stratified,
     Systematic,
@@ -180,11 +180,11 @@ fn converge(grid: Grid2, prior: GridMarginal, steps: &[StepSpec], seed: u64) -> 
     for &((dx, dy), walls) in steps {
         hist.predict(&GridMove::shift(dx, dy)).unwrap();
         hist.update(&Reading::walls(walls)).unwrap();
-        pf.predict(&Point2::new(dx as f64, dy as f64)).unwrap();
+        pf.predict(&Vector2::new(dx as f64, dy as f64)).unwrap();
         let like = move |p: &Point2| {
             let c = Cell::new(p.x.floor() as usize, p.y.floor() as usize);
             let mut l = 1.0;
-            for (r, wall) in walls.iter().zip(Wall::ALL) {
+            for (r, wall) in walls.iter().zip(Wall::all(2)) {
                 if let Some(y) = r {
                     l *= sensor.likelihood(*y, grid.touches(c, wall));
                 }
@@ -259,7 +259,7 @@ fn serial_and_parallel_runs_are_bit_identical() {
             )
             .unwrap();
             for k in 0..5 {
-                pf.predict(&Point2::new(0.5, -0.2)).unwrap();
+                pf.predict(&Vector2::new(0.5, -0.2)).unwrap();
                 pf.update_log_likelihood(&move |p: &Point2| {
                     -((p.x - 3.0 - k as f64).powi(2)) / 2.0
                 })
@@ -356,7 +356,7 @@ fn invalid_configurations_are_rejected() {
     assert!(
         ParticleFilter::from_particles(
             frame,
-            vec![],
+            Vec::<Point2>::new(),
             ParticleConfig::default(),
             ChaCha8Rng::seed_from_u64(0)
         )
@@ -371,12 +371,12 @@ fn invalid_configurations_are_rejected() {
         ParticleFilter::from_prior(frame, &prior, config, ChaCha8Rng::seed_from_u64(0)).unwrap();
     let before = pf.particles().to_vec();
     assert!(matches!(
-        pf.predict(&Point2::new(10.0, 0.0)),
+        pf.predict(&Vector2::new(10.0, 0.0)),
         Err(Error::ZeroEvidence { .. })
     ));
     assert_eq!(pf.particles(), &before[..]);
     assert!(pf.update_likelihood(|_: &Point2| -1.0).is_err());
-    assert!(pf.predict(&Point2::new(f64::NAN, 0.0)).is_err());
+    assert!(pf.predict(&Vector2::new(f64::NAN, 0.0)).is_err());
 }
 
 /// A motion that leaves a particle at an infinite or NaN position is refused, names the
@@ -414,7 +414,7 @@ fn bad_motion_and_hidden_bad_likelihoods_are_named() {
         ChaCha8Rng::seed_from_u64(5),
     )
     .unwrap();
-    let err = far.predict(&Point2::new(f64::MAX, 0.0)).unwrap_err();
+    let err = far.predict(&Vector2::new(f64::MAX, 0.0)).unwrap_err();
     assert!(err.to_string().contains("particle 1"), "{err}");
     assert_eq!(far.particles()[1].x, f64::MAX);
     // Particle 4321 gets weight zero, then a negative likelihood there alone.

@@ -1,6 +1,7 @@
-//! Every rule of the scenario format has a test that checks the error, field and message.
+//! Every rule of the scenario format (versions 1 and 2) has a test that checks the error, field
+//! and message.
 
-use haptic::core::scenario::Scenario;
+use haptic::core::scenario::{AnyScenario, Scenario};
 use haptic::prelude::*;
 
 const GOOD: &str = r#"{
@@ -27,7 +28,7 @@ fn reject(edit: impl FnOnce(&mut serde_json::Value)) -> (String, String) {
 }
 
 fn reject_text(text: &str) -> (String, String) {
-    match Scenario::from_json(text) {
+    match Scenario::<2>::from_json(text) {
         Err(Error::Scenario { path, message }) => (path, message),
         Err(other) => panic!("wrong error kind: {other}"),
         Ok(_) => panic!("accepted an invalid scenario: {text}"),
@@ -36,7 +37,7 @@ fn reject_text(text: &str) -> (String, String) {
 
 #[test]
 fn the_format_example_parses_with_its_meaning() {
-    let s = Scenario::from_json(GOOD).unwrap();
+    let s = Scenario::<2>::from_json(GOOD).unwrap();
     assert_eq!((s.grid().width(), s.grid().height()), (6, 4));
     assert_eq!(s.num_objects(), 2);
     assert!((s.agent_prior().at(Cell::new(2, 3)) - 1.0 / 12.0).abs() < 1e-15);
@@ -45,14 +46,14 @@ fn the_format_example_parses_with_its_meaning() {
     assert_eq!(s.object_priors()[1].at(Cell::new(0, 2)), 0.0);
     assert!((s.object_priors()[1].at(Cell::new(0, 0)) - 1.0 / 18.0).abs() < 1e-15);
     let st = &s.steps()[1];
-    assert_eq!((st.motion.dx, st.motion.dy), (0, 1));
+    assert_eq!((st.motion.dx(), st.motion.dy()), (0, 1));
     assert_eq!(st.reading.contacts, vec![Some(false), Some(true)]);
     assert_eq!(
         st.reading.walls,
-        WallReadings([Some(false), Some(false), Some(false), Some(true)])
+        WallReadings::new([Some(false), Some(false), Some(false), Some(true)])
     );
     assert_eq!(s.steps()[2].reading.contacts, vec![Some(false), None]);
-    assert_eq!(s.steps()[2].motion.noise.unwrap().weights()[1][1], 0.8);
+    assert_eq!(s.steps()[2].motion.noise.unwrap().rows()[1][1], 0.8);
     assert!(!s.is_deterministic());
 }
 
@@ -61,11 +62,11 @@ fn readings_may_be_written_as_numbers_or_booleans() {
     let mut v = value();
     v["steps"][0]["contacts"] = serde_json::json!([true, false]);
     v["steps"][0]["walls"] = serde_json::json!([1, 0, null, 1]);
-    let s = Scenario::from_json(&v.to_string()).unwrap();
+    let s = Scenario::<2>::from_json(&v.to_string()).unwrap();
     assert_eq!(s.steps()[0].reading.contacts, vec![Some(true), Some(false)]);
     assert_eq!(
         s.steps()[0].reading.walls,
-        WallReadings([Some(true), Some(false), None, Some(true)])
+        WallReadings::new([Some(true), Some(false), None, Some(true)])
     );
 }
 
@@ -97,13 +98,23 @@ fn missing_and_unknown_fields() {
 }
 
 #[test]
-fn version_must_be_one() {
-    let mut v = value();
-    v["version"] = serde_json::json!(1);
-    assert!(Scenario::from_json(&v.to_string()).is_ok());
-    let (path, msg) = reject(|v| v["version"] = serde_json::json!(2));
-    assert_eq!(path, "version");
-    assert!(msg.contains("unsupported format version 2"));
+fn version_is_one_or_two() {
+    for version in [1, 2] {
+        let mut v = value();
+        v["version"] = serde_json::json!(version);
+        let s = Scenario::<2>::from_json(&v.to_string()).unwrap();
+        // A 2D scenario means the same under either version and is written as version 1.
+        assert_eq!(s, Scenario::<2>::from_json(GOOD).unwrap());
+        assert!(s.to_json().starts_with(r#"{"version":1,"#));
+    }
+    for version in [0, 3] {
+        let (path, msg) = reject(|v| v["version"] = serde_json::json!(version));
+        assert_eq!(path, "version");
+        assert!(
+            msg.contains(&format!("unsupported format version {version}")),
+            "{msg}"
+        );
+    }
 }
 
 #[test]
@@ -197,7 +208,7 @@ fn contact_readings() {
     // Absent contacts mean no reading of any object.
     let mut v = value();
     v["steps"][0].as_object_mut().unwrap().remove("contacts");
-    let s = Scenario::from_json(&v.to_string()).unwrap();
+    let s = Scenario::<2>::from_json(&v.to_string()).unwrap();
     assert_eq!(s.steps()[0].reading.contacts, vec![None, None]);
 }
 
@@ -212,8 +223,9 @@ fn wall_readings() {
 
 #[test]
 fn moves() {
-    let (path, _) = reject(|v| v["steps"][0]["move"] = serde_json::json!([1, 0, 0]));
+    let (path, msg) = reject(|v| v["steps"][0]["move"] = serde_json::json!([1, 0, 0]));
     assert_eq!(path, "steps[0].move");
+    assert!(msg.contains("2 displacements [dx, dy]"), "{msg}");
     let (path, _) = reject(|v| v["steps"][0]["move"] = serde_json::json!([0.5, 0]));
     assert_eq!(path, "steps[0].move[0]");
     let (path, msg) = reject(|v| {
@@ -237,11 +249,277 @@ fn noise_kernels() {
 
 #[test]
 fn empty_objects_and_steps_are_valid() {
-    let s = Scenario::from_json(
+    let s = Scenario::<2>::from_json(
         r#"{"grid": {"width": 2, "height": 2}, "agent_prior": "uniform", "objects": [],
             "sensor": {"radius": 0, "p_detect": 1, "p_false": 0}, "steps": []}"#,
     )
     .unwrap();
     assert_eq!(s.num_objects(), 0);
     assert!(s.steps().is_empty());
+}
+
+// Version 2: three dimensions.
+
+/// The format's version-2 example.
+const GOOD_3D: &str = r#"{
+  "version": 2,
+  "grid": {"width": 5, "height": 4, "depth": 3},
+  "agent_prior": {"box": [0, 0, 0, 2, 3, 0]},
+  "objects": ["uniform"],
+  "sensor": {"radius": 0, "p_detect": 0.95, "p_false": 0.01},
+  "steps": [
+    {"move": [1, 0, 0], "contacts": [0]},
+    {"move": [0, 0, 1], "contacts": [1], "walls": [null, null, false, null, false, true]}
+  ]
+}"#;
+
+fn value_3d() -> serde_json::Value {
+    serde_json::from_str(GOOD_3D).unwrap()
+}
+
+/// Parses a modified 3D document; returns the error's path and message.
+fn reject_3d(edit: impl FnOnce(&mut serde_json::Value)) -> (String, String) {
+    let mut v = value_3d();
+    edit(&mut v);
+    match Scenario::<3>::from_json(&v.to_string()) {
+        Err(Error::Scenario { path, message }) => (path, message),
+        Err(other) => panic!("wrong error kind: {other}"),
+        Ok(_) => panic!("accepted an invalid scenario: {v}"),
+    }
+}
+
+/// A 3x3x3 kernel `k[l][j][i]` with weight on the centre and on dz = +1.
+fn kernel_3d(up: f64) -> serde_json::Value {
+    let mut k = vec![vec![vec![0.0; 3]; 3]; 3];
+    k[1][1][1] = 1.0 - up;
+    k[2][1][1] = up;
+    serde_json::json!(k)
+}
+
+#[test]
+fn the_version_2_example_parses_with_its_meaning() {
+    let s = Scenario::<3>::from_json(GOOD_3D).unwrap();
+    assert_eq!(s.grid(), Grid3::new(5, 4, 3).unwrap());
+    assert_eq!(s.num_objects(), 1);
+    // The box covers x <= 2, every y, z = 0: 12 cells.
+    for c in s.grid().cells() {
+        let inside = c.x() <= 2 && c.z() == 0;
+        let want = if inside { 1.0 / 12.0 } else { 0.0 };
+        assert!((s.agent_prior().at(c) - want).abs() < 1e-15, "{c}");
+    }
+    assert!((s.object_priors()[0].at(Cell::at([4, 3, 2])) - 1.0 / 60.0).abs() < 1e-15);
+    assert_eq!(s.steps()[0].motion, GridMove::by([1, 0, 0]));
+    let walls = s.steps()[1].reading.walls;
+    assert_eq!(walls.get(Wall::X_MIN), None);
+    assert_eq!(walls.get(Wall::Y_MIN), Some(false));
+    assert_eq!(walls.get(Wall::Z_MIN), Some(false));
+    assert_eq!(walls.get(Wall::Z_MAX), Some(true));
+    assert_eq!(
+        walls.to_flat(),
+        vec![None, None, Some(false), None, Some(false), Some(true)]
+    );
+    assert!(s.is_deterministic());
+}
+
+#[test]
+fn any_scenario_chooses_by_the_depth() {
+    match AnyScenario::from_json(GOOD).unwrap() {
+        AnyScenario::Two(s) => assert_eq!(s, Scenario::<2>::from_json(GOOD).unwrap()),
+        other => panic!("a 2D file read as {}D", other.dimension()),
+    }
+    let mut v = value_3d();
+    v.as_object_mut().unwrap().remove("version");
+    match AnyScenario::from_json(&v.to_string()).unwrap() {
+        AnyScenario::Three(s) => assert_eq!(s, Scenario::<3>::from_json(GOOD_3D).unwrap()),
+        other => panic!("a 3D file read as {}D", other.dimension()),
+    }
+    // Each reader refuses the other dimension, naming the grid.
+    let err = Scenario::<2>::from_json(GOOD_3D).unwrap_err();
+    assert!(err.to_string().starts_with("grid.depth: "), "{err}");
+    let err = Scenario::<3>::from_json(GOOD).unwrap_err();
+    assert!(err.to_string().starts_with("grid: "), "{err}");
+    // Errors come through AnyScenario unchanged.
+    let err = AnyScenario::from_json("[]").unwrap_err();
+    assert!(err.to_string().starts_with("(root)"), "{err}");
+}
+
+#[test]
+fn version_1_is_2d_only() {
+    let (path, msg) = reject_3d(|v| v["version"] = serde_json::json!(1));
+    assert_eq!(path, "version");
+    assert!(msg.contains("2D only"), "{msg}");
+    let (path, msg) = reject_3d(|v| v["version"] = serde_json::json!(7));
+    assert_eq!(path, "version");
+    assert!(msg.contains("unsupported format version 7"), "{msg}");
+    let err = AnyScenario::from_json(&{
+        let mut v = value_3d();
+        v["version"] = serde_json::json!(1);
+        v.to_string()
+    })
+    .unwrap_err();
+    assert!(err.to_string().starts_with("version: "), "{err}");
+}
+
+#[test]
+fn a_3d_file_roundtrips_and_is_written_as_version_2() {
+    let mut v = value_3d();
+    v["objects"][0] = serde_json::json!([
+        [
+            [1, 0, 0, 0, 0],
+            [0, 0, 0, 0, 0],
+            [0, 0, 0, 0, 0],
+            [0, 0, 0, 0, 0]
+        ],
+        [
+            [0, 0, 0, 0, 0],
+            [0, 0, 0, 0, 0],
+            [0, 0, 0, 0, 0],
+            [0, 0, 0, 0, 0]
+        ],
+        [
+            [0, 0, 0, 0, 0],
+            [0, 0, 0, 0, 0],
+            [0, 0, 0, 0, 0],
+            [0, 0, 0, 0, 3]
+        ]
+    ]);
+    v["steps"][0]["noise"] = kernel_3d(0.25);
+    let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
+    assert_eq!(s.object_priors()[0].at(Cell::at([0, 0, 0])), 0.25);
+    assert_eq!(s.object_priors()[0].at(Cell::at([4, 3, 2])), 0.75);
+    let text = s.to_json();
+    let written: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(written["version"], 2);
+    assert_eq!(
+        written["grid"],
+        serde_json::json!({"width": 5, "height": 4, "depth": 3})
+    );
+    assert_eq!(written["objects"][0][2][3][4], 0.75);
+    assert_eq!(written["steps"][0]["noise"][2][1][1], 0.25);
+    assert_eq!(
+        written["steps"][1]["walls"],
+        serde_json::json!([null, null, 0, null, 0, 1])
+    );
+    let again = Scenario::<3>::from_json(&text).unwrap();
+    assert_eq!(again, s);
+    assert_eq!(again.to_json(), text);
+    assert!(!s.is_deterministic());
+}
+
+#[test]
+fn fields_of_the_wrong_dimension_name_the_field() {
+    let (path, msg) = reject_3d(|v| v["steps"][1]["move"] = serde_json::json!([0, 1]));
+    assert_eq!(path, "steps[1].move");
+    assert!(msg.contains("3 displacements [dx, dy, dz]"), "{msg}");
+    let (path, msg) = reject_3d(|v| v["steps"][1]["walls"] = serde_json::json!([0, 0, 0, 1]));
+    assert_eq!(path, "steps[1].walls");
+    assert!(msg.contains("length") && msg.contains("z_max"), "{msg}");
+    let (path, msg) = reject_3d(|v| {
+        v["steps"][0]["noise"] = serde_json::json!([[0, 0, 0], [0, 1, 0], [0, 0, 0]])
+    });
+    assert_eq!(path, "steps[0].noise");
+    assert!(msg.contains("3x3x3"), "{msg}");
+    let (path, msg) = reject_3d(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 2, 3]));
+    assert_eq!(path, "agent_prior.box");
+    assert!(msg.contains("length 4"), "{msg}");
+    let (path, msg) = reject_3d(|v| v["objects"][0] = serde_json::json!(vec![vec![1.0; 5]; 4]));
+    assert_eq!(path, "objects[0]");
+    assert!(msg.contains("[z][y][x]"), "{msg}");
+    // And the other way round: 3D fields in a 2D file.
+    let (path, msg) = reject(|v| v["steps"][1]["walls"] = serde_json::json!([0, 0, 0, 1, 0, 0]));
+    assert_eq!(path, "steps[1].walls");
+    assert!(msg.contains("length 6"), "{msg}");
+    let (path, msg) = reject(|v| v["steps"][2]["noise"] = kernel_3d(0.1));
+    assert_eq!(path, "steps[2].noise");
+    assert!(msg.contains("3x3 kernel"), "{msg}");
+    let (path, _) = reject(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 0, 2, 3, 0]));
+    assert_eq!(path, "agent_prior.box");
+    let (path, msg) =
+        reject(|v| v["objects"][0] = serde_json::json!(vec![vec![vec![1.0; 6]; 4]; 2]));
+    assert_eq!(path, "objects[0]");
+    assert!(msg.contains("[y][x]"), "{msg}");
+}
+
+#[test]
+fn nested_prior_shapes_in_3d() {
+    let prior = || serde_json::json!(vec![vec![vec![1.0; 5]; 4]; 3]);
+    let (path, msg) = reject_3d(|v| {
+        let mut p = prior();
+        p.as_array_mut()
+            .unwrap()
+            .push(serde_json::json!(vec![vec![1.0; 5]; 4]));
+        v["objects"][0] = p;
+    });
+    assert_eq!(path, "objects[0]");
+    assert!(msg.contains("expected 3 layers"), "{msg}");
+    let (path, msg) = reject_3d(|v| {
+        let mut p = prior();
+        p[2] = serde_json::json!(vec![vec![1.0; 5]; 2]);
+        v["objects"][0] = p;
+    });
+    assert_eq!(path, "objects[0][2]");
+    assert!(msg.contains("expected 4 rows"), "{msg}");
+    let (path, msg) = reject_3d(|v| {
+        let mut p = prior();
+        p[1][3] = serde_json::json!([1, 1]);
+        v["objects"][0] = p;
+    });
+    assert_eq!(path, "objects[0][1][3]");
+    assert!(msg.contains("expected 5 weights"), "{msg}");
+    let (path, msg) = reject_3d(|v| {
+        let mut p = prior();
+        p[0][0][0] = serde_json::json!(-1);
+        v["objects"][0] = p;
+    });
+    assert_eq!(path, "objects[0][0][0][0]");
+    assert!(msg.contains("non-negative"), "{msg}");
+    let (path, msg) =
+        reject_3d(|v| v["objects"][0] = serde_json::json!(vec![vec![vec![0; 5]; 4]; 3]));
+    assert_eq!(path, "objects[0]");
+    assert!(msg.contains("no mass"), "{msg}");
+}
+
+#[test]
+fn boxes_in_3d() {
+    let (path, msg) =
+        reject_3d(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 0, 2, 3, 3]));
+    assert_eq!(path, "agent_prior.box");
+    assert!(msg.contains("inside the 5x4x3 grid"), "{msg}");
+    let (path, msg) =
+        reject_3d(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 2, 2, 3, 1]));
+    assert_eq!(path, "agent_prior.box");
+    assert!(msg.contains("ordered"), "{msg}");
+    let mut v = value_3d();
+    v["agent_prior"] = serde_json::json!({"box": [4, 3, 2, 4, 3, 2]});
+    let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
+    assert_eq!(s.agent_prior().map_cell(), Cell::at([4, 3, 2]));
+    assert_eq!(s.agent_prior().at(Cell::at([4, 3, 2])), 1.0);
+}
+
+#[test]
+fn kernels_and_readings_in_3d() {
+    let (path, msg) = reject_3d(|v| v["steps"][0]["noise"] = kernel_3d(1.5));
+    assert_eq!(path, "steps[0].noise");
+    assert!(msg.contains("[0, 1]"), "{msg}");
+    let (path, msg) = reject_3d(|v| {
+        let mut k = kernel_3d(0.1);
+        k[0][0][0] = serde_json::json!(0.3);
+        v["steps"][0]["noise"] = k;
+    });
+    assert_eq!(path, "steps[0].noise");
+    assert!(msg.contains("sum to 1"), "{msg}");
+    let (path, _) = reject_3d(|v| {
+        let mut k = kernel_3d(0.1);
+        k[1][2] = serde_json::json!([0, 0]);
+        v["steps"][0]["noise"] = k;
+    });
+    assert_eq!(path, "steps[0].noise[1][2]");
+    let (path, msg) = reject_3d(|v| v["steps"][0]["contacts"] = serde_json::json!([]));
+    assert_eq!(path, "steps[0].contacts");
+    assert!(msg.contains("one reading per object (1), found 0"), "{msg}");
+    let (path, _) = reject_3d(|v| v["steps"][1]["walls"][4] = serde_json::json!("no"));
+    assert_eq!(path, "steps[1].walls[4]");
+    let (path, msg) = reject_3d(|v| v["grid"]["depth"] = serde_json::json!(0));
+    assert_eq!(path, "grid");
+    assert!(msg.contains("at least 1"), "{msg}");
 }

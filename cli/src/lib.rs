@@ -5,8 +5,10 @@
 //! ```
 //!
 //! `replay` prints the scenario format's JSON output (agent and object marginals, log
-//! evidence) on stdout. On any error the tool prints one line on stderr and exits with
-//! status 1; on a usage error, clap's message and status 2.
+//! evidence) on stdout: marginals as rows `[y][x]` for a 2D file (format version 1), as
+//! `[z][y][x]` for a 3D one (a grid with a `depth`, format version 2). Every backend runs in
+//! both dimensions. On any error the tool prints one line on stderr and exits with status 1;
+//! on a usage error, clap's message and status 2.
 //!
 //! ```
 //! let file = std::env::temp_dir().join("haptic-cli-doc.json");
@@ -18,15 +20,25 @@
 //! haptic_cli::run(args, &mut std::io::empty(), &mut out).unwrap();
 //! let json: serde_json::Value = serde_json::from_slice(&out)?;
 //! assert_eq!(json["agent"][0][2], 1.0);
+//!
+//! // A 3D file: the agent feels the top (z_max) wall of a 1x1x2 column.
+//! std::fs::write(&file, r#"{"grid": {"width": 1, "height": 1, "depth": 2}, "agent_prior": "uniform",
+//!   "sensor": {"radius": 0, "p_detect": 1.0, "p_false": 0.0},
+//!   "steps": [{"move": [0, 0, 0], "walls": [null, null, null, null, null, true]}]}"#)?;
+//! let args = ["haptic", "replay", "--backend", "pmf", file.to_str().unwrap()];
+//! let mut out = Vec::new();
+//! haptic_cli::run(args, &mut std::io::empty(), &mut out).unwrap();
+//! let json: serde_json::Value = serde_json::from_slice(&out)?;
+//! assert_eq!(json["agent"], serde_json::json!([[[0.0]], [[1.0]]]));
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
 use std::io::{Read, Write};
 
 use clap::{Parser, Subcommand, ValueEnum};
-use haptic_core::scenario::{ReplayOutput, Scenario};
+use haptic_core::scenario::{AnyScenario, Dim, FormatDim, ReplayOutput, Scenario};
 use haptic_core::{
-    BayesFilter, Cell, ContactSensor, Error, Grid2, GridFrame, Point2, Wall, WallReadings,
+    BayesFilter, Cell, ContactSensor, Error, Grid, GridFrame, Point, Vector, Wall, WallReadings,
 };
 use haptic_histogram::{HistogramFilter, JointHistogram};
 use haptic_mlmf::{MeasurementMemoryFilter, MlmfConfig};
@@ -45,7 +57,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Replay a scenario file (format v1) and print the filtered marginals as JSON.
+    /// Replay a scenario file (format v1 in 2D, v2 in 3D) and print the filtered marginals as
+    /// JSON.
     Replay(ReplayArgs),
 }
 
@@ -58,7 +71,7 @@ struct ReplayArgs {
     #[arg(long)]
     every_step: bool,
     /// Largest joint table the joint backend may allocate, in cells.
-    #[arg(long, default_value_t = JointHistogram::DEFAULT_CELL_BUDGET)]
+    #[arg(long, default_value_t = JointHistogram::<2>::DEFAULT_CELL_BUDGET)]
     cell_budget: u64,
     /// Particles of the particle backend.
     #[arg(long, default_value_t = 100_000)]
@@ -124,16 +137,33 @@ fn read_input(file: &str, stdin: &mut dyn Read) -> Result<String, Failure> {
     Ok(text)
 }
 
-fn replay(args: &ReplayArgs, stdin: &mut dyn Read) -> Result<ReplayOutput, Failure> {
+/// Replays a scenario of either dimension and returns the output as one line of JSON.
+fn replay(args: &ReplayArgs, stdin: &mut dyn Read) -> Result<String, Failure> {
     let text = read_input(&args.file, stdin)?;
-    let scenario = Scenario::from_json(&text)?;
+    let json = match AnyScenario::from_json(&text)? {
+        AnyScenario::Two(s) => serde_json::to_string(&replay_in(&s, args)?),
+        AnyScenario::Three(s) => serde_json::to_string(&replay_in(&s, args)?),
+    };
+    json.map_err(|e| Failure::line(e.to_string()))
+}
+
+/// Replays a `D`-dimensional scenario through the chosen backend.
+fn replay_in<const D: usize>(
+    scenario: &Scenario<D>,
+    args: &ReplayArgs,
+) -> Result<ReplayOutput<D>, Failure>
+where
+    Dim<D>: FormatDim<D>,
+{
     let prior = scenario.agent_prior().clone();
+    let grid = scenario.grid();
+    let sensor = scenario.sensor();
     let out = match args.backend {
         Backend::Joint => {
             let mut f = JointHistogram::with_cell_budget(
                 prior,
                 scenario.object_priors().to_vec(),
-                scenario.sensor(),
+                sensor,
                 args.cell_budget,
             )?;
             scenario.replay(&mut f, args.every_step)?
@@ -146,77 +176,73 @@ fn replay(args: &ReplayArgs, stdin: &mut dyn Read) -> Result<ReplayOutput, Failu
             let mut f = MeasurementMemoryFilter::with_config(
                 prior,
                 scenario.object_priors().to_vec(),
-                scenario.sensor(),
+                sensor,
                 config,
             )?;
             scenario.replay(&mut f, args.every_step)?
         }
         Backend::Histogram => {
-            agent_only(&scenario, "histogram")?;
-            let mut f = HistogramFilter::new(prior, scenario.sensor())?;
+            agent_only(scenario, "histogram")?;
+            let mut f = HistogramFilter::new(prior, sensor)?;
             scenario.replay(&mut f, args.every_step)?
         }
         Backend::Pmf => {
-            agent_only(&scenario, "pmf")?;
-            let frame = GridFrame::unit(scenario.grid());
+            agent_only(scenario, "pmf")?;
+            let frame = GridFrame::unit(grid);
             let mut f = PointMassFilter::new(frame, prior, PmfConfig::default())?;
             scenario.replay_with(&mut f, args.every_step, |f, st| {
-                f.predict(&Point2::new(st.motion.dx as f64, st.motion.dy as f64))?;
+                let delta = st.motion.delta;
+                f.predict(&Vector::<D>::from_fn(|k, _| delta[k] as f64))?;
                 if let Some(k) = &st.motion.noise {
                     f.apply_noise_kernel(k)?;
                 }
                 if !st.reading.walls.is_empty() {
-                    let like =
-                        wall_likelihood(scenario.grid(), scenario.sensor(), st.reading.walls);
-                    f.update_log_likelihood(&|p: &Point2| like(p).ln())?;
+                    let like = wall_likelihood(grid, sensor, st.reading.walls);
+                    f.update_log_likelihood(&|p: &Point<D>| like(p).ln())?;
                 }
                 Ok(())
             })?
         }
         Backend::Particle => {
-            agent_only(&scenario, "particle")?;
-            let grid = scenario.grid();
+            agent_only(scenario, "particle")?;
             let frame = GridFrame::unit(grid);
-            // The grid's unit squares are the room: particles outside are impossible.
-            let hi = Point2::new(grid.width() as f64, grid.height() as f64);
+            // The grid's unit cells are the room: particles outside are impossible.
+            let hi = Point::<D>::from(Vector::<D>::from_fn(|k, _| grid.extent(k) as f64 - 1e-9));
             let config = ParticleConfig {
                 particles: args.particles,
-                bounds: Some((Point2::new(0.0, 0.0), Point2::new(hi.x - 1e-9, hi.y - 1e-9))),
+                bounds: Some((Point::<D>::origin(), hi)),
                 ..ParticleConfig::default()
             };
             let rng = ChaCha8Rng::seed_from_u64(args.seed);
             let mut f = ParticleFilter::from_prior(frame, &prior, config, rng)?;
             scenario.replay_with(&mut f, args.every_step, |f, st| {
-                let (dx, dy) = (st.motion.dx as f64, st.motion.dy as f64);
+                let d = st.motion.delta.map(|c| c as f64);
                 match &st.motion.noise {
-                    None => f.predict_with(|_, p| Point2::new(p.x + dx, p.y + dy))?,
-                    Some(k) => {
-                        let w = *k.weights();
-                        f.predict_with(move |r, p| {
-                            // The shift, then one kernel cell drawn by its weight.
+                    None => f.predict_with(|_, p: Point<D>| {
+                        Point::<D>::from(Vector::<D>::from_fn(|k, _| p[k] + d[k]))
+                    })?,
+                    Some(kernel) => {
+                        let kernel = *kernel;
+                        f.predict_with(move |r, p: Point<D>| {
+                            // The shift, then one kernel offset drawn by its weight (offsets
+                            // in the kernel's order, x fastest).
                             let (u, mut acc) = (r.random::<f64>(), 0.0);
-                            for (j, row) in w.iter().enumerate() {
-                                for (i, &kw) in row.iter().enumerate() {
-                                    acc += kw;
-                                    if u < acc {
-                                        return Point2::new(
-                                            p.x + dx + i as f64 - 1.0,
-                                            p.y + dy + j as f64 - 1.0,
-                                        );
-                                    }
+                            for (t, &kw) in kernel.weights().iter().enumerate() {
+                                acc += kw;
+                                if u < acc {
+                                    return Point::<D>::from(Vector::<D>::from_fn(|k, _| {
+                                        let i = (t / 3usize.pow(k as u32)) % 3;
+                                        p[k] + d[k] + i as f64 - 1.0
+                                    }));
                                 }
                             }
                             // Rounding left u past the last weight: the kernel's centre.
-                            Point2::new(p.x + dx, p.y + dy)
+                            Point::<D>::from(Vector::<D>::from_fn(|k, _| p[k] + d[k]))
                         })?
                     }
                 }
                 if !st.reading.walls.is_empty() {
-                    f.update_likelihood(wall_likelihood(
-                        grid,
-                        scenario.sensor(),
-                        st.reading.walls,
-                    ))?;
+                    f.update_likelihood(wall_likelihood(grid, sensor, st.reading.walls))?;
                 }
                 Ok(())
             })?
@@ -226,7 +252,7 @@ fn replay(args: &ReplayArgs, stdin: &mut dyn Read) -> Result<ReplayOutput, Failu
 }
 
 /// Refuses scenarios with objects for an agent-only backend.
-fn agent_only(scenario: &Scenario, backend: &str) -> Result<(), Failure> {
+fn agent_only<const D: usize>(scenario: &Scenario<D>, backend: &str) -> Result<(), Failure> {
     if scenario.num_objects() > 0 {
         return Err(Failure::line(format!(
             "the {backend} backend tracks the agent alone, but the scenario has {} objects (use --backend joint or mlmf)",
@@ -237,18 +263,19 @@ fn agent_only(scenario: &Scenario, backend: &str) -> Result<(), Failure> {
 }
 
 /// The likelihood of wall readings at a world point of a unit frame (by the cell it lies in).
-fn wall_likelihood(
-    grid: Grid2,
+fn wall_likelihood<const D: usize>(
+    grid: Grid<D>,
     sensor: ContactSensor,
-    walls: WallReadings,
-) -> impl Fn(&Point2) -> f64 + Sync {
-    move |p: &Point2| {
-        let c = Cell::new(p.x.max(0.0).floor() as usize, p.y.max(0.0).floor() as usize);
-        walls
-            .0
-            .iter()
-            .zip(Wall::ALL)
-            .filter_map(|(r, wall)| r.map(|y| sensor.likelihood(y, grid.touches(c, wall))))
+    walls: WallReadings<D>,
+) -> impl Fn(&Point<D>) -> f64 + Sync {
+    move |p: &Point<D>| {
+        let c = Cell(std::array::from_fn(|k| p[k].max(0.0).floor() as usize));
+        Wall::all(D)
+            .filter_map(|wall| {
+                walls
+                    .get(wall)
+                    .map(|y| sensor.likelihood(y, grid.touches(c, wall)))
+            })
             .product()
     }
 }
@@ -266,8 +293,7 @@ where
     })?;
     match &cli.command {
         Command::Replay(args) => {
-            let out = replay(args, stdin)?;
-            let json = serde_json::to_string(&out).map_err(|e| Failure::line(e.to_string()))?;
+            let json = replay(args, stdin)?;
             writeln!(stdout, "{json}")
                 .map_err(|e| Failure::line(format!("cannot write output: {e}")))
         }

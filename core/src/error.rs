@@ -1,7 +1,5 @@
 //! The error type shared by the trait family.
 
-use crate::grid::Grid2;
-
 /// What produced a normaliser of zero.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[non_exhaustive]
@@ -60,9 +58,27 @@ pub enum Error {
     #[error("grid mismatch: expected {expected}, found {found}")]
     GridMismatch {
         /// The grid required.
-        expected: Grid2,
+        expected: String,
         /// The grid given.
-        found: Grid2,
+        found: String,
+    },
+    /// A cell (or index) lies outside its grid.
+    #[error("{cell} lies outside the {grid}")]
+    OutOfGrid {
+        /// The cell or index, as written.
+        cell: String,
+        /// The grid.
+        grid: String,
+    },
+    /// Two dimensions that must agree do not (a 3D move on a 2D grid, say).
+    #[error("dimension mismatch in {what}: expected {expected}, found {found}")]
+    DimensionMismatch {
+        /// What was being compared.
+        what: &'static str,
+        /// The dimension required.
+        expected: usize,
+        /// The dimension given.
+        found: usize,
     },
     /// A prior or weight vector has no mass (all zero).
     #[error("{what} has no mass: its weights sum to zero")]

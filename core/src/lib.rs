@@ -2,14 +2,16 @@
 //!
 //! The shared vocabulary of haptic, Bayes filters for localisation and mapping under sparse
 //! contact sensing: the trait family ([`Belief`], [`BayesFilter`], [`SlamBelief`],
-//! [`LogLikelihood`]), grid geometry ([`Grid2`], [`Cell`], [`GridMarginal`]), the 2D contact
-//! world ([`ContactSensor`], [`WallReadings`], [`Reading`], [`GridMove`]), the grid motion
-//! primitives ([`motion`]), continuous geometry ([`Point2`], [`GridFrame`]), the thesis's
+//! [`LogLikelihood`]), grid geometry in one to three dimensions ([`Grid`] with [`Grid2`] and
+//! [`Grid3`], [`Cell`], [`GridMarginal`]), the contact world ([`ContactSensor`],
+//! [`WallReadings`], [`Reading`], [`GridMove`]), the grid motion primitives ([`motion`]),
+//! continuous geometry on nalgebra ([`Point2`], [`Point3`], [`Isometry2`], [`GridFrame`],
+//! [`Position`]), the thesis's
 //! sensing models ([`sensing`]), log-space helpers ([`logspace`]), the JSON scenario format
 //! ([`scenario`], behind the default `serde` feature) and the one error type [`Error`].
 //!
 //! ```
-//! use haptic_core::{Cell, ContactSensor, Grid2, GridMarginal, GridMove, WallReadings, motion};
+//! use haptic_core::{Cell, ContactSensor, Grid2, GridMarginal, GridMove, WallFactors, WallReadings, motion};
 //!
 //! // A 4x3 room; the agent is somewhere in the bottom row.
 //! let grid = Grid2::new(4, 3)?;
@@ -24,10 +26,10 @@
 //!
 //! // It then feels the right wall with a 90% reliable sensor.
 //! let sensor = ContactSensor::new(0, 0.9, 0.05)?;
-//! let (mut fx, mut fy) = (vec![0.0; 4], vec![0.0; 3]);
-//! let walls = WallReadings([None, Some(true), None, None]);
-//! sensor.wall_factors(grid, &walls, &mut fx, &mut fy);
-//! let post: Vec<f64> = grid.cells().map(|c| moved[grid.index(c)] * fx[c.x] * fy[c.y]).collect();
+//! let walls = WallReadings::new([None, Some(true), None, None]);
+//! let mut factors = WallFactors::new(grid);
+//! sensor.wall_factors(grid, &walls, &mut factors);
+//! let post: Vec<f64> = grid.cells().zip(&moved).map(|(c, m)| m * factors.at(c)).collect();
 //! let post = GridMarginal::from_weights(grid, post)?;
 //! assert_eq!(post.map_cell(), Cell::new(3, 0));
 //! # Ok::<(), haptic_core::Error>(())
@@ -45,7 +47,10 @@ pub mod traits;
 pub mod world;
 
 pub use error::{Error, EvidenceSource, Result, try_filled, try_zeroed};
-pub use geometry::{GridFrame, Point2};
-pub use grid::{Cell, Grid2, GridMarginal, Wall, argmax};
+pub use geometry::{
+    GridFrame, Isometry2, Point, Point2, Point3, Position, Vector, Vector2, Vector3, ensure_finite,
+};
+pub use grid::{Cell, Cell2, Cell3, Grid, Grid1, Grid2, Grid3, GridMarginal, Wall, argmax};
+pub use nalgebra;
 pub use traits::{BayesFilter, Belief, Compressed, LogLikelihood, SlamBelief};
-pub use world::{ContactSensor, GridMove, NoiseKernel, Reading, WallReadings};
+pub use world::{ContactSensor, GridMove, NoiseKernel, Reading, WallFactors, WallReadings};

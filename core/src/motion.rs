@@ -1,99 +1,122 @@
-//! Motion primitives on row-major grids: the whole-cell shift and the 3x3 noise kernel of
-//! [`GridMove`], dropping mass that leaves the grid.
+//! Motion primitives on grids of any dimension (x fastest in memory): the whole-cell shift and
+//! the 3^D noise kernel of [`GridMove`], dropping mass that leaves the grid.
 //!
 //! They are the building blocks of every grid backend's motion update and of the per-agent
 //! blocks of the joint table. Each reads `src` and overwrites `dst` completely; none allocates.
 
-use crate::grid::Grid2;
+use crate::grid::Grid;
 use crate::world::{GridMove, NoiseKernel};
 
-/// `dst(x, y) = src(x - dx, y - dy)`, zero where the source lies off the grid.
+/// Calls `f(dst_start, src_start, len)` for every run of cells along x that the displacement
+/// `delta` maps inside the grid: `dst[dst_start + i]` receives `src[src_start + i]`.
+fn for_each_run<const D: usize>(
+    grid: Grid<D>,
+    delta: [i64; D],
+    mut f: impl FnMut(usize, usize, usize),
+) {
+    let dims = grid.dims();
+    if (0..D).any(|k| delta[k].unsigned_abs() >= dims[k] as u64) {
+        return;
+    }
+    let w = dims[0] as i64;
+    let dx = delta[0];
+    let x0 = dx.max(0);
+    let x1 = w + dx.min(0);
+    let len = (x1 - x0) as usize;
+    let strides = grid.strides();
+    grid.for_each_line(|start, outer| {
+        let mut src = 0usize;
+        for k in 1..D {
+            let s = outer[k] as i64 - delta[k];
+            if s < 0 || s >= dims[k] as i64 {
+                return;
+            }
+            src += s as usize * strides[k];
+        }
+        f(start + x0 as usize, src + (x0 - dx) as usize, len);
+    });
+}
+
+/// `dst(c) = src(c - delta)`, zero where the source lies off the grid.
 ///
 /// # Panics
 /// If `src` or `dst` is not one grid long (a programming error, never user input).
-pub fn shift_into(grid: Grid2, src: &[f64], dst: &mut [f64], dx: i64, dy: i64) {
-    let (w, h) = (grid.width(), grid.height());
-    assert!(src.len() == w * h && dst.len() == w * h, "buffer length");
+pub fn shift_into<const D: usize>(grid: Grid<D>, src: &[f64], dst: &mut [f64], delta: [i64; D]) {
+    let n = grid.len();
+    assert!(src.len() == n && dst.len() == n, "buffer length");
     dst.fill(0.0);
-    if dx.unsigned_abs() >= w as u64 || dy.unsigned_abs() >= h as u64 {
-        return;
-    }
-    let (dx, dy) = (dx as isize, dy as isize);
-    let xs = (dx.max(0) as usize)..(w as isize + dx.min(0)) as usize;
-    let len = xs.len();
-    for y in 0..h {
-        let sy = y as isize - dy;
-        if sy < 0 || sy >= h as isize {
-            continue;
-        }
-        let drow = y * w;
-        let srow = sy as usize * w;
-        let sx = (xs.start as isize - dx) as usize;
-        dst[drow + xs.start..drow + xs.start + len]
-            .copy_from_slice(&src[srow + sx..srow + sx + len]);
-    }
+    for_each_run(grid, delta, |d, s, len| {
+        dst[d..d + len].copy_from_slice(&src[s..s + len]);
+    });
 }
 
-/// `dst(x, y) = sum_{i,j} k[j][i] src(x - (i - 1), y - (j - 1))`: mass at each cell spreads by
-/// `(i - 1, j - 1)` with weight `k[j][i]`; what would leave the grid is dropped.
+/// `dst(c) += weight * src(c - delta)` where the source lies on the grid.
 ///
 /// # Panics
 /// If `src` or `dst` is not one grid long.
-pub fn noise_into(grid: Grid2, kernel: &NoiseKernel, src: &[f64], dst: &mut [f64]) {
-    let (w, h) = (grid.width(), grid.height());
-    assert!(src.len() == w * h && dst.len() == w * h, "buffer length");
-    dst.fill(0.0);
-    let k = kernel.weights();
-    for (j, row) in k.iter().enumerate() {
-        let oy = j as isize - 1;
-        for (i, &wk) in row.iter().enumerate() {
-            if wk == 0.0 {
-                continue;
-            }
-            let ox = i as isize - 1;
-            // Destination columns x with source x - ox inside [0, w).
-            let x0 = ox.max(0) as usize;
-            let x1 = (w as isize + ox.min(0)).max(0) as usize;
-            if x0 >= x1 {
-                continue;
-            }
-            for y in 0..h {
-                let sy = y as isize - oy;
-                if sy < 0 || sy >= h as isize {
-                    continue;
-                }
-                let d = &mut dst[y * w + x0..y * w + x1];
-                let sx0 = (x0 as isize - ox) as usize;
-                let s = &src[sy as usize * w + sx0..sy as usize * w + sx0 + (x1 - x0)];
-                for (d, s) in d.iter_mut().zip(s) {
-                    *d += wk * s;
-                }
-            }
+pub fn shift_add_into<const D: usize>(
+    grid: Grid<D>,
+    src: &[f64],
+    dst: &mut [f64],
+    delta: [i64; D],
+    weight: f64,
+) {
+    let n = grid.len();
+    assert!(src.len() == n && dst.len() == n, "buffer length");
+    for_each_run(grid, delta, |d, s, len| {
+        for (d, s) in dst[d..d + len].iter_mut().zip(&src[s..s + len]) {
+            *d += weight * s;
         }
+    });
+}
+
+/// `dst(c) = sum_o k(o) src(c - o)` over the kernel's offsets `o` in `{-1, 0, 1}^D`: mass at each
+/// cell spreads by `o` with weight `k(o)`; what would leave the grid is dropped.
+///
+/// # Panics
+/// If `src` or `dst` is not one grid long.
+pub fn noise_into<const D: usize>(
+    grid: Grid<D>,
+    kernel: &NoiseKernel<D>,
+    src: &[f64],
+    dst: &mut [f64],
+) {
+    let n = grid.len();
+    assert!(src.len() == n && dst.len() == n, "buffer length");
+    dst.fill(0.0);
+    for (off, w) in kernel.taps() {
+        shift_add_into(grid, src, dst, off, w);
     }
 }
 
 /// Applies a whole [`GridMove`]: `dst = noise(shift(src))`, using `tmp` as scratch when there
 /// is noise. All three buffers are one grid long.
-pub fn apply_move(grid: Grid2, mv: &GridMove, src: &[f64], dst: &mut [f64], tmp: &mut [f64]) {
+pub fn apply_move<const D: usize>(
+    grid: Grid<D>,
+    mv: &GridMove<D>,
+    src: &[f64],
+    dst: &mut [f64],
+    tmp: &mut [f64],
+) {
     match &mv.noise {
         Some(k) if !k.is_identity() => {
-            shift_into(grid, src, tmp, mv.dx, mv.dy);
+            shift_into(grid, src, tmp, mv.delta);
             noise_into(grid, k, tmp, dst);
         }
-        _ => shift_into(grid, src, dst, mv.dx, mv.dy),
+        _ => shift_into(grid, src, dst, mv.delta),
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::grid::{Grid2, Grid3};
 
-    fn brute_shift(grid: Grid2, src: &[f64], dx: i64, dy: i64) -> Vec<f64> {
+    fn brute_shift<const D: usize>(grid: Grid<D>, src: &[f64], delta: [i64; D]) -> Vec<f64> {
         let mut out = vec![0.0; grid.len()];
         for c in grid.cells() {
-            if let Some(t) = grid.offset(c, dx, dy) {
-                out[grid.index(t)] += src[grid.index(c)];
+            if let Some(t) = grid.offset(c, delta) {
+                out[grid.index(t).unwrap()] += src[grid.index(c).unwrap()];
             }
         }
         out
@@ -106,12 +129,36 @@ mod tests {
         let mut dst = vec![0.0; 20];
         for dx in -6..=6 {
             for dy in -5..=5 {
-                shift_into(g, &src, &mut dst, dx, dy);
-                assert_eq!(dst, brute_shift(g, &src, dx, dy), "({dx}, {dy})");
+                shift_into(g, &src, &mut dst, [dx, dy]);
+                assert_eq!(dst, brute_shift(g, &src, [dx, dy]), "({dx}, {dy})");
             }
         }
-        shift_into(g, &src, &mut dst, i64::MIN, 0);
+        shift_into(g, &src, &mut dst, [i64::MIN, 0]);
         assert!(dst.iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn shift_matches_brute_force_in_3d_and_1d() {
+        let g = Grid3::new(4, 3, 3).unwrap();
+        let src: Vec<f64> = (0..g.len()).map(|i| i as f64 + 1.0).collect();
+        let mut dst = vec![0.0; g.len()];
+        for dx in -4..=4 {
+            for dy in -3..=3 {
+                for dz in -3..=3 {
+                    shift_into(g, &src, &mut dst, [dx, dy, dz]);
+                    assert_eq!(
+                        dst,
+                        brute_shift(g, &src, [dx, dy, dz]),
+                        "({dx}, {dy}, {dz})"
+                    );
+                }
+            }
+        }
+        let g1 = crate::grid::Grid1::new(5).unwrap();
+        let src = [1.0, 2.0, 3.0, 4.0, 5.0];
+        let mut dst = [0.0; 5];
+        shift_into(g1, &src, &mut dst, [2]);
+        assert_eq!(dst, [0.0, 0.0, 1.0, 2.0, 3.0]);
     }
 
     #[test]
@@ -128,5 +175,24 @@ mod tests {
         for (a, b) in dst.iter().zip(expect) {
             assert!((a - b).abs() < 1e-15);
         }
+    }
+
+    #[test]
+    fn noise_in_3d_moves_mass_by_each_tap() {
+        let g = Grid3::new(3, 3, 3).unwrap();
+        let mut k = [[[0.0; 3]; 3]; 3];
+        k[1][1][1] = 0.5; // stay
+        k[2][1][1] = 0.3; // +z
+        k[1][0][2] = 0.2; // +x, -y
+        let k = NoiseKernel::new_3d(k).unwrap();
+        let mut src = vec![0.0; 27];
+        let centre = g.index(crate::Cell::at([1, 1, 1])).unwrap();
+        src[centre] = 1.0;
+        let mut dst = vec![0.0; 27];
+        noise_into(g, &k, &src, &mut dst);
+        assert_eq!(dst[centre], 0.5);
+        assert_eq!(dst[g.index(crate::Cell::at([1, 1, 2])).unwrap()], 0.3);
+        assert_eq!(dst[g.index(crate::Cell::at([2, 0, 1])).unwrap()], 0.2);
+        assert!((dst.iter().sum::<f64>() - 1.0).abs() < 1e-15);
     }
 }

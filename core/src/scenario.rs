@@ -1,14 +1,29 @@
-//! The JSON scenario format, version 1: a grid, priors, a sensor and the steps an agent took.
+//! The JSON scenario format, versions 1 (2D) and 2 (3D): a grid, priors, a sensor and the steps
+//! an agent took.
 //!
 //! [`Scenario::from_json`] parses and validates a document once; every rule of the format is
 //! checked at load and reported as [`Error::Scenario`] naming the offending field
 //! (`steps[3].contacts[1]: ...`). A validated [`Scenario`] can be replayed through any filter
 //! and written back with [`Scenario::to_json`].
 //!
-//! ```
-//! use haptic_core::scenario::Scenario;
+//! A grid with a `depth` is 3D: `Scenario::<3>` reads it, `Scenario` (that is `Scenario<2>`)
+//! reads the files without one, and [`AnyScenario::from_json`] reads either, choosing by the
+//! presence of `grid.depth`.
 //!
-//! let s = Scenario::from_json(r#"{
+//! ## Versions
+//! - No `"version"`: the grid decides (a `depth` makes the file 3D).
+//! - `"version": 1`: the version-1 format, 2D only; a `depth` is an error naming `version`.
+//! - `"version": 2`: 2D or 3D (version 2 is version 1 plus the third axis; a 2D file means
+//!   the same under either number).
+//! - Any other number is an error naming `version`.
+//!
+//! [`Scenario::to_json`] writes 2D scenarios as version 1 (exactly as a version-1 writer does)
+//! and 3D scenarios as version 2.
+//!
+//! ```
+//! use haptic_core::scenario::{AnyScenario, Scenario};
+//!
+//! let s = Scenario::<2>::from_json(r#"{
 //!     "grid": {"width": 3, "height": 1},
 //!     "agent_prior": "uniform",
 //!     "objects": ["uniform"],
@@ -18,23 +33,47 @@
 //! assert_eq!(s.grid().len(), 3);
 //! assert_eq!(s.steps().len(), 2);
 //!
-//! let err = Scenario::from_json(r#"{"grid": {"width": 3, "height": 1}, "agent_prior": "uniform",
+//! let err = Scenario::<2>::from_json(r#"{"grid": {"width": 3, "height": 1}, "agent_prior": "uniform",
 //!     "sensor": {"radius": 0, "p_detect": 1.5, "p_false": 0.0}, "steps": []}"#).unwrap_err();
 //! assert!(err.to_string().starts_with("sensor.p_detect"));
+//!
+//! // A 3D file: cells (x, y, z), moves [dx, dy, dz], six wall readings.
+//! let text = r#"{
+//!     "version": 2,
+//!     "grid": {"width": 5, "height": 4, "depth": 3},
+//!     "agent_prior": {"box": [0, 0, 0, 2, 3, 0]},
+//!     "objects": ["uniform"],
+//!     "sensor": {"radius": 0, "p_detect": 0.95, "p_false": 0.01},
+//!     "steps": [
+//!         {"move": [1, 0, 0], "contacts": [0]},
+//!         {"move": [0, 0, 1], "contacts": [1], "walls": [null, null, false, null, false, true]}
+//!     ]
+//! }"#;
+//! let s3 = Scenario::<3>::from_json(text)?;
+//! assert_eq!(s3.grid().dims(), [5, 4, 3]);
+//! assert_eq!(s3.steps()[1].motion.delta, [0, 0, 1]);
+//! match AnyScenario::from_json(text)? {
+//!     AnyScenario::Three(s) => assert_eq!(s, s3),
+//!     AnyScenario::Two(_) => unreachable!(),
+//! }
+//! // The 3D file is not a 2D scenario, and the error says why.
+//! let err = Scenario::<2>::from_json(text).unwrap_err();
+//! assert!(err.to_string().starts_with("grid.depth"));
 //! # Ok::<(), haptic_core::Error>(())
 //! ```
 
-use serde::de::{self, Deserializer};
+use serde::de::{self, DeserializeOwned, Deserializer};
 use serde::ser::Serializer;
 use serde::{Deserialize, Serialize};
+use serde_json::Value;
 
 use crate::error::{Error, Result};
-use crate::grid::{Grid2, GridMarginal};
+use crate::grid::{Grid, GridMarginal, axis_name};
 use crate::traits::{BayesFilter, SlamBelief};
 use crate::world::{ContactSensor, GridMove, NoiseKernel, Reading, WallReadings};
 
-/// The format version this module reads and writes.
-pub const FORMAT_VERSION: u32 = 1;
+/// The newest format version this module reads: version 1 is 2D, version 2 adds 3D.
+pub const FORMAT_VERSION: u32 = 2;
 
 fn scenario_error(path: impl Into<String>, message: impl Into<String>) -> Error {
     Error::Scenario {
@@ -43,11 +82,67 @@ fn scenario_error(path: impl Into<String>, message: impl Into<String>) -> Error 
     }
 }
 
-/// The raw document, as serde reads and writes it. Use [`Scenario`] for the validated form.
+/// The dimension `D` as a type, so that [`FormatDim`] can say what the format does in it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Dim<const D: usize>;
+
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for super::Dim<2> {}
+    impl Sealed for super::Dim<3> {}
+}
+
+/// The dimensions the scenario format has (2 and 3), with what differs between them.
+///
+/// Generic code over scenarios carries the bound `Dim<D>: FormatDim<D>`.
+pub trait FormatDim<const D: usize>: sealed::Sealed {
+    /// A marginal as the format prints it: `Vec<Vec<f64>>` (`[y][x]`) in 2D,
+    /// `Vec<Vec<Vec<f64>>>` (`[z][y][x]`) in 3D.
+    type Array: Clone + std::fmt::Debug + PartialEq + Serialize + DeserializeOwned;
+
+    /// The version [`Scenario::to_json`] writes: 1 in 2D, 2 in 3D.
+    const VERSION: u32;
+
+    /// The marginal as nested arrays, outermost axis first.
+    fn array(marginal: &GridMarginal<D>) -> Self::Array;
+
+    /// The values of nested arrays in memory order (x fastest).
+    fn flatten(array: &Self::Array) -> Vec<f64>;
+}
+
+impl FormatDim<2> for Dim<2> {
+    type Array = Vec<Vec<f64>>;
+    const VERSION: u32 = 1;
+
+    fn array(marginal: &GridMarginal<2>) -> Self::Array {
+        marginal.rows()
+    }
+
+    fn flatten(array: &Self::Array) -> Vec<f64> {
+        array.iter().flatten().copied().collect()
+    }
+}
+
+impl FormatDim<3> for Dim<3> {
+    type Array = Vec<Vec<Vec<f64>>>;
+    const VERSION: u32 = 2;
+
+    fn array(marginal: &GridMarginal<3>) -> Self::Array {
+        marginal.layers()
+    }
+
+    fn flatten(array: &Self::Array) -> Vec<f64> {
+        array.iter().flatten().flatten().copied().collect()
+    }
+}
+
+/// The raw document, as serde reads and writes it, in either dimension. Use [`Scenario`] for
+/// the validated form: the shapes of moves, walls, kernels and priors are checked there, against
+/// the grid's dimension.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ScenarioFile {
-    /// Optional format version; must be 1 when present.
+    /// Optional format version: 1 (2D only) or 2 (2D or 3D) when present.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub version: Option<u32>,
     /// Grid size.
@@ -63,14 +158,67 @@ pub struct ScenarioFile {
     pub steps: Vec<StepSpec>,
 }
 
-/// `{"width": W, "height": H}`.
+impl ScenarioFile {
+    /// Parses a JSON document into the raw form, with the format's field-path errors. Nothing
+    /// beyond the JSON types is checked yet: see [`Scenario::from_file`].
+    pub fn from_json(text: &str) -> Result<Self> {
+        match text.trim_start().chars().next() {
+            Some('{') => {}
+            Some(_) => return Err(scenario_error("(root)", "a scenario must be a JSON object")),
+            None => return Err(scenario_error("(root)", "the document is empty")),
+        }
+        let mut de = serde_json::Deserializer::from_str(text);
+        let file: ScenarioFile = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+            let path = e.path().to_string();
+            let path = if path == "." {
+                "(root)".to_owned()
+            } else {
+                path
+            };
+            scenario_error(path, e.into_inner().to_string())
+        })?;
+        de.end().map_err(|e| {
+            scenario_error(
+                "(root)",
+                format!("trailing content after the scenario object ({e})"),
+            )
+        })?;
+        Ok(file)
+    }
+
+    /// The dimension of the document: 3 when the grid has a `depth`, else 2.
+    pub fn dimension(&self) -> usize {
+        if self.grid.depth.is_some() { 3 } else { 2 }
+    }
+
+    /// Checks the `version` field against the grid: 1 (2D only), 2, or absent.
+    fn check_version(&self) -> Result<()> {
+        match self.version {
+            None | Some(2) => Ok(()),
+            Some(1) if self.grid.depth.is_some() => Err(scenario_error(
+                "version",
+                "version 1 is 2D only, but the grid has a depth (3D files are version 2, or carry no version)",
+            )),
+            Some(1) => Ok(()),
+            Some(v) => Err(scenario_error(
+                "version",
+                format!("unsupported format version {v}, this reader supports 1 and 2"),
+            )),
+        }
+    }
+}
+
+/// `{"width": W, "height": H}`, with `"depth": D` for a 3D grid.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GridSpec {
-    /// Columns.
+    /// Cells along x.
     pub width: usize,
-    /// Rows.
+    /// Cells along y.
     pub height: usize,
+    /// Cells along z; present exactly in 3D files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth: Option<usize>,
 }
 
 /// `{"radius": r, "p_detect": p, "p_false": q}`.
@@ -85,15 +233,18 @@ pub struct SensorSpec {
     pub p_false: f64,
 }
 
-/// A prior as written in a file: `"uniform"`, `{"box": [x0, y0, x1, y1]}`, or rows of weights.
+/// A prior as written in a file: `"uniform"`, `{"box": [x0, y0, x1, y1]}` (2D) or
+/// `{"box": [x0, y0, z0, x1, y1, z1]}` (3D), or nested arrays of weights (`[y][x]` in 2D,
+/// `[z][y][x]` in 3D).
 #[derive(Clone, Debug, PartialEq)]
 pub enum PriorSpec {
     /// Uniform over the grid.
     Uniform,
-    /// Uniform over the inclusive box `[x0, y0, x1, y1]`.
-    Box([i64; 4]),
-    /// Non-negative weights, `rows[y][x]`, normalised on load.
-    Weights(Vec<Vec<f64>>),
+    /// Uniform over the inclusive box: the low corner's coordinates, then the high corner's.
+    Box(Vec<i64>),
+    /// Non-negative weights as nested arrays, outermost axis first, normalised on load (the
+    /// shape is checked against the grid by [`Scenario::from_file`]).
+    Weights(Value),
 }
 
 impl Serialize for PriorSpec {
@@ -106,7 +257,7 @@ impl Serialize for PriorSpec {
                 m.serialize_entry("box", b)?;
                 m.end()
             }
-            PriorSpec::Weights(rows) => rows.serialize(s),
+            PriorSpec::Weights(w) => w.serialize(s),
         }
     }
 }
@@ -118,7 +269,7 @@ impl<'de> Deserialize<'de> for PriorSpec {
             type Value = PriorSpec;
             fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
                 f.write_str(
-                    r#""uniform", {"box": [x0, y0, x1, y1]} or an array of rows of weights"#,
+                    r#""uniform", {"box": [x0, y0, x1, y1]} (or [x0, y0, z0, x1, y1, z1] in 3D) or nested arrays of weights"#,
                 )
             }
             fn visit_str<E: de::Error>(self, v: &str) -> std::result::Result<PriorSpec, E> {
@@ -132,7 +283,7 @@ impl<'de> Deserialize<'de> for PriorSpec {
                 self,
                 mut map: A,
             ) -> std::result::Result<PriorSpec, A::Error> {
-                let mut corners: Option<[i64; 4]> = None;
+                let mut corners: Option<Vec<i64>> = None;
                 while let Some(key) = map.next_key::<String>()? {
                     if key != "box" {
                         return Err(de::Error::unknown_field(&key, &["box"]));
@@ -150,11 +301,11 @@ impl<'de> Deserialize<'de> for PriorSpec {
                 self,
                 mut seq: A,
             ) -> std::result::Result<PriorSpec, A::Error> {
-                let mut rows = Vec::new();
-                while let Some(row) = seq.next_element::<Vec<f64>>()? {
-                    rows.push(row);
+                let mut items = Vec::new();
+                while let Some(item) = seq.next_element::<Value>()? {
+                    items.push(item);
                 }
-                Ok(PriorSpec::Weights(rows))
+                Ok(PriorSpec::Weights(Value::Array(items)))
             }
         }
         d.deserialize_any(V)
@@ -212,101 +363,271 @@ impl<'de> Deserialize<'de> for ReadingValue {
     }
 }
 
-/// One step as written in a file.
+/// One step as written in a file (its shapes are checked by [`Scenario::from_file`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StepSpec {
-    /// Measured displacement `[dx, dy]` in cells.
+    /// Measured displacement in cells: `[dx, dy]` in 2D, `[dx, dy, dz]` in 3D.
     #[serde(rename = "move")]
-    pub displacement: [i64; 2],
+    pub displacement: Vec<i64>,
     /// One reading per object; absent means no reading of any object.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub contacts: Option<Vec<ReadingValue>>,
-    /// Wall readings `[left, right, down, up]`.
+    /// Wall readings `[x_min, x_max, y_min, y_max]` (2D: left, right, down, up), then
+    /// `z_min, z_max` in 3D.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub walls: Option<[ReadingValue; 4]>,
-    /// Optional 3x3 noise kernel `k[j][i]`, applied after the shift.
+    pub walls: Option<Vec<ReadingValue>>,
+    /// Optional noise kernel applied after the shift: 3x3 `k[j][i]` in 2D, 3x3x3 `k[l][j][i]`
+    /// in 3D.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub noise: Option<[[f64; 3]; 3]>,
+    pub noise: Option<Value>,
 }
 
 /// One validated step: a move, then a reading.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Step {
+pub struct Step<const D: usize = 2> {
     /// The measured move.
-    pub motion: GridMove,
+    pub motion: GridMove<D>,
     /// The measurement taken after it.
-    pub reading: Reading,
+    pub reading: Reading<D>,
 }
 
-/// A validated scenario: every rule of the format holds.
+/// A validated scenario on a `D`-dimensional grid: every rule of the format holds.
+///
+/// `Scenario` alone is the 2D scenario (format version 1); `Scenario<3>` the 3D one (version 2).
 #[derive(Clone, Debug, PartialEq)]
-pub struct Scenario {
-    grid: Grid2,
-    agent_prior: GridMarginal,
-    object_priors: Vec<GridMarginal>,
+pub struct Scenario<const D: usize = 2> {
+    grid: Grid<D>,
+    agent_prior: GridMarginal<D>,
+    object_priors: Vec<GridMarginal<D>>,
     sensor: ContactSensor,
-    steps: Vec<Step>,
+    steps: Vec<Step<D>>,
 }
 
-fn prior_from_spec(grid: Grid2, spec: &PriorSpec, path: &str) -> Result<GridMarginal> {
+/// `"[a, b, c]"`.
+fn bracketed(items: impl IntoIterator<Item = String>) -> String {
+    format!("[{}]", items.into_iter().collect::<Vec<_>>().join(", "))
+}
+
+/// The corner names of a box, `[x0, y0, x1, y1]` in 2D.
+fn box_names(d: usize) -> String {
+    bracketed((0..2 * d).map(|i| format!("{}{}", axis_name(i % d), i / d)))
+}
+
+/// The names of the wall readings, `[left, right, down, up]` in 2D.
+fn wall_names(d: usize) -> String {
+    if d == 2 {
+        return "[left, right, down, up]".to_owned();
+    }
+    bracketed((0..2 * d).map(|i| {
+        format!(
+            "{}_{}",
+            axis_name(i / 2),
+            if i % 2 == 0 { "min" } else { "max" }
+        )
+    }))
+}
+
+/// The index order of nested arrays, outermost first: `[y][x]` in 2D, `[z][y][x]` in 3D.
+fn layout(names: &[&str]) -> String {
+    names.iter().rev().map(|n| format!("[{n}]")).collect()
+}
+
+/// A short description of a JSON value for error messages.
+fn describe(v: &Value) -> String {
+    match v {
+        Value::Null => "null".to_owned(),
+        Value::Bool(b) => b.to_string(),
+        Value::Number(n) => n.to_string(),
+        Value::String(s) => format!("the string {s:?}"),
+        Value::Array(_) => "an array".to_owned(),
+        Value::Object(_) => "an object".to_owned(),
+    }
+}
+
+/// How deep arrays nest along their first elements (`None` when an empty array ends the walk).
+fn nesting(v: &Value) -> Option<usize> {
+    match v {
+        Value::Array(items) => Some(1 + nesting(items.first()?)?),
+        _ => Some(0),
+    }
+}
+
+/// `path[i][j]...` for the indices walked so far.
+fn indexed(path: &str, at: &[usize]) -> String {
+    let mut p = path.to_owned();
+    for i in at {
+        p.push_str(&format!("[{i}]"));
+    }
+    p
+}
+
+/// What nested arrays must look like: one `(length, noun)` per level, outermost first, and the
+/// check of each number (an error message, or `None` when it is fine).
+struct Shape<'a> {
+    levels: &'a [(usize, &'a str)],
+    leaf: &'a str,
+    check: &'a dyn Fn(f64) -> Option<String>,
+}
+
+/// Reads nested arrays of `shape` into `out` (innermost fastest), naming the exact element of
+/// the first error.
+fn read_nested(
+    v: &Value,
+    shape: &Shape<'_>,
+    path: &str,
+    at: &mut Vec<usize>,
+    out: &mut Vec<f64>,
+) -> Result<()> {
+    match shape.levels.get(at.len()) {
+        None => match v {
+            Value::Number(n) => {
+                // Every JSON number is representable as an f64 (possibly rounded).
+                let x = n.as_f64().unwrap_or(f64::NAN);
+                match (shape.check)(x) {
+                    None => {
+                        out.push(x);
+                        Ok(())
+                    }
+                    Some(msg) => Err(scenario_error(indexed(path, at), msg)),
+                }
+            }
+            other => Err(scenario_error(
+                indexed(path, at),
+                format!(
+                    "expected {} (a number), found {}",
+                    shape.leaf,
+                    describe(other)
+                ),
+            )),
+        },
+        Some(&(n, what)) => {
+            let Value::Array(items) = v else {
+                return Err(scenario_error(
+                    indexed(path, at),
+                    format!("expected an array of {n} {what}, found {}", describe(v)),
+                ));
+            };
+            if items.len() != n {
+                return Err(scenario_error(
+                    indexed(path, at),
+                    format!("expected {n} {what}, found {}", items.len()),
+                ));
+            }
+            for (i, item) in items.iter().enumerate() {
+                at.push(i);
+                read_nested(item, shape, path, at, out)?;
+                at.pop();
+            }
+            Ok(())
+        }
+    }
+}
+
+/// Nested values of `shape`, after checking that they nest as deep as the shape (`what`
+/// describes the expected form in the dimension error).
+fn nested_values(v: &Value, shape: &Shape<'_>, path: &str, what: &str) -> Result<Vec<f64>> {
+    let depth = shape.levels.len();
+    match nesting(v) {
+        Some(n) if n != depth => {
+            let found = if n == 0 {
+                describe(v)
+            } else {
+                format!("arrays nested {n} deep")
+            };
+            return Err(scenario_error(
+                path,
+                format!("expected {what} for a {depth}D grid, found {found}"),
+            ));
+        }
+        _ => {}
+    }
+    let mut out = Vec::new();
+    read_nested(v, shape, path, &mut Vec::with_capacity(depth), &mut out)?;
+    Ok(out)
+}
+
+/// Nested arrays of `values` with extents `dims` (x first), outermost axis first.
+fn nest(values: &[f64], dims: &[usize]) -> Value {
+    match dims.split_last() {
+        None | Some((_, [])) => Value::from(values.to_vec()),
+        Some((&outer, inner)) => {
+            let chunk = (values.len() / outer.max(1)).max(1);
+            Value::Array(values.chunks(chunk).map(|c| nest(c, inner)).collect())
+        }
+    }
+}
+
+const PRIOR_LEVELS: [&str; 3] = [
+    "weights (the grid's width)",
+    "rows (the grid's height)",
+    "layers (the grid's depth)",
+];
+
+const KERNEL_LEVELS: [&str; 3] = ["weights per kernel row", "kernel rows", "kernel layers"];
+
+const KERNEL_INDICES: [&str; 3] = ["i", "j", "l"];
+
+fn prior_from_spec<const D: usize>(
+    grid: Grid<D>,
+    spec: &PriorSpec,
+    path: &str,
+) -> Result<GridMarginal<D>> {
     match spec {
         PriorSpec::Uniform => Ok(GridMarginal::uniform(grid)),
-        PriorSpec::Box([x0, y0, x1, y1]) => {
-            let inside = |x: i64, y: i64| grid.checked_cell(x, y);
-            match (inside(*x0, *y0), inside(*x1, *y1)) {
-                (Some(lo), Some(hi)) if lo.x <= hi.x && lo.y <= hi.y => {
-                    GridMarginal::uniform_box(grid, lo, hi)
-                }
-                (Some(_), Some(_)) => Err(scenario_error(
-                    format!("{path}.box"),
-                    format!(
-                        "corners must be ordered (x0 <= x1, y0 <= y1), got [{x0}, {y0}, {x1}, {y1}]"
-                    ),
-                )),
-                _ => Err(scenario_error(
-                    format!("{path}.box"),
-                    format!(
-                        "corners [{x0}, {y0}, {x1}, {y1}] must lie inside the {}x{} grid",
-                        grid.width(),
-                        grid.height()
-                    ),
-                )),
-            }
-        }
-        PriorSpec::Weights(rows) => {
-            if rows.len() != grid.height() {
+        PriorSpec::Box(corners) => {
+            let path = format!("{path}.box");
+            if corners.len() != 2 * D {
                 return Err(scenario_error(
                     path,
                     format!(
-                        "expected {} rows (the grid's height), found {}",
-                        grid.height(),
-                        rows.len()
+                        "invalid length {}, expected {} corner coordinates {} for a {D}D grid",
+                        corners.len(),
+                        2 * D,
+                        box_names(D)
                     ),
                 ));
             }
-            let mut w = Vec::with_capacity(grid.len());
-            for (y, row) in rows.iter().enumerate() {
-                if row.len() != grid.width() {
-                    return Err(scenario_error(
-                        format!("{path}[{y}]"),
-                        format!(
-                            "expected {} weights (the grid's width), found {}",
-                            grid.width(),
-                            row.len()
-                        ),
-                    ));
+            let written = bracketed(corners.iter().map(i64::to_string));
+            let lo: [i64; D] = std::array::from_fn(|k| corners[k]);
+            let hi: [i64; D] = std::array::from_fn(|k| corners[D + k]);
+            match (grid.checked_cell(lo), grid.checked_cell(hi)) {
+                (Some(l), Some(h)) if (0..D).all(|k| l[k] <= h[k]) => {
+                    GridMarginal::uniform_box(grid, l, h)
                 }
-                for (x, &v) in row.iter().enumerate() {
-                    if !(v.is_finite() && v >= 0.0) {
-                        return Err(scenario_error(
-                            format!("{path}[{y}][{x}]"),
-                            format!("weights must be non-negative, got {v}"),
-                        ));
-                    }
+                (Some(_), Some(_)) => {
+                    let order = (0..D)
+                        .map(|k| format!("{0}0 <= {0}1", axis_name(k)))
+                        .collect::<Vec<_>>()
+                        .join(", ");
+                    Err(scenario_error(
+                        path,
+                        format!("corners must be ordered ({order}), got {written}"),
+                    ))
                 }
-                w.extend_from_slice(row);
+                _ => Err(scenario_error(
+                    path,
+                    format!("corners {written} must lie inside the {grid}"),
+                )),
             }
+        }
+        PriorSpec::Weights(v) => {
+            let levels: Vec<(usize, &str)> = (0..D)
+                .rev()
+                .map(|k| (grid.extent(k), PRIOR_LEVELS[k]))
+                .collect();
+            let check = |x: f64| {
+                (!(x.is_finite() && x >= 0.0))
+                    .then(|| format!("weights must be non-negative, got {x}"))
+            };
+            let shape = Shape {
+                levels: &levels,
+                leaf: "a weight",
+                check: &check,
+            };
+            let axes: Vec<&str> = (0..D).map(axis_name).collect();
+            let what = format!("weights nested {D} deep ({})", layout(&axes));
+            let w = nested_values(v, &shape, path, &what)?;
             let total: f64 = w.iter().sum();
             if total <= 0.0 {
                 return Err(scenario_error(
@@ -325,48 +646,64 @@ fn prior_from_spec(grid: Grid2, spec: &PriorSpec, path: &str) -> Result<GridMarg
     }
 }
 
+fn kernel_from_spec<const D: usize>(v: &Value, path: &str) -> Result<NoiseKernel<D>> {
+    let levels: Vec<(usize, &str)> = (0..D).rev().map(|k| (3, KERNEL_LEVELS[k])).collect();
+    let shape = Shape {
+        levels: &levels,
+        leaf: "a kernel weight",
+        check: &|_| None,
+    };
+    let size = vec!["3"; D].join("x");
+    let what = format!("a {size} kernel k{}", layout(&KERNEL_INDICES[..D]));
+    let w = nested_values(v, &shape, path, &what)?;
+    NoiseKernel::from_weights(&w).map_err(|e| {
+        let msg = match e {
+            Error::InvalidProbability { value, .. } => {
+                format!("kernel weights must lie in [0, 1], got {value}")
+            }
+            Error::InvalidParameter { reason, .. } => format!("kernel {reason}"),
+            other => other.to_string(),
+        };
+        scenario_error(path, msg)
+    })
+}
+
 fn readings(values: &[ReadingValue]) -> Vec<Option<bool>> {
     values.iter().map(|v| v.0).collect()
 }
 
-impl Scenario {
-    /// Parses and validates a JSON document.
+impl<const D: usize> Scenario<D>
+where
+    Dim<D>: FormatDim<D>,
+{
+    /// Parses and validates a JSON document of dimension `D`: a file whose grid has a `depth`
+    /// is 3D, one without is 2D, and the other dimension is an error naming `grid`. Use
+    /// [`AnyScenario::from_json`] to accept either.
     pub fn from_json(text: &str) -> Result<Self> {
-        match text.trim_start().chars().next() {
-            Some('{') => {}
-            Some(_) => return Err(scenario_error("(root)", "a scenario must be a JSON object")),
-            None => return Err(scenario_error("(root)", "the document is empty")),
-        }
-        let mut de = serde_json::Deserializer::from_str(text);
-        let file: ScenarioFile = serde_path_to_error::deserialize(&mut de).map_err(|e| {
-            let path = e.path().to_string();
-            let path = if path == "." {
-                "(root)".to_owned()
-            } else {
-                path
-            };
-            scenario_error(path, e.into_inner().to_string())
-        })?;
-        de.end().map_err(|e| {
-            scenario_error(
-                "(root)",
-                format!("trailing content after the scenario object ({e})"),
-            )
-        })?;
-        Self::from_file(&file)
+        Self::from_file(&ScenarioFile::from_json(text)?)
     }
 
-    /// Validates a parsed document.
+    /// Validates a parsed document of dimension `D`.
     pub fn from_file(file: &ScenarioFile) -> Result<Self> {
-        if let Some(v) = file.version
-            && v != FORMAT_VERSION
-        {
-            return Err(scenario_error(
-                "version",
-                format!("unsupported format version {v}, this reader supports {FORMAT_VERSION}"),
-            ));
+        file.check_version()?;
+        match (D, file.grid.depth) {
+            (2, Some(_)) => {
+                return Err(scenario_error(
+                    "grid.depth",
+                    "the grid has a depth, so the scenario is 3D; it cannot be read as a 2D scenario",
+                ));
+            }
+            (3, None) => {
+                return Err(scenario_error(
+                    "grid",
+                    "missing field `depth`: the scenario is 2D, it cannot be read as a 3D scenario",
+                ));
+            }
+            _ => {}
         }
-        let grid = Grid2::new(file.grid.width, file.grid.height).map_err(|e| match e {
+        let spec = file.grid;
+        let all = [spec.width, spec.height, spec.depth.unwrap_or(1)];
+        let grid = Grid::<D>::from_dims(std::array::from_fn(|k| all[k])).map_err(|e| match e {
             Error::InvalidParameter { reason, .. } => scenario_error("grid", reason),
             other => other,
         })?;
@@ -398,25 +735,37 @@ impl Scenario {
                 Some(c) => readings(c),
                 None => vec![None; m],
             };
-            let walls = WallReadings(st.walls.map_or([None; 4], |w| w.map(|v| v.0)));
+            let walls = match &st.walls {
+                None => WallReadings::NONE,
+                Some(w) => WallReadings::from_flat(&readings(w)).map_err(|_| {
+                    scenario_error(
+                        format!("steps[{k}].walls"),
+                        format!(
+                            "invalid length {}, expected {} readings {} for a {D}D grid",
+                            w.len(),
+                            2 * D,
+                            wall_names(D)
+                        ),
+                    )
+                })?,
+            };
             let noise = st
                 .noise
-                .map(|k3| {
-                    NoiseKernel::new(k3).map_err(|e| {
-                        let msg = match e {
-                            Error::InvalidProbability { value, .. } => {
-                                format!("kernel weights must lie in [0, 1], got {value}")
-                            }
-                            Error::InvalidParameter { reason, .. } => format!("kernel {reason}"),
-                            other => other.to_string(),
-                        };
-                        scenario_error(format!("steps[{k}].noise"), msg)
-                    })
-                })
+                .as_ref()
+                .map(|v| kernel_from_spec::<D>(v, &format!("steps[{k}].noise")))
                 .transpose()?;
-            let [dx, dy] = st.displacement;
+            let delta: [i64; D] = st.displacement.as_slice().try_into().map_err(|_| {
+                let names = bracketed((0..D).map(|a| format!("d{}", axis_name(a))));
+                scenario_error(
+                    format!("steps[{k}].move"),
+                    format!(
+                        "invalid length {}, expected {D} displacements {names} for a {D}D grid",
+                        st.displacement.len()
+                    ),
+                )
+            })?;
             steps.push(Step {
-                motion: GridMove { dx, dy, noise },
+                motion: GridMove { delta, noise },
                 reading: Reading { contacts, walls },
             });
         }
@@ -429,14 +778,55 @@ impl Scenario {
         })
     }
 
+    /// The raw document for this scenario (priors written as nested weights), version 1 in 2D
+    /// and 2 in 3D.
+    pub fn to_file(&self) -> ScenarioFile {
+        let weights = |m: &GridMarginal<D>| PriorSpec::Weights(m.to_json());
+        let rv = |v: &Option<bool>| ReadingValue(*v);
+        ScenarioFile {
+            version: Some(<Dim<D> as FormatDim<D>>::VERSION),
+            grid: GridSpec {
+                width: self.grid.width(),
+                height: self.grid.height(),
+                depth: (D == 3).then(|| self.grid.depth()),
+            },
+            agent_prior: weights(&self.agent_prior),
+            objects: self.object_priors.iter().map(weights).collect(),
+            sensor: SensorSpec {
+                radius: self.sensor.radius(),
+                p_detect: self.sensor.p_detect(),
+                p_false: self.sensor.p_false(),
+            },
+            steps: self
+                .steps
+                .iter()
+                .map(|s| StepSpec {
+                    displacement: s.motion.delta.to_vec(),
+                    contacts: Some(s.reading.contacts.iter().map(rv).collect()),
+                    walls: (!s.reading.walls.is_empty())
+                        .then(|| s.reading.walls.to_flat().iter().map(rv).collect()),
+                    noise: s.motion.noise.map(|k| nest(k.weights(), &[3; D])),
+                })
+                .collect(),
+        }
+    }
+
+    /// The scenario as a JSON document of the format.
+    pub fn to_json(&self) -> String {
+        // Serialising plain numbers, strings and arrays into a String cannot fail.
+        serde_json::to_string(&self.to_file()).expect("scenario serialisation is infallible")
+    }
+}
+
+impl<const D: usize> Scenario<D> {
     /// Builds a scenario from parts, checking that the priors lie on `grid` and that every
     /// step has one contact entry per object.
     pub fn new(
-        grid: Grid2,
-        agent_prior: GridMarginal,
-        object_priors: Vec<GridMarginal>,
+        grid: Grid<D>,
+        agent_prior: GridMarginal<D>,
+        object_priors: Vec<GridMarginal<D>>,
         sensor: ContactSensor,
-        steps: Vec<Step>,
+        steps: Vec<Step<D>>,
     ) -> Result<Self> {
         grid.ensure_same(&agent_prior.grid())?;
         for p in &object_priors {
@@ -455,17 +845,17 @@ impl Scenario {
     }
 
     /// The grid.
-    pub fn grid(&self) -> Grid2 {
+    pub fn grid(&self) -> Grid<D> {
         self.grid
     }
 
     /// The agent's prior.
-    pub fn agent_prior(&self) -> &GridMarginal {
+    pub fn agent_prior(&self) -> &GridMarginal<D> {
         &self.agent_prior
     }
 
     /// One prior per object.
-    pub fn object_priors(&self) -> &[GridMarginal] {
+    pub fn object_priors(&self) -> &[GridMarginal<D>] {
         &self.object_priors
     }
 
@@ -480,7 +870,7 @@ impl Scenario {
     }
 
     /// The steps.
-    pub fn steps(&self) -> &[Step] {
+    pub fn steps(&self) -> &[Step<D>] {
         &self.steps
     }
 
@@ -488,65 +878,97 @@ impl Scenario {
     pub fn is_deterministic(&self) -> bool {
         self.steps.iter().all(|s| s.motion.is_deterministic())
     }
+}
 
-    /// The raw document for this scenario (priors written as weight rows).
-    pub fn to_file(&self) -> ScenarioFile {
-        let weights = |m: &GridMarginal| PriorSpec::Weights(m.rows());
-        let rv = |v: &Option<bool>| ReadingValue(*v);
-        ScenarioFile {
-            version: Some(FORMAT_VERSION),
-            grid: GridSpec {
-                width: self.grid.width(),
-                height: self.grid.height(),
-            },
-            agent_prior: weights(&self.agent_prior),
-            objects: self.object_priors.iter().map(weights).collect(),
-            sensor: SensorSpec {
-                radius: self.sensor.radius(),
-                p_detect: self.sensor.p_detect(),
-                p_false: self.sensor.p_false(),
-            },
-            steps: self
-                .steps
-                .iter()
-                .map(|s| StepSpec {
-                    displacement: [s.motion.dx, s.motion.dy],
-                    contacts: Some(s.reading.contacts.iter().map(rv).collect()),
-                    walls: (!s.reading.walls.is_empty())
-                        .then(|| s.reading.walls.0.map(ReadingValue)),
-                    noise: s.motion.noise.map(|k| *k.weights()),
-                })
-                .collect(),
+/// A validated scenario of either dimension, as [`AnyScenario::from_json`] reads it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum AnyScenario {
+    /// A 2D scenario (no `grid.depth`).
+    Two(Scenario<2>),
+    /// A 3D scenario (`grid.depth` present).
+    Three(Scenario<3>),
+}
+
+impl AnyScenario {
+    /// Parses and validates a JSON document of either dimension: 3D when the grid has a
+    /// `depth`, 2D otherwise.
+    pub fn from_json(text: &str) -> Result<Self> {
+        Self::from_file(&ScenarioFile::from_json(text)?)
+    }
+
+    /// Validates a parsed document of either dimension.
+    pub fn from_file(file: &ScenarioFile) -> Result<Self> {
+        if file.dimension() == 3 {
+            Scenario::<3>::from_file(file).map(AnyScenario::Three)
+        } else {
+            Scenario::<2>::from_file(file).map(AnyScenario::Two)
         }
     }
 
-    /// The scenario as a JSON document of the format.
+    /// The grid's dimension, 2 or 3.
+    pub fn dimension(&self) -> usize {
+        match self {
+            AnyScenario::Two(_) => 2,
+            AnyScenario::Three(_) => 3,
+        }
+    }
+
+    /// Number of objects.
+    pub fn num_objects(&self) -> usize {
+        match self {
+            AnyScenario::Two(s) => s.num_objects(),
+            AnyScenario::Three(s) => s.num_objects(),
+        }
+    }
+
+    /// The scenario as a JSON document of the format (version 1 in 2D, 2 in 3D).
     pub fn to_json(&self) -> String {
-        // Serialising plain numbers, strings and arrays into a String cannot fail.
-        serde_json::to_string(&self.to_file()).expect("scenario serialisation is infallible")
+        match self {
+            AnyScenario::Two(s) => s.to_json(),
+            AnyScenario::Three(s) => s.to_json(),
+        }
     }
 }
 
-/// The filtered marginals and log evidence at one point of a replay, as the format prints them.
+impl From<Scenario<2>> for AnyScenario {
+    fn from(s: Scenario<2>) -> Self {
+        AnyScenario::Two(s)
+    }
+}
+
+impl From<Scenario<3>> for AnyScenario {
+    fn from(s: Scenario<3>) -> Self {
+        AnyScenario::Three(s)
+    }
+}
+
+/// The filtered marginals and log evidence at one point of a replay, as the format prints them:
+/// nested arrays `[y][x]` in 2D, `[z][y][x]` in 3D (see [`FormatDim::Array`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Snapshot {
-    /// The agent marginal, `rows[y][x]`.
-    pub agent: Vec<Vec<f64>>,
-    /// One marginal per object, `rows[y][x]`.
-    pub objects: Vec<Vec<Vec<f64>>>,
+pub struct Snapshot<const D: usize = 2>
+where
+    Dim<D>: FormatDim<D>,
+{
+    /// The agent marginal.
+    pub agent: <Dim<D> as FormatDim<D>>::Array,
+    /// One marginal per object.
+    pub objects: Vec<<Dim<D> as FormatDim<D>>::Array>,
     /// Natural log of the evidence so far.
     pub log_evidence: f64,
 }
 
-impl Snapshot {
+impl<const D: usize> Snapshot<D>
+where
+    Dim<D>: FormatDim<D>,
+{
     /// Reads the marginals and evidence of a belief.
-    pub fn of<B: SlamBelief + ?Sized>(belief: &B) -> Result<Self> {
+    pub fn of<B: SlamBelief<D> + ?Sized>(belief: &B) -> Result<Self> {
         Ok(Snapshot {
-            agent: belief.agent_marginal().rows(),
+            agent: <Dim<D>>::array(&belief.agent_marginal()),
             objects: belief
                 .object_marginals()?
                 .iter()
-                .map(GridMarginal::rows)
+                .map(<Dim<D>>::array)
                 .collect(),
             log_evidence: belief.log_evidence(),
         })
@@ -555,56 +977,27 @@ impl Snapshot {
 
 /// The output of `haptic replay`: the final snapshot, and with `--every-step` one per step.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ReplayOutput {
+pub struct ReplayOutput<const D: usize = 2>
+where
+    Dim<D>: FormatDim<D>,
+{
     /// The final snapshot.
     #[serde(flatten)]
-    pub last: Snapshot,
+    pub last: Snapshot<D>,
     /// One snapshot per step, when asked for.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub steps: Option<Vec<Snapshot>>,
+    pub steps: Option<Vec<Snapshot<D>>>,
 }
 
-impl Scenario {
+impl<const D: usize> Scenario<D> {
     /// Drives `filter` through every step (move, then reading), calling `on_step(k, filter)`
     /// after step `k`. An error is reported as [`Error::AtStep`] with the filter left as it was
     /// after the last good update.
     pub fn run<F>(&self, filter: &mut F, on_step: impl FnMut(usize, &F) -> Result<()>) -> Result<()>
     where
-        F: BayesFilter<Control = GridMove, Measurement = Reading> + ?Sized,
-        F::Error: Into<Error>,
+        F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>> + ?Sized,
     {
         self.drive(filter, grid_step, on_step)
-    }
-
-    /// Replays the scenario through `filter` and collects the format's output.
-    pub fn replay<F>(&self, filter: &mut F, every_step: bool) -> Result<ReplayOutput>
-    where
-        F: BayesFilter<Control = GridMove, Measurement = Reading> + SlamBelief + ?Sized,
-        F::Error: Into<Error>,
-    {
-        self.replay_with(filter, every_step, grid_step)
-    }
-
-    /// [`Scenario::replay`] through a filter of another control or measurement type: `step`
-    /// applies one [`Step`] to it (a continuous-state filter moving by the step's
-    /// displacement, say). Errors are reported as [`Error::AtStep`].
-    pub fn replay_with<F: SlamBelief + ?Sized>(
-        &self,
-        filter: &mut F,
-        every_step: bool,
-        step: impl FnMut(&mut F, &Step) -> Result<()>,
-    ) -> Result<ReplayOutput> {
-        let mut steps = every_step.then(|| Vec::with_capacity(self.steps.len()));
-        self.drive(filter, step, |_, f| {
-            if let Some(s) = steps.as_mut() {
-                s.push(Snapshot::of(f)?);
-            }
-            Ok(())
-        })?;
-        Ok(ReplayOutput {
-            last: Snapshot::of(filter)?,
-            steps,
-        })
     }
 
     /// Applies `step` to every step in turn, then `on_step(k, filter)`; errors of `step` are
@@ -612,7 +1005,7 @@ impl Scenario {
     fn drive<F: ?Sized>(
         &self,
         filter: &mut F,
-        mut step: impl FnMut(&mut F, &Step) -> Result<()>,
+        mut step: impl FnMut(&mut F, &Step<D>) -> Result<()>,
         mut on_step: impl FnMut(usize, &F) -> Result<()>,
     ) -> Result<()> {
         for (k, st) in self.steps.iter().enumerate() {
@@ -626,12 +1019,684 @@ impl Scenario {
     }
 }
 
-/// One step of a grid filter: the move, then the reading.
-fn grid_step<F>(filter: &mut F, step: &Step) -> Result<()>
+impl<const D: usize> Scenario<D>
 where
-    F: BayesFilter<Control = GridMove, Measurement = Reading> + ?Sized,
-    F::Error: Into<Error>,
+    Dim<D>: FormatDim<D>,
 {
-    filter.predict(&step.motion).map_err(Into::into)?;
-    filter.update(&step.reading).map_err(Into::into)
+    /// Replays the scenario through `filter` and collects the format's output.
+    pub fn replay<F>(&self, filter: &mut F, every_step: bool) -> Result<ReplayOutput<D>>
+    where
+        F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>> + SlamBelief<D> + ?Sized,
+    {
+        self.replay_with(filter, every_step, grid_step)
+    }
+
+    /// [`Scenario::replay`] through a filter of another control or measurement type: `step`
+    /// applies one [`Step`] to it (a continuous-state filter moving by the step's
+    /// displacement, say). Errors are reported as [`Error::AtStep`].
+    pub fn replay_with<F: SlamBelief<D> + ?Sized>(
+        &self,
+        filter: &mut F,
+        every_step: bool,
+        step: impl FnMut(&mut F, &Step<D>) -> Result<()>,
+    ) -> Result<ReplayOutput<D>> {
+        let mut steps = every_step.then(|| Vec::with_capacity(self.steps.len()));
+        self.drive(filter, step, |_, f| {
+            if let Some(s) = steps.as_mut() {
+                s.push(Snapshot::of(f)?);
+            }
+            Ok(())
+        })?;
+        Ok(ReplayOutput {
+            last: Snapshot::of(filter)?,
+            steps,
+        })
+    }
+}
+
+/// One step of a grid filter: the move, then the reading.
+fn grid_step<const D: usize, F>(filter: &mut F, step: &Step<D>) -> Result<()>
+where
+    F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>> + ?Sized,
+{
+    filter.predict(&step.motion)?;
+    filter.update(&step.reading)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::Cell;
+    use crate::traits::Belief;
+    use crate::{EvidenceSource, LogLikelihood, motion};
+
+    /// The format's version-2 example.
+    const V2: &str = r#"{
+      "version": 2,
+      "grid": {"width": 5, "height": 4, "depth": 3},
+      "agent_prior": {"box": [0, 0, 0, 2, 3, 0]},
+      "objects": ["uniform"],
+      "sensor": {"radius": 0, "p_detect": 0.95, "p_false": 0.01},
+      "steps": [
+        {"move": [1, 0, 0], "contacts": [0]},
+        {"move": [0, 0, 1], "contacts": [1], "walls": [null, null, false, null, false, true]}
+      ]
+    }"#;
+
+    /// A 2D file using every field.
+    const V1: &str = r#"{
+      "grid": {"width": 6, "height": 4},
+      "agent_prior": {"box": [0, 0, 2, 3]},
+      "objects": ["uniform", [[1, 1, 1, 1, 1, 1], [1, 1, 1, 1, 1, 1], [0, 0, 0, 1, 1, 1], [0, 0, 0, 1, 1, 1]]],
+      "sensor": {"radius": 0, "p_detect": 0.95, "p_false": 0.01},
+      "steps": [
+        {"move": [1, 0], "contacts": [0, 0]},
+        {"move": [0, 1], "contacts": [0, 1], "walls": [false, false, false, true]},
+        {"move": [1, 0], "contacts": [0, null], "noise": [[0, 0.05, 0], [0.05, 0.8, 0.05], [0, 0.05, 0]]}
+      ]
+    }"#;
+
+    fn v2() -> Value {
+        serde_json::from_str(V2).unwrap()
+    }
+
+    fn v1() -> Value {
+        serde_json::from_str(V1).unwrap()
+    }
+
+    /// The path and message of the error a document of dimension `D` is rejected with.
+    fn reject<const D: usize>(doc: &Value) -> (String, String)
+    where
+        Dim<D>: FormatDim<D>,
+    {
+        match Scenario::<D>::from_json(&doc.to_string()) {
+            Err(Error::Scenario { path, message }) => (path, message),
+            Err(other) => panic!("wrong error kind: {other}"),
+            Ok(_) => panic!("accepted an invalid scenario: {doc}"),
+        }
+    }
+
+    fn reject3(edit: impl FnOnce(&mut Value)) -> (String, String) {
+        let mut v = v2();
+        edit(&mut v);
+        reject::<3>(&v)
+    }
+
+    fn reject2(edit: impl FnOnce(&mut Value)) -> (String, String) {
+        let mut v = v1();
+        edit(&mut v);
+        reject::<2>(&v)
+    }
+
+    fn kernel_3d() -> Value {
+        let mut k = vec![vec![vec![0.0; 3]; 3]; 3];
+        k[1][1][1] = 0.7;
+        k[0][1][1] = 0.1; // dz = -1
+        k[2][1][1] = 0.05; // dz = +1
+        k[1][1][2] = 0.15; // dx = +1
+        serde_json::json!(k)
+    }
+
+    #[test]
+    fn the_version_2_example_parses_with_its_meaning() {
+        let s = Scenario::<3>::from_json(V2).unwrap();
+        assert_eq!(s.grid().dims(), [5, 4, 3]);
+        assert_eq!(s.num_objects(), 1);
+        let box_cell = 1.0 / 12.0;
+        assert_eq!(s.agent_prior().at(Cell::at([2, 3, 0])), box_cell);
+        assert_eq!(s.agent_prior().at(Cell::at([0, 0, 0])), box_cell);
+        assert_eq!(s.agent_prior().at(Cell::at([0, 0, 1])), 0.0);
+        assert_eq!(s.agent_prior().at(Cell::at([3, 0, 0])), 0.0);
+        assert_eq!(s.object_priors()[0].at(Cell::at([4, 3, 2])), 1.0 / 60.0);
+        assert_eq!(s.steps()[0].motion, GridMove::by([1, 0, 0]));
+        let st = &s.steps()[1];
+        assert_eq!(st.motion.delta, [0, 0, 1]);
+        assert_eq!(st.reading.contacts, vec![Some(true)]);
+        assert_eq!(
+            st.reading.walls,
+            WallReadings([[None, None], [Some(false), None], [Some(false), Some(true)]])
+        );
+        assert!(s.is_deterministic());
+    }
+
+    #[test]
+    fn a_3d_file_round_trips_through_the_writer() {
+        let mut v = v2();
+        v["objects"] = serde_json::json!([
+            "uniform",
+            {"box": [1, 1, 1, 3, 2, 2]},
+            [
+                [[0, 0, 0, 0, 0], [0, 2, 0, 0, 0], [0, 0, 0, 0, 0], [0, 0, 0, 0, 0]],
+                [[0, 0, 0, 0, 0], [0, 0, 0, 0, 0], [0, 0, 0, 0, 1], [0, 0, 0, 0, 0]],
+                [[0, 0, 0, 0, 0], [0, 0, 0, 0, 0], [0, 0, 0, 0, 0], [1, 0, 0, 0, 0]]
+            ]
+        ]);
+        v["steps"][0]["contacts"] = serde_json::json!([0, null, 1]);
+        v["steps"][1]["contacts"] = serde_json::json!([null, 1, 0]);
+        v["steps"][1]["noise"] = kernel_3d();
+        let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
+        let text = s.to_json();
+        assert!(
+            text.starts_with(r#"{"version":2,"grid":{"width":5,"height":4,"depth":3},"#),
+            "{text}"
+        );
+        let again = Scenario::<3>::from_json(&text).unwrap();
+        assert_eq!(again, s);
+        assert_eq!(again.to_json(), text);
+        // The written kernel is k[l][j][i], the written priors [z][y][x].
+        let written: Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(written["steps"][1]["noise"][0][1][1], 0.1);
+        assert_eq!(written["steps"][1]["noise"][1][1][2], 0.15);
+        assert_eq!(written["objects"][2][1][2][4], 0.25);
+        assert_eq!(
+            written["steps"][1]["walls"],
+            serde_json::json!([null, null, 0, null, 0, 1])
+        );
+        match AnyScenario::from_json(&text).unwrap() {
+            AnyScenario::Three(t) => assert_eq!(t, s),
+            AnyScenario::Two(_) => panic!("a 3D file read as 2D"),
+        }
+        assert_eq!(AnyScenario::from(s.clone()).to_json(), text);
+    }
+
+    #[test]
+    fn a_2d_file_is_written_as_version_1_exactly() {
+        let s = Scenario::<2>::from_json(
+            r#"{"version": 2, "grid": {"width": 2, "height": 1}, "agent_prior": "uniform",
+                "sensor": {"radius": 0, "p_detect": 1, "p_false": 0},
+                "steps": [{"move": [1, 0], "walls": [null, true, null, null]},
+                          {"move": [0, 0], "noise": [[0, 0, 0], [0.25, 0.75, 0], [0, 0, 0]]}]}"#,
+        )
+        .unwrap();
+        assert_eq!(
+            s.to_json(),
+            concat!(
+                r#"{"version":1,"grid":{"width":2,"height":1},"agent_prior":[[0.5,0.5]],"#,
+                r#""objects":[],"sensor":{"radius":0,"p_detect":1.0,"p_false":0.0},"#,
+                r#""steps":[{"move":[1,0],"contacts":[],"walls":[null,1,null,null]},"#,
+                r#"{"move":[0,0],"contacts":[],"noise":[[0.0,0.0,0.0],[0.25,0.75,0.0],[0.0,0.0,0.0]]}]}"#
+            )
+        );
+        let full = Scenario::<2>::from_json(V1).unwrap();
+        assert_eq!(Scenario::<2>::from_json(&full.to_json()).unwrap(), full);
+        assert_eq!(AnyScenario::from_json(V1).unwrap(), AnyScenario::Two(full));
+    }
+
+    #[test]
+    fn version_rules() {
+        for version in [None, Some(1), Some(2)] {
+            let mut v = v1();
+            if let Some(n) = version {
+                v["version"] = serde_json::json!(n);
+            }
+            assert!(
+                Scenario::<2>::from_json(&v.to_string()).is_ok(),
+                "{version:?}"
+            );
+        }
+        let mut v = v2();
+        v.as_object_mut().unwrap().remove("version");
+        assert!(Scenario::<3>::from_json(&v.to_string()).is_ok());
+        let (path, msg) = reject3(|v| v["version"] = serde_json::json!(1));
+        assert_eq!(path, "version");
+        assert!(msg.contains("2D only") && msg.contains("depth"), "{msg}");
+        for bad in [0, 3] {
+            let (path, msg) = reject3(|v| v["version"] = serde_json::json!(bad));
+            assert_eq!(path, "version");
+            assert!(
+                msg.contains(&format!("unsupported format version {bad}")),
+                "{msg}"
+            );
+            let (path, _) = reject2(|v| v["version"] = serde_json::json!(bad));
+            assert_eq!(path, "version");
+        }
+        let (path, _) = reject3(|v| v["version"] = serde_json::json!("2"));
+        assert_eq!(path, "version");
+        // The file's dimension must be the one asked for; AnyScenario takes either.
+        let (path, msg) = reject::<2>(&v2());
+        assert_eq!(path, "grid.depth");
+        assert!(msg.contains("3D"), "{msg}");
+        let (path, msg) = reject::<3>(&v1());
+        assert_eq!(path, "grid");
+        assert!(msg.contains("depth") && msg.contains("2D"), "{msg}");
+        assert_eq!(AnyScenario::from_json(V1).unwrap().dimension(), 2);
+        assert_eq!(AnyScenario::from_json(V2).unwrap().dimension(), 3);
+        let err = AnyScenario::from_json(&{
+            let mut v = v2();
+            v["version"] = serde_json::json!(1);
+            v.to_string()
+        })
+        .unwrap_err();
+        assert!(err.to_string().starts_with("version: "), "{err}");
+    }
+
+    #[test]
+    fn grid_extents_in_3d() {
+        let (path, msg) = reject3(|v| v["grid"]["depth"] = serde_json::json!(0));
+        assert_eq!(path, "grid");
+        assert!(msg.contains("at least 1"), "{msg}");
+        let (path, _) = reject3(|v| v["grid"]["depth"] = serde_json::json!(-1));
+        assert_eq!(path, "grid.depth");
+        let (path, msg) = reject3(|v| {
+            v["grid"] = serde_json::json!({"width": 1000, "height": 1000, "depth": 1000})
+        });
+        assert_eq!(path, "grid");
+        assert!(msg.contains("more than"), "{msg}");
+    }
+
+    #[test]
+    fn fields_of_the_wrong_dimension_are_named() {
+        // A 3D file with 2D fields.
+        let (path, msg) = reject3(|v| v["steps"][0]["move"] = serde_json::json!([1, 0]));
+        assert_eq!(path, "steps[0].move");
+        assert!(msg.contains("3 displacements [dx, dy, dz]"), "{msg}");
+        let (path, msg) =
+            reject3(|v| v["steps"][1]["walls"] = serde_json::json!([null, null, false, null]));
+        assert_eq!(path, "steps[1].walls");
+        assert!(
+            msg.contains("invalid length 4")
+                && msg.contains("[x_min, x_max, y_min, y_max, z_min, z_max]"),
+            "{msg}"
+        );
+        let (path, msg) = reject3(|v| {
+            v["steps"][1]["noise"] = serde_json::json!([[0, 0, 0], [0, 1, 0], [0, 0, 0]])
+        });
+        assert_eq!(path, "steps[1].noise");
+        assert!(
+            msg.contains("3x3x3 kernel k[l][j][i]") && msg.contains("nested 2 deep"),
+            "{msg}"
+        );
+        let (path, msg) = reject3(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 2, 3]));
+        assert_eq!(path, "agent_prior.box");
+        assert!(msg.contains("[x0, y0, z0, x1, y1, z1]"), "{msg}");
+        let (path, msg) = reject3(|v| v["objects"][0] = serde_json::json!(vec![vec![1; 5]; 4]));
+        assert_eq!(path, "objects[0]");
+        assert!(msg.contains("nested 3 deep ([z][y][x])"), "{msg}");
+        // A 2D file with 3D fields.
+        let (path, msg) = reject2(|v| v["steps"][0]["move"] = serde_json::json!([1, 0, 0]));
+        assert_eq!(path, "steps[0].move");
+        assert!(msg.contains("2 displacements [dx, dy]"), "{msg}");
+        let (path, msg) =
+            reject2(|v| v["steps"][1]["walls"] = serde_json::json!([0, 0, 0, 1, 0, 0]));
+        assert_eq!(path, "steps[1].walls");
+        assert!(msg.contains("[left, right, down, up]"), "{msg}");
+        let (path, msg) = reject2(|v| v["steps"][2]["noise"] = kernel_3d());
+        assert_eq!(path, "steps[2].noise");
+        assert!(msg.contains("3x3 kernel k[j][i]"), "{msg}");
+        let (path, msg) =
+            reject2(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 0, 2, 3, 0]));
+        assert_eq!(path, "agent_prior.box");
+        assert!(
+            msg.contains("4 corner coordinates [x0, y0, x1, y1]"),
+            "{msg}"
+        );
+        let (path, msg) =
+            reject2(|v| v["objects"][1] = serde_json::json!(vec![vec![vec![1; 6]; 4]; 2]));
+        assert_eq!(path, "objects[1]");
+        assert!(msg.contains("nested 2 deep ([y][x])"), "{msg}");
+    }
+
+    #[test]
+    fn kernel_shapes_and_weights() {
+        let (path, msg) = reject3(|v| {
+            let mut k = kernel_3d();
+            k[2] = serde_json::json!([[0, 0, 0], [0, 0, 0]]);
+            v["steps"][1]["noise"] = k;
+        });
+        assert_eq!(path, "steps[1].noise[2]");
+        assert!(msg.contains("expected 3 kernel rows, found 2"), "{msg}");
+        let (path, msg) = reject3(|v| {
+            let mut k = kernel_3d();
+            k[0][0][2] = serde_json::json!("a");
+            v["steps"][1]["noise"] = k;
+        });
+        assert_eq!(path, "steps[1].noise[0][0][2]");
+        assert!(msg.contains("a kernel weight"), "{msg}");
+        let (path, msg) = reject3(|v| {
+            let mut k = kernel_3d();
+            k[1][1][1] = serde_json::json!(0.5);
+            v["steps"][1]["noise"] = k;
+        });
+        assert_eq!(path, "steps[1].noise");
+        assert!(msg.contains("sum to 1"), "{msg}");
+        let (path, msg) = reject3(|v| {
+            let mut k = kernel_3d();
+            k[0][0][0] = serde_json::json!(-0.1);
+            k[1][1][1] = serde_json::json!(0.8);
+            v["steps"][1]["noise"] = k;
+        });
+        assert_eq!(path, "steps[1].noise");
+        assert!(msg.contains("[0, 1]"), "{msg}");
+        // Displacement (i - 1, j - 1, l - 1) has weight k[l][j][i].
+        let mut v = v2();
+        v["steps"][1]["noise"] = kernel_3d();
+        let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
+        let k = s.steps()[1].motion.noise.unwrap();
+        let taps: Vec<_> = k.taps().collect();
+        assert_eq!(
+            taps,
+            vec![
+                ([0, 0, -1], 0.1),
+                ([0, 0, 0], 0.7),
+                ([1, 0, 0], 0.15),
+                ([0, 0, 1], 0.05)
+            ]
+        );
+        assert!(!s.is_deterministic());
+    }
+
+    #[test]
+    fn nested_priors_in_3d() {
+        // Weight 3 at (x, y, z) = (4, 2, 1), weight 1 at (0, 3, 2).
+        let mut w = vec![vec![vec![0.0; 5]; 4]; 3];
+        w[1][2][4] = 3.0;
+        w[2][3][0] = 1.0;
+        let mut v = v2();
+        v["agent_prior"] = serde_json::json!(w);
+        let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
+        let p = s.agent_prior();
+        assert_eq!(p.at(Cell::at([4, 2, 1])), 0.75);
+        assert_eq!(p.at(Cell::at([0, 3, 2])), 0.25);
+        assert_eq!(p.mass().iter().filter(|&&m| m > 0.0).count(), 2);
+        let mut scaled = w.clone();
+        scaled[1][2][4] = 0.75;
+        scaled[2][3][0] = 0.25;
+        assert_eq!(p.to_json(), serde_json::json!(scaled));
+
+        let set = |edit: fn(&mut Value)| {
+            reject3(|v| {
+                let mut prior = serde_json::json!(vec![vec![vec![1.0; 5]; 4]; 3]);
+                edit(&mut prior);
+                v["objects"][0] = prior;
+            })
+        };
+        let (path, msg) = set(|p| {
+            p.as_array_mut().unwrap().pop();
+        });
+        assert_eq!(path, "objects[0]");
+        assert!(
+            msg.contains("expected 3 layers (the grid's depth), found 2"),
+            "{msg}"
+        );
+        let (path, msg) = set(|p| {
+            p[1].as_array_mut().unwrap().pop();
+        });
+        assert_eq!(path, "objects[0][1]");
+        assert!(
+            msg.contains("expected 4 rows (the grid's height), found 3"),
+            "{msg}"
+        );
+        let (path, msg) = set(|p| p[1][2] = serde_json::json!([1, 1, 1, 1, 1, 1]));
+        assert_eq!(path, "objects[0][1][2]");
+        assert!(
+            msg.contains("expected 5 weights (the grid's width), found 6"),
+            "{msg}"
+        );
+        let (path, msg) = set(|p| p[2][3][4] = serde_json::json!(-0.5));
+        assert_eq!(path, "objects[0][2][3][4]");
+        assert!(msg.contains("non-negative"), "{msg}");
+        let (path, msg) = set(|p| p[0][0][1] = serde_json::json!("x"));
+        assert_eq!(path, "objects[0][0][0][1]");
+        assert!(msg.contains("expected a weight"), "{msg}");
+        let (path, msg) = set(|p| p[0][1] = serde_json::json!(1));
+        assert_eq!(path, "objects[0][0][1]");
+        assert!(msg.contains("expected an array of 5 weights"), "{msg}");
+        let (path, msg) = set(|p| p[2][0][0] = serde_json::json!([1]));
+        assert_eq!(path, "objects[0][2][0][0]");
+        assert!(msg.contains("found an array"), "{msg}");
+        let (path, msg) = set(|p| *p = serde_json::json!(vec![vec![vec![0; 5]; 4]; 3]));
+        assert_eq!(path, "objects[0]");
+        assert!(msg.contains("no mass"), "{msg}");
+        let (path, msg) = reject3(|v| v["objects"][0] = serde_json::json!([]));
+        assert_eq!(path, "objects[0]");
+        assert!(msg.contains("expected 3 layers"), "{msg}");
+    }
+
+    #[test]
+    fn nested_priors_in_2d_keep_the_version_1_errors() {
+        let (path, msg) = reject2(|v| v["objects"][1] = serde_json::json!([[1, 1, 1, 1, 1, 1]]));
+        assert_eq!(path, "objects[1]");
+        assert!(msg.contains("expected 4 rows"), "{msg}");
+        let (path, msg) = reject2(|v| v["objects"][1][2] = serde_json::json!([1, 1, 1]));
+        assert_eq!(path, "objects[1][2]");
+        assert!(msg.contains("expected 6 weights"), "{msg}");
+        let (path, msg) = reject2(|v| v["objects"][1][3][4] = serde_json::json!(-0.5));
+        assert_eq!(path, "objects[1][3][4]");
+        assert!(msg.contains("non-negative"), "{msg}");
+        let s = Scenario::<2>::from_json(V1).unwrap();
+        assert_eq!(s.object_priors()[1].at(Cell::new(0, 2)), 0.0);
+        assert!((s.object_priors()[1].at(Cell::new(0, 0)) - 1.0 / 18.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn boxes_in_3d() {
+        let mut v = v2();
+        v["agent_prior"] = serde_json::json!({"box": [1, 0, 2, 3, 1, 2]});
+        let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
+        let inside = |c: Cell<3>| (1..=3).contains(&c.x()) && c.y() <= 1 && c.z() == 2;
+        for c in s.grid().cells() {
+            let want = if inside(c) { 1.0 / 6.0 } else { 0.0 };
+            assert!((s.agent_prior().at(c) - want).abs() < 1e-15, "{c}");
+        }
+        let (path, msg) =
+            reject3(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 2, 1, 1, 1]));
+        assert_eq!(path, "agent_prior.box");
+        assert!(
+            msg.contains("z0 <= z1") && msg.contains("[0, 0, 2, 1, 1, 1]"),
+            "{msg}"
+        );
+        let (path, msg) =
+            reject3(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 0, 1, 1, 3]));
+        assert_eq!(path, "agent_prior.box");
+        assert!(msg.contains("inside the 5x4x3 grid"), "{msg}");
+        let (path, _) =
+            reject3(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, -1, 1, 1, 1]));
+        assert_eq!(path, "agent_prior.box");
+        let (path, _) =
+            reject3(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 0.5, 1, 1, 1]));
+        assert_eq!(path, "agent_prior.box[2]");
+    }
+
+    #[test]
+    fn readings_in_3d() {
+        let (path, msg) = reject3(|v| v["steps"][1]["contacts"] = serde_json::json!([1, 0]));
+        assert_eq!(path, "steps[1].contacts");
+        assert!(msg.contains("one reading per object (1), found 2"), "{msg}");
+        let (path, _) = reject3(|v| v["steps"][1]["walls"][5] = serde_json::json!(2));
+        assert_eq!(path, "steps[1].walls[5]");
+        let (path, _) = reject3(|v| v["steps"][0]["move"][2] = serde_json::json!(0.5));
+        assert_eq!(path, "steps[0].move[2]");
+        let (path, msg) = reject3(|v| v["steps"][0]["moves"] = serde_json::json!([0, 0, 0]));
+        assert_eq!(path, "steps[0].moves");
+        assert!(msg.contains("unknown field"), "{msg}");
+    }
+
+    /// An agent-only histogram filter written for these tests, in any dimension.
+    struct Hist<const D: usize> {
+        grid: Grid<D>,
+        mass: Vec<f64>,
+        sensor: ContactSensor,
+        log_evidence: f64,
+    }
+
+    impl<const D: usize> Hist<D> {
+        fn new(prior: &GridMarginal<D>, sensor: ContactSensor) -> Self {
+            Hist {
+                grid: prior.grid(),
+                mass: prior.mass().to_vec(),
+                sensor,
+                log_evidence: 0.0,
+            }
+        }
+
+        fn renormalise(&mut self, q: Vec<f64>, during: EvidenceSource) -> Result<()> {
+            let z: f64 = q.iter().sum();
+            if z <= 0.0 {
+                return Err(Error::ZeroEvidence { during });
+            }
+            self.mass = q.into_iter().map(|m| m / z).collect();
+            self.log_evidence += z.ln();
+            Ok(())
+        }
+    }
+
+    impl<const D: usize> Belief<D> for Hist<D> {
+        type State = Cell<D>;
+        fn map_estimate(&self) -> Cell<D> {
+            self.marginal().map_cell()
+        }
+        fn entropy(&self) -> f64 {
+            self.marginal().entropy()
+        }
+        fn log_evidence(&self) -> f64 {
+            self.log_evidence
+        }
+        fn marginal(&self) -> GridMarginal<D> {
+            GridMarginal::from_weights(self.grid, self.mass.clone()).unwrap()
+        }
+    }
+
+    impl<const D: usize> BayesFilter<D> for Hist<D> {
+        type Control = GridMove<D>;
+        type Measurement = Reading<D>;
+        fn predict(&mut self, mv: &GridMove<D>) -> Result<()> {
+            let mut dst = vec![0.0; self.grid.len()];
+            let mut tmp = vec![0.0; self.grid.len()];
+            motion::apply_move(self.grid, mv, &self.mass, &mut dst, &mut tmp);
+            self.renormalise(dst, EvidenceSource::Motion)
+        }
+        fn update(&mut self, r: &Reading<D>) -> Result<()> {
+            r.ensure_objects(0)?;
+            let (grid, sensor) = (self.grid, self.sensor);
+            self.update_log_likelihood(&|c: &Cell<D>| {
+                sensor.wall_likelihood(grid, &r.walls, *c).ln()
+            })
+        }
+        fn update_log_likelihood<L>(&mut self, likelihood: &L) -> Result<()>
+        where
+            L: LogLikelihood<Cell<D>> + Sync + ?Sized,
+        {
+            let q = self
+                .grid
+                .cells()
+                .zip(&self.mass)
+                .map(|(c, m)| m * likelihood.log_likelihood(&c).exp())
+                .collect();
+            self.renormalise(q, EvidenceSource::Measurement)
+        }
+    }
+
+    impl<const D: usize> SlamBelief<D> for Hist<D> {
+        fn num_objects(&self) -> usize {
+            0
+        }
+        fn object_marginal(&self, index: usize) -> Result<GridMarginal<D>> {
+            Err(Error::NoSuchObject { index, count: 0 })
+        }
+    }
+
+    const CORRIDOR_3D: &str = r#"{
+      "grid": {"width": 3, "height": 2, "depth": 2},
+      "agent_prior": "uniform",
+      "sensor": {"radius": 0, "p_detect": 1, "p_false": 0},
+      "steps": [
+        {"move": [1, 0, 0]},
+        {"move": [0, 0, 1], "walls": [null, null, true, null, null, null]},
+        {"move": [0, 0, 0], "walls": [null, true, null, null, null, null]}
+      ]
+    }"#;
+
+    #[test]
+    fn replays_print_marginals_as_z_y_x() {
+        let s = Scenario::<3>::from_json(CORRIDOR_3D).unwrap();
+        let mut f = Hist::new(s.agent_prior(), s.sensor());
+        let out = s.replay(&mut f, true).unwrap();
+        // Moving +x keeps x >= 1 (2/3 of the mass), +z keeps z = 0 (1/2), y_min keeps y = 0
+        // (1/2), x_max keeps x = 2 (1/2): the agent ends at (2, 0, 1).
+        let mut want = vec![vec![vec![0.0; 3]; 2]; 2];
+        want[1][0][2] = 1.0;
+        assert_eq!(out.last.agent, want);
+        assert!(out.last.objects.is_empty());
+        let ln = (2.0f64 / 3.0 * 0.5 * 0.5 * 0.5).ln();
+        assert!((out.last.log_evidence - ln).abs() < 1e-15);
+        let steps = out.steps.as_ref().unwrap();
+        assert_eq!(steps.len(), 3);
+        assert_eq!(steps.last(), Some(&out.last));
+        // After the first step: x in {1, 2}, uniform over y and z.
+        assert_eq!(
+            <Dim<3>>::flatten(&steps[0].agent),
+            [
+                0.0, 0.125, 0.125, 0.0, 0.125, 0.125, 0.0, 0.125, 0.125, 0.0, 0.125, 0.125
+            ]
+        );
+        let json: Value = serde_json::to_value(&out).unwrap();
+        assert_eq!(json["agent"][1][0][2], 1.0);
+        assert_eq!(json["steps"].as_array().unwrap().len(), 3);
+        let back: ReplayOutput<3> = serde_json::from_value(json).unwrap();
+        assert_eq!(back, out);
+        assert_eq!(Snapshot::of(&f).unwrap(), out.last);
+    }
+
+    #[test]
+    fn replay_errors_name_the_step_and_keep_the_filter() {
+        let mut v: Value = serde_json::from_str(CORRIDOR_3D).unwrap();
+        v["steps"][2]["walls"] = serde_json::json!([true, null, null, null, null, null]);
+        let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
+        let mut f = Hist::new(s.agent_prior(), s.sensor());
+        let mut seen = Vec::new();
+        let err = s
+            .run(&mut f, |k, f| {
+                seen.push((k, f.log_evidence()));
+                Ok(())
+            })
+            .unwrap_err();
+        assert!(
+            matches!(&err, Error::AtStep { step: 2, error } if matches!(**error, Error::ZeroEvidence { .. })),
+            "{err}"
+        );
+        assert!(err.to_string().starts_with("steps[2]: "), "{err}");
+        assert_eq!(seen.len(), 2);
+        assert_eq!(f.log_evidence(), seen[1].1);
+        assert_eq!(f.mass.iter().filter(|&&m| m > 0.0).count(), 2);
+        // The same errors from replay, and from a step function of replay_with.
+        let mut g = Hist::new(s.agent_prior(), s.sensor());
+        assert_eq!(s.replay(&mut g, false).unwrap_err(), err);
+        let mut g = Hist::new(s.agent_prior(), s.sensor());
+        let err = s
+            .replay_with(&mut g, true, |_, st| {
+                if st.motion.delta == [0, 0, 1] {
+                    Err(Error::InvalidParameter {
+                        name: "move",
+                        reason: "refused".into(),
+                    })
+                } else {
+                    Ok(())
+                }
+            })
+            .unwrap_err();
+        assert!(matches!(err, Error::AtStep { step: 1, .. }), "{err}");
+    }
+
+    #[test]
+    fn replay_in_2d_prints_rows() {
+        let s = Scenario::<2>::from_json(
+            r#"{"grid": {"width": 3, "height": 2}, "agent_prior": {"box": [0, 0, 2, 0]},
+                "sensor": {"radius": 0, "p_detect": 0.9, "p_false": 0.1},
+                "steps": [{"move": [2, 0], "walls": [null, 1, null, null]}]}"#,
+        )
+        .unwrap();
+        let out = s
+            .replay(&mut Hist::new(s.agent_prior(), s.sensor()), false)
+            .unwrap();
+        assert_eq!(out.last.agent, vec![vec![0.0, 0.0, 1.0], vec![0.0; 3]]);
+        assert!(out.steps.is_none());
+        assert!((out.last.log_evidence - (0.9f64 / 3.0).ln()).abs() < 1e-15);
+        assert_eq!(
+            serde_json::to_string(&out).unwrap(),
+            format!(
+                r#"{{"agent":[[0.0,0.0,1.0],[0.0,0.0,0.0]],"objects":[],"log_evidence":{}}}"#,
+                out.last.log_evidence
+            )
+        );
+    }
 }

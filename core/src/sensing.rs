@@ -1,5 +1,6 @@
-//! Sensing models of a known world made of axis-aligned boxes, usable by every backend through
-//! [`LogLikelihood`] on world points (grid backends evaluate them at cell centres).
+//! Sensing models of a known world made of axis-aligned boxes, in any dimension `D` (2 and 3
+//! in the thesis), usable by every backend through [`LogLikelihood`] on world points (grid
+//! backends evaluate them at cell centres).
 //!
 //! - [`FeatureSensor`]: the thesis's feature sensing (section 3.4, eq. 3.3). Each feature type
 //!   (corner, edge, surface) is sensed with probability `p_f = exp(-(beta * dist)^2)`, `dist`
@@ -8,10 +9,18 @@
 //!   `1 - JSD(y || y_hat)`, `y_hat` the vector expected there, with both vectors normalised to
 //!   distributions and the Jensen-Shannon divergence in bits, so the likelihood lies in [0, 1].
 //! - [`ContactDirectionSensor`]: the chapter-4 feature vector (section 4.4.1): whether a contact
-//!   is present, and on which of the four cardinal sides (left, right, down, up), each entry read
-//!   with an error probability `epsilon`.
+//!   is present, and on which sides (the four cardinal sides left, right, down, up in 2D; the
+//!   six faces of a cube in 3D), each entry read with an error probability `epsilon`.
 //! - Binary contact with detection and false-alarm probabilities is
 //!   [`crate::ContactSensor`].
+//!
+//! ## Features of a box
+//! A box's features are the sets of its points where at least `k` coordinates sit on the box's
+//! boundary (its `k`-skeleton, [`AxisBox::skeleton_distance`]): the corners are `k = D`, the
+//! edges `k = D - 1` and the surface `k = D - 2`. In 3D a table is a solid: its surface is its
+//! six faces (`k = 1`), its edges the twelve edges (`k = 2`) and its corners the eight corners.
+//! In 2D a table is seen from above: its surface is the table top itself (`k = 0`, the whole
+//! closed box), its edges the boundary and its corners the four corners.
 //!
 //! ```
 //! use haptic_core::sensing::{AxisBox, BoxWorld, FeatureSensor};
@@ -26,103 +35,246 @@
 //! assert!(reading.log_likelihood(&Point2::new(0.5, 2.0)) < reading.log_likelihood(&Point2::new(1.0, 0.5)));
 //! # Ok::<(), haptic_core::Error>(())
 //! ```
+//!
+//! The same in 3D: a table top 1 m x 0.5 m at height 0.7 m, felt at its corner, its edge, its
+//! top surface and in the air.
+//!
+//! ```
+//! use haptic_core::sensing::{AxisBox, BoxWorld, FeatureSensor};
+//! use haptic_core::Point3;
+//!
+//! let table = AxisBox::new(Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 0.5, 0.7))?;
+//! let sensor = FeatureSensor::new(BoxWorld::new(vec![table]), 300.0)?;
+//! assert_eq!(sensor.expected(Point3::new(1.0, 0.5, 0.7)), [1.0, 1.0, 1.0, 0.0]); // corner
+//! assert_eq!(sensor.expected(Point3::new(0.5, 0.5, 0.7)), [0.0, 1.0, 1.0, 0.0]); // edge
+//! assert_eq!(sensor.expected(Point3::new(0.5, 0.25, 0.7)), [0.0, 0.0, 1.0, 0.0]); // surface
+//! assert_eq!(sensor.expected(Point3::new(0.5, 0.25, 1.0)), [0.0, 0.0, 0.0, 1.0]); // air
+//! # Ok::<(), haptic_core::Error>(())
+//! ```
 
 use crate::error::{Error, Result};
-use crate::geometry::Point2;
+use crate::geometry::{Point, Vector};
+use crate::grid::Wall;
 use crate::traits::LogLikelihood;
 
-/// An axis-aligned box `[min.x, max.x] x [min.y, max.y]` (a table, a wall, a socket plate).
+/// An axis-aligned box `[min[0], max[0]] x ... x [min[D-1], max[D-1]]` (a table, a wall, a
+/// socket plate).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct AxisBox {
-    min: Point2,
-    max: Point2,
+pub struct AxisBox<const D: usize = 2> {
+    min: Point<D>,
+    max: Point<D>,
 }
 
-impl AxisBox {
-    /// A box with finite corners, `min <= max` on both axes.
-    pub fn new(min: Point2, max: Point2) -> Result<Self> {
-        let finite = [min.x, min.y, max.x, max.y].iter().all(|v| v.is_finite());
-        if !finite || min.x > max.x || min.y > max.y {
+impl<const D: usize> AxisBox<D> {
+    /// A box with finite corners, `min <= max` on every axis.
+    pub fn new(min: Point<D>, max: Point<D>) -> Result<Self> {
+        let finite = min.iter().chain(max.iter()).all(|v| v.is_finite());
+        if !finite || (0..D).any(|k| min[k] > max[k]) {
             return Err(Error::InvalidParameter {
                 name: "box",
-                reason: format!("corners {min:?}, {max:?} are not an ordered finite box"),
+                reason: format!(
+                    "corners {:?}, {:?} are not an ordered finite box",
+                    min.coords.as_slice(),
+                    max.coords.as_slice()
+                ),
             });
         }
         Ok(AxisBox { min, max })
     }
 
-    /// Lower-left corner.
-    pub fn min(&self) -> Point2 {
+    /// The corner with the smallest coordinates.
+    pub fn min(&self) -> Point<D> {
         self.min
     }
 
-    /// Upper-right corner.
-    pub fn max(&self) -> Point2 {
+    /// The corner with the largest coordinates.
+    pub fn max(&self) -> Point<D> {
         self.max
     }
 
-    /// The four corners.
-    pub fn corners(&self) -> [Point2; 4] {
-        [
-            self.min,
-            Point2::new(self.max.x, self.min.y),
-            self.max,
-            Point2::new(self.min.x, self.max.y),
-        ]
+    /// The `2^D` corners; bit `k` of a corner's index says it takes `max[k]` (else `min[k]`) on
+    /// axis `k`, so index 0 is [`AxisBox::min`] and the last one is [`AxisBox::max`].
+    pub fn corners(&self) -> Vec<Point<D>> {
+        (0..1usize << D)
+            .map(|bits| {
+                Point::<D>::from(Vector::<D>::from_fn(|k, _| {
+                    if bits >> k & 1 == 1 {
+                        self.max[k]
+                    } else {
+                        self.min[k]
+                    }
+                }))
+            })
+            .collect()
     }
 
     /// Whether a point lies in the closed box.
-    pub fn contains(&self, p: Point2) -> bool {
-        (self.min.x..=self.max.x).contains(&p.x) && (self.min.y..=self.max.y).contains(&p.y)
+    pub fn contains(&self, p: Point<D>) -> bool {
+        (0..D).all(|k| (self.min[k]..=self.max[k]).contains(&p[k]))
     }
 
-    /// Distance from a point to the box (0 inside): the "surface" distance.
-    pub fn distance(&self, p: Point2) -> f64 {
-        let dx = (self.min.x - p.x).max(0.0).max(p.x - self.max.x);
-        let dy = (self.min.y - p.y).max(0.0).max(p.y - self.max.y);
-        dx.hypot(dy)
+    /// Whether a point lies in the open box (inside the solid, not on its boundary).
+    pub fn interior_contains(&self, p: Point<D>) -> bool {
+        (0..D).all(|k| self.min[k] < p[k] && p[k] < self.max[k])
     }
 
-    /// Distance from a point to the box's boundary: the "edge" distance.
-    pub fn boundary_distance(&self, p: Point2) -> f64 {
-        if self.contains(p) {
-            (p.x - self.min.x)
-                .min(self.max.x - p.x)
-                .min(p.y - self.min.y)
-                .min(self.max.y - p.y)
-        } else {
-            self.distance(p)
+    /// Distance from a point to the set of the box's points where at least `k` coordinates sit
+    /// on the boundary (`min[i]` or `max[i]`): `k = 0` is the closed box, `k = 1` its boundary,
+    /// `k = D` its corners; `k > D` is the empty set (infinitely far).
+    ///
+    /// Exact and closed-form: per axis, a free coordinate costs its distance to the interval
+    /// `[min, max]`, a coordinate pinned to the boundary its distance to the nearer end; the
+    /// nearest point pins the `k` axes where pinning costs least.
+    pub fn skeleton_distance(&self, p: Point<D>, k: usize) -> f64 {
+        if k > D {
+            return f64::INFINITY;
         }
+        // (free, pinned) distances per axis; pinned >= free.
+        let mut free = [0.0; D];
+        let mut extra = [(0.0, 0.0, 0usize); D];
+        for i in 0..D {
+            let (lo, hi, x) = (self.min[i], self.max[i], p[i]);
+            free[i] = (lo - x).max(0.0).max(x - hi);
+            let pinned = (x - lo).abs().min((hi - x).abs());
+            extra[i] = (pinned * pinned - free[i] * free[i], pinned, i);
+        }
+        if k > 0 {
+            extra.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+            for &(_, pinned, i) in &extra[..k] {
+                free[i] = pinned;
+            }
+        }
+        free.iter().fold(0.0, |acc: f64, d| acc.hypot(*d))
+    }
+
+    /// Distance from a point to the box (0 inside).
+    pub fn distance(&self, p: Point<D>) -> f64 {
+        self.skeleton_distance(p, 0)
+    }
+
+    /// Distance from a point to the box's boundary (the nearest side inside, the box outside).
+    pub fn boundary_distance(&self, p: Point<D>) -> f64 {
+        self.skeleton_distance(p, 1)
     }
 
     /// Distance from a point to the nearest corner.
-    pub fn corner_distance(&self, p: Point2) -> f64 {
-        self.corners()
-            .iter()
-            .map(|c| c.distance(p))
-            .fold(f64::INFINITY, f64::min)
+    pub fn corner_distance(&self, p: Point<D>) -> f64 {
+        self.skeleton_distance(p, D)
+    }
+
+    /// Distance to the nearest edge (the `D - 1`-skeleton: in 3D the twelve edges, in 2D the
+    /// boundary, [`AxisBox::boundary_distance`]).
+    pub fn edge_distance(&self, p: Point<D>) -> f64 {
+        self.skeleton_distance(p, D.saturating_sub(1))
+    }
+
+    /// Distance to the surface (the `D - 2`-skeleton: in 3D the six faces,
+    /// [`AxisBox::boundary_distance`]; in 2D the table top itself, [`AxisBox::distance`]).
+    pub fn surface_distance(&self, p: Point<D>) -> f64 {
+        self.skeleton_distance(p, D.saturating_sub(2))
+    }
+
+    /// The segment parameter `t` in `[0, 1]` at which `from + t * delta` first enters the open
+    /// box, and the axis of the face it enters through; `None` if it never does or if `from` is
+    /// already inside.
+    fn entry(&self, from: Point<D>, delta: Vector<D>) -> Option<(f64, usize)> {
+        let (mut enter, mut exit, mut axis) = (f64::NEG_INFINITY, f64::INFINITY, 0);
+        for k in 0..D {
+            let (lo, hi, x, d) = (self.min[k], self.max[k], from[k], delta[k]);
+            if d == 0.0 {
+                if !(lo < x && x < hi) {
+                    return None;
+                }
+                continue;
+            }
+            let (t1, t2) = ((lo - x) / d, (hi - x) / d);
+            let (a, b) = if t1 < t2 { (t1, t2) } else { (t2, t1) };
+            if a > enter {
+                (enter, axis) = (a, k);
+            }
+            exit = exit.min(b);
+        }
+        ((0.0..1.0).contains(&enter) && enter < exit).then_some((enter, axis))
     }
 }
 
 /// A known world: a set of axis-aligned boxes.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct BoxWorld {
-    boxes: Vec<AxisBox>,
+#[derive(Clone, Debug, PartialEq)]
+pub struct BoxWorld<const D: usize = 2> {
+    boxes: Vec<AxisBox<D>>,
 }
 
-impl BoxWorld {
+impl<const D: usize> Default for BoxWorld<D> {
+    fn default() -> Self {
+        BoxWorld { boxes: Vec::new() }
+    }
+}
+
+impl<const D: usize> BoxWorld<D> {
     /// A world of boxes.
-    pub fn new(boxes: Vec<AxisBox>) -> Self {
+    pub fn new(boxes: Vec<AxisBox<D>>) -> Self {
         BoxWorld { boxes }
     }
 
     /// The boxes.
-    pub fn boxes(&self) -> &[AxisBox] {
+    pub fn boxes(&self) -> &[AxisBox<D>] {
         &self.boxes
     }
 
-    fn nearest(&self, f: impl Fn(&AxisBox) -> f64) -> f64 {
+    /// The smallest of `f` over the boxes (infinite for an empty world).
+    pub fn nearest(&self, f: impl Fn(&AxisBox<D>) -> f64) -> f64 {
         self.boxes.iter().map(f).fold(f64::INFINITY, f64::min)
+    }
+
+    /// Whether a point lies inside a box's solid (not on its boundary): a place a hand cannot
+    /// be.
+    pub fn in_solid(&self, p: Point<D>) -> bool {
+        self.boxes.iter().any(|b| b.interior_contains(p))
+    }
+
+    /// A guarded move: the point reached moving in a straight line from `from` by `delta`,
+    /// stopping where the path would first enter a box's solid (the coordinate normal to the
+    /// face it meets is set to that face exactly). Sliding along a face, or leaving a box one
+    /// starts inside, is not blocked. A non-finite `delta` is an error.
+    ///
+    /// ```
+    /// use haptic_core::sensing::{AxisBox, BoxWorld};
+    /// use haptic_core::{Point3, Vector3};
+    ///
+    /// let table = AxisBox::new(Point3::new(0.0, 0.0, 0.0), Point3::new(2.0, 1.0, 0.75))?;
+    /// let world = BoxWorld::new(vec![table]);
+    /// // Lowering the hand 1 m from 20 cm above the top: it stops on the top.
+    /// let p = world.guarded_move(Point3::new(1.0, 0.5, 0.95), Vector3::new(0.0, 0.0, -1.0))?;
+    /// assert_eq!(p, Point3::new(1.0, 0.5, 0.75));
+    /// // Sliding along the top is free.
+    /// let q = world.guarded_move(p, Vector3::new(0.5, 0.0, 0.0))?;
+    /// assert_eq!(q, Point3::new(1.5, 0.5, 0.75));
+    /// # Ok::<(), haptic_core::Error>(())
+    /// ```
+    pub fn guarded_move(&self, from: Point<D>, delta: Vector<D>) -> Result<Point<D>> {
+        crate::geometry::ensure_finite(&from.coords, "start")?;
+        crate::geometry::ensure_finite(&delta, "displacement")?;
+        let mut stop: Option<(f64, usize, f64)> = None;
+        for b in &self.boxes {
+            if let Some((t, axis)) = b.entry(from, delta)
+                && stop.is_none_or(|s| t < s.0)
+            {
+                let face = if delta[axis] > 0.0 {
+                    b.min[axis]
+                } else {
+                    b.max[axis]
+                };
+                stop = Some((t, axis, face));
+            }
+        }
+        Ok(match stop {
+            None => from + delta,
+            Some((t, axis, face)) => {
+                let mut p = from + delta * t;
+                p[axis] = face;
+                p
+            }
+        })
     }
 }
 
@@ -132,37 +284,94 @@ pub fn feature_probability(beta: f64, dist: f64) -> f64 {
 }
 
 /// Jensen-Shannon divergence in bits of two distributions (normalised here; zero entries
-/// contribute nothing). It lies in [0, 1] and is 0 exactly when the distributions agree.
+/// contribute nothing). It lies in [0, 1], is symmetric, and is 0 exactly when the
+/// distributions agree. Entries beyond the shorter slice are ignored.
 pub fn jensen_shannon(p: &[f64], q: &[f64]) -> f64 {
     let (sp, sq): (f64, f64) = (p.iter().sum(), q.iter().sum());
-    let kl = |a: &[f64], sa: f64, m: &[f64]| -> f64 {
-        a.iter()
-            .zip(m)
-            .filter(|(x, _)| **x > 0.0)
-            .map(|(x, mm)| (x / sa) * ((x / sa) / mm).log2())
-            .sum()
-    };
-    let m: Vec<f64> = p
-        .iter()
-        .zip(q)
-        .map(|(a, b)| 0.5 * (a / sp + b / sq))
-        .collect();
-    (0.5 * kl(p, sp, &m) + 0.5 * kl(q, sq, &m)).clamp(0.0, 1.0)
+    let (mut kl_p, mut kl_q) = (0.0, 0.0);
+    for (a, b) in p.iter().zip(q) {
+        let m = 0.5 * (a / sp + b / sq);
+        if *a > 0.0 {
+            kl_p += (a / sp) * ((a / sp) / m).log2();
+        }
+        if *b > 0.0 {
+            kl_q += (b / sq) * ((b / sq) / m).log2();
+        }
+    }
+    (0.5 * kl_p + 0.5 * kl_q).clamp(0.0, 1.0)
 }
 
 /// A feature vector `[p_corner, p_edge, p_surface, p_air]`.
 pub type FeatureVector = [f64; 4];
 
+/// The four feature types of the thesis's sensing vector, in its order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Feature {
+    /// A corner (`p_c`).
+    Corner,
+    /// An edge (`p_e`).
+    Edge,
+    /// A surface (`p_s`).
+    Surface,
+    /// No contact (`p_a`).
+    Air,
+}
+
+impl Feature {
+    /// The four types in the order of a [`FeatureVector`].
+    pub const ALL: [Feature; 4] = [
+        Feature::Corner,
+        Feature::Edge,
+        Feature::Surface,
+        Feature::Air,
+    ];
+
+    /// The feature a vector senses most strongly; ties go to the more specific feature (a
+    /// corner `[1, 1, 1, 0]` is a corner, an edge `[0, 1, 1, 0]` an edge).
+    ///
+    /// ```
+    /// use haptic_core::sensing::Feature;
+    /// assert_eq!(Feature::strongest(&[1.0, 1.0, 1.0, 0.0]), Feature::Corner);
+    /// assert_eq!(Feature::strongest(&[0.2, 1.0, 1.0, 0.0]), Feature::Edge);
+    /// assert_eq!(Feature::strongest(&[0.0, 0.0, 0.1, 0.9]), Feature::Air);
+    /// ```
+    pub fn strongest(y: &FeatureVector) -> Feature {
+        let mut best = 0;
+        for (i, v) in y.iter().enumerate() {
+            if *v > y[best] {
+                best = i;
+            }
+        }
+        Feature::ALL[best]
+    }
+
+    /// The lower-case name ("corner", "edge", "surface", "air").
+    pub fn name(self) -> &'static str {
+        match self {
+            Feature::Corner => "corner",
+            Feature::Edge => "edge",
+            Feature::Surface => "surface",
+            Feature::Air => "air",
+        }
+    }
+}
+
+impl std::fmt::Display for Feature {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// The thesis's feature sensor (eq. 3.3) over a [`BoxWorld`].
 #[derive(Clone, Debug, PartialEq)]
-pub struct FeatureSensor {
-    world: BoxWorld,
+pub struct FeatureSensor<const D: usize = 2> {
+    world: BoxWorld<D>,
     beta: f64,
 }
 
-impl FeatureSensor {
+impl<const D: usize> FeatureSensor<D> {
     /// `beta > 0` sets the range: a feature `1 / beta` away is sensed with probability `1/e`.
-    pub fn new(world: BoxWorld, beta: f64) -> Result<Self> {
+    pub fn new(world: BoxWorld<D>, beta: f64) -> Result<Self> {
         if !(beta.is_finite() && beta > 0.0) {
             return Err(Error::InvalidParameter {
                 name: "beta",
@@ -172,22 +381,37 @@ impl FeatureSensor {
         Ok(FeatureSensor { world, beta })
     }
 
-    /// The feature vector expected at a point.
-    pub fn expected(&self, p: Point2) -> FeatureVector {
+    /// The world.
+    pub fn world(&self) -> &BoxWorld<D> {
+        &self.world
+    }
+
+    /// The range parameter `beta`.
+    pub fn beta(&self) -> f64 {
+        self.beta
+    }
+
+    /// The feature vector expected at a point: eq. 3.3 for the nearest corner, edge and surface
+    /// (see the module docs for what they are in `D` dimensions), and air
+    /// `1 - max(p_c, p_e, p_s)`. The thesis assumes noise-free sensing, so this is also what a
+    /// simulated agent at `p` senses.
+    pub fn expected(&self, p: Point<D>) -> FeatureVector {
         let w = &self.world;
         let pc = feature_probability(self.beta, w.nearest(|b| b.corner_distance(p)));
-        let pe = feature_probability(self.beta, w.nearest(|b| b.boundary_distance(p)));
-        let ps = feature_probability(self.beta, w.nearest(|b| b.distance(p)));
+        let pe = feature_probability(self.beta, w.nearest(|b| b.edge_distance(p)));
+        let ps = feature_probability(self.beta, w.nearest(|b| b.surface_distance(p)));
         [pc, pe, ps, 1.0 - pc.max(pe).max(ps)]
     }
 
     /// A measured vector, as a measurement model. Entries must be finite, non-negative and not
-    /// all zero.
-    pub fn reading(&self, y: FeatureVector) -> FeatureReading<'_> {
+    /// all zero ([`FeatureSensor::check`]).
+    pub fn reading(&self, y: FeatureVector) -> FeatureReading<'_, D> {
         FeatureReading { sensor: self, y }
     }
+}
 
-    /// Checks a measured vector.
+impl FeatureSensor {
+    /// Checks a measured vector (the same in every dimension).
     pub fn check(y: &FeatureVector) -> Result<()> {
         if y.iter().any(|v| !(v.is_finite() && *v >= 0.0)) || y.iter().sum::<f64>() <= 0.0 {
             return Err(Error::InvalidParameter {
@@ -201,25 +425,31 @@ impl FeatureSensor {
 
 /// A measured feature vector bound to its sensor: `p(y | x) = 1 - JSD(y || y_hat(x))`.
 #[derive(Clone, Copy, Debug)]
-pub struct FeatureReading<'a> {
-    sensor: &'a FeatureSensor,
+pub struct FeatureReading<'a, const D: usize = 2> {
+    sensor: &'a FeatureSensor<D>,
     y: FeatureVector,
 }
 
-impl FeatureReading<'_> {
+impl<const D: usize> FeatureReading<'_, D> {
+    /// The measured vector.
+    pub fn measured(&self) -> FeatureVector {
+        self.y
+    }
+
     /// The likelihood, in [0, 1].
-    pub fn likelihood(&self, p: Point2) -> f64 {
+    pub fn likelihood(&self, p: Point<D>) -> f64 {
         1.0 - jensen_shannon(&self.y, &self.sensor.expected(p))
     }
 }
 
-impl LogLikelihood<Point2> for FeatureReading<'_> {
-    fn log_likelihood(&self, p: &Point2) -> f64 {
+impl<const D: usize> LogLikelihood<Point<D>> for FeatureReading<'_, D> {
+    fn log_likelihood(&self, p: &Point<D>) -> f64 {
         self.likelihood(*p).ln()
     }
 }
 
-/// The chapter-4 contact feature: a contact is present, and on which sides.
+/// The chapter-4 contact feature: a contact is present, and on which sides. In 2D the four
+/// cardinal sides are read; in 3D also the two sides along z.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub struct ContactDirections {
     /// Any contact.
@@ -232,27 +462,68 @@ pub struct ContactDirections {
     pub down: bool,
     /// Above (+y).
     pub up: bool,
+    /// On the -z side (3D only; not read in 2D).
+    pub z_min: bool,
+    /// On the +z side (3D only; not read in 2D).
+    pub z_max: bool,
 }
 
 impl ContactDirections {
-    fn entries(&self) -> [bool; 5] {
-        [self.contact, self.left, self.right, self.down, self.up]
+    /// Whether an obstacle touches on the side of `wall` (`Wall::X_MIN` is `left`, ...,
+    /// `Wall::Z_MAX` is `z_max`); `false` for an axis beyond z.
+    pub fn side(&self, wall: Wall) -> bool {
+        match (wall.axis, wall.max) {
+            (0, false) => self.left,
+            (0, true) => self.right,
+            (1, false) => self.down,
+            (1, true) => self.up,
+            (2, false) => self.z_min,
+            (2, true) => self.z_max,
+            _ => false,
+        }
+    }
+
+    /// Sets the side of `wall` (an axis beyond z is ignored).
+    pub fn set_side(&mut self, wall: Wall, touching: bool) {
+        let side = match (wall.axis, wall.max) {
+            (0, false) => &mut self.left,
+            (0, true) => &mut self.right,
+            (1, false) => &mut self.down,
+            (1, true) => &mut self.up,
+            (2, false) => &mut self.z_min,
+            (2, true) => &mut self.z_max,
+            _ => return,
+        };
+        *side = touching;
+    }
+
+    /// The `1 + 2 D` entries read in `D` dimensions: contact, then the sides in
+    /// [`Wall::all`] order.
+    fn entries(&self, dims: usize) -> impl Iterator<Item = bool> + '_ {
+        std::iter::once(self.contact).chain(Wall::all(dims).map(|w| self.side(w)))
     }
 }
 
 /// Senses which sides of the agent touch a box or the room's walls (within `reach`), each of
-/// the five entries read wrongly with probability `epsilon`.
+/// the `1 + 2 D` entries (contact, and one per side) read wrongly with probability `epsilon`.
 #[derive(Clone, Debug, PartialEq)]
-pub struct ContactDirectionSensor {
-    world: BoxWorld,
-    room: AxisBox,
+pub struct ContactDirectionSensor<const D: usize = 2> {
+    world: BoxWorld<D>,
+    room: AxisBox<D>,
     reach: f64,
     epsilon: f64,
 }
 
-impl ContactDirectionSensor {
-    /// A sensor in a room (its walls are obstacles too); `reach >= 0`, `epsilon` in `(0, 0.5)`.
-    pub fn new(world: BoxWorld, room: AxisBox, reach: f64, epsilon: f64) -> Result<Self> {
+impl<const D: usize> ContactDirectionSensor<D> {
+    /// A sensor in a room (its walls are obstacles too); `reach >= 0`, `epsilon` in `(0, 0.5)`,
+    /// `D` in 1..=3.
+    pub fn new(world: BoxWorld<D>, room: AxisBox<D>, reach: f64, epsilon: f64) -> Result<Self> {
+        if !(1..=3).contains(&D) {
+            return Err(Error::InvalidParameter {
+                name: "dimension",
+                reason: format!("contact directions are defined in 1 to 3 dimensions, not {D}"),
+            });
+        }
         if !(reach.is_finite() && reach >= 0.0) {
             return Err(Error::InvalidParameter {
                 name: "reach",
@@ -273,59 +544,64 @@ impl ContactDirectionSensor {
         })
     }
 
-    /// The feature expected at a point.
-    pub fn expected(&self, p: Point2) -> ContactDirections {
+    /// The feature expected at a point: a room wall within `reach` of the point, or a box face
+    /// within `reach` that the point faces (the point lies in the box's extent on every other
+    /// axis), touches on that side.
+    pub fn expected(&self, p: Point<D>) -> ContactDirections {
         let r = self.reach;
         let (lo, hi) = (self.room.min(), self.room.max());
-        let mut d = ContactDirections {
-            left: p.x - lo.x <= r,
-            right: hi.x - p.x <= r,
-            down: p.y - lo.y <= r,
-            up: hi.y - p.y <= r,
-            ..Default::default()
-        };
-        for b in self.world.boxes() {
-            let (bl, bh) = (b.min(), b.max());
-            let in_y = (bl.y..=bh.y).contains(&p.y);
-            let in_x = (bl.x..=bh.x).contains(&p.x);
-            d.left |= in_y && p.x >= bh.x && p.x - bh.x <= r;
-            d.right |= in_y && p.x <= bl.x && bl.x - p.x <= r;
-            d.down |= in_x && p.y >= bh.y && p.y - bh.y <= r;
-            d.up |= in_x && p.y <= bl.y && bl.y - p.y <= r;
+        let mut d = ContactDirections::default();
+        for k in 0..D {
+            let mut below = p[k] - lo[k] <= r;
+            let mut above = hi[k] - p[k] <= r;
+            for b in self.world.boxes() {
+                let (bl, bh) = (b.min(), b.max());
+                let facing = (0..D).all(|i| i == k || (bl[i]..=bh[i]).contains(&p[i]));
+                below |= facing && p[k] >= bh[k] && p[k] - bh[k] <= r;
+                above |= facing && p[k] <= bl[k] && bl[k] - p[k] <= r;
+            }
+            d.set_side(
+                Wall {
+                    axis: k,
+                    max: false,
+                },
+                below,
+            );
+            d.set_side(Wall { axis: k, max: true }, above);
         }
-        d.contact = d.left || d.right || d.down || d.up;
+        d.contact = Wall::all(D).any(|w| d.side(w));
         d
     }
 
     /// A measured feature, as a measurement model.
-    pub fn reading(&self, y: ContactDirections) -> ContactDirectionReading<'_> {
+    pub fn reading(&self, y: ContactDirections) -> ContactDirectionReading<'_, D> {
         ContactDirectionReading { sensor: self, y }
     }
 }
 
-/// A measured contact feature bound to its sensor: `prod_i (y_i == f_i(x) ? 1 - eps : eps)`.
+/// A measured contact feature bound to its sensor: `prod_i (y_i == f_i(x) ? 1 - eps : eps)`
+/// over the `1 + 2 D` entries.
 #[derive(Clone, Copy, Debug)]
-pub struct ContactDirectionReading<'a> {
-    sensor: &'a ContactDirectionSensor,
+pub struct ContactDirectionReading<'a, const D: usize = 2> {
+    sensor: &'a ContactDirectionSensor<D>,
     y: ContactDirections,
 }
 
-impl ContactDirectionReading<'_> {
+impl<const D: usize> ContactDirectionReading<'_, D> {
     /// The likelihood.
-    pub fn likelihood(&self, p: Point2) -> f64 {
+    pub fn likelihood(&self, p: Point<D>) -> f64 {
         let e = self.sensor.epsilon;
-        let f = self.sensor.expected(p).entries();
+        let f = self.sensor.expected(p);
         self.y
-            .entries()
-            .iter()
-            .zip(f)
-            .map(|(a, b)| if *a == b { 1.0 - e } else { e })
+            .entries(D)
+            .zip(f.entries(D))
+            .map(|(a, b)| if a == b { 1.0 - e } else { e })
             .product()
     }
 }
 
-impl LogLikelihood<Point2> for ContactDirectionReading<'_> {
-    fn log_likelihood(&self, p: &Point2) -> f64 {
+impl<const D: usize> LogLikelihood<Point<D>> for ContactDirectionReading<'_, D> {
+    fn log_likelihood(&self, p: &Point<D>) -> f64 {
         self.likelihood(*p).ln()
     }
 }
@@ -333,6 +609,7 @@ impl LogLikelihood<Point2> for ContactDirectionReading<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::{Point2, Point3, Vector3};
 
     fn table() -> AxisBox {
         AxisBox::new(Point2::new(0.0, 0.0), Point2::new(2.0, 1.0)).unwrap()
@@ -384,7 +661,7 @@ mod tests {
         assert!(on_edge > r.likelihood(Point2::new(1.0, 0.5)));
         assert!(on_edge > r.likelihood(Point2::new(1.0, -1.0)));
         assert!(FeatureSensor::check(&[0.0; 4]).is_err());
-        assert!(FeatureSensor::new(BoxWorld::default(), -1.0).is_err());
+        assert!(FeatureSensor::new(BoxWorld::<2>::default(), -1.0).is_err());
     }
 
     #[test]
@@ -405,5 +682,225 @@ mod tests {
             (r.likelihood(Point2::new(2.0, 2.5)) - 0.99f64.powi(3) * 0.01f64.powi(2)).abs() < 1e-15
         );
         assert!(ContactDirectionSensor::new(BoxWorld::default(), room, 0.1, 0.7).is_err());
+    }
+
+    /// A 2 m x 1 m table whose top is 0.75 m high.
+    fn table_3d() -> AxisBox<3> {
+        AxisBox::new(Point3::new(0.0, 0.0, 0.0), Point3::new(2.0, 1.0, 0.75)).unwrap()
+    }
+
+    /// Distance from `p` to the nearest point of the box pinning exactly the axes in `pinned`
+    /// (bit i) to the bounds chosen by `ends` (bit i: max), the other axes clamped: the faces,
+    /// edges and corners one by one.
+    fn brute_force(b: &AxisBox<3>, p: Point3, k: usize) -> f64 {
+        let mut best = f64::INFINITY;
+        for pinned in 0..8usize {
+            if (pinned.count_ones() as usize) < k {
+                continue;
+            }
+            for ends in 0..8usize {
+                let q = Point3::from(Vector3::from_fn(|i, _| {
+                    if pinned >> i & 1 == 1 {
+                        if ends >> i & 1 == 1 {
+                            b.max()[i]
+                        } else {
+                            b.min()[i]
+                        }
+                    } else {
+                        p[i].clamp(b.min()[i], b.max()[i])
+                    }
+                }));
+                best = best.min((q - p).norm());
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn skeleton_distances_agree_with_the_faces_edges_and_corners_one_by_one() {
+        let b = table_3d();
+        assert_eq!(b.corners().len(), 8);
+        assert_eq!(b.corners()[0], b.min());
+        assert_eq!(b.corners()[7], b.max());
+        assert_eq!(b.corners()[1], Point3::new(2.0, 0.0, 0.0));
+        let steps = [-0.6, 0.0, 0.3, 0.75, 1.0, 1.7, 2.0, 2.4];
+        for &x in &steps {
+            for &y in &steps {
+                for &z in &steps {
+                    let p = Point3::new(x, y, z);
+                    for k in 0..=3 {
+                        let (d, e) = (b.skeleton_distance(p, k), brute_force(&b, p, k));
+                        assert!((d - e).abs() < 1e-12, "{p:?} k={k}: {d} vs {e}");
+                    }
+                    assert_eq!(b.skeleton_distance(p, 4), f64::INFINITY);
+                }
+            }
+        }
+        // Closed forms: above the middle of the top, the surface is 0.25 away, the nearest
+        // edge (y = 1, z = 0.75) sqrt(0.5^2 + 0.25^2), the nearest corner sqrt(1 + 0.25 + 1/16).
+        let p = Point3::new(1.0, 0.5, 1.0);
+        assert_eq!(b.surface_distance(p), 0.25);
+        assert!((b.edge_distance(p) - 0.3125f64.sqrt()).abs() < 1e-15);
+        assert!((b.corner_distance(p) - 1.3125f64.sqrt()).abs() < 1e-15);
+        assert_eq!(b.distance(p), 0.25);
+        // Inside the solid: the surface is the nearest face (the top, 0.05 away).
+        let inside = Point3::new(1.0, 0.5, 0.7);
+        assert!((b.surface_distance(inside) - 0.05).abs() < 1e-15);
+        assert_eq!(b.distance(inside), 0.0);
+        assert!(b.interior_contains(inside) && !b.interior_contains(p));
+        assert!(!b.interior_contains(Point3::new(1.0, 0.5, 0.75)));
+        // In 2D the edge is the boundary and the surface the box itself.
+        let t = table();
+        let q = Point2::new(0.5, 0.2);
+        assert_eq!(t.edge_distance(q), t.boundary_distance(q));
+        assert_eq!(t.surface_distance(q), 0.0);
+        assert!(AxisBox::new(Point3::new(0.0, 1.0, 0.0), Point3::new(1.0, 0.0, 1.0)).is_err());
+        assert!(AxisBox::new(Point3::new(0.0, 0.0, f64::NAN), Point3::new(1.0, 1.0, 1.0)).is_err());
+    }
+
+    #[test]
+    fn table_features_in_3d() {
+        let s = FeatureSensor::new(BoxWorld::new(vec![table_3d()]), 100.0).unwrap();
+        // Features 1 m apart or more are not sensed at all at beta = 100 (exp(-10^4) = 0).
+        let corner = s.expected(Point3::new(2.0, 1.0, 0.75));
+        assert_eq!(corner, [1.0, 1.0, 1.0, 0.0]);
+        let edge = s.expected(Point3::new(1.0, 1.0, 0.75));
+        assert_eq!(edge, [0.0, 1.0, 1.0, 0.0]);
+        let vertical_edge = s.expected(Point3::new(2.0, 1.0, 0.3));
+        assert_eq!(vertical_edge, [0.0, 1.0, 1.0, 0.0]);
+        let top = s.expected(Point3::new(1.0, 0.5, 0.75));
+        assert_eq!(top, [0.0, 0.0, 1.0, 0.0]);
+        let side = s.expected(Point3::new(1.0, 0.0, 0.3));
+        assert_eq!(side, [0.0, 0.0, 1.0, 0.0]);
+        let air = s.expected(Point3::new(1.0, 0.5, 1.5));
+        assert_eq!(air, [0.0, 0.0, 0.0, 1.0]);
+        // Eq. 3.3 by hand, beta = 2, half a metre above the middle of the long back edge:
+        // edge and surface exp(-1), corner exp(-4 * 1.25), air 1 - exp(-1) (as in 2D).
+        let s2 = FeatureSensor::new(BoxWorld::new(vec![table_3d()]), 2.0).unwrap();
+        let y = s2.expected(Point3::new(1.0, 1.0, 1.25));
+        assert!((y[1] - (-1.0f64).exp()).abs() < 1e-15);
+        assert!((y[2] - (-1.0f64).exp()).abs() < 1e-15);
+        assert!((y[0] - (-(4.0 * 1.25f64)).exp()).abs() < 1e-15);
+        assert!((y[3] - (1.0 - (-1.0f64).exp())).abs() < 1e-15);
+        // The likelihood: 1 where the reading is expected, symmetric JSD, and in [0, 1].
+        for y in [corner, edge, top, air] {
+            let r = s.reading(y);
+            assert_eq!(jensen_shannon(&y, &y), 0.0);
+            for q in [corner, edge, top, air] {
+                assert_eq!(jensen_shannon(&y, &q), jensen_shannon(&q, &y));
+            }
+            let at = [
+                Point3::new(2.0, 1.0, 0.75),
+                Point3::new(1.0, 1.0, 0.75),
+                Point3::new(1.0, 0.5, 0.75),
+                Point3::new(1.0, 0.5, 1.5),
+            ];
+            for p in at {
+                let l = r.likelihood(p);
+                assert!((0.0..=1.0).contains(&l));
+                assert_eq!(l == 1.0, s.expected(p) == y);
+                assert_eq!(r.log_likelihood(&p), l.ln());
+            }
+        }
+        // Closed forms: JSD([1,1,1,0] || [0,1,1,0]) = JSD((1/3, 1/3, 1/3, 0) || (0, 1/2, 1/2, 0)):
+        // m = (1/6, 5/12, 5/12); 1/2 [log2 2 + 2/3 log2 (4/5)] + 1/2 [log2 (6/5)]
+        let j = jensen_shannon(&corner, &edge);
+        let want =
+            0.5 * (1.0 / 3.0 * 2f64.log2() + 2.0 / 3.0 * 0.8f64.log2()) + 0.5 * 1.2f64.log2();
+        assert!((j - want).abs() < 1e-15, "{j} vs {want}");
+        assert!(
+            (s.reading(corner).likelihood(Point3::new(1.0, 1.0, 0.75)) - (1.0 - want)).abs()
+                < 1e-15
+        );
+        // Surface and air have disjoint supports: the air reading rules the top out.
+        assert_eq!(s.reading(air).likelihood(Point3::new(1.0, 0.5, 0.75)), 0.0);
+        assert_eq!(
+            s.reading(air).log_likelihood(&Point3::new(1.0, 0.5, 0.75)),
+            f64::NEG_INFINITY
+        );
+    }
+
+    #[test]
+    fn guarded_moves() {
+        let world = BoxWorld::new(vec![table_3d()]);
+        // Down onto the top; then along the top (not blocked); then off the edge into the air.
+        let p = world
+            .guarded_move(Point3::new(1.0, 0.5, 2.0), Vector3::new(0.0, 0.0, -3.0))
+            .unwrap();
+        assert_eq!(p, Point3::new(1.0, 0.5, 0.75));
+        let q = world.guarded_move(p, Vector3::new(0.0, 0.5, 0.0)).unwrap();
+        assert_eq!(q, Point3::new(1.0, 1.0, 0.75));
+        let r = world.guarded_move(q, Vector3::new(0.0, 0.5, 0.0)).unwrap();
+        assert_eq!(r, Point3::new(1.0, 1.5, 0.75));
+        // Diagonally into the side x = 2 at half the way: stopped on the face.
+        let s = world
+            .guarded_move(Point3::new(3.0, 0.5, 0.5), Vector3::new(-2.0, 0.0, 0.2))
+            .unwrap();
+        assert_eq!(s, Point3::new(2.0, 0.5, 0.6));
+        // Missing the table, or stopping short of it.
+        let far = Point3::new(3.0, 3.0, 0.5);
+        assert_eq!(
+            world
+                .guarded_move(far, Vector3::new(-0.5, 0.0, 0.0))
+                .unwrap(),
+            Point3::new(2.5, 3.0, 0.5)
+        );
+        assert_eq!(
+            world
+                .guarded_move(Point3::new(3.0, 0.5, 0.5), Vector3::new(-0.5, 0.0, 0.0))
+                .unwrap(),
+            Point3::new(2.5, 0.5, 0.5)
+        );
+        // Leaving the solid one starts inside is not blocked.
+        let inside = Point3::new(1.0, 0.5, 0.5);
+        assert_eq!(
+            world
+                .guarded_move(inside, Vector3::new(0.0, 0.0, 1.0))
+                .unwrap(),
+            Point3::new(1.0, 0.5, 1.5)
+        );
+        assert!(world.in_solid(inside) && !world.in_solid(p));
+        assert!(
+            world
+                .guarded_move(p, Vector3::new(f64::NAN, 0.0, 0.0))
+                .is_err()
+        );
+    }
+
+    #[test]
+    fn contact_directions_in_3d() {
+        let room = AxisBox::new(Point3::new(0.0, 0.0, 0.0), Point3::new(4.0, 3.0, 2.0)).unwrap();
+        let s =
+            ContactDirectionSensor::new(BoxWorld::new(vec![table_3d()]), room, 0.01, 0.01).unwrap();
+        // On the table top: touched from below (-z) only.
+        let top = s.expected(Point3::new(1.0, 0.5, 0.755));
+        let want = ContactDirections {
+            contact: true,
+            z_min: true,
+            ..Default::default()
+        };
+        assert_eq!(top, want);
+        assert!(top.side(Wall::Z_MIN) && !top.side(Wall::Z_MAX));
+        // Against the table's +x side, on the floor: -x and -z.
+        let side = s.expected(Point3::new(2.005, 0.5, 0.0));
+        assert!(side.left && side.z_min && !side.right && !side.up && !side.down && !side.z_max);
+        // In the air: nothing.
+        assert_eq!(
+            s.expected(Point3::new(1.0, 0.5, 1.0)),
+            ContactDirections::default()
+        );
+        // Seven entries: the top reading at the top, and in the air (wrong on contact, z_min).
+        let r = s.reading(top);
+        assert!((r.likelihood(Point3::new(1.0, 0.5, 0.755)) - 0.99f64.powi(7)).abs() < 1e-15);
+        let l = r.likelihood(Point3::new(1.0, 0.5, 1.0));
+        assert!((l - 0.99f64.powi(5) * 0.01f64.powi(2)).abs() < 1e-15);
+        // In 2D the z entries are not read.
+        let room2 = AxisBox::new(Point2::new(0.0, 0.0), Point2::new(10.0, 5.0)).unwrap();
+        let s2 = ContactDirectionSensor::new(BoxWorld::default(), room2, 0.1, 0.01).unwrap();
+        let mut y = s2.expected(Point2::new(5.0, 2.5));
+        y.z_min = true;
+        assert!((s2.reading(y).likelihood(Point2::new(5.0, 2.5)) - 0.99f64.powi(5)).abs() < 1e-15);
+        let room4 = AxisBox::<4>::new(Point::origin(), Point::from([1.0; 4])).unwrap();
+        assert!(ContactDirectionSensor::new(BoxWorld::default(), room4, 0.1, 0.01).is_err());
     }
 }

@@ -1,9 +1,33 @@
 //! The trait family: beliefs you query, filters you drive, and the small model traits they use.
+//!
+//! The traits carry the dimension `D` of the grid a belief's marginals live on (2 for a room,
+//! 3 for a table or a wall in R^3). Generic code is written once for every backend:
+//!
+//! ```
+//! use haptic_core::{BayesFilter, Belief, LogLikelihood, Position, Point};
+//!
+//! /// Feeds a run of moves and world-point likelihoods to any filter.
+//! fn localise<const D: usize, F>(
+//!     filter: &mut F,
+//!     steps: &[(F::Control, &(dyn Fn(&Point<D>) -> f64 + Sync))],
+//! ) -> haptic_core::Result<f64>
+//! where
+//!     F: BayesFilter<D>,
+//!     F::State: Position<D>,
+//!     F::Control: Sized,
+//! {
+//!     for (control, likelihood) in steps {
+//!         filter.predict(control)?;
+//!         filter.update_log_likelihood(&|s: &F::State| likelihood(&s.position()))?;
+//!     }
+//!     Ok(filter.entropy())
+//! }
+//! ```
 
 use crate::error::Result;
 use crate::grid::GridMarginal;
 
-/// Read-only queries on a belief.
+/// Read-only queries on a belief whose marginals live on a `D`-dimensional grid.
 ///
 /// Every backend reports its marginal on a grid so that backends can be compared cell by cell.
 /// For a SLAM belief the queries concern the agent; object queries are in [`SlamBelief`].
@@ -12,14 +36,14 @@ use crate::grid::GridMarginal;
 /// use haptic_core::{Belief, Cell, Grid2, GridMarginal};
 ///
 /// /// A belief that is a fixed marginal, nothing more.
-/// struct Fixed(GridMarginal);
+/// struct Fixed(GridMarginal<2>);
 ///
-/// impl Belief for Fixed {
-///     type State = Cell;
-///     fn map_estimate(&self) -> Cell { self.0.map_cell() }
+/// impl Belief<2> for Fixed {
+///     type State = Cell<2>;
+///     fn map_estimate(&self) -> Cell<2> { self.0.map_cell() }
 ///     fn entropy(&self) -> f64 { self.0.entropy() }
 ///     fn log_evidence(&self) -> f64 { 0.0 }
-///     fn marginal(&self) -> GridMarginal { self.0.clone() }
+///     fn marginal(&self) -> GridMarginal<2> { self.0.clone() }
 /// }
 ///
 /// let grid = Grid2::new(4, 1)?;
@@ -28,8 +52,10 @@ use crate::grid::GridMarginal;
 /// assert!(b.entropy() > 0.0);
 /// # Ok::<(), haptic_core::Error>(())
 /// ```
-pub trait Belief {
-    /// The state space point a MAP estimate is given in (a [`Cell`](crate::Cell) for grid beliefs).
+pub trait Belief<const D: usize> {
+    /// The state a MAP estimate is given in and a likelihood is evaluated on: a
+    /// [`Cell`](crate::Cell) for grid beliefs, a world point for the point-mass filter, the
+    /// particle state for particle filters.
     type State;
 
     /// The most probable state of the agent: the mode of its marginal.
@@ -42,8 +68,9 @@ pub trait Belief {
     /// Natural log of the evidence: the probability of every move and reading seen so far.
     fn log_evidence(&self) -> f64;
 
-    /// The agent's marginal on the belief's grid.
-    fn marginal(&self) -> GridMarginal;
+    /// The agent's marginal on the belief's `D`-dimensional grid (particle filters bin their
+    /// particles on their frame).
+    fn marginal(&self) -> GridMarginal<D>;
 
     /// Belief compression (thesis, sections 3.4 and 4.4.2): the most likely state and the
     /// entropy, the features a search policy is learned on.
@@ -64,54 +91,62 @@ pub struct Compressed<S> {
     pub entropy: f64,
 }
 
-/// A belief driven by motion (`predict`) and measurements (`update`).
+/// A belief driven by motion (`predict`) and measurements (`update`,
+/// `update_log_likelihood`).
 ///
-/// Both return `Result`. On error the belief is exactly as it was before the call: nothing
-/// already filtered is lost.
-pub trait BayesFilter: Belief {
+/// Every method returns `Result` with the one [`Error`](crate::Error) type. On error the belief
+/// is exactly as it was before the call: nothing already filtered is lost.
+pub trait BayesFilter<const D: usize>: Belief<D> {
     /// What `predict` takes: a control or a measured displacement.
     type Control: ?Sized;
-    /// What `update` takes.
+    /// What `update` takes: the backend's native measurement (a [`Reading`](crate::Reading) of
+    /// contacts and walls for the grid backends, a likelihood for the others).
     type Measurement: ?Sized;
-    /// The error of both steps.
-    type Error: std::error::Error;
 
     /// The motion (time) update.
-    fn predict(&mut self, control: &Self::Control) -> std::result::Result<(), Self::Error>;
+    fn predict(&mut self, control: &Self::Control) -> Result<()>;
 
-    /// The measurement update.
-    fn update(&mut self, measurement: &Self::Measurement) -> std::result::Result<(), Self::Error>;
+    /// The measurement update with the backend's native measurement.
+    fn update(&mut self, measurement: &Self::Measurement) -> Result<()>;
+
+    /// The measurement update with a likelihood over the agent's state, `ln p(z | state)`: the
+    /// one way every backend takes a measurement model. A NaN or `+inf` log-likelihood is an
+    /// error and leaves the belief as it was; evidence impossible under every state is
+    /// [`Error::ZeroEvidence`](crate::Error::ZeroEvidence).
+    fn update_log_likelihood<L>(&mut self, likelihood: &L) -> Result<()>
+    where
+        L: LogLikelihood<Self::State> + Sync + ?Sized;
 }
 
 /// A belief over an agent and `num_objects()` static objects.
-pub trait SlamBelief: Belief {
+pub trait SlamBelief<const D: usize>: Belief<D> {
     /// How many objects the belief tracks.
     fn num_objects(&self) -> usize;
 
     /// The agent's marginal (the same as [`Belief::marginal`]).
-    fn agent_marginal(&self) -> GridMarginal {
+    fn agent_marginal(&self) -> GridMarginal<D> {
         self.marginal()
     }
 
     /// The marginal of object `index`; [`crate::Error::NoSuchObject`] past the last one.
-    fn object_marginal(&self, index: usize) -> Result<GridMarginal>;
+    fn object_marginal(&self, index: usize) -> Result<GridMarginal<D>>;
 
     /// All object marginals, in order.
-    fn object_marginals(&self) -> Result<Vec<GridMarginal>> {
+    fn object_marginals(&self) -> Result<Vec<GridMarginal<D>>> {
         (0..self.num_objects())
             .map(|i| self.object_marginal(i))
             .collect()
     }
 }
 
-/// A measurement model over the agent's state: `ln p(z | state)`.
+/// A measurement model over a state: `ln p(z | state)`.
 ///
 /// Return `-inf` for an impossible state. Implemented for closures `Fn(&S) -> f64`.
 ///
 /// ```
 /// use haptic_core::{Cell, LogLikelihood};
 /// // "I am in the left half of an 8-wide room", believed with 90% reliability.
-/// let left_half = |c: &Cell| if c.x < 4 { 0.9f64.ln() } else { 0.1f64.ln() };
+/// let left_half = |c: &Cell| if c.x() < 4 { 0.9f64.ln() } else { 0.1f64.ln() };
 /// assert!(left_half.log_likelihood(&Cell::new(1, 0)) > left_half.log_likelihood(&Cell::new(6, 0)));
 /// ```
 pub trait LogLikelihood<S: ?Sized> {

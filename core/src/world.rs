@@ -1,4 +1,4 @@
-//! The 2D contact world: a bounded room of grid cells, a contact sensor, and the readings and
+//! The contact world in one to three dimensions: a bounded box-shaped room of grid cells, a contact sensor, and the readings and
 //! moves an agent reports.
 //!
 //! The room's edges are walls: the agent cannot leave the grid, and it can feel each wall from
@@ -6,7 +6,9 @@
 //! their Chebyshev distance is at most the sensor radius.
 
 use crate::error::{Error, Result};
-use crate::grid::{Cell, Grid2, Wall};
+#[cfg(test)]
+use crate::grid::Grid2;
+use crate::grid::{Cell, Grid, Wall};
 
 fn check_probability(name: &'static str, value: f64) -> Result<f64> {
     if (0.0..=1.0).contains(&value) {
@@ -73,72 +75,185 @@ impl ContactSensor {
         }
     }
 
-    /// Whether an agent at `agent` touches an object at `object`.
+    /// Whether an agent at `agent` touches an object at `object`: their Chebyshev distance is
+    /// at most the radius.
     #[inline]
-    pub fn in_contact(&self, agent: Cell, object: Cell) -> bool {
+    pub fn in_contact<const D: usize>(&self, agent: Cell<D>, object: Cell<D>) -> bool {
         agent.chebyshev(object) <= self.radius
     }
 
-    /// Fills the separable wall likelihood of a reading: the likelihood of `walls` at cell
-    /// `(x, y)` is `along_x[x] * along_y[y]`. The slices must have the grid's width and height.
-    pub fn wall_factors(
-        &self,
-        grid: Grid2,
-        walls: &WallReadings,
-        along_x: &mut [f64],
-        along_y: &mut [f64],
-    ) {
-        let w = grid.width();
-        let h = grid.height();
-        along_x.fill(1.0);
-        along_y.fill(1.0);
+    /// The likelihood of one wall's reading for a coordinate along the wall's axis (`extent`
+    /// cells along it): 1 with no reading.
+    #[inline]
+    fn wall_term(&self, reading: [Option<bool>; 2], coord: usize, extent: usize) -> f64 {
         let g = |reading: Option<bool>, touching: bool| match reading {
             Some(r) => self.likelihood(r, touching),
             None => 1.0,
         };
-        for (x, f) in along_x.iter_mut().enumerate() {
-            *f = g(walls.get(Wall::Left), x == 0) * g(walls.get(Wall::Right), x + 1 == w);
+        g(reading[0], coord == 0) * g(reading[1], coord + 1 == extent)
+    }
+
+    /// Fills the separable wall likelihood of a reading: the likelihood of `walls` at a cell is
+    /// the product over axes `k` of `factors.axis(k)[cell[k]]`.
+    pub fn wall_factors<const D: usize>(
+        &self,
+        grid: Grid<D>,
+        walls: &WallReadings<D>,
+        factors: &mut WallFactors<D>,
+    ) {
+        factors.resize(grid);
+        for k in 0..D {
+            let n = grid.extent(k);
+            let start = factors.offsets[k];
+            for (c, f) in factors.values[start..start + n].iter_mut().enumerate() {
+                *f = self.wall_term(walls.0[k], c, n);
+            }
         }
-        for (y, f) in along_y.iter_mut().enumerate() {
-            *f = g(walls.get(Wall::Down), y == 0) * g(walls.get(Wall::Up), y + 1 == h);
-        }
+    }
+
+    /// The likelihood of `walls` for an agent at `cell`.
+    pub fn wall_likelihood<const D: usize>(
+        &self,
+        grid: Grid<D>,
+        walls: &WallReadings<D>,
+        cell: Cell<D>,
+    ) -> f64 {
+        (0..D)
+            .map(|k| self.wall_term(walls.0[k], cell.0[k], grid.extent(k)))
+            .product()
     }
 }
 
-/// The four wall readings `[left, right, down, up]` of one step, each present or absent.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct WallReadings(pub [Option<bool>; 4]);
+/// The separable wall likelihood of one reading on a grid: one factor per coordinate of each
+/// axis (see [`ContactSensor::wall_factors`]). Reuse one across steps: refilling it does not
+/// allocate once it has the grid's size.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WallFactors<const D: usize> {
+    values: Vec<f64>,
+    offsets: [usize; D],
+}
 
-impl WallReadings {
+impl<const D: usize> WallFactors<D> {
+    /// Factors for `grid`, all 1.
+    pub fn new(grid: Grid<D>) -> Self {
+        let mut f = WallFactors {
+            values: Vec::new(),
+            offsets: [0; D],
+        };
+        f.resize(grid);
+        f
+    }
+
+    fn resize(&mut self, grid: Grid<D>) {
+        let mut at = 0;
+        for k in 0..D {
+            self.offsets[k] = at;
+            at += grid.extent(k);
+        }
+        self.values.clear();
+        self.values.resize(at, 1.0);
+    }
+
+    /// The factors along `axis`, one per coordinate.
+    pub fn axis(&self, axis: usize) -> &[f64] {
+        let start = self.offsets[axis];
+        let end = self
+            .offsets
+            .get(axis + 1)
+            .copied()
+            .unwrap_or(self.values.len());
+        &self.values[start..end]
+    }
+
+    /// The product of the factors at a cell (1 off the grid's extents).
+    pub fn at(&self, cell: Cell<D>) -> f64 {
+        (0..D)
+            .map(|k| self.axis(k).get(cell.0[k]).copied().unwrap_or(1.0))
+            .product()
+    }
+
+    /// Whether every factor is 1 (the reading carries no wall information).
+    pub fn is_trivial(&self) -> bool {
+        self.values.iter().all(|&v| v == 1.0)
+    }
+}
+
+/// The wall readings of one step: `0[k] = [min, max]` for axis `k`, each present or absent.
+///
+/// The scenario format lists them flat, `[x_min, x_max, y_min, y_max, z_min, z_max]`; in 2D
+/// that is `[left, right, down, up]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WallReadings<const D: usize = 2>(pub [[Option<bool>; 2]; D]);
+
+impl<const D: usize> Default for WallReadings<D> {
+    fn default() -> Self {
+        WallReadings([[None; 2]; D])
+    }
+}
+
+impl<const D: usize> WallReadings<D> {
     /// No wall reading.
-    pub const NONE: WallReadings = WallReadings([None; 4]);
+    pub const NONE: WallReadings<D> = WallReadings([[None; 2]; D]);
 
-    /// The reading of one wall.
+    /// Readings from the flat list `[x_min, x_max, y_min, y_max, ...]` of `2 D` entries.
+    pub fn from_flat(flat: &[Option<bool>]) -> Result<Self> {
+        if flat.len() != 2 * D {
+            return Err(Error::ShapeMismatch {
+                what: "wall readings",
+                expected: 2 * D,
+                found: flat.len(),
+            });
+        }
+        Ok(WallReadings(std::array::from_fn(|k| {
+            [flat[2 * k], flat[2 * k + 1]]
+        })))
+    }
+
+    /// The flat list `[x_min, x_max, y_min, y_max, ...]`.
+    pub fn to_flat(&self) -> Vec<Option<bool>> {
+        self.0.iter().flatten().copied().collect()
+    }
+
+    /// The reading of one wall (`None` for a wall past the dimension).
     pub fn get(&self, wall: Wall) -> Option<bool> {
-        self.0[wall as usize]
+        self.0.get(wall.axis).and_then(|r| r[usize::from(wall.max)])
+    }
+
+    /// Sets the reading of one wall (ignored past the dimension).
+    pub fn set(&mut self, wall: Wall, reading: Option<bool>) {
+        if let Some(r) = self.0.get_mut(wall.axis) {
+            r[usize::from(wall.max)] = reading;
+        }
     }
 
     /// Whether no wall was read.
     pub fn is_empty(&self) -> bool {
-        self.0.iter().all(Option::is_none)
+        self.0.iter().flatten().all(Option::is_none)
+    }
+}
+
+impl WallReadings<2> {
+    /// The 2D readings `[left, right, down, up]`.
+    pub const fn new(flat: [Option<bool>; 4]) -> Self {
+        WallReadings([[flat[0], flat[1]], [flat[2], flat[3]]])
     }
 }
 
 /// One measurement: a contact reading per object, and the wall readings.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
-pub struct Reading {
+pub struct Reading<const D: usize = 2> {
     /// `contacts[i]`: `Some(true)` object i touched, `Some(false)` not touched, `None` no reading.
     pub contacts: Vec<Option<bool>>,
     /// The wall readings.
-    pub walls: WallReadings,
+    pub walls: WallReadings<D>,
 }
 
-impl Reading {
+impl<const D: usize> Reading<D> {
     /// A reading of the walls alone (no objects).
-    pub fn walls(walls: [Option<bool>; 4]) -> Self {
+    pub fn of_walls(walls: WallReadings<D>) -> Self {
         Reading {
             contacts: Vec::new(),
-            walls: WallReadings(walls),
+            walls,
         }
     }
 
@@ -169,43 +284,110 @@ impl Reading {
     }
 }
 
-/// A 3x3 motion-noise kernel: after the shift, mass moves by `(i - 1, j - 1)` with weight
-/// `k[j][i]`. The weights are probabilities summing to 1.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct NoiseKernel {
-    k: [[f64; 3]; 3],
+impl Reading<2> {
+    /// A 2D reading of the walls `[left, right, down, up]` alone (no objects).
+    pub fn walls(walls: [Option<bool>; 4]) -> Self {
+        Reading::of_walls(WallReadings::new(walls))
+    }
 }
 
-impl NoiseKernel {
+/// The largest kernel: 3^3 weights.
+const MAX_KERNEL: usize = 27;
+
+/// A 3^D motion-noise kernel: after the shift, mass moves by `(i - 1, j - 1, l - 1)` with weight
+/// `weights()[i + 3 j + 9 l]` (x fastest). The weights are probabilities summing to 1.
+///
+/// In 2D [`NoiseKernel::new`] takes the scenario format's `k[j][i]`, in 3D
+/// [`NoiseKernel::new_3d`] its `k[l][j][i]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NoiseKernel<const D: usize = 2> {
+    k: [f64; MAX_KERNEL],
+}
+
+impl<const D: usize> NoiseKernel<D> {
     /// Tolerance on the sum of the weights.
     pub const SUM_TOLERANCE: f64 = 1e-6;
 
-    /// Validates a kernel: every weight in `[0, 1]` and their sum within
-    /// [`Self::SUM_TOLERANCE`] of 1.
-    pub fn new(k: [[f64; 3]; 3]) -> Result<Self> {
-        for row in &k {
-            for &v in row {
-                check_probability("noise kernel weight", v)?;
-            }
+    /// The number of weights, 3^D.
+    pub const LEN: usize = 3usize.pow(D as u32);
+
+    /// Validates a kernel from its 3^D weights, x fastest: every weight in `[0, 1]` and their
+    /// sum within [`Self::SUM_TOLERANCE`] of 1.
+    pub fn from_weights(weights: &[f64]) -> Result<Self> {
+        if D == 0 || D > crate::grid::MAX_DIM {
+            return Err(Error::InvalidParameter {
+                name: "noise kernel",
+                reason: format!("kernels have 1 to 3 dimensions, not {D}"),
+            });
         }
-        let sum: f64 = k.iter().flatten().sum();
+        if weights.len() != Self::LEN {
+            return Err(Error::ShapeMismatch {
+                what: "noise kernel weights",
+                expected: Self::LEN,
+                found: weights.len(),
+            });
+        }
+        for &v in weights {
+            check_probability("noise kernel weight", v)?;
+        }
+        let sum: f64 = weights.iter().sum();
         if (sum - 1.0).abs() > Self::SUM_TOLERANCE {
             return Err(Error::InvalidParameter {
                 name: "noise kernel",
                 reason: format!("weights must sum to 1, they sum to {sum}"),
             });
         }
+        let mut k = [0.0; MAX_KERNEL];
+        k[..Self::LEN].copy_from_slice(weights);
         Ok(NoiseKernel { k })
     }
 
-    /// The weights, `k[j][i]` for the displacement `(i - 1, j - 1)`.
-    pub fn weights(&self) -> &[[f64; 3]; 3] {
-        &self.k
+    /// The 3^D weights, x fastest: `weights()[i + 3 j + 9 l]` for the displacement
+    /// `(i - 1, j - 1, l - 1)`.
+    pub fn weights(&self) -> &[f64] {
+        &self.k[..Self::LEN]
+    }
+
+    /// The displacements with non-zero weight, with their weights.
+    pub fn taps(&self) -> impl Iterator<Item = ([i64; D], f64)> + '_ {
+        self.weights()
+            .iter()
+            .enumerate()
+            .filter(|(_, w)| **w != 0.0)
+            .map(|(t, &w)| {
+                let mut off = [0i64; D];
+                let mut r = t;
+                for o in off.iter_mut() {
+                    *o = (r % 3) as i64 - 1;
+                    r /= 3;
+                }
+                (off, w)
+            })
     }
 
     /// Whether all weight sits on the centre (no noise).
     pub fn is_identity(&self) -> bool {
-        self.k[1][1] == 1.0
+        self.k[(Self::LEN - 1) / 2] == 1.0
+    }
+}
+
+impl NoiseKernel<2> {
+    /// Validates a 2D kernel `k[j][i]` (displacement `(i - 1, j - 1)`), as in the scenario format.
+    pub fn new(k: [[f64; 3]; 3]) -> Result<Self> {
+        Self::from_weights(k.as_flattened())
+    }
+
+    /// The weights as `k[j][i]`.
+    pub fn rows(&self) -> [[f64; 3]; 3] {
+        std::array::from_fn(|j| std::array::from_fn(|i| self.k[i + 3 * j]))
+    }
+}
+
+impl NoiseKernel<3> {
+    /// Validates a 3D kernel `k[l][j][i]` (displacement `(i - 1, j - 1, l - 1)`), as in the
+    /// scenario format.
+    pub fn new_3d(k: [[[f64; 3]; 3]; 3]) -> Result<Self> {
+        Self::from_weights(k.as_flattened().as_flattened())
     }
 }
 
@@ -214,27 +396,29 @@ impl NoiseKernel {
 /// Hypotheses that the displacement (or the noise) would carry off the grid are impossible and
 /// dropped: the mass they held is lost, which is evidence about where the agent was.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct GridMove {
-    /// Displacement along x in cells.
-    pub dx: i64,
-    /// Displacement along y in cells.
-    pub dy: i64,
+pub struct GridMove<const D: usize = 2> {
+    /// Displacement in cells, x first.
+    pub delta: [i64; D],
     /// Optional noise applied after the shift.
-    pub noise: Option<NoiseKernel>,
+    pub noise: Option<NoiseKernel<D>>,
 }
 
-impl GridMove {
-    /// A deterministic move by `(dx, dy)`.
-    pub const fn shift(dx: i64, dy: i64) -> Self {
+impl<const D: usize> GridMove<D> {
+    /// A deterministic move by `delta` cells.
+    pub const fn by(delta: [i64; D]) -> Self {
+        GridMove { delta, noise: None }
+    }
+
+    /// The move that changes nothing.
+    pub const fn stay() -> Self {
         GridMove {
-            dx,
-            dy,
+            delta: [0; D],
             noise: None,
         }
     }
 
     /// The same move with noise after the shift.
-    pub const fn with_noise(self, noise: NoiseKernel) -> Self {
+    pub const fn with_noise(self, noise: NoiseKernel<D>) -> Self {
         GridMove {
             noise: Some(noise),
             ..self
@@ -243,12 +427,29 @@ impl GridMove {
 
     /// Whether the move changes nothing (zero displacement, no noise).
     pub fn is_identity(&self) -> bool {
-        self.dx == 0 && self.dy == 0 && self.noise.is_none_or(|k| k.is_identity())
+        self.delta.iter().all(|&d| d == 0) && self.is_deterministic()
     }
 
     /// Whether the motion is deterministic (no noise, or a kernel with all weight at the centre).
     pub fn is_deterministic(&self) -> bool {
         self.noise.is_none_or(|k| k.is_identity())
+    }
+}
+
+impl GridMove<2> {
+    /// A deterministic 2D move by `(dx, dy)`.
+    pub const fn shift(dx: i64, dy: i64) -> Self {
+        GridMove::by([dx, dy])
+    }
+
+    /// Displacement along x in cells.
+    pub const fn dx(&self) -> i64 {
+        self.delta[0]
+    }
+
+    /// Displacement along y in cells.
+    pub const fn dy(&self) -> i64 {
+        self.delta[1]
     }
 }
 
@@ -285,13 +486,13 @@ mod tests {
     fn wall_factors_are_separable() {
         let g = Grid2::new(3, 2).unwrap();
         let s = ContactSensor::new(0, 0.8, 0.1).unwrap();
-        let (mut fx, mut fy) = ([0.0; 3], [0.0; 2]);
-        s.wall_factors(
-            g,
-            &WallReadings([Some(true), Some(false), None, Some(true)]),
-            &mut fx,
-            &mut fy,
-        );
+        let mut f = WallFactors::new(g);
+        let walls = WallReadings::new([Some(true), Some(false), None, Some(true)]);
+        s.wall_factors(g, &walls, &mut f);
+        let (fx, fy) = (f.axis(0), f.axis(1));
+        for c in g.cells() {
+            assert_eq!(f.at(c), s.wall_likelihood(g, &walls, c));
+        }
         // x = 0: touches left (0.8), not right (0.9); x = 1: 0.1 * 0.9; x = 2: 0.1 * 0.2.
         assert!((fx[0] - 0.72).abs() < 1e-15);
         assert!((fx[1] - 0.09).abs() < 1e-15);

@@ -1,16 +1,17 @@
 //! The agent-only grid histogram filter.
 
 use haptic_core::{
-    BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid2, GridMarginal, GridMove,
-    LogLikelihood, Reading, Result, SlamBelief, motion, try_zeroed,
+    BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, GridMarginal, GridMove,
+    LogLikelihood, Reading, Result, SlamBelief, WallFactors, motion, try_zeroed,
 };
 
 use crate::check_normaliser;
 
-/// Histogram filter for the agent alone on a 2D grid (pure localisation).
+/// Histogram filter for the agent alone on a grid of dimension `D` (pure localisation).
+/// `HistogramFilter` alone is the 2D filter.
 ///
 /// The belief is a normalised mass per cell. `predict` applies a measured [`GridMove`]
-/// (whole-cell shift, then the optional 3x3 noise kernel; mass leaving the grid is dropped and
+/// (whole-cell shift, then the optional 3^D noise kernel; mass leaving the grid is dropped and
 /// counted as evidence), `update` a wall [`Reading`] (it tracks no objects, so the reading must
 /// have no contact entries), and [`HistogramFilter::update_log_likelihood`] any per-cell
 /// measurement model. Every step is exact; none allocates.
@@ -27,21 +28,36 @@ use crate::check_normaliser;
 /// assert!((f.log_evidence() - (3.0f64 / 5.0 * 2.0 / 3.0).ln()).abs() < 1e-12);
 /// # Ok::<(), haptic_core::Error>(())
 /// ```
+///
+/// In 3D, a hand in a 4 x 4 x 3 box that feels the floor:
+///
+/// ```
+/// use haptic_core::{BayesFilter, Belief, Cell, ContactSensor, Grid3, GridMarginal, GridMove, Reading, WallReadings};
+/// use haptic_histogram::HistogramFilter;
+///
+/// let grid = Grid3::new(4, 4, 3)?;
+/// let mut f = HistogramFilter::new(GridMarginal::uniform(grid), ContactSensor::perfect(0))?;
+/// f.predict(&GridMove::by([0, 0, -2]))?; // two cells down: only z = 0 remains possible
+/// let floor = WallReadings([[None; 2], [None; 2], [Some(true), None]]);
+/// f.update(&Reading::of_walls(floor))?;  // consistent: nothing changes
+/// assert_eq!(f.marginal().axis_marginal(2), vec![1.0, 0.0, 0.0]);
+/// assert!((f.log_evidence() - (1.0f64 / 3.0).ln()).abs() < 1e-12);
+/// # Ok::<(), haptic_core::Error>(())
+/// ```
 #[derive(Clone, Debug)]
-pub struct HistogramFilter {
-    grid: Grid2,
+pub struct HistogramFilter<const D: usize = 2> {
+    grid: Grid<D>,
     sensor: ContactSensor,
     mass: Vec<f64>,
     scratch: Vec<f64>,
     scratch2: Vec<f64>,
-    along_x: Vec<f64>,
-    along_y: Vec<f64>,
+    walls: WallFactors<D>,
     log_evidence: f64,
 }
 
-impl HistogramFilter {
+impl<const D: usize> HistogramFilter<D> {
     /// A filter starting from `prior`, reading walls with `sensor`.
-    pub fn new(prior: GridMarginal, sensor: ContactSensor) -> Result<Self> {
+    pub fn new(prior: GridMarginal<D>, sensor: ContactSensor) -> Result<Self> {
         let grid = prior.grid();
         let n = grid.len();
         let scratch = try_zeroed(n, "histogram scratch")?;
@@ -52,14 +68,13 @@ impl HistogramFilter {
             mass: prior.into_mass(),
             scratch,
             scratch2,
-            along_x: vec![1.0; grid.width()],
-            along_y: vec![1.0; grid.height()],
+            walls: WallFactors::new(grid),
             log_evidence: 0.0,
         })
     }
 
     /// The grid.
-    pub fn grid(&self) -> Grid2 {
+    pub fn grid(&self) -> Grid<D> {
         self.grid
     }
 
@@ -68,7 +83,7 @@ impl HistogramFilter {
         self.sensor
     }
 
-    /// The normalised row-major masses, without copying.
+    /// The normalised masses (x fastest), without copying.
     pub fn mass(&self) -> &[f64] {
         &self.mass
     }
@@ -83,34 +98,20 @@ impl HistogramFilter {
         Ok(())
     }
 
-    /// Multiplies the belief by a per-cell likelihood (row-major, one non-negative finite value
+    /// Multiplies the belief by a per-cell likelihood (x fastest, one non-negative finite value
     /// per cell) and renormalises.
     pub fn update_likelihood(&mut self, likelihood: &[f64]) -> Result<()> {
         let z =
             haptic_core::logspace::weigh_by_likelihood(&self.mass, &mut self.scratch, likelihood)?;
         self.commit(z, 0.0, EvidenceSource::Measurement)
     }
-
-    /// Multiplies the belief by `exp(model.log_likelihood(cell))` and renormalises.
-    ///
-    /// `-inf` marks an impossible cell; NaN or `+inf` is rejected. Log-likelihoods are shifted
-    /// by their maximum over the belief's support before exponentiating, so large magnitudes
-    /// neither overflow nor underflow.
-    pub fn update_log_likelihood(&mut self, model: &impl LogLikelihood<Cell>) -> Result<()> {
-        let grid = self.grid;
-        let (z, max) =
-            haptic_core::logspace::weigh_by_log_likelihood(&self.mass, &mut self.scratch, |i| {
-                model.log_likelihood(&grid.cell(i))
-            })?;
-        self.commit(z, max, EvidenceSource::Measurement)
-    }
 }
 
-impl Belief for HistogramFilter {
-    type State = Cell;
+impl<const D: usize> Belief<D> for HistogramFilter<D> {
+    type State = Cell<D>;
 
-    fn map_estimate(&self) -> Cell {
-        self.grid.cell(haptic_core::argmax(&self.mass))
+    fn map_estimate(&self) -> Cell<D> {
+        self.grid.cell_inside(haptic_core::argmax(&self.mass))
     }
 
     fn entropy(&self) -> f64 {
@@ -121,29 +122,28 @@ impl Belief for HistogramFilter {
         self.log_evidence
     }
 
-    fn marginal(&self) -> GridMarginal {
+    fn marginal(&self) -> GridMarginal<D> {
         GridMarginal::from_weights(self.grid, self.mass.clone())
             .expect("the filter's mass is always normalised and non-empty")
     }
 }
 
 /// A localisation filter is a SLAM belief with no objects, so generic SLAM code can drive it.
-impl SlamBelief for HistogramFilter {
+impl<const D: usize> SlamBelief<D> for HistogramFilter<D> {
     fn num_objects(&self) -> usize {
         0
     }
 
-    fn object_marginal(&self, index: usize) -> Result<GridMarginal> {
+    fn object_marginal(&self, index: usize) -> Result<GridMarginal<D>> {
         Err(Error::NoSuchObject { index, count: 0 })
     }
 }
 
-impl BayesFilter for HistogramFilter {
-    type Control = GridMove;
-    type Measurement = Reading;
-    type Error = Error;
+impl<const D: usize> BayesFilter<D> for HistogramFilter<D> {
+    type Control = GridMove<D>;
+    type Measurement = Reading<D>;
 
-    fn predict(&mut self, mv: &GridMove) -> Result<()> {
+    fn predict(&mut self, mv: &GridMove<D>) -> Result<()> {
         if mv.is_identity() {
             return Ok(());
         }
@@ -158,38 +158,55 @@ impl BayesFilter for HistogramFilter {
         self.commit(z, 0.0, EvidenceSource::Motion)
     }
 
-    fn update(&mut self, reading: &Reading) -> Result<()> {
+    fn update(&mut self, reading: &Reading<D>) -> Result<()> {
         reading.ensure_objects(0)?;
         if reading.walls.is_empty() {
             return Ok(());
         }
-        self.sensor.wall_factors(
-            self.grid,
-            &reading.walls,
-            &mut self.along_x,
-            &mut self.along_y,
-        );
+        self.sensor
+            .wall_factors(self.grid, &reading.walls, &mut self.walls);
         let w = self.grid.width();
+        let walls = &self.walls;
+        let (mass, scratch) = (&self.mass, &mut self.scratch);
+        let fx = walls.axis(0);
         let mut z = 0.0;
-        for (y, (srow, prow)) in self
-            .scratch
-            .chunks_exact_mut(w)
-            .zip(self.mass.chunks_exact(w))
-            .enumerate()
-        {
-            let fy = self.along_y[y];
-            for ((s, &p), &fx) in srow.iter_mut().zip(prow).zip(&self.along_x) {
-                *s = p * fx * fy;
-                z += *s;
+        self.grid.for_each_line(|start, outer| {
+            let f_outer: f64 = (1..D).map(|k| walls.axis(k)[outer[k]]).product();
+            let srow = &mut scratch[start..start + w];
+            // A local sum per line: a running total captured by the closure would live in
+            // memory and serialise the loop on store-to-load latency.
+            let mut line = 0.0;
+            for ((s, &p), &fx) in srow.iter_mut().zip(&mass[start..start + w]).zip(fx) {
+                *s = p * fx * f_outer;
+                line += *s;
             }
-        }
+            z += line;
+        });
         self.commit(z, 0.0, EvidenceSource::Measurement)
+    }
+
+    /// Multiplies the belief by `exp(likelihood.log_likelihood(cell))` and renormalises.
+    ///
+    /// `-inf` marks an impossible cell; NaN or `+inf` is rejected. Log-likelihoods are shifted
+    /// by their maximum over the belief's support before exponentiating, so large magnitudes
+    /// neither overflow nor underflow.
+    fn update_log_likelihood<L>(&mut self, likelihood: &L) -> Result<()>
+    where
+        L: LogLikelihood<Cell<D>> + Sync + ?Sized,
+    {
+        let grid = self.grid;
+        let (z, max) =
+            haptic_core::logspace::weigh_by_log_likelihood(&self.mass, &mut self.scratch, |i| {
+                likelihood.log_likelihood(&grid.cell_inside(i))
+            })?;
+        self.commit(z, max, EvidenceSource::Measurement)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use haptic_core::Grid2;
 
     fn corridor(n: usize) -> HistogramFilter {
         let g = Grid2::new(n, 1).unwrap();
@@ -232,8 +249,8 @@ mod tests {
     fn log_likelihood_update_is_shift_invariant_and_counts_evidence() {
         let mut a = corridor(3);
         let mut b = corridor(3);
-        a.update_log_likelihood(&|c: &Cell| c.x as f64).unwrap();
-        b.update_log_likelihood(&|c: &Cell| c.x as f64 - 1000.0)
+        a.update_log_likelihood(&|c: &Cell| c.x() as f64).unwrap();
+        b.update_log_likelihood(&|c: &Cell| c.x() as f64 - 1000.0)
             .unwrap();
         for (p, q) in a.mass().iter().zip(b.mass()) {
             assert!((p - q).abs() < 1e-15);

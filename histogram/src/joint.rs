@@ -1,13 +1,14 @@
 //! The exact joint histogram over the agent and `M` objects.
 
 use haptic_core::{
-    BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid2, GridMarginal, GridMove,
-    Reading, Result, SlamBelief, motion, try_zeroed,
+    BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, GridMarginal, GridMove,
+    LogLikelihood, Reading, Result, SlamBelief, WallFactors, motion, try_zeroed,
 };
 
 use crate::check_normaliser;
 
-/// The exact Bayes filter over the agent and `M` static objects on a grid of `N` cells.
+/// The exact Bayes filter over the agent and `M` static objects on a grid of `N` cells, in
+/// any dimension `D` (`JointHistogram` alone is the 2D filter).
 ///
 /// The state is the tuple `(A, O_1, ..., O_M)` and the belief a table of `N^(M+1)` masses:
 /// the literal implementation of the scenario format, and the ground truth for the other
@@ -30,8 +31,8 @@ use crate::check_normaliser;
 /// # Ok::<(), haptic_core::Error>(())
 /// ```
 #[derive(Clone, Debug)]
-pub struct JointHistogram {
-    grid: Grid2,
+pub struct JointHistogram<const D: usize = 2> {
+    grid: Grid<D>,
     sensor: ContactSensor,
     num_objects: usize,
     table: Vec<f64>,
@@ -41,12 +42,16 @@ pub struct JointHistogram {
     block_b: Vec<f64>,
     /// Scratch for the agent marginal in `predict`.
     agent_buf: Vec<f64>,
-    along_x: Vec<f64>,
-    along_y: Vec<f64>,
+    walls: WallFactors<D>,
+    /// The contact footprint of every object cell as runs of agent indices along x:
+    /// `footprint_runs[footprint_at[o]..footprint_at[o + 1]]` for cell `o` (empty without
+    /// objects).
+    footprint_runs: Vec<std::ops::Range<usize>>,
+    footprint_at: Vec<usize>,
     log_evidence: f64,
 }
 
-impl JointHistogram {
+impl<const D: usize> JointHistogram<D> {
     /// The default cell budget: 2^27 cells (1 GiB of `f64`).
     pub const DEFAULT_CELL_BUDGET: u64 = 1 << 27;
 
@@ -61,8 +66,8 @@ impl JointHistogram {
 
     /// The joint of independent priors, with the default cell budget.
     pub fn new(
-        agent_prior: GridMarginal,
-        object_priors: Vec<GridMarginal>,
+        agent_prior: GridMarginal<D>,
+        object_priors: Vec<GridMarginal<D>>,
         sensor: ContactSensor,
     ) -> Result<Self> {
         Self::with_cell_budget(
@@ -75,8 +80,8 @@ impl JointHistogram {
 
     /// The joint of independent priors, refusing a table of more than `cell_budget` cells.
     pub fn with_cell_budget(
-        agent_prior: GridMarginal,
-        object_priors: Vec<GridMarginal>,
+        agent_prior: GridMarginal<D>,
+        object_priors: Vec<GridMarginal<D>>,
         sensor: ContactSensor,
         cell_budget: u64,
     ) -> Result<Self> {
@@ -111,6 +116,18 @@ impl JointHistogram {
             }
         }
         debug_assert_eq!(table.len(), blocks * n);
+        // Footprints of the object cells, for the measurement update.
+        let (mut footprint_runs, mut footprint_at) = (Vec::new(), vec![0]);
+        if m > 0 {
+            let r = sensor
+                .radius()
+                .min(grid.dims().into_iter().max().unwrap_or(1)) as i64;
+            for o in grid.cells() {
+                let ranges = grid.clip(o.0.map(|v| v as i64 - r), o.0.map(|v| v as i64 + r));
+                for_each_box_run(grid, &ranges, |run| footprint_runs.push(run));
+                footprint_at.push(footprint_runs.len());
+            }
+        }
         Ok(JointHistogram {
             grid,
             sensor,
@@ -120,14 +137,15 @@ impl JointHistogram {
             block_a: vec![0.0; n],
             block_b: vec![0.0; n],
             agent_buf: vec![0.0; n],
-            along_x: vec![1.0; grid.width()],
-            along_y: vec![1.0; grid.height()],
+            walls: WallFactors::new(grid),
+            footprint_runs,
+            footprint_at,
             log_evidence: 0.0,
         })
     }
 
     /// The grid.
-    pub fn grid(&self) -> Grid2 {
+    pub fn grid(&self) -> Grid<D> {
         self.grid
     }
 
@@ -142,7 +160,7 @@ impl JointHistogram {
     }
 
     /// The joint probability of one full state.
-    pub fn probability(&self, agent: Cell, objects: &[Cell]) -> Result<f64> {
+    pub fn probability(&self, agent: Cell<D>, objects: &[Cell<D>]) -> Result<f64> {
         if objects.len() != self.num_objects {
             return Err(Error::ShapeMismatch {
                 what: "object cells",
@@ -156,7 +174,7 @@ impl JointHistogram {
             if !self.grid.contains(*o) {
                 return Ok(0.0);
             }
-            index = index * n + self.grid.index(*o);
+            index = index * n + self.grid.index_inside(*o);
         }
         Ok(self.table[index])
     }
@@ -173,12 +191,13 @@ impl JointHistogram {
             + self.block_a.len()
             + self.block_b.len()
             + self.agent_buf.len()
-            + self.along_x.len()
-            + self.along_y.len())
+            + self.grid.dims().iter().sum::<usize>()
+            + 2 * self.footprint_runs.len()
+            + self.footprint_at.len())
     }
 
     /// The agent marginal and every object marginal, in one pass over the table.
-    pub fn marginals(&self) -> (GridMarginal, Vec<GridMarginal>) {
+    pub fn marginals(&self) -> (GridMarginal<D>, Vec<GridMarginal<D>>) {
         let n = self.grid.len();
         let mut agent = vec![0.0; n];
         let mut objects = vec![vec![0.0; n]; self.num_objects];
@@ -209,19 +228,19 @@ impl JointHistogram {
 
     /// Fills `levels[M]` with the wall factor of every agent cell and returns the smallest
     /// factor used anywhere in this reading.
-    fn prepare_reading(&mut self, reading: &Reading) -> f64 {
+    fn prepare_reading(&mut self, reading: &Reading<D>) -> f64 {
         let n = self.grid.len();
         let w = self.grid.width();
-        self.sensor.wall_factors(
-            self.grid,
-            &reading.walls,
-            &mut self.along_x,
-            &mut self.along_y,
-        );
+        self.sensor
+            .wall_factors(self.grid, &reading.walls, &mut self.walls);
         let top = &mut self.levels[self.num_objects * n..];
-        for (i, f) in top.iter_mut().enumerate() {
-            *f = self.along_x[i % w] * self.along_y[i / w];
-        }
+        let walls = &self.walls;
+        self.grid.for_each_line(|start, outer| {
+            let f_outer: f64 = (1..D).map(|k| walls.axis(k)[outer[k]]).product();
+            for (f, &fx) in top[start..start + w].iter_mut().zip(walls.axis(0)) {
+                *f = fx * f_outer;
+            }
+        });
         let mut min = top.iter().copied().fold(1.0, f64::min);
         for r in reading.contacts.iter().flatten() {
             min = min
@@ -232,19 +251,22 @@ impl JointHistogram {
     }
 
     /// Visits every block with the product of its factors: `visit(block_index, factors)`.
-    fn for_each_block_factor(&mut self, reading: &Reading, visit: &mut dyn FnMut(usize, &[f64])) {
+    fn for_each_block_factor(
+        &mut self,
+        reading: &Reading<D>,
+        visit: &mut dyn FnMut(usize, &[f64]),
+    ) {
         let n = self.grid.len();
         let m = self.num_objects;
         let grid = self.grid;
         let sensor = self.sensor;
-        let radius = sensor.radius() as i64;
         // Recursive descent over objects M..1 (object 1 varies fastest in the block index).
-        fn descend(
+        fn descend<const D: usize>(
             k: usize,
             base: usize,
             stride: usize,
             levels: &mut [f64],
-            ctx: &Ctx<'_>,
+            ctx: &Ctx<'_, D>,
             visit: &mut dyn FnMut(usize, &[f64]),
         ) {
             let n = ctx.grid.len();
@@ -265,16 +287,8 @@ impl JointHistogram {
                         for (d, s) in dst.iter_mut().zip(src) {
                             *d = s * g_far;
                         }
-                        let c = ctx.grid.cell(o);
-                        let (xs, ys) = ctx.grid.clip(
-                            c.x as i64 - ctx.radius,
-                            c.y as i64 - ctx.radius,
-                            c.x as i64 + ctx.radius,
-                            c.y as i64 + ctx.radius,
-                        );
-                        let w = ctx.grid.width();
-                        for y in ys {
-                            for i in y * w + xs.start..y * w + xs.end {
+                        for run in &ctx.runs[ctx.runs_at[o]..ctx.runs_at[o + 1]] {
+                            for i in run.clone() {
                                 dst[i] = src[i] * g_near;
                             }
                         }
@@ -284,21 +298,52 @@ impl JointHistogram {
                 descend(k - 1, base + o * sub, sub, &mut levels[..k * n], ctx, visit);
             }
         }
-        struct Ctx<'a> {
-            grid: Grid2,
+        struct Ctx<'a, const D: usize> {
+            grid: Grid<D>,
             sensor: ContactSensor,
-            radius: i64,
+            runs: &'a [std::ops::Range<usize>],
+            runs_at: &'a [usize],
             contacts: &'a [Option<bool>],
         }
         let ctx = Ctx {
             grid,
             sensor,
-            radius,
+            runs: &self.footprint_runs,
+            runs_at: &self.footprint_at,
             contacts: &reading.contacts,
         };
         // The table may be moved out by the caller: take the block count from the shape.
         let blocks = n.pow(m as u32);
         descend(m, 0, blocks, &mut self.levels, &ctx, visit);
+    }
+}
+
+/// Calls `f(index_range)` for every run along x of the box `ranges` (one range per axis).
+fn for_each_box_run<const D: usize>(
+    grid: Grid<D>,
+    ranges: &[std::ops::Range<usize>; D],
+    mut f: impl FnMut(std::ops::Range<usize>),
+) {
+    if ranges.iter().any(|r| r.is_empty()) {
+        return;
+    }
+    let strides = grid.strides();
+    let mut outer: [usize; D] = std::array::from_fn(|k| ranges[k].start);
+    loop {
+        let base: usize = (1..D).map(|k| outer[k] * strides[k]).sum();
+        f(base + ranges[0].start..base + ranges[0].end);
+        let mut k = 1;
+        loop {
+            if k >= D {
+                return;
+            }
+            outer[k] += 1;
+            if outer[k] < ranges[k].end {
+                break;
+            }
+            outer[k] = ranges[k].start;
+            k += 1;
+        }
     }
 }
 
@@ -312,11 +357,12 @@ fn sum_blocks(table: &[f64], out: &mut [f64]) {
     }
 }
 
-impl Belief for JointHistogram {
-    type State = Cell;
+impl<const D: usize> Belief<D> for JointHistogram<D> {
+    type State = Cell<D>;
 
-    fn map_estimate(&self) -> Cell {
-        self.grid.cell(haptic_core::argmax(&self.agent_mass()))
+    fn map_estimate(&self) -> Cell<D> {
+        self.grid
+            .cell_inside(haptic_core::argmax(&self.agent_mass()))
     }
 
     fn entropy(&self) -> f64 {
@@ -327,18 +373,18 @@ impl Belief for JointHistogram {
         self.log_evidence
     }
 
-    fn marginal(&self) -> GridMarginal {
+    fn marginal(&self) -> GridMarginal<D> {
         GridMarginal::from_weights(self.grid, self.agent_mass())
             .expect("the joint table is always normalised and non-empty")
     }
 }
 
-impl SlamBelief for JointHistogram {
+impl<const D: usize> SlamBelief<D> for JointHistogram<D> {
     fn num_objects(&self) -> usize {
         self.num_objects
     }
 
-    fn object_marginal(&self, index: usize) -> Result<GridMarginal> {
+    fn object_marginal(&self, index: usize) -> Result<GridMarginal<D>> {
         if index >= self.num_objects {
             return Err(Error::NoSuchObject {
                 index,
@@ -354,19 +400,18 @@ impl SlamBelief for JointHistogram {
         GridMarginal::from_weights(self.grid, w)
     }
 
-    fn object_marginals(&self) -> Result<Vec<GridMarginal>> {
+    fn object_marginals(&self) -> Result<Vec<GridMarginal<D>>> {
         Ok(self.marginals().1)
     }
 }
 
-impl BayesFilter for JointHistogram {
-    type Control = GridMove;
-    type Measurement = Reading;
-    type Error = Error;
+impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
+    type Control = GridMove<D>;
+    type Measurement = Reading<D>;
 
     /// Moves the agent in every block. The mass kept is checked on the agent marginal first,
     /// so an impossible move leaves the table untouched.
-    fn predict(&mut self, mv: &GridMove) -> Result<()> {
+    fn predict(&mut self, mv: &GridMove<D>) -> Result<()> {
         if mv.is_identity() {
             return Ok(());
         }
@@ -398,7 +443,7 @@ impl BayesFilter for JointHistogram {
     /// Multiplies every state by the likelihood of the reading. When some factor of the reading
     /// is zero (a perfect sensor), the normaliser is computed in a read-only pass first, so
     /// contradictory readings leave the table untouched.
-    fn update(&mut self, reading: &Reading) -> Result<()> {
+    fn update(&mut self, reading: &Reading<D>) -> Result<()> {
         reading.ensure_objects(self.num_objects)?;
         if reading.is_empty() {
             return Ok(());
@@ -442,6 +487,42 @@ impl BayesFilter for JointHistogram {
         table.iter_mut().for_each(|t| *t *= inv);
         self.table = table;
         self.log_evidence += z.ln();
+        Ok(())
+    }
+
+    /// Multiplies every state by `exp(likelihood(agent cell))`: a measurement of the agent
+    /// alone. The factors and the normaliser come from the agent marginal first, so a NaN or
+    /// `+inf` log-likelihood, or evidence impossible under every state, leaves the table
+    /// untouched.
+    fn update_log_likelihood<L>(&mut self, likelihood: &L) -> Result<()>
+    where
+        L: LogLikelihood<Cell<D>> + Sync + ?Sized,
+    {
+        let grid = self.grid;
+        sum_blocks(&self.table, &mut self.agent_buf);
+        for (i, l) in self.block_b.iter_mut().enumerate() {
+            *l = likelihood.log_likelihood(&grid.cell_inside(i));
+        }
+        let max = haptic_core::logspace::max_log_likelihood(&self.agent_buf, &self.block_b)?;
+        let mut z = 0.0;
+        for ((f, &l), &p) in self
+            .block_a
+            .iter_mut()
+            .zip(&self.block_b)
+            .zip(&self.agent_buf)
+        {
+            *f = (l - max).exp();
+            z += p * *f;
+        }
+        let z = check_normaliser(z, EvidenceSource::Measurement)?;
+        let inv = 1.0 / z;
+        self.block_a.iter_mut().for_each(|f| *f *= inv);
+        for block in self.table.chunks_exact_mut(grid.len()) {
+            for (t, &f) in block.iter_mut().zip(&self.block_a) {
+                *t *= f;
+            }
+        }
+        self.log_evidence += z.ln() + max;
         Ok(())
     }
 }

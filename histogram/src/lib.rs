@@ -1,9 +1,9 @@
 //! # haptic-histogram
 //!
-//! Grid histogram filters over the 2D contact world of `haptic-core`:
+//! Grid histogram filters over the contact world of `haptic-core`, in one to three dimensions:
 //!
 //! - [`HistogramFilter`]: the agent alone on a grid (pure localisation). Measured whole-cell
-//!   moves with the optional 3x3 noise kernel, wall readings, and arbitrary per-cell
+//!   moves with the optional 3^D noise kernel, wall readings, and arbitrary per-cell
 //!   likelihoods. Exact.
 //! - [`JointHistogram`]: the exact Bayes filter over the agent and `M` static objects, a table
 //!   of `N^(M+1)` cells for `N` grid cells. It is the literal implementation of the scenario

@@ -1,8 +1,9 @@
-//! FFT correlation of start-cell weights with an object's likelihood memory.
+//! FFT correlation of start-cell weights with an object's likelihood memory, over every axis of
+//! a grid of one to three dimensions.
 
 use std::sync::Arc;
 
-use haptic_core::Grid2;
+use haptic_core::Grid;
 use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
 use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
@@ -24,131 +25,184 @@ fn smooth_at_least(n: usize) -> usize {
     }
 }
 
-/// Computes `C(o) = sum_a W(a) rho(o - a)` for every cell `o` by a zero-padded 2D FFT
-/// convolution of size `P_x x P_y >= (2W - 1) x (2H - 1)`, enough to keep the cells needed free
-/// of wrap-around.
-#[derive(Clone)]
-pub(crate) struct Correlator {
-    w: usize,
-    h: usize,
-    px: usize,
-    py: usize,
-    r2c: Arc<dyn RealToComplex<f64>>,
-    c2r: Arc<dyn ComplexToReal<f64>>,
-    fwd: Arc<dyn Fft<f64>>,
-    inv: Arc<dyn Fft<f64>>,
-}
-
-impl std::fmt::Debug for Correlator {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "Correlator({}x{} padded to {}x{})",
-            self.w, self.h, self.px, self.py
-        )
+/// Calls `f(start, outer)` for every line along x of a box with extents `dims` stored x fastest:
+/// the line holds the indices `start .. start + dims[0]`, `outer` its coordinates (`outer[0]`
+/// is 0).
+pub(crate) fn for_each_line<const D: usize>(
+    dims: [usize; D],
+    mut f: impl FnMut(usize, [usize; D]),
+) {
+    let w = dims[0];
+    let lines: usize = dims[1..].iter().product();
+    let mut outer = [0; D];
+    for l in 0..lines {
+        f(l * w, outer);
+        for k in 1..D {
+            outer[k] += 1;
+            if outer[k] < dims[k] {
+                break;
+            }
+            outer[k] = 0;
+        }
     }
 }
 
-impl Correlator {
-    pub fn new(grid: Grid2) -> Self {
-        let (w, h) = (grid.width(), grid.height());
-        let px = smooth_at_least(2 * w - 1).max(2);
-        let py = smooth_at_least(2 * h - 1);
+fn strides_of<const D: usize>(dims: [usize; D]) -> [usize; D] {
+    let mut s = [1; D];
+    for k in 1..D {
+        s[k] = s[k - 1] * dims[k - 1];
+    }
+    s
+}
+
+/// Computes `C(o) = sum_a W(a) rho(o - a)` for every cell `o` by a zero-padded D-dimensional FFT
+/// convolution of size `P_0 x ... >= (2 n_0 - 1) x ...`, enough to keep the cells needed free of
+/// wrap-around: a real FFT along x, complex FFTs along the other axes.
+#[derive(Clone)]
+pub(crate) struct Correlator<const D: usize> {
+    n: [usize; D],
+    p: [usize; D],
+    r2c: Arc<dyn RealToComplex<f64>>,
+    c2r: Arc<dyn ComplexToReal<f64>>,
+    /// Forward and inverse plans along axes 1.. (index `k - 1`).
+    fwd: Vec<Arc<dyn Fft<f64>>>,
+    inv: Vec<Arc<dyn Fft<f64>>>,
+}
+
+impl<const D: usize> std::fmt::Debug for Correlator<D> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Correlator({:?} padded to {:?})", self.n, self.p)
+    }
+}
+
+impl<const D: usize> Correlator<D> {
+    pub fn new(grid: Grid<D>) -> Self {
+        let n = grid.dims();
+        let mut p = n.map(|e| smooth_at_least(2 * e - 1));
+        p[0] = p[0].max(2);
         let mut real = RealFftPlanner::<f64>::new();
         let mut cplx = FftPlanner::<f64>::new();
         Correlator {
-            w,
-            h,
-            px,
-            py,
-            r2c: real.plan_fft_forward(px),
-            c2r: real.plan_fft_inverse(px),
-            fwd: cplx.plan_fft_forward(py),
-            inv: cplx.plan_fft_inverse(py),
+            n,
+            p,
+            r2c: real.plan_fft_forward(p[0]),
+            c2r: real.plan_fft_inverse(p[0]),
+            fwd: (1..D).map(|k| cplx.plan_fft_forward(p[k])).collect(),
+            inv: (1..D).map(|k| cplx.plan_fft_inverse(p[k])).collect(),
         }
     }
 
     /// Operation count estimate, comparable to `N * k` multiply-adds.
     pub fn cost(&self) -> f64 {
-        let p = (self.px * self.py) as f64;
+        let p = self.p.iter().product::<usize>() as f64;
         8.0 * p * p.log2().max(1.0)
     }
 
+    /// The dimensions of the half spectrum, `[P_0 / 2 + 1, P_1, ...]`.
+    fn spectrum_dims(&self) -> [usize; D] {
+        let mut c = self.p;
+        c[0] = self.p[0] / 2 + 1;
+        c
+    }
+
+    /// Complex FFTs along every axis past x, in place.
+    fn along_outer_axes(
+        &self,
+        spec: &mut [Complex<f64>],
+        col: &mut [Complex<f64>],
+        plans: &[Arc<dyn Fft<f64>>],
+    ) {
+        let cdims = self.spectrum_dims();
+        let cs = strides_of(cdims);
+        let total = spec.len();
+        for k in 1..D {
+            let (stride, len) = (cs[k], cdims[k]);
+            let col = &mut col[..len];
+            let block = stride * len;
+            for outer in 0..total / block {
+                for inner in 0..stride {
+                    let b = outer * block + inner;
+                    for (j, c) in col.iter_mut().enumerate() {
+                        *c = spec[b + j * stride];
+                    }
+                    plans[k - 1].process(col);
+                    for (j, c) in col.iter().enumerate() {
+                        spec[b + j * stride] = *c;
+                    }
+                }
+            }
+        }
+    }
+
     fn forward(&self, real: &mut [f64], spec: &mut [Complex<f64>], col: &mut [Complex<f64>]) {
-        let cx = self.px / 2 + 1;
+        let cx = self.p[0] / 2 + 1;
         for (row, srow) in real
-            .chunks_exact_mut(self.px)
+            .chunks_exact_mut(self.p[0])
             .zip(spec.chunks_exact_mut(cx))
         {
             self.r2c
                 .process(row, srow)
                 .expect("buffer lengths match the plan");
         }
-        for k in 0..cx {
-            for y in 0..self.py {
-                col[y] = spec[y * cx + k];
-            }
-            self.fwd.process(col);
-            for y in 0..self.py {
-                spec[y * cx + k] = col[y];
-            }
-        }
+        self.along_outer_axes(spec, col, &self.fwd);
     }
 
-    /// `out[o] = sum_a wm[a] rho[o - a]`; `rho` is laid out on the offset grid
-    /// `(2W - 1) x (2H - 1)`, index `(dy + H - 1) * (2W - 1) + dx + W - 1`.
+    /// `out[o] = sum_a wm[a] rho[o - a]`; `rho` is laid out on the offset grid of extents
+    /// `2 n_k - 1`, x fastest, the offset `delta` at coordinates `delta_k + n_k - 1`.
     pub fn correlate(&self, wm: &[f64], rho: &[f64], out: &mut [f64]) {
-        let (w, h, px, py) = (self.w, self.h, self.px, self.py);
-        let (ow, oh) = (2 * w - 1, 2 * h - 1);
-        let cx = px / 2 + 1;
-        let mut a = vec![0.0; px * py];
-        let mut b = vec![0.0; px * py];
-        for y in 0..h {
-            a[y * px..y * px + w].copy_from_slice(&wm[y * w..(y + 1) * w]);
-        }
-        for y in 0..oh {
-            b[y * px..y * px + ow].copy_from_slice(&rho[y * ow..(y + 1) * ow]);
-        }
+        let (n, p) = (self.n, self.p);
+        let od = n.map(|e| 2 * e - 1);
+        let ps = strides_of(p);
+        let len: usize = p.iter().product();
+        let padded = |outer: [usize; D]| (1..D).map(|k| outer[k] * ps[k]).sum::<usize>();
+        let mut a = vec![0.0; len];
+        let mut b = vec![0.0; len];
+        for_each_line(n, |s, outer| {
+            let t = padded(outer);
+            a[t..t + n[0]].copy_from_slice(&wm[s..s + n[0]]);
+        });
+        for_each_line(od, |s, outer| {
+            let t = padded(outer);
+            b[t..t + od[0]].copy_from_slice(&rho[s..s + od[0]]);
+        });
+        let cx = p[0] / 2 + 1;
+        let clen = len / p[0] * cx;
         let zero = Complex::new(0.0, 0.0);
-        let mut sa = vec![zero; cx * py];
-        let mut sb = vec![zero; cx * py];
-        let mut col = vec![zero; py];
+        let mut sa = vec![zero; clen];
+        let mut sb = vec![zero; clen];
+        let mut col = vec![zero; p.iter().copied().max().unwrap_or(1)];
         self.forward(&mut a, &mut sa, &mut col);
         self.forward(&mut b, &mut sb, &mut col);
         for (x, y) in sa.iter_mut().zip(&sb) {
             *x *= y;
         }
-        for k in 0..cx {
-            for y in 0..py {
-                col[y] = sa[y * cx + k];
-            }
-            self.inv.process(&mut col);
-            for y in 0..py {
-                sa[y * cx + k] = col[y];
-            }
-        }
-        for (srow, row) in sa.chunks_exact_mut(cx).zip(a.chunks_exact_mut(px)) {
+        self.along_outer_axes(&mut sa, &mut col, &self.inv);
+        for (srow, row) in sa.chunks_exact_mut(cx).zip(a.chunks_exact_mut(p[0])) {
             // The spectrum of a real signal has real DC and Nyquist bins; clear rounding residue.
             srow[0].im = 0.0;
-            if px % 2 == 0 {
+            if p[0] % 2 == 0 {
                 srow[cx - 1].im = 0.0;
             }
             self.c2r
                 .process(srow, row)
                 .expect("buffer lengths match the plan");
         }
-        let scale = 1.0 / (px * py) as f64;
-        for oy in 0..h {
-            for ox in 0..w {
-                out[oy * w + ox] = a[(oy + h - 1) * px + ox + w - 1] * scale;
+        let scale = 1.0 / len as f64;
+        for_each_line(n, |s, outer| {
+            let shifted: [usize; D] = std::array::from_fn(|k| outer[k] + n[k] - 1);
+            let t = padded(shifted) + n[0] - 1;
+            for (o, v) in out[s..s + n[0]].iter_mut().zip(&a[t..t + n[0]]) {
+                *o = v * scale;
             }
-        }
+        });
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::memory::Offsets;
+    use haptic_core::{Grid1, Grid2, Grid3};
 
     #[test]
     fn smooth_sizes() {
@@ -158,34 +212,37 @@ mod tests {
         assert_eq!(smooth_at_least(1), 1);
     }
 
+    fn check<const D: usize>(g: Grid<D>) {
+        let off = Offsets::new(g);
+        let wm: Vec<f64> = (0..g.len())
+            .map(|i| ((i * 7 + 3) % 11) as f64 / 10.0)
+            .collect();
+        let rho: Vec<f64> = (0..off.len())
+            .map(|i| ((i * 5 + 1) % 13) as f64 / 12.0)
+            .collect();
+        let mut out = vec![0.0; g.len()];
+        Correlator::new(g).correlate(&wm, &rho, &mut out);
+        for o in g.cells() {
+            let mut c = 0.0;
+            for a in g.cells() {
+                let d: [i64; D] = std::array::from_fn(|k| o[k] as i64 - a[k] as i64);
+                c += wm[g.index(a).unwrap()] * rho[off.index(d).unwrap()];
+            }
+            let got = out[g.index(o).unwrap()];
+            assert!((got - c).abs() < 1e-12, "{g} at {o}: {got} vs {c}");
+        }
+    }
+
     #[test]
     fn fft_correlation_equals_brute_force() {
         for (w, h) in [(1, 1), (3, 1), (4, 5), (7, 3)] {
-            let g = Grid2::new(w, h).unwrap();
-            let (ow, oh) = (2 * w - 1, 2 * h - 1);
-            let wm: Vec<f64> = (0..w * h)
-                .map(|i| ((i * 7 + 3) % 11) as f64 / 10.0)
-                .collect();
-            let rho: Vec<f64> = (0..ow * oh)
-                .map(|i| ((i * 5 + 1) % 13) as f64 / 12.0)
-                .collect();
-            let mut out = vec![0.0; w * h];
-            Correlator::new(g).correlate(&wm, &rho, &mut out);
-            for oy in 0..h {
-                for ox in 0..w {
-                    let mut c = 0.0;
-                    for ay in 0..h {
-                        for ax in 0..w {
-                            let i = (oy + h - 1 - ay) * ow + (ox + w - 1 - ax);
-                            c += wm[ay * w + ax] * rho[i];
-                        }
-                    }
-                    assert!(
-                        (out[oy * w + ox] - c).abs() < 1e-12,
-                        "{w}x{h} at ({ox}, {oy})"
-                    );
-                }
-            }
+            check(Grid2::new(w, h).unwrap());
+        }
+        for w in [1, 2, 6] {
+            check(Grid1::new(w).unwrap());
+        }
+        for (w, h, d) in [(1, 1, 1), (3, 2, 2), (2, 4, 3), (1, 1, 5)] {
+            check(Grid3::new(w, h, d).unwrap());
         }
     }
 }

@@ -1,12 +1,14 @@
 //! The exact MLMF for deterministic motion: one trajectory of displacements `d_t`.
 
 use haptic_core::{
-    Cell, ContactSensor, Error, EvidenceSource, Grid2, GridMarginal, LogLikelihood, Reading,
-    Result, WallReadings, try_filled, try_zeroed,
+    Cell, ContactSensor, Error, EvidenceSource, Grid, GridMarginal, LogLikelihood, Reading, Result,
+    WallFactors, WallReadings, try_filled, try_zeroed,
 };
 
 use crate::correlate::Correlator;
-use crate::memory::{Counts, EntryLikelihood, Offsets};
+use crate::memory::{
+    Counts, EntryLikelihood, Offsets, footprint, for_each_run, index_shift, shifted_box,
+};
 
 /// Relative error bound past which an incrementally updated `Z_m(a)` is recomputed exactly.
 const REFRESH_RELATIVE_ERROR: f64 = 1e-11;
@@ -26,7 +28,7 @@ pub enum Correlation {
     Direct,
     /// Over the memory's support (offsets some reading touched): `O(|S| N)`.
     Sparse,
-    /// Zero-padded FFT convolution: `O(P log P)` for `P ~ 4N`.
+    /// Zero-padded FFT convolution over every axis: `O(P log P)` for `P ~ 2^D N`.
     Fft,
 }
 
@@ -80,11 +82,14 @@ struct Object {
     undo: Undo,
 }
 
+/// Bytes per offset-grid entry of one object: counts, ratio, hard flag, acc, hits, touched flag.
+const PER_OFFSET: usize = std::mem::size_of::<Counts>() + 8 + 1 + 8 + 4 + 1;
+
 impl Object {
-    fn new(prior: Vec<f64>, off: Offsets, footprint: usize) -> Result<Self> {
+    fn new(prior: Vec<f64>, offsets: usize, footprint: usize) -> Result<Self> {
         let n = prior.len();
         let total: f64 = prior.iter().sum();
-        let k = off.len();
+        let k = offsets;
         let what = "an object's memory";
         Ok(Object {
             prior,
@@ -133,7 +138,7 @@ impl Object {
     fn bytes(&self) -> usize {
         use std::mem::size_of;
         self.prior.len() * 8 * 5
-            + self.counts.len() * (size_of::<Counts>() + 8 + 1 + 8 + 4 + 1)
+            + self.counts.len() * PER_OFFSET
             + (self.visited.capacity() + self.hard_list.capacity() + self.touched.capacity()) * 4
             + self.undo.footprint.capacity() * size_of::<(usize, f64, u32)>()
     }
@@ -141,14 +146,15 @@ impl Object {
 
 /// The exact filter over one trajectory.
 #[derive(Clone, Debug)]
-pub(crate) struct Exact {
-    grid: Grid2,
-    off: Offsets,
+pub(crate) struct Exact<const D: usize> {
+    grid: Grid<D>,
+    off: Offsets<D>,
     sensor: ContactSensor,
-    radius: i64,
+    /// The footprint `B` (the sensor's Chebyshev box, clipped per axis to what a grid can hold).
+    foot: Vec<[i64; D]>,
     agent_prior: Vec<f64>,
     /// Cumulative displacement `d_t`.
-    d: (i64, i64),
+    d: [i64; D],
     /// `v_rel(a)`: feasibility and agent-only likelihoods, scaled by `exp(v_scale)`.
     v: Vec<f64>,
     v_next: Vec<f64>,
@@ -163,16 +169,22 @@ pub(crate) struct Exact {
     w_scale: f64,
     w_next_scale: f64,
     w_total: f64,
-    along_x: Vec<f64>,
-    along_y: Vec<f64>,
+    walls: WallFactors<D>,
     /// Scratch: the offsets of one reading's footprint.
     deltas: Vec<usize>,
 }
 
-impl Exact {
+/// The sensor's footprint on a grid: `[-r_k, r_k]` per axis with `r_k = min(r, n_k - 1)` (an
+/// object and the agent are never further apart on a grid).
+fn footprint_of<const D: usize>(grid: Grid<D>, radius: usize) -> Vec<[i64; D]> {
+    let r = grid.dims().map(|n| radius.min(n - 1) as i64);
+    footprint(r)
+}
+
+impl<const D: usize> Exact<D> {
     pub fn new(
-        agent_prior: &GridMarginal,
-        object_priors: &[GridMarginal],
+        agent_prior: &GridMarginal<D>,
+        object_priors: &[GridMarginal<D>],
         sensor: ContactSensor,
     ) -> Result<Self> {
         let grid = agent_prior.grid();
@@ -180,16 +192,14 @@ impl Exact {
             grid.ensure_same(&p.grid())?;
         }
         let off = Offsets::new(grid);
-        let r = sensor.radius().min(grid.width().max(grid.height())) as i64;
-        let footprint = ((2 * r + 1) * (2 * r + 1)) as usize;
+        let foot = footprint_of(grid, sensor.radius());
         let n = grid.len();
         let mut f = Exact {
             grid,
             off,
             sensor,
-            radius: r,
             agent_prior: agent_prior.mass().to_vec(),
-            d: (0, 0),
+            d: [0; D],
             v: vec![1.0; n],
             v_next: vec![0.0; n],
             v_scale: 0.0,
@@ -197,16 +207,16 @@ impl Exact {
             live: agent_prior.mass().to_vec(),
             objects: object_priors
                 .iter()
-                .map(|p| Object::new(p.mass().to_vec(), off, footprint))
+                .map(|p| Object::new(p.mass().to_vec(), off.len(), foot.len()))
                 .collect::<Result<_>>()?,
             w: vec![0.0; n],
             w_next: vec![0.0; n],
             w_scale: 0.0,
             w_next_scale: 0.0,
             w_total: 0.0,
-            along_x: vec![1.0; grid.width()],
-            along_y: vec![1.0; grid.height()],
-            deltas: Vec::with_capacity(footprint),
+            walls: WallFactors::new(grid),
+            deltas: Vec::with_capacity(foot.len()),
+            foot,
         };
         let total = f.combine(false);
         if total.is_nan() || total <= 0.0 {
@@ -222,7 +232,7 @@ impl Exact {
         self.objects.len()
     }
 
-    pub fn displacement(&self) -> (i64, i64) {
+    pub fn displacement(&self) -> [i64; D] {
         self.d
     }
 
@@ -233,17 +243,18 @@ impl Exact {
 
     /// The bytes a filter on `grid` with `m` objects allocates up front (its memory then grows
     /// only by the lists of visited displacements, at most the offset grid).
-    pub fn bytes_needed(grid: Grid2, m: usize) -> u128 {
+    pub fn bytes_needed(grid: Grid<D>, m: usize) -> u128 {
         let n = grid.len() as u128;
-        let k = Offsets::new(grid).len() as u128;
-        let per_object =
-            n * 8 * 5 + k * (std::mem::size_of::<Counts>() as u128 + 8 + 1 + 8 + 4 + 1);
+        let k = Offsets::len_u128(grid);
+        let per_object = n * 8 * 5 + k * PER_OFFSET as u128;
         n * 8 * 6 + m as u128 * per_object
     }
 
     pub fn memory_bytes(&self) -> usize {
         let n = self.grid.len();
-        8 * (n * 5 + self.along_x.len() + self.along_y.len())
+        let extents: usize = self.grid.dims().iter().sum();
+        8 * (n * 5 + extents)
+            + self.foot.len() * (8 * D + 8)
             + self.objects.iter().map(Object::bytes).sum::<usize>()
     }
 
@@ -322,41 +333,50 @@ impl Exact {
         self.w_total = total;
     }
 
-    /// The measured move: `d <- d + (dx, dy)`; start cells whose trajectory leaves the grid drop.
-    pub fn predict(&mut self, dx: i64, dy: i64) -> Result<()> {
+    /// The measured move: `d <- d + delta`; start cells whose trajectory leaves the grid drop.
+    pub fn predict(&mut self, delta: [i64; D]) -> Result<()> {
         let zero = Error::ZeroEvidence {
             during: EvidenceSource::Motion,
         };
-        let (Some(nx), Some(ny)) = (self.d.0.checked_add(dx), self.d.1.checked_add(dy)) else {
-            return Err(zero);
-        };
-        if self.off.index(nx, ny).is_none() {
+        let mut nd = [0i64; D];
+        for k in 0..D {
+            match self.d[k].checked_add(delta[k]) {
+                Some(v) => nd[k] = v,
+                None => return Err(zero),
+            }
+        }
+        if self.off.index(nd).is_none() {
             return Err(zero);
         }
         let g = self.grid;
-        let inside = |a: usize| {
-            let c = g.cell(a);
-            g.offset(c, nx, ny).is_some()
-        };
-        let kept: f64 = self
-            .w
-            .iter()
-            .enumerate()
-            .filter(|&(a, _)| inside(a))
-            .map(|(_, w)| w)
-            .sum();
+        let inside = shifted_box(g.dims(), nd);
+        let mut kept = 0.0;
+        for_each_run(g.strides(), &inside, |s, len| {
+            kept += self.w[s..s + len].iter().sum::<f64>();
+        });
         if kept.is_nan() || kept <= 0.0 {
             return Err(zero);
         }
-        for a in 0..g.len() {
-            if !inside(a) {
-                self.v[a] = 0.0;
-                self.w[a] = 0.0;
-                self.live[a] = 0.0;
+        // Zero every start cell outside the box, line by line.
+        let x = inside[0].clone();
+        let w = g.width();
+        let (v, wt, live) = (&mut self.v, &mut self.w, &mut self.live);
+        g.for_each_line(|s, outer| {
+            let line_inside = (1..D).all(|k| inside[k].contains(&outer[k]));
+            let mut clear = |r: std::ops::Range<usize>| {
+                v[r.clone()].fill(0.0);
+                wt[r.clone()].fill(0.0);
+                live[r].fill(0.0);
+            };
+            if line_inside && !x.is_empty() {
+                clear(s..s + x.start);
+                clear(s + x.end..s + w);
+            } else {
+                clear(s..s + w);
             }
-        }
+        });
         self.w_total = kept;
-        self.d = (nx, ny);
+        self.d = nd;
         self.rescale_v();
         Ok(())
     }
@@ -369,21 +389,37 @@ impl Exact {
         }
     }
 
-    /// Fills `v_next` with `v(a) * f(a + d)` for an agent-only likelihood `f` given per cell.
-    fn stage_agent(&mut self, factor: impl Fn(Cell) -> f64) {
+    /// Fills `v_next` with `v(a) * walls(a + d)` for the separable wall factors in `self.walls`.
+    fn stage_walls(&mut self, walls: &WallReadings<D>) {
         let g = self.grid;
-        let (dx, dy) = self.d;
-        for (a, vn) in self.v_next.iter_mut().enumerate() {
-            let v = self.v[a];
-            *vn = if v == 0.0 {
-                0.0
-            } else {
-                match g.offset(g.cell(a), dx, dy) {
-                    Some(c) => v * factor(c),
-                    None => 0.0,
-                }
-            };
-        }
+        self.sensor.wall_factors(g, walls, &mut self.walls);
+        let d = self.d;
+        let inside = shifted_box(g.dims(), d);
+        let x = inside[0].clone();
+        let w = g.width();
+        let (v, vn, f) = (&self.v, &mut self.v_next, &self.walls);
+        let fx = f.axis(0);
+        g.for_each_line(|s, outer| {
+            let line = &mut vn[s..s + w];
+            if x.is_empty() || !(1..D).all(|k| inside[k].contains(&outer[k])) {
+                line.fill(0.0);
+                return;
+            }
+            let mut outer_factor = 1.0;
+            for k in 1..D {
+                outer_factor *= f.axis(k)[(outer[k] as i64 + d[k]) as usize];
+            }
+            line[..x.start].fill(0.0);
+            line[x.end..].fill(0.0);
+            let tx = (x.start as i64 + d[0]) as usize;
+            for ((o, &vv), &fv) in line[x.clone()]
+                .iter_mut()
+                .zip(&v[s + x.start..s + x.end])
+                .zip(&fx[tx..tx + x.len()])
+            {
+                *o = vv * outer_factor * fv;
+            }
+        });
         self.v_next_scale = self.v_scale;
         self.rescale_v_next();
     }
@@ -398,15 +434,31 @@ impl Exact {
     }
 
     /// An agent-only log-likelihood (a known-map feature, say), evaluated at the agent's cell.
-    pub fn update_agent(&mut self, model: &dyn LogLikelihood<Cell>) -> Result<()> {
+    pub fn update_agent<L>(&mut self, model: &L) -> Result<()>
+    where
+        L: LogLikelihood<Cell<D>> + ?Sized,
+    {
         let g = self.grid;
-        let (dx, dy) = self.d;
+        let d = self.d;
         // v' (a) = v(a) * exp(l(a + d) - max), over the start cells still possible.
-        let (_, max) =
+        let weighed =
             haptic_core::logspace::weigh_by_log_likelihood(&self.v, &mut self.v_next, |a| {
-                g.offset(g.cell(a), dx, dy)
+                if self.v[a] == 0.0 {
+                    return f64::NEG_INFINITY;
+                }
+                g.offset(g.cell_inside(a), d)
                     .map_or(f64::NEG_INFINITY, |c| model.log_likelihood(&c))
-            })?;
+            });
+        let (_, max) = weighed.map_err(|e| match e {
+            // Name the agent's cell, not the start cell.
+            Error::InvalidLikelihood { index, value } => Error::InvalidLikelihood {
+                index: g
+                    .offset(g.cell_inside(index), d)
+                    .map_or(index, |c| g.index_inside(c)),
+                value,
+            },
+            e => e,
+        })?;
         self.v_next_scale = self.v_scale + max;
         self.rescale_v_next();
         let total = self.combine(true);
@@ -429,7 +481,7 @@ impl Exact {
     }
 
     /// A reading: walls (agent-only) and one contact entry per object.
-    pub fn update(&mut self, reading: &Reading) -> Result<()> {
+    pub fn update(&mut self, reading: &Reading<D>) -> Result<()> {
         reading.ensure_objects(self.objects.len())?;
         if reading.is_empty() {
             return Ok(());
@@ -440,7 +492,7 @@ impl Exact {
         }
         let di = self
             .off
-            .index(self.d.0, self.d.1)
+            .index(self.d)
             .expect("the displacement of a live filter lies on the offset grid");
         for (m, y) in reading.contacts.iter().enumerate() {
             if let Some(y) = *y {
@@ -471,25 +523,14 @@ impl Exact {
         Ok(())
     }
 
-    fn stage_walls(&mut self, walls: &WallReadings) {
-        let (mut fx, mut fy) = (
-            std::mem::take(&mut self.along_x),
-            std::mem::take(&mut self.along_y),
-        );
-        self.sensor.wall_factors(self.grid, walls, &mut fx, &mut fy);
-        self.stage_agent(|c| fx[c.x] * fy[c.y]);
-        self.along_x = fx;
-        self.along_y = fy;
-    }
-
     #[allow(clippy::needless_range_loop)] // indexes several per-cell arrays at once
     /// Adds reading `y` of object `m` at displacement index `di` to its memory (with an undo
     /// record) and computes the tentative `Z_m` into `z_next`.
     fn stage_object(&mut self, m: usize, y: bool, di: usize) {
         let (pd, pf) = (self.sensor.p_detect(), self.sensor.p_false());
         let off = self.off;
-        let r = self.radius;
         let grid = self.grid;
+        let foot = &self.foot;
         let live = &self.live;
         let deltas = &mut self.deltas;
         let o = &mut self.objects[m];
@@ -534,28 +575,24 @@ impl Exact {
             o.hard_list.push(di as u32);
         }
         // The footprint d + B on the offset grid: recompute its caches from the memory.
-        let (ddx, ddy) = off.offset(di);
+        let dd = off.offset(di);
         deltas.clear();
-        for ey in -r..=r {
-            for ex in -r..=r {
-                if let Some(i) = off.index(ddx + ex, ddy + ey) {
-                    deltas.push(i);
-                }
+        for e in foot {
+            if let Some(i) = off.index(std::array::from_fn(|k| dd[k] + e[k])) {
+                deltas.push(i);
             }
         }
         let old_hard = o.undo.hard;
         for &i in deltas.iter() {
             o.undo.footprint.push((i, o.acc[i], o.hits[i]));
-            let (sx, sy) = off.offset(i);
+            let s = off.offset(i);
             let (mut acc, mut hits) = (0.0, 0u32);
-            for ey in -r..=r {
-                for ex in -r..=r {
-                    if let Some(j) = off.index(sx - ex, sy - ey) {
-                        if o.is_hard[j] {
-                            hits += 1;
-                        } else {
-                            acc += o.ratio[j];
-                        }
+            for e in foot {
+                if let Some(j) = off.index(std::array::from_fn(|k| s[k] - e[k])) {
+                    if o.is_hard[j] {
+                        hits += 1;
+                    } else {
+                        acc += o.ratio[j];
                     }
                 }
             }
@@ -610,7 +647,7 @@ impl Exact {
                 }
                 o.err_next[a] += 2.0 * f64::EPSILON * o.z_next[a].abs();
                 if o.z_next[a] < 0.0 || o.err_next[a] > REFRESH_RELATIVE_ERROR * o.z_next[a] {
-                    let z = z_exact(o, grid, off, r, a);
+                    let z = z_exact(o, grid, off, foot, a);
                     o.z_next[a] = z;
                     o.err_next[a] = grid.len() as f64 * f64::EPSILON * z;
                 }
@@ -635,51 +672,65 @@ impl Exact {
 }
 
 /// `out[a] += alpha * src[a + delta]` for every cell `a` with `a + delta` on the grid.
-fn axpy_shifted(grid: Grid2, delta: (i64, i64), alpha: f64, src: &[f64], out: &mut [f64]) {
-    let (w, h) = (grid.width() as i64, grid.height() as i64);
-    let (dx, dy) = delta;
-    let (x0, x1) = ((-dx).max(0), (w - dx).min(w));
-    if x0 >= x1 {
-        return;
-    }
-    let len = (x1 - x0) as usize;
-    for ay in (-dy).max(0)..(h - dy).min(h) {
-        let o = (ay * w + x0) as usize;
-        let s = ((ay + dy) * w + x0 + dx) as usize;
-        for (d, v) in out[o..o + len].iter_mut().zip(&src[s..s + len]) {
+fn axpy_shifted<const D: usize>(
+    grid: Grid<D>,
+    delta: [i64; D],
+    alpha: f64,
+    src: &[f64],
+    out: &mut [f64],
+) {
+    let strides = grid.strides();
+    let shift = index_shift(strides, delta);
+    for_each_run(strides, &shifted_box(grid.dims(), delta), |a, len| {
+        let s = (a as isize + shift) as usize;
+        for (d, v) in out[a..a + len].iter_mut().zip(&src[s..s + len]) {
             *d += alpha * v;
         }
-    }
+    });
 }
 
 /// `Z_m(a) = sum_o pi_m(o) rho_rel(o - a)`, summed from scratch (all terms non-negative).
-fn z_exact(o: &Object, grid: Grid2, off: Offsets, r: i64, a: usize) -> f64 {
-    let c = grid.cell(a);
-    let (ax, ay) = (c.x as i64, c.y as i64);
+fn z_exact<const D: usize>(
+    o: &Object,
+    grid: Grid<D>,
+    off: Offsets<D>,
+    foot: &[[i64; D]],
+    a: usize,
+) -> f64 {
+    let c = grid.cell_inside(a);
     if let Some(&first) = o.hard_list.first() {
         // Every surviving offset lies in the footprint of each hard displacement.
-        let (hx, hy) = off.offset(first as usize);
+        let h = off.offset(first as usize);
         let mut z = 0.0;
-        for ey in -r..=r {
-            for ex in -r..=r {
-                let (dx, dy) = (hx + ex, hy + ey);
-                if let (Some(i), Some(t)) = (off.index(dx, dy), grid.offset(c, dx, dy)) {
-                    z += o.prior[grid.index(t)] * o.rho(i);
-                }
+        for e in foot {
+            let d: [i64; D] = std::array::from_fn(|k| h[k] + e[k]);
+            if let (Some(i), Some(t)) = (off.index(d), grid.offset(c, d)) {
+                z += o.prior[grid.index_inside(t)] * o.rho(i);
             }
         }
         z
     } else {
+        // Offsets `o - a` of the cells of one x-line are consecutive on the offset grid.
         let mut z = 0.0;
-        for (oi, &p) in o.prior.iter().enumerate() {
-            if p != 0.0 {
-                let oc = grid.cell(oi);
-                let i = off
-                    .index(oc.x as i64 - ax, oc.y as i64 - ay)
-                    .expect("offsets between cells lie on the offset grid");
-                z += p * o.rho(i);
+        let w = grid.width();
+        grid.for_each_line(|s, outer| {
+            let mut first = [0i64; D];
+            for k in 1..D {
+                first[k] = outer[k] as i64 - c[k] as i64;
             }
-        }
+            first[0] = -(c[0] as i64);
+            let i0 = off
+                .index(first)
+                .expect("offsets between cells lie on the offset grid");
+            // A local sum per line keeps the total out of memory inside the closure.
+            let mut line = 0.0;
+            for (x, &p) in o.prior[s..s + w].iter().enumerate() {
+                if p != 0.0 {
+                    line += p * o.rho(i0 + x);
+                }
+            }
+            z += line;
+        });
         z
     }
 }
@@ -711,19 +762,20 @@ fn undo(o: &mut Object) {
     u.z_swapped = false;
 }
 
-impl Exact {
+impl<const D: usize> Exact<D> {
     /// The agent's marginal at time t: `P(A_t = a + d) = w(a) / E`.
     pub fn agent_mass(&self) -> Vec<f64> {
         let g = self.grid;
         let mut out = vec![0.0; g.len()];
         let inv = 1.0 / self.w_total;
-        for (a, &w) in self.w.iter().enumerate() {
-            if w != 0.0 {
-                if let Some(c) = g.offset(g.cell(a), self.d.0, self.d.1) {
-                    out[g.index(c)] = w * inv;
-                }
+        let strides = g.strides();
+        let shift = index_shift(strides, self.d);
+        for_each_run(strides, &shifted_box(g.dims(), self.d), |a, len| {
+            let t = (a as isize + shift) as usize;
+            for (o, &w) in out[t..t + len].iter_mut().zip(&self.w[a..a + len]) {
+                *o = w * inv;
             }
-        }
+        });
         out
     }
 
@@ -801,7 +853,7 @@ impl Exact {
     pub fn object_masses(
         &self,
         how: Correlation,
-        corr: &Correlator,
+        corr: &Correlator<D>,
         only: Option<usize>,
     ) -> Vec<Vec<f64>> {
         let mut weights = self.weights_excluding(only);
@@ -832,7 +884,7 @@ impl Exact {
         wm: &[f64],
         support: &[usize],
         how: Correlation,
-        corr: &Correlator,
+        corr: &Correlator<D>,
     ) -> Vec<f64> {
         let g = self.grid;
         let off = self.off;
@@ -856,18 +908,21 @@ impl Exact {
         match how {
             Correlation::Direct | Correlation::Auto => {
                 let rho: Vec<f64> = (0..off.len()).map(|i| o.rho(i)).collect();
-                let (w, h) = (g.width(), g.height());
+                let w = g.width();
                 for &a in support {
-                    let ac = g.cell(a);
+                    let ac = g.cell_inside(a);
                     let wa = wm[a];
-                    for oy in 0..h {
-                        let ry = oy + h - 1 - ac.y;
-                        let row =
-                            &rho[ry * off.ow + (w - 1 - ac.x)..ry * off.ow + (w - 1 - ac.x) + w];
-                        for (cv, &r) in c[oy * w..(oy + 1) * w].iter_mut().zip(row) {
+                    // The x-line of objects at `outer` meets the offsets `(0 - a_x .., outer - a)`,
+                    // consecutive on the offset grid.
+                    g.for_each_line(|s, outer| {
+                        let mut r0 = w - 1 - ac[0];
+                        for k in 1..D {
+                            r0 += (outer[k] + g.extent(k) - 1 - ac[k]) * off.strides[k];
+                        }
+                        for (cv, &r) in c[s..s + w].iter_mut().zip(&rho[r0..r0 + w]) {
                             *cv += wa * r;
                         }
-                    }
+                    });
                 }
             }
             Correlation::Sparse => {
@@ -879,8 +934,8 @@ impl Exact {
                     let delta = o.rho(i) - base;
                     if delta != 0.0 {
                         // C(o) += delta * W(o - offset).
-                        let (dx, dy) = off.offset(i);
-                        axpy_shifted(g, (-dx, -dy), delta, wm, &mut c);
+                        let d = off.offset(i);
+                        axpy_shifted(g, d.map(|v| -v), delta, wm, &mut c);
                     }
                 }
                 c.iter_mut().for_each(|v| *v = v.max(0.0));

@@ -4,7 +4,8 @@
 //! under contact and no-contact readings, with the exact marginals of the joint histogram but
 //! without its `N^(M+1)` table (de Chambrier and Billard, "Non-Parametric Bayesian State Space
 //! Estimator for Negative Information", Frontiers in Robotics and AI 4, 2017,
-//! doi:10.3389/frobt.2017.00040).
+//! doi:10.3389/frobt.2017.00040). [`MeasurementMemoryFilter<D>`] works on grids of `D` = 1, 2
+//! (the default) or 3 dimensions.
 //!
 //! ```
 //! use haptic_core::{BayesFilter, Belief, ContactSensor, Grid2, GridMarginal, GridMove, Reading, SlamBelief};
@@ -16,65 +17,101 @@
 //! let sensor = ContactSensor::new(1, 0.9, 0.02)?;
 //! let mut f = MeasurementMemoryFilter::new(u.clone(), vec![u; 3], sensor)?;
 //! f.predict(&GridMove::shift(-1, 0))?;
-//! f.update(&Reading { contacts: vec![Some(false), Some(false), Some(true)], walls: Default::default() })?;
+//! f.update(&Reading::contacts(vec![Some(false), Some(false), Some(true)]))?;
 //! let o = f.object_marginal(2)?;
 //! assert!((o.mass().iter().sum::<f64>() - 1.0).abs() < 1e-12);
 //! assert!(f.memory_bytes() < 2_000_000);
 //! # Ok::<(), haptic_core::Error>(())
 //! ```
 //!
+//! In 3D the agent moves by `[dx, dy, dz]`, feels six walls, and touches an object within a
+//! Chebyshev distance (a cube) of its cell:
+//!
+//! ```
+//! use haptic_core::{BayesFilter, Belief, Cell, ContactSensor, Grid3, GridMarginal, GridMove, Reading, SlamBelief, Wall, WallReadings};
+//! use haptic_mlmf::MeasurementMemoryFilter;
+//!
+//! // An 8x8x4 box; the agent starts somewhere on the floor, one object anywhere.
+//! let grid = Grid3::new(8, 8, 4)?;
+//! let floor = GridMarginal::uniform_box(grid, Cell::at([0, 0, 0]), Cell::at([7, 7, 0]))?;
+//! let sensor = ContactSensor::new(1, 0.95, 0.01)?;
+//! let mut f = MeasurementMemoryFilter::new(floor, vec![GridMarginal::uniform(grid)], sensor)?;
+//!
+//! // Three cells up: it touches the ceiling, and the object.
+//! f.predict(&GridMove::by([0, 0, 3]))?;
+//! let mut walls = WallReadings::NONE;
+//! walls.set(Wall::Z_MAX, Some(true));
+//! f.update(&Reading { contacts: vec![Some(true)], walls })?;
+//! assert_eq!(f.displacement(), [0, 0, 3]);
+//! assert!((f.marginal().axis_marginal(2)[3] - 1.0).abs() < 1e-12);
+//! // The object is most likely within one cell of the ceiling layer: z = 2 or 3.
+//! let oz = f.object_marginal(0)?.axis_marginal(2);
+//! assert!(oz[2] + oz[3] > 0.9);
+//!
+//! // A known map's feature (say, a warm spot at x < 4) comes in as an agent log-likelihood.
+//! f.update_log_likelihood(&|c: &Cell<3>| if c.x() < 4 { 0.0 } else { -2.0 })?;
+//! assert!(f.marginal().axis_marginal(0)[..4].iter().sum::<f64>() > 0.8);
+//! # Ok::<(), haptic_core::Error>(())
+//! ```
+//!
 //! ## How it works
 //! Given the start cell `A_0`, every past agent cell is `A_0 + d_t` (the measured
-//! displacements), so the objects are independent given `A_0`, and each object's readings act
-//! only through the offset `delta = O_m - A_0`:
+//! displacements, `d_t` in `Z^D`), so the objects are independent given `A_0`, and each
+//! object's readings act only through the offset `delta = O_m - A_0`:
 //!
 //! ```text
 //! P(A_0, O | data) ∝ v(A_0) pi_a(A_0) prod_m pi_m(O_m) rho_m(O_m - A_0)
 //! ```
 //!
 //! `v` collects the agent-only factors (trajectories leaving the grid, wall readings, known-map
-//! features); `rho_m` is the memory of object m's likelihood functions, kept as counts of
-//! readings per displacement, so readings at the same displacement merge and the memory grows
-//! with the number K of distinct displacements, not with time. A perfect contact (reading 1
-//! with `p_false = 0`) is a hard constraint: `rho_m` vanishes outside its footprint.
-//! `Z_m(a) = sum_o pi_m(o) rho_m(o - a)` is updated incrementally: a reading changes `rho_m`
-//! only on its footprint `d + B`, so `Z_m` changes in `O(N |B|)`. Each incremental value
-//! carries a rounding-error bound and is recomputed from scratch when the bound reaches
+//! features given to [`BayesFilter::update_log_likelihood`]); `rho_m` is the memory of object
+//! m's likelihood functions, kept as counts of readings per displacement, so readings at the
+//! same displacement merge and the memory grows with the number K of distinct displacements,
+//! not with time. The footprint `B` is the sensor's Chebyshev box `[-r, r]^D`. A perfect
+//! contact (reading 1 with `p_false = 0`) is a hard constraint: `rho_m` vanishes outside its
+//! footprint. `Z_m(a) = sum_o pi_m(o) rho_m(o - a)` is updated incrementally: a reading changes
+//! `rho_m` only on its footprint `d + B`, so `Z_m` changes in `O(N |B|)`. Each incremental
+//! value carries a rounding-error bound and is recomputed from scratch when the bound reaches
 //! `1e-11` of its value, so cancellation never turns an exact zero into a small positive
 //! number. The agent marginal is `w(a) = v pi_a prod_m Z_m` shifted by `d_t`, in `O(M N)`;
 //! object marginals `pi_m(o) sum_a W_m(a) rho_m(o - a)` use prefix / suffix products for `W_m`
 //! and the cheapest of three correlations ([`Correlation`]): over the weighted start cells,
-//! over the memory's support, or by FFT. All scales live in log space; 10^5 readings neither
-//! underflow nor overflow.
+//! over the memory's support (the offsets some visited displacement's footprint covers), or by
+//! a zero-padded FFT over all `D` axes. All three are exact. All scales live in log space;
+//! 10^5 readings neither underflow nor overflow.
 //!
 //! ## Exactness
 //! - **Deterministic motion** (the scenario format's measured moves, no noise): exact. The
 //!   marginals and the log evidence equal the joint histogram's up to rounding; the test suite
-//!   checks every cell to 1e-9 on random scenarios against the joint and an independent
-//!   brute-force filter.
-//! - **Motion noise** (a 3x3 kernel): not exact in the memory form, since the trajectory is no
+//!   checks every cell to 1e-9 on random scenarios in 1D, 2D and 3D against brute-force joints.
+//! - **Motion noise** (a 3^D kernel): not exact in the memory form, since the trajectory is no
 //!   longer a function of `A_0`. The filter then keeps a mixture of exact memories, one per
 //!   noise path (a Rao-Blackwellised beam): each noisy move branches every path into one child
-//!   per kernel cell, weighted by the kernel, and only the [`MlmfConfig::max_branches`] paths of
-//!   highest posterior weight are kept. Kept paths are exact (with no pruning the mixture *is*
-//!   the joint: the test suite checks this to 1e-9); the error is the posterior mass of the
-//!   dropped paths, reported by [`MeasurementMemoryFilter::pruned_mass`]. Measured against the
-//!   joint histogram with the default 256 branches: over 48 random noisy scenarios (grids up to
-//!   5x5, up to 2 objects, up to 16 steps, a kernel on about a third of the steps) the worst
-//!   total variation of any marginal is 0.019 and the mean 0.0006; on the golden scenario
-//!   `g07-noise` (3 objects, 5 noisy steps) it is 0.0016 (0.011 with 64 branches, 0.025 with
-//!   16). Cost grows with the branches kept: use deterministic moves where the robot's odometry
-//!   allows it.
+//!   per non-zero kernel weight, weighted by it, and only the [`MlmfConfig::max_branches`]
+//!   paths of highest posterior weight are kept. Kept paths are exact (with no pruning the
+//!   mixture *is* the joint: the test suite checks this to 1e-9 in 1D, 2D and 3D); the error is
+//!   the posterior mass of the dropped paths, reported by
+//!   [`MeasurementMemoryFilter::pruned_mass`]. Measured against the 2D joint histogram with the
+//!   default 256 branches: over 48 random noisy scenarios (grids up to 5x5, up to 2 objects, up
+//!   to 16 steps, a kernel on about a third of the steps) the worst total variation of any
+//!   marginal is 0.019 and the mean 0.0006; on the golden scenario `g07-noise` (3 objects, 5
+//!   noisy steps) it is 0.0016 (0.011 with 64 branches, 0.025 with 16). A 3D kernel has up to
+//!   27 taps instead of 9, so the beam fills, and prunes, sooner. Cost grows with the branches
+//!   kept: use deterministic moves where the robot's odometry allows it.
 //!
 //! ## Costs
-//! Memory `O(M (N + K))`: per object, dense caches on the `(2W - 1) x (2H - 1)` offset grid and
-//! `Z_m`; [`MeasurementMemoryFilter::memory_bytes`] reports it. A step costs `O(M N |B|)`; the
-//! agent marginal `O(M N)`; object marginals `O(N min(|supp W|, |S|))` or `O(P log P)` by FFT.
-//! Start cells whose posterior weight is below `1e-16 / N` are skipped by the object
-//! correlations (a total-variation change below 1e-16).
+//! Memory `O(M (N + K))`: per object, dense caches on the offset grid of
+//! `prod_k (2 n_k - 1)` displacements (`(2W - 1) x (2H - 1)` in 2D, about `8 N` in 3D) and
+//! `Z_m`; [`MeasurementMemoryFilter::memory_bytes`] reports it, and
+//! [`MlmfConfig::memory_budget`] bounds it before anything is allocated. A step costs
+//! `O(M N |B|)` (`|B| = (2r + 1)^D`); the agent marginal `O(M N)`; object marginals
+//! `O(N min(|supp W|, |S|))` or `O(P log P)` by FFT (`P ~ 2^D N`). Start cells whose posterior
+//! weight is below `1e-16 / N` are skipped by the object correlations (a total-variation change
+//! below 1e-16).
 //!
-//! Measured (criterion, `benches/mlmf.rs`, one core of the 2-core reference machine, radius-1
-//! sensor with `p_detect = 0.9`, `p_false = 0.02`, seeded random-walk histories):
+//! Measured (criterion, `benches/mlmf.rs` of the workspace and of this crate, one core of the
+//! 2-core reference machine, radius-1 sensor with `p_detect = 0.9`, `p_false = 0.02`, seeded
+//! random-walk histories):
 //!
 //! | 96x96 grid | step (move, readings, agent marginal) | all object marginals |
 //! |---|---|---|
@@ -88,14 +125,23 @@
 //! N = 100, M = 2: 11 µs vs 4.3 ms; N = 400, M = 1: 17 µs vs 0.64 ms; N = 400, M = 3 (a 205 GB
 //! joint table): 38 µs. Per object the state is about 1.7 MB on a 96x96 grid (dense caches on
 //! the offset grid), so beyond a few objects it outgrows the core's 2 MiB L2, which is why the
-//! per-object cost of the marginals rises slowly with M.
-
+//! per-object cost of the marginals rises slowly with M. The dimension-generic code runs these
+//! 2D workloads as fast as the 2D-only code it replaced (timed side by side, best of repeated
+//! runs).
+//!
+//! In 3D (this crate's `mlmf_3d`: a 24x24x24 room, N = 13824, offset grid 47^3, a 27-cell
+//! footprint; best of repeated runs on a shared machine, so upper bounds): a step costs about
+//! 0.35 ms per object; all object marginals 0.7-3.7 ms per object for K = 10 to 1000, the FFT
+//! over three axes taking over when the weighted start cells and the memory's support are both
+//! large.
 mod correlate;
 mod exact;
 mod memory;
+#[cfg(test)]
+mod tests;
 
 use haptic_core::{
-    BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid2, GridMarginal, GridMove,
+    BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, GridMarginal, GridMove,
     LogLikelihood, Reading, Result, SlamBelief,
 };
 
@@ -127,43 +173,46 @@ impl Default for MlmfConfig {
 }
 
 #[derive(Clone, Debug)]
-struct Branch {
-    exact: Exact,
+struct Branch<const D: usize> {
+    exact: Exact<D>,
     /// `ln P(noise path)`.
     log_prior: f64,
 }
 
-impl Branch {
+impl<const D: usize> Branch<D> {
     fn log_posterior(&self) -> f64 {
         self.log_prior + self.exact.log_evidence()
     }
 }
 
 /// The Measurement Likelihood Memory Filter: exact agent and object marginals for SLAM under
-/// negative information, in space linear in the number of objects (see the crate docs).
+/// negative information, in space linear in the number of objects (see the crate docs), on a
+/// grid of `D` = 1, 2 or 3 dimensions (2 by default).
 #[derive(Clone, Debug)]
-pub struct MeasurementMemoryFilter {
-    grid: Grid2,
+pub struct MeasurementMemoryFilter<const D: usize = 2> {
+    grid: Grid<D>,
     config: MlmfConfig,
-    correlator: Correlator,
-    branches: Vec<Branch>,
+    correlator: Correlator<D>,
+    branches: Vec<Branch<D>>,
     pruned: f64,
 }
 
-impl MeasurementMemoryFilter {
-    /// A filter with independent priors over the agent's start and each object.
+impl<const D: usize> MeasurementMemoryFilter<D> {
+    /// A filter with independent priors over the agent's start and each object, all on one grid
+    /// ([`Error::GridMismatch`] otherwise).
     pub fn new(
-        agent_prior: GridMarginal,
-        object_priors: Vec<GridMarginal>,
+        agent_prior: GridMarginal<D>,
+        object_priors: Vec<GridMarginal<D>>,
         sensor: ContactSensor,
     ) -> Result<Self> {
         Self::with_config(agent_prior, object_priors, sensor, MlmfConfig::default())
     }
 
-    /// A filter with options.
+    /// A filter with options. The memory budget is checked before anything is allocated
+    /// ([`Error::MemoryBudget`]).
     pub fn with_config(
-        agent_prior: GridMarginal,
-        object_priors: Vec<GridMarginal>,
+        agent_prior: GridMarginal<D>,
+        object_priors: Vec<GridMarginal<D>>,
         sensor: ContactSensor,
         config: MlmfConfig,
     ) -> Result<Self> {
@@ -196,7 +245,7 @@ impl MeasurementMemoryFilter {
     }
 
     /// The grid.
-    pub fn grid(&self) -> Grid2 {
+    pub fn grid(&self) -> Grid<D> {
         self.grid
     }
 
@@ -230,12 +279,12 @@ impl MeasurementMemoryFilter {
         self.pruned
     }
 
-    /// The measured displacement since the start (of the most probable branch).
-    pub fn displacement(&self) -> (i64, i64) {
+    /// The measured displacement since the start, x first (of the most probable branch).
+    pub fn displacement(&self) -> [i64; D] {
         self.best().exact.displacement()
     }
 
-    fn best(&self) -> &Branch {
+    fn best(&self) -> &Branch<D> {
         self.branches
             .iter()
             .max_by(|a, b| a.log_posterior().total_cmp(&b.log_posterior()))
@@ -249,7 +298,7 @@ impl MeasurementMemoryFilter {
         lp.iter().map(|l| (l - z).exp()).collect()
     }
 
-    fn mixture(&self, per_branch: impl Fn(&Exact) -> Vec<f64>) -> Vec<f64> {
+    fn mixture(&self, per_branch: impl Fn(&Exact<D>) -> Vec<f64>) -> Vec<f64> {
         if self.branches.len() == 1 {
             return per_branch(&self.branches[0].exact);
         }
@@ -262,13 +311,13 @@ impl MeasurementMemoryFilter {
         out
     }
 
-    fn wrap(&self, mass: Vec<f64>) -> GridMarginal {
+    fn wrap(&self, mass: Vec<f64>) -> GridMarginal<D> {
         GridMarginal::from_weights(self.grid, mass)
             .expect("the filter's marginals are normalised and non-empty")
     }
 
     /// Every object marginal, with a chosen correlation strategy.
-    pub fn object_marginals_with(&self, how: Correlation) -> Vec<GridMarginal> {
+    pub fn object_marginals_with(&self, how: Correlation) -> Vec<GridMarginal<D>> {
         self.mix_objects(how, None)
             .into_iter()
             .map(|mass| self.wrap(mass))
@@ -300,15 +349,12 @@ impl MeasurementMemoryFilter {
         out
     }
 
-    /// Applies an agent-only measurement model (a known map's features, say) at the agent's
-    /// current cell.
-    pub fn update_agent_log_likelihood(&mut self, model: &impl LogLikelihood<Cell>) -> Result<()> {
-        self.apply_to_branches(|e| e.update_agent(model))
-    }
-
     /// Runs a transactional step on every branch; branches it makes impossible are dropped,
     /// and if it makes every branch impossible the filter is left as it was.
-    fn apply_to_branches(&mut self, mut step: impl FnMut(&mut Exact) -> Result<()>) -> Result<()> {
+    fn apply_to_branches(
+        &mut self,
+        mut step: impl FnMut(&mut Exact<D>) -> Result<()>,
+    ) -> Result<()> {
         if self.branches.len() == 1 {
             return step(&mut self.branches[0].exact);
         }
@@ -336,25 +382,21 @@ impl MeasurementMemoryFilter {
         }
     }
 
-    fn noisy_predict(&mut self, mv: &GridMove) -> Result<()> {
-        let kernel = mv.noise.as_ref().expect("called with noise").weights();
-        let mut children = Vec::with_capacity(self.branches.len() * 5);
+    fn noisy_predict(&mut self, mv: &GridMove<D>) -> Result<()> {
+        let kernel = mv.noise.as_ref().expect("called with noise");
+        let taps = kernel.taps().count();
+        let mut children = Vec::with_capacity(self.branches.len() * taps);
         for b in &self.branches {
             // The shift first: paths it carries off the grid are dropped before any noise.
             let mut shifted = b.clone();
-            if shifted.exact.predict(mv.dx, mv.dy).is_err() {
+            if shifted.exact.predict(mv.delta).is_err() {
                 continue;
             }
-            for (j, row) in kernel.iter().enumerate() {
-                for (i, &k) in row.iter().enumerate() {
-                    if k == 0.0 {
-                        continue;
-                    }
-                    let mut child = shifted.clone();
-                    if child.exact.predict(i as i64 - 1, j as i64 - 1).is_ok() {
-                        child.log_prior += k.ln();
-                        children.push(child);
-                    }
+            for (offset, k) in kernel.taps() {
+                let mut child = shifted.clone();
+                if child.exact.predict(offset).is_ok() {
+                    child.log_prior += k.ln();
+                    children.push(child);
                 }
             }
         }
@@ -381,10 +423,10 @@ impl MeasurementMemoryFilter {
     }
 }
 
-impl Belief for MeasurementMemoryFilter {
-    type State = Cell;
+impl<const D: usize> Belief<D> for MeasurementMemoryFilter<D> {
+    type State = Cell<D>;
 
-    fn map_estimate(&self) -> Cell {
+    fn map_estimate(&self) -> Cell<D> {
         self.marginal().map_cell()
     }
 
@@ -397,17 +439,17 @@ impl Belief for MeasurementMemoryFilter {
         haptic_core::logspace::log_sum_exp(&lp)
     }
 
-    fn marginal(&self) -> GridMarginal {
+    fn marginal(&self) -> GridMarginal<D> {
         self.wrap(self.mixture(Exact::agent_mass))
     }
 }
 
-impl SlamBelief for MeasurementMemoryFilter {
+impl<const D: usize> SlamBelief<D> for MeasurementMemoryFilter<D> {
     fn num_objects(&self) -> usize {
         self.branches[0].exact.num_objects()
     }
 
-    fn object_marginal(&self, index: usize) -> Result<GridMarginal> {
+    fn object_marginal(&self, index: usize) -> Result<GridMarginal<D>> {
         if index >= self.num_objects() {
             return Err(Error::NoSuchObject {
                 index,
@@ -420,30 +462,46 @@ impl SlamBelief for MeasurementMemoryFilter {
         Ok(self.wrap(mass))
     }
 
-    fn object_marginals(&self) -> Result<Vec<GridMarginal>> {
+    fn object_marginals(&self) -> Result<Vec<GridMarginal<D>>> {
         Ok(self.object_marginals_with(self.config.correlation))
     }
 }
 
-impl BayesFilter for MeasurementMemoryFilter {
-    type Control = GridMove;
-    type Measurement = Reading;
-    type Error = Error;
+impl<const D: usize> BayesFilter<D> for MeasurementMemoryFilter<D> {
+    type Control = GridMove<D>;
+    type Measurement = Reading<D>;
 
-    fn predict(&mut self, mv: &GridMove) -> Result<()> {
+    /// A measured move: the displacement, then the noise kernel if any (see the crate docs on
+    /// noise paths). Errors with [`Error::ZeroEvidence`] when every hypothesis would leave the
+    /// grid, the filter unchanged.
+    fn predict(&mut self, mv: &GridMove<D>) -> Result<()> {
         if mv.is_identity() {
             return Ok(());
         }
         if mv.is_deterministic() {
-            return self.apply_to_branches(|e| e.predict(mv.dx, mv.dy));
+            return self.apply_to_branches(|e| e.predict(mv.delta));
         }
         self.noisy_predict(mv)
     }
 
-    fn update(&mut self, reading: &Reading) -> Result<()> {
+    /// A reading of every object's contact and of the walls. Errors with
+    /// [`Error::ShapeMismatch`] unless there is one contact entry per object, and with
+    /// [`Error::ZeroEvidence`] when the reading is impossible, the filter unchanged.
+    fn update(&mut self, reading: &Reading<D>) -> Result<()> {
         reading.ensure_objects(self.num_objects())?;
         self.apply_to_branches(|e| e.update(reading))?;
         self.prune();
         Ok(())
+    }
+
+    /// An agent-only measurement model (a known map's features, say), `ln p(z | A_t)` at the
+    /// agent's current cell. NaN or `+inf` is [`Error::InvalidLikelihood`] (naming the agent's
+    /// cell index), evidence impossible everywhere [`Error::ZeroEvidence`]; either way the
+    /// filter is unchanged.
+    fn update_log_likelihood<L>(&mut self, likelihood: &L) -> Result<()>
+    where
+        L: LogLikelihood<Cell<D>> + Sync + ?Sized,
+    {
+        self.apply_to_branches(|e| e.update_agent(likelihood))
     }
 }

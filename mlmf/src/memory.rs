@@ -1,51 +1,147 @@
 //! The per-object memory of likelihood functions and its dense caches.
 //!
-//! Displacements and offsets live on the same "offset grid" of `(2W - 1) x (2H - 1)` values
-//! `(dx, dy)`, `|dx| < W`, `|dy| < H`: every displacement at which a surviving hypothesis can
-//! take a reading, and every offset `delta = O - A_0` between an object and a start cell.
+//! Displacements and offsets live on the same "offset grid" of `(2 n_0 - 1) x ... x (2 n_{D-1} -
+//! 1)` values `d`, `|d_k| < n_k`: every displacement at which a surviving hypothesis can take a
+//! reading, and every offset `delta = O - A_0` between an object and a start cell. Like the grid,
+//! the offset grid stores x fastest.
 
-use haptic_core::Grid2;
+// Per-axis loops index several `[_; D]` arrays at once.
+#![allow(clippy::needless_range_loop)]
 
-/// Geometry of the offset grid of a `W x H` grid.
+use haptic_core::Grid;
+
+/// Geometry of the offset grid of a grid with extents `n`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) struct Offsets {
-    pub w: i64,
-    pub h: i64,
-    pub ow: usize,
-    pub oh: usize,
+pub(crate) struct Offsets<const D: usize> {
+    /// The grid's extents.
+    pub n: [i64; D],
+    /// The offset grid's extents, `2 n_k - 1`.
+    pub dims: [usize; D],
+    /// The offset grid's strides.
+    pub strides: [usize; D],
 }
 
-impl Offsets {
-    pub fn new(grid: Grid2) -> Self {
-        let (w, h) = (grid.width() as i64, grid.height() as i64);
-        Offsets {
-            w,
-            h,
-            ow: (2 * w - 1) as usize,
-            oh: (2 * h - 1) as usize,
+impl<const D: usize> Offsets<D> {
+    pub fn new(grid: Grid<D>) -> Self {
+        let n = grid.dims().map(|e| e as i64);
+        let dims = n.map(|e| (2 * e - 1) as usize);
+        let mut strides = [1; D];
+        for k in 1..D {
+            strides[k] = strides[k - 1] * dims[k - 1];
+        }
+        Offsets { n, dims, strides }
+    }
+
+    /// The number of offsets.
+    pub fn len(&self) -> usize {
+        self.dims.iter().product()
+    }
+
+    /// The number of offsets, computed without overflow, for a budget check.
+    pub fn len_u128(grid: Grid<D>) -> u128 {
+        grid.dims().iter().map(|&e| 2 * e as u128 - 1).product()
+    }
+
+    /// Index of the offset `d`, if it lies on the offset grid.
+    #[inline]
+    pub fn index(&self, d: [i64; D]) -> Option<usize> {
+        let mut i = 0;
+        for k in 0..D {
+            let c = d[k] + self.n[k] - 1;
+            if c < 0 || c as usize >= self.dims[k] {
+                return None;
+            }
+            i += c as usize * self.strides[k];
+        }
+        Some(i)
+    }
+
+    /// The offset at an index.
+    #[inline]
+    pub fn offset(&self, mut i: usize) -> [i64; D] {
+        let mut d = [0; D];
+        for k in 0..D {
+            d[k] = (i % self.dims[k]) as i64 - (self.n[k] - 1);
+            i /= self.dims[k];
+        }
+        d
+    }
+}
+
+/// Every displacement of the box footprint `[-r_0, r_0] x ... x [-r_{D-1}, r_{D-1}]`, x fastest.
+pub(crate) fn footprint<const D: usize>(r: [i64; D]) -> Vec<[i64; D]> {
+    let side = r.map(|r| (2 * r + 1) as usize);
+    let count: usize = side.iter().product();
+    (0..count)
+        .map(|mut t| {
+            let mut e = [0; D];
+            for k in 0..D {
+                e[k] = (t % side[k]) as i64 - r[k];
+                t /= side[k];
+            }
+            e
+        })
+        .collect()
+}
+
+/// Calls `f(start, len)` for every run along x of the box of cells `ranges` (one range per axis)
+/// of a grid with the given strides; nothing when some range is empty.
+#[inline]
+pub(crate) fn for_each_run<const D: usize>(
+    strides: [usize; D],
+    ranges: &[std::ops::Range<usize>; D],
+    mut f: impl FnMut(usize, usize),
+) {
+    if ranges.iter().any(|r| r.is_empty()) {
+        return;
+    }
+    let len = ranges[0].len();
+    let mut c: [usize; D] = std::array::from_fn(|k| ranges[k].start);
+    loop {
+        let mut start = 0;
+        for k in 0..D {
+            start += c[k] * strides[k];
+        }
+        f(start, len);
+        let mut k = 1;
+        loop {
+            if k >= D {
+                return;
+            }
+            c[k] += 1;
+            if c[k] < ranges[k].end {
+                break;
+            }
+            c[k] = ranges[k].start;
+            k += 1;
         }
     }
+}
 
-    pub fn len(&self) -> usize {
-        self.ow * self.oh
-    }
+/// The start cells `a` of a grid with extents `n` for which `a + d` lies on the grid, one range
+/// per axis.
+#[inline]
+pub(crate) fn shifted_box<const D: usize>(
+    n: [usize; D],
+    d: [i64; D],
+) -> [std::ops::Range<usize>; D] {
+    std::array::from_fn(|k| {
+        let e = n[k] as i64;
+        let lo = (-d[k]).clamp(0, e);
+        let hi = (e - d[k]).clamp(0, e);
+        if lo >= hi {
+            0..0
+        } else {
+            lo as usize..hi as usize
+        }
+    })
+}
 
-    /// Index of `(dx, dy)`, if it lies on the offset grid.
-    #[inline]
-    pub fn index(&self, dx: i64, dy: i64) -> Option<usize> {
-        let (x, y) = (dx + self.w - 1, dy + self.h - 1);
-        (x >= 0 && y >= 0 && (x as usize) < self.ow && (y as usize) < self.oh)
-            .then(|| y as usize * self.ow + x as usize)
-    }
-
-    /// `(dx, dy)` of an index.
-    #[inline]
-    pub fn offset(&self, i: usize) -> (i64, i64) {
-        (
-            (i % self.ow) as i64 - (self.w - 1),
-            (i / self.ow) as i64 - (self.h - 1),
-        )
-    }
+/// The index shift `sum_k d_k stride_k` of a displacement (meaningful where both ends lie on the
+/// grid).
+#[inline]
+pub(crate) fn index_shift<const D: usize>(strides: [usize; D], d: [i64; D]) -> isize {
+    (0..D).map(|k| d[k] as isize * strides[k] as isize).sum()
 }
 
 /// What one object's memory holds at one displacement: counts of readings 1 and 0.
@@ -99,5 +195,49 @@ impl EntryLikelihood {
         } else {
             self.inside - self.outside
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use haptic_core::{Grid2, Grid3};
+
+    #[test]
+    fn offset_index_roundtrip() {
+        let g = Grid3::new(3, 2, 4).unwrap();
+        let off = Offsets::new(g);
+        assert_eq!(off.dims, [5, 3, 7]);
+        assert_eq!(off.len(), 105);
+        assert_eq!(Offsets::len_u128(g), 105);
+        for i in 0..off.len() {
+            assert_eq!(off.index(off.offset(i)), Some(i));
+        }
+        assert_eq!(off.index([3, 0, 0]), None);
+        assert_eq!(off.index([-2, -1, -3]), Some(0));
+    }
+
+    #[test]
+    fn runs_cover_the_shifted_box() {
+        let g = Grid2::new(4, 3).unwrap();
+        for dx in -4..=4 {
+            for dy in -3..=3 {
+                let mut seen = vec![false; g.len()];
+                for_each_run(g.strides(), &shifted_box(g.dims(), [dx, dy]), |s, len| {
+                    seen[s..s + len].iter_mut().for_each(|v| *v = true);
+                });
+                for c in g.cells() {
+                    let i = g.index(c).unwrap();
+                    assert_eq!(
+                        seen[i],
+                        g.offset(c, [dx, dy]).is_some(),
+                        "{c} by ({dx}, {dy})"
+                    );
+                }
+            }
+        }
+        assert_eq!(footprint([1, 1, 1]).len(), 27);
+        assert_eq!(footprint([0, 0]), vec![[0, 0]]);
+        assert_eq!(footprint([1, 0]), vec![[-1, 0], [0, 0], [1, 0]]);
     }
 }

@@ -1,12 +1,12 @@
 //! # haptic-particle
 //!
-//! Sequential importance resampling (SIR) and regularised particle filters over continuous 2D
-//! positions (thesis, section 3.4: the regularised SIS filter of Arulampalam et al., "A tutorial
-//! on particle filters for online nonlinear/non-Gaussian Bayesian tracking", IEEE TSP 50(2),
-//! 2002, doi:10.1109/78.978374).
+//! Sequential importance resampling (SIR) and regularised particle filters over any state:
+//! points in the plane or in space, SE(2) poses, or a type of your own (thesis, section 3.4:
+//! the regularised SIS filter of Arulampalam et al., "A tutorial on particle filters for online
+//! nonlinear/non-Gaussian Bayesian tracking", IEEE TSP 50(2), 2002, doi:10.1109/78.978374).
 //!
 //! ```
-//! use haptic_core::{BayesFilter, Belief, Grid2, GridFrame, GridMarginal, Point2};
+//! use haptic_core::{BayesFilter, Belief, Grid2, GridFrame, GridMarginal, Point2, Vector2};
 //! use haptic_particle::{ParticleConfig, ParticleFilter};
 //! use rand::SeedableRng;
 //!
@@ -16,26 +16,84 @@
 //! let rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
 //! let mut pf = ParticleFilter::from_prior(frame, &prior, config, rng)?;
 //!
-//! pf.predict(&Point2::new(0.3, 0.0))?;
+//! pf.predict(&Vector2::new(0.3, 0.0))?;
 //! // "Nothing on my left for 1 m": the left half is unlikely.
-//! pf.update(&|p: &Point2| if p.x < 1.0 { 0.05f64.ln() } else { 0.0 })?;
+//! pf.update_log_likelihood(&|p: &Point2| if p.x < 1.0 { 0.05f64.ln() } else { 0.0 })?;
 //! assert!(pf.map_estimate().x > 1.0);
 //! assert!(pf.effective_sample_size() > 0.0);
 //! # Ok::<(), haptic_core::Error>(())
 //! ```
 //!
+//! ## States
+//! A filter is a [`ParticleFilter<S, R, D>`](ParticleFilter): particles of state `S`
+//! ([`ParticleState<D>`]), a random number generator `R`, and a `D`-dimensional
+//! [`GridFrame`] its marginals are reported on (`D = 2` unless said). The state says how it
+//! moves ([`BayesFilter::Control`] is its [`ParticleState::Motion`]), how noise and jitter are
+//! applied on its tangent space of dimension `d`, and where it lies on the frame
+//! ([`Position`](haptic_core::Position)). Built in:
+//!
+//! | state | motion | tangent `d` | binned by |
+//! |---|---|---|---|
+//! | `Point<D>` ([`Point2`](haptic_core::Point2), [`Point3`](haptic_core::Point3)); alias [`PointFilter`] | a displacement [`Vector<D>`](haptic_core::Vector) | `D` | itself |
+//! | [`Isometry2`] (SE(2)); alias [`PoseFilter`] | a body-frame rigid motion, `pose * delta` | 3: `(x, y, theta)` | its translation |
+//!
+//! Point filters start from a grid prior ([`ParticleFilter::from_prior`]: a cell by its mass,
+//! then uniform inside it); pose filters from a grid prior and a heading range
+//! ([`ParticleFilter::from_prior_with_headings`]); any filter from a set of particles
+//! ([`ParticleFilter::from_particles`]). The constructors infer the state and the dimension
+//! from their arguments.
+//!
+//! ## SE(2)
+//! A pose moves by `pose * delta`: `delta.translation` along the current heading, then a turn
+//! by `delta`'s angle. The motion noise is on the tangent `(x, y, theta)` of that body-frame
+//! motion, with [`ParticleConfig::motion_sigma`] on `x` and `y` and
+//! [`ParticleConfig::heading_sigma`] on `theta`; the regularisation jitter translates in the
+//! world frame and turns. Headings are kept in `(-pi, pi]` ([`heading`], [`wrap_angle`]),
+//! averaged by their circular mean (the MAP estimate is the mean position of the particles in
+//! the most probable cell and their circular-mean heading) and spread by the circular standard
+//! deviation. The marginal is over positions: the heading is integrated out.
+//!
+//! ```
+//! use haptic_core::{BayesFilter, Belief, Cell, Grid2, GridFrame, GridMarginal, Isometry2, Point2, Vector2};
+//! use haptic_particle::{ParticleConfig, ParticleFilter, heading};
+//! use rand::SeedableRng;
+//! use std::f64::consts::PI;
+//!
+//! let frame = GridFrame::new(Grid2::new(40, 30)?, 0.1, Point2::origin())?; // a 4 m x 3 m room
+//! let prior = GridMarginal::uniform_box(frame.grid(), Cell::new(0, 0), Cell::new(9, 29))?;
+//! let config = ParticleConfig {
+//!     particles: 4000,
+//!     motion_sigma: 0.01,
+//!     heading_sigma: 0.02,
+//!     bounds: Some((Point2::origin(), Point2::new(4.0, 3.0))),
+//!     ..ParticleConfig::default()
+//! };
+//! let rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+//! let mut pf = ParticleFilter::from_prior_with_headings(frame, &prior, -PI..PI, config, rng)?;
+//! // A compass says "facing about +y"; then half a metre forward in the body frame.
+//! pf.update_log_likelihood(&|p: &Isometry2| -(heading(p) - PI / 2.0).powi(2) / 0.02)?;
+//! pf.predict(&Isometry2::new(Vector2::new(0.5, 0.0), 0.0))?;
+//! let map = pf.map_estimate();
+//! assert!((heading(&map) - PI / 2.0).abs() < 0.2);
+//! assert!(map.translation.x < 1.2);
+//! # Ok::<(), haptic_core::Error>(())
+//! ```
+//!
 //! ## The filter
-//! Particles carry normalised weights. `predict` moves every particle by the measured displacement
-//! plus Gaussian noise (`motion_sigma` per axis); particles that leave the optional bounds get
-//! weight zero (the bounds are walls). `update` takes log-likelihoods, shifts them by their
-//! maximum and multiplies the weights by the exponentials (log-sum-exp normalisation: no
+//! Particles carry normalised weights. `predict` moves every particle by the state's motion
+//! plus Gaussian noise on its tangent space ([`ParticleState::noise_sd`]); particles whose
+//! position leaves the optional bounds get weight zero (the bounds are walls). Measurements
+//! come in as log-likelihoods over the state ([`BayesFilter::update_log_likelihood`], the one
+//! way in; [`BayesFilter::update`] takes the same as a trait object): they are shifted by their
+//! maximum and the weights multiplied by the exponentials (log-sum-exp normalisation: no
 //! magnitude of likelihood underflows the weights, and the log evidence is accumulated in log
-//! space); [`ParticleFilter::update_likelihood`] is the same for linear likelihoods without the
-//! per-particle logarithm. When the
-//! effective sample size `1 / sum w^2` falls below `ess_fraction * N`, the particles are
-//! resampled with the configured [`Scheme`] and, if `regularise` is set, jittered by a Gaussian
-//! kernel of bandwidth `h * sd` per axis, with `h` by Silverman's rule for two dimensions,
-//! `h = N^(-1/6)`, unless given (regularised resampling against sample depletion).
+//! space); [`ParticleFilter::update_likelihood`] is the fast path for linear likelihoods,
+//! without the per-particle logarithm. When the effective sample size `1 / sum w^2` falls
+//! below `ess_fraction * N`, the particles are resampled with the configured [`Scheme`] and,
+//! if `regularise` is set, jittered on the tangent space by a Gaussian kernel of bandwidth
+//! `h * sd` per tangent axis, with `h` by Silverman's rule for `d` dimensions,
+//! `h = N^(-1/(d+4))` ([`silverman_bandwidth`]; `N^(-1/6)` for points in the plane), unless
+//! given (regularised resampling against sample depletion).
 //!
 //! Between steps the weights are kept normalised and linear: every update computes in log
 //! space (log-likelihoods shifted by their maximum over the live particles, the log evidence
@@ -44,14 +102,19 @@
 //! them as logarithms.
 //!
 //! ## Speed
-//! One step of the peer task T3 (motion with noise, a box-edge likelihood, normalisation, ESS,
-//! systematic resampling) takes 0.16 / 1.6 / 20 ms for 10^4 / 10^5 / 10^6 particles on one core
-//! of the reference machine, 5.6x / 6.7x / 6.8x faster than the vectorised numpy step measured
-//! in the same session (`benches/particle.rs`, `benches/REPORT.md`). Motion noise comes from a
-//! 32-bit, 256-layer Marsaglia-Tsang ziggurat, two normals per 64-bit word of the ChaCha8
-//! stream; the likelihood is evaluated in a loop of its own per chunk, so that nothing but the
-//! loop is live across a call to `exp`; systematic resampling has no search and almost no
-//! branch ([`Systematic`]).
+//! One step of the peer task T3 (2D points: motion with noise, a box-edge likelihood,
+//! normalisation, ESS, systematic resampling) takes 0.16 / 1.6 / 20 ms for 10^4 / 10^5 / 10^6
+//! particles on one core of the reference machine, 5.6x / 6.7x / 6.8x faster than the
+//! vectorised numpy step measured in the same session (`benches/particle.rs`,
+//! `benches/REPORT.md`); the generic filter is as fast as the 2D-only one it replaced
+//! (0.21 / 1.9 / 22 ms against 0.25 / 2.4 / 26 ms, measured back to back on a slower day).
+//! Motion noise comes from a 32-bit, 256-layer Marsaglia-Tsang ziggurat,
+//! two normals per 64-bit word of the ChaCha8 stream (a tangent of odd dimension leaves the
+//! second half of its last word unused); the likelihood is evaluated in a loop of its own per
+//! chunk, so that nothing but the loop is live across a call to `exp`; systematic resampling
+//! has no search and almost no branch ([`Systematic`]). For 2D points the motion and
+//! weighting passes of the generic filter execute the same instructions as a filter written
+//! for 2D points alone.
 //!
 //! ## Randomness and parallelism
 //! The RNG is passed in and owned by the filter; nothing else draws random numbers. Each motion
@@ -59,37 +122,64 @@
 //! `rand_chacha` stream `c` of that seed, so a run is bit-identical whatever the number of
 //! threads; with the `rayon` feature the motion and weighting passes run in parallel over
 //! those chunks (serially when there is one chunk or one thread, where the hand-over to the
-//! pool would only cost time).
+//! pool would only cost time). Every state draws its noise in tangent-axis order from the same
+//! streams; 2D points consume them exactly as the 2D-only filter did, so their runs are
+//! unchanged.
 //!
 //! ## Exact or approximate
 //! Everything here is a Monte Carlo approximation: marginals, evidence and entropy converge as
 //! the number of particles grows (the test suite checks that, binned on a grid, 2 * 10^5
-//! particles come within a stated total variation of the exact histogram filter). The
-//! [`Belief`] queries bin the weighted particles on the filter's [`GridFrame`]:
-//! [`Belief::marginal`] is that histogram, [`Belief::entropy`] its Shannon entropy over cells
-//! (nats; the estimate documented by the thesis, eq. 3.5, needs a fitted mixture, which the
-//! policy layer provides), and [`Belief::map_estimate`] the weighted mean of the particles in
+//! particles come within a stated total variation of the exact histogram filter, and that 3D
+//! points reproduce a Gaussian posterior). The [`Belief`] queries bin the weighted particles
+//! by position on the filter's [`GridFrame`]: [`Belief::marginal`] is that histogram,
+//! [`Belief::entropy`] its Shannon entropy over cells (nats; the estimate documented by the
+//! thesis, eq. 3.5, needs a fitted mixture, which the policy layer provides), and
+//! [`Belief::map_estimate`] the weighted mean ([`ParticleState::moments`]) of the particles in
 //! the most probable cell.
 
 mod normal;
 mod resample;
+mod state;
 
 use haptic_core::{
-    BayesFilter, Belief, Error, EvidenceSource, GridFrame, GridMarginal, LogLikelihood, Point2,
-    Result, SlamBelief, argmax,
+    BayesFilter, Belief, Error, EvidenceSource, GridFrame, GridMarginal, Isometry2, LogLikelihood,
+    Point, Result, SlamBelief, argmax,
 };
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 pub use resample::{Multinomial, Resampler, Residual, Scheme, Stratified, Systematic};
+pub use state::{ParticleState, Tangent, heading, wrap_angle};
 
-/// Parameters of a [`ParticleFilter`], validated at construction.
+/// A particle filter over points in `D` dimensions.
+pub type PointFilter<R, const D: usize = 2> = ParticleFilter<Point<D>, R, D>;
+
+/// A particle filter over SE(2) poses, binned on a 2D frame by their translation.
+pub type PoseFilter<R> = ParticleFilter<Isometry2, R, 2>;
+
+/// Silverman's rule of thumb for the kernel bandwidth of `n` particles in a tangent space of
+/// dimension `dim`, as a multiple of the standard deviation per axis: `n^(-1/(dim + 4))`
+/// (`n^(-1/6)` for points in the plane).
+///
+/// ```
+/// assert_eq!(haptic_particle::silverman_bandwidth(64, 2), 0.5);
+/// assert_eq!(haptic_particle::silverman_bandwidth(128, 3), 0.5);
+/// ```
+pub fn silverman_bandwidth(n: usize, dim: usize) -> f64 {
+    (n as f64).powf(-1.0 / (dim + 4) as f64)
+}
+
+/// Parameters of a [`ParticleFilter`] on a `D`-dimensional frame, validated at construction.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ParticleConfig {
+pub struct ParticleConfig<const D: usize = 2> {
     /// Number of particles.
     pub particles: usize,
-    /// Standard deviation of the motion noise per axis, in metres.
+    /// Standard deviation of the motion noise per translation axis, in metres (every tangent
+    /// axis of a point state).
     pub motion_sigma: f64,
+    /// Standard deviation of the heading noise of SE(2) motions, in radians (unused by point
+    /// states; see [`ParticleState::noise_sd`]).
+    pub heading_sigma: f64,
     /// Resample when the effective sample size falls below this fraction of the particles
     /// (0: never; 1: after every update that makes the weights unequal).
     pub ess_fraction: f64,
@@ -97,20 +187,23 @@ pub struct ParticleConfig {
     pub scheme: Scheme,
     /// Jitter the particles after resampling (regularised particle filter).
     pub regularise: bool,
-    /// Kernel bandwidth, as a multiple of the weighted standard deviation per axis
-    /// (`None`: Silverman's rule, `N^(-1/6)` in two dimensions).
+    /// Kernel bandwidth, as a multiple of the weighted standard deviation per tangent axis
+    /// (`None`: Silverman's rule, [`silverman_bandwidth`], `N^(-1/(d+4))` for a tangent of
+    /// dimension `d`).
     pub bandwidth: Option<f64>,
-    /// Optional walls: particles outside `[min, max]` are impossible.
-    pub bounds: Option<(Point2, Point2)>,
+    /// Optional walls: particles whose position is outside the box `[min, max]` are
+    /// impossible.
+    pub bounds: Option<(Point<D>, Point<D>)>,
     /// Particles per random stream (fixed, so results do not depend on the thread count).
     pub chunk: usize,
 }
 
-impl Default for ParticleConfig {
+impl<const D: usize> Default for ParticleConfig<D> {
     fn default() -> Self {
         ParticleConfig {
             particles: 10_000,
             motion_sigma: 0.0,
+            heading_sigma: 0.0,
             ess_fraction: 0.5,
             scheme: Scheme::Systematic,
             regularise: false,
@@ -121,11 +214,12 @@ impl Default for ParticleConfig {
     }
 }
 
-impl ParticleConfig {
+impl<const D: usize> ParticleConfig<D> {
     /// Whether `p` is inside the walls (everywhere, without them).
-    fn inside(&self, p: &Point2) -> bool {
+    #[inline]
+    fn inside(&self, p: &Point<D>) -> bool {
         self.bounds
-            .is_none_or(|(lo, hi)| (lo.x..=hi.x).contains(&p.x) && (lo.y..=hi.y).contains(&p.y))
+            .is_none_or(|(lo, hi)| (0..D).all(|k| (lo[k]..=hi[k]).contains(&p[k])))
     }
 
     /// Whether an effective sample size calls for resampling (below `ess_fraction` of the
@@ -141,11 +235,16 @@ impl ParticleConfig {
         if self.particles == 0 {
             return bad("particles", "at least one particle is needed".into());
         }
-        if !(self.motion_sigma.is_finite() && self.motion_sigma >= 0.0) {
-            return bad(
-                "motion_sigma",
-                format!("must be finite and non-negative, got {}", self.motion_sigma),
-            );
+        for (name, sigma) in [
+            ("motion_sigma", self.motion_sigma),
+            ("heading_sigma", self.heading_sigma),
+        ] {
+            if !(sigma.is_finite() && sigma >= 0.0) {
+                return bad(
+                    name,
+                    format!("must be finite and non-negative, got {sigma}"),
+                );
+            }
         }
         if !(0.0..=1.0).contains(&self.ess_fraction) {
             return Err(Error::InvalidProbability {
@@ -162,9 +261,7 @@ impl ParticleConfig {
             );
         }
         if let Some((lo, hi)) = self.bounds
-            && !(lo.x <= hi.x
-                && lo.y <= hi.y
-                && [lo.x, lo.y, hi.x, hi.y].iter().all(|v| v.is_finite()))
+            && !(0..D).all(|k| lo[k] <= hi[k] && lo[k].is_finite() && hi[k].is_finite())
         {
             return bad(
                 "bounds",
@@ -178,20 +275,20 @@ impl ParticleConfig {
     }
 }
 
-/// A particle filter over 2D positions (see the crate docs). `R` is the random number generator
-/// it was given.
+/// A particle filter over states `S` (see the crate docs), reporting on a `D`-dimensional
+/// [`GridFrame`]. `R` is the random number generator it was given.
 #[derive(Clone, Debug)]
-pub struct ParticleFilter<R> {
-    frame: GridFrame,
-    config: ParticleConfig,
-    particles: Vec<Point2>,
+pub struct ParticleFilter<S, R, const D: usize = 2> {
+    frame: GridFrame<D>,
+    config: ParticleConfig<D>,
+    particles: Vec<S>,
     /// The weights (normalised between steps: `w_total` is 1 except inside an update that
     /// resamples), and the sum of squares of the normalised weights.
     w: Vec<f64>,
     w_total: f64,
     w_sq: f64,
     /// Scratch: the moved or resampled particles, and the next weights.
-    next: Vec<Point2>,
+    next: Vec<S>,
     next_w: Vec<f64>,
     /// Scratch for log-likelihoods.
     log_scratch: Vec<f64>,
@@ -281,11 +378,11 @@ fn chunk_stream(seed: u64, c: usize) -> ChaCha8Rng {
 
 /// `ws[k] = w[k] * f(base + k, ps[k])` for one chunk, with the sum and the sum of squares (or
 /// the first invalid index: negative, NaN or infinite) in `out`.
-fn weigh_chunk<F: Fn(usize, &Point2) -> f64>(
+fn weigh_chunk<S, F: Fn(usize, &S) -> f64>(
     f: &F,
     base: usize,
     w: &[f64],
-    ps: &[Point2],
+    ps: &[S],
     ws: &mut [f64],
     out: &mut ChunkSums,
 ) {
@@ -338,89 +435,109 @@ fn chunk_totals(sums: &[ChunkSums]) -> std::result::Result<(f64, f64), usize> {
     }
 }
 
-/// The motion model of [`BayesFilter::predict`]: the displacement plus `N(0, sigma^2)` per
-/// axis.
+/// The motion model of [`BayesFilter::predict`]: the state's motion plus Gaussian noise of
+/// standard deviation `sd` per tangent axis.
 #[derive(Clone, Copy)]
-struct GaussianMove {
-    v: Point2,
-    sigma: f64,
+struct GaussianMove<const D: usize, S: ParticleState<D>> {
+    motion: S::Motion,
+    sd: S::Tangent,
+    noisy: bool,
     normals: normal::Normals,
 }
 
-impl GaussianMove {
-    /// Moves `src` into `dst` with draws from `r`; says whether every new position is finite.
+impl<const D: usize, S: ParticleState<D>> GaussianMove<D, S> {
+    /// Moves `src` into `dst` with draws from `r`; says whether every new state is finite.
     #[inline(always)]
-    fn apply(&self, r: &mut ChaCha8Rng, src: &[Point2], dst: &mut [Point2]) -> bool {
-        let (v, sigma) = (self.v, self.sigma);
-        let mut probe = FiniteProbe::default();
-        if sigma == 0.0 {
+    fn apply(&self, r: &mut ChaCha8Rng, src: &[S], dst: &mut [S]) -> bool {
+        let mut finite = true;
+        if self.noisy {
             for (p, q) in dst.iter_mut().zip(src) {
-                *p = *q + v;
-                probe.add(p);
+                let n = state::scaled_normals(&self.sd, self.normals, r);
+                *p = q.moved_with_noise(&self.motion, &n);
+                finite &= p.is_finite();
             }
         } else {
             for (p, q) in dst.iter_mut().zip(src) {
-                let (a, b) = self.normals.pair(r);
-                *p = Point2::new(q.x + v.x + sigma * a, q.y + v.y + sigma * b);
-                probe.add(p);
+                *p = q.moved(&self.motion);
+                finite &= p.is_finite();
             }
         }
-        probe.finite()
+        finite
     }
 }
 
-/// Whether positions are all finite, at two floating-point operations each: `x - x` is zero
-/// for every finite `x` and NaN for infinities and NaN, and NaN stays in a sum.
-#[derive(Clone, Copy, Default)]
-struct FiniteProbe(f64);
-
-impl FiniteProbe {
-    #[inline(always)]
-    #[expect(
-        clippy::eq_op,
-        reason = "x - x is the test: 0 when finite, NaN otherwise"
-    )]
-    fn add(&mut self, p: &Point2) {
-        self.0 += (p.x - p.x) + (p.y - p.y);
-    }
-
-    fn finite(self) -> bool {
-        self.0 == 0.0
-    }
+/// `config.particles` points drawn from a grid prior: a cell by its mass, then a point
+/// uniformly inside it (one uniform per axis, in axis order), each made a state by `make`.
+fn sample_prior<S, R: Rng, const D: usize>(
+    frame: &GridFrame<D>,
+    prior: &GridMarginal<D>,
+    config: &ParticleConfig<D>,
+    rng: &mut R,
+    mut make: impl FnMut(Point<D>, &mut R) -> S,
+) -> Result<Vec<S>> {
+    config.validate()?;
+    frame.grid().ensure_same(&prior.grid())?;
+    let mut cells = Vec::new();
+    Multinomial.resample(prior.mass(), config.particles, rng, &mut cells);
+    let h = frame.cell_size();
+    Ok(cells
+        .iter()
+        .map(|&i| {
+            let mut p = frame.world_from_cell(frame.grid().cell_inside(i));
+            for k in 0..D {
+                p[k] += h * (rng.random::<f64>() - 0.5);
+            }
+            make(p, rng)
+        })
+        .collect())
 }
 
-impl<R: Rng> ParticleFilter<R> {
-    /// `config.particles` particles drawn from a grid prior: a cell by its mass, then a point
+impl<R: Rng, const D: usize> ParticleFilter<Point<D>, R, D> {
+    /// `config.particles` points drawn from a grid prior: a cell by its mass, then a point
     /// uniformly inside it.
     pub fn from_prior(
-        frame: GridFrame,
-        prior: &GridMarginal,
-        config: ParticleConfig,
+        frame: GridFrame<D>,
+        prior: &GridMarginal<D>,
+        config: ParticleConfig<D>,
         mut rng: R,
     ) -> Result<Self> {
-        config.validate()?;
-        frame.grid().ensure_same(&prior.grid())?;
-        let mut cells = Vec::new();
-        Multinomial.resample(prior.mass(), config.particles, &mut rng, &mut cells);
-        let h = frame.cell_size();
-        let particles: Vec<Point2> = cells
-            .iter()
-            .map(|&i| {
-                let c = frame.world_from_cell(frame.grid().cell(i));
-                Point2::new(
-                    c.x + h * (rng.random::<f64>() - 0.5),
-                    c.y + h * (rng.random::<f64>() - 0.5),
-                )
-            })
-            .collect();
+        let particles = sample_prior(&frame, prior, &config, &mut rng, |p, _| p)?;
         Self::from_particles(frame, particles, config, rng)
     }
+}
 
+impl<R: Rng> ParticleFilter<Isometry2, R, 2> {
+    /// `config.particles` poses drawn from a grid prior over positions, as
+    /// [`ParticleFilter::from_prior`] draws points, each with a heading uniform on
+    /// `headings` (drawn after its position; wrapped to `(-pi, pi]`).
+    pub fn from_prior_with_headings(
+        frame: GridFrame<2>,
+        prior: &GridMarginal<2>,
+        headings: std::ops::Range<f64>,
+        config: ParticleConfig<2>,
+        mut rng: R,
+    ) -> Result<Self> {
+        let (lo, hi) = (headings.start, headings.end);
+        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+            return Err(Error::InvalidParameter {
+                name: "headings",
+                reason: format!("{lo} .. {hi} is not an ordered finite range"),
+            });
+        }
+        let particles = sample_prior(&frame, prior, &config, &mut rng, |p, r| {
+            let theta = lo + (hi - lo) * r.random::<f64>();
+            Isometry2::new(p.coords, wrap_angle(theta))
+        })?;
+        Self::from_particles(frame, particles, config, rng)
+    }
+}
+
+impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
     /// A filter from equally weighted particles (their number overrides `config.particles`).
     pub fn from_particles(
-        frame: GridFrame,
-        particles: Vec<Point2>,
-        mut config: ParticleConfig,
+        frame: GridFrame<D>,
+        particles: Vec<S>,
+        mut config: ParticleConfig<D>,
         rng: R,
     ) -> Result<Self> {
         if particles.is_empty() {
@@ -428,13 +545,10 @@ impl<R: Rng> ParticleFilter<R> {
                 what: "the particle set".into(),
             });
         }
-        if let Some(p) = particles
-            .iter()
-            .find(|p| !(p.x.is_finite() && p.y.is_finite()))
-        {
+        if let Some(p) = particles.iter().find(|p| !p.is_finite()) {
             return Err(Error::InvalidParameter {
                 name: "particles",
-                reason: format!("positions must be finite, got {p:?}"),
+                reason: format!("states must be finite, got {p:?}"),
             });
         }
         config.particles = particles.len();
@@ -458,7 +572,7 @@ impl<R: Rng> ParticleFilter<R> {
     }
 
     /// The particles.
-    pub fn particles(&self) -> &[Point2] {
+    pub fn particles(&self) -> &[S] {
         &self.particles
     }
 
@@ -473,12 +587,12 @@ impl<R: Rng> ParticleFilter<R> {
     }
 
     /// The parameters.
-    pub fn config(&self) -> ParticleConfig {
+    pub fn config(&self) -> ParticleConfig<D> {
         self.config
     }
 
     /// The reporting frame.
-    pub fn frame(&self) -> GridFrame {
+    pub fn frame(&self) -> GridFrame<D> {
         self.frame
     }
 
@@ -492,19 +606,19 @@ impl<R: Rng> ParticleFilter<R> {
         1.0 / self.w_sq
     }
 
-    /// Weighted mean and standard deviation per axis.
-    pub fn moments(&self) -> (Point2, Point2) {
-        let (mut m, mut s) = (Point2::default(), Point2::default());
-        let inv = 1.0 / self.w_total;
-        for (p, &w) in self.particles.iter().zip(&self.w) {
-            m.x += inv * w * p.x;
-            m.y += inv * w * p.y;
-        }
-        for (p, &w) in self.particles.iter().zip(&self.w) {
-            s.x += inv * w * (p.x - m.x).powi(2);
-            s.y += inv * w * (p.y - m.y).powi(2);
-        }
-        (m, Point2::new(s.x.sqrt(), s.y.sqrt()))
+    /// The kernel bandwidth of the regularisation, as a multiple of the standard deviation per
+    /// tangent axis: [`ParticleConfig::bandwidth`], or Silverman's rule for the state's tangent
+    /// dimension, `N^(-1/(d+4))`.
+    pub fn bandwidth(&self) -> f64 {
+        self.config
+            .bandwidth
+            .unwrap_or_else(|| silverman_bandwidth(self.config.particles, S::Tangent::DIM))
+    }
+
+    /// The weighted mean state and the weighted standard deviation per tangent axis
+    /// ([`ParticleState::moments`]).
+    pub fn moments(&self) -> (S, S::Tangent) {
+        S::moments(&self.particles, &self.w, self.w_total)
     }
 
     /// Resamples now with the configured scheme (and jitter, if regularised), whatever the ESS.
@@ -513,7 +627,7 @@ impl<R: Rng> ParticleFilter<R> {
         let sd = if self.config.regularise {
             self.moments().1
         } else {
-            Point2::default()
+            S::Tangent::zero()
         };
         // Straight into the spare buffer, from the weights as they are (no normalisation pass).
         let from = &self.particles;
@@ -521,23 +635,19 @@ impl<R: Rng> ParticleFilter<R> {
         (self.config.scheme).fill(w, total, &mut self.rng, &mut self.next, |i| from[i]);
         std::mem::swap(&mut self.particles, &mut self.next);
         if self.config.regularise {
-            let h = self
-                .config
-                .bandwidth
-                .unwrap_or_else(|| (n as f64).powf(-1.0 / 6.0));
-            let (sx, sy) = (h * sd.x, h * sd.y);
+            let h = self.bandwidth();
+            let mut scale = sd;
+            scale.as_mut_slice().iter_mut().for_each(|s| *s *= h);
             let seed = self.rng.next_u64();
             let config = self.config;
             let normals = normal::Normals::new();
             for_chunks(&mut self.particles, self.config.chunk, |c, ps| {
                 let mut r = chunk_stream(seed, c);
                 for p in ps {
-                    let mut q = *p;
-                    let (a, b) = normals.pair(&mut r);
-                    q.x += sx * a;
-                    q.y += sy * b;
-                    // Jitter never carries a particle through a wall.
-                    if config.inside(&q) {
+                    let delta = state::scaled_normals(&scale, normals, &mut r);
+                    let q = p.jittered(&delta);
+                    // Jitter never carries a particle through a wall (nor to infinity).
+                    if q.is_finite() && config.inside(&q.position()) {
                         *p = q;
                     }
                 }
@@ -581,7 +691,7 @@ impl<R: Rng> ParticleFilter<R> {
     /// `next_w[i] = w[i] * f(i, particles[i])` over fixed chunks; returns the sum and the sum of
     /// squares (added in chunk order, so the same for any thread count), or the first index
     /// where `f` was invalid (negative, NaN or infinite).
-    fn reweigh<F: Fn(usize, &Point2) -> f64 + Sync>(
+    fn reweigh<F: Fn(usize, &S) -> f64 + Sync>(
         &mut self,
         f: F,
     ) -> std::result::Result<(f64, f64), usize> {
@@ -596,8 +706,9 @@ impl<R: Rng> ParticleFilter<R> {
     }
 
     /// Multiplies the weights by a linear likelihood (finite, non-negative) and renormalises:
-    /// the fast path for bounded likelihoods, with no logarithm per particle.
-    pub fn update_likelihood<F: Fn(&Point2) -> f64 + Sync>(&mut self, likelihood: F) -> Result<()> {
+    /// the fast path for bounded likelihoods, with no logarithm per particle (the one way in
+    /// for log-likelihoods is [`BayesFilter::update_log_likelihood`]).
+    pub fn update_likelihood<F: Fn(&S) -> f64 + Sync>(&mut self, likelihood: F) -> Result<()> {
         let r = self.reweigh(|_, p| likelihood(p));
         let (sum, sq) = r.map_err(|index| Error::InvalidLikelihood {
             index,
@@ -606,13 +717,194 @@ impl<R: Rng> ParticleFilter<R> {
         self.commit_weights(sum, sq, 0.0, EvidenceSource::Measurement, true)
     }
 
+    /// A sampled motion model: every particle moves to `motion(rng, state)`, drawing from
+    /// the per-chunk stream (so runs stay bit-identical for any thread count). Particles that
+    /// leave the bounds get weight zero; if none is left the filter is unchanged and the
+    /// evidence error is returned.
+    pub fn predict_with<F>(&mut self, motion: F) -> Result<()>
+    where
+        F: Fn(&mut ChaCha8Rng, S) -> S + Sync,
+    {
+        self.move_particles(|r, src, dst| {
+            let mut finite = true;
+            for (p, q) in dst.iter_mut().zip(src) {
+                *p = motion(r, *q);
+                finite &= p.is_finite();
+            }
+            finite
+        })
+    }
+
+    /// The motion of [`BayesFilter::predict`] by `motion`, or `None` when it changes nothing.
+    fn gaussian_move(&self, motion: &S::Motion) -> Result<Option<GaussianMove<D, S>>> {
+        S::check_motion(motion)?;
+        let sd = S::noise_sd(&self.config);
+        let noisy = sd.as_slice().iter().any(|&s| s != 0.0);
+        Ok((noisy || !S::is_still(motion)).then(|| GaussianMove {
+            motion: *motion,
+            sd,
+            noisy,
+            normals: normal::Normals::new(),
+        }))
+    }
+
+    /// The error for a motion that left a particle at a non-finite state (in `next`).
+    fn non_finite_move(&self) -> Error {
+        let bad = self.next.iter().position(|p| !p.is_finite()).unwrap_or(0);
+        Error::InvalidParameter {
+            name: "motion",
+            reason: format!("moved particle {bad} to a non-finite state"),
+        }
+    }
+
+    /// The motion step: `pass(stream, from, to)` moves one chunk of particles and says whether
+    /// every new state is finite; then the walls and the resampling threshold apply.
+    fn move_particles<F>(&mut self, pass: F) -> Result<()>
+    where
+        F: Fn(&mut ChaCha8Rng, &[S], &mut [S]) -> bool + Sync,
+    {
+        let seed = self.rng.next_u64();
+        let chunk = self.config.chunk;
+        let from = &self.particles;
+        let finite = std::sync::atomic::AtomicBool::new(true);
+        for_chunks(&mut self.next, chunk, |c, ps| {
+            if !pass(
+                &mut chunk_stream(seed, c),
+                &from[c * chunk..c * chunk + ps.len()],
+                ps,
+            ) {
+                finite.store(false, std::sync::atomic::Ordering::Relaxed);
+            }
+        });
+        if !finite.into_inner() {
+            return Err(self.non_finite_move());
+        }
+        if self.config.bounds.is_some() {
+            let (mut sum, mut sq) = (0.0, 0.0);
+            for ((nw, &w), p) in self.next_w.iter_mut().zip(&self.w).zip(&self.next) {
+                *nw = if self.config.inside(&p.position()) {
+                    w
+                } else {
+                    0.0
+                };
+                sum += *nw;
+                sq += *nw * *nw;
+            }
+            // Resample after the particles move in, not before.
+            self.commit_weights(sum, sq, 0.0, EvidenceSource::Motion, false)?;
+        }
+        std::mem::swap(&mut self.particles, &mut self.next);
+        if self.config.bounds.is_some() && self.config.should_resample(self.effective_sample_size())
+        {
+            self.resample();
+        }
+        Ok(())
+    }
+
+    /// The cell index of each particle on the frame (`None` off it).
+    fn cell_index(&self, p: &S) -> Option<usize> {
+        let grid = self.frame.grid();
+        self.frame
+            .cell_from_world(&p.position())
+            .map(|c| grid.index_inside(c))
+    }
+
+    /// Binned weights on the frame (x fastest), and the total weight inside it.
+    fn binned(&self) -> (Vec<f64>, f64) {
+        let mut w = vec![0.0; self.frame.grid().len()];
+        let mut total = 0.0;
+        for (p, &v) in self.particles.iter().zip(&self.w) {
+            if let Some(i) = self.cell_index(p) {
+                w[i] += v;
+                total += v;
+            }
+        }
+        (w, total)
+    }
+}
+
+impl<S: ParticleState<D>, R: Rng, const D: usize> Belief<D> for ParticleFilter<S, R, D> {
+    type State = S;
+
+    /// The weighted mean ([`ParticleState::moments`]) of the particles in the most probable
+    /// cell of the binned belief: for points their mean position, for SE(2) poses their mean
+    /// position and circular-mean heading. With no particle on the frame, the mean of all.
+    fn map_estimate(&self) -> S {
+        let (w, total) = self.binned();
+        if total <= 0.0 {
+            return self.moments().0;
+        }
+        let cell = argmax(&w);
+        let (mut ps, mut ws) = (Vec::new(), Vec::new());
+        for (p, &v) in self.particles.iter().zip(&self.w) {
+            if v > 0.0 && self.cell_index(p) == Some(cell) {
+                ps.push(*p);
+                ws.push(v);
+            }
+        }
+        let acc = ws.iter().sum();
+        S::moments(&ps, &ws, acc).0
+    }
+
+    /// Shannon entropy (nats) of the particles binned on the frame.
+    fn entropy(&self) -> f64 {
+        self.marginal().entropy()
+    }
+
+    fn log_evidence(&self) -> f64 {
+        self.log_evidence
+    }
+
+    /// The particles' weights binned on the frame's cells by their position (uniform if none
+    /// lies inside it).
+    fn marginal(&self) -> GridMarginal<D> {
+        let (w, total) = self.binned();
+        if total > 0.0 {
+            GridMarginal::from_weights(self.frame.grid(), w).expect("binned weights are valid")
+        } else {
+            GridMarginal::uniform(self.frame.grid())
+        }
+    }
+}
+
+/// A localisation filter is a SLAM belief with no objects, so generic SLAM code (such as
+/// `Scenario::replay_with` in `haptic_core::scenario`, behind its `serde` feature) can drive
+/// it.
+impl<S: ParticleState<D>, R: Rng, const D: usize> SlamBelief<D> for ParticleFilter<S, R, D> {
+    fn num_objects(&self) -> usize {
+        0
+    }
+
+    fn object_marginal(&self, index: usize) -> Result<GridMarginal<D>> {
+        Err(Error::NoSuchObject { index, count: 0 })
+    }
+}
+
+impl<S: ParticleState<D>, R: Rng, const D: usize> BayesFilter<D> for ParticleFilter<S, R, D> {
+    /// The state's motion: a measured displacement in metres for points, a body-frame rigid
+    /// motion for SE(2) poses; the noise is added by [`ParticleConfig::motion_sigma`] (and
+    /// [`ParticleConfig::heading_sigma`]).
+    type Control = S::Motion;
+    /// Any measurement model over the state.
+    type Measurement = dyn LogLikelihood<S> + Sync;
+
+    fn predict(&mut self, motion: &S::Motion) -> Result<()> {
+        match self.gaussian_move(motion)? {
+            Some(m) => self.move_particles(|r, src, dst| m.apply(r, src, dst)),
+            None => Ok(()),
+        }
+    }
+
+    fn update(&mut self, model: &(dyn LogLikelihood<S> + Sync)) -> Result<()> {
+        self.update_log_likelihood(model)
+    }
+
     /// Log-likelihoods are shifted by their maximum over the particles with weight before one
-    /// exponential each, so neither large nor tiny magnitudes lose the weights (any model,
-    /// borrowed or owned; [`BayesFilter::update`] calls this).
-    pub fn update_log_likelihood(
-        &mut self,
-        model: &(dyn LogLikelihood<Point2> + Sync),
-    ) -> Result<()> {
+    /// exponential each, so neither large nor tiny magnitudes lose the weights.
+    fn update_log_likelihood<L>(&mut self, model: &L) -> Result<()>
+    where
+        L: LogLikelihood<S> + Sync + ?Sized,
+    {
         let chunk = self.config.chunk;
         let particles = &self.particles;
         let mut logs = std::mem::take(&mut self.log_scratch);
@@ -638,173 +930,5 @@ impl<R: Rng> ParticleFilter<R> {
             value: f64::NAN,
         })?;
         self.commit_weights(sum, sq, max, EvidenceSource::Measurement, true)
-    }
-
-    /// A sampled motion model: every particle moves to `motion(rng, position)`, drawing from
-    /// the per-chunk stream (so runs stay bit-identical for any thread count). Particles that
-    /// leave the bounds get weight zero; if none is left the filter is unchanged and the
-    /// evidence error is returned.
-    pub fn predict_with<F>(&mut self, motion: F) -> Result<()>
-    where
-        F: Fn(&mut ChaCha8Rng, Point2) -> Point2 + Sync,
-    {
-        self.move_particles(|r, src, dst| {
-            let mut probe = FiniteProbe::default();
-            for (p, q) in dst.iter_mut().zip(src) {
-                *p = motion(r, *q);
-                probe.add(p);
-            }
-            probe.finite()
-        })
-    }
-
-    /// The motion of [`BayesFilter::predict`] by `v`, or `None` when it changes nothing.
-    fn gaussian_move(&self, v: &Point2) -> Result<Option<GaussianMove>> {
-        v.ensure_finite("displacement")?;
-        let sigma = self.config.motion_sigma;
-        Ok(
-            (*v != Point2::default() || sigma != 0.0).then(|| GaussianMove {
-                v: *v,
-                sigma,
-                normals: normal::Normals::new(),
-            }),
-        )
-    }
-
-    /// The error for a motion that left a particle at a non-finite position (in `next`).
-    fn non_finite_move(&self) -> Error {
-        let bad = self
-            .next
-            .iter()
-            .position(|p| !(p.x.is_finite() && p.y.is_finite()))
-            .unwrap_or(0);
-        Error::InvalidParameter {
-            name: "motion",
-            reason: format!("moved particle {bad} to a non-finite position"),
-        }
-    }
-
-    /// The motion step: `pass(stream, from, to)` moves one chunk of particles and says whether
-    /// every new position is finite; then the walls and the resampling threshold apply.
-    fn move_particles<F>(&mut self, pass: F) -> Result<()>
-    where
-        F: Fn(&mut ChaCha8Rng, &[Point2], &mut [Point2]) -> bool + Sync,
-    {
-        let seed = self.rng.next_u64();
-        let chunk = self.config.chunk;
-        let from = &self.particles;
-        let finite = std::sync::atomic::AtomicBool::new(true);
-        for_chunks(&mut self.next, chunk, |c, ps| {
-            if !pass(
-                &mut chunk_stream(seed, c),
-                &from[c * chunk..c * chunk + ps.len()],
-                ps,
-            ) {
-                finite.store(false, std::sync::atomic::Ordering::Relaxed);
-            }
-        });
-        if !finite.into_inner() {
-            return Err(self.non_finite_move());
-        }
-        if self.config.bounds.is_some() {
-            let (mut sum, mut sq) = (0.0, 0.0);
-            for ((nw, &w), p) in self.next_w.iter_mut().zip(&self.w).zip(&self.next) {
-                *nw = if self.config.inside(p) { w } else { 0.0 };
-                sum += *nw;
-                sq += *nw * *nw;
-            }
-            // Resample after the particles move in, not before.
-            self.commit_weights(sum, sq, 0.0, EvidenceSource::Motion, false)?;
-        }
-        std::mem::swap(&mut self.particles, &mut self.next);
-        if self.config.bounds.is_some() && self.config.should_resample(self.effective_sample_size())
-        {
-            self.resample();
-        }
-        Ok(())
-    }
-
-    /// Binned weights on the frame (row-major), and the total weight inside it.
-    fn binned(&self) -> (Vec<f64>, f64) {
-        let mut w = vec![0.0; self.frame.grid().len()];
-        let mut total = 0.0;
-        for (p, &v) in self.particles.iter().zip(&self.w) {
-            if let Some(c) = self.frame.cell_from_world(*p) {
-                w[self.frame.grid().index(c)] += v;
-                total += v;
-            }
-        }
-        (w, total)
-    }
-}
-
-impl<R: Rng> Belief for ParticleFilter<R> {
-    type State = Point2;
-
-    /// The weighted mean of the particles in the most probable cell of the binned belief.
-    fn map_estimate(&self) -> Point2 {
-        let (w, total) = self.binned();
-        if total <= 0.0 {
-            return self.moments().0;
-        }
-        let cell = self.frame.grid().cell(argmax(&w));
-        let (mut s, mut acc) = (Point2::default(), 0.0);
-        for (p, &v) in self.particles.iter().zip(&self.w) {
-            if self.frame.cell_from_world(*p) == Some(cell) {
-                s = s + *p * v;
-                acc += v;
-            }
-        }
-        s * (1.0 / acc)
-    }
-
-    /// Shannon entropy (nats) of the particles binned on the frame.
-    fn entropy(&self) -> f64 {
-        self.marginal().entropy()
-    }
-
-    fn log_evidence(&self) -> f64 {
-        self.log_evidence
-    }
-
-    /// The particles' weights binned on the frame's cells (uniform if none lies inside it).
-    fn marginal(&self) -> GridMarginal {
-        let (w, total) = self.binned();
-        if total > 0.0 {
-            GridMarginal::from_weights(self.frame.grid(), w).expect("binned weights are valid")
-        } else {
-            GridMarginal::uniform(self.frame.grid())
-        }
-    }
-}
-
-/// A localisation filter is a SLAM belief with no objects, so generic SLAM code (such as
-/// [`haptic_core::scenario::Scenario::replay_with`]) can drive it.
-impl<R: Rng> SlamBelief for ParticleFilter<R> {
-    fn num_objects(&self) -> usize {
-        0
-    }
-
-    fn object_marginal(&self, index: usize) -> Result<GridMarginal> {
-        Err(Error::NoSuchObject { index, count: 0 })
-    }
-}
-
-impl<R: Rng> BayesFilter for ParticleFilter<R> {
-    /// A measured displacement in metres.
-    type Control = Point2;
-    /// Any measurement model over world points.
-    type Measurement = dyn LogLikelihood<Point2> + Sync;
-    type Error = Error;
-
-    fn predict(&mut self, v: &Point2) -> Result<()> {
-        match self.gaussian_move(v)? {
-            Some(m) => self.move_particles(|r, src, dst| m.apply(r, src, dst)),
-            None => Ok(()),
-        }
-    }
-
-    fn update(&mut self, model: &(dyn LogLikelihood<Point2> + Sync)) -> Result<()> {
-        self.update_log_likelihood(model)
     }
 }

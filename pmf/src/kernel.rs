@@ -1,6 +1,8 @@
-//! One-dimensional motion kernels and their application along the rows or columns of a grid.
+//! One-dimensional motion kernels and their application along the axes of a grid.
 
 use std::sync::Arc;
+
+use haptic_core::{Error, Result};
 
 use realfft::num_complex::Complex;
 use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
@@ -15,10 +17,52 @@ pub struct Kernel1d {
 }
 
 impl Kernel1d {
+    /// The largest kernel radius, in cells: `2^20`.
+    pub const MAX_RADIUS: i64 = 1 << 20;
+
+    /// The largest shift, in cells: `2^52` (a PMF clamps its shifts to its grid first).
+    pub const MAX_SHIFT: f64 = 4_503_599_627_370_496.0;
+
     /// The kernel of a shift by `u` cells (linear interpolation between the two nearest whole
     /// shifts) followed by a sampled Gaussian of standard deviation `sigma` cells, truncated at
     /// `floor(truncate * sigma + 0.5)` cells and normalised. `sigma = 0` is no blur.
-    pub fn shift_and_blur(u: f64, sigma: f64, truncate: f64) -> Self {
+    ///
+    /// Errors ([`Error::InvalidParameter`]): `u` not finite or beyond [`Self::MAX_SHIFT`],
+    /// `sigma` negative or not finite, `truncate` not positive and finite, or a radius beyond
+    /// [`Self::MAX_RADIUS`].
+    pub fn shift_and_blur(u: f64, sigma: f64, truncate: f64) -> Result<Self> {
+        let bad =
+            |name: &'static str, reason: String| Err(Error::InvalidParameter { name, reason });
+        if !(u.is_finite() && u.abs() <= Self::MAX_SHIFT) {
+            return bad(
+                "shift",
+                format!("must be finite and at most 2^52 cells, got {u}"),
+            );
+        }
+        if !(sigma.is_finite() && sigma >= 0.0) {
+            return bad(
+                "motion noise",
+                format!(
+                    "the standard deviation must be finite and non-negative, got {sigma} cells"
+                ),
+            );
+        }
+        if !(truncate.is_finite() && truncate > 0.0) {
+            return bad(
+                "truncate",
+                format!("must be positive and finite, got {truncate}"),
+            );
+        }
+        let radius = (truncate * sigma + 0.5).floor();
+        if radius > Self::MAX_RADIUS as f64 {
+            return bad(
+                "motion noise",
+                format!(
+                    "the kernel radius {radius} cells (sigma {sigma} cells) exceeds {} cells",
+                    Self::MAX_RADIUS
+                ),
+            );
+        }
         let n = u.floor();
         let f = u - n;
         let shift: Vec<f64> = if f == 0.0 {
@@ -48,10 +92,10 @@ impl Kernel1d {
                 taps[i + j] += s * g;
             }
         }
-        Kernel1d {
+        Ok(Kernel1d {
             start: n as i64 - r,
             taps,
-        }
+        })
     }
 
     /// The kernel that moves nothing.
@@ -107,8 +151,12 @@ fn weighted_sum(dst: &mut [f64], src: &[f64], terms: &[(f64, usize)]) {
 #[inline(always)]
 fn sum_pass<const N: usize>(terms: [(f64, usize); N], dst: &mut [f64], src: &[f64], first: bool) {
     let n = dst.len();
-    let w = terms.map(|t| t.0);
-    let x = terms.map(|t| &src[t.1..t.1 + n]);
+    let mut w = [0.0; N];
+    let mut x: [&[f64]; N] = [&[]; N];
+    for k in 0..N {
+        w[k] = terms[k].0;
+        x[k] = &src[terms[k].1..terms[k].1 + n];
+    }
     let term = |i: usize| {
         let mut s = w[0] * x[0][i];
         for k in 1..N {
@@ -166,6 +214,81 @@ fn nonzero_taps(k: &Kernel1d, out: &mut Vec<(f64, i64)>) {
     );
 }
 
+/// The terms `(weight, start)` of the slabs that land on slab `t` of `n` along an axis, a slab
+/// being `inner` contiguous cells (a row for the y axis, a plane for z): the slab `t - o` for each
+/// tap `(weight, o)`, and with a clamped boundary also every slab carried past the edge `t`
+/// sits on.
+fn slab_terms(
+    taps: &[(f64, i64)],
+    t: i64,
+    n: i64,
+    inner: usize,
+    boundary: Boundary,
+    out: &mut Vec<(f64, usize)>,
+) {
+    out.clear();
+    if boundary == Boundary::Drop || (0 < t && t < n - 1) {
+        for &(w, o) in taps {
+            let y = t - o;
+            if (0..n).contains(&y) {
+                out.push((w, y as usize * inner));
+            }
+        }
+        return;
+    }
+    for &(w, o) in taps {
+        let (lo, hi) = if t == 0 && t == n - 1 {
+            (0, n - 1)
+        } else if t == 0 {
+            (0, (-o).min(n - 1))
+        } else {
+            ((n - 1 - o).max(0), n - 1)
+        };
+        for y in lo.max(0)..=hi.min(n - 1) {
+            out.push((w, y as usize * inner));
+        }
+    }
+}
+
+/// `dst = k (*) src` along an axis of `n` slabs of `inner` contiguous cells (`src` and `dst`
+/// are `n * inner` long): the slabs every tap reaches inside, and that no clamped edge
+/// collects into, in one weighted sum over all of them; the others one by one.
+fn slab_pass(
+    taps: &[(f64, i64)],
+    n: usize,
+    inner: usize,
+    boundary: Boundary,
+    src: &[f64],
+    dst: &mut [f64],
+    terms: &mut Vec<(f64, usize)>,
+) {
+    let n = n as i64;
+    let (omin, omax) = taps
+        .iter()
+        .fold((0, 0), |(lo, hi), t| (t.1.min(lo), t.1.max(hi)));
+    // Interior slabs t0..=t1: t - o lies in [0, n) for every tap o.
+    let clamp = i64::from(boundary == Boundary::Clamp);
+    let (t0, t1) = (omax.max(clamp), (n - 1 + omin).min(n - 1 - clamp));
+    let mut slab = |t: i64, terms: &mut Vec<(f64, usize)>| {
+        slab_terms(taps, t, n, inner, boundary, terms);
+        let t = t as usize;
+        weighted_sum(&mut dst[t * inner..(t + 1) * inner], src, terms);
+    };
+    if t0 > t1 {
+        for t in 0..n {
+            slab(t, terms);
+        }
+        return;
+    }
+    for t in (0..t0).chain(t1 + 1..n) {
+        slab(t, terms);
+    }
+    terms.clear();
+    terms.extend(taps.iter().map(|&(w, o)| (w, (t0 - o) as usize * inner)));
+    let (a, b) = (t0 as usize * inner, (t1 as usize + 1) * inner);
+    weighted_sum(&mut dst[a..b], src, terms);
+}
+
 /// Applies `ky` along columns and then `kx` along rows in one pass over the grid: for each
 /// output row, the column taps are gathered into the middle of a zero-padded row (which stays
 /// in L1), and the row taps are gathered from it into the output row, up to eight taps per
@@ -189,10 +312,35 @@ pub fn apply_separable(
         row_terms,
         col_terms,
     } = scratch;
-    nonzero_taps(kx, tx);
     nonzero_taps(ky, ty);
-    // Output cell x of a row reads padded cell pad + x - o; taps reaching past the row only
-    // spill (with a clamped boundary).
+    let pad = row_setup(kx, width, row, tx, row_terms);
+    let mut total = 0.0;
+    for t in 0..h {
+        slab_terms(ty, t, h, width, boundary, col_terms);
+        weighted_sum(&mut row[pad..pad + width], inp, col_terms);
+        let dst = &mut out[t as usize * width..(t as usize + 1) * width];
+        weighted_sum(dst, row, row_terms);
+        if boundary == Boundary::Clamp {
+            clamp_spill(tx, &row[pad..pad + width], dst, n);
+        }
+        total += sum4(dst);
+    }
+    total
+}
+
+/// Prepares the row pass of `kx` on rows of `width` cells: the non-zero taps, the zero-padded
+/// row (`width + 2 pad` cells), and the terms `(weight, start)` into it, so that output cell `x`
+/// reads padded cell `pad + x - o`; taps reaching past the row only spill (with a clamped
+/// boundary). Returns `pad`.
+fn row_setup(
+    kx: &Kernel1d,
+    width: usize,
+    row: &mut Vec<f64>,
+    tx: &mut Vec<(f64, i64)>,
+    row_terms: &mut Vec<(f64, usize)>,
+) -> usize {
+    nonzero_taps(kx, tx);
+    let n = width as i64;
     let pad = tx
         .iter()
         .map(|t| t.1.unsigned_abs())
@@ -207,38 +355,114 @@ pub fn apply_separable(
     );
     row.clear();
     row.resize(width + 2 * pad, 0.0);
+    pad
+}
+
+/// With a clamped boundary, adds to the edge cells of `dst` the mass the taps `tx` carry past
+/// the ends of the row `mid` (`n` cells).
+fn clamp_spill(tx: &[(f64, i64)], mid: &[f64], dst: &mut [f64], n: i64) {
+    let last = dst.len() - 1;
+    for &(w, o) in tx {
+        if o < 0 {
+            dst[0] += w * mid[..(-o).min(n) as usize].iter().sum::<f64>();
+        } else if o > 0 {
+            dst[last] += w * mid[(n - o).max(0) as usize..].iter().sum::<f64>();
+        }
+    }
+}
+
+/// Reusable buffers of [`apply_separable_3d`] and [`apply_slabs`].
+#[derive(Clone, Debug, Default)]
+pub struct VolumeScratch {
+    /// The buffers of the fused 2D pass.
+    pub planar: SeparableScratch,
+    /// Non-zero taps `(weight, offset)` of the slab axes (y and z).
+    ty: Vec<(f64, i64)>,
+    tz: Vec<(f64, i64)>,
+    /// Terms `(weight, start)` of a slab pass.
+    terms: Vec<(f64, usize)>,
+}
+
+/// Applies `kz` along z, `ky` along y and `kx` along x over a `dims[0] x dims[1] x dims[2]`
+/// volume in one pass over it: for each output plane, the z taps are gathered as whole
+/// contiguous input planes into `planes[..w h]`, the y taps as (runs of) whole rows of that into
+/// `planes[w h..]`, and the x taps row by row from a zero-padded copy of each row (in L1) into
+/// the output. `planes` is two planes long. Returns the total mass written.
+#[allow(clippy::too_many_arguments)]
+pub fn apply_separable_3d(
+    [kx, ky, kz]: [&Kernel1d; 3],
+    dims: [usize; 3],
+    boundary: Boundary,
+    inp: &[f64],
+    out: &mut [f64],
+    planes: &mut [f64],
+    scratch: &mut VolumeScratch,
+) -> f64 {
+    let [w, h, d] = dims;
+    let wh = w * h;
+    let (pz, py) = planes.split_at_mut(wh);
+    let py = &mut py[..wh];
+    let VolumeScratch {
+        planar,
+        ty,
+        tz,
+        terms,
+    } = scratch;
+    nonzero_taps(kz, tz);
+    nonzero_taps(ky, ty);
+    let SeparableScratch {
+        row, tx, row_terms, ..
+    } = planar;
+    let pad = row_setup(kx, w, row, tx, row_terms);
+    let n = w as i64;
     let mut total = 0.0;
-    for t in 0..h {
-        col_terms.clear();
-        for &(w, o) in ty.iter() {
-            // Source rows landing on output row t: y = t - o, and with a clamped boundary also
-            // every row carried past the edge t sits on.
-            let (lo, hi) = match boundary {
-                Boundary::Clamp if t == 0 && t == h - 1 => (0, h - 1),
-                Boundary::Clamp if t == 0 => (0, (-o).min(h - 1)),
-                Boundary::Clamp if t == h - 1 => ((h - 1 - o).max(0), h - 1),
-                _ => (t - o, t - o),
-            };
-            for y in lo.max(0)..=hi.min(h - 1) {
-                col_terms.push((w, y as usize * width));
+    for (t, plane) in out.chunks_exact_mut(wh).take(d).enumerate() {
+        slab_terms(tz, t as i64, d as i64, wh, boundary, terms);
+        weighted_sum(pz, inp, terms);
+        slab_pass(ty, h, w, boundary, pz, py, terms);
+        for (src, dst) in py.chunks_exact(w).zip(plane.chunks_exact_mut(w)) {
+            row[pad..pad + w].copy_from_slice(src);
+            weighted_sum(dst, row, row_terms);
+            if boundary == Boundary::Clamp {
+                clamp_spill(tx, src, dst, n);
             }
         }
-        weighted_sum(&mut row[pad..pad + width], inp, col_terms);
-        let dst = &mut out[t as usize * width..(t as usize + 1) * width];
-        weighted_sum(dst, row, row_terms);
-        if boundary == Boundary::Clamp {
-            let mid = &row[pad..pad + width];
-            for &(w, o) in tx.iter() {
-                if o < 0 {
-                    dst[0] += w * mid[..(-o).min(n) as usize].iter().sum::<f64>();
-                } else if o > 0 {
-                    dst[width - 1] += w * mid[(n - o).max(0) as usize..].iter().sum::<f64>();
-                }
-            }
-        }
-        total += sum4(dst);
+        total += sum4(plane);
     }
     total
+}
+
+/// Applies `k` along one axis of a grid stored as `outer` blocks of `n` slabs of `inner`
+/// contiguous cells each (the axis has `n` cells and stride `inner`): each output slab is a
+/// weighted sum of whole input slabs. For the axes other than x (`inner > 1`).
+#[allow(clippy::too_many_arguments)]
+pub fn apply_slabs(
+    k: &Kernel1d,
+    outer: usize,
+    n: usize,
+    inner: usize,
+    boundary: Boundary,
+    inp: &[f64],
+    out: &mut [f64],
+    scratch: &mut VolumeScratch,
+) {
+    let block = n * inner;
+    nonzero_taps(k, &mut scratch.ty);
+    for (src, dst) in inp
+        .chunks_exact(block)
+        .zip(out.chunks_exact_mut(block))
+        .take(outer)
+    {
+        slab_pass(
+            &scratch.ty,
+            n,
+            inner,
+            boundary,
+            src,
+            dst,
+            &mut scratch.terms,
+        );
+    }
 }
 
 /// FFT convolution of lines with a fixed kernel: planned once per (line length, kernel).
@@ -381,7 +605,7 @@ mod tests {
 
     #[test]
     fn kernels() {
-        let k = Kernel1d::shift_and_blur(2.0, 0.0, 4.0);
+        let k = Kernel1d::shift_and_blur(2.0, 0.0, 4.0).unwrap();
         assert_eq!(
             k,
             Kernel1d {
@@ -389,11 +613,11 @@ mod tests {
                 taps: vec![1.0]
             }
         );
-        let k = Kernel1d::shift_and_blur(-0.25, 0.0, 4.0);
+        let k = Kernel1d::shift_and_blur(-0.25, 0.0, 4.0).unwrap();
         assert_eq!(k.start, -1);
         assert!((k.taps[0] - 0.25).abs() < 1e-15 && (k.taps[1] - 0.75).abs() < 1e-15);
         // scipy's truncation: sigma 1.5, truncate 4 -> radius 6 -> 13 taps (+1 for the shift).
-        let k = Kernel1d::shift_and_blur(1.35, 1.5, 4.0);
+        let k = Kernel1d::shift_and_blur(1.35, 1.5, 4.0).unwrap();
         assert_eq!(k.taps.len(), 14);
         assert_eq!(k.start, 1 - 6);
         assert!((k.taps.iter().sum::<f64>() - 1.0).abs() < 1e-15);
@@ -408,7 +632,7 @@ mod tests {
 
     #[test]
     fn fft_lines_equal_direct() {
-        let k = Kernel1d::shift_and_blur(-3.4, 5.0, 4.0);
+        let k = Kernel1d::shift_and_blur(-3.4, 5.0, 4.0).unwrap();
         let inp: Vec<f64> = (0..57).map(|i| ((i * 13) % 7) as f64).collect();
         let line = FftLine::new(&k, inp.len(), &mut FftPlans::default());
         for boundary in [Boundary::Drop, Boundary::Clamp] {

@@ -6,22 +6,49 @@
 //! `Sigma = sigma0^2 I + k |v| I`, and whose measurement update multiplies a likelihood
 //! evaluated at the cell centres.
 //!
+//! [`PointMassFilter<D>`] works on a line, a plane or a volume (`D` = 1, 2 or 3; `D` defaults to
+//! 2): its state is a world point [`Point<D>`](haptic_core::Point) (the centre of a cell), its
+//! control a displacement [`Vector<D>`](haptic_core::Vector) in metres, and it takes any
+//! [`LogLikelihood`] over world points.
+//!
 //! ```
-//! use haptic_core::{BayesFilter, Belief, Cell, Grid2, GridFrame, GridMarginal, Point2};
+//! use haptic_core::{BayesFilter, Belief, Cell, Grid2, GridFrame, GridMarginal, Point2, Vector2};
 //! use haptic_pmf::{PmfConfig, PointMassFilter};
 //!
 //! // 1 cm cells on a 40 x 30 cm plate; the plug starts somewhere in the left half.
-//! let frame = GridFrame::new(Grid2::new(40, 30)?, 0.01, Point2::new(0.0, 0.0))?;
+//! let frame = GridFrame::new(Grid2::new(40, 30)?, 0.01, Point2::origin())?;
 //! let prior = GridMarginal::uniform_box(frame.grid(), Cell::new(0, 0), Cell::new(19, 29))?;
 //! let config = PmfConfig { sigma0: 0.002, k: 0.001, ..PmfConfig::default() };
 //! let mut pmf = PointMassFilter::new(frame, prior, config)?;
 //!
-//! pmf.predict(&Point2::new(0.105, 0.0))?; // moved 10.5 cm right: a sub-cell shift and a blur
+//! pmf.predict(&Vector2::new(0.105, 0.0))?; // moved 10.5 cm right: a sub-cell shift and a blur
 //! // "I touch the right edge" (x >= 0.3 m), believed with 90% reliability:
 //! let right_edge = |p: &Point2| if p.x >= 0.3 { 0.9f64.ln() } else { 0.1f64.ln() };
-//! pmf.update(&right_edge)?;
+//! pmf.update_log_likelihood(&right_edge)?;
 //! assert!(pmf.map_estimate().x >= 0.3);
 //! assert!((pmf.marginal().mass().iter().sum::<f64>() - 1.0).abs() < 1e-12);
+//! # Ok::<(), haptic_core::Error>(())
+//! ```
+//!
+//! In 3D, the same filter on a 50 x 50 x 50 grid of 1 cm cells (125,000 cells), a peg above a
+//! table:
+//!
+//! ```
+//! use haptic_core::{BayesFilter, Belief, Grid3, GridFrame, GridMarginal, Point3, Vector3};
+//! use haptic_pmf::{PmfConfig, PointMassFilter};
+//!
+//! let frame = GridFrame::new(Grid3::new(50, 50, 50)?, 0.01, Point3::origin())?;
+//! let mut pmf = PointMassFilter::new(frame, GridMarginal::uniform(frame.grid()), PmfConfig {
+//!     sigma0: 0.015, // 1.5 cells of noise per move
+//!     ..PmfConfig::default()
+//! })?;
+//! // Moved 4 mm in x, -7 mm in y and 12 mm down:
+//! pmf.predict(&Vector3::new(0.004, -0.007, -0.012))?;
+//! // Contact with the table top: the peg is in the lowest 2 cm, with 95% reliability.
+//! pmf.update_log_likelihood(&|p: &Point3| if p.z < 0.02 { 0.95f64.ln() } else { 0.05f64.ln() })?;
+//! assert!(pmf.map_estimate().z < 0.02);
+//! let slice = pmf.marginal().project_z(); // the 2D marginal over (x, y)
+//! assert!((slice.mass().iter().sum::<f64>() - 1.0).abs() < 1e-12);
 //! # Ok::<(), haptic_core::Error>(())
 //! ```
 //!
@@ -30,41 +57,55 @@
 //! parts; the fractional part is a linear interpolation between the two nearest whole shifts
 //! (exact for whole-cell displacements). It is convolved with the sampled Gaussian (standard
 //! deviation `sqrt(Sigma) / cell_size` cells, truncated at `floor(truncate * sigma + 0.5)` cells
-//! like `scipy.ndimage.gaussian_filter`, normalised) into one 1D kernel, applied separably along
-//! rows and then columns. Kernels longer than [`PmfConfig::fft_taps`] are applied by FFT line
-//! convolution (`realfft`), chosen automatically. Mass carried past the edge is dropped (the
-//! edges are walls; the lost mass is evidence) or kept at the edge cell ([`Boundary`]).
+//! like `scipy.ndimage.gaussian_filter`, normalised) into one 1D kernel per axis
+//! ([`PointMassFilter::kernels`]), applied separably along x, y and z. Kernels longer than
+//! [`PmfConfig::fft_taps`] are applied by FFT line convolution (`realfft`), chosen automatically
+//! per axis. Mass carried past the edge is dropped (the edges are walls; the lost mass is
+//! evidence) or kept at the edge cell ([`Boundary`]).
 //!
 //! ## Exactness
 //! The filter is the exact Bayes filter of its own model: the discretised motion kernel above
 //! and likelihoods evaluated at cell centres. With a whole-cell displacement and no blur it
 //! equals `haptic_histogram::HistogramFilter` cell for cell; with a kernel it equals the direct
-//! 2D convolution with the product kernel to 1e-12 (both checked by the test suite). As a model
-//! of a continuous state it approximates: the state is resolved to one cell, and a sub-cell shift
-//! by interpolation adds a little spread (variance `f (1 - f)` cells² for a fractional part `f`).
-//! The optional truncation ([`PmfConfig::prune_below`], off by default) zeroes cells below a
-//! fraction of the largest one after each step, which makes the filter approximate.
+//! D-dimensional convolution with the product kernel to 1e-12 (both checked by the test suite,
+//! in 1D, 2D and 3D). As a model of a continuous state it approximates: the state is resolved to
+//! one cell, and a sub-cell shift by interpolation adds a little spread (variance `f (1 - f)`
+//! cells² for a fractional part `f`). The optional truncation ([`PmfConfig::prune_below`], off
+//! by default) zeroes cells below a fraction of the largest one after each step, which makes
+//! the filter approximate.
 //!
 //! The entropy is Shannon's over cells (nats), as for every grid backend.
 //!
 //! ## Speed
-//! One motion update is a single fused pass: per output row, the column taps are gathered into
-//! a zero-padded row that stays in L1, and the row taps are gathered from it into the output,
-//! up to eight taps per pass over a row. Measured on one core of
-//! the reference machine (`benches/pmf.rs`, `benches/REPORT.md`), shift (-0.6, 1.35) cells and
-//! sigma 1.5 cells: 0.24 / 1.0 / 4.5 ms on 256² / 512² / 1024² grids, 8.8-10.5x faster than
-//! `scipy.ndimage.shift` + `gaussian_filter` measured in the same session.
+//! Every motion update is one pass over the grid that allocates nothing. In 2D, per output row,
+//! the column taps are gathered into a zero-padded row that stays in L1, and the row taps are
+//! gathered from it into the output, up to eight taps per pass over a row. In 3D, per output
+//! plane, the z taps are gathered as whole contiguous planes and the y taps as runs of whole
+//! rows (vectorised sums over contiguous memory), then the x taps row by row as in 2D.
+//!
+//! Measured on one core (`benches/pmf.rs`; `benches/REPORT.md` has the runs side by side with
+//! the peers), shift (-0.6, 1.35) cells and sigma 1.5 cells: 0.35 / 1.8 / 6.5 ms on 256² / 512² /
+//! 1024² grids on the current reference machine (0.24 / 1.0 / 4.5 ms on the earlier, faster
+//! one), 8.8-10.5x faster than `scipy.ndimage.shift` + `gaussian_filter` measured in the same
+//! session. In 3D, the peer workload T5 (shift (0.4, -0.7, 1.2) cells, sigma 1.5 cells, 14 taps
+//! per axis, zero boundary) takes 1.05 ms on a 50³ grid and 7.9 ms on 100³, against 8.4 / 84 ms
+//! for `scipy.ndimage.shift` + `gaussian_filter` in the same run (8.0x / 10.6x). The 3D pass
+//! does about 42 multiply-adds per cell; in the default build (baseline x86-64, two doubles per
+//! vector) that is its arithmetic bound, so wider vectors by runtime CPU dispatch are the way
+//! to more speed.
 
 mod kernel;
 
 use haptic_core::{
     BayesFilter, Belief, Error, EvidenceSource, GridFrame, GridMarginal, LogLikelihood,
-    NoiseKernel, Point2, Result, SlamBelief, motion, try_zeroed,
+    NoiseKernel, Point, Result, SlamBelief, Vector, ensure_finite, motion, try_zeroed,
 };
 
 pub use kernel::{Boundary, Kernel1d};
 
-use kernel::{FftLine, FftPlans, LineScratch, SeparableScratch, apply_separable};
+use kernel::{
+    FftLine, FftPlans, LineScratch, VolumeScratch, apply_separable, apply_separable_3d, apply_slabs,
+};
 
 /// Parameters of a [`PointMassFilter`], validated at construction.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -122,33 +163,44 @@ impl PmfConfig {
     }
 }
 
-/// The point-mass filter (see the crate docs).
+/// The point-mass filter on a `D`-dimensional grid (`D` = 1, 2 or 3; see the crate docs).
 #[derive(Clone, Debug)]
-pub struct PointMassFilter {
-    frame: GridFrame,
+pub struct PointMassFilter<const D: usize = 2> {
+    frame: GridFrame<D>,
     config: PmfConfig,
     mass: Vec<f64>,
     scratch: Vec<f64>,
     scratch2: Vec<f64>,
-    separable: SeparableScratch,
+    /// Two planes for the fused 3D pass (empty in 1D and 2D).
+    planes: Vec<f64>,
+    volume: VolumeScratch,
     plans: FftPlans,
     lines: LineScratch,
     log_evidence: f64,
 }
 
-impl PointMassFilter {
+impl<const D: usize> PointMassFilter<D> {
     /// A filter on `frame` starting from `prior` (which must lie on the frame's grid).
-    pub fn new(frame: GridFrame, prior: GridMarginal, config: PmfConfig) -> Result<Self> {
+    pub fn new(frame: GridFrame<D>, prior: GridMarginal<D>, config: PmfConfig) -> Result<Self> {
         config.validate()?;
         frame.grid().ensure_same(&prior.grid())?;
-        let n = frame.grid().len();
+        let g = frame.grid();
+        let n = g.len();
         Ok(PointMassFilter {
             frame,
             config,
             mass: prior.into_mass(),
             scratch: try_zeroed(n, "PMF scratch")?,
             scratch2: try_zeroed(n, "PMF scratch")?,
-            separable: SeparableScratch::default(),
+            planes: try_zeroed(
+                if D == 3 {
+                    2 * g.width() * g.height()
+                } else {
+                    0
+                },
+                "PMF scratch",
+            )?,
+            volume: VolumeScratch::default(),
             plans: FftPlans::default(),
             lines: LineScratch::default(),
             log_evidence: 0.0,
@@ -156,7 +208,7 @@ impl PointMassFilter {
     }
 
     /// The frame.
-    pub fn frame(&self) -> GridFrame {
+    pub fn frame(&self) -> GridFrame<D> {
         self.frame
     }
 
@@ -165,36 +217,53 @@ impl PointMassFilter {
         self.config
     }
 
-    /// The normalised row-major masses.
+    /// The normalised masses, x fastest (the grid's index order).
     pub fn mass(&self) -> &[f64] {
         &self.mass
     }
 
-    /// The 1D kernels (x, y) of a displacement `v` in metres.
-    pub fn kernels(&self, v: Point2) -> (Kernel1d, Kernel1d) {
+    /// The 1D kernels, x first, of a displacement `v` in metres: along axis `a`, the shift by
+    /// `v[a] / cell_size` cells and the Gaussian of standard deviation
+    /// `sqrt(sigma0^2 + k |v|) / cell_size` cells.
+    ///
+    /// A shift that carries every tap past the grid is shortened to one that still does (the
+    /// result of the motion update is the same). Errors: a displacement that is not finite, or
+    /// noise wider than [`Kernel1d::MAX_RADIUS`] cells.
+    pub fn kernels(&self, v: &Vector<D>) -> Result<[Kernel1d; D]> {
+        ensure_finite(v, "displacement")?;
         let c = self.config;
-        let var = c.sigma0 * c.sigma0 + c.k * v.norm();
-        let sigma = var.sqrt() / self.frame.cell_size();
         let h = self.frame.cell_size();
-        (
-            Kernel1d::shift_and_blur(v.x / h, sigma, c.truncate),
-            Kernel1d::shift_and_blur(v.y / h, sigma, c.truncate),
-        )
+        let growth = if c.k == 0.0 { 0.0 } else { c.k * v.norm() };
+        let sigma = (c.sigma0 * c.sigma0 + growth).sqrt() / h;
+        let g = self.frame.grid();
+        let mut ks: [Kernel1d; D] = std::array::from_fn(|_| Kernel1d::identity());
+        for (a, k) in ks.iter_mut().enumerate() {
+            let reach = g.extent(a) as f64 + c.truncate * sigma + 3.0;
+            let u = (v[a] / h).clamp(-reach, reach);
+            *k = Kernel1d::shift_and_blur(u, sigma, c.truncate)?;
+        }
+        Ok(ks)
     }
 
-    /// Applies one axis's kernel to `scratch` (through `scratch2`): directly by the separable
-    /// pass with the identity on the other axis, or by FFT line convolution.
-    fn apply_axis(&mut self, k: &Kernel1d, along_rows: bool) {
+    /// Applies one axis's kernel to `scratch` (through `scratch2`): directly, or by FFT line
+    /// convolution for kernels longer than [`PmfConfig::fft_taps`].
+    fn apply_axis(&mut self, axis: usize, k: &Kernel1d) {
         let g = self.frame.grid();
-        let (w, h) = (g.width(), g.height());
+        let n = g.len();
+        let len = g.extent(axis);
+        let stride = g.strides()[axis];
+        let outer = n / (len * stride);
         let boundary = self.config.boundary;
         if k.taps.len() <= self.config.fft_taps {
-            let id = Kernel1d::identity();
-            let (kx, ky) = if along_rows { (k, &id) } else { (&id, k) };
             let (inp, out) = (&self.scratch, &mut self.scratch2);
-            apply_separable(kx, ky, w, h, boundary, inp, out, &mut self.separable);
+            if axis == 0 {
+                let id = Kernel1d::identity();
+                let planar = &mut self.volume.planar;
+                apply_separable(k, &id, len, n / len, boundary, inp, out, planar);
+            } else {
+                apply_slabs(k, outer, len, stride, boundary, inp, out, &mut self.volume);
+            }
         } else {
-            let len = if along_rows { w } else { h };
             let line = FftLine::new(k, len, &mut self.plans);
             let LineScratch {
                 inp,
@@ -204,19 +273,50 @@ impl PointMassFilter {
             } = &mut self.lines;
             inp.resize(len, 0.0);
             out.resize(len, 0.0);
-            let lines = if along_rows { h } else { w };
-            let at = |l: usize, i: usize| if along_rows { l * w + i } else { i * w + l };
-            for l in 0..lines {
-                for (i, v) in inp.iter_mut().enumerate() {
-                    *v = self.scratch[at(l, i)];
-                }
-                line.apply(inp, out, boundary, buf, spec);
-                for (i, v) in out.iter().enumerate() {
-                    self.scratch2[at(l, i)] = *v;
+            for b in 0..outer {
+                for i in 0..stride {
+                    let base = b * len * stride + i;
+                    for (j, v) in inp.iter_mut().enumerate() {
+                        *v = self.scratch[base + j * stride];
+                    }
+                    line.apply(inp, out, boundary, buf, spec);
+                    for (j, v) in out.iter().enumerate() {
+                        self.scratch2[base + j * stride] = *v;
+                    }
                 }
             }
         }
         std::mem::swap(&mut self.scratch, &mut self.scratch2);
+    }
+
+    /// The motion update by the kernels `ks` into `scratch` without FFT: the fused pass of each
+    /// dimension. Returns the mass written, or `None` past three dimensions.
+    fn apply_direct(&mut self, ks: &[Kernel1d; D]) -> Option<f64> {
+        let g = self.frame.grid();
+        let (w, h, d) = (g.width(), g.height(), g.depth());
+        let boundary = self.config.boundary;
+        let (inp, out) = (&self.mass, &mut self.scratch);
+        match ks.as_slice() {
+            [kx] => {
+                let id = Kernel1d::identity();
+                let planar = &mut self.volume.planar;
+                Some(apply_separable(kx, &id, w, 1, boundary, inp, out, planar))
+            }
+            [kx, ky] => {
+                let planar = &mut self.volume.planar;
+                Some(apply_separable(kx, ky, w, h, boundary, inp, out, planar))
+            }
+            [kx, ky, kz] => Some(apply_separable_3d(
+                [kx, ky, kz],
+                [w, h, d],
+                boundary,
+                inp,
+                out,
+                &mut self.planes,
+                &mut self.volume,
+            )),
+            _ => None,
+        }
     }
 
     /// Renormalises the candidate in `scratch` and swaps it in, or leaves the belief as it was.
@@ -242,8 +342,9 @@ impl PointMassFilter {
         Ok(())
     }
 
-    /// Applies the scenario format's 3x3 noise kernel (after a whole-cell move).
-    pub fn apply_noise_kernel(&mut self, kernel: &NoiseKernel) -> Result<()> {
+    /// Applies the scenario format's 3^D noise kernel (after a whole-cell move); mass it would
+    /// carry off the grid is dropped, whatever the [`Boundary`].
+    pub fn apply_noise_kernel(&mut self, kernel: &NoiseKernel<D>) -> Result<()> {
         if kernel.is_identity() {
             return Ok(());
         }
@@ -252,20 +353,8 @@ impl PointMassFilter {
         self.commit(z, 0.0, EvidenceSource::Motion)
     }
 
-    /// Multiplies the belief by `exp(model.log_likelihood(cell centre))` and renormalises
-    /// (any measurement model, borrowed or owned; [`BayesFilter::update`] calls this).
-    /// `-inf` marks an impossible cell; NaN or `+inf` is rejected; log-likelihoods are shifted by
-    /// their maximum over the belief's support before exponentiating.
-    pub fn update_log_likelihood(&mut self, model: &dyn LogLikelihood<Point2>) -> Result<()> {
-        let (frame, g) = (self.frame, self.frame.grid());
-        let (z, max) =
-            haptic_core::logspace::weigh_by_log_likelihood(&self.mass, &mut self.scratch, |i| {
-                model.log_likelihood(&frame.world_from_cell(g.cell(i)))
-            })?;
-        self.commit(z, max, EvidenceSource::Measurement)
-    }
-
-    /// Multiplies the belief by a per-cell likelihood (row-major, finite, non-negative).
+    /// Multiplies the belief by a per-cell likelihood (x fastest, finite, non-negative): the
+    /// linear fast path of [`BayesFilter::update_log_likelihood`].
     pub fn update_likelihood(&mut self, likelihood: &[f64]) -> Result<()> {
         let z =
             haptic_core::logspace::weigh_by_likelihood(&self.mass, &mut self.scratch, likelihood)?;
@@ -273,14 +362,15 @@ impl PointMassFilter {
     }
 }
 
-impl Belief for PointMassFilter {
-    type State = Point2;
+impl<const D: usize> Belief<D> for PointMassFilter<D> {
+    /// A world point: the centre of a cell.
+    type State = Point<D>;
 
     /// The centre of the most probable cell.
-    fn map_estimate(&self) -> Point2 {
+    fn map_estimate(&self) -> Point<D> {
         let g = self.frame.grid();
         self.frame
-            .world_from_cell(g.cell(haptic_core::argmax(&self.mass)))
+            .world_from_cell(g.cell_inside(haptic_core::argmax(&self.mass)))
     }
 
     fn entropy(&self) -> f64 {
@@ -291,68 +381,335 @@ impl Belief for PointMassFilter {
         self.log_evidence
     }
 
-    fn marginal(&self) -> GridMarginal {
+    fn marginal(&self) -> GridMarginal<D> {
         GridMarginal::from_weights(self.frame.grid(), self.mass.clone())
             .expect("the filter's mass is always normalised and non-empty")
     }
 }
 
-/// A localisation filter is a SLAM belief with no objects, so generic SLAM code (such as
-/// [`haptic_core::scenario::Scenario::replay_with`]) can drive it.
-impl SlamBelief for PointMassFilter {
+/// A localisation filter is a SLAM belief with no objects, so generic SLAM code can drive it.
+impl<const D: usize> SlamBelief<D> for PointMassFilter<D> {
     fn num_objects(&self) -> usize {
         0
     }
 
-    fn object_marginal(&self, index: usize) -> Result<GridMarginal> {
+    fn object_marginal(&self, index: usize) -> Result<GridMarginal<D>> {
         Err(Error::NoSuchObject { index, count: 0 })
     }
 }
 
-impl BayesFilter for PointMassFilter {
-    /// A measured displacement in metres.
-    type Control = Point2;
+impl<const D: usize> BayesFilter<D> for PointMassFilter<D> {
+    /// A measured displacement in metres, in the world frame.
+    type Control = Vector<D>;
     /// Any measurement model over world points, evaluated at the cell centres.
-    type Measurement = dyn LogLikelihood<Point2>;
-    type Error = Error;
+    type Measurement = dyn LogLikelihood<Point<D>> + Sync;
 
-    fn predict(&mut self, v: &Point2) -> Result<()> {
-        let (kx, ky) = self.kernels(v.ensure_finite("displacement")?);
-        if kx.is_whole_shift() && ky.is_whole_shift() && kx.start == 0 && ky.start == 0 {
+    /// Shifts the belief by `v` and blurs it (see the crate docs). Errors: a displacement that
+    /// is not finite or noise too wide ([`PointMassFilter::kernels`]), or a move that carries
+    /// every hypothesis off the grid ([`Error::ZeroEvidence`]); the belief is then unchanged.
+    fn predict(&mut self, v: &Vector<D>) -> Result<()> {
+        let ks = self.kernels(v)?;
+        if ks.iter().all(|k| k.is_whole_shift() && k.start == 0) {
             return Ok(());
         }
         let g = self.frame.grid();
-        let (fft_x, fft_y) = (
-            kx.taps.len() > self.config.fft_taps,
-            ky.taps.len() > self.config.fft_taps,
-        );
-        let z =
-            if kx.is_whole_shift() && ky.is_whole_shift() && self.config.boundary == Boundary::Drop
-            {
-                motion::shift_into(g, &self.mass, &mut self.scratch, kx.start, ky.start);
-                self.scratch.iter().sum()
-            } else if !fft_x && !fft_y {
-                let boundary = self.config.boundary;
-                apply_separable(
-                    &kx,
-                    &ky,
-                    g.width(),
-                    g.height(),
-                    boundary,
-                    &self.mass,
-                    &mut self.scratch,
-                    &mut self.separable,
-                )
+        let direct =
+            if ks.iter().all(Kernel1d::is_whole_shift) && self.config.boundary == Boundary::Drop {
+                let delta = std::array::from_fn(|a| ks[a].start);
+                motion::shift_into(g, &self.mass, &mut self.scratch, delta);
+                Some(self.scratch.iter().sum())
+            } else if ks.iter().all(|k| k.taps.len() <= self.config.fft_taps) {
+                self.apply_direct(&ks)
             } else {
-                self.scratch.copy_from_slice(&self.mass);
-                self.apply_axis(&kx, true);
-                self.apply_axis(&ky, false);
-                self.scratch.iter().sum()
+                None
             };
+        let z = match direct {
+            Some(z) => z,
+            None => {
+                self.scratch.copy_from_slice(&self.mass);
+                for (axis, k) in ks.iter().enumerate() {
+                    self.apply_axis(axis, k);
+                }
+                self.scratch.iter().sum()
+            }
+        };
         self.commit(z, 0.0, EvidenceSource::Motion)
     }
 
-    fn update(&mut self, model: &dyn LogLikelihood<Point2>) -> Result<()> {
+    fn update(&mut self, model: &Self::Measurement) -> Result<()> {
         self.update_log_likelihood(model)
+    }
+
+    /// Multiplies the belief by `exp(likelihood(cell centre))` and renormalises. `-inf` marks an
+    /// impossible cell; NaN or `+inf` is rejected; log-likelihoods are shifted by their maximum
+    /// over the belief's support before exponentiating.
+    fn update_log_likelihood<L>(&mut self, likelihood: &L) -> Result<()>
+    where
+        L: LogLikelihood<Point<D>> + Sync + ?Sized,
+    {
+        let frame = self.frame;
+        let g = frame.grid();
+        let (h, origin) = (frame.cell_size(), frame.origin());
+        let logs = &mut self.scratch;
+        // Walk the grid line by line: one point per line, its x advanced cell by cell.
+        g.for_each_line(|start, outer| {
+            let mut p = Point::<D>::from(Vector::<D>::from_fn(|k, _| {
+                origin[k] + (outer[k] as f64 + 0.5) * h
+            }));
+            for (x, l) in logs[start..start + g.width()].iter_mut().enumerate() {
+                p[0] = origin[0] + (x as f64 + 0.5) * h;
+                *l = likelihood.log_likelihood(&p);
+            }
+        });
+        let max = haptic_core::logspace::max_log_likelihood(&self.mass, &self.scratch)?;
+        let mut z = 0.0;
+        for (o, &p) in self.scratch.iter_mut().zip(&self.mass) {
+            *o = if p == 0.0 { 0.0 } else { p * (*o - max).exp() };
+            z += *o;
+        }
+        self.commit(z, max, EvidenceSource::Measurement)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use haptic_core::{Cell, Grid, Grid1, Grid3, Point3, Vector3};
+
+    /// A small deterministic generator (xorshift64*), uniform in `[0, 1)`.
+    struct Rng(u64);
+
+    impl Rng {
+        fn next(&mut self) -> f64 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            (self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 / (1u64 << 53) as f64
+        }
+
+        fn below(&mut self, n: usize) -> usize {
+            ((self.next() * n as f64) as usize).min(n - 1)
+        }
+    }
+
+    fn random_prior<const D: usize>(r: &mut Rng, grid: Grid<D>) -> GridMarginal<D> {
+        let w = (0..grid.len()).map(|_| r.next() + 0.01).collect();
+        GridMarginal::from_weights(grid, w).unwrap()
+    }
+
+    /// Whole-cell moves in 3D are the histogram filter's shift, exactly. (The integration
+    /// suite checks every kernel against a brute-force convolution.)
+    #[test]
+    fn whole_cell_moves_in_3d_equal_the_grid_shift_exactly() {
+        let mut r = Rng(7);
+        for _ in 0..40 {
+            let dims = [1 + r.below(6), 1 + r.below(5), 1 + r.below(5)];
+            let grid = Grid3::from_dims(dims).unwrap();
+            let prior = random_prior(&mut r, grid);
+            let v = Vector3::from_fn(|a, _| r.below(2 * dims[a] + 1) as f64 - dims[a] as f64);
+            let mut f =
+                PointMassFilter::new(GridFrame::unit(grid), prior.clone(), PmfConfig::default())
+                    .unwrap();
+            let ks = f.kernels(&v).unwrap();
+            assert!(ks.iter().all(Kernel1d::is_whole_shift));
+            let mut expected = vec![0.0; grid.len()];
+            motion::shift_into(
+                grid,
+                prior.mass(),
+                &mut expected,
+                v.map(|x| x as i64).into(),
+            );
+            let kept: f64 = expected.iter().sum();
+            if kept == 0.0 {
+                assert!(f.predict(&v).is_err());
+                assert_eq!(f.mass(), prior.mass());
+                continue;
+            }
+            f.predict(&v).unwrap();
+            if v == Vector3::zeros() {
+                // No move: the belief is untouched (not even renormalised).
+                assert_eq!(f.mass(), prior.mass());
+                continue;
+            }
+            // Normalised as the filter does it, by the reciprocal of the kept mass; every cell
+            // receives at most one source, so the agreement is exact.
+            let expected: Vec<f64> = expected.iter().map(|e| e * (1.0 / kept)).collect();
+            assert_eq!(f.mass(), &expected[..], "{grid} {v:?}");
+            assert_eq!(f.log_evidence(), kept.ln());
+        }
+    }
+
+    #[test]
+    fn clamped_motion_conserves_mass() {
+        let grid = Grid3::new(7, 5, 6).unwrap();
+        let prior = GridMarginal::delta(grid, Cell::at([1, 4, 5])).unwrap();
+        for fft_taps in [usize::MAX, 0] {
+            let config = PmfConfig {
+                sigma0: 0.8,
+                k: 0.3,
+                boundary: Boundary::Clamp,
+                fft_taps,
+                ..PmfConfig::default()
+            };
+            let mut f = PointMassFilter::new(GridFrame::unit(grid), prior.clone(), config).unwrap();
+            for step in 0..20 {
+                let s = if step % 2 == 0 { 1.0 } else { -1.0 };
+                f.predict(&Vector3::new(-2.3 * s, 1.7 * s, 4.2)).unwrap();
+                // Nothing is lost: the evidence of every move is 1.
+                assert!(f.log_evidence().abs() < 1e-12, "{}", f.log_evidence());
+            }
+            // Far off the grid (with noise that does not grow): all mass piles up on the
+            // clamped edge, none is lost.
+            let config = PmfConfig { k: 0.0, ..config };
+            let mut f = PointMassFilter::new(GridFrame::unit(grid), f.marginal(), config).unwrap();
+            f.predict(&Vector3::new(1e300, -1e300, 0.0)).unwrap();
+            assert!(f.log_evidence().abs() < 1e-12);
+            for c in grid.cells() {
+                if f.marginal().at(c) > 0.0 {
+                    assert!(c.x() == 6 && c.y() == 0, "{c}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_1d_corridor_filters() {
+        let grid = Grid1::new(20).unwrap();
+        let frame = GridFrame::new(grid, 0.5, Point::<1>::new(-1.0)).unwrap();
+        let prior = GridMarginal::uniform_box(grid, Cell::at([0]), Cell::at([9])).unwrap();
+        let config = PmfConfig {
+            sigma0: 0.25,
+            ..PmfConfig::default()
+        };
+        let mut f = PointMassFilter::new(frame, prior, config).unwrap();
+        f.predict(&Vector::<1>::new(2.5)).unwrap(); // five cells right
+        let mean = f.marginal().mean()[0];
+        assert!((mean - 9.5).abs() < 1e-9, "{mean}");
+        // "I am past x = 5 m": cells 12 and up (centres 5.25 m and up).
+        f.update_log_likelihood(&|p: &Point<1>| if p.x > 5.0 { 0.0 } else { f64::NEG_INFINITY })
+            .unwrap();
+        assert!(f.map_estimate().x > 5.0);
+        assert!(f.mass()[..12].iter().all(|&p| p == 0.0));
+        assert!((f.mass().iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn likelihoods_are_evaluated_at_cell_centres_in_3d() {
+        let grid = Grid3::new(4, 3, 5).unwrap();
+        let frame = GridFrame::new(grid, 0.01, Point3::new(0.1, -0.2, 0.5)).unwrap();
+        let prior = random_prior(&mut Rng(3), grid);
+        let mut f = PointMassFilter::new(frame, prior.clone(), PmfConfig::default()).unwrap();
+        let model = |p: &Point3| -(p - Point3::new(0.12, -0.19, 0.53)).norm_squared() * 1e4;
+        f.update(&model).unwrap();
+        let post: Vec<f64> = grid
+            .cells()
+            .map(|c| prior.at(c) * model(&frame.world_from_cell(c)).exp())
+            .collect();
+        let post = GridMarginal::from_weights(grid, post).unwrap();
+        let d = f.mass().iter().zip(post.mass()).map(|(a, b)| (a - b).abs());
+        assert!(d.fold(0.0, f64::max) < 1e-14);
+        let z: f64 = grid
+            .cells()
+            .map(|c| prior.at(c) * model(&frame.world_from_cell(c)).exp())
+            .sum();
+        assert!((f.log_evidence() - z.ln()).abs() < 1e-12);
+        assert_eq!(
+            f.map_estimate(),
+            frame.world_from_cell(f.marginal().map_cell())
+        );
+        assert_eq!(f.compress().map, f.map_estimate());
+        assert_eq!(f.num_objects(), 0);
+        assert!(matches!(
+            f.object_marginal(0),
+            Err(Error::NoSuchObject { index: 0, count: 0 })
+        ));
+    }
+
+    #[test]
+    fn failures_leave_the_belief_as_it_was() {
+        let grid = Grid3::new(5, 4, 3).unwrap();
+        let prior = random_prior(&mut Rng(9), grid);
+        let config = PmfConfig {
+            sigma0: 0.5,
+            k: 0.1,
+            ..PmfConfig::default()
+        };
+        let mut f = PointMassFilter::new(GridFrame::unit(grid), prior.clone(), config).unwrap();
+        f.predict(&Vector3::new(0.3, 0.2, -0.4)).unwrap();
+        let (mass, ev) = (f.mass().to_vec(), f.log_evidence());
+        let unchanged = |f: &PointMassFilter<3>| f.mass() == &mass[..] && f.log_evidence() == ev;
+        assert!(matches!(
+            f.predict(&Vector3::new(f64::NAN, 0.0, 0.0)),
+            Err(Error::InvalidParameter { .. })
+        ));
+        assert!(unchanged(&f));
+        assert!(matches!(
+            f.predict(&Vector3::new(0.0, 0.0, 9.0)),
+            Err(Error::ZeroEvidence { .. })
+        ));
+        assert!(unchanged(&f));
+        // A move so long that its noise would span more cells than any kernel may.
+        assert!(matches!(
+            f.predict(&Vector3::new(1e300, 0.0, 0.0)),
+            Err(Error::InvalidParameter { .. })
+        ));
+        assert!(unchanged(&f));
+        assert!(matches!(
+            f.update_log_likelihood(&|p: &Point3| if p.x > 2.0 { f64::NAN } else { 0.0 }),
+            Err(Error::InvalidLikelihood { .. })
+        ));
+        assert!(matches!(
+            f.update_log_likelihood(&|_: &Point3| f64::INFINITY),
+            Err(Error::InvalidLikelihood { .. })
+        ));
+        assert!(matches!(
+            f.update_log_likelihood(&|_: &Point3| f64::NEG_INFINITY),
+            Err(Error::ZeroEvidence { .. })
+        ));
+        assert!(f.update_likelihood(&vec![1.0; grid.len() - 1]).is_err());
+        assert!(f.update_likelihood(&vec![-1.0; grid.len()]).is_err());
+        assert!(f.update_likelihood(&vec![0.0; grid.len()]).is_err());
+        assert!(unchanged(&f));
+        let k = NoiseKernel::<3>::from_weights(&[1.0 / 27.0; 27]).unwrap();
+        let one = GridMarginal::delta(grid, Cell::at([0, 0, 0])).unwrap();
+        let mut g = PointMassFilter::new(GridFrame::unit(grid), one, config).unwrap();
+        g.apply_noise_kernel(&k).unwrap();
+        // From the corner, 8 of the 27 displacements stay on the grid.
+        assert!((g.log_evidence() - (8.0f64 / 27.0).ln()).abs() < 1e-12);
+        assert!((g.mass().iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn invalid_configurations_are_rejected() {
+        let grid = Grid3::new(2, 2, 2).unwrap();
+        let u = GridMarginal::uniform(grid);
+        for bad in [
+            PmfConfig {
+                sigma0: -1.0,
+                ..PmfConfig::default()
+            },
+            PmfConfig {
+                k: f64::NAN,
+                ..PmfConfig::default()
+            },
+            PmfConfig {
+                truncate: 0.0,
+                ..PmfConfig::default()
+            },
+            PmfConfig {
+                prune_below: Some(1.5),
+                ..PmfConfig::default()
+            },
+        ] {
+            assert!(matches!(
+                PointMassFilter::new(GridFrame::unit(grid), u.clone(), bad),
+                Err(Error::InvalidParameter { .. })
+            ));
+        }
+        let other = GridMarginal::uniform(Grid3::new(2, 2, 3).unwrap());
+        assert!(matches!(
+            PointMassFilter::new(GridFrame::unit(grid), other, PmfConfig::default()),
+            Err(Error::GridMismatch { .. })
+        ));
     }
 }

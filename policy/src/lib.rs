@@ -9,5 +9,5 @@
 //! ```
 //! // Policies will read beliefs only through the query trait:
 //! use haptic_core::Belief;
-//! fn _reads_any_belief<B: Belief>(_b: &B) {}
+//! fn _reads_any_belief<const D: usize, B: Belief<D>>(_b: &B) {}
 //! ```

@@ -13,20 +13,21 @@ pub fn rng(seed: u64) -> ChaCha8Rng {
 }
 
 /// The brute-force reference: a map from full states to mass, updated by enumerating every
-/// state and every transition, exactly as `scenario-format.md` words it. State layout: the
-/// agent is the slowest digit (unlike `JointHistogram`, which keeps it fastest).
-pub struct Reference {
-    grid: Grid2,
+/// state and every transition, exactly as `scenario-format.md` words it, in any dimension.
+/// State layout: the agent is the slowest digit (unlike `JointHistogram`, which keeps it
+/// fastest); cells are decoded by hand (x fastest), not through `Grid`.
+pub struct Reference<const D: usize> {
+    dims: [usize; D],
     sensor: ContactSensor,
     m: usize,
     p: Vec<f64>,
     pub log_evidence: f64,
 }
 
-impl Reference {
-    pub fn new(s: &Scenario) -> Self {
-        let grid = s.grid();
-        let n = grid.len();
+impl<const D: usize> Reference<D> {
+    pub fn new(s: &Scenario<D>) -> Self {
+        let dims = s.grid().dims();
+        let n: usize = dims.iter().product();
         let m = s.num_objects();
         let total = n.pow(m as u32 + 1);
         let mut p = vec![0.0; total];
@@ -39,7 +40,7 @@ impl Reference {
             *v = w;
         }
         Reference {
-            grid,
+            dims,
             sensor: s.sensor(),
             m,
             p,
@@ -60,6 +61,28 @@ impl Reference {
         st.iter().fold(0, |acc, &d| acc * n + d)
     }
 
+    /// Coordinates of a cell index, x fastest.
+    fn coords(&self, mut i: usize) -> [i64; D] {
+        let mut c = [0i64; D];
+        for (ck, &n) in c.iter_mut().zip(&self.dims) {
+            *ck = (i % n) as i64;
+            i /= n;
+        }
+        c
+    }
+
+    /// The index of coordinates, or `None` off the grid.
+    fn index(&self, c: [i64; D]) -> Option<usize> {
+        let mut i = 0usize;
+        for k in (0..D).rev() {
+            if c[k] < 0 || c[k] >= self.dims[k] as i64 {
+                return None;
+            }
+            i = i * self.dims[k] + c[k] as usize;
+        }
+        Some(i)
+    }
+
     fn normalise(&mut self, q: Vec<f64>) -> Result<(), ()> {
         let z: f64 = q.iter().sum();
         if z <= 0.0 {
@@ -70,41 +93,52 @@ impl Reference {
         Ok(())
     }
 
-    /// One step; `Err(())` when the evidence leaves no hypothesis.
-    pub fn step(&mut self, step: &Step) -> Result<(), ()> {
-        let n = self.grid.len();
-        let (w, h) = (self.grid.width() as i64, self.grid.height() as i64);
-        let mv = &step.motion;
-        let kernel: Vec<(i64, i64, f64)> = match &mv.noise {
-            None => vec![(0, 0, 1.0)],
-            Some(k) => {
-                let mut v = Vec::new();
-                for j in 0..3 {
-                    for i in 0..3 {
-                        v.push((i as i64 - 1, j as i64 - 1, k.weights()[j][i]));
+    /// The noise kernel as (offset, weight) pairs, enumerated from the flat weights.
+    fn kernel(mv: &GridMove<D>) -> Vec<([i64; D], f64)> {
+        match &mv.noise {
+            None => vec![([0; D], 1.0)],
+            Some(k) => k
+                .weights()
+                .iter()
+                .enumerate()
+                .map(|(t, &w)| {
+                    let mut off = [0i64; D];
+                    let mut r = t;
+                    for o in off.iter_mut() {
+                        *o = (r % 3) as i64 - 1;
+                        r /= 3;
                     }
-                }
-                v
-            }
-        };
+                    (off, w)
+                })
+                .collect(),
+        }
+    }
+
+    /// One step; `Err(())` when the evidence leaves no hypothesis.
+    pub fn step(&mut self, step: &Step<D>) -> Result<(), ()> {
+        let n: usize = self.dims.iter().product();
+        let mv = &step.motion;
+        let kernel = Self::kernel(mv);
         let mut q = vec![0.0; self.p.len()];
         for (idx, &mass) in self.p.iter().enumerate() {
             if mass == 0.0 {
                 continue;
             }
             let mut st = Self::decode(n, self.m, idx);
-            let (ax, ay) = ((st[0] as i64 % w), (st[0] as i64 / w));
-            let (sx, sy) = (ax + mv.dx, ay + mv.dy);
-            if sx < 0 || sx >= w || sy < 0 || sy >= h {
+            let a = self.coords(st[0]);
+            let shifted: [i64; D] = std::array::from_fn(|k| a[k] + mv.delta[k]);
+            if self.index(shifted).is_none() {
                 continue;
             }
-            for &(ox, oy, k) in &kernel {
-                let (tx, ty) = (sx + ox, sy + oy);
-                if k == 0.0 || tx < 0 || tx >= w || ty < 0 || ty >= h {
-                    continue;
+            for &(off, k) in &kernel {
+                let t: [i64; D] = std::array::from_fn(|d| shifted[d] + off[d]);
+                match self.index(t) {
+                    Some(ti) if k != 0.0 => {
+                        st[0] = ti;
+                        q[Self::encode(n, &st)] += mass * k;
+                    }
+                    _ => {}
                 }
-                st[0] = (ty * w + tx) as usize;
-                q[Self::encode(n, &st)] += mass * k;
             }
         }
         self.normalise(q)?;
@@ -112,22 +146,20 @@ impl Reference {
         let mut q = self.p.clone();
         for (idx, v) in q.iter_mut().enumerate() {
             let st = Self::decode(n, self.m, idx);
-            let a = self.grid.cell(st[0]);
-            let touching = [
-                a.x == 0,
-                a.x == self.grid.width() - 1,
-                a.y == 0,
-                a.y == self.grid.height() - 1,
-            ];
-            for (reading, t) in r.walls.0.iter().zip(touching) {
-                if let Some(y) = reading {
-                    *v *= self.sensor.likelihood(*y, t);
+            let a = self.coords(st[0]);
+            for ((&ak, &n), walls) in a.iter().zip(&self.dims).zip(&r.walls.0) {
+                let touching = [ak == 0, ak == n as i64 - 1];
+                for (reading, t) in walls.iter().zip(touching) {
+                    if let Some(y) = reading {
+                        *v *= self.sensor.likelihood(*y, t);
+                    }
                 }
             }
             for (k, reading) in r.contacts.iter().enumerate() {
                 if let Some(y) = reading {
-                    let o = self.grid.cell(st[k + 1]);
-                    let contact = a.x.abs_diff(o.x).max(a.y.abs_diff(o.y)) <= self.sensor.radius();
+                    let o = self.coords(st[k + 1]);
+                    let dist = (0..D).map(|d| a[d].abs_diff(o[d])).max().unwrap_or(0);
+                    let contact = dist <= self.sensor.radius() as u64;
                     *v *= self.sensor.likelihood(*y, contact);
                 }
             }
@@ -137,7 +169,7 @@ impl Reference {
 
     /// Marginal of component `k` (0: agent, k >= 1: object k - 1).
     pub fn marginal(&self, k: usize) -> Vec<f64> {
-        let n = self.grid.len();
+        let n: usize = self.dims.iter().product();
         let mut out = vec![0.0; n];
         for (idx, &v) in self.p.iter().enumerate() {
             out[Self::decode(n, self.m, idx)[k]] += v;
@@ -146,7 +178,7 @@ impl Reference {
     }
 
     /// Runs a whole scenario; `Err(k)` if step `k` leaves no hypothesis.
-    pub fn run(s: &Scenario) -> Result<Self, usize> {
+    pub fn run(s: &Scenario<D>) -> Result<Self, usize> {
         let mut r = Reference::new(s);
         for (k, st) in s.steps().iter().enumerate() {
             r.step(st).map_err(|_| k)?;
@@ -160,6 +192,8 @@ impl Reference {
 pub struct Gen {
     pub max_width: usize,
     pub max_height: usize,
+    /// The largest depth of a 3D grid (unused in 2D).
+    pub max_depth: usize,
     pub max_objects: usize,
     pub max_steps: usize,
     pub noise: bool,
@@ -171,6 +205,7 @@ impl Default for Gen {
         Gen {
             max_width: 5,
             max_height: 4,
+            max_depth: 3,
             max_objects: 2,
             max_steps: 10,
             noise: true,
@@ -179,15 +214,14 @@ impl Default for Gen {
     }
 }
 
-fn random_prior(rng: &mut impl Rng, grid: Grid2) -> GridMarginal {
+fn random_prior<const D: usize>(rng: &mut impl Rng, grid: Grid<D>) -> GridMarginal<D> {
     match rng.random_range(0..3) {
         0 => GridMarginal::uniform(grid),
         1 => {
-            let x0 = rng.random_range(0..grid.width());
-            let y0 = rng.random_range(0..grid.height());
-            let x1 = rng.random_range(x0..grid.width());
-            let y1 = rng.random_range(y0..grid.height());
-            GridMarginal::uniform_box(grid, Cell::new(x0, y0), Cell::new(x1, y1)).unwrap()
+            let dims = grid.dims();
+            let lo: [usize; D] = std::array::from_fn(|k| rng.random_range(0..dims[k]));
+            let hi: [usize; D] = std::array::from_fn(|k| rng.random_range(lo[k]..dims[k]));
+            GridMarginal::uniform_box(grid, Cell::at(lo), Cell::at(hi)).unwrap()
         }
         _ => {
             let mut w: Vec<f64> = (0..grid.len())
@@ -219,14 +253,27 @@ fn sample(rng: &mut impl Rng, p: &[f64]) -> usize {
     p.iter().rposition(|&v| v > 0.0).unwrap_or(0)
 }
 
+/// A random noise kernel: mass `e` to each axis neighbour, the rest stays.
+fn random_kernel<const D: usize>(rng: &mut impl Rng) -> NoiseKernel<D> {
+    let e = rng.random_range(0.01..0.1);
+    let len = 3usize.pow(D as u32);
+    let centre = (len - 1) / 2;
+    let mut w = vec![0.0; len];
+    for k in 0..D {
+        let stride = 3usize.pow(k as u32);
+        w[centre - stride] = e;
+        w[centre + stride] = e;
+    }
+    w[centre] = 1.0 - 2.0 * D as f64 * e;
+    NoiseKernel::from_weights(&w).unwrap()
+}
+
 /// A random scenario whose readings are simulated from a true run, so its evidence is
 /// positive; with `flip` > 0 some readings are flipped (which may make it contradictory).
-pub fn random_scenario(rng: &mut impl Rng, g: Gen, flip: f64) -> Scenario {
-    let grid = Grid2::new(
-        rng.random_range(1..=g.max_width),
-        rng.random_range(1..=g.max_height),
-    )
-    .unwrap();
+pub fn random_scenario<const D: usize>(rng: &mut impl Rng, g: Gen, flip: f64) -> Scenario<D> {
+    let maxes = [g.max_width, g.max_height, g.max_depth];
+    let dims: [usize; D] = std::array::from_fn(|k| rng.random_range(1..=maxes[k]));
+    let grid = Grid::from_dims(dims).unwrap();
     let m = rng.random_range(0..=g.max_objects);
     let sensor = if g.perfect_sensor || rng.random_bool(0.25) {
         ContactSensor::perfect(rng.random_range(0..=1))
@@ -237,10 +284,10 @@ pub fn random_scenario(rng: &mut impl Rng, g: Gen, flip: f64) -> Scenario {
     };
     let agent_prior = random_prior(rng, grid);
     let object_priors: Vec<_> = (0..m).map(|_| random_prior(rng, grid)).collect();
-    let mut agent = grid.cell(sample(rng, agent_prior.mass()));
-    let objects: Vec<Cell> = object_priors
+    let mut agent = grid.cell(sample(rng, agent_prior.mass())).unwrap();
+    let objects: Vec<Cell<D>> = object_priors
         .iter()
-        .map(|p| grid.cell(sample(rng, p.mass())))
+        .map(|p| grid.cell(sample(rng, p.mass())).unwrap())
         .collect();
     let read = |rng: &mut dyn rand::Rng, truth: bool| -> Option<bool> {
         if rng.random_bool(0.25) {
@@ -256,50 +303,41 @@ pub fn random_scenario(rng: &mut impl Rng, g: Gen, flip: f64) -> Scenario {
     };
     let steps = (0..rng.random_range(1..=g.max_steps))
         .map(|_| {
-            let mut dx = rng.random_range(-1i64..=1);
-            let mut dy = rng.random_range(-1i64..=1);
+            let mut delta: [i64; D] = std::array::from_fn(|_| rng.random_range(-1i64..=1));
             if rng.random_bool(0.1) {
-                dx *= 2;
-                dy *= 2;
+                delta.iter_mut().for_each(|d| *d *= 2);
             }
             // The true agent cannot leave the room: the measured move is what happened.
-            let target = grid.offset(agent, dx, dy);
-            let (dx, dy) = match target {
-                Some(_) => (dx, dy),
-                None => (0, 0),
-            };
-            agent = grid.offset(agent, dx, dy).unwrap();
-            let noise = (g.noise && rng.random_bool(0.3)).then(|| {
-                let e = rng.random_range(0.01..0.1);
-                NoiseKernel::new([[0.0, e, 0.0], [e, 1.0 - 4.0 * e, e], [0.0, e, 0.0]]).unwrap()
-            });
+            if grid.offset(agent, delta).is_none() {
+                delta = [0; D];
+            }
+            agent = grid.offset(agent, delta).unwrap();
+            let noise = (g.noise && rng.random_bool(0.3)).then(|| random_kernel::<D>(rng));
             if let Some(k) = &noise {
-                let offs: Vec<(i64, i64, f64)> = (0..9)
-                    .map(|i| {
-                        (
-                            (i % 3) as i64 - 1,
-                            (i / 3) as i64 - 1,
-                            k.weights()[i / 3][i % 3],
-                        )
-                    })
-                    .filter(|&(x, y, w)| w > 0.0 && grid.offset(agent, x, y).is_some())
+                let offs: Vec<([i64; D], f64)> = k
+                    .taps()
+                    .filter(|&(o, _)| grid.offset(agent, o).is_some())
                     .collect();
-                let ws: Vec<f64> = offs.iter().map(|o| o.2).collect();
-                let t: f64 = ws.iter().sum();
-                let pick = sample(rng, &ws.iter().map(|w| w / t).collect::<Vec<_>>());
-                agent = grid.offset(agent, offs[pick].0, offs[pick].1).unwrap();
+                let t: f64 = offs.iter().map(|o| o.1).sum();
+                let ws: Vec<f64> = offs.iter().map(|o| o.1 / t).collect();
+                let pick = sample(rng, &ws);
+                agent = grid.offset(agent, offs[pick].0).unwrap();
             }
             let contacts = objects
                 .iter()
                 .map(|&o| read(rng, sensor.in_contact(agent, o)))
                 .collect();
             let walls = if rng.random_bool(0.5) {
-                WallReadings(Wall::ALL.map(|wall| read(rng, grid.touches(agent, wall))))
+                let mut w = WallReadings::<D>::NONE;
+                for wall in Wall::all(D) {
+                    w.set(wall, read(rng, grid.touches(agent, wall)));
+                }
+                w
             } else {
                 WallReadings::NONE
             };
             Step {
-                motion: GridMove { dx, dy, noise },
+                motion: GridMove { delta, noise },
                 reading: Reading { contacts, walls },
             }
         })
@@ -329,7 +367,7 @@ pub fn data(name: &str) -> std::path::PathBuf {
 }
 
 /// Builds a joint histogram for a scenario.
-pub fn joint_for(s: &Scenario) -> JointHistogram {
+pub fn joint_for<const D: usize>(s: &Scenario<D>) -> JointHistogram<D> {
     JointHistogram::new(
         s.agent_prior().clone(),
         s.object_priors().to_vec(),

@@ -1,0 +1,549 @@
+//! Localising a hand by touch on a table, in 3D: the thesis's table task (chapter 3). A point-mass
+//! belief over a 50 x 50 x 50 cm volume of 1 cm cells (125,000 states, as in section 3.5.2) tracks
+//! a blindfolded hand that lowers itself onto the table top, slides along the top to the back
+//! edge and follows that edge to a corner. Every step the filter predicts with the measured
+//! displacement (the true one plus a little Gaussian noise) and updates with the thesis's feature
+//! sensing: the corner / edge / surface / air vector of eq. 3.3 and the likelihood
+//! `1 - JSD(y || y_hat)` (section 3.4).
+//!
+//! ```text
+//! cargo run --release --example table_localisation_3d              # built-in defaults
+//! cargo run --release --example table_localisation_3d -- --help    # options
+//! ```
+//!
+//! The run prints one line per step (the felt feature and the entropy of the belief) and writes
+//! PNG slices of the belief through the true hand to `--out` (default
+//! `out/table_localisation_3d/`): one at the start and one each time a new feature is first felt
+//! (surface, edge, corner), and the final belief. The belief starts uniform over the volume
+//! above the table's height ("on top of the table", figure 3.3).
+
+use std::error::Error as StdError;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use clap::Parser;
+use haptic::core::sensing::{AxisBox, BoxWorld, Feature, FeatureSensor, FeatureVector};
+use haptic::pmf::{PmfConfig, PointMassFilter};
+use haptic::prelude::*;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+use plotters::prelude::*;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+mod support;
+use support::{colour, text, text_width};
+
+/// Localise a hand by touch on a table with a 3D point-mass filter.
+#[derive(Parser, Debug)]
+#[command(name = "table_localisation_3d")]
+struct Args {
+    /// Seed of the motion noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Cells (1 cm) along each side of the cubic belief volume; the table scales with it.
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u16).range(12..=128))]
+    size: u16,
+    /// Largest number of steps (the scripted search takes about `1.1 * size`).
+    #[arg(long, default_value_t = 80)]
+    steps: usize,
+    /// Output folder for the pictures.
+    #[arg(long, default_value = "out/table_localisation_3d")]
+    out: PathBuf,
+    /// Standard deviation of the displacement measurement noise per axis and step, in cm.
+    #[arg(long, default_value_t = 0.1)]
+    noise_cm: f64,
+    /// Sensing range beta of eq. 3.3, per cm (3: a feature 1 cm away is felt with p = 1.2e-4).
+    #[arg(long, default_value_t = 3.0)]
+    beta_per_cm: f64,
+}
+
+/// Side of a cell in metres.
+const CELL: f64 = 0.01;
+/// Steps the hand rests on the corner at the end.
+const HOLD: usize = 5;
+
+/// The scene: the belief's volume, the table in it, and where the hand starts.
+struct Scene {
+    n: usize,
+    frame: GridFrame<3>,
+    table: AxisBox<3>,
+    /// The table top's cell layer.
+    top_layer: usize,
+    start: Point3,
+}
+
+impl Scene {
+    /// A table about 0.74 n by 0.5 n cells whose top, edges and corners lie on cell centres
+    /// (the table reaches far below the volume, so its lower edges are never felt).
+    fn new(n: usize) -> Result<Self, Box<dyn StdError>> {
+        let frame = GridFrame::new(Grid3::new(n, n, n)?, CELL, Point3::origin())?;
+        let centre = |cells: f64| (cells.floor() + 0.5) * CELL;
+        let nf = n as f64;
+        let (x0, y0, top) = (centre(0.13 * nf), centre(0.25 * nf), centre(0.4 * nf));
+        let side = nf * CELL;
+        let table = AxisBox::new(
+            Point3::new(x0, y0, -side),
+            Point3::new(side - x0, side - y0, top),
+        )?;
+        let start = Point3::new(
+            centre(0.4 * nf),
+            centre(0.45 * nf),
+            top + (0.24 * nf).floor() * CELL,
+        );
+        Ok(Scene {
+            n,
+            frame,
+            table,
+            top_layer: (0.4 * nf).floor() as usize,
+            start,
+        })
+    }
+
+    /// The cell holding a point (clamped to the volume).
+    fn cell(&self, p: Point3) -> Cell<3> {
+        let c = |v: f64| ((v / CELL).floor().max(0.0) as usize).min(self.n - 1);
+        Cell::at([c(p.x), c(p.y), c(p.z)])
+    }
+}
+
+/// What the scripted hand is doing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Phase {
+    /// Lowering itself until it touches the table.
+    Descend,
+    /// Sliding along the top (+y) until it feels the back edge.
+    Slide,
+    /// Following the edge (+x) until it feels the corner.
+    Follow,
+    /// Resting on the corner.
+    Hold,
+}
+
+impl Phase {
+    /// The commanded displacement of one step.
+    fn command(self) -> Vector3 {
+        match self {
+            Phase::Descend => Vector3::new(0.0, 0.0, -CELL),
+            Phase::Slide => Vector3::new(0.0, CELL, 0.0),
+            Phase::Follow => Vector3::new(CELL, 0.0, 0.0),
+            Phase::Hold => Vector3::zeros(),
+        }
+    }
+
+    /// The next phase once `felt` is sensed.
+    fn next(self, felt: Feature) -> Phase {
+        match (self, felt) {
+            (Phase::Descend, Feature::Surface | Feature::Edge | Feature::Corner) => Phase::Slide,
+            (Phase::Slide, Feature::Edge | Feature::Corner) => Phase::Follow,
+            (Phase::Follow, Feature::Corner) => Phase::Hold,
+            (p, _) => p,
+        }
+    }
+}
+
+/// One standard normal draw (Box-Muller).
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u: f64 = 1.0 - rng.random::<f64>();
+    let v: f64 = rng.random::<f64>();
+    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+}
+
+fn main() -> Result<(), Box<dyn StdError>> {
+    let args = Args::parse();
+    if !(args.noise_cm.is_finite() && args.noise_cm >= 0.0) {
+        return Err("--noise-cm must be finite and non-negative".into());
+    }
+    let scene = Scene::new(args.size as usize)?;
+    let sensor = FeatureSensor::new(BoxWorld::new(vec![scene.table]), args.beta_per_cm / CELL)?;
+    std::fs::create_dir_all(&args.out)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+
+    // The prior: uniform over every cell at or above the table top's height.
+    let grid = scene.frame.grid();
+    let n = scene.n;
+    let prior = GridMarginal::uniform_box(
+        grid,
+        Cell::at([0, 0, scene.top_layer]),
+        Cell::at([n - 1; 3]),
+    )?;
+    let sigma = args.noise_cm * CELL;
+    let config = PmfConfig {
+        sigma0: sigma,
+        ..PmfConfig::default()
+    };
+    let mut pmf = PointMassFilter::new(scene.frame, prior, config)?;
+
+    let (lo, hi) = (scene.table.min(), scene.table.max());
+    println!(
+        "table_localisation_3d: {n}^3 cells of 1 cm ({} states), table top {:.0} x {:.0} cm at \
+         height {:.1} cm, beta = {} / cm, motion noise {} cm, seed {}",
+        grid.len(),
+        (hi.x - lo.x) / CELL,
+        (hi.y - lo.y) / CELL,
+        hi.z / CELL,
+        args.beta_per_cm,
+        args.noise_cm,
+        args.seed
+    );
+    println!(
+        "step  phase    felt     [corner   edge    surface  air   ]  entropy (nats)  MAP error (cm)"
+    );
+
+    let mut hand = scene.start;
+    let mut phase = Phase::Descend;
+    let mut felt = Feature::strongest(&sensor.expected(hand));
+    let mut pictures = vec![render_step(
+        &args.out, &scene, &pmf, hand, 0, felt, "prior",
+    )?];
+    let mut first_felt = vec![felt];
+    report(0, phase, felt, &sensor.expected(hand), &pmf, hand);
+
+    let bar = ProgressBar::with_draw_target(Some(args.steps as u64), ProgressDrawTarget::hidden());
+    bar.set_style(ProgressStyle::with_template(
+        "{bar:40} {pos}/{len} steps {elapsed}",
+    )?);
+    let started = Instant::now();
+    let mut filter_time = Duration::ZERO;
+    let mut held = 0;
+    let mut steps = 0;
+    for step in 1..=args.steps {
+        if phase == Phase::Hold {
+            if held == HOLD {
+                break;
+            }
+            held += 1;
+        }
+        // The true hand moves (stopped by the table); the filter gets the measured displacement.
+        let next = sensor.world().guarded_move(hand, phase.command())?;
+        let measured = (next - hand) + Vector3::from_fn(|_, _| sigma * normal(&mut rng));
+        hand = next;
+        let y = sensor.expected(hand);
+        felt = Feature::strongest(&y);
+
+        let t = Instant::now();
+        pmf.predict(&measured)?;
+        pmf.update_log_likelihood(&sensor.reading(y))?;
+        filter_time += t.elapsed();
+        steps = step;
+
+        bar.suspend(|| report(step, phase, felt, &y, &pmf, hand));
+        if !first_felt.contains(&felt) {
+            first_felt.push(felt);
+            let name = felt.name();
+            pictures.push(render_step(
+                &args.out, &scene, &pmf, hand, step, felt, name,
+            )?);
+        }
+        phase = phase.next(felt);
+        bar.inc(1);
+        if bar.is_hidden() && started.elapsed() > Duration::from_secs(2) {
+            bar.set_draw_target(ProgressDrawTarget::stderr());
+        }
+    }
+    bar.finish_and_clear();
+    pictures.push(render_step(
+        &args.out, &scene, &pmf, hand, steps, felt, "final",
+    )?);
+
+    let total = started.elapsed();
+    let err = (pmf.map_estimate() - hand).norm() / CELL;
+    println!(
+        "done: {steps} steps in {:.2} s ({:.1} ms per predict + update), final entropy {:.3} nats, \
+         MAP {:.1} cm from the true hand",
+        total.as_secs_f64(),
+        1e3 * filter_time.as_secs_f64() / steps.max(1) as f64,
+        pmf.entropy(),
+        err
+    );
+    for p in &pictures {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+/// Prints one step's line.
+fn report(
+    step: usize,
+    phase: Phase,
+    felt: Feature,
+    y: &FeatureVector,
+    pmf: &PointMassFilter<3>,
+    hand: Point3,
+) {
+    let phase = format!("{phase:?}").to_lowercase();
+    println!(
+        "{step:>4}  {phase:<7}  {:<7}  [{:.3}  {:.3}  {:.3}  {:.3}]  {:>14.3}  {:>14.1}",
+        felt.name(),
+        y[0],
+        y[1],
+        y[2],
+        y[3],
+        pmf.entropy(),
+        (pmf.map_estimate() - hand).norm() / CELL
+    );
+}
+
+/// Decades below the belief's peak shown by the colour scale.
+const DECADES: f64 = 6.0;
+const INK: RGBColor = RGBColor(230, 230, 230);
+const PAPER: RGBColor = RGBColor(24, 24, 28);
+const TABLE_INK: RGBColor = RGBColor(120, 220, 255);
+const MAP_INK: RGBColor = RGBColor(80, 255, 120);
+
+/// One slice panel: `value(i, j)` is the probability at horizontal index `i`, vertical index
+/// `j` (0 at the bottom).
+struct Panel<'a> {
+    title: String,
+    x_label: &'static str,
+    y_label: &'static str,
+    value: &'a dyn Fn(usize, usize) -> f64,
+    /// The table's outline in the panel, in cm: (left, bottom, right, top).
+    table: Option<(f64, f64, f64, f64)>,
+    hand: (f64, f64),
+    map: Option<(f64, f64)>,
+}
+
+/// Writes `step_NNN_<name>.png`: the slices of the belief through the true hand, from above
+/// (z = the hand's layer) and from the side (y = the hand's row), on a log colour scale.
+fn render_step(
+    out: &Path,
+    scene: &Scene,
+    pmf: &PointMassFilter<3>,
+    hand: Point3,
+    step: usize,
+    felt: Feature,
+    name: &str,
+) -> Result<PathBuf, Box<dyn StdError>> {
+    let path = out.join(format!("step_{step:03}_{name}.png"));
+    let n = scene.n;
+    let mass = pmf.mass();
+    let peak = mass.iter().copied().fold(0.0, f64::max);
+    let at = |x: usize, y: usize, z: usize| mass[x + n * (y + n * z)];
+    let hc = scene.cell(hand);
+    let mc = scene.cell(pmf.map_estimate());
+    let cm = |v: f64| v / CELL;
+    let (lo, hi) = (scene.table.min(), scene.table.max());
+    let top_view = |i: usize, j: usize| at(i, j, hc.z());
+    let side_view = |i: usize, j: usize| at(i, hc.y(), j);
+    // The side slice covers y in [hc.y, hc.y + 1) cm: it cuts the table if that meets its depth.
+    let cuts = hc.y() as f64 * CELL <= hi.y && (hc.y() + 1) as f64 * CELL >= lo.y;
+    let panels = [
+        Panel {
+            title: format!("from above: slice z = {} cm", hc.z()),
+            x_label: "x (cm)",
+            y_label: "y (cm)",
+            value: &top_view,
+            table: Some((cm(lo.x), cm(lo.y), cm(hi.x), cm(hi.y))),
+            hand: (cm(hand.x), cm(hand.y)),
+            map: (mc.z() == hc.z()).then(|| (mc.x() as f64 + 0.5, mc.y() as f64 + 0.5)),
+        },
+        Panel {
+            title: format!("from the side: slice y = {} cm", hc.y()),
+            x_label: "x (cm)",
+            y_label: "z (cm)",
+            value: &side_view,
+            table: cuts.then(|| (cm(lo.x), cm(lo.z).max(0.0), cm(hi.x), cm(hi.z))),
+            hand: (cm(hand.x), cm(hand.z)),
+            map: (mc.y() == hc.y()).then(|| (mc.x() as f64 + 0.5, mc.z() as f64 + 0.5)),
+        },
+    ];
+
+    let cell_px = (440 / n as i32).max(3);
+    let marker = (cell_px * 3 / 2).clamp(6, 14);
+    let tick = if n >= 30 { 10 } else { 5 };
+    let side = n as i32 * cell_px;
+    let (left, top, gap) = (80, 110, 110);
+    let bar_x = left + 2 * side + gap + 30;
+    let width = (bar_x + 140) as u32;
+    let height = (top + side + 130) as u32;
+    let root = BitMapBackend::new(&path, (width, height)).into_drawing_area();
+    root.fill(&PAPER)?;
+
+    let title = format!("3D table localisation by touch: step {step}, felt {felt}",);
+    text(
+        &root,
+        ((width as i32 - text_width(&title, 3)) / 2, 14),
+        &title,
+        3,
+        INK,
+        false,
+    )?;
+    let sub = format!(
+        "point-mass belief over {n}^3 cells of 1 cm, entropy {:.2} nats, MAP {:.1} cm from the hand",
+        pmf.entropy(),
+        (pmf.map_estimate() - hand).norm() / CELL
+    );
+    text(
+        &root,
+        ((width as i32 - text_width(&sub, 2)) / 2, 48),
+        &sub,
+        2,
+        INK,
+        false,
+    )?;
+
+    for (k, panel) in panels.iter().enumerate() {
+        let ox = left + k as i32 * (side + gap);
+        let oy = top;
+        // (cm, cm) -> pixel.
+        let px = |x: f64, y: f64| {
+            (
+                ox + (x * cell_px as f64).round() as i32,
+                oy + side - (y * cell_px as f64).round() as i32,
+            )
+        };
+        for j in 0..n {
+            for i in 0..n {
+                let p = (panel.value)(i, j);
+                let t = if p > 0.0 && peak > 0.0 {
+                    1.0 + (p / peak).log10() / DECADES
+                } else {
+                    0.0
+                };
+                let (x0, y1) = px(i as f64, j as f64);
+                let (x1, y0) = px(i as f64 + 1.0, j as f64 + 1.0);
+                root.draw(&Rectangle::new([(x0, y0), (x1, y1)], colour(t).filled()))?;
+            }
+        }
+        if let Some((x0, y0, x1, y1)) = panel.table {
+            root.draw(&Rectangle::new(
+                [px(x0, y1), px(x1, y0)],
+                TABLE_INK.stroke_width(1),
+            ))?;
+        }
+        if let Some((x, y)) = panel.map {
+            let (x, y) = px(x, y);
+            let r = marker;
+            root.draw(&PathElement::new(
+                vec![(x - r, y - r), (x + r, y + r)],
+                MAP_INK.stroke_width(3),
+            ))?;
+            root.draw(&PathElement::new(
+                vec![(x - r, y + r), (x + r, y - r)],
+                MAP_INK.stroke_width(3),
+            ))?;
+        }
+        let (hx, hy) = px(panel.hand.0, panel.hand.1);
+        root.draw(&Circle::new((hx, hy), marker, WHITE.stroke_width(3)))?;
+        // Frame, ticks every 10 (small volumes: 5) cm, labels.
+        root.draw(&Rectangle::new(
+            [(ox, oy), (ox + side, oy + side)],
+            INK.stroke_width(1),
+        ))?;
+        for v in (0..=n).step_by(tick) {
+            let (tx, ty) = px(v as f64, 0.0);
+            root.draw(&PathElement::new(vec![(tx, ty), (tx, ty + 6)], INK))?;
+            let s = v.to_string();
+            text(
+                &root,
+                (tx - text_width(&s, 2) / 2, ty + 10),
+                &s,
+                2,
+                INK,
+                false,
+            )?;
+            let (lx, ly) = px(0.0, v as f64);
+            root.draw(&PathElement::new(vec![(lx - 6, ly), (lx, ly)], INK))?;
+            text(
+                &root,
+                (lx - 10 - text_width(&s, 2), ly - 7),
+                &s,
+                2,
+                INK,
+                false,
+            )?;
+        }
+        text(
+            &root,
+            (
+                ox + (side - text_width(panel.x_label, 2)) / 2,
+                oy + side + 34,
+            ),
+            panel.x_label,
+            2,
+            INK,
+            false,
+        )?;
+        text(
+            &root,
+            (ox - 62, oy + (side + text_width(panel.y_label, 2)) / 2),
+            panel.y_label,
+            2,
+            INK,
+            true,
+        )?;
+        text(
+            &root,
+            (ox + (side - text_width(&panel.title, 2)) / 2, oy - 26),
+            &panel.title,
+            2,
+            INK,
+            false,
+        )?;
+    }
+
+    // Colour bar: log10 of the cell probability relative to the belief's peak.
+    let (by0, by1) = (top, top + side);
+    let steps = side.max(1);
+    for s in 0..steps {
+        let t = 1.0 - s as f64 / steps as f64;
+        root.draw(&Rectangle::new(
+            [(bar_x, by0 + s), (bar_x + 24, by0 + s + 1)],
+            colour(t).filled(),
+        ))?;
+    }
+    root.draw(&Rectangle::new(
+        [(bar_x, by0), (bar_x + 24, by1)],
+        INK.stroke_width(1),
+    ))?;
+    for d in 0..=DECADES as i32 {
+        let y = by0 + (d as f64 / DECADES * side as f64).round() as i32;
+        root.draw(&PathElement::new(
+            vec![(bar_x + 24, y), (bar_x + 30, y)],
+            INK,
+        ))?;
+        let s = if d == 0 {
+            "0".to_string()
+        } else {
+            format!("-{d}")
+        };
+        text(&root, (bar_x + 34, y - 7), &s, 2, INK, false)?;
+    }
+    let bar_label = "log10 p / p max";
+    text(
+        &root,
+        (bar_x + 76, by0 + (side + text_width(bar_label, 2)) / 2),
+        bar_label,
+        2,
+        INK,
+        true,
+    )?;
+
+    // Legend.
+    let ly = top + side + 80;
+    let mut lx = left;
+    root.draw(&Circle::new((lx + 8, ly + 7), 7, WHITE.stroke_width(3)))?;
+    text(&root, (lx + 24, ly), "true hand", 2, INK, false)?;
+    lx += 24 + text_width("true hand", 2) + 40;
+    root.draw(&PathElement::new(
+        vec![(lx, ly), (lx + 14, ly + 14)],
+        MAP_INK.stroke_width(3),
+    ))?;
+    root.draw(&PathElement::new(
+        vec![(lx, ly + 14), (lx + 14, ly)],
+        MAP_INK.stroke_width(3),
+    ))?;
+    let map_label = "MAP estimate (in this slice)";
+    text(&root, (lx + 24, ly), map_label, 2, INK, false)?;
+    lx += 24 + text_width(map_label, 2) + 40;
+    root.draw(&Rectangle::new(
+        [(lx, ly), (lx + 28, ly + 14)],
+        TABLE_INK.stroke_width(2),
+    ))?;
+    let table_label = "table (top outline, side section)";
+    text(&root, (lx + 38, ly), table_label, 2, INK, false)?;
+    root.present()?;
+    drop(root);
+    Ok(path)
+}
