@@ -1,5 +1,5 @@
-//! Particle filter step for 10^4, 10^5 and 10^6 particles: the peer workload T3
-//! (`../shared/peers/t3_particle.py`). Particles start uniform on [-1, 5] x [-1, 4]; a step
+//! Particle filter step for 10^4, 10^5 and 10^6 particles, the workload the Python peers time
+//! for a particle step. Particles start uniform on [-1, 5] x [-1, 4]; a step
 //! moves them by v = (0.01, 0.005) plus N(0, 0.02^2 I) noise, weights them by
 //! `exp(-(5 d)^2) + 1e-3` with `d` the distance to the boundary of the rectangle
 //! [0, 4] x [0, 3], normalises, computes the ESS and resamples systematically, every step.

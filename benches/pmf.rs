@@ -1,11 +1,10 @@
 //! Point-mass filter motion updates, renormalisation included (the timed call is one
 //! `predict`), from fixed smooth priors:
 //!
-//! - `pmf_motion`: 256x256, 512x512 and 1024x1024 grids, the peer workload T2
-//!   (`../shared/peers/t2_motion.py`): a sub-cell shift by `(vx, vy) = (-0.6, 1.35)` cells and an
+//! - `pmf_motion`: 256x256, 512x512 and 1024x1024 grids, the workload the Python peers time
+//!   for 2D motion: a sub-cell shift by `(vx, vy) = (-0.6, 1.35)` cells and an
 //!   isotropic Gaussian blur of 1.5 cells (truncated at 4 sigma), zero boundary.
-//! - `pmf_motion_3d`: 50^3 and 100^3 grids, the peer workload T5
-//!   (`../shared/peers/t5_motion3d.py`): a shift by `(vx, vy, vz) = (0.4, -0.7, 1.2)` cells and
+//! - `pmf_motion_3d`: 50^3 and 100^3 grids, the peers' 3D motion workload: a shift by `(vx, vy, vz) = (0.4, -0.7, 1.2)` cells and
 //!   the same blur, zero boundary.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};

@@ -140,6 +140,17 @@ fn left_ish<const D: usize>(p: &Point<D>) -> f64 {
     if p[0] < 3.0 { 0.8f64.ln() } else { 0.2f64.ln() }
 }
 
+/// Applies the informative reading and returns the belief's marginal and evidence after it.
+fn inform<const D: usize, F>(f: &mut F) -> (GridMarginal<D>, f64)
+where
+    F: BayesFilter<D>,
+    F::State: Position<D>,
+{
+    f.update_log_likelihood(&at::<D, F::State>(left_ish))
+        .unwrap();
+    (f.marginal(), f.log_evidence())
+}
+
 fn assert_normalised<const D: usize>(name: &str, m: &GridMarginal<D>) {
     let total: f64 = m.mass().iter().sum();
     assert!((total - 1.0).abs() < 1e-12, "{name}: mass sums to {total}");
@@ -214,9 +225,7 @@ impl Property for UniformLikelihoodChangesNothing {
         F: BayesFilter<D> + Clone,
         F::State: Position<D>,
     {
-        f.update_log_likelihood(&at::<D, F::State>(left_ish))
-            .unwrap();
-        let (before, ev) = (f.marginal(), f.log_evidence());
+        let (before, ev) = inform(&mut f);
         f.update_log_likelihood(&|_: &F::State| -1.7).unwrap();
         let d = f.marginal().max_abs_diff(&before).unwrap();
         assert!(
@@ -244,9 +253,7 @@ impl Property for IdentityMoveChangesNothing {
         F: BayesFilter<D> + Clone,
         F::State: Position<D>,
     {
-        f.update_log_likelihood(&at::<D, F::State>(left_ish))
-            .unwrap();
-        let (before, ev) = (f.marginal(), f.log_evidence());
+        let (before, ev) = inform(&mut f);
         f.predict(stay).unwrap();
         assert_eq!(f.marginal(), before, "{name}");
         assert_eq!(f.log_evidence(), ev, "{name}");
@@ -269,9 +276,7 @@ impl Property for ContradictionIsAnErrorAndChangesNothing {
         F: BayesFilter<D> + Clone,
         F::State: Position<D>,
     {
-        f.update_log_likelihood(&at::<D, F::State>(left_ish))
-            .unwrap();
-        let (before, ev) = (f.marginal(), f.log_evidence());
+        let (before, ev) = inform(&mut f);
         let impossible = f.update_log_likelihood(&|_: &F::State| f64::NEG_INFINITY);
         assert!(
             matches!(impossible, Err(Error::ZeroEvidence { .. })),

@@ -481,6 +481,49 @@ impl<const D: usize> Grid<D> {
         })
     }
 
+    /// Calls `f(index, cell)` for every cell in index order, walking lines along x (no division
+    /// per cell).
+    pub fn for_each_cell(&self, mut f: impl FnMut(usize, Cell<D>)) {
+        self.for_each_line(|start, outer| {
+            let mut c = Cell(outer);
+            for x in 0..self.dims[0] {
+                c.0[0] = x;
+                f(start + x, c);
+            }
+        });
+    }
+
+    /// Calls `f(index_range)` for every run of cells along x of the box `ranges` (one index
+    /// range per axis, as [`Grid::clip`] gives them), in index order; nothing for an empty box
+    /// or one reaching past the grid.
+    pub fn for_each_run_in(
+        &self,
+        ranges: &[std::ops::Range<usize>; D],
+        mut f: impl FnMut(std::ops::Range<usize>),
+    ) {
+        if (0..D).any(|k| ranges[k].is_empty() || ranges[k].end > self.dims[k]) {
+            return;
+        }
+        let strides = self.strides();
+        let mut outer: [usize; D] = std::array::from_fn(|k| ranges[k].start);
+        loop {
+            let base: usize = (1..D).map(|k| outer[k] * strides[k]).sum();
+            f(base + ranges[0].start..base + ranges[0].end);
+            let mut k = 1;
+            loop {
+                if k >= D {
+                    return;
+                }
+                outer[k] += 1;
+                if outer[k] < ranges[k].end {
+                    break;
+                }
+                outer[k] = ranges[k].start;
+                k += 1;
+            }
+        }
+    }
+
     /// Calls `f(start_index, outer)` for every line of cells along x, in index order: the line
     /// holds the cells `start_index .. start_index + width`, and `outer` are its coordinates
     /// along the other axes (`outer[0]` is unused and 0).
@@ -802,6 +845,24 @@ mod tests {
                 (10, 2, 1)
             ]
         );
+    }
+
+    #[test]
+    fn cells_and_box_runs_walk_in_index_order() {
+        let g = Grid3::new(4, 3, 2).unwrap();
+        let mut seen = Vec::new();
+        g.for_each_cell(|i, c| seen.push((i, c)));
+        let expect: Vec<_> = (0..g.len()).map(|i| (i, g.cell(i).unwrap())).collect();
+        assert_eq!(seen, expect);
+        let ranges = g.clip([1, -1, 1], [2, 1, 5]);
+        let mut runs = Vec::new();
+        g.for_each_run_in(&ranges, |r| runs.push(r));
+        // x in 1..3, y in 0..2, z = 1: two rows of the upper layer.
+        assert_eq!(runs, vec![13..15, 17..19]);
+        let mut none = 0;
+        g.for_each_run_in(&g.clip([5, 0, 0], [6, 0, 0]), |_| none += 1);
+        g.for_each_run_in(&[0..5, 0..1, 0..1], |_| none += 1);
+        assert_eq!(none, 0);
     }
 
     #[test]

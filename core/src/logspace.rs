@@ -55,9 +55,15 @@ pub fn weigh_by_log_likelihood(
     for (i, o) in out.iter_mut().enumerate().take(mass.len()) {
         *o = log_likelihood(i);
     }
-    let max = max_log_likelihood(mass, out)?;
+    weigh_logs_in_place(mass, out)
+}
+
+/// [`weigh_by_log_likelihood`] with the log-likelihoods already in `logs`: overwrites them with
+/// `mass[i] * exp(logs[i] - max)` and returns `(sum, max)`. On error `logs` is scratch.
+pub fn weigh_logs_in_place(mass: &[f64], logs: &mut [f64]) -> crate::Result<(f64, f64)> {
+    let max = max_log_likelihood(mass, logs)?;
     let mut z = 0.0;
-    for (o, &p) in out.iter_mut().zip(mass) {
+    for (o, &p) in logs.iter_mut().zip(mass) {
         *o = if p == 0.0 { 0.0 } else { p * (*o - max).exp() };
         z += *o;
     }

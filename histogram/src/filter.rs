@@ -194,11 +194,10 @@ impl<const D: usize> BayesFilter<D> for HistogramFilter<D> {
     where
         L: LogLikelihood<Cell<D>> + Sync + ?Sized,
     {
-        let grid = self.grid;
-        let (z, max) =
-            haptic_core::logspace::weigh_by_log_likelihood(&self.mass, &mut self.scratch, |i| {
-                likelihood.log_likelihood(&grid.cell_inside(i))
-            })?;
+        let logs = &mut self.scratch;
+        self.grid
+            .for_each_cell(|i, c| logs[i] = likelihood.log_likelihood(&c));
+        let (z, max) = haptic_core::logspace::weigh_logs_in_place(&self.mass, &mut self.scratch)?;
         self.commit(z, max, EvidenceSource::Measurement)
     }
 }

@@ -124,7 +124,7 @@ impl<const D: usize> JointHistogram<D> {
                 .min(grid.dims().into_iter().max().unwrap_or(1)) as i64;
             for o in grid.cells() {
                 let ranges = grid.clip(o.0.map(|v| v as i64 - r), o.0.map(|v| v as i64 + r));
-                for_each_box_run(grid, &ranges, |run| footprint_runs.push(run));
+                grid.for_each_run_in(&ranges, |run| footprint_runs.push(run));
                 footprint_at.push(footprint_runs.len());
             }
         }
@@ -318,35 +318,6 @@ impl<const D: usize> JointHistogram<D> {
     }
 }
 
-/// Calls `f(index_range)` for every run along x of the box `ranges` (one range per axis).
-fn for_each_box_run<const D: usize>(
-    grid: Grid<D>,
-    ranges: &[std::ops::Range<usize>; D],
-    mut f: impl FnMut(std::ops::Range<usize>),
-) {
-    if ranges.iter().any(|r| r.is_empty()) {
-        return;
-    }
-    let strides = grid.strides();
-    let mut outer: [usize; D] = std::array::from_fn(|k| ranges[k].start);
-    loop {
-        let base: usize = (1..D).map(|k| outer[k] * strides[k]).sum();
-        f(base + ranges[0].start..base + ranges[0].end);
-        let mut k = 1;
-        loop {
-            if k >= D {
-                return;
-            }
-            outer[k] += 1;
-            if outer[k] < ranges[k].end {
-                break;
-            }
-            outer[k] = ranges[k].start;
-            k += 1;
-        }
-    }
-}
-
 /// `out = sum of the agent blocks of the table` (the agent marginal).
 fn sum_blocks(table: &[f64], out: &mut [f64]) {
     out.fill(0.0);
@@ -500,9 +471,8 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
     {
         let grid = self.grid;
         sum_blocks(&self.table, &mut self.agent_buf);
-        for (i, l) in self.block_b.iter_mut().enumerate() {
-            *l = likelihood.log_likelihood(&grid.cell_inside(i));
-        }
+        let logs = &mut self.block_b;
+        grid.for_each_cell(|i, c| logs[i] = likelihood.log_likelihood(&c));
         let max = haptic_core::logspace::max_log_likelihood(&self.agent_buf, &self.block_b)?;
         let mut z = 0.0;
         for ((f, &l), &p) in self

@@ -109,7 +109,7 @@
 //! weight is below `1e-16 / N` are skipped by the object correlations (a total-variation change
 //! below 1e-16).
 //!
-//! Measured (criterion, `benches/mlmf.rs` of the workspace and of this crate, one core of the
+//! Measured (criterion, the workspace's `benches/mlmf.rs`, one core of the
 //! 2-core reference machine, radius-1 sensor with `p_detect = 0.9`, `p_false = 0.02`, seeded
 //! random-walk histories):
 //!
@@ -125,15 +125,15 @@
 //! N = 100, M = 2: 11 µs vs 4.3 ms; N = 400, M = 1: 17 µs vs 0.64 ms; N = 400, M = 3 (a 205 GB
 //! joint table): 38 µs. Per object the state is about 1.7 MB on a 96x96 grid (dense caches on
 //! the offset grid), so beyond a few objects it outgrows the core's 2 MiB L2, which is why the
-//! per-object cost of the marginals rises slowly with M. The dimension-generic code runs these
-//! 2D workloads as fast as the 2D-only code it replaced (timed side by side, best of repeated
-//! runs).
+//! per-object cost of the marginals rises slowly with M. The table is from the 2D-only code; the
+//! dimension-generic code, timed back to back with it on a later, slower day (96x96, K = 100),
+//! took 0.11 / 0.50 ms per step for M = 1 / 8 (against 0.17 / 0.45 ms) and 0.37 / 3.05 ms for
+//! all object marginals (against 0.33 / 2.88 ms).
 //!
-//! In 3D (this crate's `mlmf_3d`: a 24x24x24 room, N = 13824, offset grid 47^3, a 27-cell
-//! footprint; best of repeated runs on a shared machine, so upper bounds): a step costs about
-//! 0.35 ms per object; all object marginals 0.7-3.7 ms per object for K = 10 to 1000, the FFT
-//! over three axes taking over when the weighted start cells and the memory's support are both
-//! large.
+//! In 3D (`mlmf_3d`: a 24x24x24 room, N = 13824, offset grid 47^3, a 27-cell footprint, K =
+//! 100, the same slower day): a step costs 0.19 / 1.18 ms for M = 1 / 8, all object marginals
+//! 3.2 / 29 ms; the FFT over three axes takes over when the weighted start cells and the
+//! memory's support are both large.
 mod correlate;
 mod exact;
 mod memory;

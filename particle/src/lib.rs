@@ -102,7 +102,7 @@
 //! them as logarithms.
 //!
 //! ## Speed
-//! One step of the peer task T3 (2D points: motion with noise, a box-edge likelihood,
+//! One particle step (2D points: motion with noise, a box-edge likelihood,
 //! normalisation, ESS, systematic resampling) takes 0.16 / 1.6 / 20 ms for 10^4 / 10^5 / 10^6
 //! particles on one core of the reference machine, 5.6x / 6.7x / 6.8x faster than the
 //! vectorised numpy step measured in the same session (`benches/particle.rs`,

@@ -83,16 +83,16 @@
 //! plane, the z taps are gathered as whole contiguous planes and the y taps as runs of whole
 //! rows (vectorised sums over contiguous memory), then the x taps row by row as in 2D.
 //!
-//! Measured on one core (`benches/pmf.rs`; `benches/REPORT.md` has the runs side by side with
-//! the peers), shift (-0.6, 1.35) cells and sigma 1.5 cells: 0.35 / 1.8 / 6.5 ms on 256² / 512² /
-//! 1024² grids on the current reference machine (0.24 / 1.0 / 4.5 ms on the earlier, faster
-//! one), 8.8-10.5x faster than `scipy.ndimage.shift` + `gaussian_filter` measured in the same
-//! session. In 3D, the peer workload T5 (shift (0.4, -0.7, 1.2) cells, sigma 1.5 cells, 14 taps
-//! per axis, zero boundary) takes 1.05 ms on a 50³ grid and 7.9 ms on 100³, against 8.4 / 84 ms
-//! for `scipy.ndimage.shift` + `gaussian_filter` in the same run (8.0x / 10.6x). The 3D pass
-//! does about 42 multiply-adds per cell; in the default build (baseline x86-64, two doubles per
-//! vector) that is its arithmetic bound, so wider vectors by runtime CPU dispatch are the way
-//! to more speed.
+//! Measured on one core (`benches/pmf.rs`, `benches/REPORT.md`), shift (-0.6, 1.35) cells and
+//! sigma 1.5 cells: 0.24 / 1.0 / 4.5 ms on 256² / 512² / 1024² grids, 8.8-10.5x faster than
+//! `scipy.ndimage.shift` + `gaussian_filter` measured in the same session. On a later, slower
+//! day the dimension-generic pass took 0.35 / 1.84 / 6.54 ms against 0.40 / 1.70 / 7.30 ms for
+//! the 2D-only pass it replaced, run back to back. In 3D, the same workload (shift
+//! (0.4, -0.7, 1.2) cells, sigma 1.5 cells, 14 taps per axis, zero boundary) takes 1.05 ms on a
+//! 50³ grid and 7.9 ms on 100³, against 8.4 / 84 ms for `scipy.ndimage.shift` +
+//! `gaussian_filter` in the same run (8.0x / 10.6x). The 3D pass does about 42 multiply-adds
+//! per cell; in the default build (baseline x86-64, two doubles per vector) that is close to
+//! its arithmetic bound, so wider vectors by runtime CPU dispatch are the way to more speed.
 
 mod kernel;
 
@@ -461,12 +461,7 @@ impl<const D: usize> BayesFilter<D> for PointMassFilter<D> {
                 *l = likelihood.log_likelihood(&p);
             }
         });
-        let max = haptic_core::logspace::max_log_likelihood(&self.mass, &self.scratch)?;
-        let mut z = 0.0;
-        for (o, &p) in self.scratch.iter_mut().zip(&self.mass) {
-            *o = if p == 0.0 { 0.0 } else { p * (*o - max).exp() };
-            z += *o;
-        }
+        let (z, max) = haptic_core::logspace::weigh_logs_in_place(&self.mass, &mut self.scratch)?;
         self.commit(z, max, EvidenceSource::Measurement)
     }
 }
