@@ -448,8 +448,6 @@ fn main() -> Result<(), Box<dyn StdError>> {
         world,
         agent_prior,
         object_priors,
-        sensor,
-        grid,
     };
     match args.backend {
         Backend::Mlmf => {
@@ -474,8 +472,6 @@ struct Job<'a> {
     world: World,
     agent_prior: GridMarginal,
     object_priors: Vec<GridMarginal>,
-    sensor: ContactSensor,
-    grid: Grid2,
 }
 
 impl Job<'_> {
@@ -495,9 +491,8 @@ impl Job<'_> {
             mut world,
             agent_prior,
             object_priors,
-            sensor,
-            grid,
         } = self;
+        let (grid, sensor) = (world.grid, world.sensor);
         println!(
             "search_and_map: {}x{} room, {} objects, sensor radius {} (p_detect {}, p_false {}), {:?} filter ({:.2} MiB)",
             args.width,

@@ -22,6 +22,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use clap::Parser;
+use haptic::core::argmax;
 use haptic::core::sensing::{AxisBox, BoxWorld, Feature, FeatureSensor, FeatureVector};
 use haptic::pmf::{PmfConfig, PointMassFilter};
 use haptic::prelude::*;
@@ -98,12 +99,6 @@ impl Scene {
             top_layer: (0.4 * nf).floor() as usize,
             start,
         })
-    }
-
-    /// The cell holding a point (clamped to the volume).
-    fn cell(&self, p: Point3) -> Cell<3> {
-        let c = |v: f64| ((v / CELL).floor().max(0.0) as usize).min(self.n - 1);
-        Cell::at([c(p.x), c(p.y), c(p.z)])
     }
 }
 
@@ -319,9 +314,14 @@ fn render_step(
     let n = scene.n;
     let mass = pmf.mass();
     let peak = mass.iter().copied().fold(0.0, f64::max);
-    let at = |x: usize, y: usize, z: usize| mass[x + n * (y + n * z)];
-    let hc = scene.cell(hand);
-    let mc = scene.cell(pmf.map_estimate());
+    let grid = scene.frame.grid();
+    let at = |x: usize, y: usize, z: usize| mass[grid.index_inside(Cell::at([x, y, z]))];
+    // The hand stays in the volume (it starts there and only ever slides along the table).
+    let hc = scene
+        .frame
+        .cell_from_world(&hand)
+        .ok_or("the hand left the volume")?;
+    let mc = grid.cell_inside(argmax(mass));
     let cm = |v: f64| v / CELL;
     let (lo, hi) = (scene.table.min(), scene.table.max());
     let top_view = |i: usize, j: usize| at(i, j, hc.z());

@@ -1,8 +1,8 @@
 //! The `haptic` tool, driven in-process.
 
-use haptic::core::scenario::{Dim, FormatDim, ReplayOutput, Scenario};
+use haptic::core::scenario::{ReplayOutput, Scenario};
 
-use crate::common::{data, flatten, joint_for, max_diff};
+use crate::common::{data, flat, flatten, joint_for, max_diff};
 
 fn run(args: &[&str]) -> Result<String, haptic_cli::Failure> {
     run_stdin(args, "")
@@ -253,10 +253,6 @@ fn expected_3d(name: &str) -> ReplayOutput<3> {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
-fn flat3(a: &<Dim<3> as FormatDim<3>>::Array) -> Vec<f64> {
-    Dim::<3>::flatten(a)
-}
-
 fn parse3(out: &str) -> ReplayOutput<3> {
     serde_json::from_str(out).unwrap()
 }
@@ -291,7 +287,7 @@ fn replay_3d_prints_z_y_x_marginals_on_every_exact_backend() {
                     .all(|r| r.as_array().unwrap().len() == 4)
         }));
         let got = parse3(&out);
-        let d = max_diff(&flat3(&got.last.agent), &flat3(&exp.last.agent));
+        let d = max_diff(&flat(&got.last.agent), &flat(&exp.last.agent));
         assert!(d < 1e-9, "{backend}: agent differs by {d}");
         assert!(
             (got.last.log_evidence - exp.last.log_evidence).abs() < 1e-9,
@@ -309,10 +305,10 @@ fn replay_3d_with_objects_on_joint_and_mlmf() {
         let exp = expected_3d(name);
         for backend in ["joint", "mlmf"] {
             let got = parse3(&run(&["replay", "--backend", backend, &golden_3d(name)]).unwrap());
-            assert!(max_diff(&flat3(&got.last.agent), &flat3(&exp.last.agent)) < 1e-9);
+            assert!(max_diff(&flat(&got.last.agent), &flat(&exp.last.agent)) < 1e-9);
             assert_eq!(got.last.objects.len(), exp.last.objects.len());
             for (a, b) in got.last.objects.iter().zip(&exp.last.objects) {
-                assert!(max_diff(&flat3(a), &flat3(b)) < 1e-9, "{name} {backend}");
+                assert!(max_diff(&flat(a), &flat(b)) < 1e-9, "{name} {backend}");
             }
             assert!((got.last.log_evidence - exp.last.log_evidence).abs() < 1e-9);
         }
@@ -320,7 +316,7 @@ fn replay_3d_with_objects_on_joint_and_mlmf() {
     // Noise with an object: the joint is exact.
     let exp = expected_3d("h03-noise");
     let got = parse3(&run(&["replay", &golden_3d("h03-noise")]).unwrap());
-    assert!(max_diff(&flat3(&got.last.objects[0]), &flat3(&exp.last.objects[0])) < 1e-9);
+    assert!(max_diff(&flat(&got.last.objects[0]), &flat(&exp.last.objects[0])) < 1e-9);
     assert!((got.last.log_evidence - exp.last.log_evidence).abs() < 1e-9);
 }
 
@@ -341,7 +337,7 @@ fn every_step_in_3d() {
     use haptic::prelude::*;
     j.predict(&s.steps()[0].motion).unwrap();
     j.update(&s.steps()[0].reading).unwrap();
-    assert!(max_diff(&flat3(&steps[0].agent), j.agent_marginal().mass()) < 1e-15);
+    assert!(max_diff(&flat(&steps[0].agent), j.agent_marginal().mass()) < 1e-15);
     assert_eq!(steps[0].agent, j.agent_marginal().layers());
 }
 
@@ -349,10 +345,10 @@ fn every_step_in_3d() {
 fn pmf_and_particle_backends_replay_3d_rooms() {
     let hist = parse3(&run_stdin(&["replay", "--backend", "histogram", "-"], ROOM_3D).unwrap());
     let joint = parse3(&run_stdin(&["replay", "--backend", "joint", "-"], ROOM_3D).unwrap());
-    assert!(max_diff(&flat3(&hist.last.agent), &flat3(&joint.last.agent)) < 1e-15);
+    assert!(max_diff(&flat(&hist.last.agent), &flat(&joint.last.agent)) < 1e-15);
     assert!((hist.last.log_evidence - joint.last.log_evidence).abs() < 1e-12);
     let pmf = parse3(&run_stdin(&["replay", "--backend", "pmf", "-"], ROOM_3D).unwrap());
-    assert!(max_diff(&flat3(&pmf.last.agent), &flat3(&hist.last.agent)) < 1e-14);
+    assert!(max_diff(&flat(&pmf.last.agent), &flat(&hist.last.agent)) < 1e-14);
     assert!((pmf.last.log_evidence - hist.last.log_evidence).abs() < 1e-12);
     let args = [
         "replay",
@@ -366,9 +362,9 @@ fn pmf_and_particle_backends_replay_3d_rooms() {
     ];
     let pf = parse3(&run_stdin(&args, ROOM_3D).unwrap());
     let tv = 0.5
-        * flat3(&pf.last.agent)
+        * flat(&pf.last.agent)
             .iter()
-            .zip(flat3(&hist.last.agent))
+            .zip(flat(&hist.last.agent))
             .map(|(a, b)| (a - b).abs())
             .sum::<f64>();
     assert!(tv < 0.02, "particle total variation {tv}");
@@ -380,7 +376,7 @@ fn pmf_and_particle_backends_replay_3d_rooms() {
     // The particle and point-mass backends agree with the golden answer under 3D noise too.
     let exp = expected_3d("h04-agent-noise");
     let pmf = parse3(&run(&["replay", "--backend", "pmf", &golden_3d("h04-agent-noise")]).unwrap());
-    assert!(max_diff(&flat3(&pmf.last.agent), &flat3(&exp.last.agent)) < 1e-9);
+    assert!(max_diff(&flat(&pmf.last.agent), &flat(&exp.last.agent)) < 1e-9);
     assert!((pmf.last.log_evidence - exp.last.log_evidence).abs() < 1e-9);
 }
 

@@ -109,12 +109,13 @@ fn golden_files_roundtrip_through_the_writer() {
 // point-mass filter on scenarios without objects.
 
 mod three_d {
-    use haptic::core::scenario::{Dim, FormatDim, ReplayOutput, Scenario, Step};
+    use haptic::core::scenario::{ReplayOutput, Scenario};
     use haptic::mlmf::MeasurementMemoryFilter;
     use haptic::pmf::{PmfConfig, PointMassFilter};
     use haptic::prelude::*;
+    use haptic_cli::PmfStep;
 
-    use crate::common::{data, joint_for, max_diff};
+    use crate::common::{data, flat, joint_for, max_diff};
 
     fn text(name: &str) -> String {
         std::fs::read_to_string(data(&format!("golden-3d/{name}"))).unwrap()
@@ -126,10 +127,6 @@ mod three_d {
 
     fn expected(name: &str) -> ReplayOutput<3> {
         serde_json::from_str(&text(&format!("{name}.expected.json"))).unwrap()
-    }
-
-    fn flat(a: &<Dim<3> as FormatDim<3>>::Array) -> Vec<f64> {
-        Dim::<3>::flatten(a)
     }
 
     /// Asserts agreement with the expected answer to 1e-9 in every cell and in log evidence.
@@ -166,19 +163,10 @@ mod three_d {
         );
     }
 
-    /// One step of the point-mass filter on unit cells: the whole-cell move in metres, the
-    /// noise kernel, then the wall readings as a log-likelihood over cell centres.
-    fn pmf_step(s: &Scenario<3>, f: &mut PointMassFilter<3>, st: &Step<3>) -> Result<(), Error> {
-        let d = st.motion.delta;
-        f.predict(&Vector3::new(d[0] as f64, d[1] as f64, d[2] as f64))?;
-        if let Some(k) = &st.motion.noise {
-            f.apply_noise_kernel(k)?;
-        }
-        let (frame, sensor, walls) = (f.frame(), s.sensor(), st.reading.walls);
-        f.update_log_likelihood(&|p: &Point3| match frame.cell_from_world(p) {
-            Some(c) => sensor.wall_likelihood(s.grid(), &walls, c).ln(),
-            None => f64::NEG_INFINITY,
-        })
+    /// Replays `s` through the point-mass filter `f` as the tool's `pmf` backend does.
+    fn pmf_replay(s: &Scenario<3>, f: &mut PointMassFilter<3>) -> Result<ReplayOutput<3>, Error> {
+        let mut step = PmfStep::new(s.grid(), s.sensor());
+        s.replay_with(f, false, |f, st| step.apply(f, st))
     }
 
     fn pmf_for(s: &Scenario<3>) -> PointMassFilter<3> {
@@ -209,8 +197,7 @@ mod three_d {
             let mut f = HistogramFilter::new(s.agent_prior().clone(), s.sensor()).unwrap();
             agree(name, "histogram", &s.replay(&mut f, false).unwrap());
             let mut f = pmf_for(&s);
-            let out = s.replay_with(&mut f, false, |f, st| pmf_step(&s, f, st));
-            agree(name, "pmf", &out.unwrap());
+            agree(name, "pmf", &pmf_replay(&s, &mut f).unwrap());
             backends += 2;
         }
         backends
@@ -271,7 +258,10 @@ mod three_d {
     #[test]
     fn h07_contradiction_is_rejected_by_every_exact_backend() {
         let s = load("h07-contradiction");
-        assert!(text("h07-contradiction.expected.txt").starts_with("steps[2]:"));
+        // The fixture is the independent implementation's message, which ours extends.
+        let fixture = text("h07-contradiction.expected.txt");
+        let want = fixture.trim_end();
+        assert!(!want.is_empty());
         let ok = Scenario::new(
             s.grid(),
             s.agent_prior().clone(),
@@ -280,11 +270,17 @@ mod three_d {
             s.steps()[..2].to_vec(),
         )
         .unwrap();
-        let at_step_2 = |e: Error| match e {
-            Error::AtStep { step: 2, error } => {
-                assert!(matches!(*error, Error::ZeroEvidence { .. }), "{error}");
+        let at_step_2 = |e: Error| {
+            assert!(
+                e.to_string().starts_with(want),
+                "{e} does not read {want:?}"
+            );
+            match e {
+                Error::AtStep { step: 2, error } => {
+                    assert!(matches!(*error, Error::ZeroEvidence { .. }), "{error}");
+                }
+                other => panic!("unexpected error {other}"),
             }
-            other => panic!("unexpected error {other}"),
         };
         // Each backend fails at step 2 and is left as it was after step 1.
         let mut j = joint_for(&s);
@@ -307,10 +303,8 @@ mod three_d {
         assert_eq!(m.agent_marginal(), m2.agent_marginal());
         assert_eq!(m.log_evidence(), m2.log_evidence());
         let (mut p, mut p2) = (pmf_for(&s), pmf_for(&s));
-        let err = s.replay_with(&mut p, false, |f, st| pmf_step(&s, f, st));
-        at_step_2(err.unwrap_err());
-        ok.replay_with(&mut p2, false, |f, st| pmf_step(&s, f, st))
-            .unwrap();
+        at_step_2(pmf_replay(&s, &mut p).unwrap_err());
+        pmf_replay(&ok, &mut p2).unwrap();
         assert_eq!(p.mass(), p2.mass());
         assert_eq!(p.log_evidence(), p2.log_evidence());
         // The exact backends agree on the state they were left in.
@@ -330,6 +324,7 @@ mod three_d {
             assert_eq!(again.sensor(), s.sensor());
             let d = max_diff(again.agent_prior().mass(), s.agent_prior().mass());
             assert!(d < 1e-15, "{name}");
+            assert_eq!(again.num_objects(), s.num_objects(), "{name}");
             for (a, b) in again.object_priors().iter().zip(s.object_priors()) {
                 assert!(max_diff(a.mass(), b.mass()) < 1e-15, "{name}");
             }

@@ -4,6 +4,8 @@ use haptic::core::scenario::Scenario;
 use haptic::mlmf::{Correlation, MeasurementMemoryFilter, MlmfConfig};
 use haptic::prelude::*;
 use proptest::prelude::*;
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
 
 use crate::common::{Gen, Reference, data, joint_for, max_diff, random_scenario, rng};
 
@@ -549,4 +551,482 @@ fn agent_likelihood_is_the_one_way_in() {
     j.update_log_likelihood(&feature).unwrap();
     let (d, e) = compare(&f, &j);
     assert!(d < 1e-12 && e < 1e-12, "{d} {e}");
+}
+
+const STRATEGIES: [Correlation; 4] = [
+    Correlation::Auto,
+    Correlation::Direct,
+    Correlation::Sparse,
+    Correlation::Fft,
+];
+
+/// What a rejected step must leave as it was.
+type Snapshot<const D: usize> = (
+    GridMarginal<D>,
+    Vec<GridMarginal<D>>,
+    f64,
+    usize,
+    Vec<usize>,
+);
+
+fn snapshot<const D: usize>(f: &MeasurementMemoryFilter<D>) -> Snapshot<D> {
+    (
+        f.agent_marginal(),
+        f.object_marginals().unwrap(),
+        f.log_evidence(),
+        f.num_branches(),
+        f.memory_entries(),
+    )
+}
+
+/// A kernel with weight on the centre and on one or two random taps (diagonals included), unlike
+/// `random_scenario`'s axis-neighbour kernels.
+fn skewed_kernel<const D: usize>(rng: &mut ChaCha8Rng) -> NoiseKernel<D> {
+    let len = NoiseKernel::<D>::LEN;
+    let mut w = vec![0.0; len];
+    w[(len - 1) / 2] = 0.5 + rng.random::<f64>();
+    for _ in 0..rng.random_range(1..=2) {
+        w[rng.random_range(0..len)] += 0.1 + rng.random::<f64>();
+    }
+    let total: f64 = w.iter().sum();
+    w.iter_mut().for_each(|v| *v /= total);
+    NoiseKernel::from_weights(&w).unwrap()
+}
+
+/// An agent log-likelihood per cell, impossible (`-inf`) on some cells.
+fn agent_log_likelihood(rng: &mut ChaCha8Rng, n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|_| {
+            if rng.random_bool(0.15) {
+                f64::NEG_INFINITY
+            } else {
+                (0.05 + rng.random::<f64>()).ln()
+            }
+        })
+        .collect()
+}
+
+/// One call on both filters: both accept, or both reject and the MLMF is left as it was.
+fn agree<const D: usize>(
+    f: &mut MeasurementMemoryFilter<D>,
+    j: &mut JointHistogram<D>,
+    t: usize,
+    what: &str,
+    on_mlmf: impl FnOnce(&mut MeasurementMemoryFilter<D>) -> Result<(), Error>,
+    on_joint: impl FnOnce(&mut JointHistogram<D>) -> Result<(), Error>,
+) -> Result<(), TestCaseError> {
+    let before = snapshot(f);
+    match (on_mlmf(f), on_joint(j)) {
+        (Ok(()), Ok(())) => {}
+        (Err(e), Err(_)) => {
+            prop_assert!(
+                matches!(e, Error::ZeroEvidence { .. }),
+                "step {t} {what}: {e}"
+            );
+            prop_assert_eq!(
+                snapshot(f),
+                before,
+                "step {} {} changed the filter",
+                t,
+                what
+            );
+        }
+        (a, b) => prop_assert!(false, "step {t} {what}: mlmf {a:?}, joint {b:?}"),
+    }
+    Ok(())
+}
+
+/// Runs a scenario through the unpruned MLMF and the joint histogram call by call, with agent
+/// log-likelihood updates mixed in and (when `skew`) the noise kernels swapped for skewed ones:
+/// both accept or both reject every call, a rejected call leaves the MLMF as it was (and the
+/// run goes on), and at the end every cell of every marginal, with each correlation strategy
+/// and object by object, and the log evidence agree to 1e-9.
+fn check_stepwise<const D: usize>(
+    s: &Scenario<D>,
+    seed: u64,
+    skew: bool,
+) -> Result<(), TestCaseError> {
+    let config = MlmfConfig {
+        max_branches: usize::MAX,
+        ..MlmfConfig::default()
+    };
+    let mut f = MeasurementMemoryFilter::with_config(
+        s.agent_prior().clone(),
+        s.object_priors().to_vec(),
+        s.sensor(),
+        config,
+    )
+    .unwrap();
+    let mut j = joint_for(s);
+    let mut r = rng(seed ^ 0x5eed);
+    let n = s.grid().len();
+    for (t, st) in s.steps().iter().enumerate() {
+        let mut mv = st.motion;
+        if skew && mv.noise.is_some() {
+            mv.noise = Some(skewed_kernel(&mut r));
+        }
+        let agent = r.random_bool(0.3).then(|| agent_log_likelihood(&mut r, n));
+        let grid = s.grid();
+        agree(
+            &mut f,
+            &mut j,
+            t,
+            "predict",
+            |f| f.predict(&mv),
+            |j| j.predict(&mv),
+        )?;
+        let reading = &st.reading;
+        agree(
+            &mut f,
+            &mut j,
+            t,
+            "update",
+            |f| f.update(reading),
+            |j| j.update(reading),
+        )?;
+        if let Some(l) = agent {
+            let l = |c: &Cell<D>| l[grid.index(*c).unwrap()];
+            agree(
+                &mut f,
+                &mut j,
+                t,
+                "agent",
+                |f| f.update_log_likelihood(&l),
+                |j| j.update_log_likelihood(&l),
+            )?;
+        }
+    }
+    prop_assert_eq!(f.pruned_mass(), 0.0);
+    let d = max_diff(f.agent_marginal().mass(), j.agent_marginal().mass());
+    prop_assert!(d < 1e-9, "agent marginal differs by {d}");
+    let e = (f.log_evidence() - j.log_evidence()).abs();
+    prop_assert!(
+        e < 1e-9,
+        "log evidence {} vs {}",
+        f.log_evidence(),
+        j.log_evidence()
+    );
+    let expected = j.object_marginals().unwrap();
+    for how in STRATEGIES {
+        for (k, (o, x)) in f
+            .object_marginals_with(how)
+            .iter()
+            .zip(&expected)
+            .enumerate()
+        {
+            let d = max_diff(o.mass(), x.mass());
+            prop_assert!(d < 1e-9, "object {k} ({how:?}) differs by {d}");
+        }
+    }
+    for (k, x) in expected.iter().enumerate() {
+        let d = max_diff(f.object_marginal(k).unwrap().mass(), x.mass());
+        prop_assert!(d < 1e-9, "object {k} alone differs by {d}");
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// True 1D grids (`Grid1`), up to 3 objects, long histories, with and without (skewed)
+    /// noise, agent log-likelihoods mixed in, every correlation strategy.
+    #[test]
+    fn mlmf_stepwise_1d(seed in any::<u64>(), noise in any::<bool>(), flip in prop_oneof![Just(0.0), Just(0.1)]) {
+        let g = Gen { max_objects: 3, max_width: 7, max_steps: 25, noise, ..Gen::default() };
+        check_stepwise(&random_scenario::<1>(&mut rng(seed), g, flip), seed, true)?;
+    }
+
+    /// 2D with skewed noise kernels (diagonal taps) and agent log-likelihoods.
+    #[test]
+    fn mlmf_stepwise_2d_with_noise(seed in any::<u64>(), perfect_sensor in any::<bool>()) {
+        let g = Gen { max_objects: 2, max_width: 4, max_height: 3, max_steps: 12, perfect_sensor, ..Gen::default() };
+        check_stepwise(&random_scenario::<2>(&mut rng(seed), g, 0.1), seed, true)?;
+    }
+
+    /// 3D, deterministic and noisy (3^3 kernels with diagonal taps), contradictions rejected
+    /// call by call.
+    #[test]
+    fn mlmf_stepwise_3d(seed in any::<u64>(), noise in any::<bool>(), flip in prop_oneof![Just(0.0), Just(0.1)]) {
+        let g = Gen { max_objects: 2, max_width: 3, max_height: 2, max_depth: 2, max_steps: 8, noise, ..Gen::default() };
+        check_stepwise(&random_scenario::<3>(&mut rng(seed), g, flip), seed, true)?;
+    }
+
+    /// Thin 3D boxes (width 1, height up to 2, depth up to 5) behave like their 1D and 2D
+    /// cousins.
+    #[test]
+    fn mlmf_stepwise_3d_thin_boxes(seed in any::<u64>()) {
+        let g = Gen { max_objects: 2, max_width: 1, max_height: 2, max_depth: 5, max_steps: 16, noise: false, ..Gen::default() };
+        check_stepwise(&random_scenario::<3>(&mut rng(seed), g, 0.05), seed, false)?;
+    }
+}
+
+#[test]
+fn paper_one_object_check_in_1d() {
+    // `paper_one_object_check` on a `Grid1`.
+    let g = Grid1::new(11).unwrap();
+    let mut w = vec![0.0; 11];
+    w[3] = 0.23;
+    w[4] = 0.5;
+    w[5] = 0.27;
+    let prior = GridMarginal::from_weights(g, w.clone()).unwrap();
+    let mut f = MeasurementMemoryFilter::new(
+        prior,
+        vec![GridMarginal::uniform(g)],
+        ContactSensor::perfect(0),
+    )
+    .unwrap();
+    f.predict(&GridMove::by([2])).unwrap();
+    f.update(&Reading::contacts(vec![Some(false)])).unwrap();
+    assert_eq!(f.displacement(), [2]);
+    let o = f.object_marginal(0).unwrap();
+    for x in 0..11 {
+        let pa = if x >= 2 { w[x - 2] } else { 0.0 };
+        assert!((o.mass()[x] - (1.0 - pa) / 10.0).abs() < 1e-15, "cell {x}");
+    }
+    let a = f.agent_marginal();
+    for x in 2..11 {
+        assert!((a.mass()[x] - w[x - 2]).abs() < 1e-15);
+    }
+}
+
+#[test]
+fn a_3d_contact_pins_the_object_to_the_agents_cube() {
+    // The agent known at (1, 1, 1) of a 4x4x4 room touches the object with a perfect radius-1
+    // sensor: the object lies in the 27 cells around it, uniformly.
+    let g = Grid3::new(4, 4, 4).unwrap();
+    let agent = GridMarginal::delta(g, Cell::at([1, 1, 1])).unwrap();
+    let mut f = MeasurementMemoryFilter::new(
+        agent,
+        vec![GridMarginal::uniform(g)],
+        ContactSensor::perfect(1),
+    )
+    .unwrap();
+    f.update(&Reading::contacts(vec![Some(true)])).unwrap();
+    let o = f.object_marginal(0).unwrap();
+    for c in g.cells() {
+        let inside = c.0.iter().all(|&x| x <= 2);
+        let expect = if inside { 1.0 / 27.0 } else { 0.0 };
+        assert!((o.at(c) - expect).abs() < 1e-15, "{c}");
+    }
+    assert!((f.log_evidence() - (27.0f64 / 64.0).ln()).abs() < 1e-14);
+    // Up two floors it feels the ceiling: it was at z = 1 and is at z = 3.
+    f.predict(&GridMove::by([0, 0, 2])).unwrap();
+    let walls = WallReadings([[None; 2], [None; 2], [None, Some(true)]]);
+    f.update(&Reading {
+        contacts: vec![None],
+        walls,
+    })
+    .unwrap();
+    assert_eq!(f.map_estimate(), Cell::at([1, 1, 3]));
+    assert_eq!(f.displacement(), [0, 0, 2]);
+}
+
+#[test]
+fn errors_leave_the_filter_as_it_was_in_3d() {
+    let g = Grid3::new(3, 3, 2).unwrap();
+    let u = GridMarginal::uniform(g);
+    let mut f = MeasurementMemoryFilter::new(u.clone(), vec![u.clone()], ContactSensor::perfect(0))
+        .unwrap();
+    f.predict(&GridMove::by([1, 0, 1])).unwrap();
+    f.update(&Reading::contacts(vec![Some(true)])).unwrap();
+    let before = snapshot(&f);
+    assert!(matches!(
+        f.update(&Reading::contacts(vec![None, None])),
+        Err(Error::ShapeMismatch { .. })
+    ));
+    assert!(matches!(
+        f.predict(&GridMove::by([0, 0, 5])),
+        Err(Error::ZeroEvidence {
+            during: EvidenceSource::Motion
+        })
+    ));
+    assert!(f.predict(&GridMove::by([i64::MAX, 0, 0])).is_err());
+    // Touched here with a perfect sensor, now not touched: impossible.
+    assert!(matches!(
+        f.update(&Reading::contacts(vec![Some(false)])),
+        Err(Error::ZeroEvidence {
+            during: EvidenceSource::Measurement
+        })
+    ));
+    // The agent is at z = 1 (it moved up from z = 0), so it cannot be off the ceiling.
+    let walls = WallReadings([[None; 2], [None; 2], [None, Some(false)]]);
+    assert!(f.update(&Reading::of_walls(walls)).is_err());
+    // NaN and +inf likelihoods name the agent's cell (x = 2 holds agents only at x = 2).
+    match f.update_log_likelihood(&|c: &Cell<3>| {
+        if c.x() == 2 && c.z() == 1 {
+            f64::NAN
+        } else {
+            0.0
+        }
+    }) {
+        Err(Error::InvalidLikelihood { index, .. }) => {
+            let c = g.cell(index).unwrap();
+            assert!(c.x() == 2 && c.z() == 1, "{c}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(matches!(
+        f.update_log_likelihood(&|_: &Cell<3>| f64::INFINITY),
+        Err(Error::InvalidLikelihood { .. })
+    ));
+    assert!(matches!(
+        f.update_log_likelihood(&|_: &Cell<3>| f64::NEG_INFINITY),
+        Err(Error::ZeroEvidence { .. })
+    ));
+    assert_eq!(snapshot(&f), before);
+    let other = GridMarginal::uniform(Grid3::new(3, 3, 3).unwrap());
+    assert!(matches!(
+        MeasurementMemoryFilter::new(u.clone(), vec![other], ContactSensor::perfect(0)),
+        Err(Error::GridMismatch { .. })
+    ));
+}
+
+#[test]
+fn memory_budget_is_checked_before_allocating_in_3d() {
+    // 400^3 cells and 2 objects: about 40 GB of offset-grid caches, refused up front.
+    let g = Grid3::new(400, 400, 400).unwrap();
+    let u = GridMarginal::uniform(g);
+    let e = MeasurementMemoryFilter::new(u.clone(), vec![u.clone(); 2], ContactSensor::perfect(1))
+        .unwrap_err();
+    assert!(matches!(e, Error::MemoryBudget { .. }), "{e}");
+    // No objects and a radius-399 sensor: no footprint is built (it would be 799^3 entries),
+    // and the per-cell buffers alone (3 GB) are over a 1 GiB budget.
+    let config = MlmfConfig {
+        memory_budget: 1 << 30,
+        ..MlmfConfig::default()
+    };
+    let e = MeasurementMemoryFilter::with_config(
+        u.clone(),
+        vec![],
+        ContactSensor::perfect(399),
+        config,
+    )
+    .unwrap_err();
+    assert!(matches!(e, Error::MemoryBudget { .. }), "{e}");
+    let small = Grid3::new(4, 4, 4).unwrap();
+    let su = GridMarginal::uniform(small);
+    let config = MlmfConfig {
+        memory_budget: 10_000,
+        ..MlmfConfig::default()
+    };
+    let e = MeasurementMemoryFilter::with_config(
+        su.clone(),
+        vec![su.clone()],
+        ContactSensor::perfect(0),
+        config,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("budget of 10000 bytes"), "{e}");
+    let config = MlmfConfig {
+        max_branches: 0,
+        ..MlmfConfig::default()
+    };
+    assert!(
+        MeasurementMemoryFilter::with_config(su.clone(), vec![], ContactSensor::perfect(0), config)
+            .is_err()
+    );
+}
+
+#[test]
+fn the_sensor_footprint_counts_against_the_budget() {
+    // A 30^3 room, one object: about 10 MB of caches, but a radius-29 sensor's footprint spans
+    // the whole 59^3 offset grid, and with its scratch and the object's undo record of it
+    // about 11 MB more. A 15 MB budget takes the radius-1 filter and refuses the radius-29 one
+    // before allocating.
+    let g = Grid3::new(30, 30, 30).unwrap();
+    let u = GridMarginal::uniform(g);
+    let config = MlmfConfig {
+        memory_budget: 15_000_000,
+        ..MlmfConfig::default()
+    };
+    let small = MeasurementMemoryFilter::with_config(
+        u.clone(),
+        vec![u.clone()],
+        ContactSensor::perfect(1),
+        config,
+    )
+    .unwrap();
+    assert!(small.memory_bytes() < 15_000_000);
+    let e = MeasurementMemoryFilter::with_config(
+        u.clone(),
+        vec![u.clone()],
+        ContactSensor::perfect(29),
+        config,
+    )
+    .unwrap_err();
+    assert!(matches!(e, Error::MemoryBudget { .. }), "{e}");
+    // Without the budget it is built, and reports the footprint's bytes.
+    let big = MeasurementMemoryFilter::new(u.clone(), vec![u.clone()], ContactSensor::perfect(29))
+        .unwrap();
+    assert!(big.memory_bytes() > small.memory_bytes() + 59 * 59 * 59 * 50);
+    // Without objects no footprint is built at all.
+    let none = MeasurementMemoryFilter::new(u.clone(), vec![], ContactSensor::perfect(29)).unwrap();
+    assert!(none.memory_bytes() < 30 * 30 * 30 * 8 * 6 + 10_000);
+}
+
+#[test]
+fn readings_at_one_displacement_merge_in_3d() {
+    let g = Grid3::new(3, 3, 2).unwrap();
+    let u = GridMarginal::uniform(g);
+    let sensor = ContactSensor::new(1, 0.8, 0.1).unwrap();
+    let mut f = MeasurementMemoryFilter::new(u.clone(), vec![u.clone()], sensor).unwrap();
+    let mut j = JointHistogram::new(u.clone(), vec![u], sensor).unwrap();
+    // Walk around a unit square in the xz plane 25 times: 4 displacements, 100 readings.
+    let moves = [[1, 0, 0], [0, 0, 1], [-1, 0, 0], [0, 0, -1]];
+    for k in 0..100 {
+        let r = Reading::contacts(vec![Some(k % 7 == 0)]);
+        step(&mut f, &GridMove::by(moves[k % 4]), &r);
+        step(&mut j, &GridMove::by(moves[k % 4]), &r);
+    }
+    assert_eq!(f.memory_entries(), vec![4]);
+    let (d, e) = compare(&f, &j);
+    assert!(d < 1e-9 && e < 1e-9, "{d} {e}");
+}
+
+#[test]
+fn a_fixed_2d_run_with_every_kind_of_call_agrees() {
+    // A hand-made run with walls, a noisy move, contacts and an agent log-likelihood, as a
+    // regression anchor beside the property tests.
+    let g = Grid2::new(5, 4).unwrap();
+    let u = GridMarginal::uniform(g);
+    let obj = GridMarginal::delta(g, Cell::new(4, 3)).unwrap();
+    let sensor = ContactSensor::new(1, 0.9, 0.05).unwrap();
+    let config = MlmfConfig {
+        max_branches: usize::MAX,
+        ..MlmfConfig::default()
+    };
+    let mut f = MeasurementMemoryFilter::with_config(
+        u.clone(),
+        vec![obj.clone(), u.clone()],
+        sensor,
+        config,
+    )
+    .unwrap();
+    let mut j = JointHistogram::new(u.clone(), vec![obj, u], sensor).unwrap();
+    let noisy = GridMove::shift(1, 0)
+        .with_noise(NoiseKernel::new([[0.0, 0.1, 0.0], [0.1, 0.6, 0.1], [0.0, 0.1, 0.0]]).unwrap());
+    let walls = Reading {
+        contacts: vec![Some(false), Some(true)],
+        walls: WallReadings::new([Some(false), None, None, Some(true)]),
+    };
+    step(&mut f, &GridMove::shift(1, 1), &walls);
+    step(&mut j, &GridMove::shift(1, 1), &walls);
+    let r = Reading::contacts(vec![Some(true), None]);
+    step(&mut f, &noisy, &r);
+    step(&mut j, &noisy, &r);
+    let feature = |c: &Cell<2>| -((c.x() + 5 * c.y()) as f64) / 10.0;
+    f.update_log_likelihood(&feature).unwrap();
+    j.update_log_likelihood(&feature).unwrap();
+    assert!(f.num_branches() > 1);
+    let (d, e) = compare(&f, &j);
+    assert!(d < 1e-9 && e < 1e-9, "{d} {e}");
+    for how in STRATEGIES {
+        for (o, x) in f
+            .object_marginals_with(how)
+            .iter()
+            .zip(j.object_marginals().unwrap())
+        {
+            assert!(max_diff(o.mass(), x.mass()) < 1e-9, "{how:?}");
+        }
+    }
 }

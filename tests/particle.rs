@@ -1,6 +1,6 @@
 //! Resampling schemes and the particle filter.
 
-use haptic::core::{GridFrame, Point2, Vector2};
+use haptic::core::{GridFrame, Point2, Vector2, WallReadings};
 use haptic::particle::{
     Multinomial, ParticleConfig, ParticleFilter, Resampler, Residual, Scheme, Stratified,
     Systematic,
@@ -181,15 +181,10 @@ fn converge(grid: Grid2, prior: GridMarginal, steps: &[StepSpec], seed: u64) -> 
         hist.predict(&GridMove::shift(dx, dy)).unwrap();
         hist.update(&Reading::walls(walls)).unwrap();
         pf.predict(&Vector2::new(dx as f64, dy as f64)).unwrap();
+        let readings = WallReadings::new(walls);
         let like = move |p: &Point2| {
             let c = Cell::new(p.x.floor() as usize, p.y.floor() as usize);
-            let mut l = 1.0;
-            for (r, wall) in walls.iter().zip(Wall::all(2)) {
-                if let Some(y) = r {
-                    l *= sensor.likelihood(*y, grid.touches(c, wall));
-                }
-            }
-            l
+            sensor.wall_likelihood(grid, &readings, c)
         };
         pf.update_likelihood(like).unwrap();
     }

@@ -37,8 +37,14 @@ fn whole_cell_replay<const D: usize>(s: &Scenario<D>) -> Result<(), TestCaseErro
             .predict(&st.motion)
             .and_then(|_| hist.update(&st.reading));
         let v = Vector::<D>::from_fn(|k, _| st.motion.delta[k] as f64);
-        let p = pmf
-            .predict(&v)
+        let before = pmf.mass().to_vec();
+        let moved = pmf.predict(&v);
+        // A failed move leaves the belief as it was; no move leaves it untouched (not even
+        // renormalised).
+        if moved.is_err() || v == Vector::<D>::zeros() {
+            prop_assert_eq!(pmf.mass(), &before[..]);
+        }
+        let p = moved
             .and_then(|_| {
                 st.motion
                     .noise
@@ -302,13 +308,32 @@ fn clamped_motion_conserves_mass_in_every_dimension() {
     let mut f1 =
         PointMassFilter::new(GridFrame::unit(g1), GridMarginal::uniform(g1), config).unwrap();
     let g3 = Grid3::new(6, 5, 4).unwrap();
-    let mut f3 =
-        PointMassFilter::new(GridFrame::unit(g3), GridMarginal::uniform(g3), config).unwrap();
     for step in 0..10 {
         let s = if step % 3 == 0 { -1.0 } else { 1.0 };
         f1.predict(&Vector::<1>::new(2.6 * s)).unwrap();
-        f3.predict(&Vector3::new(1.3 * s, -2.2, 0.7 * s)).unwrap();
-        assert!(f1.log_evidence().abs() < 1e-12 && f3.log_evidence().abs() < 1e-12);
+        assert!(f1.log_evidence().abs() < 1e-12);
+    }
+    // In 3D by the direct pass and by FFT, from a corner.
+    let corner = GridMarginal::delta(g3, Cell::at([1, 4, 3])).unwrap();
+    for fft_taps in [usize::MAX, 0] {
+        let config = PmfConfig { fft_taps, ..config };
+        let mut f3 = PointMassFilter::new(GridFrame::unit(g3), corner.clone(), config).unwrap();
+        for step in 0..10 {
+            let s = if step % 3 == 0 { -1.0 } else { 1.0 };
+            f3.predict(&Vector3::new(1.3 * s, -2.2, 0.7 * s)).unwrap();
+            assert!(f3.log_evidence().abs() < 1e-12, "{}", f3.log_evidence());
+        }
+        // Far off the grid (with noise that does not grow): all mass piles up on the clamped
+        // edge, none is lost.
+        let config = PmfConfig { k: 0.0, ..config };
+        let mut f3 = PointMassFilter::new(GridFrame::unit(g3), f3.marginal(), config).unwrap();
+        f3.predict(&Vector3::new(1e300, -1e300, 0.0)).unwrap();
+        assert!(f3.log_evidence().abs() < 1e-12);
+        for c in g3.cells() {
+            if f3.marginal().at(c) > 0.0 {
+                assert!(c.x() == 5 && c.y() == 0, "{c}");
+            }
+        }
     }
 }
 

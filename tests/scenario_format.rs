@@ -115,6 +115,31 @@ fn version_is_one_or_two() {
             "{msg}"
         );
     }
+    let (path, _) = reject(|v| v["version"] = serde_json::json!("2"));
+    assert_eq!(path, "version");
+}
+
+#[test]
+fn a_2d_file_is_written_as_version_1_exactly() {
+    let s = Scenario::<2>::from_json(
+        r#"{"version": 2, "grid": {"width": 2, "height": 1}, "agent_prior": "uniform",
+            "sensor": {"radius": 0, "p_detect": 1, "p_false": 0},
+            "steps": [{"move": [1, 0], "walls": [null, true, null, null]},
+                      {"move": [0, 0], "noise": [[0, 0, 0], [0.25, 0.75, 0], [0, 0, 0]]}]}"#,
+    )
+    .unwrap();
+    assert_eq!(
+        s.to_json(),
+        concat!(
+            r#"{"version":1,"grid":{"width":2,"height":1},"agent_prior":[[0.5,0.5]],"#,
+            r#""objects":[],"sensor":{"radius":0,"p_detect":1.0,"p_false":0.0},"#,
+            r#""steps":[{"move":[1,0],"contacts":[],"walls":[null,1,null,null]},"#,
+            r#"{"move":[0,0],"contacts":[],"noise":[[0.0,0.0,0.0],[0.25,0.75,0.0],[0.0,0.0,0.0]]}]}"#
+        )
+    );
+    let full = Scenario::<2>::from_json(GOOD).unwrap();
+    assert_eq!(Scenario::<2>::from_json(&full.to_json()).unwrap(), full);
+    assert_eq!(AnyScenario::from(full.clone()).to_json(), full.to_json());
 }
 
 #[test]
@@ -309,6 +334,9 @@ fn the_version_2_example_parses_with_its_meaning() {
     }
     assert!((s.object_priors()[0].at(Cell::at([4, 3, 2])) - 1.0 / 60.0).abs() < 1e-15);
     assert_eq!(s.steps()[0].motion, GridMove::by([1, 0, 0]));
+    assert_eq!(s.steps()[0].reading.contacts, vec![Some(false)]);
+    assert_eq!(s.steps()[1].motion.delta, [0, 0, 1]);
+    assert_eq!(s.steps()[1].reading.contacts, vec![Some(true)]);
     let walls = s.steps()[1].reading.walls;
     assert_eq!(walls.get(Wall::X_MIN), None);
     assert_eq!(walls.get(Wall::Y_MIN), Some(false));
@@ -323,6 +351,8 @@ fn the_version_2_example_parses_with_its_meaning() {
 
 #[test]
 fn any_scenario_chooses_by_the_depth() {
+    assert_eq!(AnyScenario::from_json(GOOD).unwrap().dimension(), 2);
+    assert_eq!(AnyScenario::from_json(GOOD_3D).unwrap().dimension(), 3);
     match AnyScenario::from_json(GOOD).unwrap() {
         AnyScenario::Two(s) => assert_eq!(s, Scenario::<2>::from_json(GOOD).unwrap()),
         other => panic!("a 2D file read as {}D", other.dimension()),
@@ -334,10 +364,16 @@ fn any_scenario_chooses_by_the_depth() {
         other => panic!("a 3D file read as {}D", other.dimension()),
     }
     // Each reader refuses the other dimension, naming the grid.
-    let err = Scenario::<2>::from_json(GOOD_3D).unwrap_err();
-    assert!(err.to_string().starts_with("grid.depth: "), "{err}");
-    let err = Scenario::<3>::from_json(GOOD).unwrap_err();
-    assert!(err.to_string().starts_with("grid: "), "{err}");
+    let err = Scenario::<2>::from_json(GOOD_3D).unwrap_err().to_string();
+    assert!(
+        err.starts_with("grid.depth: ") && err.contains("3D"),
+        "{err}"
+    );
+    let err = Scenario::<3>::from_json(GOOD).unwrap_err().to_string();
+    assert!(
+        err.starts_with("grid: ") && err.contains("depth") && err.contains("2D"),
+        "{err}"
+    );
     // Errors come through AnyScenario unchanged.
     let err = AnyScenario::from_json("[]").unwrap_err();
     assert!(err.to_string().starts_with("(root)"), "{err}");
@@ -347,10 +383,15 @@ fn any_scenario_chooses_by_the_depth() {
 fn version_1_is_2d_only() {
     let (path, msg) = reject_3d(|v| v["version"] = serde_json::json!(1));
     assert_eq!(path, "version");
-    assert!(msg.contains("2D only"), "{msg}");
-    let (path, msg) = reject_3d(|v| v["version"] = serde_json::json!(7));
-    assert_eq!(path, "version");
-    assert!(msg.contains("unsupported format version 7"), "{msg}");
+    assert!(msg.contains("2D only") && msg.contains("depth"), "{msg}");
+    for bad in [0, 3, 7] {
+        let (path, msg) = reject_3d(|v| v["version"] = serde_json::json!(bad));
+        assert_eq!(path, "version");
+        assert!(
+            msg.contains(&format!("unsupported format version {bad}")),
+            "{msg}"
+        );
+    }
     let err = AnyScenario::from_json(&{
         let mut v = value_3d();
         v["version"] = serde_json::json!(1);
@@ -383,8 +424,14 @@ fn a_3d_file_roundtrips_and_is_written_as_version_2() {
             [0, 0, 0, 0, 3]
         ]
     ]);
+    let objects = v["objects"].as_array_mut().unwrap();
+    objects.push(serde_json::json!({"box": [1, 1, 1, 3, 2, 2]}));
+    objects.push(serde_json::json!("uniform"));
+    v["steps"][0]["contacts"] = serde_json::json!([0, null, 1]);
+    v["steps"][1]["contacts"] = serde_json::json!([null, 1, 0]);
     v["steps"][0]["noise"] = kernel_3d(0.25);
     let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
+    assert_eq!(s.num_objects(), 3);
     assert_eq!(s.object_priors()[0].at(Cell::at([0, 0, 0])), 0.25);
     assert_eq!(s.object_priors()[0].at(Cell::at([4, 3, 2])), 0.75);
     let text = s.to_json();
@@ -400,9 +447,18 @@ fn a_3d_file_roundtrips_and_is_written_as_version_2() {
         written["steps"][1]["walls"],
         serde_json::json!([null, null, 0, null, 0, 1])
     );
+    assert_eq!(
+        written["steps"][0]["contacts"],
+        serde_json::json!([0, null, 1])
+    );
     let again = Scenario::<3>::from_json(&text).unwrap();
     assert_eq!(again, s);
     assert_eq!(again.to_json(), text);
+    match AnyScenario::from_json(&text).unwrap() {
+        AnyScenario::Three(t) => assert_eq!(t, s),
+        AnyScenario::Two(_) => panic!("a 3D file read as 2D"),
+    }
+    assert_eq!(AnyScenario::from(s.clone()).to_json(), text);
     assert!(!s.is_deterministic());
 }
 
@@ -413,31 +469,66 @@ fn fields_of_the_wrong_dimension_name_the_field() {
     assert!(msg.contains("3 displacements [dx, dy, dz]"), "{msg}");
     let (path, msg) = reject_3d(|v| v["steps"][1]["walls"] = serde_json::json!([0, 0, 0, 1]));
     assert_eq!(path, "steps[1].walls");
-    assert!(msg.contains("length") && msg.contains("z_max"), "{msg}");
+    assert!(
+        msg.contains("invalid length 4")
+            && msg.contains("[x_min, x_max, y_min, y_max, z_min, z_max]"),
+        "{msg}"
+    );
     let (path, msg) = reject_3d(|v| {
         v["steps"][0]["noise"] = serde_json::json!([[0, 0, 0], [0, 1, 0], [0, 0, 0]])
     });
     assert_eq!(path, "steps[0].noise");
-    assert!(msg.contains("3x3x3"), "{msg}");
+    assert!(
+        msg.contains("3x3x3 kernel k[l][j][i]") && msg.contains("nested 2 deep"),
+        "{msg}"
+    );
     let (path, msg) = reject_3d(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 2, 3]));
     assert_eq!(path, "agent_prior.box");
-    assert!(msg.contains("length 4"), "{msg}");
+    assert!(
+        msg.contains("length 4") && msg.contains("[x0, y0, z0, x1, y1, z1]"),
+        "{msg}"
+    );
     let (path, msg) = reject_3d(|v| v["objects"][0] = serde_json::json!(vec![vec![1.0; 5]; 4]));
     assert_eq!(path, "objects[0]");
-    assert!(msg.contains("[z][y][x]"), "{msg}");
+    assert!(msg.contains("nested 3 deep ([z][y][x])"), "{msg}");
     // And the other way round: 3D fields in a 2D file.
     let (path, msg) = reject(|v| v["steps"][1]["walls"] = serde_json::json!([0, 0, 0, 1, 0, 0]));
     assert_eq!(path, "steps[1].walls");
-    assert!(msg.contains("length 6"), "{msg}");
+    assert!(
+        msg.contains("length 6") && msg.contains("[left, right, down, up]"),
+        "{msg}"
+    );
     let (path, msg) = reject(|v| v["steps"][2]["noise"] = kernel_3d(0.1));
     assert_eq!(path, "steps[2].noise");
-    assert!(msg.contains("3x3 kernel"), "{msg}");
-    let (path, _) = reject(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 0, 2, 3, 0]));
+    assert!(msg.contains("3x3 kernel k[j][i]"), "{msg}");
+    let (path, msg) = reject(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 0, 2, 3, 0]));
     assert_eq!(path, "agent_prior.box");
+    assert!(
+        msg.contains("4 corner coordinates [x0, y0, x1, y1]"),
+        "{msg}"
+    );
     let (path, msg) =
         reject(|v| v["objects"][0] = serde_json::json!(vec![vec![vec![1.0; 6]; 4]; 2]));
     assert_eq!(path, "objects[0]");
-    assert!(msg.contains("[y][x]"), "{msg}");
+    assert!(msg.contains("nested 2 deep ([y][x])"), "{msg}");
+}
+
+#[test]
+fn nested_priors_in_3d() {
+    // Weight 3 at (x, y, z) = (4, 2, 1), weight 1 at (0, 3, 2).
+    let mut w = vec![vec![vec![0.0; 5]; 4]; 3];
+    w[1][2][4] = 3.0;
+    w[2][3][0] = 1.0;
+    let mut v = value_3d();
+    v["agent_prior"] = serde_json::json!(w);
+    let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
+    let p = s.agent_prior();
+    assert_eq!(p.at(Cell::at([4, 2, 1])), 0.75);
+    assert_eq!(p.at(Cell::at([0, 3, 2])), 0.25);
+    assert_eq!(p.mass().iter().filter(|&&m| m > 0.0).count(), 2);
+    w[1][2][4] = 0.75;
+    w[2][3][0] = 0.25;
+    assert_eq!(p.to_json(), serde_json::json!(w));
 }
 
 #[test]
@@ -451,6 +542,12 @@ fn nested_prior_shapes_in_3d() {
         v["objects"][0] = p;
     });
     assert_eq!(path, "objects[0]");
+    assert!(
+        msg.contains("expected 3 layers (the grid's depth), found 4"),
+        "{msg}"
+    );
+    let (path, msg) = reject_3d(|v| v["objects"][0] = serde_json::json!([]));
+    assert_eq!(path, "objects[0]");
     assert!(msg.contains("expected 3 layers"), "{msg}");
     let (path, msg) = reject_3d(|v| {
         let mut p = prior();
@@ -458,14 +555,41 @@ fn nested_prior_shapes_in_3d() {
         v["objects"][0] = p;
     });
     assert_eq!(path, "objects[0][2]");
-    assert!(msg.contains("expected 4 rows"), "{msg}");
+    assert!(
+        msg.contains("expected 4 rows (the grid's height), found 2"),
+        "{msg}"
+    );
     let (path, msg) = reject_3d(|v| {
         let mut p = prior();
         p[1][3] = serde_json::json!([1, 1]);
         v["objects"][0] = p;
     });
     assert_eq!(path, "objects[0][1][3]");
-    assert!(msg.contains("expected 5 weights"), "{msg}");
+    assert!(
+        msg.contains("expected 5 weights (the grid's width), found 2"),
+        "{msg}"
+    );
+    let (path, msg) = reject_3d(|v| {
+        let mut p = prior();
+        p[0][0][1] = serde_json::json!("x");
+        v["objects"][0] = p;
+    });
+    assert_eq!(path, "objects[0][0][0][1]");
+    assert!(msg.contains("expected a weight"), "{msg}");
+    let (path, msg) = reject_3d(|v| {
+        let mut p = prior();
+        p[0][1] = serde_json::json!(1);
+        v["objects"][0] = p;
+    });
+    assert_eq!(path, "objects[0][0][1]");
+    assert!(msg.contains("expected an array of 5 weights"), "{msg}");
+    let (path, msg) = reject_3d(|v| {
+        let mut p = prior();
+        p[2][0][0] = serde_json::json!([1]);
+        v["objects"][0] = p;
+    });
+    assert_eq!(path, "objects[0][2][0][0]");
+    assert!(msg.contains("found an array"), "{msg}");
     let (path, msg) = reject_3d(|v| {
         let mut p = prior();
         p[0][0][0] = serde_json::json!(-1);
@@ -488,7 +612,23 @@ fn boxes_in_3d() {
     let (path, msg) =
         reject_3d(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 2, 2, 3, 1]));
     assert_eq!(path, "agent_prior.box");
-    assert!(msg.contains("ordered"), "{msg}");
+    assert!(
+        msg.contains("ordered") && msg.contains("z0 <= z1") && msg.contains("[0, 0, 2, 2, 3, 1]"),
+        "{msg}"
+    );
+    let (path, _) = reject_3d(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, -1, 1, 1, 1]));
+    assert_eq!(path, "agent_prior.box");
+    let (path, _) =
+        reject_3d(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 0.5, 1, 1, 1]));
+    assert_eq!(path, "agent_prior.box[2]");
+    let mut v = value_3d();
+    v["agent_prior"] = serde_json::json!({"box": [1, 0, 2, 3, 1, 2]});
+    let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
+    let inside = |c: Cell<3>| (1..=3).contains(&c.x()) && c.y() <= 1 && c.z() == 2;
+    for c in s.grid().cells() {
+        let want = if inside(c) { 1.0 / 6.0 } else { 0.0 };
+        assert!((s.agent_prior().at(c) - want).abs() < 1e-15, "{c}");
+    }
     let mut v = value_3d();
     v["agent_prior"] = serde_json::json!({"box": [4, 3, 2, 4, 3, 2]});
     let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
@@ -514,12 +654,69 @@ fn kernels_and_readings_in_3d() {
         v["steps"][0]["noise"] = k;
     });
     assert_eq!(path, "steps[0].noise[1][2]");
+    let (path, msg) = reject_3d(|v| {
+        let mut k = kernel_3d(0.1);
+        k[2] = serde_json::json!([[0, 0, 0], [0, 0, 0]]);
+        v["steps"][0]["noise"] = k;
+    });
+    assert_eq!(path, "steps[0].noise[2]");
+    assert!(msg.contains("expected 3 kernel rows, found 2"), "{msg}");
+    let (path, msg) = reject_3d(|v| {
+        let mut k = kernel_3d(0.1);
+        k[0][0][2] = serde_json::json!("a");
+        v["steps"][0]["noise"] = k;
+    });
+    assert_eq!(path, "steps[0].noise[0][0][2]");
+    assert!(msg.contains("a kernel weight"), "{msg}");
     let (path, msg) = reject_3d(|v| v["steps"][0]["contacts"] = serde_json::json!([]));
     assert_eq!(path, "steps[0].contacts");
     assert!(msg.contains("one reading per object (1), found 0"), "{msg}");
     let (path, _) = reject_3d(|v| v["steps"][1]["walls"][4] = serde_json::json!("no"));
     assert_eq!(path, "steps[1].walls[4]");
+    let (path, _) = reject_3d(|v| v["steps"][1]["walls"][5] = serde_json::json!(2));
+    assert_eq!(path, "steps[1].walls[5]");
+    let (path, _) = reject_3d(|v| v["steps"][0]["move"][2] = serde_json::json!(0.5));
+    assert_eq!(path, "steps[0].move[2]");
+    let (path, msg) = reject_3d(|v| v["steps"][0]["moves"] = serde_json::json!([0, 0, 0]));
+    assert_eq!(path, "steps[0].moves");
+    assert!(msg.contains("unknown field"), "{msg}");
+}
+
+#[test]
+fn kernel_weights_are_k_l_j_i() {
+    // Displacement (i - 1, j - 1, l - 1) has weight k[l][j][i].
+    let mut k = kernel_3d(0.05);
+    k[1][1][1] = serde_json::json!(0.7);
+    k[0][1][1] = serde_json::json!(0.1); // dz = -1
+    k[1][1][2] = serde_json::json!(0.15); // dx = +1
+    let mut v = value_3d();
+    v["steps"][1]["noise"] = k;
+    let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
+    let taps: Vec<_> = s.steps()[1].motion.noise.unwrap().taps().collect();
+    assert_eq!(
+        taps,
+        vec![
+            ([0, 0, -1], 0.1),
+            ([0, 0, 0], 0.7),
+            ([1, 0, 0], 0.15),
+            ([0, 0, 1], 0.05)
+        ]
+    );
+    let written: serde_json::Value = serde_json::from_str(&s.to_json()).unwrap();
+    assert_eq!(written["steps"][1]["noise"][0][1][1], 0.1);
+    assert_eq!(written["steps"][1]["noise"][1][1][2], 0.15);
+}
+
+#[test]
+fn grid_extents_in_3d() {
     let (path, msg) = reject_3d(|v| v["grid"]["depth"] = serde_json::json!(0));
     assert_eq!(path, "grid");
     assert!(msg.contains("at least 1"), "{msg}");
+    let (path, _) = reject_3d(|v| v["grid"]["depth"] = serde_json::json!(-1));
+    assert_eq!(path, "grid.depth");
+    let (path, msg) = reject_3d(|v| {
+        v["grid"] = serde_json::json!({"width": 1000, "height": 1000, "depth": 1000})
+    });
+    assert_eq!(path, "grid");
+    assert!(msg.contains("more than"), "{msg}");
 }

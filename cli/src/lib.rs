@@ -36,10 +36,8 @@
 use std::io::{Read, Write};
 
 use clap::{Parser, Subcommand, ValueEnum};
-use haptic_core::scenario::{AnyScenario, Dim, FormatDim, ReplayOutput, Scenario};
-use haptic_core::{
-    BayesFilter, Cell, ContactSensor, Error, Grid, GridFrame, Point, Vector, Wall, WallReadings,
-};
+use haptic_core::scenario::{AnyScenario, Dim, FormatDim, ReplayOutput, Scenario, Step};
+use haptic_core::{BayesFilter, ContactSensor, Error, Grid, GridFrame, Point, Vector, WallFactors};
 use haptic_histogram::{HistogramFilter, JointHistogram};
 use haptic_mlmf::{MeasurementMemoryFilter, MlmfConfig};
 use haptic_particle::{ParticleConfig, ParticleFilter};
@@ -190,31 +188,24 @@ where
             agent_only(scenario, "pmf")?;
             let frame = GridFrame::unit(grid);
             let mut f = PointMassFilter::new(frame, prior, PmfConfig::default())?;
-            scenario.replay_with(&mut f, args.every_step, |f, st| {
-                let delta = st.motion.delta;
-                f.predict(&Vector::<D>::from_fn(|k, _| delta[k] as f64))?;
-                if let Some(k) = &st.motion.noise {
-                    f.apply_noise_kernel(k)?;
-                }
-                if !st.reading.walls.is_empty() {
-                    let like = wall_likelihood(grid, sensor, st.reading.walls);
-                    f.update_log_likelihood(&|p: &Point<D>| like(p).ln())?;
-                }
-                Ok(())
-            })?
+            let mut step = PmfStep::new(grid, sensor);
+            scenario.replay_with(&mut f, args.every_step, |f, st| step.apply(f, st))?
         }
         Backend::Particle => {
             agent_only(scenario, "particle")?;
             let frame = GridFrame::unit(grid);
-            // The grid's unit cells are the room: particles outside are impossible.
-            let hi = Point::<D>::from(Vector::<D>::from_fn(|k, _| grid.extent(k) as f64 - 1e-9));
+            // The grid's unit cells are the room, `[0, extent)` along each axis: particles
+            // outside are impossible (the bounds are closed, so the top is the last float
+            // below the extent).
+            let (lo, hi) = frame.bounds();
             let config = ParticleConfig {
                 particles: args.particles,
-                bounds: Some((Point::<D>::origin(), hi)),
+                bounds: Some((lo, hi.map(f64::next_down))),
                 ..ParticleConfig::default()
             };
             let rng = ChaCha8Rng::seed_from_u64(args.seed);
             let mut f = ParticleFilter::from_prior(frame, &prior, config, rng)?;
+            let mut factors = WallFactors::new(grid);
             scenario.replay_with(&mut f, args.every_step, |f, st| {
                 let d = st.motion.delta.map(|c| c as f64);
                 match &st.motion.noise {
@@ -222,17 +213,23 @@ where
                         Point::<D>::from(Vector::<D>::from_fn(|k, _| p[k] + d[k]))
                     })?,
                     Some(kernel) => {
-                        let kernel = *kernel;
-                        f.predict_with(move |r, p: Point<D>| {
-                            // The shift, then one kernel offset drawn by its weight (offsets
-                            // in the kernel's order, x fastest).
+                        // The kernel's displacements with non-zero weight, in its order (x
+                        // fastest), decoded once per step.
+                        let taps: Vec<([f64; D], f64)> = kernel
+                            .taps()
+                            .map(|(off, w)| (off.map(|o| o as f64), w))
+                            .collect();
+                        f.predict_with(|r, p: Point<D>| {
+                            // The shift, then one kernel offset drawn by its weight: one
+                            // uniform draw per particle from the filter's stream, compared
+                            // with the running sum of the weights in the kernel's order
+                            // (zero weights, which `taps` leaves out, never win a draw).
                             let (u, mut acc) = (r.random::<f64>(), 0.0);
-                            for (t, &kw) in kernel.weights().iter().enumerate() {
-                                acc += kw;
+                            for (off, w) in &taps {
+                                acc += w;
                                 if u < acc {
                                     return Point::<D>::from(Vector::<D>::from_fn(|k, _| {
-                                        let i = (t / 3usize.pow(k as u32)) % 3;
-                                        p[k] + d[k] + i as f64 - 1.0
+                                        p[k] + d[k] + off[k]
                                     }));
                                 }
                             }
@@ -242,7 +239,11 @@ where
                     }
                 }
                 if !st.reading.walls.is_empty() {
-                    f.update_likelihood(wall_likelihood(grid, sensor, st.reading.walls))?;
+                    sensor.wall_factors(grid, &st.reading.walls, &mut factors);
+                    let factors = &factors;
+                    f.update_likelihood(|p: &Point<D>| {
+                        frame.cell_from_world(p).map_or(0.0, |c| factors.at(c))
+                    })?;
                 }
                 Ok(())
             })?
@@ -262,21 +263,67 @@ fn agent_only<const D: usize>(scenario: &Scenario<D>, backend: &str) -> Result<(
     Ok(())
 }
 
-/// The likelihood of wall readings at a world point of a unit frame (by the cell it lies in).
-fn wall_likelihood<const D: usize>(
-    grid: Grid<D>,
+/// One step of the `pmf` backend, with its scratch: the point-mass filter on unit cells
+/// ([`GridFrame::unit`]) moves by the step's whole-cell displacement (in metres, one per cell),
+/// applies the step's noise kernel, then weighs every cell by the likelihood of the step's wall
+/// readings (linear, from [`ContactSensor::wall_factors`]).
+///
+/// This is what `haptic replay --backend pmf` runs for each step; tests drive a
+/// [`PointMassFilter`] through [`Scenario::replay_with`] with it to get the tool's answer
+/// without the JSON.
+///
+/// ```
+/// use haptic_cli::PmfStep;
+/// use haptic_core::scenario::Scenario;
+/// use haptic_core::GridFrame;
+/// use haptic_pmf::{PmfConfig, PointMassFilter};
+///
+/// let s = Scenario::<2>::from_json(r#"{"grid": {"width": 3, "height": 1}, "agent_prior": "uniform",
+///   "sensor": {"radius": 0, "p_detect": 1.0, "p_false": 0.0},
+///   "steps": [{"move": [1, 0], "walls": [null, true, null, null]}]}"#)?;
+/// let frame = GridFrame::unit(s.grid());
+/// let mut f = PointMassFilter::new(frame, s.agent_prior().clone(), PmfConfig::default())?;
+/// let mut step = PmfStep::new(s.grid(), s.sensor());
+/// let out = s.replay_with(&mut f, false, |f, st| step.apply(f, st))?;
+/// assert_eq!(out.last.agent, vec![vec![0.0, 0.0, 1.0]]);
+/// # Ok::<(), haptic_core::Error>(())
+/// ```
+#[derive(Clone, Debug)]
+pub struct PmfStep<const D: usize> {
     sensor: ContactSensor,
-    walls: WallReadings<D>,
-) -> impl Fn(&Point<D>) -> f64 + Sync {
-    move |p: &Point<D>| {
-        let c = Cell(std::array::from_fn(|k| p[k].max(0.0).floor() as usize));
-        Wall::all(D)
-            .filter_map(|wall| {
-                walls
-                    .get(wall)
-                    .map(|y| sensor.likelihood(y, grid.touches(c, wall)))
-            })
-            .product()
+    factors: WallFactors<D>,
+    likelihood: Vec<f64>,
+}
+
+impl<const D: usize> PmfStep<D> {
+    /// The step for filters on `grid` sensing with `sensor`.
+    pub fn new(grid: Grid<D>, sensor: ContactSensor) -> Self {
+        PmfStep {
+            sensor,
+            factors: WallFactors::new(grid),
+            likelihood: Vec::new(),
+        }
+    }
+
+    /// Applies `step` to `filter` (whose frame must be the unit frame of the grid given to
+    /// [`PmfStep::new`]). Errors are the filter's: a move or a reading that leaves no
+    /// possible cell ([`Error::ZeroEvidence`]), with the filter then unchanged by that update.
+    pub fn apply(&mut self, filter: &mut PointMassFilter<D>, step: &Step<D>) -> Result<(), Error> {
+        let delta = step.motion.delta;
+        filter.predict(&Vector::<D>::from_fn(|k, _| delta[k] as f64))?;
+        if let Some(k) = &step.motion.noise {
+            filter.apply_noise_kernel(k)?;
+        }
+        if !step.reading.walls.is_empty() {
+            let grid = filter.frame().grid();
+            self.sensor
+                .wall_factors(grid, &step.reading.walls, &mut self.factors);
+            self.likelihood.resize(grid.len(), 0.0);
+            let (factors, like) = (&self.factors, &mut self.likelihood);
+            grid.for_each_cell(|i, c| like[i] = factors.at(c));
+            filter.update_likelihood(like)?;
+        }
+        Ok(())
     }
 }
 

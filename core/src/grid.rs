@@ -65,11 +65,6 @@ impl<const D: usize> Cell<D> {
         Cell(coords)
     }
 
-    /// The coordinates, x first.
-    pub const fn coords(&self) -> [usize; D] {
-        self.0
-    }
-
     /// Chebyshev (king-move) distance `max_k |a_k - b_k|`.
     pub fn chebyshev(self, other: Cell<D>) -> usize {
         self.0
@@ -654,14 +649,12 @@ impl<const D: usize> GridMarginal<D> {
     /// Mean position in cell units, x first.
     pub fn mean(&self) -> [f64; D] {
         let mut m = [0.0; D];
-        for (i, &p) in self.mass.iter().enumerate() {
-            if p != 0.0 {
-                let c = self.grid.cell_inside(i);
-                for (mk, &ck) in m.iter_mut().zip(&c.0) {
-                    *mk += p * ck as f64;
-                }
+        self.grid.for_each_cell(|i, c| {
+            let p = self.mass[i];
+            for (mk, &ck) in m.iter_mut().zip(&c.0) {
+                *mk += p * ck as f64;
             }
-        }
+        });
         m
     }
 
@@ -673,9 +666,8 @@ impl<const D: usize> GridMarginal<D> {
             out[0] = 1.0;
             return out;
         }
-        for (i, &p) in self.mass.iter().enumerate() {
-            out[self.grid.cell_inside(i).0[axis]] += p;
-        }
+        self.grid
+            .for_each_cell(|i, c| out[c.0[axis]] += self.mass[i]);
         out
     }
 
@@ -710,8 +702,10 @@ impl<const D: usize> GridMarginal<D> {
     }
 }
 
+/// Nested arrays of `values` with extents `dims` (x first), outermost axis first; shared with
+/// the scenario format's writer.
 #[cfg(feature = "serde")]
-fn nested_json(values: &[f64], dims: &[usize]) -> serde_json::Value {
+pub(crate) fn nested_json(values: &[f64], dims: &[usize]) -> serde_json::Value {
     match dims.split_last() {
         None | Some((_, [])) => serde_json::Value::from(values.to_vec()),
         Some((&outer, inner)) => {

@@ -18,22 +18,13 @@ fn for_each_run<const D: usize>(
     if (0..D).any(|k| delta[k].unsigned_abs() >= dims[k] as u64) {
         return;
     }
-    let w = dims[0] as i64;
-    let dx = delta[0];
-    let x0 = dx.max(0);
-    let x1 = w + dx.min(0);
-    let len = (x1 - x0) as usize;
+    // The destination box whose sources lie on the grid, and the index shift to the source.
+    let lo = delta.map(|d| d.max(0));
+    let hi: [i64; D] = std::array::from_fn(|k| dims[k] as i64 - 1 + delta[k].min(0));
     let strides = grid.strides();
-    grid.for_each_line(|start, outer| {
-        let mut src = 0usize;
-        for k in 1..D {
-            let s = outer[k] as i64 - delta[k];
-            if s < 0 || s >= dims[k] as i64 {
-                return;
-            }
-            src += s as usize * strides[k];
-        }
-        f(start + x0 as usize, src + (x0 - dx) as usize, len);
+    let shift: i64 = (0..D).map(|k| delta[k] * strides[k] as i64).sum();
+    grid.for_each_run_in(&grid.clip(lo, hi), |run| {
+        f(run.start, (run.start as i64 - shift) as usize, run.len());
     });
 }
 

@@ -68,7 +68,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::error::{Error, Result};
-use crate::grid::{Grid, GridMarginal, axis_name};
+use crate::grid::{Grid, GridMarginal, axis_name, nested_json};
 use crate::traits::{BayesFilter, SlamBelief};
 use crate::world::{ContactSensor, GridMove, NoiseKernel, Reading, WallReadings};
 
@@ -105,9 +105,6 @@ pub trait FormatDim<const D: usize>: sealed::Sealed {
 
     /// The marginal as nested arrays, outermost axis first.
     fn array(marginal: &GridMarginal<D>) -> Self::Array;
-
-    /// The values of nested arrays in memory order (x fastest).
-    fn flatten(array: &Self::Array) -> Vec<f64>;
 }
 
 impl FormatDim<2> for Dim<2> {
@@ -117,10 +114,6 @@ impl FormatDim<2> for Dim<2> {
     fn array(marginal: &GridMarginal<2>) -> Self::Array {
         marginal.rows()
     }
-
-    fn flatten(array: &Self::Array) -> Vec<f64> {
-        array.iter().flatten().copied().collect()
-    }
 }
 
 impl FormatDim<3> for Dim<3> {
@@ -129,10 +122,6 @@ impl FormatDim<3> for Dim<3> {
 
     fn array(marginal: &GridMarginal<3>) -> Self::Array {
         marginal.layers()
-    }
-
-    fn flatten(array: &Self::Array) -> Vec<f64> {
-        array.iter().flatten().flatten().copied().collect()
     }
 }
 
@@ -547,17 +536,6 @@ fn nested_values(v: &Value, shape: &Shape<'_>, path: &str, what: &str) -> Result
     Ok(out)
 }
 
-/// Nested arrays of `values` with extents `dims` (x first), outermost axis first.
-fn nest(values: &[f64], dims: &[usize]) -> Value {
-    match dims.split_last() {
-        None | Some((_, [])) => Value::from(values.to_vec()),
-        Some((&outer, inner)) => {
-            let chunk = (values.len() / outer.max(1)).max(1);
-            Value::Array(values.chunks(chunk).map(|c| nest(c, inner)).collect())
-        }
-    }
-}
-
 const PRIOR_LEVELS: [&str; 3] = [
     "weights (the grid's width)",
     "rows (the grid's height)",
@@ -805,7 +783,7 @@ where
                     contacts: Some(s.reading.contacts.iter().map(rv).collect()),
                     walls: (!s.reading.walls.is_empty())
                         .then(|| s.reading.walls.to_flat().iter().map(rv).collect()),
-                    noise: s.motion.noise.map(|k| nest(k.weights(), &[3; D])),
+                    noise: s.motion.noise.map(|k| nested_json(k.weights(), &[3; D])),
                 })
                 .collect(),
         }
@@ -1063,453 +1041,14 @@ where
     filter.update(&step.reading)
 }
 
+/// Replay through a filter written for these tests. The rules of the format itself are tested
+/// once, in the workspace's `tests/scenario_format.rs`.
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::grid::Cell;
     use crate::traits::Belief;
     use crate::{EvidenceSource, LogLikelihood, motion};
-
-    /// The format's version-2 example.
-    const V2: &str = r#"{
-      "version": 2,
-      "grid": {"width": 5, "height": 4, "depth": 3},
-      "agent_prior": {"box": [0, 0, 0, 2, 3, 0]},
-      "objects": ["uniform"],
-      "sensor": {"radius": 0, "p_detect": 0.95, "p_false": 0.01},
-      "steps": [
-        {"move": [1, 0, 0], "contacts": [0]},
-        {"move": [0, 0, 1], "contacts": [1], "walls": [null, null, false, null, false, true]}
-      ]
-    }"#;
-
-    /// A 2D file using every field.
-    const V1: &str = r#"{
-      "grid": {"width": 6, "height": 4},
-      "agent_prior": {"box": [0, 0, 2, 3]},
-      "objects": ["uniform", [[1, 1, 1, 1, 1, 1], [1, 1, 1, 1, 1, 1], [0, 0, 0, 1, 1, 1], [0, 0, 0, 1, 1, 1]]],
-      "sensor": {"radius": 0, "p_detect": 0.95, "p_false": 0.01},
-      "steps": [
-        {"move": [1, 0], "contacts": [0, 0]},
-        {"move": [0, 1], "contacts": [0, 1], "walls": [false, false, false, true]},
-        {"move": [1, 0], "contacts": [0, null], "noise": [[0, 0.05, 0], [0.05, 0.8, 0.05], [0, 0.05, 0]]}
-      ]
-    }"#;
-
-    fn v2() -> Value {
-        serde_json::from_str(V2).unwrap()
-    }
-
-    fn v1() -> Value {
-        serde_json::from_str(V1).unwrap()
-    }
-
-    /// The path and message of the error a document of dimension `D` is rejected with.
-    fn reject<const D: usize>(doc: &Value) -> (String, String)
-    where
-        Dim<D>: FormatDim<D>,
-    {
-        match Scenario::<D>::from_json(&doc.to_string()) {
-            Err(Error::Scenario { path, message }) => (path, message),
-            Err(other) => panic!("wrong error kind: {other}"),
-            Ok(_) => panic!("accepted an invalid scenario: {doc}"),
-        }
-    }
-
-    fn reject3(edit: impl FnOnce(&mut Value)) -> (String, String) {
-        let mut v = v2();
-        edit(&mut v);
-        reject::<3>(&v)
-    }
-
-    fn reject2(edit: impl FnOnce(&mut Value)) -> (String, String) {
-        let mut v = v1();
-        edit(&mut v);
-        reject::<2>(&v)
-    }
-
-    fn kernel_3d() -> Value {
-        let mut k = vec![vec![vec![0.0; 3]; 3]; 3];
-        k[1][1][1] = 0.7;
-        k[0][1][1] = 0.1; // dz = -1
-        k[2][1][1] = 0.05; // dz = +1
-        k[1][1][2] = 0.15; // dx = +1
-        serde_json::json!(k)
-    }
-
-    #[test]
-    fn the_version_2_example_parses_with_its_meaning() {
-        let s = Scenario::<3>::from_json(V2).unwrap();
-        assert_eq!(s.grid().dims(), [5, 4, 3]);
-        assert_eq!(s.num_objects(), 1);
-        let box_cell = 1.0 / 12.0;
-        assert_eq!(s.agent_prior().at(Cell::at([2, 3, 0])), box_cell);
-        assert_eq!(s.agent_prior().at(Cell::at([0, 0, 0])), box_cell);
-        assert_eq!(s.agent_prior().at(Cell::at([0, 0, 1])), 0.0);
-        assert_eq!(s.agent_prior().at(Cell::at([3, 0, 0])), 0.0);
-        assert_eq!(s.object_priors()[0].at(Cell::at([4, 3, 2])), 1.0 / 60.0);
-        assert_eq!(s.steps()[0].motion, GridMove::by([1, 0, 0]));
-        let st = &s.steps()[1];
-        assert_eq!(st.motion.delta, [0, 0, 1]);
-        assert_eq!(st.reading.contacts, vec![Some(true)]);
-        assert_eq!(
-            st.reading.walls,
-            WallReadings([[None, None], [Some(false), None], [Some(false), Some(true)]])
-        );
-        assert!(s.is_deterministic());
-    }
-
-    #[test]
-    fn a_3d_file_round_trips_through_the_writer() {
-        let mut v = v2();
-        v["objects"] = serde_json::json!([
-            "uniform",
-            {"box": [1, 1, 1, 3, 2, 2]},
-            [
-                [[0, 0, 0, 0, 0], [0, 2, 0, 0, 0], [0, 0, 0, 0, 0], [0, 0, 0, 0, 0]],
-                [[0, 0, 0, 0, 0], [0, 0, 0, 0, 0], [0, 0, 0, 0, 1], [0, 0, 0, 0, 0]],
-                [[0, 0, 0, 0, 0], [0, 0, 0, 0, 0], [0, 0, 0, 0, 0], [1, 0, 0, 0, 0]]
-            ]
-        ]);
-        v["steps"][0]["contacts"] = serde_json::json!([0, null, 1]);
-        v["steps"][1]["contacts"] = serde_json::json!([null, 1, 0]);
-        v["steps"][1]["noise"] = kernel_3d();
-        let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
-        let text = s.to_json();
-        assert!(
-            text.starts_with(r#"{"version":2,"grid":{"width":5,"height":4,"depth":3},"#),
-            "{text}"
-        );
-        let again = Scenario::<3>::from_json(&text).unwrap();
-        assert_eq!(again, s);
-        assert_eq!(again.to_json(), text);
-        // The written kernel is k[l][j][i], the written priors [z][y][x].
-        let written: Value = serde_json::from_str(&text).unwrap();
-        assert_eq!(written["steps"][1]["noise"][0][1][1], 0.1);
-        assert_eq!(written["steps"][1]["noise"][1][1][2], 0.15);
-        assert_eq!(written["objects"][2][1][2][4], 0.25);
-        assert_eq!(
-            written["steps"][1]["walls"],
-            serde_json::json!([null, null, 0, null, 0, 1])
-        );
-        match AnyScenario::from_json(&text).unwrap() {
-            AnyScenario::Three(t) => assert_eq!(t, s),
-            AnyScenario::Two(_) => panic!("a 3D file read as 2D"),
-        }
-        assert_eq!(AnyScenario::from(s.clone()).to_json(), text);
-    }
-
-    #[test]
-    fn a_2d_file_is_written_as_version_1_exactly() {
-        let s = Scenario::<2>::from_json(
-            r#"{"version": 2, "grid": {"width": 2, "height": 1}, "agent_prior": "uniform",
-                "sensor": {"radius": 0, "p_detect": 1, "p_false": 0},
-                "steps": [{"move": [1, 0], "walls": [null, true, null, null]},
-                          {"move": [0, 0], "noise": [[0, 0, 0], [0.25, 0.75, 0], [0, 0, 0]]}]}"#,
-        )
-        .unwrap();
-        assert_eq!(
-            s.to_json(),
-            concat!(
-                r#"{"version":1,"grid":{"width":2,"height":1},"agent_prior":[[0.5,0.5]],"#,
-                r#""objects":[],"sensor":{"radius":0,"p_detect":1.0,"p_false":0.0},"#,
-                r#""steps":[{"move":[1,0],"contacts":[],"walls":[null,1,null,null]},"#,
-                r#"{"move":[0,0],"contacts":[],"noise":[[0.0,0.0,0.0],[0.25,0.75,0.0],[0.0,0.0,0.0]]}]}"#
-            )
-        );
-        let full = Scenario::<2>::from_json(V1).unwrap();
-        assert_eq!(Scenario::<2>::from_json(&full.to_json()).unwrap(), full);
-        assert_eq!(AnyScenario::from_json(V1).unwrap(), AnyScenario::Two(full));
-    }
-
-    #[test]
-    fn version_rules() {
-        for version in [None, Some(1), Some(2)] {
-            let mut v = v1();
-            if let Some(n) = version {
-                v["version"] = serde_json::json!(n);
-            }
-            assert!(
-                Scenario::<2>::from_json(&v.to_string()).is_ok(),
-                "{version:?}"
-            );
-        }
-        let mut v = v2();
-        v.as_object_mut().unwrap().remove("version");
-        assert!(Scenario::<3>::from_json(&v.to_string()).is_ok());
-        let (path, msg) = reject3(|v| v["version"] = serde_json::json!(1));
-        assert_eq!(path, "version");
-        assert!(msg.contains("2D only") && msg.contains("depth"), "{msg}");
-        for bad in [0, 3] {
-            let (path, msg) = reject3(|v| v["version"] = serde_json::json!(bad));
-            assert_eq!(path, "version");
-            assert!(
-                msg.contains(&format!("unsupported format version {bad}")),
-                "{msg}"
-            );
-            let (path, _) = reject2(|v| v["version"] = serde_json::json!(bad));
-            assert_eq!(path, "version");
-        }
-        let (path, _) = reject3(|v| v["version"] = serde_json::json!("2"));
-        assert_eq!(path, "version");
-        // The file's dimension must be the one asked for; AnyScenario takes either.
-        let (path, msg) = reject::<2>(&v2());
-        assert_eq!(path, "grid.depth");
-        assert!(msg.contains("3D"), "{msg}");
-        let (path, msg) = reject::<3>(&v1());
-        assert_eq!(path, "grid");
-        assert!(msg.contains("depth") && msg.contains("2D"), "{msg}");
-        assert_eq!(AnyScenario::from_json(V1).unwrap().dimension(), 2);
-        assert_eq!(AnyScenario::from_json(V2).unwrap().dimension(), 3);
-        let err = AnyScenario::from_json(&{
-            let mut v = v2();
-            v["version"] = serde_json::json!(1);
-            v.to_string()
-        })
-        .unwrap_err();
-        assert!(err.to_string().starts_with("version: "), "{err}");
-    }
-
-    #[test]
-    fn grid_extents_in_3d() {
-        let (path, msg) = reject3(|v| v["grid"]["depth"] = serde_json::json!(0));
-        assert_eq!(path, "grid");
-        assert!(msg.contains("at least 1"), "{msg}");
-        let (path, _) = reject3(|v| v["grid"]["depth"] = serde_json::json!(-1));
-        assert_eq!(path, "grid.depth");
-        let (path, msg) = reject3(|v| {
-            v["grid"] = serde_json::json!({"width": 1000, "height": 1000, "depth": 1000})
-        });
-        assert_eq!(path, "grid");
-        assert!(msg.contains("more than"), "{msg}");
-    }
-
-    #[test]
-    fn fields_of_the_wrong_dimension_are_named() {
-        // A 3D file with 2D fields.
-        let (path, msg) = reject3(|v| v["steps"][0]["move"] = serde_json::json!([1, 0]));
-        assert_eq!(path, "steps[0].move");
-        assert!(msg.contains("3 displacements [dx, dy, dz]"), "{msg}");
-        let (path, msg) =
-            reject3(|v| v["steps"][1]["walls"] = serde_json::json!([null, null, false, null]));
-        assert_eq!(path, "steps[1].walls");
-        assert!(
-            msg.contains("invalid length 4")
-                && msg.contains("[x_min, x_max, y_min, y_max, z_min, z_max]"),
-            "{msg}"
-        );
-        let (path, msg) = reject3(|v| {
-            v["steps"][1]["noise"] = serde_json::json!([[0, 0, 0], [0, 1, 0], [0, 0, 0]])
-        });
-        assert_eq!(path, "steps[1].noise");
-        assert!(
-            msg.contains("3x3x3 kernel k[l][j][i]") && msg.contains("nested 2 deep"),
-            "{msg}"
-        );
-        let (path, msg) = reject3(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 2, 3]));
-        assert_eq!(path, "agent_prior.box");
-        assert!(msg.contains("[x0, y0, z0, x1, y1, z1]"), "{msg}");
-        let (path, msg) = reject3(|v| v["objects"][0] = serde_json::json!(vec![vec![1; 5]; 4]));
-        assert_eq!(path, "objects[0]");
-        assert!(msg.contains("nested 3 deep ([z][y][x])"), "{msg}");
-        // A 2D file with 3D fields.
-        let (path, msg) = reject2(|v| v["steps"][0]["move"] = serde_json::json!([1, 0, 0]));
-        assert_eq!(path, "steps[0].move");
-        assert!(msg.contains("2 displacements [dx, dy]"), "{msg}");
-        let (path, msg) =
-            reject2(|v| v["steps"][1]["walls"] = serde_json::json!([0, 0, 0, 1, 0, 0]));
-        assert_eq!(path, "steps[1].walls");
-        assert!(msg.contains("[left, right, down, up]"), "{msg}");
-        let (path, msg) = reject2(|v| v["steps"][2]["noise"] = kernel_3d());
-        assert_eq!(path, "steps[2].noise");
-        assert!(msg.contains("3x3 kernel k[j][i]"), "{msg}");
-        let (path, msg) =
-            reject2(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 0, 2, 3, 0]));
-        assert_eq!(path, "agent_prior.box");
-        assert!(
-            msg.contains("4 corner coordinates [x0, y0, x1, y1]"),
-            "{msg}"
-        );
-        let (path, msg) =
-            reject2(|v| v["objects"][1] = serde_json::json!(vec![vec![vec![1; 6]; 4]; 2]));
-        assert_eq!(path, "objects[1]");
-        assert!(msg.contains("nested 2 deep ([y][x])"), "{msg}");
-    }
-
-    #[test]
-    fn kernel_shapes_and_weights() {
-        let (path, msg) = reject3(|v| {
-            let mut k = kernel_3d();
-            k[2] = serde_json::json!([[0, 0, 0], [0, 0, 0]]);
-            v["steps"][1]["noise"] = k;
-        });
-        assert_eq!(path, "steps[1].noise[2]");
-        assert!(msg.contains("expected 3 kernel rows, found 2"), "{msg}");
-        let (path, msg) = reject3(|v| {
-            let mut k = kernel_3d();
-            k[0][0][2] = serde_json::json!("a");
-            v["steps"][1]["noise"] = k;
-        });
-        assert_eq!(path, "steps[1].noise[0][0][2]");
-        assert!(msg.contains("a kernel weight"), "{msg}");
-        let (path, msg) = reject3(|v| {
-            let mut k = kernel_3d();
-            k[1][1][1] = serde_json::json!(0.5);
-            v["steps"][1]["noise"] = k;
-        });
-        assert_eq!(path, "steps[1].noise");
-        assert!(msg.contains("sum to 1"), "{msg}");
-        let (path, msg) = reject3(|v| {
-            let mut k = kernel_3d();
-            k[0][0][0] = serde_json::json!(-0.1);
-            k[1][1][1] = serde_json::json!(0.8);
-            v["steps"][1]["noise"] = k;
-        });
-        assert_eq!(path, "steps[1].noise");
-        assert!(msg.contains("[0, 1]"), "{msg}");
-        // Displacement (i - 1, j - 1, l - 1) has weight k[l][j][i].
-        let mut v = v2();
-        v["steps"][1]["noise"] = kernel_3d();
-        let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
-        let k = s.steps()[1].motion.noise.unwrap();
-        let taps: Vec<_> = k.taps().collect();
-        assert_eq!(
-            taps,
-            vec![
-                ([0, 0, -1], 0.1),
-                ([0, 0, 0], 0.7),
-                ([1, 0, 0], 0.15),
-                ([0, 0, 1], 0.05)
-            ]
-        );
-        assert!(!s.is_deterministic());
-    }
-
-    #[test]
-    fn nested_priors_in_3d() {
-        // Weight 3 at (x, y, z) = (4, 2, 1), weight 1 at (0, 3, 2).
-        let mut w = vec![vec![vec![0.0; 5]; 4]; 3];
-        w[1][2][4] = 3.0;
-        w[2][3][0] = 1.0;
-        let mut v = v2();
-        v["agent_prior"] = serde_json::json!(w);
-        let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
-        let p = s.agent_prior();
-        assert_eq!(p.at(Cell::at([4, 2, 1])), 0.75);
-        assert_eq!(p.at(Cell::at([0, 3, 2])), 0.25);
-        assert_eq!(p.mass().iter().filter(|&&m| m > 0.0).count(), 2);
-        let mut scaled = w.clone();
-        scaled[1][2][4] = 0.75;
-        scaled[2][3][0] = 0.25;
-        assert_eq!(p.to_json(), serde_json::json!(scaled));
-
-        let set = |edit: fn(&mut Value)| {
-            reject3(|v| {
-                let mut prior = serde_json::json!(vec![vec![vec![1.0; 5]; 4]; 3]);
-                edit(&mut prior);
-                v["objects"][0] = prior;
-            })
-        };
-        let (path, msg) = set(|p| {
-            p.as_array_mut().unwrap().pop();
-        });
-        assert_eq!(path, "objects[0]");
-        assert!(
-            msg.contains("expected 3 layers (the grid's depth), found 2"),
-            "{msg}"
-        );
-        let (path, msg) = set(|p| {
-            p[1].as_array_mut().unwrap().pop();
-        });
-        assert_eq!(path, "objects[0][1]");
-        assert!(
-            msg.contains("expected 4 rows (the grid's height), found 3"),
-            "{msg}"
-        );
-        let (path, msg) = set(|p| p[1][2] = serde_json::json!([1, 1, 1, 1, 1, 1]));
-        assert_eq!(path, "objects[0][1][2]");
-        assert!(
-            msg.contains("expected 5 weights (the grid's width), found 6"),
-            "{msg}"
-        );
-        let (path, msg) = set(|p| p[2][3][4] = serde_json::json!(-0.5));
-        assert_eq!(path, "objects[0][2][3][4]");
-        assert!(msg.contains("non-negative"), "{msg}");
-        let (path, msg) = set(|p| p[0][0][1] = serde_json::json!("x"));
-        assert_eq!(path, "objects[0][0][0][1]");
-        assert!(msg.contains("expected a weight"), "{msg}");
-        let (path, msg) = set(|p| p[0][1] = serde_json::json!(1));
-        assert_eq!(path, "objects[0][0][1]");
-        assert!(msg.contains("expected an array of 5 weights"), "{msg}");
-        let (path, msg) = set(|p| p[2][0][0] = serde_json::json!([1]));
-        assert_eq!(path, "objects[0][2][0][0]");
-        assert!(msg.contains("found an array"), "{msg}");
-        let (path, msg) = set(|p| *p = serde_json::json!(vec![vec![vec![0; 5]; 4]; 3]));
-        assert_eq!(path, "objects[0]");
-        assert!(msg.contains("no mass"), "{msg}");
-        let (path, msg) = reject3(|v| v["objects"][0] = serde_json::json!([]));
-        assert_eq!(path, "objects[0]");
-        assert!(msg.contains("expected 3 layers"), "{msg}");
-    }
-
-    #[test]
-    fn nested_priors_in_2d_keep_the_version_1_errors() {
-        let (path, msg) = reject2(|v| v["objects"][1] = serde_json::json!([[1, 1, 1, 1, 1, 1]]));
-        assert_eq!(path, "objects[1]");
-        assert!(msg.contains("expected 4 rows"), "{msg}");
-        let (path, msg) = reject2(|v| v["objects"][1][2] = serde_json::json!([1, 1, 1]));
-        assert_eq!(path, "objects[1][2]");
-        assert!(msg.contains("expected 6 weights"), "{msg}");
-        let (path, msg) = reject2(|v| v["objects"][1][3][4] = serde_json::json!(-0.5));
-        assert_eq!(path, "objects[1][3][4]");
-        assert!(msg.contains("non-negative"), "{msg}");
-        let s = Scenario::<2>::from_json(V1).unwrap();
-        assert_eq!(s.object_priors()[1].at(Cell::new(0, 2)), 0.0);
-        assert!((s.object_priors()[1].at(Cell::new(0, 0)) - 1.0 / 18.0).abs() < 1e-15);
-    }
-
-    #[test]
-    fn boxes_in_3d() {
-        let mut v = v2();
-        v["agent_prior"] = serde_json::json!({"box": [1, 0, 2, 3, 1, 2]});
-        let s = Scenario::<3>::from_json(&v.to_string()).unwrap();
-        let inside = |c: Cell<3>| (1..=3).contains(&c.x()) && c.y() <= 1 && c.z() == 2;
-        for c in s.grid().cells() {
-            let want = if inside(c) { 1.0 / 6.0 } else { 0.0 };
-            assert!((s.agent_prior().at(c) - want).abs() < 1e-15, "{c}");
-        }
-        let (path, msg) =
-            reject3(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 2, 1, 1, 1]));
-        assert_eq!(path, "agent_prior.box");
-        assert!(
-            msg.contains("z0 <= z1") && msg.contains("[0, 0, 2, 1, 1, 1]"),
-            "{msg}"
-        );
-        let (path, msg) =
-            reject3(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 0, 1, 1, 3]));
-        assert_eq!(path, "agent_prior.box");
-        assert!(msg.contains("inside the 5x4x3 grid"), "{msg}");
-        let (path, _) =
-            reject3(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, -1, 1, 1, 1]));
-        assert_eq!(path, "agent_prior.box");
-        let (path, _) =
-            reject3(|v| v["agent_prior"]["box"] = serde_json::json!([0, 0, 0.5, 1, 1, 1]));
-        assert_eq!(path, "agent_prior.box[2]");
-    }
-
-    #[test]
-    fn readings_in_3d() {
-        let (path, msg) = reject3(|v| v["steps"][1]["contacts"] = serde_json::json!([1, 0]));
-        assert_eq!(path, "steps[1].contacts");
-        assert!(msg.contains("one reading per object (1), found 2"), "{msg}");
-        let (path, _) = reject3(|v| v["steps"][1]["walls"][5] = serde_json::json!(2));
-        assert_eq!(path, "steps[1].walls[5]");
-        let (path, _) = reject3(|v| v["steps"][0]["move"][2] = serde_json::json!(0.5));
-        assert_eq!(path, "steps[0].move[2]");
-        let (path, msg) = reject3(|v| v["steps"][0]["moves"] = serde_json::json!([0, 0, 0]));
-        assert_eq!(path, "steps[0].moves");
-        assert!(msg.contains("unknown field"), "{msg}");
-    }
 
     /// An agent-only histogram filter written for these tests, in any dimension.
     struct Hist<const D: usize> {
@@ -1623,12 +1162,8 @@ mod tests {
         assert_eq!(steps.len(), 3);
         assert_eq!(steps.last(), Some(&out.last));
         // After the first step: x in {1, 2}, uniform over y and z.
-        assert_eq!(
-            <Dim<3>>::flatten(&steps[0].agent),
-            [
-                0.0, 0.125, 0.125, 0.0, 0.125, 0.125, 0.0, 0.125, 0.125, 0.0, 0.125, 0.125
-            ]
-        );
+        let row = vec![0.0, 0.125, 0.125];
+        assert_eq!(steps[0].agent, vec![vec![row.clone(); 2]; 2]);
         let json: Value = serde_json::to_value(&out).unwrap();
         assert_eq!(json["agent"][1][0][2], 1.0);
         assert_eq!(json["steps"].as_array().unwrap().len(), 3);

@@ -94,6 +94,7 @@ impl<const D: usize> AxisBox<D> {
 
     /// The `2^D` corners; bit `k` of a corner's index says it takes `max[k]` (else `min[k]`) on
     /// axis `k`, so index 0 is [`AxisBox::min`] and the last one is [`AxisBox::max`].
+    #[cfg(test)]
     pub fn corners(&self) -> Vec<Point<D>> {
         (0..1usize << D)
             .map(|bits| {
@@ -126,9 +127,12 @@ impl<const D: usize> AxisBox<D> {
     /// `[min, max]`, a coordinate pinned to the boundary its distance to the nearer end; the
     /// nearest point pins the `k` axes where pinning costs least.
     pub fn skeleton_distance(&self, p: Point<D>, k: usize) -> f64 {
-        if k > D {
-            return f64::INFINITY;
-        }
+        self.skeleton_distances(p, [k])[0]
+    }
+
+    /// [`AxisBox::skeleton_distance`] for each `k` of `ks` (any of `0..=D`, or beyond), with
+    /// the per-axis costs computed and sorted once.
+    pub fn skeleton_distances<const N: usize>(&self, p: Point<D>, ks: [usize; N]) -> [f64; N] {
         // (free, pinned) distances per axis; pinned >= free.
         let mut free = [0.0; D];
         let mut extra = [(0.0, 0.0, 0usize); D];
@@ -138,13 +142,19 @@ impl<const D: usize> AxisBox<D> {
             let pinned = (x - lo).abs().min((hi - x).abs());
             extra[i] = (pinned * pinned - free[i] * free[i], pinned, i);
         }
-        if k > 0 {
+        if ks.iter().any(|&k| k > 0) {
             extra.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-            for &(_, pinned, i) in &extra[..k] {
-                free[i] = pinned;
-            }
         }
-        free.iter().fold(0.0, |acc: f64, d| acc.hypot(*d))
+        ks.map(|k| {
+            if k > D {
+                return f64::INFINITY;
+            }
+            let mut d = free;
+            for &(_, pinned, i) in &extra[..k] {
+                d[i] = pinned;
+            }
+            d.iter().fold(0.0, |acc: f64, d| acc.hypot(*d))
+        })
     }
 
     /// Distance from a point to the box (0 inside).
@@ -287,12 +297,19 @@ pub fn feature_probability(beta: f64, dist: f64) -> f64 {
 /// contribute nothing). It lies in [0, 1], is symmetric, and is 0 exactly when the
 /// distributions agree. Entries beyond the shorter slice are ignored.
 pub fn jensen_shannon(p: &[f64], q: &[f64]) -> f64 {
-    let (sp, sq): (f64, f64) = (p.iter().sum(), q.iter().sum());
+    let sp: f64 = p.iter().sum();
+    jensen_shannon_normalised(p.iter().map(|&a| (a, a / sp)), q)
+}
+
+/// [`jensen_shannon`] with `p` given as pairs `(p_i, p_i / sum p)` (normalised by the caller,
+/// once for many `q`; `p_i` itself says which entries are zero).
+fn jensen_shannon_normalised(p: impl Iterator<Item = (f64, f64)>, q: &[f64]) -> f64 {
+    let sq: f64 = q.iter().sum();
     let (mut kl_p, mut kl_q) = (0.0, 0.0);
-    for (a, b) in p.iter().zip(q) {
-        let m = 0.5 * (a / sp + b / sq);
-        if *a > 0.0 {
-            kl_p += (a / sp) * ((a / sp) / m).log2();
+    for ((a, an), b) in p.zip(q) {
+        let m = 0.5 * (an + b / sq);
+        if a > 0.0 {
+            kl_p += an * (an / m).log2();
         }
         if *b > 0.0 {
             kl_q += (b / sq) * ((b / sq) / m).log2();
@@ -396,17 +413,28 @@ impl<const D: usize> FeatureSensor<D> {
     /// `1 - max(p_c, p_e, p_s)`. The thesis assumes noise-free sensing, so this is also what a
     /// simulated agent at `p` senses.
     pub fn expected(&self, p: Point<D>) -> FeatureVector {
-        let w = &self.world;
-        let pc = feature_probability(self.beta, w.nearest(|b| b.corner_distance(p)));
-        let pe = feature_probability(self.beta, w.nearest(|b| b.edge_distance(p)));
-        let ps = feature_probability(self.beta, w.nearest(|b| b.surface_distance(p)));
+        // Corner, edge and surface distances ([`AxisBox::corner_distance`] and so on), each
+        // box's axes sorted once.
+        let ks = [D, D.saturating_sub(1), D.saturating_sub(2)];
+        let mut d = [f64::INFINITY; 3];
+        for b in &self.world.boxes {
+            let e = b.skeleton_distances(p, ks);
+            (0..3).for_each(|i| d[i] = d[i].min(e[i]));
+        }
+        let [pc, pe, ps] = d.map(|d| feature_probability(self.beta, d));
         [pc, pe, ps, 1.0 - pc.max(pe).max(ps)]
     }
 
     /// A measured vector, as a measurement model. Entries must be finite, non-negative and not
     /// all zero ([`FeatureSensor::check`]).
     pub fn reading(&self, y: FeatureVector) -> FeatureReading<'_, D> {
-        FeatureReading { sensor: self, y }
+        let sum: f64 = y.iter().sum();
+        let normalised = y.map(|a| a / sum);
+        FeatureReading {
+            sensor: self,
+            y,
+            normalised,
+        }
     }
 }
 
@@ -428,6 +456,8 @@ impl FeatureSensor {
 pub struct FeatureReading<'a, const D: usize = 2> {
     sensor: &'a FeatureSensor<D>,
     y: FeatureVector,
+    /// `y` divided by its sum, once for every cell's divergence.
+    normalised: FeatureVector,
 }
 
 impl<const D: usize> FeatureReading<'_, D> {
@@ -438,7 +468,10 @@ impl<const D: usize> FeatureReading<'_, D> {
 
     /// The likelihood, in [0, 1].
     pub fn likelihood(&self, p: Point<D>) -> f64 {
-        1.0 - jensen_shannon(&self.y, &self.sensor.expected(p))
+        1.0 - jensen_shannon_normalised(
+            self.y.iter().copied().zip(self.normalised),
+            &self.sensor.expected(p),
+        )
     }
 }
 

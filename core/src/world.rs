@@ -171,11 +171,6 @@ impl<const D: usize> WallFactors<D> {
             .map(|k| self.axis(k).get(cell.0[k]).copied().unwrap_or(1.0))
             .product()
     }
-
-    /// Whether every factor is 1 (the reading carries no wall information).
-    pub fn is_trivial(&self) -> bool {
-        self.values.iter().all(|&v| v == 1.0)
-    }
 }
 
 /// The wall readings of one step: `0[k] = [min, max]` for axis `k`, each present or absent.

@@ -4,6 +4,8 @@
 use std::sync::Arc;
 
 use haptic_core::Grid;
+
+use crate::memory::{for_each_line_of, strides_of};
 use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
 use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
@@ -25,41 +27,12 @@ fn smooth_at_least(n: usize) -> usize {
     }
 }
 
-/// Calls `f(start, outer)` for every line along x of a box with extents `dims` stored x fastest:
-/// the line holds the indices `start .. start + dims[0]`, `outer` its coordinates (`outer[0]`
-/// is 0).
-pub(crate) fn for_each_line<const D: usize>(
-    dims: [usize; D],
-    mut f: impl FnMut(usize, [usize; D]),
-) {
-    let w = dims[0];
-    let lines: usize = dims[1..].iter().product();
-    let mut outer = [0; D];
-    for l in 0..lines {
-        f(l * w, outer);
-        for k in 1..D {
-            outer[k] += 1;
-            if outer[k] < dims[k] {
-                break;
-            }
-            outer[k] = 0;
-        }
-    }
-}
-
-fn strides_of<const D: usize>(dims: [usize; D]) -> [usize; D] {
-    let mut s = [1; D];
-    for k in 1..D {
-        s[k] = s[k - 1] * dims[k - 1];
-    }
-    s
-}
-
 /// Computes `C(o) = sum_a W(a) rho(o - a)` for every cell `o` by a zero-padded D-dimensional FFT
 /// convolution of size `P_0 x ... >= (2 n_0 - 1) x ...`, enough to keep the cells needed free of
 /// wrap-around: a real FFT along x, complex FFTs along the other axes.
 #[derive(Clone)]
 pub(crate) struct Correlator<const D: usize> {
+    grid: Grid<D>,
     n: [usize; D],
     p: [usize; D],
     r2c: Arc<dyn RealToComplex<f64>>,
@@ -83,6 +56,7 @@ impl<const D: usize> Correlator<D> {
         let mut real = RealFftPlanner::<f64>::new();
         let mut cplx = FftPlanner::<f64>::new();
         Correlator {
+            grid,
             n,
             p,
             r2c: real.plan_fft_forward(p[0]),
@@ -157,11 +131,12 @@ impl<const D: usize> Correlator<D> {
         let padded = |outer: [usize; D]| (1..D).map(|k| outer[k] * ps[k]).sum::<usize>();
         let mut a = vec![0.0; len];
         let mut b = vec![0.0; len];
-        for_each_line(n, |s, outer| {
+        self.grid.for_each_line(|s, outer| {
             let t = padded(outer);
             a[t..t + n[0]].copy_from_slice(&wm[s..s + n[0]]);
         });
-        for_each_line(od, |s, outer| {
+        // The offset grid may hold more than a `Grid`'s cells.
+        for_each_line_of(od, |s, outer| {
             let t = padded(outer);
             b[t..t + od[0]].copy_from_slice(&rho[s..s + od[0]]);
         });
@@ -188,7 +163,7 @@ impl<const D: usize> Correlator<D> {
                 .expect("buffer lengths match the plan");
         }
         let scale = 1.0 / len as f64;
-        for_each_line(n, |s, outer| {
+        self.grid.for_each_line(|s, outer| {
             let shifted: [usize; D] = std::array::from_fn(|k| outer[k] + n[k] - 1);
             let t = padded(shifted) + n[0] - 1;
             for (o, v) in out[s..s + n[0]].iter_mut().zip(&a[t..t + n[0]]) {

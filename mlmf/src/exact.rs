@@ -7,7 +7,7 @@ use haptic_core::{
 
 use crate::correlate::Correlator;
 use crate::memory::{
-    Counts, EntryLikelihood, Offsets, footprint, for_each_run, index_shift, shifted_box,
+    Counts, EntryLikelihood, Offsets, footprint, footprint_len, index_shift, shifted_box,
 };
 
 /// Relative error bound past which an incrementally updated `Z_m(a)` is recomputed exactly.
@@ -84,6 +84,8 @@ struct Object {
 
 /// Bytes per offset-grid entry of one object: counts, ratio, hard flag, acc, hits, touched flag.
 const PER_OFFSET: usize = std::mem::size_of::<Counts>() + 8 + 1 + 8 + 4 + 1;
+/// Bytes per footprint entry of an object's undo record.
+const UNDO_ENTRY: usize = std::mem::size_of::<(usize, f64, u32)>();
 
 impl Object {
     fn new(prior: Vec<f64>, offsets: usize, footprint: usize) -> Result<Self> {
@@ -91,6 +93,13 @@ impl Object {
         let total: f64 = prior.iter().sum();
         let k = offsets;
         let what = "an object's memory";
+        let mut undo_footprint = Vec::new();
+        undo_footprint
+            .try_reserve_exact(footprint)
+            .map_err(|_| Error::OutOfMemory {
+                what,
+                bytes: footprint as u128 * UNDO_ENTRY as u128,
+            })?;
         Ok(Object {
             prior,
             counts: try_filled(k, Counts::default(), what)?,
@@ -110,7 +119,7 @@ impl Object {
             z_next: try_zeroed(n, what)?,
             err_next: try_zeroed(n, what)?,
             undo: Undo {
-                footprint: Vec::with_capacity(footprint),
+                footprint: undo_footprint,
                 ..Undo::default()
             },
         })
@@ -136,11 +145,10 @@ impl Object {
     }
 
     fn bytes(&self) -> usize {
-        use std::mem::size_of;
         self.prior.len() * 8 * 5
             + self.counts.len() * PER_OFFSET
             + (self.visited.capacity() + self.hard_list.capacity() + self.touched.capacity()) * 4
-            + self.undo.footprint.capacity() * size_of::<(usize, f64, u32)>()
+            + self.undo.footprint.capacity() * UNDO_ENTRY
     }
 }
 
@@ -174,11 +182,10 @@ pub(crate) struct Exact<const D: usize> {
     deltas: Vec<usize>,
 }
 
-/// The sensor's footprint on a grid: `[-r_k, r_k]` per axis with `r_k = min(r, n_k - 1)` (an
-/// object and the agent are never further apart on a grid).
-fn footprint_of<const D: usize>(grid: Grid<D>, radius: usize) -> Vec<[i64; D]> {
-    let r = grid.dims().map(|n| radius.min(n - 1) as i64);
-    footprint(r)
+/// The sensor's footprint radii on a grid: `r_k = min(r, n_k - 1)` per axis (an object and the
+/// agent are never further apart on a grid).
+fn footprint_radii<const D: usize>(grid: Grid<D>, radius: usize) -> [i64; D] {
+    grid.dims().map(|n| radius.min(n - 1) as i64)
 }
 
 impl<const D: usize> Exact<D> {
@@ -192,7 +199,19 @@ impl<const D: usize> Exact<D> {
             grid.ensure_same(&p.grid())?;
         }
         let off = Offsets::new(grid);
-        let foot = footprint_of(grid, sensor.radius());
+        // Without objects no reading touches a memory: no footprint.
+        let foot = if object_priors.is_empty() {
+            Vec::new()
+        } else {
+            footprint(footprint_radii(grid, sensor.radius()))?
+        };
+        let mut deltas = Vec::new();
+        deltas
+            .try_reserve_exact(foot.len())
+            .map_err(|_| Error::OutOfMemory {
+                what: "the sensor footprint",
+                bytes: foot.len() as u128 * 8,
+            })?;
         let n = grid.len();
         let mut f = Exact {
             grid,
@@ -215,7 +234,7 @@ impl<const D: usize> Exact<D> {
             w_next_scale: 0.0,
             w_total: 0.0,
             walls: WallFactors::new(grid),
-            deltas: Vec::with_capacity(foot.len()),
+            deltas,
             foot,
         };
         let total = f.combine(false);
@@ -241,20 +260,28 @@ impl<const D: usize> Exact<D> {
         self.objects.iter().map(|o| o.visited.len()).collect()
     }
 
-    /// The bytes a filter on `grid` with `m` objects allocates up front (its memory then grows
-    /// only by the lists of visited displacements, at most the offset grid).
-    pub fn bytes_needed(grid: Grid<D>, m: usize) -> u128 {
+    /// The bytes a filter on `grid` with `m` objects and a sensor of `radius` allocates up front
+    /// (its memory then grows only by the lists of visited displacements, at most the offset
+    /// grid): the per-cell buffers, each object's offset-grid caches, and, with objects, the
+    /// footprint, its scratch offsets and each object's undo record of it.
+    pub fn bytes_needed(grid: Grid<D>, m: usize, radius: usize) -> u128 {
         let n = grid.len() as u128;
         let k = Offsets::len_u128(grid);
-        let per_object = n * 8 * 5 + k * PER_OFFSET as u128;
-        n * 8 * 6 + m as u128 * per_object
+        let foot = if m == 0 {
+            0
+        } else {
+            footprint_len(footprint_radii(grid, radius))
+        };
+        let per_object = n * 8 * 5 + k * PER_OFFSET as u128 + foot * UNDO_ENTRY as u128;
+        n * 8 * 6 + foot * (8 * D as u128 + 8) + m as u128 * per_object
     }
 
     pub fn memory_bytes(&self) -> usize {
         let n = self.grid.len();
         let extents: usize = self.grid.dims().iter().sum();
         8 * (n * 5 + extents)
-            + self.foot.len() * (8 * D + 8)
+            + self.foot.capacity() * 8 * D
+            + self.deltas.capacity() * 8
             + self.objects.iter().map(Object::bytes).sum::<usize>()
     }
 
@@ -349,10 +376,10 @@ impl<const D: usize> Exact<D> {
             return Err(zero);
         }
         let g = self.grid;
-        let inside = shifted_box(g.dims(), nd);
+        let inside = shifted_box(g, nd);
         let mut kept = 0.0;
-        for_each_run(g.strides(), &inside, |s, len| {
-            kept += self.w[s..s + len].iter().sum::<f64>();
+        g.for_each_run_in(&inside, |r| {
+            kept += self.w[r].iter().sum::<f64>();
         });
         if kept.is_nan() || kept <= 0.0 {
             return Err(zero);
@@ -394,7 +421,7 @@ impl<const D: usize> Exact<D> {
         let g = self.grid;
         self.sensor.wall_factors(g, walls, &mut self.walls);
         let d = self.d;
-        let inside = shifted_box(g.dims(), d);
+        let inside = shifted_box(g, d);
         let x = inside[0].clone();
         let w = g.width();
         let (v, vn, f) = (&self.v, &mut self.v_next, &self.walls);
@@ -440,25 +467,44 @@ impl<const D: usize> Exact<D> {
     {
         let g = self.grid;
         let d = self.d;
-        // v' (a) = v(a) * exp(l(a + d) - max), over the start cells still possible.
-        let weighed =
-            haptic_core::logspace::weigh_by_log_likelihood(&self.v, &mut self.v_next, |a| {
-                if self.v[a] == 0.0 {
-                    return f64::NEG_INFINITY;
-                }
-                g.offset(g.cell_inside(a), d)
-                    .map_or(f64::NEG_INFINITY, |c| model.log_likelihood(&c))
-            });
-        let (_, max) = weighed.map_err(|e| match e {
-            // Name the agent's cell, not the start cell.
-            Error::InvalidLikelihood { index, value } => Error::InvalidLikelihood {
-                index: g
-                    .offset(g.cell_inside(index), d)
-                    .map_or(index, |c| g.index_inside(c)),
-                value,
-            },
-            e => e,
-        })?;
+        // v' (a) = v(a) * exp(l(a + d) - max), over the start cells still possible: the
+        // log-likelihoods first, line by line over the start cells whose agent cell `a + d` is
+        // on the grid (`-inf` elsewhere), then weighed in place.
+        let inside = shifted_box(g, d);
+        let x = inside[0].clone();
+        let w = g.width();
+        let (v, vn) = (&self.v, &mut self.v_next);
+        g.for_each_line(|s, outer| {
+            let line = &mut vn[s..s + w];
+            if x.is_empty() || !(1..D).all(|k| inside[k].contains(&outer[k])) {
+                line.fill(f64::NEG_INFINITY);
+                return;
+            }
+            line[..x.start].fill(f64::NEG_INFINITY);
+            line[x.end..].fill(f64::NEG_INFINITY);
+            let mut agent = Cell::at(std::array::from_fn(|k| (outer[k] as i64 + d[k]) as usize));
+            for (ax, (l, &va)) in x
+                .clone()
+                .zip(line[x.clone()].iter_mut().zip(&v[s + x.start..]))
+            {
+                *l = if va == 0.0 {
+                    f64::NEG_INFINITY
+                } else {
+                    agent.0[0] = (ax as i64 + d[0]) as usize;
+                    model.log_likelihood(&agent)
+                };
+            }
+        });
+        let (_, max) = haptic_core::logspace::weigh_logs_in_place(&self.v, &mut self.v_next)
+            .map_err(|e| match e {
+                // Name the agent's cell, not the start cell: only start cells inside the
+                // shifted box were asked, so `a + d` is on the grid.
+                Error::InvalidLikelihood { index, value } => Error::InvalidLikelihood {
+                    index: (index as isize + index_shift(g.strides(), d)) as usize,
+                    value,
+                },
+                e => e,
+            })?;
         self.v_next_scale = self.v_scale + max;
         self.rescale_v_next();
         let total = self.combine(true);
@@ -679,11 +725,10 @@ fn axpy_shifted<const D: usize>(
     src: &[f64],
     out: &mut [f64],
 ) {
-    let strides = grid.strides();
-    let shift = index_shift(strides, delta);
-    for_each_run(strides, &shifted_box(grid.dims(), delta), |a, len| {
-        let s = (a as isize + shift) as usize;
-        for (d, v) in out[a..a + len].iter_mut().zip(&src[s..s + len]) {
+    let shift = index_shift(grid.strides(), delta);
+    grid.for_each_run_in(&shifted_box(grid, delta), |a| {
+        let s = (a.start as isize + shift) as usize;
+        for (d, v) in out[a.clone()].iter_mut().zip(&src[s..s + a.len()]) {
             *d += alpha * v;
         }
     });
@@ -768,11 +813,10 @@ impl<const D: usize> Exact<D> {
         let g = self.grid;
         let mut out = vec![0.0; g.len()];
         let inv = 1.0 / self.w_total;
-        let strides = g.strides();
-        let shift = index_shift(strides, self.d);
-        for_each_run(strides, &shifted_box(g.dims(), self.d), |a, len| {
-            let t = (a as isize + shift) as usize;
-            for (o, &w) in out[t..t + len].iter_mut().zip(&self.w[a..a + len]) {
+        let shift = index_shift(g.strides(), self.d);
+        g.for_each_run_in(&shifted_box(g, self.d), |a| {
+            let t = (a.start as isize + shift) as usize;
+            for (o, &w) in out[t..t + a.len()].iter_mut().zip(&self.w[a]) {
                 *o = w * inv;
             }
         });
@@ -955,5 +999,32 @@ impl<const D: usize> Exact<D> {
             c.iter_mut().for_each(|v| *v /= total);
         }
         c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use haptic_core::Grid3;
+
+    #[test]
+    fn the_footprint_is_budgeted_and_only_built_for_objects() {
+        let g = Grid3::new(6, 5, 4).unwrap();
+        let foot = |r| footprint_len(footprint_radii(g, r));
+        assert_eq!(foot(1), 27);
+        // Clipped per axis to what the grid holds: 11 x 9 x 7.
+        assert_eq!(foot(100), 693);
+        let (small, big) = (Exact::bytes_needed(g, 2, 1), Exact::bytes_needed(g, 2, 100));
+        let per_entry = (8 * 3 + 8 + 2 * UNDO_ENTRY) as u128;
+        assert_eq!(big - small, (693 - 27) * per_entry);
+        assert_eq!(Exact::bytes_needed(g, 0, 1), Exact::bytes_needed(g, 0, 100));
+        let u = GridMarginal::uniform(g);
+        let sensor = ContactSensor::perfect(100);
+        let none = Exact::new(&u, &[], sensor).unwrap();
+        assert!(none.foot.is_empty() && none.deltas.capacity() == 0);
+        let two = Exact::new(&u, &[u.clone(), u.clone()], sensor).unwrap();
+        assert_eq!(two.foot.len(), 693);
+        assert!(two.memory_bytes() as u128 <= big + 4096);
+        assert!(two.memory_bytes() as u128 >= big - 4096);
     }
 }

@@ -100,9 +100,9 @@
 //!   kept: use deterministic moves where the robot's odometry allows it.
 //!
 //! ## Costs
-//! Memory `O(M (N + K))`: per object, dense caches on the offset grid of
-//! `prod_k (2 n_k - 1)` displacements (`(2W - 1) x (2H - 1)` in 2D, about `8 N` in 3D) and
-//! `Z_m`; [`MeasurementMemoryFilter::memory_bytes`] reports it, and
+//! Memory `O(M (N + K + |B|))`: per object, dense caches on the offset grid of
+//! `prod_k (2 n_k - 1)` displacements (`(2W - 1) x (2H - 1)` in 2D, about `8 N` in 3D), `Z_m`
+//! and an undo record of the footprint `B` (built only when there are objects); [`MeasurementMemoryFilter::memory_bytes`] reports it, and
 //! [`MlmfConfig::memory_budget`] bounds it before anything is allocated. A step costs
 //! `O(M N |B|)` (`|B| = (2r + 1)^D`); the agent marginal `O(M N)`; object marginals
 //! `O(N min(|supp W|, |S|))` or `O(P log P)` by FFT (`P ~ 2^D N`). Start cells whose posterior
@@ -137,8 +137,6 @@
 mod correlate;
 mod exact;
 mod memory;
-#[cfg(test)]
-mod tests;
 
 use haptic_core::{
     BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, GridMarginal, GridMove,
@@ -149,6 +147,9 @@ pub use exact::Correlation;
 
 use correlate::Correlator;
 use exact::Exact;
+
+/// The most taps of a noise kernel, `3^D` for the largest `D`.
+const MAX_TAPS: usize = 3usize.pow(haptic_core::grid::MAX_DIM as u32);
 
 /// Options of a [`MeasurementMemoryFilter`], validated at construction.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -222,7 +223,7 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
                 reason: "at least one branch must be kept".into(),
             });
         }
-        let bytes = Exact::bytes_needed(agent_prior.grid(), object_priors.len());
+        let bytes = Exact::bytes_needed(agent_prior.grid(), object_priors.len(), sensor.radius());
         if bytes > u128::from(config.memory_budget) {
             return Err(Error::MemoryBudget {
                 what: "the MLMF",
@@ -384,15 +385,22 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
 
     fn noisy_predict(&mut self, mv: &GridMove<D>) -> Result<()> {
         let kernel = mv.noise.as_ref().expect("called with noise");
-        let taps = kernel.taps().count();
-        let mut children = Vec::with_capacity(self.branches.len() * taps);
+        // The taps once, on the stack: at most 3^D of them.
+        let mut buf = [([0i64; D], 0.0); MAX_TAPS];
+        let mut count = 0;
+        for (slot, tap) in buf.iter_mut().zip(kernel.taps()) {
+            *slot = tap;
+            count += 1;
+        }
+        let taps = &buf[..count];
+        let mut children = Vec::with_capacity(self.branches.len() * taps.len());
         for b in &self.branches {
             // The shift first: paths it carries off the grid are dropped before any noise.
             let mut shifted = b.clone();
             if shifted.exact.predict(mv.delta).is_err() {
                 continue;
             }
-            for (offset, k) in kernel.taps() {
+            for &(offset, k) in taps {
                 let mut child = shifted.clone();
                 if child.exact.predict(offset).is_ok() {
                     child.log_prior += k.ln();

@@ -8,7 +8,7 @@
 // Per-axis loops index several `[_; D]` arrays at once.
 #![allow(clippy::needless_range_loop)]
 
-use haptic_core::Grid;
+use haptic_core::{Error, Grid, Result};
 
 /// Geometry of the offset grid of a grid with extents `n`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -25,11 +25,11 @@ impl<const D: usize> Offsets<D> {
     pub fn new(grid: Grid<D>) -> Self {
         let n = grid.dims().map(|e| e as i64);
         let dims = n.map(|e| (2 * e - 1) as usize);
-        let mut strides = [1; D];
-        for k in 1..D {
-            strides[k] = strides[k - 1] * dims[k - 1];
+        Offsets {
+            n,
+            dims,
+            strides: strides_of(dims),
         }
-        Offsets { n, dims, strides }
     }
 
     /// The number of offsets.
@@ -68,73 +68,79 @@ impl<const D: usize> Offsets<D> {
     }
 }
 
-/// Every displacement of the box footprint `[-r_0, r_0] x ... x [-r_{D-1}, r_{D-1}]`, x fastest.
-pub(crate) fn footprint<const D: usize>(r: [i64; D]) -> Vec<[i64; D]> {
-    let side = r.map(|r| (2 * r + 1) as usize);
-    let count: usize = side.iter().product();
-    (0..count)
-        .map(|mut t| {
-            let mut e = [0; D];
-            for k in 0..D {
-                e[k] = (t % side[k]) as i64 - r[k];
-                t /= side[k];
-            }
-            e
-        })
-        .collect()
+/// The strides of extents `dims` stored x fastest. The offset grid and the FFT's padded boxes
+/// may hold more than [`haptic_core::grid::MAX_GRID_CELLS`] values, so they are no `Grid`: this
+/// and [`for_each_line_of`] are their only line-walk helpers (real grids use `Grid`'s).
+pub(crate) fn strides_of<const D: usize>(dims: [usize; D]) -> [usize; D] {
+    let mut s = [1; D];
+    for k in 1..D {
+        s[k] = s[k - 1] * dims[k - 1];
+    }
+    s
 }
 
-/// Calls `f(start, len)` for every run along x of the box of cells `ranges` (one range per axis)
-/// of a grid with the given strides; nothing when some range is empty.
-#[inline]
-pub(crate) fn for_each_run<const D: usize>(
-    strides: [usize; D],
-    ranges: &[std::ops::Range<usize>; D],
-    mut f: impl FnMut(usize, usize),
+/// Calls `f(start, outer)` for every line along x of extents `dims` stored x fastest (see
+/// [`strides_of`]): the line holds `start .. start + dims[0]`, `outer` its coordinates along the
+/// other axes (`outer[0]` is 0).
+pub(crate) fn for_each_line_of<const D: usize>(
+    dims: [usize; D],
+    mut f: impl FnMut(usize, [usize; D]),
 ) {
-    if ranges.iter().any(|r| r.is_empty()) {
-        return;
-    }
-    let len = ranges[0].len();
-    let mut c: [usize; D] = std::array::from_fn(|k| ranges[k].start);
-    loop {
-        let mut start = 0;
-        for k in 0..D {
-            start += c[k] * strides[k];
-        }
-        f(start, len);
-        let mut k = 1;
-        loop {
-            if k >= D {
-                return;
-            }
-            c[k] += 1;
-            if c[k] < ranges[k].end {
+    let w = dims[0];
+    let lines: usize = dims[1..].iter().product();
+    let mut outer = [0; D];
+    for l in 0..lines {
+        f(l * w, outer);
+        for k in 1..D {
+            outer[k] += 1;
+            if outer[k] < dims[k] {
                 break;
             }
-            c[k] = ranges[k].start;
-            k += 1;
+            outer[k] = 0;
         }
     }
 }
 
-/// The start cells `a` of a grid with extents `n` for which `a + d` lies on the grid, one range
-/// per axis.
+/// The number of displacements of the box footprint `[-r_k, r_k]` (without overflow, for a
+/// budget check).
+pub(crate) fn footprint_len<const D: usize>(r: [i64; D]) -> u128 {
+    r.iter().map(|&r| 2 * r as u128 + 1).product()
+}
+
+/// Every displacement of the box footprint `[-r_0, r_0] x ... x [-r_{D-1}, r_{D-1}]`, x fastest,
+/// allocated fallibly ([`Error::OutOfMemory`]).
+pub(crate) fn footprint<const D: usize>(r: [i64; D]) -> Result<Vec<[i64; D]>> {
+    let side = r.map(|r| (2 * r + 1) as usize);
+    let count: usize = side.iter().product();
+    let mut out = Vec::new();
+    out.try_reserve_exact(count)
+        .map_err(|_| Error::OutOfMemory {
+            what: "the sensor footprint",
+            bytes: footprint_len(r) * std::mem::size_of::<[i64; D]>() as u128,
+        })?;
+    out.extend((0..count).map(|mut t| {
+        let mut e = [0; D];
+        for k in 0..D {
+            e[k] = (t % side[k]) as i64 - r[k];
+            t /= side[k];
+        }
+        e
+    }));
+    Ok(out)
+}
+
+/// The start cells `a` of `grid` for which `a + d` lies on the grid, one range per axis (as
+/// [`Grid::clip`] gives them).
 #[inline]
 pub(crate) fn shifted_box<const D: usize>(
-    n: [usize; D],
+    grid: Grid<D>,
     d: [i64; D],
 ) -> [std::ops::Range<usize>; D] {
-    std::array::from_fn(|k| {
-        let e = n[k] as i64;
-        let lo = (-d[k]).clamp(0, e);
-        let hi = (e - d[k]).clamp(0, e);
-        if lo >= hi {
-            0..0
-        } else {
-            lo as usize..hi as usize
-        }
-    })
+    let dims = grid.dims();
+    grid.clip(
+        std::array::from_fn(|k| -d[k]),
+        std::array::from_fn(|k| dims[k] as i64 - 1 - d[k]),
+    )
 }
 
 /// The index shift `sum_k d_k stride_k` of a displacement (meaningful where both ends lie on the
@@ -223,8 +229,8 @@ mod tests {
         for dx in -4..=4 {
             for dy in -3..=3 {
                 let mut seen = vec![false; g.len()];
-                for_each_run(g.strides(), &shifted_box(g.dims(), [dx, dy]), |s, len| {
-                    seen[s..s + len].iter_mut().for_each(|v| *v = true);
+                g.for_each_run_in(&shifted_box(g, [dx, dy]), |r| {
+                    seen[r].iter_mut().for_each(|v| *v = true);
                 });
                 for c in g.cells() {
                     let i = g.index(c).unwrap();
@@ -236,8 +242,9 @@ mod tests {
                 }
             }
         }
-        assert_eq!(footprint([1, 1, 1]).len(), 27);
-        assert_eq!(footprint([0, 0]), vec![[0, 0]]);
-        assert_eq!(footprint([1, 0]), vec![[-1, 0], [0, 0], [1, 0]]);
+        assert_eq!(footprint([1, 1, 1]).unwrap().len(), 27);
+        assert_eq!(footprint_len([1, 1, 1]), 27);
+        assert_eq!(footprint([0, 0]).unwrap(), vec![[0, 0]]);
+        assert_eq!(footprint([1, 0]).unwrap(), vec![[-1, 0], [0, 0], [1, 0]]);
     }
 }

@@ -112,9 +112,10 @@
 //! two normals per 64-bit word of the ChaCha8 stream (a tangent of odd dimension leaves the
 //! second half of its last word unused); the likelihood is evaluated in a loop of its own per
 //! chunk, so that nothing but the loop is live across a call to `exp`; systematic resampling
-//! has no search and almost no branch ([`Systematic`]). For 2D points the motion and
-//! weighting passes of the generic filter execute the same instructions as a filter written
-//! for 2D points alone.
+//! has no search and almost no branch ([`Systematic`]). For 2D points the motion pass
+//! does the arithmetic of a filter written for 2D points alone: the same draws, and the
+//! finiteness check as a running sum of `x - x` compared once per chunk
+//! ([`ParticleState::finite_probe`]).
 //!
 //! ## Randomness and parallelism
 //! The RNG is passed in and owned by the filter; nothing else draws random numbers. Each motion
@@ -449,20 +450,20 @@ impl<const D: usize, S: ParticleState<D>> GaussianMove<D, S> {
     /// Moves `src` into `dst` with draws from `r`; says whether every new state is finite.
     #[inline(always)]
     fn apply(&self, r: &mut ChaCha8Rng, src: &[S], dst: &mut [S]) -> bool {
-        let mut finite = true;
+        let mut probe = 0.0;
         if self.noisy {
             for (p, q) in dst.iter_mut().zip(src) {
                 let n = state::scaled_normals(&self.sd, self.normals, r);
                 *p = q.moved_with_noise(&self.motion, &n);
-                finite &= p.is_finite();
+                probe += p.finite_probe();
             }
         } else {
             for (p, q) in dst.iter_mut().zip(src) {
                 *p = q.moved(&self.motion);
-                finite &= p.is_finite();
+                probe += p.finite_probe();
             }
         }
-        finite
+        probe == 0.0
     }
 }
 
@@ -618,7 +619,10 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
     /// The weighted mean state and the weighted standard deviation per tangent axis
     /// ([`ParticleState::moments`]).
     pub fn moments(&self) -> (S, S::Tangent) {
-        S::moments(&self.particles, &self.w, self.w_total)
+        S::moments(
+            self.particles.iter().zip(self.w.iter().copied()),
+            self.w_total,
+        )
     }
 
     /// Resamples now with the configured scheme (and jitter, if regularised), whatever the ESS.
@@ -726,12 +730,12 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
         F: Fn(&mut ChaCha8Rng, S) -> S + Sync,
     {
         self.move_particles(|r, src, dst| {
-            let mut finite = true;
+            let mut probe = 0.0;
             for (p, q) in dst.iter_mut().zip(src) {
                 *p = motion(r, *q);
-                finite &= p.is_finite();
+                probe += p.finite_probe();
             }
-            finite
+            probe == 0.0
         })
     }
 
@@ -835,15 +839,13 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> Belief<D> for ParticleFilter<S
             return self.moments().0;
         }
         let cell = argmax(&w);
-        let (mut ps, mut ws) = (Vec::new(), Vec::new());
-        for (p, &v) in self.particles.iter().zip(&self.w) {
-            if v > 0.0 && self.cell_index(p) == Some(cell) {
-                ps.push(*p);
-                ws.push(v);
-            }
-        }
-        let acc = ws.iter().sum();
-        S::moments(&ps, &ws, acc).0
+        let in_cell = self
+            .particles
+            .iter()
+            .zip(self.w.iter().copied())
+            .filter(|&(p, v)| v > 0.0 && self.cell_index(p) == Some(cell));
+        let acc = in_cell.clone().map(|(_, v)| v).sum();
+        S::moments(in_cell, acc).0
     }
 
     /// Shannon entropy (nats) of the particles binned on the frame.

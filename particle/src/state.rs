@@ -115,13 +115,16 @@ pub(crate) fn scaled_normals<T: Tangent, R: Rng + ?Sized>(
 ///     fn is_finite(&self) -> bool {
 ///         self.p.coords.iter().chain(self.v.iter()).all(|x| x.is_finite())
 ///     }
-///     fn moments(states: &[Self], weights: &[f64], total: f64) -> (Self, [f64; 4]) {
+///     fn moments<'a>(
+///         states: impl Iterator<Item = (&'a Self, f64)> + Clone,
+///         total: f64,
+///     ) -> (Self, [f64; 4]) {
 ///         let coords = |s: &Moving| [s.p.x, s.p.y, s.v.x, s.v.y];
 ///         let (mut m, mut var) = ([0.0; 4], [0.0; 4]);
-///         for (s, w) in states.iter().zip(weights) {
+///         for (s, w) in states.clone() {
 ///             coords(s).iter().zip(&mut m).for_each(|(c, m)| *m += w / total * c);
 ///         }
-///         for (s, w) in states.iter().zip(weights) {
+///         for (s, w) in states {
 ///             let c = coords(s);
 ///             (0..4).for_each(|k| var[k] += w / total * (c[k] - m[k]).powi(2));
 ///         }
@@ -184,12 +187,27 @@ pub trait ParticleState<const D: usize>: Position<D> + Copy + Send + Sync + Debu
     /// Whether every coordinate is finite.
     fn is_finite(&self) -> bool;
 
-    /// The weighted mean of `states` and the weighted standard deviation about it per tangent
-    /// axis; the `weights` are non-negative and sum to `total` (positive). The standard
+    /// A finiteness probe that sums cheaply over many states: `0.0` for a finite state and NaN
+    /// otherwise (a sum of probes is `0.0` exactly when every state is finite). The motion
+    /// passes add one per particle and compare once per chunk. By default from
+    /// [`is_finite`](Self::is_finite); points sum `x - x` over their coordinates.
+    #[inline(always)]
+    fn finite_probe(&self) -> f64 {
+        if self.is_finite() { 0.0 } else { f64::NAN }
+    }
+
+    /// The weighted mean of the `(state, weight)` pairs of `states` and the weighted standard
+    /// deviation about it per tangent axis; the weights are non-negative and sum to `total`
+    /// (positive). The iterator is cloned for each pass over the states. The standard
     /// deviations scale the regularisation jitter; the mean is
     /// [`ParticleFilter::moments`](crate::ParticleFilter::moments)' and, over the particles
     /// of the most probable cell, the MAP estimate.
-    fn moments(states: &[Self], weights: &[f64], total: f64) -> (Self, Self::Tangent);
+    fn moments<'a>(
+        states: impl Iterator<Item = (&'a Self, f64)> + Clone,
+        total: f64,
+    ) -> (Self, Self::Tangent)
+    where
+        Self: 'a;
 }
 
 /// Points in `D` dimensions: the motion is a displacement, the noise and the jitter are added
@@ -236,19 +254,27 @@ impl<const D: usize> ParticleState<D> for Point<D> {
         clippy::eq_op,
         reason = "x - x is the test: 0 when finite, NaN otherwise"
     )]
-    fn is_finite(&self) -> bool {
-        self.coords.iter().fold(0.0, |a, &x| a + (x - x)) == 0.0
+    fn finite_probe(&self) -> f64 {
+        self.coords.iter().fold(0.0, |a, &x| a + (x - x))
     }
 
-    fn moments(states: &[Self], weights: &[f64], total: f64) -> (Self, [f64; D]) {
+    #[inline(always)]
+    fn is_finite(&self) -> bool {
+        self.finite_probe() == 0.0
+    }
+
+    fn moments<'a>(
+        states: impl Iterator<Item = (&'a Self, f64)> + Clone,
+        total: f64,
+    ) -> (Self, [f64; D]) {
         let inv = 1.0 / total;
         let (mut m, mut s) = ([0.0; D], [0.0; D]);
-        for (p, &w) in states.iter().zip(weights) {
+        for (p, w) in states.clone() {
             for k in 0..D {
                 m[k] += inv * w * p[k];
             }
         }
-        for (p, &w) in states.iter().zip(weights) {
+        for (p, w) in states {
             for k in 0..D {
                 s[k] += inv * w * (p[k] - m[k]).powi(2);
             }
@@ -365,10 +391,13 @@ impl ParticleState<2> for Isometry2 {
         finite_pose(self)
     }
 
-    fn moments(states: &[Self], weights: &[f64], total: f64) -> (Self, [f64; 3]) {
+    fn moments<'a>(
+        states: impl Iterator<Item = (&'a Self, f64)> + Clone,
+        total: f64,
+    ) -> (Self, [f64; 3]) {
         let inv = 1.0 / total;
         let (mut mx, mut my, mut c, mut s) = (0.0, 0.0, 0.0, 0.0);
-        for (p, &w) in states.iter().zip(weights) {
+        for (p, w) in states.clone() {
             let w = inv * w;
             mx += w * p.translation.x;
             my += w * p.translation.y;
@@ -376,7 +405,7 @@ impl ParticleState<2> for Isometry2 {
             s += w * p.rotation.im;
         }
         let (mut vx, mut vy) = (0.0, 0.0);
-        for (p, &w) in states.iter().zip(weights) {
+        for (p, w) in states {
             vx += inv * w * (p.translation.x - mx).powi(2);
             vy += inv * w * (p.translation.y - my).powi(2);
         }
@@ -451,7 +480,7 @@ mod tests {
             Isometry2::new(Vector2::new(0.0, 0.0), PI - 0.1),
             Isometry2::new(Vector2::new(2.0, 0.0), -PI + 0.1),
         ];
-        let (m, sd) = Isometry2::moments(&ps, &[1.0, 1.0], 2.0);
+        let (m, sd) = Isometry2::moments(ps.iter().zip([1.0, 1.0]), 2.0);
         assert!((heading(&m) - PI).abs() < 1e-12, "{}", heading(&m));
         assert!((m.translation.x - 1.0).abs() < 1e-15 && (sd[0] - 1.0).abs() < 1e-15);
         // R = cos(0.1): sd = sqrt(-2 ln cos 0.1), close to 0.1.
@@ -461,7 +490,7 @@ mod tests {
             Isometry2::new(Vector2::zeros(), 0.0),
             Isometry2::new(Vector2::zeros(), PI),
         ];
-        assert_eq!(Isometry2::moments(&ps, &[1.0, 1.0], 2.0).1[2], PI);
+        assert_eq!(Isometry2::moments(ps.iter().zip([1.0, 1.0]), 2.0).1[2], PI);
     }
 
     #[test]
@@ -476,11 +505,8 @@ mod tests {
         assert!(!Point2::new(f64::INFINITY, 0.0).is_finite());
         assert!(!Point2::new(0.0, f64::NAN).is_finite());
         assert!(Point3::is_still(&Vector3::zeros()));
-        let (m, sd) = Point2::moments(
-            &[Point2::new(0.0, 1.0), Point2::new(2.0, 1.0)],
-            &[1.0, 3.0],
-            4.0,
-        );
+        let ps = [Point2::new(0.0, 1.0), Point2::new(2.0, 1.0)];
+        let (m, sd) = Point2::moments(ps.iter().zip([1.0, 3.0]), 4.0);
         assert_eq!(m, Point2::new(1.5, 1.0));
         assert!((sd[0] - 0.75f64.sqrt()).abs() < 1e-15 && sd[1] == 0.0);
     }

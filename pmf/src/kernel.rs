@@ -31,6 +31,14 @@ impl Kernel1d {
     /// `sigma` negative or not finite, `truncate` not positive and finite, or a radius beyond
     /// [`Self::MAX_RADIUS`].
     pub fn shift_and_blur(u: f64, sigma: f64, truncate: f64) -> Result<Self> {
+        Self::shift_and_blur_check(u, sigma, truncate)?;
+        let mut k = Kernel1d::empty();
+        k.fill_shift_and_blur(u, sigma, truncate);
+        Ok(k)
+    }
+
+    /// The parameter checks of [`Self::shift_and_blur`].
+    fn shift_and_blur_check(u: f64, sigma: f64, truncate: f64) -> Result<()> {
         let bad =
             |name: &'static str, reason: String| Err(Error::InvalidParameter { name, reason });
         if !(u.is_finite() && u.abs() <= Self::MAX_SHIFT) {
@@ -63,39 +71,54 @@ impl Kernel1d {
                 ),
             );
         }
+        Ok(())
+    }
+
+    /// [`Self::shift_and_blur`] in place, reusing the tap buffer.
+    pub(crate) fn set_shift_and_blur(&mut self, u: f64, sigma: f64, truncate: f64) -> Result<()> {
+        Self::shift_and_blur_check(u, sigma, truncate)?;
+        self.fill_shift_and_blur(u, sigma, truncate);
+        Ok(())
+    }
+
+    /// The taps of a checked [`Self::shift_and_blur`]: the normalised Gaussian, then the
+    /// interpolating shift applied in place (`taps[i] = (1 - f) g[i] + f g[i - 1]`).
+    fn fill_shift_and_blur(&mut self, u: f64, sigma: f64, truncate: f64) {
         let n = u.floor();
         let f = u - n;
-        let shift: Vec<f64> = if f == 0.0 {
-            vec![1.0]
-        } else {
-            vec![1.0 - f, f]
-        };
         let r = if sigma > 0.0 {
             (truncate * sigma + 0.5).floor() as i64
         } else {
             0
         };
-        let mut gauss: Vec<f64> = (-r..=r)
-            .map(|j| {
-                if sigma > 0.0 {
-                    (-0.5 * (j as f64 / sigma).powi(2)).exp()
-                } else {
-                    1.0
-                }
-            })
-            .collect();
-        let gs: f64 = gauss.iter().sum();
-        gauss.iter_mut().for_each(|g| *g /= gs);
-        let mut taps = vec![0.0; shift.len() + gauss.len() - 1];
-        for (i, s) in shift.iter().enumerate() {
-            for (j, g) in gauss.iter().enumerate() {
-                taps[i + j] += s * g;
+        let taps = &mut self.taps;
+        taps.clear();
+        taps.extend((-r..=r).map(|j| {
+            if sigma > 0.0 {
+                (-0.5 * (j as f64 / sigma).powi(2)).exp()
+            } else {
+                1.0
             }
+        }));
+        let gs: f64 = taps.iter().sum();
+        taps.iter_mut().for_each(|g| *g /= gs);
+        if f != 0.0 {
+            let last = taps.len();
+            taps.push(f * taps[last - 1]);
+            for i in (1..last).rev() {
+                taps[i] = (1.0 - f) * taps[i] + f * taps[i - 1];
+            }
+            taps[0] *= 1.0 - f;
         }
-        Ok(Kernel1d {
-            start: n as i64 - r,
-            taps,
-        })
+        self.start = n as i64 - r;
+    }
+
+    /// A kernel with no taps (allocates nothing): a placeholder for a buffer to fill.
+    pub(crate) fn empty() -> Self {
+        Kernel1d {
+            start: 0,
+            taps: Vec::new(),
+        }
     }
 
     /// The kernel that moves nothing.
@@ -385,9 +408,8 @@ pub struct VolumeScratch {
 
 /// Applies `kz` along z, `ky` along y and `kx` along x over a `dims[0] x dims[1] x dims[2]`
 /// volume in one pass over it: for each output plane, the z taps are gathered as whole
-/// contiguous input planes into `planes[..w h]`, the y taps as (runs of) whole rows of that into
-/// `planes[w h..]`, and the x taps row by row from a zero-padded copy of each row (in L1) into
-/// the output. `planes` is two planes long. Returns the total mass written.
+/// contiguous input planes into `planes[..w h]`, and [`apply_separable`] applies `ky` and `kx`
+/// to that plane. `planes` is at least one plane long. Returns the total mass written.
 #[allow(clippy::too_many_arguments)]
 pub fn apply_separable_3d(
     [kx, ky, kz]: [&Kernel1d; 3],
@@ -400,34 +422,16 @@ pub fn apply_separable_3d(
 ) -> f64 {
     let [w, h, d] = dims;
     let wh = w * h;
-    let (pz, py) = planes.split_at_mut(wh);
-    let py = &mut py[..wh];
+    let pz = &mut planes[..wh];
     let VolumeScratch {
-        planar,
-        ty,
-        tz,
-        terms,
+        planar, tz, terms, ..
     } = scratch;
     nonzero_taps(kz, tz);
-    nonzero_taps(ky, ty);
-    let SeparableScratch {
-        row, tx, row_terms, ..
-    } = planar;
-    let pad = row_setup(kx, w, row, tx, row_terms);
-    let n = w as i64;
     let mut total = 0.0;
     for (t, plane) in out.chunks_exact_mut(wh).take(d).enumerate() {
         slab_terms(tz, t as i64, d as i64, wh, boundary, terms);
         weighted_sum(pz, inp, terms);
-        slab_pass(ty, h, w, boundary, pz, py, terms);
-        for (src, dst) in py.chunks_exact(w).zip(plane.chunks_exact_mut(w)) {
-            row[pad..pad + w].copy_from_slice(src);
-            weighted_sum(dst, row, row_terms);
-            if boundary == Boundary::Clamp {
-                clamp_spill(tx, src, dst, n);
-            }
-        }
-        total += sum4(plane);
+        total += apply_separable(kx, ky, w, h, boundary, pz, plane, planar);
     }
     total
 }

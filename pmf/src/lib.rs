@@ -77,11 +77,15 @@
 //! The entropy is Shannon's over cells (nats), as for every grid backend.
 //!
 //! ## Speed
-//! Every motion update is one pass over the grid that allocates nothing. In 2D, per output row,
+//! A motion update whose kernels have at most [`PmfConfig::fft_taps`] taps is one pass over
+//! the grid, and once the filter has run one it allocates nothing: the pass's scratch and the
+//! kernels' tap buffers are kept in the filter. Longer kernels take one FFT pass per axis,
+//! planned once per line length; each such axis computes its kernel's spectrum afresh (one
+//! small allocation per axis and update). In 2D, per output row,
 //! the column taps are gathered into a zero-padded row that stays in L1, and the row taps are
 //! gathered from it into the output, up to eight taps per pass over a row. In 3D, per output
-//! plane, the z taps are gathered as whole contiguous planes and the y taps as runs of whole
-//! rows (vectorised sums over contiguous memory), then the x taps row by row as in 2D.
+//! plane, the z taps are gathered as whole contiguous planes (vectorised sums over contiguous
+//! memory) into one plane, which the 2D pass then blurs along y and x.
 //!
 //! Measured on one core (`benches/pmf.rs`, `benches/REPORT.md`), shift (-0.6, 1.35) cells and
 //! sigma 1.5 cells: 0.24 / 1.0 / 4.5 ms on 256² / 512² / 1024² grids, 8.8-10.5x faster than
@@ -97,7 +101,7 @@
 mod kernel;
 
 use haptic_core::{
-    BayesFilter, Belief, Error, EvidenceSource, GridFrame, GridMarginal, LogLikelihood,
+    BayesFilter, Belief, Cell, Error, EvidenceSource, GridFrame, GridMarginal, LogLikelihood,
     NoiseKernel, Point, Result, SlamBelief, Vector, ensure_finite, motion, try_zeroed,
 };
 
@@ -171,11 +175,15 @@ pub struct PointMassFilter<const D: usize = 2> {
     mass: Vec<f64>,
     scratch: Vec<f64>,
     scratch2: Vec<f64>,
-    /// Two planes for the fused 3D pass (empty in 1D and 2D).
+    /// One plane for the fused 3D pass (empty in 1D and 2D).
     planes: Vec<f64>,
     volume: VolumeScratch,
     plans: FftPlans,
     lines: LineScratch,
+    /// The kernels of the last motion update (their tap buffers reused by the next).
+    kernels: [Kernel1d; D],
+    /// The kernel that moves nothing, for the single-axis passes.
+    identity: Kernel1d,
     log_evidence: f64,
 }
 
@@ -193,16 +201,14 @@ impl<const D: usize> PointMassFilter<D> {
             scratch: try_zeroed(n, "PMF scratch")?,
             scratch2: try_zeroed(n, "PMF scratch")?,
             planes: try_zeroed(
-                if D == 3 {
-                    2 * g.width() * g.height()
-                } else {
-                    0
-                },
+                if D == 3 { g.width() * g.height() } else { 0 },
                 "PMF scratch",
             )?,
             volume: VolumeScratch::default(),
             plans: FftPlans::default(),
             lines: LineScratch::default(),
+            kernels: std::array::from_fn(|_| Kernel1d::empty()),
+            identity: Kernel1d::identity(),
             log_evidence: 0.0,
         })
     }
@@ -230,19 +236,25 @@ impl<const D: usize> PointMassFilter<D> {
     /// result of the motion update is the same). Errors: a displacement that is not finite, or
     /// noise wider than [`Kernel1d::MAX_RADIUS`] cells.
     pub fn kernels(&self, v: &Vector<D>) -> Result<[Kernel1d; D]> {
+        let mut ks = std::array::from_fn(|_| Kernel1d::empty());
+        self.kernels_into(v, &mut ks)?;
+        Ok(ks)
+    }
+
+    /// [`Self::kernels`] into `ks`, reusing their tap buffers.
+    fn kernels_into(&self, v: &Vector<D>, ks: &mut [Kernel1d; D]) -> Result<()> {
         ensure_finite(v, "displacement")?;
         let c = self.config;
         let h = self.frame.cell_size();
         let growth = if c.k == 0.0 { 0.0 } else { c.k * v.norm() };
         let sigma = (c.sigma0 * c.sigma0 + growth).sqrt() / h;
         let g = self.frame.grid();
-        let mut ks: [Kernel1d; D] = std::array::from_fn(|_| Kernel1d::identity());
         for (a, k) in ks.iter_mut().enumerate() {
             let reach = g.extent(a) as f64 + c.truncate * sigma + 3.0;
             let u = (v[a] / h).clamp(-reach, reach);
-            *k = Kernel1d::shift_and_blur(u, sigma, c.truncate)?;
+            k.set_shift_and_blur(u, sigma, c.truncate)?;
         }
-        Ok(ks)
+        Ok(())
     }
 
     /// Applies one axis's kernel to `scratch` (through `scratch2`): directly, or by FFT line
@@ -257,9 +269,8 @@ impl<const D: usize> PointMassFilter<D> {
         if k.taps.len() <= self.config.fft_taps {
             let (inp, out) = (&self.scratch, &mut self.scratch2);
             if axis == 0 {
-                let id = Kernel1d::identity();
-                let planar = &mut self.volume.planar;
-                apply_separable(k, &id, len, n / len, boundary, inp, out, planar);
+                let (id, planar) = (&self.identity, &mut self.volume.planar);
+                apply_separable(k, id, len, n / len, boundary, inp, out, planar);
             } else {
                 apply_slabs(k, outer, len, stride, boundary, inp, out, &mut self.volume);
             }
@@ -298,9 +309,8 @@ impl<const D: usize> PointMassFilter<D> {
         let (inp, out) = (&self.mass, &mut self.scratch);
         match ks.as_slice() {
             [kx] => {
-                let id = Kernel1d::identity();
-                let planar = &mut self.volume.planar;
-                Some(apply_separable(kx, &id, w, 1, boundary, inp, out, planar))
+                let (id, planar) = (&self.identity, &mut self.volume.planar);
+                Some(apply_separable(kx, id, w, 1, boundary, inp, out, planar))
             }
             [kx, ky] => {
                 let planar = &mut self.volume.planar;
@@ -350,6 +360,37 @@ impl<const D: usize> PointMassFilter<D> {
         }
         motion::noise_into(self.frame.grid(), kernel, &self.mass, &mut self.scratch);
         let z = self.scratch.iter().sum();
+        self.commit(z, 0.0, EvidenceSource::Motion)
+    }
+
+    /// The motion update of [`BayesFilter::predict`] with the kernels computed into `ks`.
+    fn predict_by(&mut self, v: &Vector<D>, ks: &mut [Kernel1d; D]) -> Result<()> {
+        self.kernels_into(v, ks)?;
+        let ks = &*ks;
+        if ks.iter().all(|k| k.is_whole_shift() && k.start == 0) {
+            return Ok(());
+        }
+        let g = self.frame.grid();
+        let direct =
+            if ks.iter().all(Kernel1d::is_whole_shift) && self.config.boundary == Boundary::Drop {
+                let delta = std::array::from_fn(|a| ks[a].start);
+                motion::shift_into(g, &self.mass, &mut self.scratch, delta);
+                Some(self.scratch.iter().sum())
+            } else if ks.iter().all(|k| k.taps.len() <= self.config.fft_taps) {
+                self.apply_direct(ks)
+            } else {
+                None
+            };
+        let z = match direct {
+            Some(z) => z,
+            None => {
+                self.scratch.copy_from_slice(&self.mass);
+                for (axis, k) in ks.iter().enumerate() {
+                    self.apply_axis(axis, k);
+                }
+                self.scratch.iter().sum()
+            }
+        };
         self.commit(z, 0.0, EvidenceSource::Motion)
     }
 
@@ -408,32 +449,14 @@ impl<const D: usize> BayesFilter<D> for PointMassFilter<D> {
     /// is not finite or noise too wide ([`PointMassFilter::kernels`]), or a move that carries
     /// every hypothesis off the grid ([`Error::ZeroEvidence`]); the belief is then unchanged.
     fn predict(&mut self, v: &Vector<D>) -> Result<()> {
-        let ks = self.kernels(v)?;
-        if ks.iter().all(|k| k.is_whole_shift() && k.start == 0) {
-            return Ok(());
-        }
-        let g = self.frame.grid();
-        let direct =
-            if ks.iter().all(Kernel1d::is_whole_shift) && self.config.boundary == Boundary::Drop {
-                let delta = std::array::from_fn(|a| ks[a].start);
-                motion::shift_into(g, &self.mass, &mut self.scratch, delta);
-                Some(self.scratch.iter().sum())
-            } else if ks.iter().all(|k| k.taps.len() <= self.config.fft_taps) {
-                self.apply_direct(&ks)
-            } else {
-                None
-            };
-        let z = match direct {
-            Some(z) => z,
-            None => {
-                self.scratch.copy_from_slice(&self.mass);
-                for (axis, k) in ks.iter().enumerate() {
-                    self.apply_axis(axis, k);
-                }
-                self.scratch.iter().sum()
-            }
-        };
-        self.commit(z, 0.0, EvidenceSource::Motion)
+        // The kernels' tap buffers are kept across updates: taken out for this one.
+        let mut ks = std::mem::replace(
+            &mut self.kernels,
+            std::array::from_fn(|_| Kernel1d::empty()),
+        );
+        let r = self.predict_by(v, &mut ks);
+        self.kernels = ks;
+        r
     }
 
     fn update(&mut self, model: &Self::Measurement) -> Result<()> {
@@ -453,9 +476,7 @@ impl<const D: usize> BayesFilter<D> for PointMassFilter<D> {
         let logs = &mut self.scratch;
         // Walk the grid line by line: one point per line, its x advanced cell by cell.
         g.for_each_line(|start, outer| {
-            let mut p = Point::<D>::from(Vector::<D>::from_fn(|k, _| {
-                origin[k] + (outer[k] as f64 + 0.5) * h
-            }));
+            let mut p = frame.world_from_cell(Cell(outer));
             for (x, l) in logs[start..start + g.width()].iter_mut().enumerate() {
                 p[0] = origin[0] + (x as f64 + 0.5) * h;
                 *l = likelihood.log_likelihood(&p);
@@ -481,90 +502,11 @@ mod tests {
             self.0 ^= self.0 >> 27;
             (self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 / (1u64 << 53) as f64
         }
-
-        fn below(&mut self, n: usize) -> usize {
-            ((self.next() * n as f64) as usize).min(n - 1)
-        }
     }
 
     fn random_prior<const D: usize>(r: &mut Rng, grid: Grid<D>) -> GridMarginal<D> {
         let w = (0..grid.len()).map(|_| r.next() + 0.01).collect();
         GridMarginal::from_weights(grid, w).unwrap()
-    }
-
-    /// Whole-cell moves in 3D are the histogram filter's shift, exactly. (The integration
-    /// suite checks every kernel against a brute-force convolution.)
-    #[test]
-    fn whole_cell_moves_in_3d_equal_the_grid_shift_exactly() {
-        let mut r = Rng(7);
-        for _ in 0..40 {
-            let dims = [1 + r.below(6), 1 + r.below(5), 1 + r.below(5)];
-            let grid = Grid3::from_dims(dims).unwrap();
-            let prior = random_prior(&mut r, grid);
-            let v = Vector3::from_fn(|a, _| r.below(2 * dims[a] + 1) as f64 - dims[a] as f64);
-            let mut f =
-                PointMassFilter::new(GridFrame::unit(grid), prior.clone(), PmfConfig::default())
-                    .unwrap();
-            let ks = f.kernels(&v).unwrap();
-            assert!(ks.iter().all(Kernel1d::is_whole_shift));
-            let mut expected = vec![0.0; grid.len()];
-            motion::shift_into(
-                grid,
-                prior.mass(),
-                &mut expected,
-                v.map(|x| x as i64).into(),
-            );
-            let kept: f64 = expected.iter().sum();
-            if kept == 0.0 {
-                assert!(f.predict(&v).is_err());
-                assert_eq!(f.mass(), prior.mass());
-                continue;
-            }
-            f.predict(&v).unwrap();
-            if v == Vector3::zeros() {
-                // No move: the belief is untouched (not even renormalised).
-                assert_eq!(f.mass(), prior.mass());
-                continue;
-            }
-            // Normalised as the filter does it, by the reciprocal of the kept mass; every cell
-            // receives at most one source, so the agreement is exact.
-            let expected: Vec<f64> = expected.iter().map(|e| e * (1.0 / kept)).collect();
-            assert_eq!(f.mass(), &expected[..], "{grid} {v:?}");
-            assert_eq!(f.log_evidence(), kept.ln());
-        }
-    }
-
-    #[test]
-    fn clamped_motion_conserves_mass() {
-        let grid = Grid3::new(7, 5, 6).unwrap();
-        let prior = GridMarginal::delta(grid, Cell::at([1, 4, 5])).unwrap();
-        for fft_taps in [usize::MAX, 0] {
-            let config = PmfConfig {
-                sigma0: 0.8,
-                k: 0.3,
-                boundary: Boundary::Clamp,
-                fft_taps,
-                ..PmfConfig::default()
-            };
-            let mut f = PointMassFilter::new(GridFrame::unit(grid), prior.clone(), config).unwrap();
-            for step in 0..20 {
-                let s = if step % 2 == 0 { 1.0 } else { -1.0 };
-                f.predict(&Vector3::new(-2.3 * s, 1.7 * s, 4.2)).unwrap();
-                // Nothing is lost: the evidence of every move is 1.
-                assert!(f.log_evidence().abs() < 1e-12, "{}", f.log_evidence());
-            }
-            // Far off the grid (with noise that does not grow): all mass piles up on the
-            // clamped edge, none is lost.
-            let config = PmfConfig { k: 0.0, ..config };
-            let mut f = PointMassFilter::new(GridFrame::unit(grid), f.marginal(), config).unwrap();
-            f.predict(&Vector3::new(1e300, -1e300, 0.0)).unwrap();
-            assert!(f.log_evidence().abs() < 1e-12);
-            for c in grid.cells() {
-                if f.marginal().at(c) > 0.0 {
-                    assert!(c.x() == 6 && c.y() == 0, "{c}");
-                }
-            }
-        }
     }
 
     #[test]

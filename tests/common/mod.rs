@@ -359,6 +359,24 @@ pub fn flatten(rows: &[Vec<f64>]) -> Vec<f64> {
     rows.iter().flatten().copied().collect()
 }
 
+/// Nested arrays of numbers in any dimension (a marginal as the scenario format prints it,
+/// `[y][x]` or `[z][y][x]`), flattened depth first through their JSON form: the values in
+/// memory order (x fastest). A non-finite value (JSON `null`) comes back as NaN, so that no
+/// comparison with it passes.
+pub fn flat<T: Clone + Into<serde_json::Value>>(nested: &[T]) -> Vec<f64> {
+    fn push(v: &serde_json::Value, out: &mut Vec<f64>) {
+        match v {
+            serde_json::Value::Array(items) => items.iter().for_each(|i| push(i, out)),
+            serde_json::Value::Number(n) => out.push(n.as_f64().unwrap()),
+            serde_json::Value::Null => out.push(f64::NAN),
+            other => panic!("not a number: {other}"),
+        }
+    }
+    let mut out = Vec::new();
+    push(&serde_json::Value::from(nested), &mut out);
+    out
+}
+
 /// The path of a file in `tests/data`.
 pub fn data(name: &str) -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
