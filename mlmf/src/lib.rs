@@ -127,13 +127,13 @@
 //! the offset grid), so beyond a few objects it outgrows the core's 2 MiB L2, which is why the
 //! per-object cost of the marginals rises slowly with M. The table is from the 2D-only code; the
 //! dimension-generic code, timed back to back with it on a later, slower day (96x96, K = 100),
-//! took 0.11 / 0.50 ms per step for M = 1 / 8 (against 0.17 / 0.45 ms) and 0.37 / 3.05 ms for
-//! all object marginals (against 0.33 / 2.88 ms).
+//! took 0.10 / 0.38 ms per step for M = 1 / 8 (against 0.15 / 0.45 ms) and 0.33 / 3.05 ms for
+//! all object marginals (against 0.29 / 2.81 ms).
 //!
 //! In 3D (`mlmf_3d`: a 24x24x24 room, N = 13824, offset grid 47^3, a 27-cell footprint, K =
-//! 100, the same slower day): a step costs 0.19 / 1.18 ms for M = 1 / 8, all object marginals
-//! 3.2 / 29 ms; the FFT over three axes takes over when the weighted start cells and the
-//! memory's support are both large.
+//! 100, the same day): a step costs 0.19 / 0.85 ms for M = 1 / 8 (the M = 8 samples spread over
+//! 0.6-1.3 ms), all object marginals 3.4 / 29 ms; the FFT over three axes takes over when the
+//! weighted start cells and the memory's support are both large.
 mod correlate;
 mod exact;
 mod memory;

@@ -107,7 +107,7 @@
 //! particles on one core of the reference machine, 5.6x / 6.7x / 6.8x faster than the
 //! vectorised numpy step measured in the same session (`benches/particle.rs`,
 //! `benches/REPORT.md`); the generic filter is as fast as the 2D-only one it replaced
-//! (0.21 / 1.9 / 22 ms against 0.25 / 2.4 / 26 ms, measured back to back on a slower day).
+//! (0.20 / 2.3 / 20 ms against 0.22 / 2.0 / 22 ms, measured back to back on a slower day).
 //! Motion noise comes from a 32-bit, 256-layer Marsaglia-Tsang ziggurat,
 //! two normals per 64-bit word of the ChaCha8 stream (a tangent of odd dimension leaves the
 //! second half of its last word unused); the likelihood is evaluated in a loop of its own per

@@ -90,11 +90,11 @@
 //! Measured on one core (`benches/pmf.rs`, `benches/REPORT.md`), shift (-0.6, 1.35) cells and
 //! sigma 1.5 cells: 0.24 / 1.0 / 4.5 ms on 256² / 512² / 1024² grids, 8.8-10.5x faster than
 //! `scipy.ndimage.shift` + `gaussian_filter` measured in the same session. On a later, slower
-//! day the dimension-generic pass took 0.35 / 1.84 / 6.54 ms against 0.40 / 1.70 / 7.30 ms for
+//! day the dimension-generic pass took 0.32 / 1.76 / 5.93 ms against 0.52 / 2.17 / 7.02 ms for
 //! the 2D-only pass it replaced, run back to back. In 3D, the same workload (shift
-//! (0.4, -0.7, 1.2) cells, sigma 1.5 cells, 14 taps per axis, zero boundary) takes 1.05 ms on a
-//! 50³ grid and 7.9 ms on 100³, against 8.4 / 84 ms for `scipy.ndimage.shift` +
-//! `gaussian_filter` in the same run (8.0x / 10.6x). The 3D pass does about 42 multiply-adds
+//! (0.4, -0.7, 1.2) cells, sigma 1.5 cells, 14 taps per axis, zero boundary) takes 0.82 ms on a
+//! 50³ grid and 6.6 ms on 100³, against 7.4 / 60 ms for `scipy.ndimage.shift` +
+//! `gaussian_filter` in the same run (9.1x / 9.0x). The 3D pass does about 42 multiply-adds
 //! per cell; in the default build (baseline x86-64, two doubles per vector) that is close to
 //! its arithmetic bound, so wider vectors by runtime CPU dispatch are the way to more speed.
 
