@@ -21,16 +21,23 @@ const RESCALE: f64 = 1e150;
 /// How an object marginal's correlation `C(o) = sum_a W(a) rho(o - a)` is computed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Correlation {
-    /// Pick the cheapest of the three by their operation counts.
+    /// Pick the cheapest of the three by their operation counts; the FFT only when the
+    /// memory's likelihood ratios span at most [`FFT_MAX_RANGE`], where it is exact to rounding.
     #[default]
     Auto,
     /// Over the start cells with weight: `O(|supp W| N)`, all terms positive.
     Direct,
     /// Over the memory's support (offsets some reading touched): `O(|S| N)`.
     Sparse,
-    /// Zero-padded FFT convolution over every axis: `O(P log P)` for `P ~ 2^D N`.
+    /// Zero-padded FFT convolution over every axis: `O(P log P)` for `P ~ 2^D N`. Its error is
+    /// absolute, about `1e-16 max(rho) sum(W)` per cell: cells whose correlation is far below
+    /// the largest term (memories of many confident readings) lose their relative precision.
     Fft,
 }
+
+/// The largest ratio `max(rho) / min(rho > 0)` of a memory for which [`Correlation::Auto`] may
+/// choose the FFT: its absolute error then stays below about `1e-12` of every cell's value.
+pub const FFT_MAX_RANGE: f64 = 1e4;
 
 /// Undo record of one staged object reading.
 #[derive(Clone, Debug, Default)]
@@ -937,7 +944,17 @@ impl<const D: usize> Exact<D> {
             Correlation::Auto => {
                 let direct = support.len() as f64 * n as f64;
                 let sparse = o.touched.len() as f64 * n as f64;
-                let fft = corr.cost();
+                let (lo, hi) = (0..off.len())
+                    .map(|i| o.rho(i))
+                    .filter(|&r| r > 0.0)
+                    .fold((f64::INFINITY, 0.0f64), |(lo, hi), r| {
+                        (lo.min(r), hi.max(r))
+                    });
+                let fft = if hi <= FFT_MAX_RANGE * lo {
+                    corr.cost()
+                } else {
+                    f64::INFINITY
+                };
                 if direct <= sparse && direct <= fft {
                     Correlation::Direct
                 } else if sparse <= fft {

@@ -143,7 +143,7 @@ use haptic_core::{
     LogLikelihood, Reading, Result, SlamBelief,
 };
 
-pub use exact::Correlation;
+pub use exact::{Correlation, FFT_MAX_RANGE};
 
 use correlate::Correlator;
 use exact::Exact;
