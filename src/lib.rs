@@ -5,6 +5,7 @@ pub use haptic_histogram as histogram;
 pub use haptic_mlmf as mlmf;
 pub use haptic_particle as particle;
 pub use haptic_pmf as pmf;
+#[cfg(feature = "policy")]
 pub use haptic_policy as policy;
 
 /// The traits and types most programs need.

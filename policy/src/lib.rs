@@ -30,6 +30,7 @@
 //! one run (the current mode, the hybrid's switch).
 
 mod error;
+pub mod study;
 
 pub use error::{Error, Result};
 

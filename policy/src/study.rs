@@ -1,0 +1,268 @@
+//! Statistics of a policy study (thesis, section 3.6): the mean and variance of the distance
+//! to the goal, one-way analysis of variance (tables 3.3-3.4) and the risk factor of a
+//! trajectory (table 3.1).
+//!
+//! ```
+//! use haptic_policy::study::{one_way_anova, Summary};
+//!
+//! let greedy = [1.4, 1.6, 1.5, 1.7];
+//! let gmm = [1.0, 0.9, 1.1, 1.0];
+//! let s = Summary::of(&greedy)?;
+//! assert!((s.mean - 1.55).abs() < 1e-12 && s.runs == 4);
+//! let a = one_way_anova(&[&greedy, &gmm])?;
+//! assert!(a.p < 1e-3 && a.f > 30.0); // clearly different
+//! # Ok::<(), haptic_policy::Error>(())
+//! ```
+
+use crate::{Error, Result};
+use statrs::distribution::{ContinuousCDF, FisherSnedecor};
+
+/// The mean and the unbiased sample variance of a set of runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Summary {
+    /// The mean.
+    pub mean: f64,
+    /// The sample variance (divided by `runs - 1`; 0 for one run).
+    pub var: f64,
+    /// The number of runs.
+    pub runs: usize,
+}
+
+impl Summary {
+    /// The summary of finite values (at least one).
+    pub fn of(values: &[f64]) -> Result<Self> {
+        check_values("a summary", values)?;
+        let n = values.len();
+        let mean = values.iter().sum::<f64>() / n as f64;
+        let ss: f64 = values.iter().map(|v| (v - mean).powi(2)).sum();
+        let var = if n > 1 { ss / (n - 1) as f64 } else { 0.0 };
+        Ok(Summary { mean, var, runs: n })
+    }
+}
+
+fn check_values(what: &'static str, values: &[f64]) -> Result<()> {
+    if values.is_empty() {
+        return Err(Error::InvalidData {
+            what,
+            reason: "no values".into(),
+        });
+    }
+    if let Some(v) = values.iter().find(|v| !v.is_finite()) {
+        return Err(Error::InvalidData {
+            what,
+            reason: format!("values must be finite, got {v}"),
+        });
+    }
+    Ok(())
+}
+
+/// The result of a one-way analysis of variance.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Anova {
+    /// The F statistic: the between-group mean square over the within-group mean square.
+    pub f: f64,
+    /// The p-value: the probability of an F at least this large if every group had the same
+    /// mean (the survival function of the F distribution with `(df_between, df_within)`
+    /// degrees of freedom).
+    pub p: f64,
+    /// Degrees of freedom between groups, `k - 1`.
+    pub df_between: usize,
+    /// Degrees of freedom within groups, `n - k`.
+    pub df_within: usize,
+}
+
+/// One-way ANOVA of `k >= 2` groups of finite values, with more values than groups in all.
+/// Groups that vary not at all within themselves but differ between them give `F = inf`,
+/// `p = 0`; groups that are all identical are an error (the test has no answer).
+pub fn one_way_anova(groups: &[&[f64]]) -> Result<Anova> {
+    let k = groups.len();
+    if k < 2 {
+        return Err(Error::InvalidData {
+            what: "ANOVA",
+            reason: format!("needs at least two groups, got {k}"),
+        });
+    }
+    for g in groups {
+        check_values("ANOVA", g)?;
+    }
+    let n: usize = groups.iter().map(|g| g.len()).sum();
+    if n <= k {
+        return Err(Error::InvalidData {
+            what: "ANOVA",
+            reason: format!("needs more values ({n}) than groups ({k})"),
+        });
+    }
+    let grand = groups.iter().flat_map(|g| g.iter()).sum::<f64>() / n as f64;
+    let (mut ssb, mut ssw) = (0.0, 0.0);
+    for g in groups {
+        let m = g.iter().sum::<f64>() / g.len() as f64;
+        ssb += g.len() as f64 * (m - grand).powi(2);
+        ssw += g.iter().map(|v| (v - m).powi(2)).sum::<f64>();
+    }
+    let (df_between, df_within) = (k - 1, n - k);
+    let msb = ssb / df_between as f64;
+    let msw = ssw / df_within as f64;
+    let scale = grand.abs().max(1.0);
+    if msw <= 1e-300 * scale {
+        if msb <= 1e-300 * scale {
+            return Err(Error::InvalidData {
+                what: "ANOVA",
+                reason: "every value is the same: the test is undefined".into(),
+            });
+        }
+        return Ok(Anova {
+            f: f64::INFINITY,
+            p: 0.0,
+            df_between,
+            df_within,
+        });
+    }
+    let f = msb / msw;
+    let dist = FisherSnedecor::new(df_between as f64, df_within as f64).map_err(|e| {
+        Error::InvalidData {
+            what: "ANOVA",
+            reason: e.to_string(),
+        }
+    })?;
+    Ok(Anova {
+        f,
+        p: dist.sf(f),
+        df_between,
+        df_within,
+    })
+}
+
+/// The mean information gain along a trajectory, weighted by the distance travelled:
+/// `sum_t I(x_t) |x_t - x_(t-1)| / sum_t |x_t - x_(t-1)|`, `I` the information-gain map of
+/// eq. 3.9 evaluated by `gain` at the points of the path. A path that does not move has the
+/// gain of its first point.
+pub fn mean_path_gain<const D: usize>(
+    path: &[haptic_core::Point<D>],
+    mut gain: impl FnMut(&haptic_core::Point<D>) -> f64,
+) -> Result<f64> {
+    let Some(first) = path.first() else {
+        return Err(Error::InvalidData {
+            what: "a path's information gain",
+            reason: "the path is empty".into(),
+        });
+    };
+    let (mut sum, mut length) = (0.0, 0.0);
+    for w in path.windows(2) {
+        let step = (w[1] - w[0]).norm();
+        sum += gain(&w[1]) * step;
+        length += step;
+    }
+    let g = if length > 0.0 {
+        sum / length
+    } else {
+        gain(first)
+    };
+    if !(g.is_finite() && g >= 0.0) {
+        return Err(Error::InvalidData {
+            what: "a path's information gain",
+            reason: format!("gains must be finite and non-negative, got a mean of {g}"),
+        });
+    }
+    Ok(g)
+}
+
+/// The risk factor of trajectories (section 3.6.1): inversely related to the information a
+/// trajectory gathers, in [0, 1]. For the mean path gains `g_i` ([`mean_path_gain`]) of all
+/// the trajectories compared, `risk_i = 1 - g_i / max_j g_j`: the most informative
+/// trajectory has risk 0, one that never passes an informative state has risk 1. A
+/// trajectory is risk-prone when its risk exceeds 0.5 ([`RISK_THRESHOLD`]).
+pub fn risk_factors(gains: &[f64]) -> Result<Vec<f64>> {
+    check_values("risk factors", gains)?;
+    if let Some(g) = gains.iter().find(|g| **g < 0.0) {
+        return Err(Error::InvalidData {
+            what: "risk factors",
+            reason: format!("gains must be non-negative, got {g}"),
+        });
+    }
+    let max = gains.iter().copied().fold(0.0, f64::max);
+    if max <= 0.0 {
+        return Ok(vec![1.0; gains.len()]);
+    }
+    Ok(gains.iter().map(|g| 1.0 - g / max).collect())
+}
+
+/// The risk above which a trajectory counts as risk-prone (section 3.6.1).
+pub const RISK_THRESHOLD: f64 = 0.5;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use haptic_core::Point2;
+
+    #[test]
+    fn summary_is_the_mean_and_unbiased_variance() {
+        let s = Summary::of(&[1.0, 2.0, 3.0, 4.0]).unwrap();
+        assert_eq!((s.mean, s.var, s.runs), (2.5, 5.0 / 3.0, 4));
+        assert_eq!(Summary::of(&[7.0]).unwrap().var, 0.0);
+        assert!(Summary::of(&[]).is_err());
+        assert!(Summary::of(&[1.0, f64::NAN]).is_err());
+    }
+
+    #[test]
+    fn anova_matches_a_hand_computed_case() {
+        // Groups {1,2,3}, {4,5,6}, {7,8,9}: grand mean 5, SSB = 3 (4 + 0 + 4) = 54,
+        // SSW = 3 * 2 = 6, F = (54 / 2) / (6 / 6) = 27 with (2, 6) degrees of freedom.
+        // The survival function of F(2, m) has the closed form (1 + 2F/m)^(-m/2).
+        let a = one_way_anova(&[&[1.0, 2.0, 3.0], &[4.0, 5.0, 6.0], &[7.0, 8.0, 9.0]]).unwrap();
+        assert!((a.f - 27.0).abs() < 1e-12);
+        assert_eq!((a.df_between, a.df_within), (2, 6));
+        let closed = (1.0f64 + 2.0 * 27.0 / 6.0).powf(-3.0);
+        assert!(
+            (a.p - closed).abs() < 1e-9 * closed.max(1e-12),
+            "{} vs {closed}",
+            a.p
+        );
+    }
+
+    #[test]
+    fn anova_of_two_groups_is_the_square_of_the_t_test() {
+        // With two groups F = t^2 of the pooled two-sample t test.
+        let (a, b) = ([2.0, 4.0, 3.0, 5.0], [6.0, 7.0, 9.0]);
+        let r = one_way_anova(&[&a, &b]).unwrap();
+        let (sa, sb) = (Summary::of(&a).unwrap(), Summary::of(&b).unwrap());
+        let pooled = (3.0 * sa.var + 2.0 * sb.var) / 5.0;
+        let t = (sa.mean - sb.mean) / (pooled * (1.0 / 4.0 + 1.0 / 3.0)).sqrt();
+        assert!((r.f - t * t).abs() < 1e-9);
+    }
+
+    #[test]
+    fn anova_degenerate_cases() {
+        assert!(one_way_anova(&[&[1.0, 2.0]]).is_err());
+        assert!(one_way_anova(&[&[1.0], &[2.0]]).is_err()); // no within-group freedom
+        assert!(one_way_anova(&[&[1.0, 1.0], &[1.0, 1.0]]).is_err());
+        let r = one_way_anova(&[&[1.0, 1.0], &[2.0, 2.0]]).unwrap();
+        assert_eq!((r.f, r.p), (f64::INFINITY, 0.0));
+        // Equal means: F = 0, p = 1.
+        let r = one_way_anova(&[&[1.0, 3.0], &[3.0, 1.0]]).unwrap();
+        assert_eq!(r.f, 0.0);
+        assert!((r.p - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn path_gain_weights_by_distance() {
+        // 1 m where the gain is 1, then 3 m where it is 0: a mean of 0.25.
+        let path = [
+            Point2::new(0.0, 0.0),
+            Point2::new(1.0, 0.0),
+            Point2::new(4.0, 0.0),
+        ];
+        let g = mean_path_gain(&path, |p| if p.x <= 1.0 { 1.0 } else { 0.0 }).unwrap();
+        assert!((g - 0.25).abs() < 1e-12);
+        assert_eq!(mean_path_gain(&path[..1], |_| 0.7).unwrap(), 0.7);
+        assert!(mean_path_gain::<2>(&[], |_| 0.0).is_err());
+        assert!(mean_path_gain(&path, |_| -1.0).is_err());
+    }
+
+    #[test]
+    fn risk_is_inversely_related_to_gain() {
+        let r = risk_factors(&[0.0, 0.5, 2.0]).unwrap();
+        assert_eq!(r, vec![1.0, 0.75, 0.0]);
+        assert_eq!(risk_factors(&[0.0, 0.0]).unwrap(), vec![1.0, 1.0]);
+        assert!(risk_factors(&[1.0, -0.1]).is_err());
+    }
+}
