@@ -30,6 +30,7 @@
 //! one run (the current mode, the hybrid's switch).
 
 mod error;
+pub mod gmm;
 
 pub use error::{Error, Result};
 
