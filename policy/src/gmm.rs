@@ -304,6 +304,8 @@ pub(crate) struct Em {
     acc_mean: Vec<f64>,
     acc_cov: Vec<f64>,
     diff: Vec<f64>,
+    global: Vec<f64>,
+    pub(crate) trace: Vec<f64>,
 }
 
 /// Sets `v` to `len` zeros, reusing its capacity.
@@ -515,7 +517,8 @@ impl Em {
             }
         }
         self.acc_mean.iter_mut().for_each(|m| *m /= total);
-        let mut global = vec![0.0; dd];
+        let mut global = std::mem::take(&mut self.global);
+        zeroed(&mut global, dd);
         for (i, (xi, &wi)) in x.chunks_exact(d).zip(w).enumerate() {
             for a in 0..d {
                 for b in 0..d {
@@ -538,6 +541,7 @@ impl Em {
         for c in 0..k {
             self.covs[c * dd..(c + 1) * dd].copy_from_slice(&global);
         }
+        self.global = global;
         for (xi, row) in x.chunks_exact(d).zip(self.resp.chunks_exact_mut(k)) {
             row.fill(0.0);
             row[nearest(xi, &self.means, d)] = 1.0;
@@ -545,7 +549,9 @@ impl Em {
         self.m_step(x, w, scatter, total, floor)
     }
 
-    /// EM from the current parameters: at most `max_iterations` M steps.
+    /// EM from the current parameters: at most `max_iterations` M steps; the log-likelihood
+    /// trace is left in `trace`. Returns the M steps taken and whether EM converged.
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn run(
         &mut self,
         x: &[f64],
@@ -555,29 +561,24 @@ impl Em {
         max_iterations: usize,
         tolerance: f64,
         floor: f64,
-    ) -> Result<FitReport> {
-        let mut trace = Vec::with_capacity(max_iterations + 1);
+    ) -> Result<(usize, bool)> {
+        self.trace.clear();
         let mut prev = self.e_step(x, w);
-        trace.push(prev);
+        self.trace.push(prev);
         let mut converged = false;
         let mut iterations = 0;
         while iterations < max_iterations {
             self.m_step(x, w, scatter, total, floor)?;
             iterations += 1;
             let ll = self.e_step(x, w);
-            trace.push(ll);
+            self.trace.push(ll);
             if (ll - prev).abs() <= tolerance * total {
                 converged = true;
                 break;
             }
             prev = ll;
         }
-        Ok(FitReport {
-            iterations,
-            log_likelihood: trace,
-            converged,
-            components: self.weights.iter().filter(|&&p| p > 0.0).count(),
-        })
+        Ok((iterations, converged))
     }
 }
 
@@ -1119,7 +1120,7 @@ fn fit_flat(
     em.reset(d, k, data.len());
     let floor = config.covariance_floor;
     em.hard_init(data.values(), w, init, None, total, floor)?;
-    let report = em.run(
+    let (iterations, converged) = em.run(
         data.values(),
         w,
         None,
@@ -1128,7 +1129,14 @@ fn fit_flat(
         config.tolerance,
         floor,
     )?;
-    Ok((Gmm::from_em(&em)?, report))
+    let gmm = Gmm::from_em(&em)?;
+    let report = FitReport {
+        iterations,
+        log_likelihood: std::mem::take(&mut em.trace),
+        converged,
+        components: gmm.len(),
+    };
+    Ok((gmm, report))
 }
 
 /// Fits one mixture per candidate number of components and keeps the one of least BIC,

@@ -29,6 +29,7 @@
 //! from the generator passed in. [`Policy::reset`] forgets what a policy keeps between steps of
 //! one run (the current mode, the hybrid's switch).
 
+pub mod compress;
 pub mod control;
 mod error;
 pub mod gmm;
