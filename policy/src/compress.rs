@@ -12,8 +12,9 @@
 //! 1. **Binning.** A grid of nodes of spacing `s = voxel_fraction * h` (`h` the bandwidth)
 //!    covers the particles' bounding box (if that would take more than `max_voxels` nodes,
 //!    `s` grows until it fits). Each particle's weight is spread linearly over the `2^D`
-//!    nodes around it (for the density), and added to the voxel of its nearest node together
-//!    with its weighted offset and second moment (for the mixture fit).
+//!    nodes around it (for the density), and added to its voxel (for the mixture fit; a
+//!    voxel is a block of whole nodes, about `h` a side) together with its weighted offset
+//!    and second moment.
 //! 2. **Modes.** The binned weights are blurred by a separable Gaussian of standard deviation
 //!    `h`, truncated at `3 h`: the Gaussian kernel density estimate on the nodes. Its local
 //!    maxima (above `mode_threshold` times the largest value) are refined per axis by a
@@ -55,6 +56,9 @@ use haptic_pmf::PointMassFilter;
 use rand::Rng;
 use std::f64::consts::{E, PI};
 
+/// EM on the voxels stops early when the log-likelihood per unit weight gains less than this.
+const EM_TOLERANCE: f64 = 1e-5;
+
 /// Parameters of the belief compression.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CompressConfig {
@@ -77,16 +81,16 @@ pub struct CompressConfig {
 }
 
 impl Default for CompressConfig {
-    /// `h = 5 cm`, 8 modes, 5 EM steps, floor `1e-6 m^2` (1 mm standard deviation), nodes
-    /// every `h / 2`, at most 16384 nodes, modes above 1/1000 of the peak.
+    /// `h = 5 cm`, 8 modes, 3 EM steps, floor `1e-6 m^2` (1 mm standard deviation), nodes
+    /// every `h`, at most 8192 nodes, modes above 1/1000 of the peak.
     fn default() -> Self {
         CompressConfig {
             bandwidth: 0.05,
             max_modes: 8,
-            em_iterations: 5,
+            em_iterations: 3,
             covariance_floor: 1e-6,
-            voxel_fraction: 0.5,
-            max_voxels: 16384,
+            voxel_fraction: 1.0,
+            max_voxels: 8192,
             mode_threshold: 1e-3,
         }
     }
@@ -151,6 +155,9 @@ pub struct Compressor<const D: usize> {
     spacing: f64,
     extent: [usize; D],
     stride: [usize; D],
+    /// Nodes per side of a voxel of the mixture fit, and the voxel strides.
+    coarse: usize,
+    coarse_stride: [usize; D],
     density: Vec<f64>,
     blurred: Vec<f64>,
     kernel: Vec<f64>,
@@ -183,6 +190,8 @@ impl<const D: usize> Compressor<D> {
                 offsets.push(o);
             }
         }
+        // Axis neighbours first: most nodes fail the local-maximum test on them.
+        offsets.sort_by_key(|o| o.iter().filter(|&&v| v != 0).count());
         Ok(Compressor {
             config,
             offsets,
@@ -190,6 +199,8 @@ impl<const D: usize> Compressor<D> {
             spacing: 1.0,
             extent: [0; D],
             stride: [0; D],
+            coarse: 1,
+            coarse_stride: [0; D],
             density: Vec::new(),
             blurred: Vec::new(),
             kernel: Vec::new(),
@@ -300,6 +311,13 @@ impl<const D: usize> Compressor<D> {
             stride *= self.extent[k];
         }
         let cells = stride;
+        // Voxels of about `h` a side, whole nodes.
+        self.coarse = ((self.config.bandwidth / s).round() as usize).max(1);
+        let mut coarse = 1;
+        for k in 0..D {
+            self.coarse_stride[k] = coarse;
+            coarse *= (self.extent[k] - 1) / self.coarse + 1;
+        }
         self.density.clear();
         self.density.resize(cells, 0.0);
         if self.slot.len() < cells {
@@ -307,7 +325,7 @@ impl<const D: usize> Compressor<D> {
         }
     }
 
-    /// Linear binning into `density`; nearest-node voxels with their moments.
+    /// Linear binning into `density`; voxels of about `h` a side with their moments.
     fn bin<F: Fn(usize) -> Point<D>>(
         &mut self,
         n: usize,
@@ -321,6 +339,8 @@ impl<const D: usize> Compressor<D> {
         self.points.clear();
         self.scatter.clear();
         let s = self.spacing;
+        let (f, inv_f, inv_s) = (self.coarse, 1.0 / self.coarse as f64, 1.0 / s);
+        let half = 0.5 * (f - 1) as f64 * s;
         for (i, &w) in weights.iter().enumerate().take(n) {
             if w == 0.0 {
                 continue;
@@ -332,13 +352,15 @@ impl<const D: usize> Compressor<D> {
             let mut near = 0usize;
             let mut offset = [0.0; D];
             for k in 0..D {
-                let t = (p[k] - self.lo[k]) / s;
-                let i0 = (t.floor().max(0.0) as usize).min(self.extent[k] - 2);
+                // `t >= 0` (the box starts at the lowest particle): truncation is the floor,
+                // without a call to `floor`.
+                let t = ((p[k] - self.lo[k]) * inv_s).max(0.0);
+                let i0 = (t as usize).min(self.extent[k] - 2);
                 base[k] = i0;
                 frac[k] = (t - i0 as f64).clamp(0.0, 1.0);
-                let r = (t.round().max(0.0) as usize).min(self.extent[k] - 1);
-                near += r * self.stride[k];
-                offset[k] = p[k] - (self.lo[k] + r as f64 * s);
+                let r = ((t * inv_f) as usize).min((self.extent[k] - 1) / f);
+                near += r * self.coarse_stride[k];
+                offset[k] = p[k] - (self.lo[k] + (f * r) as f64 * s + half);
             }
             for corner in 0..(1usize << D) {
                 let mut idx = 0;
@@ -390,9 +412,9 @@ impl<const D: usize> Compressor<D> {
             }
             let mut rest = node;
             for a in (0..D).rev() {
-                let c = rest / self.stride[a];
-                rest %= self.stride[a];
-                self.points[v * D + a] = self.lo[a] + c as f64 * s + mean[a];
+                let c = rest / self.coarse_stride[a];
+                rest %= self.coarse_stride[a];
+                self.points[v * D + a] = self.lo[a] + (f * c) as f64 * s + half + mean[a];
             }
         }
     }
@@ -410,16 +432,27 @@ impl<const D: usize> Compressor<D> {
         self.blurred.resize(cells, 0.0);
         for axis in 0..D {
             let (st, n) = (self.stride[axis], self.extent[axis]);
-            for i in 0..cells {
-                let c = (i / st) % n;
-                let mut acc = self.kernel[0] * self.density[i];
-                for j in 1..=radius.min(c) {
-                    acc += self.kernel[j] * self.density[i - j * st];
+            // Line by line along the axis; empty lines stay empty.
+            for outer in 0..cells / (n * st) {
+                for inner in 0..st {
+                    let base = outer * n * st + inner;
+                    let line = |j: usize| base + j * st;
+                    if (0..n).all(|j| self.density[line(j)] == 0.0) {
+                        (0..n).for_each(|j| self.blurred[line(j)] = 0.0);
+                        continue;
+                    }
+                    for c in 0..n {
+                        let i = line(c);
+                        let mut acc = self.kernel[0] * self.density[i];
+                        for j in 1..=radius.min(c) {
+                            acc += self.kernel[j] * self.density[i - j * st];
+                        }
+                        for j in 1..=radius.min(n - 1 - c) {
+                            acc += self.kernel[j] * self.density[i + j * st];
+                        }
+                        self.blurred[i] = acc;
+                    }
                 }
-                for j in 1..=radius.min(n - 1 - c) {
-                    acc += self.kernel[j] * self.density[i + j * st];
-                }
-                self.blurred[i] = acc;
             }
             std::mem::swap(&mut self.density, &mut self.blurred);
         }
@@ -432,12 +465,12 @@ impl<const D: usize> Compressor<D> {
         for (i, &v) in dens.iter().enumerate() {
             if i > 0 {
                 // Advance the coordinates (x fastest).
-                for k in 0..D {
-                    coord[k] += 1;
-                    if coord[k] < self.extent[k] {
+                for (c, &e) in coord.iter_mut().zip(&self.extent) {
+                    *c += 1;
+                    if *c < e {
                         break;
                     }
-                    coord[k] = 0;
+                    *c = 0;
                 }
             }
             if v <= threshold || v <= 0.0 {
@@ -522,7 +555,7 @@ impl<const D: usize> Compressor<D> {
             Some(&self.scatter),
             1.0,
             self.config.em_iterations,
-            1e-9,
+            EM_TOLERANCE,
             floor,
         )?;
         self.fitted = true;
@@ -610,7 +643,7 @@ pub trait Compress<const D: usize> {
     fn compress_with(&self, c: &mut Compressor<D>) -> Result<BeliefFeatures<D>>;
 }
 
-/// The particles' positions ([`Position`]) and weights, in the world frame.
+/// The particles' positions ([`Position`](haptic_core::Position)) and weights, in the world frame.
 impl<S: ParticleState<D>, R: Rng, const D: usize> Compress<D> for ParticleFilter<S, R, D> {
     fn compress_with(&self, c: &mut Compressor<D>) -> Result<BeliefFeatures<D>> {
         let p = self.particles();

@@ -223,21 +223,52 @@ pub(crate) fn cholesky(a: &[f64], d: usize, l: &mut [f64]) -> Option<f64> {
     Some(logdet)
 }
 
-/// Solves `L y = v` in place and returns `|y|^2`, the squared Mahalanobis length of `v`.
+/// Inverts a lower-triangular factor in place (row by row; each entry is overwritten only
+/// once it is no longer needed).
+pub(crate) fn invert_lower_in_place(l: &mut [f64], d: usize) {
+    for i in 0..d {
+        let lii = l[i * d + i];
+        for j in 0..i {
+            let mut s = 0.0;
+            for p in j..i {
+                s += l[i * d + p] * l[p * d + j];
+            }
+            l[i * d + j] = -s / lii;
+        }
+        l[i * d + i] = 1.0 / lii;
+    }
+}
+
+/// `|L^-1 v|^2`, the squared Mahalanobis length of `v`, from the inverse factor `L^-1`
+/// (lower triangular, row-major): a triangular matrix-vector product, without the chain of
+/// dependent divisions of a forward substitution.
 #[inline]
-pub(crate) fn mahalanobis_in_place(l: &[f64], d: usize, v: &mut [f64]) -> f64 {
+pub(crate) fn mahalanobis(linv: &[f64], d: usize, v: &[f64]) -> f64 {
     let mut s = 0.0;
     for i in 0..d {
-        let row = &l[i * d..i * d + i];
-        let mut t = v[i];
-        for (lp, vp) in row.iter().zip(&v[..i]) {
-            t -= lp * vp;
-        }
-        t /= l[i * d + i];
-        v[i] = t;
-        s += t * t;
+        let row = &linv[i * d..i * d + i + 1];
+        let y: f64 = row.iter().zip(&v[..=i]).map(|(a, b)| a * b).sum();
+        s += y * y;
     }
     s
+}
+
+/// Runs `$body` with `$d` a compile-time constant for the common dimensions 1 to 8 (so that
+/// the per-sample loops unroll), and the runtime dimension otherwise.
+macro_rules! with_dim {
+    ($self:ident . $f:ident :: <_> ($($arg:expr),*)) => {
+        match $self.d {
+            1 => $self.$f::<1>($($arg),*),
+            2 => $self.$f::<2>($($arg),*),
+            3 => $self.$f::<3>($($arg),*),
+            4 => $self.$f::<4>($($arg),*),
+            5 => $self.$f::<5>($($arg),*),
+            6 => $self.$f::<6>($($arg),*),
+            7 => $self.$f::<7>($($arg),*),
+            8 => $self.$f::<8>($($arg),*),
+            _ => $self.$f::<0>($($arg),*),
+        }
+    };
 }
 
 /// Natural log of the sum of the exponentials, `-inf` for none (or all `-inf`).
@@ -296,7 +327,7 @@ pub(crate) struct Em {
     log_weights: Vec<f64>,
     pub(crate) means: Vec<f64>,
     pub(crate) covs: Vec<f64>,
-    chol: Vec<f64>,
+    linv: Vec<f64>,
     pub(crate) log_dets: Vec<f64>,
     log_norm: Vec<f64>,
     resp: Vec<f64>,
@@ -323,7 +354,7 @@ impl Em {
         zeroed(&mut self.log_weights, k);
         zeroed(&mut self.means, k * d);
         zeroed(&mut self.covs, k * d * d);
-        zeroed(&mut self.chol, k * d * d);
+        zeroed(&mut self.linv, k * d * d);
         zeroed(&mut self.log_dets, k);
         zeroed(&mut self.log_norm, k);
         zeroed(&mut self.resp, n * k);
@@ -344,9 +375,10 @@ impl Em {
             let logdet = cholesky(
                 &self.covs[c * dd..(c + 1) * dd],
                 d,
-                &mut self.chol[c * dd..(c + 1) * dd],
+                &mut self.linv[c * dd..(c + 1) * dd],
             )
             .ok_or(Error::Singular { component: c })?;
+            invert_lower_in_place(&mut self.linv[c * dd..(c + 1) * dd], d);
             self.log_dets[c] = logdet;
             self.log_norm[c] = -0.5 * (d as f64 * LN_2PI + logdet);
             self.log_weights[c] = self.weights[c].ln();
@@ -356,7 +388,14 @@ impl Em {
 
     /// E step: responsibilities of every point, and the weighted log-likelihood.
     fn e_step(&mut self, x: &[f64], w: &[f64]) -> f64 {
-        let (d, k, dd) = (self.d, self.k, self.d * self.d);
+        with_dim!(self.e_step_n::<_>(x, w))
+    }
+
+    /// The E step with the dimension `N` known at compile time (`0`: at run time).
+    #[allow(clippy::needless_range_loop)] // `c` indexes five parallel arrays.
+    fn e_step_n<const N: usize>(&mut self, x: &[f64], w: &[f64]) -> f64 {
+        let d = if N == 0 { self.d } else { N };
+        let (k, dd) = (self.k, d * d);
         let mut ll = 0.0;
         for (i, (xi, row)) in x
             .chunks_exact(d)
@@ -378,7 +417,7 @@ impl Em {
                 for ((t, a), b) in self.diff.iter_mut().zip(xi).zip(mu) {
                     *t = a - b;
                 }
-                let m = mahalanobis_in_place(&self.chol[c * dd..(c + 1) * dd], d, &mut self.diff);
+                let m = mahalanobis(&self.linv[c * dd..(c + 1) * dd], d, &self.diff);
                 let lp = lw + self.log_norm[c] - 0.5 * m;
                 row[c] = lp;
                 mx = mx.max(lp);
@@ -402,7 +441,9 @@ impl Em {
     }
 
     /// M step from the responsibilities; `scatter` (`d * d` per point) is added to the
-    /// covariance sums in proportion to the responsibility.
+    /// covariance sums in proportion to the responsibility. One pass: the moments are taken
+    /// about the previous means (numerically as stable as two passes, since the new means are
+    /// close to them) and shifted to the new ones.
     fn m_step(
         &mut self,
         x: &[f64],
@@ -411,7 +452,20 @@ impl Em {
         total: f64,
         floor: f64,
     ) -> Result<()> {
-        let (d, k, dd) = (self.d, self.k, self.d * self.d);
+        with_dim!(self.m_step_n::<_>(x, w, scatter, total, floor))
+    }
+
+    /// The M step with the dimension `N` known at compile time (`0`: at run time).
+    fn m_step_n<const N: usize>(
+        &mut self,
+        x: &[f64],
+        w: &[f64],
+        scatter: Option<&[f64]>,
+        total: f64,
+        floor: f64,
+    ) -> Result<()> {
+        let d = if N == 0 { self.d } else { N };
+        let (k, dd) = (self.k, d * d);
         self.acc_n.fill(0.0);
         self.acc_mean.fill(0.0);
         self.acc_cov.fill(0.0);
@@ -425,55 +479,29 @@ impl Em {
                     continue;
                 }
                 let rw = r * wi;
-                self.acc_n[c] += rw;
-                for (m, v) in self.acc_mean[c * d..(c + 1) * d].iter_mut().zip(xi) {
-                    *m += rw * v;
-                }
-            }
-        }
-        let dead = DEAD * total;
-        for c in 0..k {
-            if self.acc_n[c] > dead {
-                let inv = 1.0 / self.acc_n[c];
-                for (m, a) in self.means[c * d..(c + 1) * d]
-                    .iter_mut()
-                    .zip(&self.acc_mean[c * d..(c + 1) * d])
-                {
-                    *m = a * inv;
-                }
-            }
-        }
-        for (i, (xi, row)) in x.chunks_exact(d).zip(self.resp.chunks_exact(k)).enumerate() {
-            let wi = w[i];
-            if wi == 0.0 {
-                continue;
-            }
-            for (c, &r) in row.iter().enumerate() {
-                if r == 0.0 || self.acc_n[c] <= dead {
-                    continue;
-                }
-                let rw = r * wi;
                 let mu = &self.means[c * d..(c + 1) * d];
                 for ((t, a), b) in self.diff.iter_mut().zip(xi).zip(mu) {
                     *t = a - b;
                 }
+                self.acc_n[c] += rw;
+                for (m, t) in self.acc_mean[c * d..(c + 1) * d].iter_mut().zip(&self.diff) {
+                    *m += rw * t;
+                }
                 let acc = &mut self.acc_cov[c * dd..(c + 1) * dd];
-                for a in 0..d {
-                    let ra = rw * self.diff[a];
-                    for b in a..d {
-                        acc[a * d + b] += ra * self.diff[b];
+                for (acc_row, &da) in acc.chunks_exact_mut(d).zip(&self.diff) {
+                    let t = rw * da;
+                    for (v, &db) in acc_row.iter_mut().zip(&self.diff) {
+                        *v += t * db;
                     }
                 }
                 if let Some(s) = scatter {
-                    let s = &s[i * dd..(i + 1) * dd];
-                    for a in 0..d {
-                        for b in a..d {
-                            acc[a * d + b] += r * s[a * d + b];
-                        }
+                    for (v, sv) in acc.iter_mut().zip(&s[i * dd..(i + 1) * dd]) {
+                        *v += r * sv;
                     }
                 }
             }
         }
+        let dead = DEAD * total;
         for c in 0..k {
             let n = self.acc_n[c];
             if n <= dead {
@@ -482,11 +510,17 @@ impl Em {
             }
             self.weights[c] = n / total;
             let inv = 1.0 / n;
+            for j in 0..d {
+                self.diff[j] = self.acc_mean[c * d + j] * inv;
+                self.means[c * d + j] += self.diff[j];
+            }
             let cov = &mut self.covs[c * dd..(c + 1) * dd];
             let acc = &self.acc_cov[c * dd..(c + 1) * dd];
             for a in 0..d {
                 for b in a..d {
-                    let v = acc[a * d + b] * inv + if a == b { floor } else { 0.0 };
+                    let v = 0.5 * (acc[a * d + b] + acc[b * d + a]) * inv
+                        - self.diff[a] * self.diff[b]
+                        + if a == b { floor } else { 0.0 };
                     cov[a * d + b] = v;
                     cov[b * d + a] = v;
                 }
@@ -687,9 +721,9 @@ pub struct Gmm {
     weights: Vec<f64>,
     means: Vec<DVector<f64>>,
     covariances: Vec<DMatrix<f64>>,
-    // Cache: flat row-major means, Cholesky factors, log-normalisers, log weights.
+    // Cache: flat row-major means, inverse Cholesky factors, log-normalisers, log weights.
     flat_means: Vec<f64>,
-    chol: Vec<f64>,
+    linv: Vec<f64>,
     log_dets: Vec<f64>,
     log_norm: Vec<f64>,
     log_weights: Vec<f64>,
@@ -827,7 +861,7 @@ impl Gmm {
             weights,
             means,
             covariances,
-            chol: vec![0.0; k * d * d],
+            linv: vec![0.0; k * d * d],
             log_dets: vec![0.0; k],
             log_norm: vec![0.0; k],
             log_weights: vec![0.0; k],
@@ -846,8 +880,9 @@ impl Gmm {
                     flat[i * d + j] = self.covariances[c][(i, j)];
                 }
             }
-            let logdet = cholesky(&flat, d, &mut self.chol[c * dd..(c + 1) * dd])
+            let logdet = cholesky(&flat, d, &mut self.linv[c * dd..(c + 1) * dd])
                 .ok_or(Error::Singular { component: c })?;
+            invert_lower_in_place(&mut self.linv[c * dd..(c + 1) * dd], d);
             self.log_dets[c] = logdet;
             self.log_norm[c] = -0.5 * (d as f64 * LN_2PI + logdet);
             self.log_weights[c] = self.weights[c].ln();
@@ -932,7 +967,7 @@ impl Gmm {
         {
             *t = a - b;
         }
-        self.log_norm[c] - 0.5 * mahalanobis_in_place(&self.chol[c * dd..(c + 1) * dd], d, buf)
+        self.log_norm[c] - 0.5 * mahalanobis(&self.linv[c * dd..(c + 1) * dd], d, buf)
     }
 
     /// `ln N(x; mu_k, Sigma_k)` of component `k`.
@@ -1199,13 +1234,12 @@ pub struct Conditioner {
     log_weights: Vec<f64>,
     mean_g: Vec<f64>,
     mean_o: Vec<f64>,
-    chol_g: Vec<f64>,
+    linv_g: Vec<f64>,
     log_norm_g: Vec<f64>,
     regression: Vec<f64>,
     covariances: Vec<DMatrix<f64>>,
     // Per call.
     diff: Vec<f64>,
-    solve: Vec<f64>,
     out_log_weights: Vec<f64>,
     out_weights: Vec<f64>,
     out_means: Vec<f64>,
@@ -1249,12 +1283,11 @@ impl Conditioner {
             log_weights: gmm.log_weights.clone(),
             mean_g: Vec::with_capacity(k * dg),
             mean_o: Vec::with_capacity(k * dout),
-            chol_g: vec![0.0; k * dg * dg],
+            linv_g: vec![0.0; k * dg * dg],
             log_norm_g: vec![0.0; k],
             regression: Vec::with_capacity(k * dout * dg),
             covariances: Vec::with_capacity(k),
             diff: vec![0.0; dg],
-            solve: vec![0.0; dg],
             out_log_weights: vec![0.0; k],
             out_weights: vec![0.0; k],
             out_means: vec![0.0; k * dout],
@@ -1271,9 +1304,10 @@ impl Conditioner {
             let logdet = cholesky(
                 &flat,
                 dg,
-                &mut c.chol_g[comp * dg * dg..(comp + 1) * dg * dg],
+                &mut c.linv_g[comp * dg * dg..(comp + 1) * dg * dg],
             )
             .ok_or(Error::Singular { component: comp })?;
+            invert_lower_in_place(&mut c.linv_g[comp * dg * dg..(comp + 1) * dg * dg], dg);
             c.log_norm_g[comp] = -0.5 * (dg as f64 * LN_2PI + logdet);
             let chol = sgg
                 .clone()
@@ -1329,11 +1363,10 @@ impl Conditioner {
             {
                 *t = a - b;
             }
-            self.solve.copy_from_slice(&self.diff);
-            let m = mahalanobis_in_place(
-                &self.chol_g[comp * dg * dg..(comp + 1) * dg * dg],
+            let m = mahalanobis(
+                &self.linv_g[comp * dg * dg..(comp + 1) * dg * dg],
                 dg,
-                &mut self.solve,
+                &self.diff,
             );
             let lw = self.log_weights[comp] + self.log_norm_g[comp] - 0.5 * m;
             self.out_log_weights[comp] = lw;
@@ -1447,6 +1480,7 @@ impl<'a> Conditional<'a> {
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)]
 pub(crate) mod tests {
     use super::*;
     use rand::SeedableRng;
