@@ -13,8 +13,8 @@
 //!    covers the particles' bounding box (if that would take more than `max_voxels` nodes,
 //!    `s` grows until it fits). Each particle's weight is spread linearly over the `2^D`
 //!    nodes around it (for the density), and added to its voxel (for the mixture fit; a
-//!    voxel is a block of whole nodes, about `h` a side) together with its weighted offset
-//!    and second moment.
+//!    voxel is a block of whole nodes, about `h` a side, larger if there would be more than
+//!    `max_fit_voxels`) together with its weighted offset and second moment.
 //! 2. **Modes.** The binned weights are blurred by a separable Gaussian of standard deviation
 //!    `h`, truncated at `3 h`: the Gaussian kernel density estimate on the nodes. Its local
 //!    maxima (above `mode_threshold` times the largest value) are refined per axis by a
@@ -31,6 +31,14 @@
 //!    the covariances, so the fitted covariances do not shrink below the spread of the
 //!    particles whatever the voxel size.
 //! 4. **Features.** eq. 3.5 and eq. 3.6 on the mixture.
+//!
+//! ## Speed
+//! Release build, one core of a shared two-core machine under a load of 3 to 4 (so these are
+//! upper bounds), 2,000 weighted particles in 3D, `h = 5 cm`, default configuration, per call:
+//! concentrated beliefs (one blob of 5 mm, an edge of 1 m, four corners of 1 cm) 0.10 to
+//! 0.29 ms, spread over a 1 m x 0.8 m table surface 0.34 to 0.42 ms, spread through a
+//! 1 m x 0.8 m x 0.3 m box 1.0 to 1.4 ms (eight broad components fitted on 512 voxels). The
+//! binning pass costs about 50 ns a particle; the rest grows with the occupied volume.
 //!
 //! ## Grid beliefs
 //! For a mass over the cells of a grid placed in the world by a [`GridFrame`] (side `c`),
@@ -75,6 +83,9 @@ pub struct CompressConfig {
     /// The most nodes of the binning grid (at least `2^D`); a wider particle cloud gets a
     /// coarser grid.
     pub max_voxels: usize,
+    /// The most voxels of the mixture fit (at least 1): a wide particle cloud is fitted on
+    /// coarser voxels (their within-voxel scatter still enters the covariances).
+    pub max_fit_voxels: usize,
     /// Local maxima of the density below this fraction of its largest value are not modes
     /// (in `[0, 1)`).
     pub mode_threshold: f64,
@@ -82,7 +93,7 @@ pub struct CompressConfig {
 
 impl Default for CompressConfig {
     /// `h = 5 cm`, 8 modes, 3 EM steps, floor `1e-6 m^2` (1 mm standard deviation), nodes
-    /// every `h`, at most 8192 nodes, modes above 1/1000 of the peak.
+    /// every `h`, at most 8192 nodes and 512 voxels, modes above 1/1000 of the peak.
     fn default() -> Self {
         CompressConfig {
             bandwidth: 0.05,
@@ -91,6 +102,7 @@ impl Default for CompressConfig {
             covariance_floor: 1e-6,
             voxel_fraction: 1.0,
             max_voxels: 8192,
+            max_fit_voxels: 512,
             mode_threshold: 1e-3,
         }
     }
@@ -132,6 +144,9 @@ impl CompressConfig {
                 "max_voxels",
                 format!("must be at least 2^{D}, got {}", self.max_voxels),
             ));
+        }
+        if self.max_fit_voxels == 0 {
+            return Err(param("max_fit_voxels", "must be at least 1".into()));
         }
         if !(0.0..1.0).contains(&self.mode_threshold) {
             return Err(param(
@@ -311,12 +326,20 @@ impl<const D: usize> Compressor<D> {
             stride *= self.extent[k];
         }
         let cells = stride;
-        // Voxels of about `h` a side, whole nodes.
-        self.coarse = ((self.config.bandwidth / s).round() as usize).max(1);
+        // Voxels of about `h` a side, whole nodes, at most `max_fit_voxels` of them.
+        let mut f = ((self.config.bandwidth / s).round() as usize).max(1);
+        while (0..D)
+            .map(|k| (self.extent[k] - 1) / f + 1)
+            .fold(1usize, |a, b| a.saturating_mul(b))
+            > self.config.max_fit_voxels
+        {
+            f += 1;
+        }
+        self.coarse = f;
         let mut coarse = 1;
         for k in 0..D {
             self.coarse_stride[k] = coarse;
-            coarse *= (self.extent[k] - 1) / self.coarse + 1;
+            coarse *= (self.extent[k] - 1) / f + 1;
         }
         self.density.clear();
         self.density.resize(cells, 0.0);

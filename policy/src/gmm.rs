@@ -17,6 +17,12 @@
 //! were taken. [`Gmm::fit_from_means`] starts from given means (the hard-assignment M step,
 //! then EM) and draws nothing. The E step works in log space (log-sum-exp per sample).
 //!
+//! The per-sample loops run with the dimension as a compile-time constant for `d <= 8`
+//! (unrolled), and Mahalanobis distances come from the inverse Cholesky factors (a
+//! triangular product, no chain of divisions). On one core of a shared two-core machine
+//! (release build, under load), EM on 20,000 samples of dimension 7 with `K = 40` takes about
+//! 20 ms per iteration: 2.0 s for 100 iterations.
+//!
 //! A component whose total responsibility falls to (almost) zero keeps its parameters with
 //! weight zero during the fit and is removed from the returned mixture.
 //!
@@ -1774,6 +1780,37 @@ pub(crate) mod tests {
             Gmm::fit(Samples::new(&same, 2).unwrap(), None, &zero_floor, &mut rng),
             Err(Error::Singular { .. })
         ));
+    }
+
+    #[test]
+    fn dimensions_beyond_the_unrolled_ones_fit_the_same_way() {
+        // d = 9 runs the loops with the dimension known at run time only.
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let d = 9;
+        let data: Vec<f64> = (0..400 * d)
+            .map(|i| normal(&mut rng) * (1.0 + (i % d) as f64))
+            .collect();
+        let cfg = EmConfig::new(1, 5, 0.0, 0.0).unwrap();
+        let (g, _) = Gmm::fit(Samples::new(&data, d).unwrap(), None, &cfg, &mut rng).unwrap();
+        let n = 400.0;
+        for a in 0..d {
+            let ma: f64 = (0..400).map(|i| data[i * d + a]).sum::<f64>() / n;
+            assert!((g.means()[0][a] - ma).abs() < 1e-12);
+            for b in 0..d {
+                let mb: f64 = (0..400).map(|i| data[i * d + b]).sum::<f64>() / n;
+                let c: f64 = (0..400)
+                    .map(|i| (data[i * d + a] - ma) * (data[i * d + b] - mb))
+                    .sum::<f64>()
+                    / n;
+                assert!((g.covariances()[0][(a, b)] - c).abs() < 1e-9 * (1.0 + c.abs()));
+            }
+        }
+        let x = &data[..d];
+        let s = &g.covariances()[0];
+        let diff = DVector::from_column_slice(x) - &g.means()[0];
+        let q = (diff.transpose() * s.clone().try_inverse().unwrap() * &diff)[(0, 0)];
+        let expect = -0.5 * (q + d as f64 * (2.0 * PI).ln() + s.determinant().ln());
+        assert!((g.log_pdf(x).unwrap() - expect).abs() < 1e-9);
     }
 
     #[test]
