@@ -294,6 +294,12 @@ impl<const D: usize> Compressor<D> {
                 reason: format!("the total particle weight is {total}"),
             });
         }
+        if (0..D).any(|k| !(hi[k] - lo[k]).is_finite()) {
+            return Err(Error::InvalidData {
+                what,
+                reason: format!("the particles span {lo:?} to {hi:?}, too wide to bin"),
+            });
+        }
         self.layout(lo, hi);
         self.bin(n, &position, weights, total);
         self.find_modes();
@@ -307,7 +313,7 @@ impl<const D: usize> Compressor<D> {
         loop {
             let mut cells = 1usize;
             for k in 0..D {
-                let n = ((hi[k] - lo[k]) / s).floor() as usize + 2;
+                let n = (((hi[k] - lo[k]) / s).floor() as usize).saturating_add(2);
                 self.extent[k] = n;
                 cells = cells.saturating_mul(n);
             }
@@ -896,10 +902,26 @@ mod tests {
         let f = pmf.compress_with(&mut c).unwrap();
         assert!((f.map - Point3::new(0.25, 0.35, 0.45)).norm() < 1e-12);
         assert!((f.entropy - 3.0 * 0.1f64.ln()).abs() < 1e-12);
-        let hist = HistogramFilter::new(prior, ContactSensor::new(0, 0.9, 0.1).unwrap()).unwrap();
+        let sensor = ContactSensor::new(0, 0.9, 0.1).unwrap();
+        let hist = HistogramFilter::new(prior.clone(), sensor).unwrap();
         let f = hist.compress_with(&mut c).unwrap();
         assert_eq!(f.map, Point3::new(2.5, 3.5, 4.5));
         assert_eq!(f.entropy, 0.0);
+        // Joint histogram and MLMF on a small 2D grid with one object: the agent marginal,
+        // uniform over a 2 x 4 box of unit cells (entropy ln 8, cell volume 1).
+        let grid = Grid2::new(6, 5).unwrap();
+        let agent = GridMarginal::uniform_box(grid, Cell::new(1, 1), Cell::new(2, 4)).unwrap();
+        let object = GridMarginal::uniform(grid);
+        let mut c2 = Compressor::<2>::new(CompressConfig::default()).unwrap();
+        let joint = JointHistogram::new(agent.clone(), vec![object.clone()], sensor).unwrap();
+        let mlmf = MeasurementMemoryFilter::new(agent, vec![object], sensor).unwrap();
+        for f in [
+            joint.compress_with(&mut c2).unwrap(),
+            mlmf.compress_with(&mut c2).unwrap(),
+        ] {
+            assert_eq!(f.map, Point2::new(1.5, 1.5));
+            assert!((f.entropy - 8f64.ln()).abs() < 1e-12);
+        }
     }
 
     #[test]
