@@ -29,7 +29,10 @@
 //! from the generator passed in. [`Policy::reset`] forgets what a policy keeps between steps of
 //! one run (the current mode, the hybrid's switch).
 
+pub mod compress;
+pub mod control;
 mod error;
+pub mod gmm;
 pub mod study;
 
 pub use error::{Error, Result};
