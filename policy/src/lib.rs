@@ -29,9 +29,14 @@
 //! from the generator passed in. [`Policy::reset`] forgets what a policy keeps between steps of
 //! one run (the current mode, the hybrid's switch).
 
+pub mod coastal;
+pub mod dijkstra;
 mod error;
+pub mod planner;
 
+pub use coastal::{Coastal, InformationGainMap};
 pub use error::{Error, Result};
+pub use planner::InformationSeeking;
 
 use haptic_core::{Point, Vector};
 use rand::Rng;
