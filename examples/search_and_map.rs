@@ -2,9 +2,11 @@
 //! quarter) searches a 64x48 room by touch for four objects with uniform priors. The
 //! Measurement Likelihood Memory Filter tracks the agent and every object from contact and
 //! no-contact readings (exactly: the same marginals as the joint histogram, whose table would
-//! have 3072^5 cells), an information-seeking planner picks the moves, and the run prints its
-//! progress, a summary (objects found, steps, entropies, time per filter step), and PNG
-//! pictures of the beliefs.
+//! have 3072^5 cells), the information-seeking planner of `haptic::policy`
+//! ([`InformationSeeking`]) picks the moves, and the run prints its progress, a summary
+//! (objects found, steps, entropies, time per filter step), and PNG pictures of the beliefs.
+//! The example only wires the parts together: the simulated world, the filter, the planner
+//! and the pictures.
 //!
 //! ```text
 //! cargo run --release --example search_and_map              # built-in defaults
@@ -12,9 +14,11 @@
 //! ```
 //!
 //! Outputs (in `--out`, default `out/search_and_map`): `frame_NNNN.png` every `--frame-every`
-//! steps and `final.png` (agent marginal, then one panel per object; the true agent is a white
-//! square, true objects are rings), and `scenario.json`, the run recorded in the scenario
-//! format, which `haptic replay` turns back into the same final marginals.
+//! steps and `final.png` (the agent's marginal, then one panel per object, on one logarithmic
+//! colour scale; the true agent is a white square, true objects are cyan rings, each panel's
+//! most likely cell is a red cross, and the grey line is the agent's true path), and
+//! `scenario.json`, the run recorded in the scenario format, which `haptic replay` turns back
+//! into the same final marginals.
 
 use std::error::Error as StdError;
 use std::path::{Path, PathBuf};
@@ -23,8 +27,10 @@ use std::time::{Duration, Instant};
 use clap::{Parser, ValueEnum};
 use haptic::core::scenario::{Scenario, Step};
 use haptic::mlmf::MeasurementMemoryFilter;
+use haptic::policy::InformationSeeking;
 use haptic::prelude::*;
 use indicatif::{ProgressBar, ProgressStyle};
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -130,174 +136,68 @@ impl World {
     }
 }
 
-/// Binary entropy in nats.
-fn h2(p: f64) -> f64 {
-    haptic::core::logspace::entropy(&[p, 1.0 - p])
+/// Decades of probability the shared colour scale spans: `p <= 10^-DECADES` is darkest.
+const DECADES: f64 = 4.0;
+/// Background and text colours.
+const PAPER: RGBColor = RGBColor(30, 30, 30);
+const INK: RGBColor = RGBColor(230, 230, 230);
+/// Marker colours: the true agent, its path, true objects, most likely cells.
+const AGENT_INK: RGBColor = RGBColor(255, 255, 255);
+const PATH_INK: RGBColor = RGBColor(140, 140, 140);
+const OBJECT_INK: RGBColor = RGBColor(0, 230, 230);
+const MAP_INK: RGBColor = RGBColor(255, 60, 60);
+
+/// The true agent: a hollow square of half-side `h`.
+fn agent_marker(
+    root: &DrawingArea<BitMapBackend<'_>, Shift>,
+    (x, y): (i32, i32),
+    h: i32,
+) -> Result<(), Box<dyn StdError>> {
+    root.draw(&Rectangle::new(
+        [(x - h, y - h), (x + h, y + h)],
+        AGENT_INK.stroke_width(2),
+    ))?;
+    Ok(())
 }
 
-/// Information-seeking planner over the filter's marginals.
-///
-/// It looks at every displacement `d` within `reach` cells of the agent: from the agent's most
-/// likely hypotheses (at most [`Planner::HYPOTHESES`] cells), and each unfound object's
-/// marginal, it predicts the probability of touching that object and each wall at `d`, and
-/// values `d` by the expected information of those readings (mutual information of a binary
-/// reading with the contact) per step of travel. The agent takes one step towards the best
-/// `d`. Touches where an unfound object is likely are worth most (seeking the object); wall
-/// readings are worth most where the agent is unsure of its own position (exploring where the
-/// belief is uncertain).
-struct Planner {
-    grid: Grid2,
-    sensor: ContactSensor,
-    reach: i64,
-    /// Per-cell probability that object m lies within the footprint.
-    near: Vec<Vec<f64>>,
-    prefix: Vec<f64>,
-    last: (i64, i64),
+/// A true object: a ring of radius `r`.
+fn object_marker(
+    root: &DrawingArea<BitMapBackend<'_>, Shift>,
+    centre: (i32, i32),
+    r: i32,
+) -> Result<(), Box<dyn StdError>> {
+    root.draw(&Circle::new(centre, r, OBJECT_INK.stroke_width(2)))?;
+    Ok(())
 }
 
-impl Planner {
-    /// How many agent hypotheses the planner looks at.
-    const HYPOTHESES: usize = 64;
-
-    fn new(grid: Grid2, sensor: ContactSensor, objects: usize, reach: i64) -> Self {
-        Planner {
-            grid,
-            sensor,
-            reach,
-            near: vec![vec![0.0; grid.len()]; objects],
-            prefix: vec![0.0; (grid.width() + 1) * (grid.height() + 1)],
-            last: (0, 0),
-        }
-    }
-
-    /// `near[m](a) = sum of p over the footprint square around a`, by a summed-area table.
-    fn box_filter(&mut self, p: &[f64], m: usize) {
-        let (w, h) = (self.grid.width(), self.grid.height());
-        let r = self.sensor.radius();
-        let pw = w + 1;
-        for y in 0..h {
-            let mut row = 0.0;
-            for x in 0..w {
-                row += p[y * w + x];
-                self.prefix[(y + 1) * pw + x + 1] = self.prefix[y * pw + x + 1] + row;
-            }
-        }
-        for y in 0..h {
-            let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
-            for x in 0..w {
-                let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(w));
-                let s = self.prefix[y1 * pw + x1]
-                    - self.prefix[y0 * pw + x1]
-                    - self.prefix[y1 * pw + x0]
-                    + self.prefix[y0 * pw + x0];
-                self.near[m][y * w + x] = s.max(0.0);
-            }
-        }
-    }
-
-    fn choose(
-        &mut self,
-        agent: &GridMarginal,
-        objects: &[GridMarginal],
-        found: &[bool],
-        rng: &mut impl Rng,
-    ) -> (i64, i64) {
-        let (pd, pf) = (self.sensor.p_detect(), self.sensor.p_false());
-        let info =
-            |p: f64| (h2(pd * p + pf * (1.0 - p)) - (p * h2(pd) + (1.0 - p) * h2(pf))).max(0.0);
-        let unfound: Vec<usize> = (0..objects.len()).filter(|&m| !found[m]).collect();
-        for &m in &unfound {
-            self.box_filter(objects[m].mass(), m);
-        }
-        // The agent's most likely cells.
-        let mut hyp: Vec<(f64, Cell)> = agent
-            .mass()
-            .iter()
-            .enumerate()
-            .filter(|p| *p.1 > 0.0)
-            .map(|(i, &p)| (p, self.grid.cell_inside(i)))
-            .collect();
-        hyp.sort_by(|a, b| b.0.total_cmp(&a.0));
-        hyp.truncate(Self::HYPOTHESES);
-        // Candidates: every displacement within reach, and the single best place anywhere to
-        // touch an unfound object (most footprint mass per step of travel).
-        let here = agent.map_cell();
-        let mut candidates: Vec<(i64, i64)> =
-            Vec::with_capacity((2 * self.reach as usize + 1).pow(2) + 1);
-        for dy in -self.reach..=self.reach {
-            for dx in -self.reach..=self.reach {
-                if (dx, dy) != (0, 0) {
-                    candidates.push((dx, dy));
-                }
-            }
-        }
-        if !unfound.is_empty() {
-            let mut far = (0.0, here);
-            for c in self.grid.cells() {
-                let i = self.grid.index_inside(c);
-                let mass: f64 = unfound.iter().map(|&m| self.near[m][i]).sum();
-                let value = mass / (1.0 + here.chebyshev(c) as f64);
-                if value > far.0 {
-                    far = (value, c);
-                }
-            }
-            let d = (
-                far.1.x() as i64 - here.x() as i64,
-                far.1.y() as i64 - here.y() as i64,
-            );
-            if d.0.abs().max(d.1.abs()) > self.reach {
-                candidates.push(d);
-            }
-        }
-        let mut best = (f64::NEG_INFINITY, (0, 0));
-        let mut touch = vec![0.0; unfound.len()];
-        for &(dx, dy) in &candidates {
-            let (mut kept, mut total) = (0.0, 0.0);
-            touch.iter_mut().for_each(|t| *t = 0.0);
-            let mut walls = [0.0; 4];
-            for &(p, a) in &hyp {
-                total += p;
-                let Some(t) = self.grid.offset(a, [dx, dy]) else {
-                    continue;
-                };
-                kept += p;
-                let ti = self.grid.index_inside(t);
-                for (k, &m) in unfound.iter().enumerate() {
-                    touch[k] += p * self.near[m][ti];
-                }
-                for (w, wall) in Wall::all(2).enumerate() {
-                    if self.grid.touches(t, wall) {
-                        walls[w] += p;
-                    }
-                }
-            }
-            if kept <= 0.0 {
-                continue;
-            }
-            let gain: f64 = touch.iter().map(|t| info(t / kept)).sum::<f64>()
-                + walls.iter().map(|w| info(w / kept)).sum::<f64>();
-            let steps = dx.abs().max(dy.abs()) as f64;
-            let mut value = gain * (kept / total) / steps;
-            // Prefer not to undo the last step, and break ties at random.
-            if (dx.signum(), dy.signum()) == (-self.last.0, -self.last.1) {
-                value *= 0.9;
-            }
-            value += 1e-9 * rng.random::<f64>();
-            if value > best.0 {
-                best = (value, (dx.signum(), dy.signum()));
-            }
-        }
-        self.last = best.1;
-        best.1
-    }
+/// A most likely (MAP) cell: a cross of half-size `h`.
+fn map_marker(
+    root: &DrawingArea<BitMapBackend<'_>, Shift>,
+    (x, y): (i32, i32),
+    h: i32,
+) -> Result<(), Box<dyn StdError>> {
+    let style = MAP_INK.stroke_width(2);
+    root.draw(&PathElement::new(
+        vec![(x - h, y - h), (x + h, y + h)],
+        style,
+    ))?;
+    root.draw(&PathElement::new(
+        vec![(x - h, y + h), (x + h, y - h)],
+        style,
+    ))?;
+    Ok(())
 }
 
-/// Draws the agent marginal and every object marginal side by side, with the true positions.
+/// Draws the agent marginal and every object marginal side by side on one logarithmic colour
+/// scale, with the true positions, the most likely cells and the agent's true path so far.
 fn render(
     path: &Path,
     world: &World,
     agent: &GridMarginal,
     objects: &[GridMarginal],
+    trail: &[Cell],
+    step: usize,
+    found: &[bool],
 ) -> Result<(), Box<dyn StdError>> {
     let grid = world.grid;
     let cell = (384 / grid.width().max(grid.height())).clamp(4, 32) as i32;
@@ -305,95 +205,212 @@ fn render(
     let panels = 1 + objects.len() as i32;
     let cols = panels.min(3);
     let rows = (panels + cols - 1) / cols;
-    let gap = 8;
-    // A title band on top, a caption above each panel, a legend at the bottom.
-    let (title, caption, legend) = (26, 14, 22);
+    // Around each panel: its title above, the y axis on the left, the x axis below.
+    let (title, caption, left, below, gap) = (30, 16, 44, 34, 14);
+    let legend = 80;
+    let cell_w = left + pw + gap;
+    let cell_h = caption + ph + below;
     let size = (
-        (cols * (pw + gap) + gap).max(text_width(LEGEND, 1) + 2 * gap) as u32,
-        (title + rows * (ph + gap + caption) + gap + legend) as u32,
+        (gap + cols * cell_w).max(560) as u32,
+        (title + rows * cell_h + legend) as u32,
     );
     let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&RGBColor(30, 30, 30))?;
-    let ink = RGBColor(230, 230, 230);
+    root.fill(&PAPER)?;
+    let n_found = found.iter().filter(|&&f| f).count();
     text(
         &root,
-        (gap, 6),
-        "Search and map by touch: marginals",
+        (gap, 8),
+        &format!(
+            "Search and map by touch: step {step}, {n_found} of {} objects found",
+            objects.len()
+        ),
         2,
-        ink,
+        INK,
         false,
     )?;
-    let bottom = size.1 as i32 - legend + 6;
-    text(&root, (gap, bottom), LEGEND, 1, ink, false)?;
-    let centre = |ox: i32, oy: i32, c: Cell| {
-        (
-            ox + c.x() as i32 * cell + cell / 2,
-            oy + (grid.height() - 1 - c.y()) as i32 * cell + cell / 2,
-        )
+    let shade = |p: f64| {
+        if p > 0.0 {
+            colour((p.log10() + DECADES) / DECADES)
+        } else {
+            colour(0.0)
+        }
     };
     for (k, marginal) in std::iter::once(agent).chain(objects).enumerate() {
         let (ox, oy) = (
-            gap + (k as i32 % cols) * (pw + gap),
-            title + caption + (k as i32 / cols) * (ph + gap + caption),
+            gap + left + (k as i32 % cols) * cell_w,
+            title + caption + (k as i32 / cols) * cell_h,
         );
-        let name = match k {
-            0 => "agent".to_string(),
-            k => format!("object {}", k - 1),
+        let centre = |c: Cell| {
+            (
+                ox + c.x() as i32 * cell + cell / 2,
+                oy + (grid.height() - 1 - c.y()) as i32 * cell + cell / 2,
+            )
         };
-        text(&root, (ox, oy - caption + 3), &name, 1, ink, false)?;
-        let max = marginal
-            .mass()
-            .iter()
-            .copied()
-            .fold(0.0, f64::max)
-            .max(1e-300);
+        let name = match k {
+            0 => format!("Agent, H = {:.2} nats", marginal.entropy()),
+            k => format!(
+                "Object {}{}, H = {:.2} nats",
+                k - 1,
+                if found[k - 1] { " (found)" } else { "" },
+                marginal.entropy()
+            ),
+        };
+        text(&root, (ox, oy - caption + 4), &name, 1, INK, false)?;
         for c in grid.cells() {
-            // Square-root scale relative to the panel's peak, so faint mass stays visible.
-            let t = (marginal.at(c) / max).sqrt();
             let (x, y) = (
                 ox + c.x() as i32 * cell,
                 oy + (grid.height() - 1 - c.y()) as i32 * cell,
             );
             root.draw(&Rectangle::new(
                 [(x, y), (x + cell, y + cell)],
-                colour(t).filled(),
+                shade(marginal.at(c)).filled(),
             ))?;
         }
-        if k == 0 {
-            let (x, y) = centre(ox, oy, world.agent);
-            let h = (cell / 2).max(2);
-            root.draw(&Rectangle::new(
-                [(x - h, y - h), (x + h, y + h)],
-                WHITE.stroke_width(2),
+        root.draw(&Rectangle::new(
+            [(ox - 1, oy - 1), (ox + pw, oy + ph)],
+            INK.stroke_width(1),
+        ))?;
+        // Axes: ticks every 16 cells, labelled in cells.
+        for x in (0..=grid.width()).step_by(16) {
+            let tx = ox + x as i32 * cell;
+            root.draw(&PathElement::new(
+                vec![(tx, oy + ph), (tx, oy + ph + 4)],
+                INK,
             ))?;
-            for &o in &world.objects {
-                root.draw(&Circle::new(
-                    centre(ox, oy, o),
-                    (cell / 4).max(2),
-                    CYAN.filled(),
-                ))?;
+            let label = x.to_string();
+            text(
+                &root,
+                (tx - text_width(&label, 1) / 2, oy + ph + 7),
+                &label,
+                1,
+                INK,
+                false,
+            )?;
+        }
+        for y in (0..=grid.height()).step_by(16) {
+            let ty = oy + ph - y as i32 * cell;
+            root.draw(&PathElement::new(vec![(ox - 5, ty), (ox - 1, ty)], INK))?;
+            let label = y.to_string();
+            text(
+                &root,
+                (ox - 8 - text_width(&label, 1), ty - 3),
+                &label,
+                1,
+                INK,
+                false,
+            )?;
+        }
+        let xl = "x (cells)";
+        text(
+            &root,
+            (ox + (pw - text_width(xl, 1)) / 2, oy + ph + 19),
+            xl,
+            1,
+            INK,
+            false,
+        )?;
+        let yl = "y (cells)";
+        text(
+            &root,
+            (ox - 40, oy + (ph + text_width(yl, 1)) / 2),
+            yl,
+            1,
+            INK,
+            true,
+        )?;
+        // The true path, then the markers on top.
+        if trail.len() > 1 {
+            root.draw(&PathElement::new(
+                trail.iter().map(|&c| centre(c)).collect::<Vec<_>>(),
+                PATH_INK.stroke_width(1),
+            ))?;
+        }
+        let r = (cell / 2 + 2).max(4);
+        if k == 0 {
+            for (m, &o) in world.objects.iter().enumerate() {
+                object_marker(&root, centre(o), r)?;
+                let (x, y) = centre(o);
+                text(
+                    &root,
+                    (x + r + 2, y - r - 4),
+                    &m.to_string(),
+                    1,
+                    OBJECT_INK,
+                    false,
+                )?;
             }
         } else {
-            let o = world.objects[k - 1];
-            root.draw(&Circle::new(
-                centre(ox, oy, o),
-                (cell / 2).max(3),
-                CYAN.stroke_width(2),
-            ))?;
-            let (x, y) = centre(ox, oy, world.agent);
-            let h = (cell / 2).max(2);
-            root.draw(&Rectangle::new(
-                [(x - h, y - h), (x + h, y + h)],
-                WHITE.stroke_width(2),
-            ))?;
+            object_marker(&root, centre(world.objects[k - 1]), r)?;
         }
+        map_marker(&root, centre(marginal.map_cell()), r - 1)?;
+        agent_marker(&root, centre(world.agent), r)?;
     }
+
+    // The legend: markers, then the colour bar.
+    let (lx, ly) = (gap, title + rows * cell_h + 6);
+    let mut x = lx;
+    let entries: [(&str, u8); 4] = [
+        ("true agent", 0),
+        ("true object (number on the agent panel)", 1),
+        ("most likely cell of the panel's marginal", 2),
+        ("true path of the agent", 3),
+    ];
+    for (label, kind) in entries {
+        let c = (x + 8, ly + 4);
+        match kind {
+            0 => agent_marker(&root, c, 5)?,
+            1 => object_marker(&root, c, 5)?,
+            2 => map_marker(&root, c, 4)?,
+            _ => root.draw(&PathElement::new(
+                vec![(x, ly + 4), (x + 16, ly + 4)],
+                PATH_INK.stroke_width(1),
+            ))?,
+        }
+        text(&root, (x + 22, ly + 1), label, 1, INK, false)?;
+        x += 22 + text_width(label, 1) + 18;
+    }
+    let (bx, by, bw, bh) = (lx + 8, ly + 24, 320, 12);
+    for i in 0..bw {
+        let t = i as f64 / (bw - 1) as f64;
+        root.draw(&Rectangle::new(
+            [(bx + i, by), (bx + i + 1, by + bh)],
+            colour(t).filled(),
+        ))?;
+    }
+    root.draw(&Rectangle::new(
+        [(bx - 1, by - 1), (bx + bw, by + bh)],
+        INK.stroke_width(1),
+    ))?;
+    for d in 0..=DECADES as i32 {
+        let tx = bx + (d as f64 / DECADES * (bw - 1) as f64).round() as i32;
+        root.draw(&PathElement::new(
+            vec![(tx, by + bh), (tx, by + bh + 4)],
+            INK,
+        ))?;
+        let label = match d - DECADES as i32 {
+            0 => "1".to_string(),
+            e => format!("1e{e}"),
+        };
+        text(
+            &root,
+            (tx - text_width(&label, 1) / 2, by + bh + 7),
+            &label,
+            1,
+            INK,
+            false,
+        )?;
+    }
+    text(
+        &root,
+        (bx + bw + 14, by + 2),
+        "probability of a cell, all panels (log scale, 1e-4 and below darkest)",
+        1,
+        INK,
+        false,
+    )?;
     root.present()?;
     Ok(())
 }
-
-/// What the markers and colours of [`render`] mean.
-const LEGEND: &str = "square: true agent. ring: true object (dots: all objects, agent panel). colour: sqrt(p / p max), blue 0 to yellow 1";
 
 /// Mass of a marginal within Chebyshev distance 1 of `c`.
 fn mass_near(m: &GridMarginal, c: Cell) -> f64 {
@@ -514,7 +531,8 @@ impl Job<'_> {
                 .collect::<Vec<_>>()
         );
 
-        let mut planner = Planner::new(grid, sensor, args.objects, args.reach);
+        let mut planner = InformationSeeking::new(grid, sensor, args.objects, args.reach)?;
+        let mut trail = vec![world.agent];
         let mut found = vec![false; args.objects];
         let mut found_at = vec![None; args.objects];
         let mut recorded = Vec::new();
@@ -599,22 +617,36 @@ impl Job<'_> {
                     &world,
                     &agent,
                     &marginals,
+                    &trail,
+                    step,
+                    &found,
                 )?;
             }
             if n_found == args.objects {
                 break;
             }
             let t = Instant::now();
-            let (dx, dy) = planner.choose(&agent, &marginals, &found, rng);
+            let planned = planner.choose_from_marginals(&agent, &marginals, &found, rng)?;
             plan_time += t.elapsed();
-            mv = world.step(dx, dy);
+            mv = world.step(planned.dx(), planned.dy());
+            if trail.last() != Some(&world.agent) {
+                trail.push(world.agent);
+            }
             reading = world.sense(rng);
         }
         bar.finish_and_clear();
 
         let agent = filter.agent_marginal();
         let marginals = filter.object_marginals()?;
-        render(&args.out.join("final.png"), &world, &agent, &marginals)?;
+        render(
+            &args.out.join("final.png"),
+            &world,
+            &agent,
+            &marginals,
+            &trail,
+            steps_taken,
+            &found,
+        )?;
         let scenario = Scenario::new(grid, agent_prior, object_priors, sensor, recorded)?;
         std::fs::write(args.out.join("scenario.json"), scenario.to_json())?;
 
