@@ -3,8 +3,18 @@
 //!
 //! - [`InformationGainMap`]: the information gain `I(x)` of every cell of a voxel grid over a
 //!   room (eq. 3.9), as in figure 3.6 (right): from a uniform prior, the entropy removed by
-//!   sensing the maximum-likelihood sensation of the cell. Corners give the most, then edges,
-//!   then surfaces; the air far from every box gives almost nothing.
+//!   sensing the maximum-likelihood sensation of the cell. Touching anything is worth far more
+//!   than the air far from every box, which gives almost nothing (it rules out only the few
+//!   cells in contact).
+//!
+//!   With the likelihood `1 - JSD` of section 3.4, corners, edges and surfaces differ far less
+//!   than contact and air do: one sensed vector rules out the air, but the contact types keep
+//!   likelihoods of about 0.5 to 0.8 for one another. Their order then follows how many cells
+//!   of each type the prior holds. Figure 3.6's order (corners, then edges, then surfaces)
+//!   appears when surfaces are many and sensing is crisp (a table in a room, the prior over
+//!   the whole room: the unit tests), by about 0.2%; over a 50 cm cube of 1 cm cells around a
+//!   table's corner region (125,000 cells, `beta = 300 / m`, the table of the
+//!   `table_localisation_3d` example) the surfaces come out 0.06% above the corners.
 //! - [`Coastal`]: a [`Policy`] that follows the cheapest path to a goal under the cost of
 //!   eq. 3.8, found once for every cell by Dijkstra's algorithm ([`CostToGo`]).
 //!

@@ -88,9 +88,11 @@ impl<const D: usize> CostToGo<D> {
     /// finite and non-negative. `blocked[i]` marks cells that cannot be entered. Both slices
     /// must have one entry per cell; the goal must lie on the grid and be free.
     ///
-    /// Cost `O(N log N)` for `N` cells; the best move of every cell is found once here, so
-    /// [`CostToGo::best_move`] is a lookup. Among equally good moves the first in the order
-    /// `-x, +x, -y, +y, -z, +z` wins.
+    /// Cost `O(N log N)` for `N` cells. The best move of every cell is recorded here, so
+    /// [`CostToGo::best_move`] is a lookup: it is the move to the neighbour through which the
+    /// search first reached the cell's final cost-to-go (cells are settled in increasing
+    /// cost-to-go, ties in index order). These moves form a tree rooted at the goal, so
+    /// following them reaches the goal even where entering costs are 0.
     pub fn new(grid: Grid<D>, enter_cost: &[f64], blocked: &[bool], goal: Cell<D>) -> Result<Self> {
         let n = grid.len();
         if enter_cost.len() != n || blocked.len() != n {
@@ -126,6 +128,7 @@ impl<const D: usize> CostToGo<D> {
         let strides = grid.strides();
         let mut values = vec![f64::INFINITY; n];
         let mut done = vec![false; n];
+        let mut next = vec![NO_MOVE; n];
         let mut heap = BinaryHeap::new();
         values[g] = 0.0;
         heap.push(Entry {
@@ -141,6 +144,7 @@ impl<const D: usize> CostToGo<D> {
             let through = cost + enter_cost[v];
             let cell = grid.cell_inside(v);
             for (k, &stride) in strides.iter().enumerate() {
+                // u above v along axis k moves to v by `-`, u below v by `+`.
                 for positive in [false, true] {
                     let u = if positive {
                         (cell.0[k] + 1 < grid.extent(k)).then(|| v + stride)
@@ -152,31 +156,11 @@ impl<const D: usize> CostToGo<D> {
                         continue;
                     }
                     values[u] = through;
+                    next[u] = (2 * k + usize::from(!positive)) as u8;
                     heap.push(Entry {
                         cost: through,
                         index: u,
                     });
-                }
-            }
-        }
-        let mut next = vec![NO_MOVE; n];
-        for (i, slot) in next.iter_mut().enumerate() {
-            if i == g || blocked[i] || !values[i].is_finite() {
-                continue;
-            }
-            let cell = grid.cell_inside(i);
-            let mut best = f64::INFINITY;
-            for a in 0..(2 * D) as u8 {
-                let Some(u) = grid.offset(cell, action_delta::<D>(a)) else {
-                    continue;
-                };
-                let u = grid.index_inside(u);
-                if blocked[u] {
-                    continue;
-                }
-                let via = enter_cost[u] + values[u];
-                if via < best {
-                    (best, *slot) = (via, a);
                 }
             }
         }
@@ -209,9 +193,10 @@ impl<const D: usize> CostToGo<D> {
         Ok(self.values[self.grid.index(cell)?])
     }
 
-    /// The best axis move from a cell (a displacement with one entry `-1` or `+1`): the free
-    /// neighbour `v` with the least `c(v) + V(v)`. `None` at the goal, at a blocked cell and
-    /// where the goal cannot be reached; an error for a cell off the grid.
+    /// The best axis move from a cell (a displacement with one entry `-1` or `+1`): to a free
+    /// neighbour `v` with the least `c(v) + V(v)` (see [`CostToGo::new`] for which one among
+    /// ties). `None` at the goal, at a blocked cell and where the goal cannot be reached; an
+    /// error for a cell off the grid.
     pub fn best_move(&self, cell: Cell<D>) -> Result<Option<[i64; D]>> {
         let a = self.next[self.grid.index(cell)?];
         Ok((a != NO_MOVE).then(|| action_delta::<D>(a)))
@@ -222,8 +207,7 @@ impl<const D: usize> CostToGo<D> {
     pub fn path(&self, start: Cell<D>) -> Result<Vec<Cell<D>>> {
         let mut path = vec![start];
         let mut at = start;
-        // Every move strictly lowers a finite cost-to-go or, at zero entering costs, keeps it:
-        // at most one visit per cell either way.
+        // The moves form a tree rooted at the goal: at most one visit per cell.
         while let Some(d) = self.best_move(at)? {
             let Some(next) = self.grid.offset(at, d) else {
                 break;
@@ -343,6 +327,23 @@ mod tests {
         let ctg = CostToGo::new(grid, &[1.0; 6], &free, Cell::new(0, 0)).unwrap();
         assert!(ctg.value(Cell::new(0, 2)).is_err());
         assert!(ctg.best_move(Cell::new(5, 0)).is_err());
+    }
+
+    #[test]
+    fn zero_costs_still_lead_to_the_goal() {
+        // Every cell free to enter: every cost-to-go is 0, yet the moves reach the goal.
+        let grid = Grid3::new(4, 3, 3).unwrap();
+        let goal = Cell::at([3, 2, 1]);
+        let ctg =
+            CostToGo::new(grid, &vec![0.0; grid.len()], &vec![false; grid.len()], goal).unwrap();
+        for start in grid.cells() {
+            assert_eq!(ctg.value(start).unwrap(), 0.0);
+            let path = ctg.path(start).unwrap();
+            assert_eq!(*path.last().unwrap(), goal, "from {start}");
+            // No cell twice: the moves form a tree rooted at the goal.
+            let distinct: std::collections::HashSet<_> = path.iter().collect();
+            assert_eq!(distinct.len(), path.len(), "from {start}");
+        }
     }
 
     fn check_against_bellman_ford<const D: usize>(grid: Grid<D>, seed: u64) {
