@@ -58,7 +58,8 @@
 //!
 //! ## References
 //! - N. Roy, W. Burgard, D. Fox, S. Thrun, "Coastal navigation - mobile robot navigation with
-//!   uncertainty in dynamic environments", ICRA 1999, doi:10.1109/ROBOT.1999.769957.
+//!   uncertainty in dynamic environments", IEEE International Conference on Robotics and
+//!   Automation (ICRA), 1999.
 
 use std::collections::HashMap;
 
