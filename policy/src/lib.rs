@@ -30,6 +30,8 @@
 //! one run (the current mode, the hybrid's switch).
 
 mod error;
+pub mod table;
+pub mod teacher;
 
 pub use error::{Error, Result};
 
