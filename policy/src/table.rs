@@ -293,8 +293,8 @@ impl TableTask {
     /// use haptic_policy::table::TableTask;
     ///
     /// let task = TableTask::standard();
-    /// // Down and forwards onto the top from in front of the table: it slides along the front
-    /// // face (y = 0.6) and ends there, 10 cm lower.
+    /// // Down and forwards into the front of the table, below its top: it slides down the front
+    /// // face (y = 0.6) and ends on it, 10 cm lower.
     /// let p = task.slide(Point3::new(1.0, 0.55, 0.7), Vector3::new(0.0, 0.1, -0.1));
     /// assert!((p - Point3::new(1.0, 0.6, 0.6)).norm() < 1e-12);
     /// ```
