@@ -34,9 +34,16 @@ pub mod compress;
 pub mod control;
 pub mod dijkstra;
 mod error;
+pub mod coastal;
+pub mod compress;
+pub mod control;
+pub mod dijkstra;
+mod error;
 pub mod gmm;
 pub mod planner;
 pub mod study;
+pub mod table;
+pub mod teacher;
 
 pub use coastal::{Coastal, InformationGainMap};
 pub use error::{Error, Result};
