@@ -307,12 +307,15 @@ fn jensen_shannon_normalised(p: impl Iterator<Item = (f64, f64)>, q: &[f64]) -> 
     let sq: f64 = q.iter().sum();
     let (mut kl_p, mut kl_q) = (0.0, 0.0);
     for ((a, an), b) in p.zip(q) {
-        let m = 0.5 * (an + b / sq);
-        if a > 0.0 {
-            kl_p += an * (an / m).log2();
+        let bn = b / sq;
+        // x / m with m = (an + bn) / 2, written so that subnormal entries cannot make it 0 / 0
+        // or x / 0; entries whose normalised value rounds to zero contribute nothing.
+        let sum = an + bn;
+        if a > 0.0 && an > 0.0 {
+            kl_p += an * (2.0 * (an / sum)).log2();
         }
-        if *b > 0.0 {
-            kl_q += (b / sq) * ((b / sq) / m).log2();
+        if bn > 0.0 {
+            kl_q += bn * (2.0 * (bn / sum)).log2();
         }
     }
     (0.5 * kl_p + 0.5 * kl_q).clamp(0.0, 1.0)
@@ -678,6 +681,24 @@ mod tests {
         assert!((j - 0.311_278_124_459_132_83).abs() < 1e-15, "{j}");
         // Unnormalised inputs are normalised first.
         assert!((jensen_shannon(&[2.0, 0.0], &[3.0, 3.0]) - j).abs() < 1e-15);
+        // Subnormal entries (a feature sensed with probability 5e-324) are finite and
+        // negligible, on either side.
+        let tiny = f64::from_bits(1);
+        for (p, q) in [
+            ([0.0, 0.0, 1.0, 0.0], [tiny, 0.0, 0.3, 1.0]),
+            ([tiny, 0.0, 0.3, 1.0], [0.0, 0.0, 1.0, 0.0]),
+            ([tiny, tiny, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0]),
+        ] {
+            let j = jensen_shannon(&p, &q);
+            let flushed = jensen_shannon(
+                &p.map(|v| if v < 1e-300 { 0.0 } else { v }),
+                &q.map(|v| if v < 1e-300 { 0.0 } else { v }),
+            );
+            assert!(
+                j.is_finite() && (j - flushed).abs() < 1e-12,
+                "{j} vs {flushed}"
+            );
+        }
     }
 
     #[test]

@@ -434,7 +434,43 @@ impl<const D: usize> Coastal<D> {
                 }
             }
         }
-        best.1.map(Some).ok_or_else(unreachable)
+        if best.1.is_some() {
+            return Ok(best.1);
+        }
+        // Deeper inside: towards the nearest cell (in axis steps) from which the goal can be
+        // reached, found by a breadth-first search through the solid.
+        self.out_of_solid(cell).map(Some).ok_or_else(unreachable)
+    }
+
+    /// The first axis move of a shortest axis path from `cell` to a cell with a finite
+    /// cost-to-go, if there is one.
+    fn out_of_solid(&self, cell: Cell<D>) -> Option<[i64; D]> {
+        let grid = self.frame.grid();
+        let start = grid.index_inside(cell);
+        let mut seen = std::collections::HashSet::from([start]);
+        // Each cell to visit, with the first move of the path that reached it.
+        let mut queue = std::collections::VecDeque::from([(cell, None::<[i64; D]>)]);
+        while let Some((c, via)) = queue.pop_front() {
+            for k in 0..D {
+                for s in [-1i64, 1] {
+                    let mut d = [0i64; D];
+                    d[k] = s;
+                    let Some(u) = grid.offset(c, d) else {
+                        continue;
+                    };
+                    let i = grid.index_inside(u);
+                    if !seen.insert(i) {
+                        continue;
+                    }
+                    let move_ = via.unwrap_or(d);
+                    if self.ctg.values()[i].is_finite() {
+                        return Some(move_);
+                    }
+                    queue.push_back((u, Some(move_)));
+                }
+            }
+        }
+        None
     }
 }
 
@@ -659,7 +695,7 @@ mod tests {
         assert_eq!(coastal.goal_cell(), Cell::new(20, 8));
         // Believed inside the table at (0.575, 0.225), cell (11, 4): its one free neighbour,
         // (10, 4) on the table's side, is the way out. Deep inside, at cell (20, 4), no
-        // neighbour is free.
+        // neighbour is free: the way out is the shortest through the table.
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
         let belief = BeliefFeatures {
             map: Point2::new(0.575, 0.225),
@@ -673,11 +709,15 @@ mod tests {
             map: Point2::new(1.01, 0.225),
             entropy: 0.0,
         };
-        assert!(
-            coastal
-                .velocity(&deep, &Vector2::zeros(), &mut rng)
-                .is_err()
-        );
+        // Deep inside it heads out the shortest way: up to the table top, four cells away.
+        let mut at = deep;
+        for _ in 0..4 {
+            let v = coastal.velocity(&at, &Vector2::zeros(), &mut rng).unwrap();
+            assert_eq!(v, Vector2::new(0.0, 0.05));
+            at.map += v;
+        }
+        let blocked = map.blocked()[map.frame().grid().index(Cell::new(20, 8)).unwrap()];
+        assert!(!blocked, "the cell above the table top is free");
         // Off the grid: clamped.
         let off = BeliefFeatures {
             map: Point2::new(-3.0, 0.625),

@@ -21,6 +21,21 @@
 //! # Ok::<(), haptic_policy::Error>(())
 //! ```
 //!
+//! ## What is here
+//! | module | what it holds |
+//! |---|---|
+//! | [`compress`] | belief compression (section 3.4): modes by mean-shift, a mixture fitted by EM at them, the entropy bound eq. 3.5 and the MAP eq. 3.6 for particle sets; the MAP cell and the entropy for grid beliefs; [`compress::Compress`] for every backend |
+//! | [`gmm`] | Gaussian mixture models on nalgebra: weighted EM with k-means++ seeding, BIC selection, conditioning (eq. 3.10), regression (eq. 3.11), validated JSON files |
+//! | [`control`] | the GMM policy (section 3.5.3): the direction-weighted expectation (eq. 3.12-3.13) that keeps the current mode, the speed law (eq. 3.14) |
+//! | [`coastal`], [`dijkstra`] | the information-gain map (eq. 3.9), coastal navigation (eq. 3.8) by Dijkstra on the grid |
+//! | crate root | [`Policy`], [`Greedy`], [`Hybrid`], [`SpeedLaw`] |
+//! | [`table`], [`teacher`] | the blindfolded table search in 3D (sections 3.3-3.4): the world, its contact physics, the regularised SIR belief, the episode loop, the starts of figure 3.13; synthetic teachers that give demonstrations |
+//! | [`study`] | the statistics of a comparison: summaries, one-way ANOVA (tables 3.3-3.4), the risk factor (table 3.1) |
+//! | [`planner`] | the information-seeking planner of the 2D search-and-map job, for any SLAM belief |
+//!
+//! The study that puts them together is `examples/table_search.rs`
+//! (`cargo run --release --example table_search`); its results are in `docs/policies.md`.
+//!
 //! ## The policy contract
 //! A [`Policy`] sees the belief only through its compression, [`BeliefFeatures`] (the most
 //! likely position `x_map` and the uncertainty `U`, the entropy in nats; section 3.4), and the

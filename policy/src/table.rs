@@ -46,14 +46,26 @@
 //! included: every face met at the same point blocks its axis). The room's walls stop it the
 //! same way. The true hand and every particle move through it.
 //!
-//! While the true hand rests on a horizontal top, a command rising more gently than
-//! [`EpisodeConfig::hold_slope`] has its upward part dropped: the hand stays on the table unless
-//! it is lifted on purpose. This stands in for the compliant low-level control of section 3.5.3,
-//! which the thesis keeps apart from the search strategy; the measured displacement is the
-//! hand's actual displacement, so the belief sees exactly what the hand did.
+//! While the true hand rests on a horizontal top (or is within [`PRESS`] above it, where it
+//! feels it), a command rising more gently than
+//! [`EpisodeConfig::hold_slope`] has its vertical part replaced by a press of [`PRESS`]
+//! downwards: the hand stays on the table unless it is lifted on purpose, and slides off an
+//! edge it passes. This stands in for the compliant low-level control of section 3.5.3, which
+//! the thesis keeps apart from the search strategy.
+//!
+//! ## Motion model
+//! Every particle moves by the command the hand was given (after that contact rule), plus
+//! Gaussian noise of [`EpisodeConfig::motion_sigma`] per axis, through the same physics from
+//! its own position: a hypothesis on the table top slides along it, one in the air moves
+//! freely. The thesis applies the measured velocity to every particle; in this simulation the
+//! two differ only where the hand met a face, and there the command through each particle's
+//! own contacts is the exact motion model (a particle that is on the top stays on it while the
+//! hand presses, instead of drifting off it by the noise).
 
 use crate::{BeliefFeatures, Error, Policy, Result};
-use haptic_core::sensing::{AxisBox, BoxWorld, FeatureSensor, FeatureVector, jensen_shannon};
+use haptic_core::sensing::{
+    AxisBox, BoxWorld, Feature, FeatureSensor, FeatureVector, jensen_shannon,
+};
 use haptic_core::{Belief, Grid3, GridFrame, Point3, Vector3};
 use haptic_particle::{ParticleConfig, ParticleFilter, PointFilter, Scheme};
 use rand::{Rng, RngExt, SeedableRng};
@@ -61,6 +73,10 @@ use rand_chacha::ChaCha8Rng;
 
 /// The belief of a table search: a particle filter over hand positions.
 pub type TableFilter = PointFilter<ChaCha8Rng, 3>;
+
+/// How far down (metres) the hand presses in a step while it rests on a top and is not lifted
+/// (see the module docs).
+pub const PRESS: f64 = 0.005;
 
 /// Points closer than this (metres) to a face count as on it.
 const ON_FACE: f64 = 1e-9;
@@ -205,9 +221,11 @@ impl TableTask {
         self.table.max().z
     }
 
-    /// The goal point: the centre of the block (what a policy steers to).
+    /// The point searches head for: the middle of the block's foot, on the table top (a hand
+    /// sliding on the top towards it touches the block's side).
     pub fn goal(&self) -> Point3 {
-        Point3::from((self.block.min().coords + self.block.max().coords) * 0.5)
+        let c = (self.block.min().coords + self.block.max().coords) * 0.5;
+        Point3::new(c.x, c.y, self.table.max().z)
     }
 
     /// The distance from the hand to the block within which the goal counts as reached.
@@ -239,8 +257,13 @@ impl TableTask {
     /// Whether `p` rests on a horizontal top (of the table or the block): on its plane, inside
     /// its closed footprint.
     pub fn on_top(&self, p: Point3) -> bool {
+        self.near_top(p, ON_FACE)
+    }
+
+    /// Whether `p` is over a top (of the table or the block) and at most `gap` metres above it.
+    pub fn near_top(&self, p: Point3, gap: f64) -> bool {
         self.solids().iter().any(|b| {
-            (p.z - b.max().z).abs() <= ON_FACE
+            (-ON_FACE..=gap).contains(&(p.z - b.max().z))
                 && (0..2).all(|k| b.min()[k] <= p[k] && p[k] <= b.max()[k])
         })
     }
@@ -632,7 +655,8 @@ pub struct EpisodeConfig {
     /// Silverman's rule or 0.1 to 0.2).
     pub bandwidth: Option<f64>,
     /// While the true hand rests on a horizontal top, a command whose upward part is less
-    /// than `hold_slope` times its horizontal part has the upward part dropped (0: never).
+    /// than `hold_slope` times its horizontal part presses down by [`PRESS`] instead (0:
+    /// never).
     pub hold_slope: f64,
     /// Sensor resetting, in `[0, 1)` (0: never): when a reading's evidence under the belief
     /// (the mean likelihood `1 - JSD` over the weighted particles) falls below this, the
@@ -824,7 +848,7 @@ pub(crate) fn run_with(
         // The evidence of this reading, `sum w (floor + (1 - floor) l)`.
         let evidence = (pf.log_evidence() - before).exp();
         if reset > 0.0 && evidence < floor + (1.0 - floor) * reset {
-            *pf = recover(task, pf, rng)?;
+            *pf = recover(task, pf, &y, rng)?;
             pf.update_likelihood(|p| floor + (1.0 - floor) * reading(p))?;
         }
         Ok(())
@@ -863,11 +887,10 @@ pub(crate) fn run_with(
             });
         }
         if config.hold_slope > 0.0
-            && v.z > 0.0
             && v.z < config.hold_slope * v.xy().norm()
-            && task.on_top(hand)
+            && task.near_top(hand, PRESS)
         {
-            v.z = 0.0;
+            v.z = -PRESS;
         }
         let next = task.slide(hand, v);
         let moved = next - hand;
@@ -875,10 +898,10 @@ pub(crate) fn run_with(
             pf.predict_with(|r, p| {
                 let (a, b) = normal_pair(r);
                 let (c, _) = normal_pair(r);
-                task.slide(p, moved + Vector3::new(a, b, c) * sigma)
+                task.slide(p, v + Vector3::new(a, b, c) * sigma)
             })?;
         } else {
-            pf.predict_with(|_, p| task.slide(p, moved))?;
+            pf.predict_with(|_, p| task.slide(p, v))?;
         }
         hand = next;
         sensed = task.sense(hand);
@@ -920,12 +943,21 @@ const RECOVER_SPREAD: f64 = 0.05;
 /// A belief that a reading has all but ruled out, refreshed: the particles are resampled by
 /// weight and a quarter of them displaced by a Gaussian with the belief's standard deviation
 /// per axis (at least [`RECOVER_SPREAD`]), then put back out of the solids (sensor resetting: a belief that
-/// has lost the truth gets particles where it has not looked).
-fn recover(task: &TableTask, pf: &TableFilter, rng: &mut dyn Rng) -> Result<TableFilter> {
+/// has lost the truth gets particles where it has not looked; Lenser and Veloso, "Sensor
+/// resetting localization for poorly modelled mobile robots", ICRA 2000). After a contact
+/// the displaced quarter is drawn instead on the felt feature of the known world (a corner,
+/// an edge or a surface), near the belief: the places the reading says the hand can be.
+fn recover(
+    task: &TableTask,
+    pf: &TableFilter,
+    sensed: &FeatureVector,
+    rng: &mut dyn Rng,
+) -> Result<TableFilter> {
     let (ps, ws) = (pf.particles(), pf.weights());
     let n = ps.len();
-    let (_, sd) = pf.moments();
+    let (mean, sd) = pf.moments();
     let sd = Vector3::from_fn(|k, _| sd[k].max(RECOVER_SPREAD));
+    let felt = Feature::strongest(sensed);
     let total: f64 = ws.iter().sum();
     // Systematic resampling by weight.
     let step = total / n as f64;
@@ -939,9 +971,13 @@ fn recover(task: &TableTask, pf: &TableFilter, rng: &mut dyn Rng) -> Result<Tabl
         }
         let mut p = ps[i];
         if (j as f64) < RECOVER_FRACTION * n as f64 {
-            let (a, b) = normal_pair(rng);
-            let (c, _) = normal_pair(rng);
-            p = task.settle(p + Vector3::new(a * sd.x, b * sd.y, c * sd.z));
+            p = if felt == Feature::Air {
+                let (a, b) = normal_pair(rng);
+                let (c, _) = normal_pair(rng);
+                task.settle(p + Vector3::new(a * sd.x, b * sd.y, c * sd.z))
+            } else {
+                task.feature_point_near(felt, mean, sd.norm().max(CONTACT_SPREAD), rng)
+            };
         }
         out.push(p);
         u += step;
@@ -952,6 +988,111 @@ fn recover(task: &TableTask, pf: &TableFilter, rng: &mut dyn Rng) -> Result<Tabl
         pf.config(),
         ChaCha8Rng::seed_from_u64(rng.next_u64()),
     )?)
+}
+
+/// The smallest spread (metres) around the belief within which [`recover`] places particles
+/// on a felt feature.
+const CONTACT_SPREAD: f64 = 0.2;
+
+impl TableTask {
+    /// A point drawn on the felt feature (a corner, an edge or a surface of the table or the
+    /// block that the hand can reach), near `around`: of [`FEATURE_CANDIDATES`] points drawn
+    /// uniformly on the feature (corners alike, edges by length, faces by area), one chosen
+    /// with weights `exp(-|c - around|^2 / (2 spread^2))`.
+    fn feature_point_near(
+        &self,
+        felt: Feature,
+        around: Point3,
+        spread: f64,
+        rng: &mut dyn Rng,
+    ) -> Point3 {
+        let mut candidates = [Point3::origin(); FEATURE_CANDIDATES];
+        let mut weights = [0.0; FEATURE_CANDIDATES];
+        for (c, w) in candidates.iter_mut().zip(&mut weights) {
+            *c = self.feature_point(felt, rng);
+            *w = (-(*c - around).norm_squared() / (2.0 * spread * spread)).exp();
+        }
+        let total: f64 = weights.iter().sum();
+        if total.is_nan() || total <= 0.0 {
+            // Every candidate is far from the belief: any of them.
+            return candidates[0];
+        }
+        let mut u = total * rng.random::<f64>();
+        for (c, w) in candidates.iter().zip(weights) {
+            u -= w;
+            if u <= 0.0 {
+                return *c;
+            }
+        }
+        candidates[FEATURE_CANDIDATES - 1]
+    }
+
+    /// A point drawn uniformly on a feature of the solids, among the parts the hand can touch
+    /// (not on the floor, not inside the other solid); air is a point of the start region.
+    fn feature_point(&self, felt: Feature, rng: &mut dyn Rng) -> Point3 {
+        for _ in 0..64 {
+            let b = if rng.random::<f64>() < 0.5 {
+                self.table
+            } else {
+                self.block
+            };
+            let (lo, hi) = (b.min(), b.max());
+            let pick = |k: usize, r: &mut dyn Rng| {
+                if r.random::<f64>() < 0.5 {
+                    lo[k]
+                } else {
+                    hi[k]
+                }
+            };
+            let along = |k: usize, r: &mut dyn Rng| lo[k] + (hi[k] - lo[k]) * r.random::<f64>();
+            let size = hi - lo;
+            let p = match felt {
+                Feature::Corner => Point3::from(Vector3::from_fn(|k, _| pick(k, rng))),
+                Feature::Edge => {
+                    // The free axis, by the total length of the edges along it.
+                    let k = choose_axis([size.x, size.y, size.z], rng);
+                    Point3::from(Vector3::from_fn(|i, _| {
+                        if i == k { along(i, rng) } else { pick(i, rng) }
+                    }))
+                }
+                Feature::Surface => {
+                    // The fixed axis, by the area of the faces across it.
+                    let k = choose_axis([size.y * size.z, size.x * size.z, size.x * size.y], rng);
+                    Point3::from(Vector3::from_fn(|i, _| {
+                        if i == k { pick(i, rng) } else { along(i, rng) }
+                    }))
+                }
+                Feature::Air => {
+                    let s = self.start;
+                    Point3::from(Vector3::from_fn(|k, _| {
+                        s.min()[k] + (s.max()[k] - s.min()[k]) * rng.random::<f64>()
+                    }))
+                }
+            };
+            let floor = p.z <= self.room.min().z + ON_FACE;
+            let inside = self.solids().iter().any(|s| s.interior_contains(p));
+            if !floor && !inside && self.room.contains(p) {
+                return p;
+            }
+        }
+        self.settle(Point3::from(self.block.max().coords))
+    }
+}
+
+/// How many points on a felt feature [`TableTask::feature_point_near`] chooses among.
+const FEATURE_CANDIDATES: usize = 16;
+
+/// An axis drawn with probabilities proportional to `sizes` (all finite, not all zero).
+fn choose_axis(sizes: [f64; 3], rng: &mut dyn Rng) -> usize {
+    let total: f64 = sizes.iter().sum();
+    let mut u = total * rng.random::<f64>();
+    for (k, s) in sizes.iter().enumerate() {
+        u -= s;
+        if u <= 0.0 {
+            return k;
+        }
+    }
+    2
 }
 
 /// A simple belief compression for tests and examples (a stand-in for the mixture fit of
@@ -1069,6 +1210,37 @@ mod tests {
     }
 
     #[test]
+    fn recovery_draws_points_on_the_felt_feature() {
+        let t = TableTask::standard();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        for felt in [Feature::Corner, Feature::Edge, Feature::Surface] {
+            for _ in 0..300 {
+                let p = t.feature_point(felt, &mut rng);
+                assert_eq!(Feature::strongest(&t.sense(p)), felt, "{felt} at {p:?}");
+                assert!(p.z > 0.0 && !t.solids().iter().any(|s| s.interior_contains(p)));
+            }
+        }
+        // Near the belief: of points on the table's surfaces, those chosen near a spot on the
+        // top are closer to it than uniform draws are on average.
+        let around = Point3::new(1.0, 1.0, 0.75);
+        let mean = |near: bool, rng: &mut ChaCha8Rng| {
+            (0..400)
+                .map(|_| {
+                    let p = if near {
+                        t.feature_point_near(Feature::Surface, around, 0.1, rng)
+                    } else {
+                        t.feature_point(Feature::Surface, rng)
+                    };
+                    (p - around).norm()
+                })
+                .sum::<f64>()
+                / 400.0
+        };
+        let (near, far) = (mean(true, &mut rng), mean(false, &mut rng));
+        assert!(near < 0.75 * far, "{near} vs {far}");
+    }
+
+    #[test]
     fn task_validation() {
         let t = TableTask::standard();
         let b = |a: [f64; 3], c: [f64; 3]| AxisBox::new(Point3::from(a), Point3::from(c)).unwrap();
@@ -1078,7 +1250,7 @@ mod tests {
         assert!(TableTask::new(t.room, t.table, t.block, into_table, 250.0, 0.015).is_err());
         assert!(TableTask::new(t.room, t.table, t.block, t.start, 250.0, 0.0).is_err());
         assert!(TableTask::new(t.room, t.table, t.block, t.start, -1.0, 0.01).is_err());
-        assert!((t.goal() - Point3::new(1.625, 1.225, 0.775)).norm() < 1e-12);
+        assert!((t.goal() - Point3::new(1.625, 1.225, 0.75)).norm() < 1e-12);
         assert!(t.reached(Point3::new(1.625, 1.19, 0.76)));
         assert!(!t.reached(Point3::new(1.625, 1.18, 0.76)));
     }

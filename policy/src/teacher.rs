@@ -176,14 +176,14 @@ impl Teacher {
     pub fn new(task: &TableTask, style: Style, rng: &mut dyn Rng) -> Self {
         let (drop, noise, corners_needed, wander) = match style {
             Style::RiskAverse => (
-                uniform(rng, 7.0, 8.5),
+                uniform(rng, 5.5, 7.0),
                 uniform(rng, 0.05, 0.15),
                 1 + usize::from(rng.random::<f64>() < 0.3),
                 0.0,
             ),
-            Style::RiskProne => (uniform(rng, 4.0, 6.0), uniform(rng, 0.1, 0.2), 0, 0.0),
+            Style::RiskProne => (uniform(rng, 3.5, 5.0), uniform(rng, 0.1, 0.2), 0, 0.0),
             Style::Poor => (
-                uniform(rng, 7.5, 9.0),
+                uniform(rng, 6.0, 7.5),
                 uniform(rng, 0.2, 0.35),
                 2 + usize::from(rng.random::<f64>() < 0.5),
                 uniform(rng, 0.01, 0.03),
