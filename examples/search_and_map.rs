@@ -30,13 +30,13 @@ use haptic::mlmf::MeasurementMemoryFilter;
 use haptic::policy::InformationSeeking;
 use haptic::prelude::*;
 use indicatif::{ProgressBar, ProgressStyle};
-use plotters::coord::Shift;
 use plotters::prelude::*;
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 mod support;
-use support::{colour, text, text_width};
+use support::figure::{Figure, Mark, Panel};
+use support::text;
 
 /// Search a room by touch for objects, tracking agent and objects with a Bayes filter.
 #[derive(Parser, Debug)]
@@ -138,55 +138,13 @@ impl World {
 
 /// Decades of probability the shared colour scale spans: `p <= 10^-DECADES` is darkest.
 const DECADES: f64 = 4.0;
-/// Background and text colours.
-const PAPER: RGBColor = RGBColor(30, 30, 30);
-const INK: RGBColor = RGBColor(230, 230, 230);
-/// Marker colours: the true agent, its path, true objects, most likely cells.
-const AGENT_INK: RGBColor = RGBColor(255, 255, 255);
+/// Markers, each with one meaning in every panel: the true agent, its path, true objects,
+/// the most likely cell of the panel's marginal.
+const AGENT: Mark = Mark::Frame(RGBColor(255, 255, 255));
 const PATH_INK: RGBColor = RGBColor(140, 140, 140);
 const OBJECT_INK: RGBColor = RGBColor(0, 230, 230);
-const MAP_INK: RGBColor = RGBColor(255, 60, 60);
-
-/// The true agent: a hollow square of half-side `h`.
-fn agent_marker(
-    root: &DrawingArea<BitMapBackend<'_>, Shift>,
-    (x, y): (i32, i32),
-    h: i32,
-) -> Result<(), Box<dyn StdError>> {
-    root.draw(&Rectangle::new(
-        [(x - h, y - h), (x + h, y + h)],
-        AGENT_INK.stroke_width(2),
-    ))?;
-    Ok(())
-}
-
-/// A true object: a ring of radius `r`.
-fn object_marker(
-    root: &DrawingArea<BitMapBackend<'_>, Shift>,
-    centre: (i32, i32),
-    r: i32,
-) -> Result<(), Box<dyn StdError>> {
-    root.draw(&Circle::new(centre, r, OBJECT_INK.stroke_width(2)))?;
-    Ok(())
-}
-
-/// A most likely (MAP) cell: a cross of half-size `h`.
-fn map_marker(
-    root: &DrawingArea<BitMapBackend<'_>, Shift>,
-    (x, y): (i32, i32),
-    h: i32,
-) -> Result<(), Box<dyn StdError>> {
-    let style = MAP_INK.stroke_width(2);
-    root.draw(&PathElement::new(
-        vec![(x - h, y - h), (x + h, y + h)],
-        style,
-    ))?;
-    root.draw(&PathElement::new(
-        vec![(x - h, y + h), (x + h, y - h)],
-        style,
-    ))?;
-    Ok(())
-}
+const OBJECT: Mark = Mark::Circle(OBJECT_INK);
+const MAP: Mark = Mark::Cross(RGBColor(255, 60, 60));
 
 /// Draws the agent marginal and every object marginal side by side on one logarithmic colour
 /// scale, with the true positions, the most likely cells and the agent's true path so far.
@@ -200,216 +158,110 @@ fn render(
     found: &[bool],
 ) -> Result<(), Box<dyn StdError>> {
     let grid = world.grid;
-    let cell = (384 / grid.width().max(grid.height())).clamp(4, 32) as i32;
-    let (pw, ph) = (grid.width() as i32 * cell, grid.height() as i32 * cell);
+    let (w, h) = (grid.width(), grid.height());
+    let range = |n: usize| (0.0, n as f64);
+    let pw = (12 * w.max(h)).clamp(200, 420) as i32;
+    let ph = Panel::new((0, 0), pw, range(w), range(h)).size.1;
     let panels = 1 + objects.len() as i32;
     let cols = panels.min(3);
     let rows = (panels + cols - 1) / cols;
-    // Around each panel: its title above, the y axis on the left, the x axis below.
-    let (title, caption, left, below, gap) = (30, 16, 44, 34, 14);
-    let legend = 80;
-    let cell_w = left + pw + gap;
-    let cell_h = caption + ph + below;
+    let (left, top, gap_x, gap_y) = (90, 110, 100, 90);
+    let bar_x = left + cols * (pw + gap_x) - gap_x + 30;
     let size = (
-        (gap + cols * cell_w).max(560) as u32,
-        (title + rows * cell_h + legend) as u32,
+        (bar_x + 190) as u32,
+        (top + rows * (ph + gap_y) + 30) as u32,
     );
-    let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&PAPER)?;
     let n_found = found.iter().filter(|&&f| f).count();
-    text(
-        &root,
-        (gap, 8),
+    let f = Figure::new(
+        path,
+        size,
         &format!(
             "Search and map by touch: step {step}, {n_found} of {} objects found",
             objects.len()
         ),
-        2,
-        INK,
-        false,
+        "the agent's and every object's marginal, on one log colour scale",
     )?;
     let shade = |p: f64| {
         if p > 0.0 {
-            colour((p.log10() + DECADES) / DECADES)
+            (p.log10() + DECADES) / DECADES
         } else {
-            colour(0.0)
+            0.0
         }
     };
+    let tick = match w.max(h) {
+        32.. => 16.0,
+        12.. => 4.0,
+        _ => 2.0,
+    };
+    let cell_px = pw / w.max(1) as i32;
+    let r = (cell_px / 2 + 2).clamp(4, 10);
+    let centre = |c: Cell| (c.x() as f64 + 0.5, c.y() as f64 + 0.5);
+    let trail: Vec<(f64, f64)> = trail.iter().map(|&c| centre(c)).collect();
     for (k, marginal) in std::iter::once(agent).chain(objects).enumerate() {
-        let (ox, oy) = (
-            gap + left + (k as i32 % cols) * cell_w,
-            title + caption + (k as i32 / cols) * cell_h,
-        );
-        let centre = |c: Cell| {
+        let k = k as i32;
+        let panel = Panel::new(
             (
-                ox + c.x() as i32 * cell + cell / 2,
-                oy + (grid.height() - 1 - c.y()) as i32 * cell + cell / 2,
-            )
-        };
-        let name = match k {
-            0 => format!("Agent, H = {:.2} nats", marginal.entropy()),
-            k => format!(
-                "Object {}{}, H = {:.2} nats",
-                k - 1,
-                if found[k - 1] { " (found)" } else { "" },
-                marginal.entropy()
+                left + (k % cols) * (pw + gap_x),
+                top + (k / cols) * (ph + gap_y),
             ),
-        };
-        text(&root, (ox, oy - caption + 4), &name, 1, INK, false)?;
-        for c in grid.cells() {
-            let (x, y) = (
-                ox + c.x() as i32 * cell,
-                oy + (grid.height() - 1 - c.y()) as i32 * cell,
-            );
-            root.draw(&Rectangle::new(
-                [(x, y), (x + cell, y + cell)],
-                shade(marginal.at(c)).filled(),
-            ))?;
-        }
-        root.draw(&Rectangle::new(
-            [(ox - 1, oy - 1), (ox + pw, oy + ph)],
-            INK.stroke_width(1),
-        ))?;
-        // Axes: ticks every 16 cells, labelled in cells.
-        for x in (0..=grid.width()).step_by(16) {
-            let tx = ox + x as i32 * cell;
-            root.draw(&PathElement::new(
-                vec![(tx, oy + ph), (tx, oy + ph + 4)],
-                INK,
-            ))?;
-            let label = x.to_string();
-            text(
-                &root,
-                (tx - text_width(&label, 1) / 2, oy + ph + 7),
-                &label,
-                1,
-                INK,
-                false,
-            )?;
-        }
-        for y in (0..=grid.height()).step_by(16) {
-            let ty = oy + ph - y as i32 * cell;
-            root.draw(&PathElement::new(vec![(ox - 5, ty), (ox - 1, ty)], INK))?;
-            let label = y.to_string();
-            text(
-                &root,
-                (ox - 8 - text_width(&label, 1), ty - 3),
-                &label,
-                1,
-                INK,
-                false,
-            )?;
-        }
-        let xl = "x (cells)";
-        text(
-            &root,
-            (ox + (pw - text_width(xl, 1)) / 2, oy + ph + 19),
-            xl,
-            1,
-            INK,
-            false,
-        )?;
-        let yl = "y (cells)";
-        text(
-            &root,
-            (ox - 40, oy + (ph + text_width(yl, 1)) / 2),
-            yl,
-            1,
-            INK,
-            true,
-        )?;
-        // The true path, then the markers on top.
-        if trail.len() > 1 {
-            root.draw(&PathElement::new(
-                trail.iter().map(|&c| centre(c)).collect::<Vec<_>>(),
-                PATH_INK.stroke_width(1),
-            ))?;
-        }
-        let r = (cell / 2 + 2).max(4);
+            pw,
+            range(w),
+            range(h),
+        );
+        panel.heat(&f, (w, h), |x, y| {
+            shade(marginal.at(Cell::new(x as usize, y as usize)))
+        })?;
+        panel.line(&f, &trail, PATH_INK, 1)?;
         if k == 0 {
             for (m, &o) in world.objects.iter().enumerate() {
-                object_marker(&root, centre(o), r)?;
-                let (x, y) = centre(o);
+                panel.mark(&f, centre(o), OBJECT, r)?;
+                let (x, y) = panel.px(centre(o).0, centre(o).1);
                 text(
-                    &root,
-                    (x + r + 2, y - r - 4),
+                    &f.area,
+                    (x + r + 2, y - r - 12),
                     &m.to_string(),
-                    1,
+                    2,
                     OBJECT_INK,
                     false,
                 )?;
             }
         } else {
-            object_marker(&root, centre(world.objects[k - 1]), r)?;
+            panel.mark(&f, centre(world.objects[k as usize - 1]), OBJECT, r)?;
         }
-        map_marker(&root, centre(marginal.map_cell()), r - 1)?;
-        agent_marker(&root, centre(world.agent), r)?;
-    }
-
-    // The legend: markers, then the colour bar.
-    let (lx, ly) = (gap, title + rows * cell_h + 6);
-    let mut x = lx;
-    let entries: [(&str, u8); 4] = [
-        ("true agent", 0),
-        ("true object (number on the agent panel)", 1),
-        ("most likely cell of the panel's marginal", 2),
-        ("true path of the agent", 3),
-    ];
-    for (label, kind) in entries {
-        let c = (x + 8, ly + 4);
-        match kind {
-            0 => agent_marker(&root, c, 5)?,
-            1 => object_marker(&root, c, 5)?,
-            2 => map_marker(&root, c, 4)?,
-            _ => root.draw(&PathElement::new(
-                vec![(x, ly + 4), (x + 16, ly + 4)],
-                PATH_INK.stroke_width(1),
-            ))?,
-        }
-        text(&root, (x + 22, ly + 1), label, 1, INK, false)?;
-        x += 22 + text_width(label, 1) + 18;
-    }
-    let (bx, by, bw, bh) = (lx + 8, ly + 24, 320, 12);
-    for i in 0..bw {
-        let t = i as f64 / (bw - 1) as f64;
-        root.draw(&Rectangle::new(
-            [(bx + i, by), (bx + i + 1, by + bh)],
-            colour(t).filled(),
-        ))?;
-    }
-    root.draw(&Rectangle::new(
-        [(bx - 1, by - 1), (bx + bw, by + bh)],
-        INK.stroke_width(1),
-    ))?;
-    for d in 0..=DECADES as i32 {
-        let tx = bx + (d as f64 / DECADES * (bw - 1) as f64).round() as i32;
-        root.draw(&PathElement::new(
-            vec![(tx, by + bh), (tx, by + bh + 4)],
-            INK,
-        ))?;
-        let label = match d - DECADES as i32 {
-            0 => "1".to_string(),
-            e => format!("1e{e}"),
+        panel.mark(&f, centre(marginal.map_cell()), MAP, r - 1)?;
+        panel.mark(&f, centre(world.agent), AGENT, r)?;
+        let name = match k {
+            0 => format!("agent, H = {:.2} nats", marginal.entropy()),
+            k => format!(
+                "object {}{}, H = {:.2} nats",
+                k - 1,
+                if found[k as usize - 1] {
+                    " (found)"
+                } else {
+                    ""
+                },
+                marginal.entropy()
+            ),
         };
-        text(
-            &root,
-            (tx - text_width(&label, 1) / 2, by + bh + 7),
-            &label,
-            1,
-            INK,
-            false,
-        )?;
+        panel.frame_scaled(&f, &name, ("x (cells)", "y (cells)"), tick, 1.0)?;
     }
-    text(
-        &root,
-        (bx + bw + 14, by + 2),
-        "probability of a cell, all panels (log scale, 1e-4 and below darkest)",
-        1,
-        INK,
-        false,
+    f.colour_bar(
+        (bar_x, top),
+        ph,
+        (-DECADES, 0.0),
+        DECADES as usize + 1,
+        "log10 probability of a cell",
     )?;
-    root.present()?;
-    Ok(())
+    f.legend(
+        (left, size.1 as i32 - 36),
+        &[
+            (AGENT, "true agent"),
+            (OBJECT, "true object (numbered on the agent panel)"),
+            (MAP, "most likely cell of the panel"),
+            (Mark::Line(PATH_INK), "true path of the agent"),
+        ],
+    )?;
+    f.finish()
 }
 
 /// Mass of a marginal within Chebyshev distance 1 of `c`.

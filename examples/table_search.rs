@@ -65,7 +65,7 @@ struct Args {
     particles: usize,
     /// Largest number of control steps of a search (a search that has not touched the block
     /// by then counts with the distance it travelled).
-    #[arg(long, default_value_t = 400)]
+    #[arg(long, default_value_t = 600)]
     max_steps: usize,
     /// A small study (few runs and demonstrations), for a quick look.
     #[arg(long)]
@@ -73,7 +73,7 @@ struct Args {
     /// Print the results as one JSON object on the last line of stdout.
     #[arg(long)]
     json: bool,
-    /// Output folder for the pictures.
+    /// Output folder for the pictures and the fitted GMM policy (`gmm_policy.json`).
     #[arg(long, default_value = "out/table_search")]
     out: PathBuf,
 }
@@ -93,6 +93,8 @@ const MIN_STEP: f64 = 0.005;
 const GAIN: f64 = 0.1;
 /// Coastal navigation's weights of path length and information (eq. 3.8).
 const LAMBDA: (f64, f64) = (1.0, 4.0);
+/// How many demonstration tuples the GMM is fitted on, at most (section 3.5.1).
+const TUPLES: usize = 20_000;
 /// Mixture sizes tried by BIC.
 const CANDIDATE_K: [usize; 5] = [16, 32, 48, 64, 80];
 
@@ -236,8 +238,11 @@ fn main() -> Result<(), Box<dyn StdError>> {
         )
         .collect::<Result<_, _>>()?;
     let demo_time = t.elapsed();
-    let tuples: Vec<(Vector3, BeliefFeatures<3>)> = demos
+    // A demonstration is a search that found the block (as every one of the thesis's 150
+    // human searches did); the teachers' searches that ran out of time are not learned from.
+    let recorded: Vec<(Vector3, BeliefFeatures<3>)> = demos
         .iter()
+        .filter(|(_, e)| e.reached)
         .flat_map(|(_, e)| {
             e.directions
                 .iter()
@@ -246,6 +251,10 @@ fn main() -> Result<(), Box<dyn StdError>> {
                 .map(|(d, f)| (*d, *f))
         })
         .collect();
+    // Every k-th tuple, for about as many as the thesis's 20,000 (section 3.5.1).
+    let stride = recorded.len().div_ceil(TUPLES).max(1);
+    let tuples: Vec<(Vector3, BeliefFeatures<3>)> =
+        recorded.iter().step_by(stride).copied().collect();
 
     // The GMM policy (eq. 3.7), its size chosen by BIC.
     bar.set_message("fitting the GMM");
@@ -264,6 +273,7 @@ fn main() -> Result<(), Box<dyn StdError>> {
         &mut ChaCha8Rng::seed_from_u64(seed_of(args.seed, &[3])),
     )?;
     let fit_time = t.elapsed();
+    gmm.gmm().save(args.out.join("gmm_policy.json"))?;
     let entropies: Vec<f64> = tuples.iter().map(|t| t.1.entropy).collect();
     let threshold = quantile(&entropies, 0.25);
     let coastal = Coastal::new(&map, speed, LAMBDA.0, LAMBDA.1)?;
@@ -328,14 +338,19 @@ fn main() -> Result<(), Box<dyn StdError>> {
     let run_time = t.elapsed();
     bar.finish_and_clear();
 
+    let found: Vec<&Episode> = demos.iter().map(|d| &d.1).filter(|e| e.reached).collect();
     println!(
-        "demonstrations: {} searches by {} synthetic teachers, {} reached the block, {} tuples",
+        "demonstrations: {} searches by {} synthetic teachers, {} reached the block (a mean \
+         path of {:.2} m); {} tuples recorded in those, every {stride} kept: {}",
         demos.len(),
         teachers.len(),
-        demos.iter().filter(|d| d.1.reached).count(),
+        found.len(),
+        found.iter().map(|e| e.distance).sum::<f64>() / found.len().max(1) as f64,
+        recorded.len(),
         tuples.len()
     );
-    let results = Results::new(&runs, &demos, &map)?;
+    let budget = args.max_steps as f64 * MAX_STEP;
+    let results = Results::new(&runs, &demos, &map, budget)?;
     results.print(&args, &tuples, &bic, gmm.gmm().len(), threshold);
     let pictures = [
         draw_trajectories(&args.out, &task, &runs)?,
@@ -372,40 +387,58 @@ fn quantile(values: &[f64], q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
+/// An ANOVA result as `p (F)`, or `n/a` where the test is undefined.
+fn cell(a: &Option<Anova>) -> String {
+    match a {
+        Some(a) => format!("{:.2e} ({:.1})", a.p, a.f),
+        None => "n/a".into(),
+    }
+}
+
 /// The study's numbers.
 struct Results {
     /// `[experiment][policy]`: the distances and how many runs reached the goal.
     distances: Vec<Vec<Vec<f64>>>,
     reached: Vec<Vec<usize>>,
     /// Per experiment: the ANOVA over the three methods, and between each pair.
-    anova: Vec<Anova>,
-    pairs: Vec<Vec<(usize, usize, Anova)>>,
+    /// (`None` where the test is undefined: every distance the same.)
+    anova: Vec<Option<Anova>>,
+    pairs: Vec<Vec<(usize, usize, Option<Anova>)>>,
     /// Fraction of risk-prone trajectories per policy (uniform starts), then the teachers.
     risk_prone: Vec<f64>,
     teachers_risk_prone: f64,
 }
 
 impl Results {
+    /// The numbers of the runs. A search that has not found the block within the step budget
+    /// counts with `budget`, the distance the budget allows at full speed (a censored
+    /// distance: stopping early against a wall is no shorter a failure than wandering).
     fn new(
         runs: &[Run],
         demos: &[(usize, Episode)],
         map: &InformationGainMap<3>,
+        budget: f64,
     ) -> Result<Self, Box<dyn StdError>> {
         let mut distances = vec![vec![Vec::new(); POLICIES.len()]; EXPERIMENTS.len()];
         let mut reached = vec![vec![0; POLICIES.len()]; EXPERIMENTS.len()];
         for r in runs {
-            distances[r.experiment][r.policy].push(r.episode.distance);
+            let d = if r.episode.reached {
+                r.episode.distance
+            } else {
+                budget
+            };
+            distances[r.experiment][r.policy].push(d);
             reached[r.experiment][r.policy] += usize::from(r.episode.reached);
         }
         let mut anova = Vec::new();
         let mut pairs = Vec::new();
         for d in &distances {
             let groups: Vec<&[f64]> = ANOVA_POLICIES.iter().map(|&p| d[p].as_slice()).collect();
-            anova.push(study::one_way_anova(&groups)?);
+            anova.push(study::one_way_anova(&groups).ok());
             let mut row = Vec::new();
             for (i, &a) in ANOVA_POLICIES.iter().enumerate() {
                 for &b in &ANOVA_POLICIES[i + 1..] {
-                    row.push((a, b, study::one_way_anova(&[&d[a], &d[b]])?));
+                    row.push((a, b, study::one_way_anova(&[&d[a], &d[b]]).ok()));
                 }
             }
             pairs.push(row);
@@ -465,7 +498,9 @@ impl Results {
             bic.iter().map(|b| b.0).collect::<Vec<_>>(),
         );
         println!(
-            "\nTable 3.2: mean distance to the goal in metres (variance), [runs that reached it]"
+            "\nTable 3.2: mean distance to the goal in metres (variance), [runs that reached it]; \
+             a run that did not counts as {:.1} m",
+            args.max_steps as f64 * MAX_STEP
         );
         print!("{:<10}", "experiment");
         for p in POLICIES {
@@ -501,8 +536,7 @@ impl Results {
             "\nTable 3.3: one-way ANOVA of the distance, greedy vs GMM vs coastal: p-value (F)"
         );
         for (e, name) in EXPERIMENTS.iter().enumerate() {
-            let a = &self.anova[e];
-            println!("{name:<10}{:>10.2e} ({:.1})", a.p, a.f);
+            println!("{name:<10}{:>18}", cell(&self.anova[e]));
         }
         println!("\nTable 3.4: ANOVA between pairs: p-value (F)");
         print!("{:<10}", "");
@@ -513,7 +547,7 @@ impl Results {
         for (e, name) in EXPERIMENTS.iter().enumerate() {
             print!("{name:<10}");
             for (_, _, a) in &self.pairs[e] {
-                print!("{:>24}", format!("{:.2e} ({:.1})", a.p, a.f));
+                print!("{:>24}", cell(a));
             }
             println!();
         }
@@ -545,7 +579,10 @@ impl Results {
             experiments.insert(name.to_string(), row.into());
             anova.insert(
                 name.to_string(),
-                serde_json::json!({"p": self.anova[e].p, "f": self.anova[e].f}),
+                match &self.anova[e] {
+                    Some(a) => serde_json::json!({"p": a.p, "f": a.f}),
+                    None => serde_json::json!({"p": null, "f": null}),
+                },
             );
         }
         let mut risk = serde_json::Map::new();
@@ -764,6 +801,7 @@ fn draw_gain(
         }
     }
     let room = task.room();
+    let t = task.table();
     let (w, gap, left, top) = (560, 110, 90, 110);
     let xr = (room.min().x, room.max().x);
     let above = Panel::new((left, top), w, xr, (room.min().y, room.max().y));
@@ -776,8 +814,16 @@ fn draw_gain(
         size,
         "Information gain of a touch (eq. 3.9), uniform prior over the room",
         &format!(
-            "1 cm cells; the largest gain along the hidden axis; corners {:.2} nats at most",
-            map.max_gain()
+            "1 cm cells, the largest gain along the hidden axis; a table corner {:.3}, an edge \
+             {:.3}, the top {:.3}, the air {:.4} nats",
+            map.gain_at(&t.max())?,
+            map.gain_at(&Point3::new(
+                0.5 * (t.min().x + t.max().x),
+                t.max().y,
+                t.max().z
+            ))?,
+            map.gain_at(&Point3::new(1.0, 0.9, t.max().z))?,
+            map.gain_at(&Point3::new(0.2, 0.2, 1.3))?,
         ),
     )?;
     let o = frame.origin();

@@ -295,9 +295,14 @@ pub fn feature_probability(beta: f64, dist: f64) -> f64 {
 
 /// Jensen-Shannon divergence in bits of two distributions (normalised here; zero entries
 /// contribute nothing). It lies in [0, 1], is symmetric, and is 0 exactly when the
-/// distributions agree. Entries beyond the shorter slice are ignored.
+/// distributions agree. Entries beyond the shorter slice are ignored. A vector with no mass
+/// (all zero) shares nothing with any other: the divergence is then 1.
 pub fn jensen_shannon(p: &[f64], q: &[f64]) -> f64 {
     let sp: f64 = p.iter().sum();
+    let sq: f64 = q.iter().sum();
+    if !(sp > 0.0 && sq > 0.0) {
+        return 1.0;
+    }
     jensen_shannon_normalised(p.iter().map(|&a| (a, a / sp)), q)
 }
 
@@ -679,6 +684,8 @@ mod tests {
         // JSD = 1/2 log2(4/3) + 1/2 (1/2 log2(2/3) + 1/2 log2 2) = 0.31127812445913283.
         let j = jensen_shannon(&[1.0, 0.0], &[0.5, 0.5]);
         assert!((j - 0.311_278_124_459_132_83).abs() < 1e-15, "{j}");
+        assert_eq!(jensen_shannon(&[0.0, 0.0], &[0.5, 0.5]), 1.0);
+        assert_eq!(jensen_shannon(&[0.5, 0.5], &[0.0, 0.0]), 1.0);
         // Unnormalised inputs are normalised first.
         assert!((jensen_shannon(&[2.0, 0.0], &[3.0, 3.0]) - j).abs() < 1e-15);
         // Subnormal entries (a feature sensed with probability 5e-324) are finite and

@@ -122,6 +122,8 @@ pub enum Mark {
     Triangle(RGBColor),
     /// A filled square.
     Square(RGBColor),
+    /// An open square.
+    Frame(RGBColor),
     /// A cross.
     Cross(RGBColor),
     /// A line segment (for paths).
@@ -149,6 +151,10 @@ impl Mark {
             Mark::Square(c) => area.draw(&Rectangle::new(
                 [(x - r, y - r), (x + r, y + r)],
                 c.filled(),
+            ))?,
+            Mark::Frame(c) => area.draw(&Rectangle::new(
+                [(x - r, y - r), (x + r, y + r)],
+                c.stroke_width(2),
             ))?,
             Mark::Cross(c) => {
                 area.draw(&PathElement::new(
@@ -343,6 +349,18 @@ impl Panel {
         y_label: &str,
         tick: f64,
     ) -> Drawn {
+        self.frame_scaled(f, title, (x_label, y_label), tick, 100.0)
+    }
+
+    /// [`Panel::frame`] with tick labels of `scale` times the world value (1 for cells).
+    pub fn frame_scaled(
+        &self,
+        f: &Figure<'_>,
+        title: &str,
+        (x_label, y_label): (&str, &str),
+        tick: f64,
+        scale: f64,
+    ) -> Drawn {
         let (ox, oy) = self.origin;
         let (w, h) = self.size;
         f.area
@@ -356,7 +374,7 @@ impl Panel {
             let (tx, ty) = self.px(v, self.y.0);
             f.area
                 .draw(&PathElement::new(vec![(tx, ty), (tx, ty + 6)], INK))?;
-            let s = format!("{:.0}", v * 100.0);
+            let s = format!("{:.0}", v * scale);
             text(
                 &f.area,
                 (tx - text_width(&s, 2) / 2, ty + 10),
@@ -370,7 +388,7 @@ impl Panel {
             let (lx, ly) = self.px(self.x.0, v);
             f.area
                 .draw(&PathElement::new(vec![(lx - 6, ly), (lx, ly)], INK))?;
-            let s = format!("{:.0}", v * 100.0);
+            let s = format!("{:.0}", v * scale);
             text(
                 &f.area,
                 (lx - 10 - text_width(&s, 2), ly - 7),

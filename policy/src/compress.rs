@@ -67,6 +67,10 @@ use std::f64::consts::{E, PI};
 /// EM on the voxels stops early when the log-likelihood per unit weight gains less than this.
 const EM_TOLERANCE: f64 = 1e-5;
 
+/// The smallest [`CompressConfig::voxel_fraction`]: finer grids buy no accuracy and their
+/// kernels grow as `1 / voxel_fraction` per axis.
+pub const MIN_VOXEL_FRACTION: f64 = 0.05;
+
 /// Parameters of the belief compression.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CompressConfig {
@@ -78,7 +82,8 @@ pub struct CompressConfig {
     pub em_iterations: usize,
     /// Added to the diagonal of every covariance (square metres, positive).
     pub covariance_floor: f64,
-    /// The node spacing of the binning grid as a fraction of the bandwidth (in `(0, 1]`).
+    /// The node spacing of the binning grid as a fraction of the bandwidth (in
+    /// `[MIN_VOXEL_FRACTION, 1]`).
     pub voxel_fraction: f64,
     /// The most nodes of the binning grid (at least `2^D`); a wider particle cloud gets a
     /// coarser grid.
@@ -133,10 +138,14 @@ impl CompressConfig {
                 format!("must be positive and finite, got {}", self.covariance_floor),
             ));
         }
-        if !(self.voxel_fraction > 0.0 && self.voxel_fraction <= 1.0) {
+        if !(self.voxel_fraction >= MIN_VOXEL_FRACTION && self.voxel_fraction <= 1.0) {
             return Err(param(
                 "voxel_fraction",
-                format!("must be in (0, 1], got {}", self.voxel_fraction),
+                format!(
+                    "must be in [{MIN_VOXEL_FRACTION}, 1] (the kernel spans 3 / voxel_fraction \
+                     nodes), got {}",
+                    self.voxel_fraction
+                ),
             ));
         }
         if D == 0 || self.max_voxels < (1usize << D.min(60)) {

@@ -201,6 +201,15 @@ pub struct FitReport {
 // ---------------------------------------------------------------------------------------------
 // Small dense kernels on row-major flat matrices.
 
+/// The inverse Cholesky factor of component `c`'s covariance (row-major `d x d`) into `linv`,
+/// and its log-determinant; a covariance that is not positive definite is
+/// [`Error::Singular`].
+fn factor(cov: &[f64], d: usize, linv: &mut [f64], c: usize) -> Result<f64> {
+    let logdet = cholesky(cov, d, linv).ok_or(Error::Singular { component: c })?;
+    invert_lower_in_place(linv, d);
+    Ok(logdet)
+}
+
 /// Cholesky factor `L` (lower, row-major, zeros above) of the symmetric `d x d` matrix `a`;
 /// returns `ln |a|`, or `None` if `a` is not (numerically) positive definite.
 pub(crate) fn cholesky(a: &[f64], d: usize, l: &mut [f64]) -> Option<f64> {
@@ -378,13 +387,12 @@ impl Em {
                 self.log_weights[c] = f64::NEG_INFINITY;
                 continue;
             }
-            let logdet = cholesky(
+            let logdet = factor(
                 &self.covs[c * dd..(c + 1) * dd],
                 d,
                 &mut self.linv[c * dd..(c + 1) * dd],
-            )
-            .ok_or(Error::Singular { component: c })?;
-            invert_lower_in_place(&mut self.linv[c * dd..(c + 1) * dd], d);
+                c,
+            )?;
             self.log_dets[c] = logdet;
             self.log_norm[c] = -0.5 * (d as f64 * LN_2PI + logdet);
             self.log_weights[c] = self.weights[c].ln();
@@ -886,9 +894,7 @@ impl Gmm {
                     flat[i * d + j] = self.covariances[c][(i, j)];
                 }
             }
-            let logdet = cholesky(&flat, d, &mut self.linv[c * dd..(c + 1) * dd])
-                .ok_or(Error::Singular { component: c })?;
-            invert_lower_in_place(&mut self.linv[c * dd..(c + 1) * dd], d);
+            let logdet = factor(&flat, d, &mut self.linv[c * dd..(c + 1) * dd], c)?;
             self.log_dets[c] = logdet;
             self.log_norm[c] = -0.5 * (d as f64 * LN_2PI + logdet);
             self.log_weights[c] = self.weights[c].ln();
@@ -1184,7 +1190,9 @@ fn fit_flat(
 /// `BIC = -2 ln L + p ln n`, with `p` the free parameters of the fitted mixture
 /// ([`Gmm::parameters`], dead components not counted) and `n` the total sample weight (the
 /// number of samples when unweighted, so that integer weights score as the repeated data).
-/// Returns the best mixture and every `(K, BIC)`.
+/// Weights are frequencies here: a total weight below 1 (normalised weights, say) would make
+/// the penalty vanish or change sign, and is an error; scale such weights by the number of
+/// samples. Returns the best mixture and every `(K, BIC)`.
 pub fn select_by_bic(
     data: Samples<'_>,
     weights: Option<&[f64]>,
@@ -1199,6 +1207,15 @@ pub fn select_by_bic(
         ));
     }
     let (_, total) = checked_weights(data.len(), weights, "model selection")?;
+    if total < 1.0 {
+        return Err(Error::InvalidData {
+            what: "model selection",
+            reason: format!(
+                "the weights are frequencies and total {total}, less than one sample: scale \
+                 them by the number of samples"
+            ),
+        });
+    }
     let mut best: Option<(f64, Gmm)> = None;
     let mut scores = Vec::with_capacity(candidates.len());
     for &k in candidates {

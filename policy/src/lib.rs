@@ -115,8 +115,8 @@ pub struct SpeedLaw<const D: usize> {
 }
 
 impl<const D: usize> SpeedLaw<D> {
-    /// A speed law towards `goal` with proportional gain `gain` (per step) and limits
-    /// `0 <= min <= max` (metres per step), all finite.
+    /// A speed law towards `goal` with proportional gain `gain` (positive, per step) and limits
+    /// `0 <= min <= max`, `max > 0` (metres per step), all finite.
     pub fn new(goal: Point<D>, gain: f64, min: f64, max: f64) -> Result<Self> {
         if !goal.iter().all(|v| v.is_finite()) {
             return Err(Error::InvalidParameter {
@@ -172,7 +172,8 @@ impl<const D: usize> SpeedLaw<D> {
 
 /// The greedy policy: straight from the believed position to the goal, ignoring the
 /// uncertainty (section 3.6). Where the believed position is the goal it keeps the current
-/// direction, so that it does not stall at a goal it has not reached.
+/// direction, so that it does not stall at a goal it has not reached (with no current
+/// direction it stays: the belief says it has arrived).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Greedy<const D: usize> {
     speed: SpeedLaw<D>,

@@ -102,9 +102,15 @@ pub fn one_way_anova(groups: &[&[f64]]) -> Result<Anova> {
     let (df_between, df_within) = (k - 1, n - k);
     let msb = ssb / df_between as f64;
     let msw = ssw / df_within as f64;
-    let scale = grand.abs().max(1.0);
-    if msw <= 1e-300 * scale {
-        if msb <= 1e-300 * scale {
+    // Degenerate when the spread is at the rounding level of the values themselves.
+    let scale = groups
+        .iter()
+        .flat_map(|g| g.iter())
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+        .max(f64::MIN_POSITIVE);
+    let noise = (1e-12 * scale).powi(2);
+    if msw <= noise {
+        if msb <= noise {
             return Err(Error::InvalidData {
                 what: "ANOVA",
                 reason: "every value is the same: the test is undefined".into(),
@@ -118,6 +124,12 @@ pub fn one_way_anova(groups: &[&[f64]]) -> Result<Anova> {
         });
     }
     let f = msb / msw;
+    if !f.is_finite() {
+        return Err(Error::InvalidData {
+            what: "ANOVA",
+            reason: format!("the values are too large for the sums of squares (F = {f})"),
+        });
+    }
     let dist = FisherSnedecor::new(df_between as f64, df_within as f64).map_err(|e| {
         Error::InvalidData {
             what: "ANOVA",
@@ -235,6 +247,10 @@ mod tests {
         assert!(one_way_anova(&[&[1.0, 2.0]]).is_err());
         assert!(one_way_anova(&[&[1.0], &[2.0]]).is_err()); // no within-group freedom
         assert!(one_way_anova(&[&[1.0, 1.0], &[1.0, 1.0]]).is_err());
+        // Differences at the rounding level are no differences.
+        assert!(one_way_anova(&[&[0.1 + 0.2; 2], &[0.3; 2]]).is_err());
+        // Values whose squares overflow are an error, not a NaN.
+        assert!(one_way_anova(&[&[1e200, -1e200], &[3e200, 1e200]]).is_err());
         let r = one_way_anova(&[&[1.0, 1.0], &[2.0, 2.0]]).unwrap();
         assert_eq!((r.f, r.p), (f64::INFINITY, 0.0));
         // Equal means: F = 0, p = 1.

@@ -575,7 +575,7 @@ impl Start {
         let z_high = lerp(s.min().z, s.max().z, 0.75);
         let z_low = lerp(s.min().z, s.max().z, 0.25);
         // In front of the table (or at the front of the region if it starts over the table).
-        let y_front = lerp(s.min().y, s.max().y.min(t.min().y), 0.3);
+        let y_front = lerp(s.min().y, s.max().y.min(t.min().y).max(s.min().y), 0.3);
         let over = (s.max().y.min(t.max().y) - s.min().y.max(t.min().y)).max(0.0);
         let y_over = s.min().y.max(t.min().y) + 0.6 * over;
         let tx = |f| lerp(t.min().x.max(s.min().x), t.max().x.min(s.max().x), f);
@@ -777,8 +777,9 @@ pub type FeaturesFn<'a> = dyn FnMut(&TableFilter) -> Result<BeliefFeatures<3>> +
 /// Runs one episode of a policy (section 3.4): each step the belief is compressed by
 /// `features`, the policy gives a displacement for the current direction (the unit vector of
 /// the last actual displacement; zero at the start), the true hand moves through
-/// [`TableTask::slide`], every particle moves by the hand's actual displacement (plus
-/// [`EpisodeConfig::motion_sigma`] noise) through the same physics, and the belief is updated
+/// [`TableTask::slide`], every particle moves by the command (after the contact rule of the
+/// module docs, plus [`EpisodeConfig::motion_sigma`] noise) through the same physics, and the
+/// belief is updated
 /// with the `1 - JSD` likelihood of what the hand senses. The belief is first updated with the
 /// reading at the start. The episode stops when the hand touches the block or after
 /// [`EpisodeConfig::max_steps`] steps.
@@ -927,9 +928,8 @@ pub(crate) fn run_with(
     Ok(ep)
 }
 
-/// A feature vector with subnormal entries set to zero. The `1 - JSD` likelihood is computed
-/// on such vectors: an entry of `5e-324` (eq. 3.3 a few centimetres from a feature) divided by
-/// the vector's sum rounds to zero, and the divergence's `0 * log 0` term would be NaN.
+/// A feature vector with subnormal entries set to zero (an entry of `5e-324`, eq. 3.3 a few
+/// centimetres from a feature, carries nothing a likelihood could use).
 fn flush(y: FeatureVector) -> FeatureVector {
     y.map(|v| if v < f64::MIN_POSITIVE { 0.0 } else { v })
 }
@@ -941,8 +941,9 @@ const RECOVER_FRACTION: f64 = 0.25;
 const RECOVER_SPREAD: f64 = 0.05;
 
 /// A belief that a reading has all but ruled out, refreshed: the particles are resampled by
-/// weight and a quarter of them displaced by a Gaussian with the belief's standard deviation
-/// per axis (at least [`RECOVER_SPREAD`]), then put back out of the solids (sensor resetting: a belief that
+/// weight and each, with probability [`RECOVER_FRACTION`], displaced by a Gaussian with the
+/// belief's standard deviation per axis (at least [`RECOVER_SPREAD`]), then put back out of the
+/// solids (sensor resetting: a belief that
 /// has lost the truth gets particles where it has not looked; Lenser and Veloso, "Sensor
 /// resetting localization for poorly modelled mobile robots", ICRA 2000). After a contact
 /// the displaced quarter is drawn instead on the felt feature of the known world (a corner,
@@ -964,13 +965,13 @@ fn recover(
     let mut u = step * rng.random::<f64>();
     let (mut i, mut acc) = (0, ws[0]);
     let mut out = Vec::with_capacity(n);
-    for j in 0..n {
+    for _ in 0..n {
         while u > acc && i + 1 < n {
             i += 1;
             acc += ws[i];
         }
         let mut p = ps[i];
-        if (j as f64) < RECOVER_FRACTION * n as f64 {
+        if rng.random::<f64>() < RECOVER_FRACTION {
             p = if felt == Feature::Air {
                 let (a, b) = normal_pair(rng);
                 let (c, _) = normal_pair(rng);
@@ -1031,7 +1032,18 @@ impl TableTask {
     /// (not on the floor, not inside the other solid); air is a point of the start region.
     fn feature_point(&self, felt: Feature, rng: &mut dyn Rng) -> Point3 {
         for _ in 0..64 {
-            let b = if rng.random::<f64>() < 0.5 {
+            // The box, by the measure of the feature on it (corners alike; edges by length,
+            // faces by area).
+            let measure = |b: &AxisBox<3>| {
+                let e = b.max() - b.min();
+                match felt {
+                    Feature::Edge => e.x + e.y + e.z,
+                    Feature::Surface => e.x * e.y + e.y * e.z + e.x * e.z,
+                    _ => 1.0,
+                }
+            };
+            let (mt, mb) = (measure(&self.table), measure(&self.block));
+            let b = if rng.random::<f64>() * (mt + mb) < mt {
                 self.table
             } else {
                 self.block
@@ -1069,9 +1081,13 @@ impl TableTask {
                     }))
                 }
             };
+            // Reachable, and felt as that feature there (not under the block, where the two
+            // solids meet).
             let floor = p.z <= self.room.min().z + ON_FACE;
             let inside = self.solids().iter().any(|s| s.interior_contains(p));
-            if !floor && !inside && self.room.contains(p) {
+            let settled = (self.settle(p) - p).norm() <= ON_FACE;
+            let sensed = felt == Feature::Air || Feature::strongest(&self.sense(p)) == felt;
+            if !floor && !inside && settled && sensed && self.room.contains(p) {
                 return p;
             }
         }
@@ -1100,7 +1116,7 @@ fn choose_axis(sizes: [f64; 3], rng: &mut dyn Rng) -> usize {
 /// heaviest cell of a coarse grid over the room and its 26 neighbours; the uncertainty is the
 /// entropy of the Gaussian with the particles' weighted covariance,
 /// `1/2 ln((2 pi e)^3 |Sigma|)` (eq. 3.5 with one component; an upper bound of the
-/// differential entropy), with 0.1 mm added to each standard deviation's square so that it
+/// differential entropy), with `(0.1 mm)^2` added to each variance so that it
 /// stays finite. It keeps its bins between calls.
 #[derive(Clone, Debug)]
 pub struct ModeFeatures {
@@ -1521,6 +1537,9 @@ mod tests {
         )
         .unwrap();
         assert_eq!(ep.steps, 3);
-        assert!(ep.features.iter().all(|f| f.entropy.is_finite()));
+        // The hand lands on the top in the first step; the reset puts the belief there (on the
+        // felt surface) instead of leaving it in the air it had ruled out.
+        let last = ep.features[2].map;
+        assert!((last.z - t.top()).abs() < 0.03, "{last:?}");
     }
 }

@@ -18,9 +18,8 @@
 //! - [`Style::Poor`]: as risk-averse, but with noisy headings, random wandering detours and
 //!   more corners before they trust their belief.
 //!
-//! "Certain" is a drop of the entropy below its value at the start by a per-teacher amount (7
-//! to 8.5 nats for risk-averse teachers: a factor of 1100 to 5000 in the volume of the
-//! belief), so the teachers work with any belief compression whose entropy is in nats; a
+//! "Certain" is a drop of the entropy below its value at the start by a per-teacher amount (5.5
+//! to 7 nats for risk-averse teachers: a factor of 250 to 1100 in the volume of the belief), so the teachers work with any belief compression whose entropy is in nats; a
 //! teacher that has felt one corner more than it needs trusts its belief anyway.
 //!
 //! ```
@@ -40,7 +39,7 @@
 //! ```
 
 use crate::table::{Episode, EpisodeConfig, FeaturesFn, Start, TableTask, run_with};
-use crate::{BeliefFeatures, Result};
+use crate::{BeliefFeatures, Error, Result};
 use haptic_core::sensing::{AxisBox, FeatureVector};
 use haptic_core::{Point3, Vector3};
 use rand::{Rng, RngExt};
@@ -337,6 +336,20 @@ impl Teacher {
         direction: &Vector3,
         rng: &mut dyn Rng,
     ) -> Result<Vector3> {
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !(finite(belief.map.coords.as_slice())
+            && belief.entropy.is_finite()
+            && finite(sensed)
+            && finite(direction.as_slice()))
+        {
+            return Err(Error::InvalidData {
+                what: "a teacher's inputs",
+                reason: format!(
+                    "belief, sensed vector and direction must be finite, got {belief:?}, \
+                     {sensed:?}, {direction:?}"
+                ),
+            });
+        }
         self.memory.u0.get_or_insert(belief.entropy);
         self.memory.steps += 1;
         self.memory.since_corner += 1;
@@ -580,7 +593,8 @@ impl Teacher {
 /// Records `per_teacher` searches by each teacher, each from a uniform start
 /// ([`Start::uniform`]), through the episode loop with the given belief compression. The
 /// thesis has 15 teachers with 10 searches each (150 searches, about 20,000 tuples,
-/// [`Demonstration::tuples`]); these teachers move 1 to 1.8 cm per step (1 cm along an edge)
+/// [`Demonstration::tuples`]); these teachers move up to 1.2 to 1.8 cm per step (their own
+/// largest step; 1 cm along an edge)
 /// and take longer searches, so the same panel gives more tuples: cap them with
 /// [`EpisodeConfig::max_steps`] or subsample.
 pub fn demonstrations(
@@ -672,7 +686,7 @@ mod tests {
         // Measured 6 and 4 of 8 with these seeds (and 7 to 10 of 16 over other seeds): the
         // teachers' localisation on the edges depends on a few surviving particles, as the
         // sensor's range is millimetres, and a belief that has lost the truth sends them the
-        // wrong way. Not yet "most"; the margin is two searches.
+        // wrong way.
         assert!(rates[0] >= 4, "risk-prone: {} of 8", rates[0]);
         assert!(rates[1] >= 2, "risk-averse: {} of 8", rates[1]);
     }
