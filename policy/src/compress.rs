@@ -996,6 +996,15 @@ mod tests {
         let mut c = Compressor::<2>::new(cfg(0.01)).unwrap();
         let f = c.particles(&pts, &vec![1.0; 1000]).unwrap();
         assert!(f.entropy.is_finite() && c.density.len() <= c.config.max_voxels);
-        assert!(c.last_modes().len() <= 8);
+        let fine = c.config.voxel_fraction * c.config.bandwidth;
+        assert!(c.spacing > 10.0 * fine, "spacing {} vs {fine}", c.spacing);
+        // Still a uniform cloud of 20 m x 20 m: eq. 3.5 bounds its entropy, ln 400, from above,
+        // by at most the entropy of the mixture's weights.
+        let h = 400f64.ln();
+        assert!(
+            f.entropy > h - 0.5 && f.entropy < h + 8f64.ln() + 0.5,
+            "{}",
+            f.entropy
+        );
     }
 }

@@ -1190,9 +1190,9 @@ fn fit_flat(
 /// `BIC = -2 ln L + p ln n`, with `p` the free parameters of the fitted mixture
 /// ([`Gmm::parameters`], dead components not counted) and `n` the total sample weight (the
 /// number of samples when unweighted, so that integer weights score as the repeated data).
-/// Weights are frequencies here: a total weight below 1 (normalised weights, say) would make
-/// the penalty vanish or change sign, and is an error; scale such weights by the number of
-/// samples. Returns the best mixture and every `(K, BIC)`.
+/// Weights are frequencies here: a total weight no larger than the free parameters of the
+/// largest candidate (normalised weights, say, whose `ln n` is 0 and would take the penalty
+/// away) is an error; scale such weights by the number of samples. Returns the best mixture and every `(K, BIC)`.
 pub fn select_by_bic(
     data: Samples<'_>,
     weights: Option<&[f64]>,
@@ -1207,12 +1207,16 @@ pub fn select_by_bic(
         ));
     }
     let (_, total) = checked_weights(data.len(), weights, "model selection")?;
-    if total < 1.0 {
+    let d = data.dim();
+    let most = candidates.iter().copied().max().unwrap_or(1);
+    let free = (most - 1) + most * d + most * d * (d + 1) / 2;
+    if total <= free as f64 {
         return Err(Error::InvalidData {
             what: "model selection",
             reason: format!(
-                "the weights are frequencies and total {total}, less than one sample: scale \
-                 them by the number of samples"
+                "the weights are frequencies: their total, {total}, must exceed the {free} free \
+                 parameters of {most} components (normalised weights: scale them by the \
+                 number of samples)"
             ),
         });
     }
@@ -1624,14 +1628,24 @@ pub(crate) mod tests {
             assert!((&a.means()[k] - &b.means()[k]).norm() < 1e-9);
             assert!((&a.covariances()[k] - &b.covariances()[k]).norm() < 1e-9);
         }
-        // And the BIC counts the total weight as the number of samples.
-        let bic = |g: &Gmm, ll: f64, n: f64| -2.0 * ll + g.parameters() as f64 * n.ln();
+        // And model selection scores the weighted data as the repeated data (one component, so
+        // that the seeding cannot differ): the BIC counts the total weight as the samples.
+        let cfg1 = config(1);
+        let score = |d: &[f64], w: Option<&[f64]>| {
+            let mut r = ChaCha8Rng::seed_from_u64(5);
+            select_by_bic(Samples::new(d, 2).unwrap(), w, &[1], &cfg1, &mut r)
+                .unwrap()
+                .1[0]
+                .1
+        };
+        let (sa, sb) = (score(&data, Some(&w)), score(&repeated, None));
+        assert!((sa - sb).abs() < 1e-6 * sb.abs(), "{sa} vs {sb}");
+        // Normalised weights are not frequencies: an error, not a penalty-free score.
         let total: f64 = w.iter().sum();
-        let (la, lb) = (
-            *ra.log_likelihood.last().unwrap(),
-            *rb.log_likelihood.last().unwrap(),
-        );
-        assert!((bic(&a, la, total) - bic(&b, lb, (repeated.len() / 2) as f64)).abs() < 1e-6);
+        let normalised: Vec<f64> = w.iter().map(|v| v / total).collect();
+        let mut r = ChaCha8Rng::seed_from_u64(5);
+        let data = Samples::new(&data, 2).unwrap();
+        assert!(select_by_bic(data, Some(&normalised), &[1], &cfg1, &mut r).is_err());
     }
 
     #[test]
