@@ -16,10 +16,12 @@
 //! cargo run --release --example table_search -- --json    # last stdout line: the results as JSON
 //! ```
 //!
-//! Pictures (in `--out`, default `out/table_search`): `trajectories.png` (each policy's paths
-//! from above, for the uniform start and initialisation #1), `gmm_field.png` (the learned
-//! policy's directions on the table top at two entropy levels) and `information_gain.png` (the
-//! information-gain map of the coastal planner).
+//! Outputs (in `--out`, default `out/table_search`): `trajectories.png` (each policy's paths
+//! from above, from the uniform start and each set initialisation), `gmm_field.png` (the
+//! learned policy's directions on the table top at two entropy levels),
+//! `information_gain.png` (the information-gain map of the coastal planner) and
+//! `gmm_policy.json` (the fitted mixture, for `haptic_policy::gmm::Gmm::load`). The results
+//! of the default run, and what they show, are in `docs/policies.md`.
 
 use std::error::Error as StdError;
 use std::path::{Path, PathBuf};
