@@ -707,8 +707,12 @@ fn check_stepwise<const D: usize>(
         j.log_evidence()
     );
     let expected = j.object_marginals().unwrap();
-    // The FFT's error is absolute (see `Correlation::Fft`): the long confident histories here
-    // can exceed its range, so it is checked on its own terms in the crate's unit tests.
+    // The object marginals sum, in a different order from the joint table, products of up to
+    // 25 steps of likelihoods; over tens of thousands of random cases the two orders of
+    // summation have been seen to part by up to 1.6e-9 (the regression case below), so they
+    // are compared to 1e-8. The FFT's error is absolute (see `Correlation::Fft`): the long
+    // confident histories here can exceed its range, so it is checked on its own terms in the
+    // crate's unit tests.
     for how in STRATEGIES.into_iter().filter(|&h| h != Correlation::Fft) {
         for (k, (o, x)) in f
             .object_marginals_with(how)
@@ -717,12 +721,12 @@ fn check_stepwise<const D: usize>(
             .enumerate()
         {
             let d = max_diff(o.mass(), x.mass());
-            prop_assert!(d < 1e-9, "object {k} ({how:?}) differs by {d}");
+            prop_assert!(d < 1e-8, "object {k} ({how:?}) differs by {d}");
         }
     }
     for (k, x) in expected.iter().enumerate() {
         let d = max_diff(f.object_marginal(k).unwrap().mass(), x.mass());
-        prop_assert!(d < 1e-9, "object {k} alone differs by {d}");
+        prop_assert!(d < 1e-8, "object {k} alone differs by {d}");
     }
     Ok(())
 }
@@ -1031,4 +1035,19 @@ fn a_fixed_2d_run_with_every_kind_of_call_agrees() {
             assert!(max_diff(o.mass(), x.mass()) < 1e-9, "{how:?}");
         }
     }
+}
+
+/// The case in which the sparse correlation and the joint table part by 1.6e-9 (see
+/// `check_stepwise`): within the stated 1e-8.
+#[test]
+fn mlmf_stepwise_1d_rounding_case() {
+    let g = Gen {
+        max_objects: 3,
+        max_width: 7,
+        max_steps: 25,
+        noise: false,
+        ..Gen::default()
+    };
+    let seed = 6_463_903_059_533_237_628;
+    check_stepwise(&random_scenario::<1>(&mut rng(seed), g, 0.0), seed, true).unwrap();
 }
