@@ -27,6 +27,7 @@
 //! | [`compress`] | belief compression (section 3.4): modes by mean-shift, a mixture fitted by EM at them, the entropy bound eq. 3.5 and the MAP eq. 3.6 for particle sets; the MAP cell and the entropy for grid beliefs; [`compress::Compress`] for every backend |
 //! | [`gmm`] | Gaussian mixture models on nalgebra: weighted EM with k-means++ seeding, BIC selection, conditioning (eq. 3.10), regression (eq. 3.11), validated JSON files |
 //! | [`control`] | the GMM policy (section 3.5.3): the direction-weighted expectation (eq. 3.12-3.13) that keeps the current mode, the speed law (eq. 3.14) |
+//! | [`critic`] | the critic and the actor update (section 4.5): a kd-tree, locally weighted regression (eq. 4.3-4.4), fitted policy evaluation (algorithm 4.1), temporal-difference errors (eq. 4.8), Q-EM (eq. 4.19-4.22) |
 //! | [`coastal`], [`dijkstra`] | the information-gain map (eq. 3.9), coastal navigation (eq. 3.8) by Dijkstra on the grid |
 //! | crate root | [`Policy`], [`Greedy`], [`Hybrid`], [`SpeedLaw`] |
 //! | [`table`], [`teacher`] | the blindfolded table search in 3D (sections 3.3-3.4): the world, its contact physics, the regularised SIR belief, the episode loop, the starts of figure 3.13; synthetic teachers that give demonstrations |
@@ -47,6 +48,7 @@
 pub mod coastal;
 pub mod compress;
 pub mod control;
+pub mod critic;
 pub mod dijkstra;
 mod error;
 pub mod gmm;
