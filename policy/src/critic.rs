@@ -738,14 +738,19 @@ pub fn td_errors(value: &Lwr, data: &Transitions<'_>, gamma: f64) -> Result<Vec<
     if !(gamma > 0.0 && gamma <= 1.0) {
         return Err(param("gamma", format!("must be in (0, 1], got {gamma}")));
     }
+    let (mut scratch, mut s) = (Scratch::default(), Smoother::default());
+    let mut at = |x: &[f64]| -> Result<f64> {
+        value.smoother(x, &mut scratch, &mut s)?;
+        Ok(s.apply(&value.targets))
+    };
     (0..data.len())
         .map(|i| {
             let after = if data.terminal(i) {
                 0.0
             } else {
-                value.predict(data.next(i))?
+                at(data.next(i))?
             };
-            Ok(data.reward(i) + gamma * after - value.predict(data.belief(i))?)
+            Ok(data.reward(i) + gamma * after - at(data.belief(i))?)
         })
         .collect()
 }
