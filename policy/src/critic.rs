@@ -992,6 +992,31 @@ mod tests {
     }
 
     #[test]
+    fn critic_fitted_evaluation_in_two_dimensions() {
+        // The chain embedded in 2D on a zigzag, every state visited by two transitions.
+        let n = 12;
+        let feature = |s: usize| [s as f64, if s % 2 == 0 { 0.0 } else { 0.5 }];
+        let (mut b, mut next, mut r, mut t) = (vec![], vec![], vec![], vec![]);
+        for _ in 0..2 {
+            for s in 0..=n {
+                b.extend(feature(s));
+                next.extend(feature(s.saturating_sub(1)));
+                r.push(if s == 0 { 0.0 } else { -1.0 });
+                t.push(s == 0);
+            }
+        }
+        let data = Transitions::new(2, &b, &r, &next, &t).unwrap();
+        let fpe = FittedPolicyEvaluation::new(0.95, 1e-10, 200, &[0.1, 0.1], 4).unwrap();
+        let fit = fpe.evaluate(&data).unwrap();
+        assert!(fit.converged);
+        for s in 0..=n {
+            let want = -(1.0 - 0.95f64.powi(s as i32)) / 0.05;
+            let got = fit.value.predict(&feature(s)).unwrap();
+            assert!((got - want).abs() < 1e-6, "state {s}: {got} vs {want}");
+        }
+    }
+
+    #[test]
     fn critic_fitted_evaluation_validates() {
         for g in [0.0, 1.5, f64::NAN] {
             assert!(matches!(
