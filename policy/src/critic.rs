@@ -563,23 +563,43 @@ impl<'a> Transitions<'a> {
         self.dim
     }
 
-    /// The belief features before transition `i`.
-    pub fn belief(&self, i: usize) -> &'a [f64] {
+    /// The belief features before each transition (row-major, `dim` per transition).
+    pub fn beliefs(&self) -> &'a [f64] {
+        self.beliefs
+    }
+
+    /// The belief features after each transition (row-major, `dim` per transition).
+    pub fn successors(&self) -> &'a [f64] {
+        self.next
+    }
+
+    /// The rewards.
+    pub fn rewards(&self) -> &'a [f64] {
+        self.rewards
+    }
+
+    /// Whether each transition ended its episode.
+    pub fn terminals(&self) -> &'a [bool] {
+        self.terminal
+    }
+
+    /// The belief features before transition `i` (`i < len()`).
+    fn belief(&self, i: usize) -> &'a [f64] {
         &self.beliefs[i * self.dim..(i + 1) * self.dim]
     }
 
-    /// The belief features after transition `i`.
-    pub fn next(&self, i: usize) -> &'a [f64] {
+    /// The belief features after transition `i` (`i < len()`).
+    fn next(&self, i: usize) -> &'a [f64] {
         &self.next[i * self.dim..(i + 1) * self.dim]
     }
 
-    /// The reward of transition `i`.
-    pub fn reward(&self, i: usize) -> f64 {
+    /// The reward of transition `i` (`i < len()`).
+    fn reward(&self, i: usize) -> f64 {
         self.rewards[i]
     }
 
-    /// Whether transition `i` ended its episode.
-    pub fn terminal(&self, i: usize) -> bool {
+    /// Whether transition `i` (`i < len()`) ended its episode.
+    fn terminal(&self, i: usize) -> bool {
         self.terminal[i]
     }
 }
