@@ -266,10 +266,26 @@ fn main() -> Result<(), Box<dyn StdError>> {
         tolerance: 1e-5,
         ..EmConfig::default()
     };
+    // The sizes that the data can support: fewer free parameters than tuples (a small
+    // study, `--quick`, has few).
+    let free = |k: usize| (k - 1) + 7 * k + 28 * k;
+    let mut candidates: Vec<usize> = CANDIDATE_K
+        .iter()
+        .copied()
+        .filter(|&k| free(k) < tuples.len())
+        .collect();
+    if candidates.is_empty() {
+        let most = (1..CANDIDATE_K[0])
+            .rev()
+            .find(|&k| free(k) < tuples.len())
+            .ok_or("too few demonstration tuples to fit a mixture")?;
+        candidates = vec![most.div_ceil(2), most];
+        candidates.dedup();
+    }
     let (gmm, bic) = GmmPolicy::fit(
         &tuples,
         None,
-        &CANDIDATE_K,
+        &candidates,
         &em,
         speed,
         &mut ChaCha8Rng::seed_from_u64(seed_of(args.seed, &[3])),
