@@ -33,6 +33,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 mod support;
+use support::figure::{Figure, Mark};
 use support::{colour, text, text_width};
 
 /// Localise a hand by touch on a table with a 3D point-mass filter.
@@ -484,66 +485,25 @@ fn render_step(
     }
 
     // Colour bar: log10 of the cell probability relative to the belief's peak.
-    let (by0, by1) = (top, top + side);
-    let steps = side.max(1);
-    for s in 0..steps {
-        let t = 1.0 - s as f64 / steps as f64;
-        root.draw(&Rectangle::new(
-            [(bar_x, by0 + s), (bar_x + 24, by0 + s + 1)],
-            colour(t).filled(),
-        ))?;
-    }
-    root.draw(&Rectangle::new(
-        [(bar_x, by0), (bar_x + 24, by1)],
-        INK.stroke_width(1),
-    ))?;
-    for d in 0..=DECADES as i32 {
-        let y = by0 + (d as f64 / DECADES * side as f64).round() as i32;
-        root.draw(&PathElement::new(
-            vec![(bar_x + 24, y), (bar_x + 30, y)],
-            INK,
-        ))?;
-        let s = if d == 0 {
-            "0".to_string()
-        } else {
-            format!("-{d}")
-        };
-        text(&root, (bar_x + 34, y - 7), &s, 2, INK, false)?;
-    }
-    let bar_label = "log10 p / p max";
-    text(
-        &root,
-        (bar_x + 76, by0 + (side + text_width(bar_label, 2)) / 2),
-        bar_label,
-        2,
-        INK,
-        true,
+    let figure = Figure::on(root, (width as i32, height as i32));
+    figure.colour_bar(
+        (bar_x, top),
+        side,
+        (-DECADES, 0.0),
+        DECADES as usize + 1,
+        "log10 p / p max",
     )?;
-
     // Legend.
-    let ly = top + side + 80;
-    let mut lx = left;
-    root.draw(&Circle::new((lx + 8, ly + 7), 7, WHITE.stroke_width(3)))?;
-    text(&root, (lx + 24, ly), "true hand", 2, INK, false)?;
-    lx += 24 + text_width("true hand", 2) + 40;
-    root.draw(&PathElement::new(
-        vec![(lx, ly), (lx + 14, ly + 14)],
-        MAP_INK.stroke_width(3),
-    ))?;
-    root.draw(&PathElement::new(
-        vec![(lx, ly + 14), (lx + 14, ly)],
-        MAP_INK.stroke_width(3),
-    ))?;
     let map_label = "MAP estimate (in this slice)";
-    text(&root, (lx + 24, ly), map_label, 2, INK, false)?;
-    lx += 24 + text_width(map_label, 2) + 40;
-    root.draw(&Rectangle::new(
-        [(lx, ly), (lx + 28, ly + 14)],
-        TABLE_INK.stroke_width(2),
-    ))?;
     let table_label = "table (top outline, side section)";
-    text(&root, (lx + 38, ly), table_label, 2, INK, false)?;
-    root.present()?;
-    drop(root);
+    figure.legend(
+        (left, top + side + 80),
+        &[
+            (Mark::Circle(WHITE), "true hand"),
+            (Mark::Cross(MAP_INK), map_label),
+            (Mark::Outline(TABLE_INK), table_label),
+        ],
+    )?;
+    figure.finish()?;
     Ok(path)
 }

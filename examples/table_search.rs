@@ -31,10 +31,10 @@ use clap::Parser;
 use haptic::policy::coastal::{Coastal, InformationGainMap};
 use haptic::policy::compress::{Compress, CompressConfig, Compressor};
 use haptic::policy::control::GmmPolicy;
-use haptic::policy::gmm::EmConfig;
+use haptic::policy::gmm::{EmConfig, free_parameters};
 use haptic::policy::study::{self, Anova, Summary, mean_path_gain, risk_factors};
 use haptic::policy::table::{Episode, EpisodeConfig, Start, TableFilter, TableTask, run_episode};
-use haptic::policy::teacher::Teacher;
+use haptic::policy::teacher::{Demonstration, Teacher};
 use haptic::policy::{BeliefFeatures, Greedy, Hybrid, Policy, SpeedLaw};
 use haptic::prelude::*;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -129,39 +129,6 @@ fn seed_of(seed: u64, parts: &[u64]) -> u64 {
     h
 }
 
-/// A policy of the study, built fresh for every run.
-enum AnyPolicy {
-    Greedy(Greedy<3>),
-    Gmm(Box<GmmPolicy<3>>),
-    Hybrid(Box<Hybrid<GmmPolicy<3>, Greedy<3>>>),
-    Coastal(Box<Coastal<3>>),
-}
-
-impl Policy<3> for AnyPolicy {
-    fn velocity(
-        &mut self,
-        belief: &BeliefFeatures<3>,
-        direction: &Vector3,
-        rng: &mut dyn rand::Rng,
-    ) -> haptic::policy::Result<Vector3> {
-        match self {
-            AnyPolicy::Greedy(p) => p.velocity(belief, direction, rng),
-            AnyPolicy::Gmm(p) => p.velocity(belief, direction, rng),
-            AnyPolicy::Hybrid(p) => p.velocity(belief, direction, rng),
-            AnyPolicy::Coastal(p) => p.velocity(belief, direction, rng),
-        }
-    }
-
-    fn reset(&mut self) {
-        match self {
-            AnyPolicy::Greedy(p) => p.reset(),
-            AnyPolicy::Gmm(p) => p.reset(),
-            AnyPolicy::Hybrid(p) => p.reset(),
-            AnyPolicy::Coastal(p) => p.reset(),
-        }
-    }
-}
-
 /// A progress bar on stderr, shown once the run takes longer than a moment.
 fn progress(len: u64) -> Result<ProgressBar, Box<dyn StdError>> {
     let bar = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::stderr());
@@ -218,40 +185,36 @@ fn main() -> Result<(), Box<dyn StdError>> {
     let jobs: Vec<(usize, usize)> = (0..teachers.len())
         .flat_map(|i| (0..args.demos).map(move |j| (i, j)))
         .collect();
-    let demos: Vec<(usize, Episode)> = jobs
+    let demos: Vec<Demonstration> = jobs
         .par_iter()
-        .map(
-            |&(i, j)| -> Result<(usize, Episode), haptic::policy::Error> {
-                let mut rng =
-                    ChaCha8Rng::seed_from_u64(seed_of(args.seed, &[2, i as u64, j as u64]));
-                let start = Start::uniform(&task, &mut rng);
-                let mut compressor = Compressor::new(compress)?;
-                let mut teacher = teachers[i].clone();
-                let episode = teacher.demonstrate(
-                    &task,
-                    &start,
-                    &mut features(&mut compressor),
-                    &config,
-                    &mut rng,
-                )?;
-                bar.inc(1);
-                Ok((i, episode))
-            },
-        )
+        .map(|&(i, j)| -> Result<Demonstration, haptic::policy::Error> {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed_of(args.seed, &[2, i as u64, j as u64]));
+            let start = Start::uniform(&task, &mut rng);
+            let mut compressor = Compressor::new(compress)?;
+            let mut teacher = teachers[i].clone();
+            let episode = teacher.demonstrate(
+                &task,
+                &start,
+                &mut features(&mut compressor),
+                &config,
+                &mut rng,
+            )?;
+            bar.inc(1);
+            Ok(Demonstration {
+                teacher: i,
+                style: teacher.style(),
+                start,
+                episode,
+            })
+        })
         .collect::<Result<_, _>>()?;
     let demo_time = t.elapsed();
     // A demonstration is a search that found the block (as every one of the thesis's 150
     // human searches did); the teachers' searches that ran out of time are not learned from.
     let recorded: Vec<(Vector3, BeliefFeatures<3>)> = demos
         .iter()
-        .filter(|(_, e)| e.reached)
-        .flat_map(|(_, e)| {
-            e.directions
-                .iter()
-                .zip(&e.features)
-                .filter(|(d, _)| **d != Vector3::zeros())
-                .map(|(d, f)| (*d, *f))
-        })
+        .filter(|d| d.episode.reached)
+        .flat_map(Demonstration::tuples)
         .collect();
     // Every k-th tuple, for about as many as the thesis's 20,000 (section 3.5.1).
     let stride = recorded.len().div_ceil(TUPLES).max(1);
@@ -268,7 +231,7 @@ fn main() -> Result<(), Box<dyn StdError>> {
     };
     // The sizes that the data can support: fewer free parameters than tuples (a small
     // study, `--quick`, has few).
-    let free = |k: usize| (k - 1) + 7 * k + 28 * k;
+    let free = |k: usize| free_parameters(k, 7);
     let mut candidates: Vec<usize> = CANDIDATE_K
         .iter()
         .copied()
@@ -295,16 +258,13 @@ fn main() -> Result<(), Box<dyn StdError>> {
     let entropies: Vec<f64> = tuples.iter().map(|t| t.1.entropy).collect();
     let threshold = quantile(&entropies, 0.25);
     let coastal = Coastal::new(&map, speed, LAMBDA.0, LAMBDA.1)?;
-    let make = |p: usize| -> Result<AnyPolicy, haptic::policy::Error> {
+    // A policy of the study, built fresh for every run.
+    let make = |p: usize| -> Result<Box<dyn Policy<3>>, haptic::policy::Error> {
         Ok(match p {
-            0 => AnyPolicy::Greedy(Greedy::new(speed)),
-            1 => AnyPolicy::Gmm(Box::new(gmm.clone())),
-            2 => AnyPolicy::Hybrid(Box::new(Hybrid::new(
-                gmm.clone(),
-                Greedy::new(speed),
-                threshold,
-            )?)),
-            _ => AnyPolicy::Coastal(Box::new(coastal.clone())),
+            0 => Box::new(Greedy::new(speed)),
+            1 => Box::new(gmm.clone()),
+            2 => Box::new(Hybrid::new(gmm.clone(), Greedy::new(speed), threshold)?),
+            _ => Box::new(coastal.clone()),
         })
     };
 
@@ -356,7 +316,11 @@ fn main() -> Result<(), Box<dyn StdError>> {
     let run_time = t.elapsed();
     bar.finish_and_clear();
 
-    let found: Vec<&Episode> = demos.iter().map(|d| &d.1).filter(|e| e.reached).collect();
+    let found: Vec<&Episode> = demos
+        .iter()
+        .map(|d| &d.episode)
+        .filter(|e| e.reached)
+        .collect();
     println!(
         "demonstrations: {} searches by {} synthetic teachers, {} reached the block (a mean \
          path of {:.2} m); {} tuples recorded in those, every {stride} kept: {}",
@@ -433,7 +397,7 @@ impl Results {
     /// distance: stopping early against a wall is no shorter a failure than wandering).
     fn new(
         runs: &[Run],
-        demos: &[(usize, Episode)],
+        demos: &[Demonstration],
         map: &InformationGainMap<3>,
         budget: f64,
     ) -> Result<Self, Box<dyn StdError>> {
@@ -470,7 +434,7 @@ impl Results {
             gains.push(mean_path_gain(&r.episode.path, gain)?);
             owner.push(r.policy);
         }
-        for (_, e) in demos {
+        for e in demos.iter().map(|d| &d.episode) {
             gains.push(mean_path_gain(&e.path, gain)?);
             owner.push(POLICIES.len());
         }

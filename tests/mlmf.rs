@@ -135,18 +135,16 @@ proptest! {
     }
 }
 
-#[test]
-fn mlmf_equals_the_brute_force_reference() {
-    let g = Gen {
-        max_objects: 2,
-        max_width: 4,
-        max_height: 3,
-        noise: false,
-        ..Gen::default()
-    };
+/// Random scenarios from `seeds` (noise-free, so the MLMF is exact) against the brute-force
+/// reference: marginals and evidence to 1e-9, on at least `at_least` consistent scenarios.
+fn matches_the_brute_force_reference<const D: usize>(
+    g: Gen,
+    seeds: std::ops::Range<u64>,
+    at_least: usize,
+) {
     let mut checked = 0;
-    for seed in 0..40 {
-        let s = random_scenario::<2>(&mut rng(1000 + seed), g, 0.0);
+    for seed in seeds {
+        let s = random_scenario::<D>(&mut rng(seed), g, 0.0);
         let mut m = mlmf_for(&s, Correlation::Auto);
         let (Ok(()), Ok(r)) = (run(&s, &mut m), Reference::run(&s)) else {
             continue;
@@ -158,7 +156,22 @@ fn mlmf_equals_the_brute_force_reference() {
         assert!((m.log_evidence() - r.log_evidence).abs() < 1e-9);
         checked += 1;
     }
-    assert!(checked >= 30, "only {checked} scenarios were consistent");
+    assert!(
+        checked >= at_least,
+        "only {checked} scenarios were consistent"
+    );
+}
+
+#[test]
+fn mlmf_equals_the_brute_force_reference() {
+    let g = Gen {
+        max_objects: 2,
+        max_width: 4,
+        max_height: 3,
+        noise: false,
+        ..Gen::default()
+    };
+    matches_the_brute_force_reference::<2>(g, 1000..1040, 30);
 }
 
 #[test]
@@ -518,21 +531,7 @@ fn mlmf_3d_equals_the_brute_force_reference() {
         noise: false,
         ..Gen::default()
     };
-    let mut checked = 0;
-    for seed in 0..30 {
-        let s = random_scenario::<3>(&mut rng(3000 + seed), g, 0.0);
-        let mut m = mlmf_for(&s, Correlation::Auto);
-        let (Ok(()), Ok(r)) = (run(&s, &mut m), Reference::run(&s)) else {
-            continue;
-        };
-        assert!(max_diff(m.agent_marginal().mass(), &r.marginal(0)) < 1e-9);
-        for k in 0..s.num_objects() {
-            assert!(max_diff(m.object_marginal(k).unwrap().mass(), &r.marginal(k + 1)) < 1e-9);
-        }
-        assert!((m.log_evidence() - r.log_evidence).abs() < 1e-9);
-        checked += 1;
-    }
-    assert!(checked >= 20, "only {checked} scenarios were consistent");
+    matches_the_brute_force_reference::<3>(g, 3000..3030, 20);
 }
 
 #[test]

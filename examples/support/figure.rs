@@ -55,6 +55,11 @@ impl<'a> Figure<'a> {
         Ok(Figure { area, size: (w, h) })
     }
 
+    /// A figure on an area already drawn on, of `size` pixels.
+    pub fn on(area: DrawingArea<BitMapBackend<'a>, Shift>, size: (i32, i32)) -> Self {
+        Figure { area, size }
+    }
+
     /// Writes the picture.
     pub fn finish(self) -> Drawn {
         self.area.present()?;
@@ -105,9 +110,9 @@ impl<'a> Figure<'a> {
     pub fn legend(&self, (x, y): (i32, i32), entries: &[(Mark, &str)]) -> Drawn {
         let mut lx = x;
         for (mark, label) in entries {
-            mark.draw(&self.area, (lx + 9, y + 7), 7)?;
-            text(&self.area, (lx + 24, y), label, 2, INK, false)?;
-            lx += 24 + text_width(label, 2) + 36;
+            mark.draw(&self.area, (lx + 13, y + 7), 7)?;
+            text(&self.area, (lx + 34, y), label, 2, INK, false)?;
+            lx += 34 + text_width(label, 2) + 36;
         }
         Ok(())
     }

@@ -617,32 +617,9 @@ mod tests {
     }
 
     #[test]
-    fn invalid_configurations_are_rejected() {
+    fn a_prior_on_another_grid_is_rejected() {
+        // Bad configurations are checked in the integration suite; here the 3D grids.
         let grid = Grid3::new(2, 2, 2).unwrap();
-        let u = GridMarginal::uniform(grid);
-        for bad in [
-            PmfConfig {
-                sigma0: -1.0,
-                ..PmfConfig::default()
-            },
-            PmfConfig {
-                k: f64::NAN,
-                ..PmfConfig::default()
-            },
-            PmfConfig {
-                truncate: 0.0,
-                ..PmfConfig::default()
-            },
-            PmfConfig {
-                prune_below: Some(1.5),
-                ..PmfConfig::default()
-            },
-        ] {
-            assert!(matches!(
-                PointMassFilter::new(GridFrame::unit(grid), u.clone(), bad),
-                Err(Error::InvalidParameter { .. })
-            ));
-        }
         let other = GridMarginal::uniform(Grid3::new(2, 2, 3).unwrap());
         assert!(matches!(
             PointMassFilter::new(GridFrame::unit(grid), other, PmfConfig::default()),

@@ -1056,8 +1056,7 @@ impl Gmm {
 
     /// The number of free parameters, `K - 1 + K d + K d (d + 1) / 2`.
     pub fn parameters(&self) -> usize {
-        let (k, d) = (self.len(), self.dim());
-        k - 1 + k * d + k * d * (d + 1) / 2
+        free_parameters(self.len(), self.dim())
     }
 
     /// Fits `config.components` components to `data` by EM (module docs: weighted k-means++
@@ -1186,6 +1185,16 @@ fn fit_flat(
     Ok((gmm, report))
 }
 
+/// The free parameters of a mixture of `k >= 1` full-covariance Gaussians in `d` dimensions:
+/// `k - 1` weights, `k d` means and `k d (d + 1) / 2` covariances (the `p` of the BIC).
+///
+/// ```
+/// assert_eq!(haptic_policy::gmm::free_parameters(2, 3), 1 + 6 + 12);
+/// ```
+pub fn free_parameters(k: usize, d: usize) -> usize {
+    k.saturating_sub(1) + k * d + k * d * (d + 1) / 2
+}
+
 /// Fits one mixture per candidate number of components and keeps the one of least BIC,
 /// `BIC = -2 ln L + p ln n`, with `p` the free parameters of the fitted mixture
 /// ([`Gmm::parameters`], dead components not counted) and `n` the total sample weight (the
@@ -1209,7 +1218,7 @@ pub fn select_by_bic(
     let (_, total) = checked_weights(data.len(), weights, "model selection")?;
     let d = data.dim();
     let most = candidates.iter().copied().max().unwrap_or(1);
-    let free = (most - 1) + most * d + most * d * (d + 1) / 2;
+    let free = free_parameters(most, d);
     if total <= free as f64 {
         return Err(Error::InvalidData {
             what: "model selection",

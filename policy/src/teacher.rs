@@ -23,22 +23,23 @@
 //! teacher that has felt one corner more than it needs trusts its belief anyway.
 //!
 //! ```
-//! use haptic_policy::table::{EpisodeConfig, ModeFeatures, Start, TableTask};
+//! use haptic_policy::compress::{Compress, CompressConfig, Compressor};
+//! use haptic_policy::table::{EpisodeConfig, Start, TableTask};
 //! use haptic_policy::teacher::{Style, Teacher};
 //! use rand::SeedableRng;
 //!
 //! let task = TableTask::standard();
 //! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
 //! let mut teacher = Teacher::new(&task, Style::RiskAverse, &mut rng);
-//! let mut modes = ModeFeatures::new(&task, 0.05)?;
+//! let mut compressor = Compressor::new(CompressConfig::default())?;
 //! let config = EpisodeConfig { particles: 300, max_steps: 30, ..EpisodeConfig::default() };
 //! let start = Start::uniform(&task, &mut rng);
-//! let episode = teacher.demonstrate(&task, &start, &mut |pf| modes.features(pf), &config, &mut rng)?;
+//! let episode = teacher.demonstrate(&task, &start, &mut |pf| pf.compress_with(&mut compressor), &config, &mut rng)?;
 //! assert!(episode.steps > 0);
 //! # Ok::<(), haptic_policy::Error>(())
 //! ```
 
-use crate::table::{Episode, EpisodeConfig, FeaturesFn, Start, TableTask, run_with};
+use crate::table::{Episode, EpisodeConfig, FeaturesFn, Start, TableTask, gaussian3, run_with};
 use crate::{BeliefFeatures, Error, Result};
 use haptic_core::sensing::{AxisBox, FeatureVector};
 use haptic_core::{Point3, Vector3};
@@ -153,13 +154,6 @@ impl Demonstration {
 
 fn uniform(rng: &mut dyn Rng, lo: f64, hi: f64) -> f64 {
     lo + (hi - lo) * rng.random::<f64>()
-}
-
-/// A standard normal (Box-Muller, one of the pair).
-fn normal(rng: &mut dyn Rng) -> f64 {
-    let u1 = 1.0 - rng.random::<f64>();
-    let u2 = rng.random::<f64>();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
 /// Unit vector (zero stays zero).
@@ -392,9 +386,7 @@ impl Teacher {
             }
         }
         let heading = heading.unwrap_or(-Vector3::z());
-        let noisy = unit(
-            unit(heading) + Vector3::new(normal(rng), normal(rng), normal(rng) * 0.1) * self.noise,
-        );
+        let noisy = unit(unit(heading) + gaussian3(rng, Vector3::new(1.0, 1.0, 0.1) * self.noise));
         let careful = match self.memory.phase {
             Phase::FollowEdge => 0.01,
             Phase::SeekEdge => 0.012,
@@ -625,7 +617,7 @@ pub fn demonstrations(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::table::ModeFeatures;
+    use crate::compress::{Compress, CompressConfig, Compressor};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
@@ -643,12 +635,12 @@ mod tests {
         let teachers: Vec<_> = (0..runs)
             .map(|_| Teacher::new(&task, style, &mut rng))
             .collect();
-        let mut modes = ModeFeatures::new(&task, 0.05).unwrap();
+        let mut modes = Compressor::new(CompressConfig::default()).unwrap();
         demonstrations(
             &task,
             &teachers,
             1,
-            &mut |pf| modes.features(pf),
+            &mut |pf| pf.compress_with(&mut modes),
             &config(),
             &mut rng,
         )
@@ -671,12 +663,12 @@ mod tests {
             let teachers: Vec<_> = (0..8)
                 .map(|_| Teacher::new(&task, style, &mut rng))
                 .collect();
-            let mut modes = ModeFeatures::new(&task, 0.05).unwrap();
+            let mut modes = Compressor::new(CompressConfig::default()).unwrap();
             let demos = demonstrations(
                 &task,
                 &teachers,
                 1,
-                &mut |pf| modes.features(pf),
+                &mut |pf| pf.compress_with(&mut modes),
                 &config,
                 &mut rng,
             )
@@ -723,14 +715,14 @@ mod tests {
         );
         // Habits differ between teachers of one style.
         assert_ne!(panel[0], panel[1]);
-        let mut modes = ModeFeatures::new(&task, 0.05).unwrap();
+        let mut modes = Compressor::new(CompressConfig::default()).unwrap();
         let small = EpisodeConfig {
             particles: 200,
             max_steps: 40,
             ..EpisodeConfig::default()
         };
         let two = [panel[0].clone(), panel[14].clone()];
-        let mut f = |pf: &crate::table::TableFilter| modes.features(pf);
+        let mut f = |pf: &crate::table::TableFilter| pf.compress_with(&mut modes);
         let demos = demonstrations(&task, &two, 2, &mut f, &small, &mut rng).unwrap();
         assert_eq!(demos.len(), 4);
         assert_eq!(demos[3].teacher, 1);

@@ -97,20 +97,7 @@ impl<const D: usize> Reference<D> {
     fn kernel(mv: &GridMove<D>) -> Vec<([i64; D], f64)> {
         match &mv.noise {
             None => vec![([0; D], 1.0)],
-            Some(k) => k
-                .weights()
-                .iter()
-                .enumerate()
-                .map(|(t, &w)| {
-                    let mut off = [0i64; D];
-                    let mut r = t;
-                    for o in off.iter_mut() {
-                        *o = (r % 3) as i64 - 1;
-                        r /= 3;
-                    }
-                    (off, w)
-                })
-                .collect(),
+            Some(k) => k.taps().collect(),
         }
     }
 
