@@ -53,6 +53,7 @@ pub mod dijkstra;
 mod error;
 pub mod gmm;
 pub mod planner;
+pub mod socket;
 pub mod study;
 pub mod table;
 pub mod teacher;

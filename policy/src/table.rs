@@ -321,66 +321,77 @@ impl TableTask {
     /// assert!((p - Point3::new(1.0, 0.6, 0.6)).norm() < 1e-12);
     /// ```
     pub fn slide(&self, from: Point3, delta: Vector3) -> Point3 {
-        let mut p = self.settle(from);
-        if !delta.iter().all(|v| v.is_finite()) {
-            return p;
+        slide_among(&self.collide, &self.room, self.settle(from), delta)
+    }
+}
+
+/// `p` (outside every solid, in the room) moved by `delta` through the boxes `collide`,
+/// sliding along every face it meets and stopped by the walls of `room` (the physics of the
+/// table and socket tasks); a non-finite `delta` leaves it there.
+pub(crate) fn slide_among(
+    collide: &[AxisBox<3>],
+    room: &AxisBox<3>,
+    mut p: Point3,
+    delta: Vector3,
+) -> Point3 {
+    if !delta.iter().all(|v| v.is_finite()) {
+        return p;
+    }
+    let mut rest = delta;
+    // Every event blocks at least one axis for the rest of the step: at most three.
+    for _ in 0..4 {
+        if rest == Vector3::zeros() {
+            break;
         }
-        let mut rest = delta;
-        // Every event blocks at least one axis for the rest of the step: at most three.
-        for _ in 0..4 {
-            if rest == Vector3::zeros() {
+        // The earliest event: entering a solid, or reaching a wall.
+        let mut first: Option<(f64, [bool; 3], Vector3)> = None;
+        for b in collide {
+            if let Some((t, blocked, faces)) = entry(b, &p, &rest)
+                && first.is_none_or(|f| t < f.0)
+            {
+                first = Some((t, blocked, faces));
+            }
+        }
+        for k in 0..3 {
+            let d = rest[k];
+            if d == 0.0 {
+                continue;
+            }
+            let wall = if d > 0.0 {
+                room.max()[k]
+            } else {
+                room.min()[k]
+            };
+            let t = ((wall - p[k]) / d).max(0.0);
+            if t < 1.0 && first.is_none_or(|f| t < f.0) {
+                let mut blocked = [false; 3];
+                blocked[k] = true;
+                let mut faces = Vector3::zeros();
+                faces[k] = wall;
+                first = Some((t, blocked, faces));
+            }
+        }
+        match first {
+            None => {
+                p += rest;
                 break;
             }
-            // The earliest event: entering a solid, or reaching a wall.
-            let mut first: Option<(f64, [bool; 3], Vector3)> = None;
-            for b in &self.collide {
-                if let Some((t, blocked, faces)) = entry(b, &p, &rest)
-                    && first.is_none_or(|f| t < f.0)
-                {
-                    first = Some((t, blocked, faces));
-                }
-            }
-            for k in 0..3 {
-                let d = rest[k];
-                if d == 0.0 {
-                    continue;
-                }
-                let wall = if d > 0.0 {
-                    self.room.max()[k]
-                } else {
-                    self.room.min()[k]
-                };
-                let t = ((wall - p[k]) / d).max(0.0);
-                if t < 1.0 && first.is_none_or(|f| t < f.0) {
-                    let mut blocked = [false; 3];
-                    blocked[k] = true;
-                    let mut faces = Vector3::zeros();
-                    faces[k] = wall;
-                    first = Some((t, blocked, faces));
-                }
-            }
-            match first {
-                None => {
-                    p += rest;
-                    break;
-                }
-                Some((t, blocked, faces)) => {
-                    p += rest * t;
-                    rest *= 1.0 - t;
-                    for k in 0..3 {
-                        if blocked[k] {
-                            p[k] = faces[k];
-                            rest[k] = 0.0;
-                        }
+            Some((t, blocked, faces)) => {
+                p += rest * t;
+                rest *= 1.0 - t;
+                for k in 0..3 {
+                    if blocked[k] {
+                        p[k] = faces[k];
+                        rest[k] = 0.0;
                     }
                 }
             }
         }
-        for k in 0..3 {
-            p[k] = p[k].clamp(self.room.min()[k], self.room.max()[k]);
-        }
-        p
     }
+    for k in 0..3 {
+        p[k] = p[k].clamp(room.min()[k], room.max()[k]);
+    }
+    p
 }
 
 /// Where the segment `p + s * rest`, `s` in `[0, 1)`, first enters the open box: the segment
