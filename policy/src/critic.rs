@@ -30,9 +30,37 @@
 //! evaluation keeps the points and changes only the targets from sweep to sweep, so these
 //! combinations are computed once, at the points and at their successors, and each sweep
 //! costs `O(M p)`.
+//!
+//! ## Offline actor-critic iteration
+//! The thesis alternates policy evaluation and policy improvement (section 4.5).
+//! [`ActorCritic`] does so on the demonstrations alone, without a single new rollout. The
+//! first round evaluates the demonstrators' behaviour, the policy that generated the
+//! transitions, and improves the mixture by Q-EM weighted with the temporal-difference
+//! errors under that value; this is the thesis's single iteration. Every later round has to
+//! evaluate the improved policy `pi_new`, which produced none of the transitions. It
+//! reweights them instead: transition `i` counts in the regression in proportion to the
+//! importance ratio `rho_i = pi_new(u_i | b_i) / pi_behaviour(u_i | b_i)` of the action taken
+//! (the conditional densities of eq. 3.10, the behaviour being the mixture fitted to the
+//! demonstrations by plain EM). Where several demonstrated actions start from neighbouring
+//! beliefs, the weighted local regression of their backups `r_i + gamma V(b'_i)` is then an
+//! importance-weighted estimate of the backup of `pi_new`
+//! ([`FittedPolicyEvaluation::evaluate_weighted`]). The same ratios weigh the samples of the
+//! next Q-EM update (times the rescaled temporal-difference errors), so that it improves on
+//! `pi_new` rather than on the behaviour again. The ratios are clipped to
+//! `[1 / max_ratio, max_ratio]` and rescaled to mean one (self-normalised), which bounds the
+//! variance of the estimates at the price of a bias toward the behaviour, and bounds how far
+//! the policy can move away from the demonstrations.
+//!
+//! The iteration stays offline because everything it touches comes from the recorded
+//! demonstrations: the transitions (beliefs, rewards, successors) never change, and only
+//! their weights in the critic and in Q-EM do. It therefore cannot learn the outcome of an
+//! action no demonstrator took. A policy that drifts away from the demonstrated actions gets
+//! small ratios on most transitions; the clipping keeps them from vanishing, and
+//! [`Round::effective_sample_size`] reports how much of the data still speaks for the new
+//! policy.
 
 use crate::error::{Error, Result};
-use crate::gmm::{EmConfig, FitReport, Gmm, Samples};
+use crate::gmm::{Conditioner, EmConfig, FitReport, Gmm, Samples, checked_weights};
 
 /// Leaves of the [`KdTree`] hold at most this many points (scanned linearly).
 const LEAF: usize = 8;
@@ -254,6 +282,15 @@ fn build(points: &[f64], d: usize, order: &mut [usize], start: usize, axis: &mut
 /// trace of the weighted scatter on the slope system keeps it solvable for fewer than
 /// `d + 1` neighbours or neighbours on a lower-dimensional set (a single neighbour gives its
 /// own target). Should it still fail, the estimate is the weighted mean of the neighbours.
+///
+/// ## Sample weights
+/// A regression built by [`Lwr::with_weights`] multiplies the kernel weight of every sample
+/// `i` by its own weight `c_i >= 0` in every local fit: `w_i = c_i exp(-1/2 (x - x_i)^T D^-1
+/// (x - x_i))`, formed in log space relative to the largest `w_i` of the neighbourhood. The
+/// neighbours are still the `p` nearest samples whatever their weights, so a sample of weight
+/// zero takes a neighbour's place without contributing to the fit; a neighbourhood whose
+/// weights are all zero falls back to the unweighted estimate over the same neighbours. With
+/// all weights one the estimates are exactly those of [`Lwr::new`].
 #[derive(Clone, Debug)]
 pub struct Lwr {
     tree: KdTree,
@@ -261,6 +298,8 @@ pub struct Lwr {
     inv_bandwidth: Vec<f64>,
     targets: Vec<f64>,
     neighbours: usize,
+    /// The sample weights and their logarithms, if any.
+    weights: Option<(Vec<f64>, Vec<f64>)>,
 }
 
 /// The estimate at one query as a linear combination of the targets.
@@ -320,7 +359,34 @@ impl Lwr {
             inv_bandwidth,
             targets: targets.to_vec(),
             neighbours,
+            weights: None,
         })
+    }
+
+    /// A regression as [`Lwr::new`] with one weight per sample multiplying its kernel weight
+    /// in every local fit (see the type's docs: a neighbourhood of weights all zero falls back
+    /// to the unweighted estimate). The weights are finite and non-negative with a positive
+    /// total; errors (`InvalidData`) otherwise or on a number of weights other than that of
+    /// the samples, and as [`Lwr::new`].
+    pub fn with_weights(
+        inputs: &[f64],
+        dim: usize,
+        targets: &[f64],
+        bandwidths: &[f64],
+        neighbours: usize,
+        weights: &[f64],
+    ) -> Result<Lwr> {
+        let mut lwr = Lwr::new(inputs, dim, targets, bandwidths, neighbours)?;
+        let (w, _) = checked_weights(lwr.len(), Some(weights), "locally weighted regression")?;
+        let log: Vec<f64> = w.iter().map(|v| v.ln()).collect();
+        lwr.weights = Some((w, log));
+        Ok(lwr)
+    }
+
+    /// The sample weights of a regression built by [`Lwr::with_weights`] (`None` when
+    /// unweighted), in the order of the inputs.
+    pub fn weights(&self) -> Option<&[f64]> {
+        self.weights.as_ref().map(|(w, _)| w.as_slice())
     }
 
     /// The input dimension.
@@ -377,12 +443,25 @@ impl Lwr {
             .nearest(&scratch.query, self.neighbours, &mut scratch.near)?;
         let near = &scratch.near;
         let d0 = near.first().map_or(0.0, |e| e.1);
-        // Weights (eq. 4.3) relative to the nearest neighbour.
+        // Weights (eq. 4.3) relative to the nearest neighbour; with sample weights, the log
+        // kernel plus the log sample weight relative to the largest of the neighbourhood
+        // (all ones leave the kernel weights bit for bit: ln 1 = 0 and the largest is the
+        // nearest's 0).
         s.index.clear();
         s.coefficient.clear();
+        let log_sample = self.weights.as_ref().map(|(_, l)| l.as_slice());
+        let largest = log_sample.map_or(f64::NEG_INFINITY, |l| {
+            near.iter()
+                .map(|&(i, s2)| -0.5 * (s2 - d0) + l[i])
+                .fold(f64::NEG_INFINITY, f64::max)
+        });
         let mut total = 0.0;
         for &(i, s2) in near {
-            let w = (-0.5 * (s2 - d0)).exp();
+            let w = match log_sample {
+                // A neighbourhood of weights all zero falls back to the unweighted kernel.
+                Some(l) if largest > f64::NEG_INFINITY => (-0.5 * (s2 - d0) + l[i] - largest).exp(),
+                _ => (-0.5 * (s2 - d0)).exp(),
+            };
             s.index.push(i);
             s.coefficient.push(w);
             total += w;
@@ -622,7 +701,8 @@ pub struct FittedPolicyEvaluation {
     neighbours: usize,
 }
 
-/// The result of [`FittedPolicyEvaluation::evaluate`].
+/// The result of [`FittedPolicyEvaluation::evaluate`] and
+/// [`FittedPolicyEvaluation::evaluate_weighted`].
 #[derive(Clone, Debug)]
 pub struct ValueFit {
     /// The value function `V^pi(b)`: the regression over the beliefs with the last targets.
@@ -684,17 +764,58 @@ impl FittedPolicyEvaluation {
         self.gamma
     }
 
+    /// The bandwidths of the regression, one per belief dimension.
+    pub fn bandwidths(&self) -> &[f64] {
+        &self.bandwidths
+    }
+
+    /// The number of neighbours of every local regression.
+    pub fn neighbours(&self) -> usize {
+        self.neighbours
+    }
+
     /// Runs algorithm 4.1 on `data`. Errors (`InvalidParameter`) when the data's dimension is
     /// not that of the bandwidths.
     pub fn evaluate(&self, data: &Transitions<'_>) -> Result<ValueFit> {
+        self.run(data, None)
+    }
+
+    /// Algorithm 4.1 with sample weights: the kernel weight of transition `i` in every local
+    /// regression (at the beliefs and at their successors, in every sweep) is multiplied by
+    /// `weights[i]`, so that the backups `r_i + gamma V(b'_i)` of the transitions of larger
+    /// weight count for more wherever their beliefs are neighbours (see [`Lwr`]'s sample
+    /// weights: a neighbourhood of weights all zero falls back to the unweighted estimate).
+    /// The returned value function predicts with the same weights. All weights one give
+    /// exactly [`evaluate`](Self::evaluate).
+    ///
+    /// Errors (`InvalidData`) on a number of weights other than that of the transitions, a
+    /// negative or non-finite weight or a zero total, and as [`evaluate`](Self::evaluate).
+    pub fn evaluate_weighted(&self, data: &Transitions<'_>, weights: &[f64]) -> Result<ValueFit> {
+        checked_weights(data.len(), Some(weights), "weighted policy evaluation")?;
+        self.run(data, Some(weights))
+    }
+
+    /// Algorithm 4.1, unweighted or with (checked) sample weights.
+    fn run(&self, data: &Transitions<'_>, weights: Option<&[f64]>) -> Result<ValueFit> {
         let m = data.len();
-        let mut value = Lwr::new(
-            data.beliefs,
-            data.dim,
-            &vec![0.0; m],
-            &self.bandwidths,
-            self.neighbours,
-        )?;
+        let zeros = vec![0.0; m];
+        let mut value = match weights {
+            None => Lwr::new(
+                data.beliefs,
+                data.dim,
+                &zeros,
+                &self.bandwidths,
+                self.neighbours,
+            )?,
+            Some(w) => Lwr::with_weights(
+                data.beliefs,
+                data.dim,
+                &zeros,
+                &self.bandwidths,
+                self.neighbours,
+                w,
+            )?,
+        };
         // The estimates at the points and at their successors as linear smoothers of the
         // targets, computed once.
         let mut scratch = Scratch::default();
@@ -836,6 +957,397 @@ pub fn q_em(
         .flat_map(|m| m.iter().copied())
         .collect();
     Gmm::fit_from_means(data, Some(td_weights), &means, config)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Offline actor-critic iteration
+
+/// `ln(2 pi)`.
+const LN_2PI: f64 = 1.837_877_066_409_345_5;
+
+/// `ln sum_k exp(v_k)` (`-inf` for no value or all `-inf`).
+fn log_sum_exp(v: &[f64]) -> f64 {
+    let m = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !m.is_finite() {
+        return m;
+    }
+    m + v.iter().map(|x| (x - m).exp()).sum::<f64>().ln()
+}
+
+/// The conditional density of the action given the belief of a mixture over `(u, b)`
+/// (eq. 3.10): `ln pi(u | b) = ln sum_k pi_k|b N(u; mu_k|b, Sigma_k|b)`, from a
+/// [`Conditioner`] with the inverse Cholesky factors of the conditional covariances (which
+/// do not depend on `b`) computed once.
+struct ActionDensity {
+    conditioner: Conditioner,
+    /// Per component, the inverse Cholesky factor of `Sigma_k|b` (row-major) and
+    /// `-1/2 (d_u ln 2 pi + ln |Sigma_k|b|)`, filled by the first query.
+    factors: Option<(Vec<f64>, Vec<f64>)>,
+    diff: Vec<f64>,
+    log_terms: Vec<f64>,
+}
+
+impl ActionDensity {
+    fn new(gmm: &Gmm, belief: &[usize], action: &[usize]) -> Result<Self> {
+        Ok(ActionDensity {
+            conditioner: Conditioner::with_output(gmm, belief, action)?,
+            factors: None,
+            diff: vec![0.0; action.len()],
+            log_terms: vec![0.0; gmm.len()],
+        })
+    }
+
+    /// `ln pi(u | b)`, the action `u` and the belief `b` in the order of the output and given
+    /// dimensions.
+    fn log_density(&mut self, u: &[f64], b: &[f64]) -> Result<f64> {
+        let c = self.conditioner.condition(b)?;
+        let du = c.dim();
+        let factors = match &mut self.factors {
+            Some(f) => f,
+            none => {
+                let mut linv = vec![0.0; c.len() * du * du];
+                let mut log_norm = Vec::with_capacity(c.len());
+                for (k, l) in linv.chunks_exact_mut(du * du).enumerate() {
+                    let cov = c.covariance(k);
+                    let flat: Vec<f64> = (0..du * du).map(|e| cov[(e / du, e % du)]).collect();
+                    let logdet = crate::gmm::cholesky(&flat, du, l)
+                        .ok_or(Error::Singular { component: k })?;
+                    crate::gmm::invert_lower_in_place(l, du);
+                    log_norm.push(-0.5 * (du as f64 * LN_2PI + logdet));
+                }
+                none.insert((linv, log_norm))
+            }
+        };
+        let (linv, log_norm) = (&factors.0, &factors.1);
+        for (k, t) in self.log_terms.iter_mut().enumerate() {
+            for ((d, a), m) in self.diff.iter_mut().zip(u).zip(c.mean(k)) {
+                *d = a - m;
+            }
+            let m = crate::gmm::mahalanobis(&linv[k * du * du..(k + 1) * du * du], du, &self.diff);
+            *t = c.log_weights()[k] + log_norm[k] - 0.5 * m;
+        }
+        Ok(log_sum_exp(&self.log_terms))
+    }
+}
+
+/// The offline actor-critic iteration (section 4.5: "multiple policy evaluation and policy
+/// improvement iterations") on the demonstrations alone; see the module docs.
+///
+/// Every round evaluates the current policy with [`FittedPolicyEvaluation::evaluate_weighted`]
+/// (the first round: all weights one, the demonstrators' behaviour), takes the
+/// temporal-difference errors under that value ([`td_errors`]), rescales them to `[0, 1]`
+/// ([`rescale_unit`]) and runs [`q_em`] from the current mixture to the next. The weights of
+/// the next round are the importance ratios
+/// `rho_i = pi_new(u_i | b_i) / pi_behaviour(u_i | b_i)` of the conditional densities of the
+/// demonstrated actions given their beliefs (eq. 3.10), computed in log space, clipped to
+/// `[1 / max_ratio, max_ratio]` and rescaled to mean one; the behaviour policy is the
+/// mixture fitted to the demonstrations by plain EM.
+///
+/// The ratios weigh both steps of the next round: the transitions in the evaluation, and
+/// the samples in Q-EM, whose weights are then `rho_i` times the rescaled errors. Q-EM fits
+/// the samples it is given, which are the behaviour's; weighted by `rho_i` they stand for
+/// samples of the current policy, so that the update improves on the current policy
+/// (`pi_new ~ pi_current * q`) instead of refitting the behaviour with new weights each round
+/// (`pi_new ~ pi_behaviour * q`, which forgets the previous rounds' improvements). In the
+/// first round `rho = 1` and both steps are the thesis's.
+///
+/// Q-EM starts every round from the current mixture's means by nearest-mean assignment in
+/// the unscaled sample space (see [`q_em`]): when the beliefs spread much farther than the
+/// action clusters lie apart, a later round may split the samples along the belief instead
+/// of the action. Scale the features so that the actions separate (the transitions' beliefs
+/// and the samples' belief parts alike).
+///
+/// A sample row is the action `u_i` and the belief `b_i`, `x_i = (x_dot, b)` (eq. 4.9), at
+/// the action and belief dimensions given here, which together are all the row's
+/// dimensions; the belief part of row `i` is transition `i`'s belief.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ActorCritic {
+    evaluation: FittedPolicyEvaluation,
+    em: EmConfig,
+    rounds: usize,
+    action: Vec<usize>,
+    belief: Vec<usize>,
+    max_ratio: f64,
+}
+
+/// One round of [`ActorCritic::improve`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Round {
+    /// The sweeps of the round's policy evaluation.
+    pub sweeps: usize,
+    /// The Bellman residual of the evaluation's last sweep.
+    pub residual: f64,
+    /// Whether the evaluation converged.
+    pub converged: bool,
+    /// The least temporal-difference error under the round's value (before rescaling).
+    pub td_min: f64,
+    /// The greatest temporal-difference error under the round's value (before rescaling).
+    pub td_max: f64,
+    /// The log-likelihood of the samples under the round's new mixture, weighted by the Q-EM
+    /// weights (the rescaled temporal-difference errors, times the importance ratios after
+    /// the first round): the last entry of the Q-EM [`FitReport`].
+    pub log_likelihood: f64,
+    /// The M steps of the round's Q-EM.
+    pub em_iterations: usize,
+    /// The effective sample size `(sum rho)^2 / sum rho^2` of the clipped importance ratios
+    /// of the round's new mixture against the behaviour (the weights of the next round's
+    /// evaluation): the number of transitions the demonstrations are worth for evaluating the
+    /// new policy, from the number of transitions (the new policy acts as the behaviour) down
+    /// to 1.
+    pub effective_sample_size: f64,
+}
+
+/// The result of [`ActorCritic::improve`].
+#[derive(Clone, Debug)]
+pub struct ActorCriticFit {
+    /// The mixture policy after the last round's Q-EM.
+    pub policy: Gmm,
+    /// The last round's value function: the critic of the policy the last round improved on
+    /// (the behaviour itself for a single round), predicting with that round's weights.
+    pub value: Lwr,
+    /// What every round did, in order.
+    pub rounds: Vec<Round>,
+}
+
+impl ActorCritic {
+    /// A validated iteration: the evaluator, the EM configuration of the Q-EM updates
+    /// (validated; its number of components is ignored, see [`q_em`]), `rounds >= 1`, the
+    /// action and belief dimensions of a sample row (each non-empty, all distinct, together
+    /// `0..d` for rows of dimension `d`; as many belief dimensions as the evaluator has
+    /// bandwidths) and the clip bound `max_ratio > 1` (finite) of the importance ratios.
+    /// Errors: `InvalidParameter`.
+    pub fn new(
+        evaluation: FittedPolicyEvaluation,
+        em: EmConfig,
+        rounds: usize,
+        action: &[usize],
+        belief: &[usize],
+        max_ratio: f64,
+    ) -> Result<Self> {
+        em.validate()?;
+        if rounds == 0 {
+            return Err(param("rounds", "must be at least 1".into()));
+        }
+        if action.is_empty() || belief.is_empty() {
+            return Err(param(
+                "dimensions",
+                "the action and belief dimensions must both be non-empty".into(),
+            ));
+        }
+        let d = action.len() + belief.len();
+        let mut seen = vec![false; d];
+        for &i in action.iter().chain(belief) {
+            if i >= d || seen[i] {
+                return Err(param(
+                    "dimensions",
+                    format!(
+                        "action {action:?} and belief {belief:?} must be distinct and together \
+                         the dimensions 0..{d} of a sample"
+                    ),
+                ));
+            }
+            seen[i] = true;
+        }
+        if belief.len() != evaluation.bandwidths().len() {
+            return Err(param(
+                "dimensions",
+                format!(
+                    "{} belief dimensions for an evaluator of {} bandwidths",
+                    belief.len(),
+                    evaluation.bandwidths().len()
+                ),
+            ));
+        }
+        if !(max_ratio.is_finite() && max_ratio > 1.0) {
+            return Err(param(
+                "max_ratio",
+                format!("must be finite and greater than 1, got {max_ratio}"),
+            ));
+        }
+        Ok(ActorCritic {
+            evaluation,
+            em,
+            rounds,
+            action: action.to_vec(),
+            belief: belief.to_vec(),
+            max_ratio,
+        })
+    }
+
+    /// The evaluator.
+    pub fn evaluation(&self) -> &FittedPolicyEvaluation {
+        &self.evaluation
+    }
+
+    /// The EM configuration of the Q-EM updates.
+    pub fn em_config(&self) -> &EmConfig {
+        &self.em
+    }
+
+    /// The number of rounds.
+    pub fn rounds(&self) -> usize {
+        self.rounds
+    }
+
+    /// The action dimensions of a sample row.
+    pub fn action_dims(&self) -> &[usize] {
+        &self.action
+    }
+
+    /// The belief dimensions of a sample row.
+    pub fn belief_dims(&self) -> &[usize] {
+        &self.belief
+    }
+
+    /// The clip bound of the importance ratios.
+    pub fn max_ratio(&self) -> f64 {
+        self.max_ratio
+    }
+
+    /// Runs the rounds on the transitions `data` and the samples `(u_i, b_i)` of the same
+    /// demonstrations, one per transition, starting from `initial`, the mixture fitted to the
+    /// samples by plain EM (the behaviour policy). A single round is exactly
+    /// [`FittedPolicyEvaluation::evaluate`], [`td_errors`], [`rescale_unit`] and [`q_em`] from
+    /// `initial`. Each round costs an evaluation, a Q-EM fit and one conditioning of the new
+    /// mixture per transition.
+    ///
+    /// Errors (`InvalidData`) on samples of a dimension other than the action and belief
+    /// dimensions together or than `initial`'s, a number of samples other than of
+    /// transitions, a sample whose belief part is not its transition's belief, or an action
+    /// whose density under the behaviour vanishes; and the errors of the steps.
+    pub fn improve(
+        &self,
+        data: &Transitions<'_>,
+        samples: Samples<'_>,
+        initial: &Gmm,
+    ) -> Result<ActorCriticFit> {
+        let d = self.action.len() + self.belief.len();
+        if samples.dim() != d || initial.dim() != d {
+            return Err(invalid(
+                "actor-critic",
+                format!(
+                    "samples of dimension {} and a mixture of {} for {} action and {} belief \
+                     dimensions",
+                    samples.dim(),
+                    initial.dim(),
+                    self.action.len(),
+                    self.belief.len()
+                ),
+            ));
+        }
+        if samples.len() != data.len() {
+            return Err(invalid(
+                "actor-critic",
+                format!("{} samples for {} transitions", samples.len(), data.len()),
+            ));
+        }
+        if data.dim() != self.belief.len() {
+            return Err(invalid(
+                "actor-critic",
+                format!(
+                    "beliefs of dimension {} for {} belief dimensions",
+                    data.dim(),
+                    self.belief.len()
+                ),
+            ));
+        }
+        let m = data.len();
+        let mut actions = Vec::with_capacity(m * self.action.len());
+        for i in 0..m {
+            let row = samples.row(i);
+            if self
+                .belief
+                .iter()
+                .zip(data.belief(i))
+                .any(|(&j, &b)| row[j] != b)
+            {
+                return Err(invalid(
+                    "actor-critic",
+                    format!("the belief part of sample {i} is not the belief of transition {i}"),
+                ));
+            }
+            actions.extend(self.action.iter().map(|&j| row[j]));
+        }
+        let du = self.action.len();
+        let action = |i: usize| &actions[i * du..(i + 1) * du];
+
+        // ln pi_behaviour(u_i | b_i), once.
+        let mut behaviour = ActionDensity::new(initial, &self.belief, &self.action)?;
+        let mut log_behaviour = Vec::with_capacity(m);
+        for i in 0..m {
+            let l = behaviour.log_density(action(i), data.belief(i))?;
+            if !l.is_finite() {
+                return Err(invalid(
+                    "actor-critic",
+                    format!("the behaviour's density of action {i} is {l}"),
+                ));
+            }
+            log_behaviour.push(l);
+        }
+
+        let gamma = self.evaluation.gamma();
+        let log_max = self.max_ratio.ln();
+        let mut weights: Option<Vec<f64>> = None;
+        let mut policy = initial.clone();
+        let mut rounds = Vec::with_capacity(self.rounds);
+        let mut value = None;
+        for _ in 0..self.rounds {
+            let fit = match &weights {
+                None => self.evaluation.evaluate(data)?,
+                Some(w) => self.evaluation.evaluate_weighted(data, w)?,
+            };
+            let td = td_errors(&fit.value, data, gamma)?;
+            // The Q-EM weights: the rescaled errors, times the importance ratios of the
+            // current policy after the first round (its samples are the behaviour's).
+            let mut q = rescale_unit(&td)?;
+            if let Some(w) = &weights {
+                q.iter_mut().zip(w).for_each(|(q, rho)| *q *= rho);
+            }
+            let (next, report) = q_em(samples, &q, &policy, &self.em)?;
+            let log_likelihood = match report.log_likelihood.last() {
+                Some(&l) => l,
+                None => next.log_likelihood(samples, Some(&q))?,
+            };
+
+            // The importance ratios of the new policy, clipped in log space, mean one.
+            let mut density = ActionDensity::new(&next, &self.belief, &self.action)?;
+            let mut rho = Vec::with_capacity(m);
+            for (i, lb) in log_behaviour.iter().enumerate() {
+                let ln = density.log_density(action(i), data.belief(i))?;
+                if ln.is_nan() {
+                    return Err(invalid(
+                        "actor-critic",
+                        format!("the new policy's density of action {i} is undefined"),
+                    ));
+                }
+                rho.push((ln - lb).clamp(-log_max, log_max).exp());
+            }
+            let total: f64 = rho.iter().sum();
+            let scale = m as f64 / total;
+            rho.iter_mut().for_each(|r| *r *= scale);
+            let squares: f64 = rho.iter().map(|r| r * r).sum();
+
+            rounds.push(Round {
+                sweeps: fit.sweeps,
+                residual: fit.residual,
+                converged: fit.converged,
+                td_min: td.iter().copied().fold(f64::INFINITY, f64::min),
+                td_max: td.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                log_likelihood,
+                em_iterations: report.iterations,
+                effective_sample_size: (m as f64).powi(2) / squares,
+            });
+            policy = next;
+            value = Some(fit.value);
+            weights = Some(rho);
+        }
+        let value = value.ok_or_else(|| param("rounds", "must be at least 1".into()))?;
+        Ok(ActorCriticFit {
+            policy,
+            value,
+            rounds,
+        })
+    }
 }
 
 #[cfg(test)]
@@ -1168,5 +1680,425 @@ mod tests {
         assert!((em.weights()[ke] - 0.5).abs() < 0.05);
         assert!((qem.weights()[kq] - 1.0 / 1.1).abs() < 0.05);
         assert!(qem.weights()[kq] > em.weights()[ke] + 0.3);
+    }
+
+    /// Bit-for-bit equality of two value fits, at the data and at queries between the points.
+    fn assert_same_fit(a: &ValueFit, b: &ValueFit, queries: &[Vec<f64>]) {
+        assert_eq!(a.sweeps, b.sweeps);
+        assert_eq!(a.residual.to_bits(), b.residual.to_bits());
+        assert_eq!(a.converged, b.converged);
+        assert_eq!(a.value.targets(), b.value.targets());
+        for q in queries {
+            let (x, y) = (a.value.predict(q).unwrap(), b.value.predict(q).unwrap());
+            assert_eq!(x.to_bits(), y.to_bits(), "at {q:?}: {x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn critic_weighted_evaluation_with_unit_weights_is_evaluate() {
+        // The chain, and a noisy 2D set of transitions.
+        let (b, r, next, t) = chain(15);
+        let data = Transitions::new(1, &b, &r, &next, &t).unwrap();
+        let fpe = FittedPolicyEvaluation::new(0.9, 1e-10, 200, &[0.7], 4).unwrap();
+        let plain = fpe.evaluate(&data).unwrap();
+        let ones = fpe.evaluate_weighted(&data, &[1.0; 16]).unwrap();
+        let queries: Vec<Vec<f64>> = (0..40).map(|i| vec![0.37 * i as f64 - 0.5]).collect();
+        assert_same_fit(&plain, &ones, &queries);
+        assert!(plain.value.weights().is_none());
+        assert_eq!(ones.value.weights(), Some(&[1.0; 16][..]));
+
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let m = 150;
+        let b = uniform(2 * m, &mut rng);
+        let next: Vec<f64> = b
+            .iter()
+            .map(|v| 0.8 * v + 0.05 * normal(&mut rng))
+            .collect();
+        let r: Vec<f64> = (0..m).map(|_| -1.0 + 0.1 * normal(&mut rng)).collect();
+        let t: Vec<bool> = (0..m).map(|i| i % 17 == 0).collect();
+        let data = Transitions::new(2, &b, &r, &next, &t).unwrap();
+        let fpe = FittedPolicyEvaluation::new(0.8, 1e-9, 300, &[0.2, 0.3], 9).unwrap();
+        let plain = fpe.evaluate(&data).unwrap();
+        let ones = fpe.evaluate_weighted(&data, &vec![1.0; m]).unwrap();
+        let queries: Vec<Vec<f64>> = (0..30).map(|_| uniform(2, &mut rng)).collect();
+        assert_same_fit(&plain, &ones, &queries);
+        let (x, y) = (
+            td_errors(&plain.value, &data, 0.8).unwrap(),
+            td_errors(&ones.value, &data, 0.8).unwrap(),
+        );
+        assert_eq!(x, y);
+        // Other weights do change the fit.
+        let w: Vec<f64> = (0..m).map(|i| if i % 2 == 0 { 1.0 } else { 3.0 }).collect();
+        let other = fpe.evaluate_weighted(&data, &w).unwrap();
+        assert_ne!(plain.value.targets(), other.value.targets());
+    }
+
+    #[test]
+    fn critic_lwr_sample_weights() {
+        // A weight of 2 is a duplicated sample when the neighbourhood is every sample.
+        let x = [0.0, 1.0, 2.0, 3.0, 4.5];
+        let y = [0.0, 1.0, 0.0, 3.0, 2.0];
+        let weighted = Lwr::with_weights(&x, 1, &y, &[0.8], 5, &[1.0, 2.0, 1.0, 1.0, 0.5]).unwrap();
+        // Weight 0.5 on the last sample against 1 elsewhere: the others duplicated instead.
+        let xd = [0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 3.0, 3.0, 4.5];
+        let yd = [0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 3.0, 3.0, 2.0];
+        let dup = Lwr::new(&xd, 1, &yd, &[0.8], 11).unwrap();
+        for i in 0..30 {
+            let q = [0.2 * i as f64 - 0.7];
+            let (a, b) = (weighted.predict(&q).unwrap(), dup.predict(&q).unwrap());
+            assert!((a - b).abs() < 1e-9, "at {q:?}: {a} vs {b}");
+        }
+
+        // Samples of weight zero do not count; a neighbourhood of zeros is unweighted.
+        let x = [0.0, 1.0, 10.0, 11.0];
+        let y = [0.0, 1.0, 5.0, 7.0];
+        let w = [0.0, 0.0, 1.0, 1.0];
+        let all = Lwr::with_weights(&x, 1, &y, &[100.0], 4, &w).unwrap();
+        // The line through (10, 5) and (11, 7), extrapolated to 0.5.
+        let v = all.predict(&[0.5]).unwrap();
+        assert!((v + 14.0).abs() < 1e-6, "{v}");
+        let two = Lwr::with_weights(&x, 1, &y, &[100.0], 2, &w).unwrap();
+        let v = two.predict(&[0.5]).unwrap();
+        assert!((v - 0.5).abs() < 1e-9, "{v}");
+        let v = two.predict(&[10.5]).unwrap();
+        assert!((v - 6.0).abs() < 1e-9, "{v}");
+
+        // Bad weights.
+        for bad in [
+            &[1.0, 1.0, 1.0][..],
+            &[1.0, 1.0, 1.0, -1.0],
+            &[1.0, f64::NAN, 1.0, 1.0],
+            &[1.0, f64::INFINITY, 1.0, 1.0],
+            &[0.0; 4],
+        ] {
+            assert!(matches!(
+                Lwr::with_weights(&x, 1, &y, &[1.0], 2, bad),
+                Err(Error::InvalidData { .. })
+            ));
+        }
+    }
+
+    #[test]
+    fn critic_weighted_evaluation_follows_the_weighted_copy() {
+        // Two copies of the chain at the same states: copy A costs 1 per step, copy B 2.
+        let n = 12;
+        let (b, r, next, t) = chain(n);
+        let (b2, next2, t2) = (
+            [&b[..], &b].concat(),
+            [&next[..], &next].concat(),
+            [&t[..], &t].concat(),
+        );
+        let r2: Vec<f64> = r
+            .iter()
+            .chain(r.iter().map(|v| 2.0 * v).collect::<Vec<_>>().iter())
+            .copied()
+            .collect();
+        let data = Transitions::new(1, &b2, &r2, &next2, &t2).unwrap();
+        let fpe = FittedPolicyEvaluation::new(1.0, 1e-10, 300, &[0.15], 6).unwrap();
+        let m = 2 * (n + 1);
+        let on =
+            |a: f64, bw: f64| -> Vec<f64> { (0..m).map(|i| if i <= n { a } else { bw }).collect() };
+        for (w, cost) in [
+            (on(1.0, 0.0), 1.0),
+            (on(0.0, 1.0), 2.0),
+            (on(1.0, 1.0), 1.5),
+            (on(1.0, 3.0), 1.75),
+        ] {
+            let fit = fpe.evaluate_weighted(&data, &w).unwrap();
+            assert!(fit.converged);
+            for s in 0..=n {
+                let got = fit.value.predict(&[s as f64]).unwrap();
+                let want = -cost * s as f64;
+                assert!(
+                    (got - want).abs() < 1e-6,
+                    "cost {cost}, state {s}: {got} vs {want}"
+                );
+            }
+        }
+        // Bad weights.
+        for bad in [
+            vec![1.0; m - 1],
+            on(0.0, 0.0),
+            on(1.0, -0.5),
+            on(1.0, f64::NAN),
+        ] {
+            assert!(matches!(
+                fpe.evaluate_weighted(&data, &bad),
+                Err(Error::InvalidData { .. })
+            ));
+        }
+    }
+
+    /// Demonstrations on a 1D line toward the goal at 0: from every state `s = 1..=20` a fast
+    /// velocity `u ~ -20` and a slow one `u ~ -10` (slightly jittered), applied for 0.1 s:
+    /// `b' = max(s + u / 10, 0)`, reward -1 per step, terminal at 0; the samples `(u, b)`, fast
+    /// actions at even indices, the behaviour fitted to them by EM and a single-round
+    /// iteration. (The two velocities are farther apart than the states spread, so that
+    /// Q-EM's nearest-mean start separates them by the action in every round.)
+    struct FastAndSlow {
+        b: Vec<f64>,
+        r: Vec<f64>,
+        next: Vec<f64>,
+        t: Vec<bool>,
+        x: Vec<f64>,
+        initial: Gmm,
+        ac: ActorCritic,
+    }
+
+    impl FastAndSlow {
+        fn new() -> Self {
+            let (mut b, mut r, mut next, mut t, mut x) = (vec![], vec![], vec![], vec![], vec![]);
+            for s in 1..=20 {
+                for (k, base) in [-2.0, -1.0].into_iter().enumerate() {
+                    let u = 10.0 * (base + 0.1 * ((3 * s + 7 * k) as f64).sin());
+                    let s = s as f64;
+                    let after = (s + u / 10.0).max(0.0);
+                    b.push(s);
+                    next.push(after);
+                    r.push(-1.0);
+                    t.push(after == 0.0);
+                    x.extend([u, s]);
+                }
+            }
+            let fpe = FittedPolicyEvaluation::new(1.0, 1e-9, 500, &[0.5], 8).unwrap();
+            let config = EmConfig::default();
+            let samples = Samples::new(&x, 2).unwrap();
+            let (initial, _) =
+                Gmm::fit_from_means(samples, None, &[-20.0, 10.0, -10.0, 10.0], &config).unwrap();
+            let ac = ActorCritic::new(fpe, config, 1, &[0], &[1], 20.0).unwrap();
+            FastAndSlow {
+                b,
+                r,
+                next,
+                t,
+                x,
+                initial,
+                ac,
+            }
+        }
+
+        fn data(&self) -> Transitions<'_> {
+            Transitions::new(1, &self.b, &self.r, &self.next, &self.t).unwrap()
+        }
+
+        fn samples(&self) -> Samples<'_> {
+            Samples::new(&self.x, 2).unwrap()
+        }
+    }
+
+    #[test]
+    fn critic_actor_critic_single_round_is_the_manual_pipeline() {
+        let toy = FastAndSlow::new();
+        let (ac, initial) = (&toy.ac, &toy.initial);
+        let (data, samples) = (toy.data(), toy.samples());
+        let fit = ac.improve(&data, samples, initial).unwrap();
+
+        let value = ac.evaluation().evaluate(&data).unwrap();
+        let td = td_errors(&value.value, &data, 1.0).unwrap();
+        let q = rescale_unit(&td).unwrap();
+        let (policy, report) = q_em(samples, &q, initial, ac.em_config()).unwrap();
+
+        assert_eq!(fit.policy.weights(), policy.weights());
+        assert_eq!(fit.policy.means(), policy.means());
+        assert_eq!(fit.policy.covariances(), policy.covariances());
+        assert_eq!(fit.value.targets(), value.value.targets());
+        assert!(fit.value.weights().is_none());
+        let [round] = &fit.rounds[..] else {
+            panic!("{} rounds", fit.rounds.len())
+        };
+        assert_eq!(
+            (round.sweeps, round.residual, round.converged),
+            (value.sweeps, value.residual, value.converged)
+        );
+        let lo = td.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = td.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        assert_eq!((round.td_min, round.td_max), (lo, hi));
+        assert_eq!(Some(&round.log_likelihood), report.log_likelihood.last());
+        assert_eq!(round.em_iterations, report.iterations);
+        let m = data.len() as f64;
+        assert!(round.effective_sample_size > 1.0 && round.effective_sample_size < m);
+    }
+
+    #[test]
+    fn critic_actor_critic_iterates_toward_the_fast_actions() {
+        let toy = FastAndSlow::new();
+        let (one, initial) = (&toy.ac, &toy.initial);
+        let (b, r, next, t) = (&toy.b, &toy.r, &toy.next, &toy.t);
+        let (data, samples) = (toy.data(), toy.samples());
+        let rounds = |k: usize, max_ratio: f64| {
+            let ac = ActorCritic::new(
+                one.evaluation().clone(),
+                *one.em_config(),
+                k,
+                &[0],
+                &[1],
+                max_ratio,
+            )
+            .unwrap();
+            ac.improve(&data, samples, initial).unwrap()
+        };
+        let f1 = one.improve(&data, samples, initial).unwrap();
+        let f2 = rounds(2, one.max_ratio());
+        assert_eq!(f2.rounds.len(), 2);
+        assert_eq!(f1.rounds[0], f2.rounds[0]);
+        assert!(f2.rounds.iter().all(|r| r.converged));
+        // The weight of the component of the fast actions (the lower mean action).
+        let fast = |g: &Gmm| {
+            let k = (0..g.len())
+                .min_by(|&a, &c| g.means()[a][0].total_cmp(&g.means()[c][0]))
+                .unwrap();
+            assert!((g.means()[k][0] + 20.0).abs() < 2.0, "{}", g.means()[k]);
+            g.weights()[k]
+        };
+        // Measured: 0.5, 0.833, 0.928.
+        let (w0, w1, w2) = (fast(initial), fast(&f1.policy), fast(&f2.policy));
+        assert!((w0 - 0.5).abs() < 1e-6, "{w0}");
+        assert!(w1 > 0.7, "{w1}");
+        assert!(w2 > w1 + 0.05, "{w0} {w1} {w2}");
+
+        // The second round's critic evaluates the improved policy: it is closer to the value
+        // of the fast actions alone than the behaviour's value is (measured: a mean gap of
+        // 1.71 after one round, 0.45 after two).
+        let fast_only: Vec<usize> = (0..b.len()).step_by(2).collect();
+        let pick = |v: &[f64]| -> Vec<f64> { fast_only.iter().map(|&i| v[i]).collect() };
+        let tf: Vec<bool> = fast_only.iter().map(|&i| t[i]).collect();
+        let (bf, rf, nf) = (pick(b), pick(r), pick(next));
+        let fast_data = Transitions::new(1, &bf, &rf, &nf, &tf).unwrap();
+        let v_fast = one.evaluation().evaluate(&fast_data).unwrap().value;
+        let gap = |v: &Lwr| -> f64 {
+            (1..=20)
+                .map(|s| {
+                    let s = [s as f64];
+                    (v.predict(&s).unwrap() - v_fast.predict(&s).unwrap()).abs()
+                })
+                .sum::<f64>()
+                / 20.0
+        };
+        let (g1, g2) = (gap(&f1.value), gap(&f2.value));
+        assert!(
+            g2 < 0.5 * g1,
+            "gap to the fast value: one round {g1}, two {g2}"
+        );
+        // The second round's evaluation weighs the fast transitions more, at mean one.
+        let w = f2.value.weights().unwrap();
+        let mean = |i0: usize| (i0..w.len()).step_by(2).map(|i| w[i]).sum::<f64>() / 20.0;
+        assert!(mean(0) > 1.5 && mean(1) < 0.5, "{} {}", mean(0), mean(1));
+        assert!((w.iter().sum::<f64>() / w.len() as f64 - 1.0).abs() < 1e-12);
+
+        // A tight clip binds at both ends: the ratios span exactly max_ratio^2.
+        let tight = rounds(2, 1.5);
+        let w = tight.value.weights().unwrap();
+        let lo = w.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        assert!((hi / lo - 2.25).abs() < 1e-12, "{lo} {hi}");
+        assert!((w.iter().sum::<f64>() / w.len() as f64 - 1.0).abs() < 1e-12);
+        assert!(tight.rounds[0].effective_sample_size > f2.rounds[0].effective_sample_size);
+    }
+
+    #[test]
+    fn critic_action_density_is_the_conditional_density() {
+        // ln pi(u | b) = ln p(u, b) - ln p(b), the marginal over the belief dimensions.
+        let mut rng = ChaCha8Rng::seed_from_u64(31);
+        let x: Vec<f64> = (0..3 * 300)
+            .map(|_| normal(&mut rng))
+            .collect::<Vec<_>>()
+            .chunks_exact(3)
+            .flat_map(|z| {
+                [
+                    z[0],
+                    0.5 * z[0] + z[1],
+                    z[2] - 0.3 * z[1] + 2.0 * (z[0] > 0.0) as u8 as f64,
+                ]
+            })
+            .collect();
+        let data = Samples::new(&x, 3).unwrap();
+        let (gmm, _) = Gmm::fit_from_means(
+            data,
+            None,
+            &[-1.0, 0.0, 0.0, 1.0, 0.0, 2.0],
+            &EmConfig::default(),
+        )
+        .unwrap();
+        // Action dimension 2 given the belief dimensions 0 and 1, and action 0 given (2, 1).
+        for (action, belief) in [(vec![2], vec![0, 1]), (vec![0], vec![2, 1])] {
+            let mut density = ActionDensity::new(&gmm, &belief, &action).unwrap();
+            let marginal = Gmm::new(
+                gmm.weights().to_vec(),
+                gmm.means()
+                    .iter()
+                    .map(|m| DVector::from_iterator(2, belief.iter().map(|&j| m[j])))
+                    .collect(),
+                gmm.covariances()
+                    .iter()
+                    .map(|c| DMatrix::from_fn(2, 2, |a, b| c[(belief[a], belief[b])]))
+                    .collect(),
+            )
+            .unwrap();
+            for row in x.chunks_exact(3).take(50) {
+                let u: Vec<f64> = action.iter().map(|&j| row[j]).collect();
+                let b: Vec<f64> = belief.iter().map(|&j| row[j]).collect();
+                let got = density.log_density(&u, &b).unwrap();
+                let want = gmm.log_pdf(row).unwrap() - marginal.log_pdf(&b).unwrap();
+                assert!((got - want).abs() < 1e-9, "{got} vs {want}");
+                let conditional = gmm.condition(&belief, &b).unwrap().log_pdf(&u).unwrap();
+                assert!((got - conditional).abs() < 1e-9, "{got} vs {conditional}");
+            }
+        }
+    }
+
+    #[test]
+    fn critic_actor_critic_validates() {
+        let toy = FastAndSlow::new();
+        let (ac, initial, x) = (&toy.ac, &toy.initial, &toy.x);
+        let fpe = ac.evaluation().clone();
+        let em = *ac.em_config();
+        let new = |rounds, a: &[usize], bd: &[usize], max| {
+            ActorCritic::new(fpe.clone(), em, rounds, a, bd, max)
+        };
+        assert!(new(3, &[0], &[1], 5.0).is_ok());
+        assert!(new(1, &[1], &[0], 1.5).is_ok());
+        let bad_param = |res: Result<ActorCritic>, which: &str| match res {
+            Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, which),
+            other => panic!("{which}: {other:?}"),
+        };
+        bad_param(new(0, &[0], &[1], 5.0), "rounds");
+        for max in [1.0, 0.5, f64::INFINITY, f64::NAN] {
+            bad_param(new(1, &[0], &[1], max), "max_ratio");
+        }
+        bad_param(new(1, &[], &[1], 5.0), "dimensions");
+        bad_param(new(1, &[0], &[], 5.0), "dimensions");
+        bad_param(new(1, &[0], &[0], 5.0), "dimensions");
+        bad_param(new(1, &[0], &[2], 5.0), "dimensions");
+        // Two belief dimensions for an evaluator of one bandwidth.
+        bad_param(new(1, &[0], &[1, 2], 5.0), "dimensions");
+        let bad_em = EmConfig {
+            max_iterations: 0,
+            ..em
+        };
+        assert!(ActorCritic::new(fpe.clone(), bad_em, 1, &[0], &[1], 5.0).is_err());
+
+        let (data, samples) = (toy.data(), toy.samples());
+        let bad_data = |res: Result<ActorCriticFit>| {
+            assert!(matches!(res, Err(Error::InvalidData { .. })), "{res:?}")
+        };
+        // Fewer samples than transitions.
+        bad_data(ac.improve(&data, Samples::new(&x[..x.len() - 2], 2).unwrap(), initial));
+        // A belief part that is not the transition's belief.
+        let mut shifted = x.clone();
+        shifted[7] += 0.5;
+        bad_data(ac.improve(&data, Samples::new(&shifted, 2).unwrap(), initial));
+        // Samples or a mixture of the wrong dimension.
+        let wide: Vec<f64> = x.chunks_exact(2).flat_map(|z| [z[0], z[1], 0.0]).collect();
+        bad_data(ac.improve(&data, Samples::new(&wide, 3).unwrap(), initial));
+        let flat = Gmm::new(
+            vec![1.0],
+            vec![DVector::zeros(3)],
+            vec![DMatrix::identity(3, 3)],
+        )
+        .unwrap();
+        bad_data(ac.improve(&data, samples, &flat));
+        // The action and belief swapped: the belief parts do not match.
+        let swapped = new(1, &[1], &[0], 5.0).unwrap();
+        bad_data(swapped.improve(&data, samples, initial));
     }
 }

@@ -1,9 +1,10 @@
 //! Statistics of a policy study (thesis, section 3.6): the mean and variance of the distance
-//! to the goal, one-way analysis of variance (tables 3.3-3.4) and the risk factor of a
-//! trajectory (table 3.1).
+//! to the goal, one-way analysis of variance (tables 3.3-3.4), Welch's two-sample t-test (two
+//! policies compared without assuming equal variances) and the risk factor of a trajectory
+//! (table 3.1).
 //!
 //! ```
-//! use haptic_policy::study::{one_way_anova, Summary};
+//! use haptic_policy::study::{one_way_anova, welch_t_test, Summary};
 //!
 //! let greedy = [1.4, 1.6, 1.5, 1.7];
 //! let gmm = [1.0, 0.9, 1.1, 1.0];
@@ -11,11 +12,13 @@
 //! assert!((s.mean - 1.55).abs() < 1e-12 && s.runs == 4);
 //! let a = one_way_anova(&[&greedy, &gmm])?;
 //! assert!(a.p < 1e-3 && a.f > 30.0); // clearly different
+//! let w = welch_t_test(&greedy, &gmm)?;
+//! assert!(w.t > 0.0 && w.p < 1e-3); // the greedy runs end farther from the goal
 //! # Ok::<(), haptic_policy::Error>(())
 //! ```
 
 use crate::{Error, Result};
-use statrs::distribution::{ContinuousCDF, FisherSnedecor};
+use statrs::distribution::{ContinuousCDF, FisherSnedecor, StudentsT};
 
 /// The mean and the unbiased sample variance of a set of runs.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -144,6 +147,89 @@ pub fn one_way_anova(groups: &[&[f64]]) -> Result<Anova> {
     })
 }
 
+/// The result of Welch's two-sample t-test.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Welch {
+    /// The t statistic `(mean_a - mean_b) / sqrt(s_a^2 / n_a + s_b^2 / n_b)` with the unbiased
+    /// sample variances `s^2`: positive when the first group's mean is the larger.
+    pub t: f64,
+    /// The Welch-Satterthwaite degrees of freedom
+    /// `(v_a + v_b)^2 / (v_a^2 / (n_a - 1) + v_b^2 / (n_b - 1))`, `v = s^2 / n`; between
+    /// `min(n_a, n_b) - 1` and `n_a + n_b - 2` (the latter when both variances vanish).
+    pub df: f64,
+    /// The two-sided p-value: the probability of a `|t|` at least this large if both groups
+    /// had the same mean (twice the survival function of Student's t with `df` degrees of
+    /// freedom at `|t|`).
+    pub p: f64,
+}
+
+/// Welch's t-test of the difference of the means of two groups of finite values (at least
+/// two each), not assuming equal variances. A variance at the rounding level of the values
+/// counts as zero; when both vanish, different means give `t = +-inf`, `p = 0` (and
+/// `df = n_a + n_b - 2`), while equal means are an error (the test has no answer). Values so
+/// large that their squares overflow are an error.
+pub fn welch_t_test(a: &[f64], b: &[f64]) -> Result<Welch> {
+    const WHAT: &str = "Welch's t-test";
+    for g in [a, b] {
+        check_values(WHAT, g)?;
+        if g.len() < 2 {
+            return Err(Error::InvalidData {
+                what: WHAT,
+                reason: format!("needs at least two values per group, got {}", g.len()),
+            });
+        }
+    }
+    let scale = a
+        .iter()
+        .chain(b)
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+        .max(f64::MIN_POSITIVE);
+    // Spreads at the rounding level of the values are no spreads (compared as standard
+    // deviations, so that the threshold itself cannot overflow).
+    let noise = 1e-12 * scale;
+    let (sa, sb) = (Summary::of(a)?, Summary::of(b)?);
+    if !(sa.var.is_finite() && sb.var.is_finite()) {
+        return Err(Error::InvalidData {
+            what: WHAT,
+            reason: "the values are too large for the variances".into(),
+        });
+    }
+    let var = |s: &Summary| if s.var.sqrt() <= noise { 0.0 } else { s.var };
+    let (na, nb) = (a.len() as f64, b.len() as f64);
+    let (va, vb) = (var(&sa) / na, var(&sb) / nb);
+    let diff = sa.mean - sb.mean;
+    let se2 = va + vb;
+    if se2 == 0.0 {
+        if diff.abs() <= noise {
+            return Err(Error::InvalidData {
+                what: WHAT,
+                reason: "both groups are constant with the same value: the test is undefined"
+                    .into(),
+            });
+        }
+        return Ok(Welch {
+            t: f64::INFINITY.copysign(diff),
+            df: na + nb - 2.0,
+            p: 0.0,
+        });
+    }
+    let t = diff / se2.sqrt();
+    let df = se2 * se2 / (va * va / (na - 1.0) + vb * vb / (nb - 1.0));
+    if !(t.is_finite() && df.is_finite() && df > 0.0) {
+        return Err(Error::InvalidData {
+            what: WHAT,
+            reason: format!("the values are too large for the variances (t = {t}, df = {df})"),
+        });
+    }
+    let dist = StudentsT::new(0.0, 1.0, df).map_err(|e| Error::InvalidData {
+        what: WHAT,
+        reason: e.to_string(),
+    })?;
+    // Twice the upper tail at |t|, clamped against rounding above 1 at t = 0.
+    let p = (2.0 * dist.sf(t.abs())).min(1.0);
+    Ok(Welch { t, df, p })
+}
+
 /// The mean information gain along a trajectory, weighted by the distance travelled:
 /// `sum_t I(x_t) |x_t - x_(t-1)| / sum_t |x_t - x_(t-1)|`, `I` the information-gain map of
 /// eq. 3.9 evaluated by `gain` at the points of the path. A path that does not move has the
@@ -257,6 +343,79 @@ mod tests {
         let r = one_way_anova(&[&[1.0, 3.0], &[3.0, 1.0]]).unwrap();
         assert_eq!(r.f, 0.0);
         assert!((r.p - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn welch_matches_an_independent_computation() {
+        // Welch's example data (two samples of unequal variance and size); the expected
+        // values from scipy.stats.ttest_ind(a, b, equal_var=False).
+        let a = [19.8, 20.4, 19.6, 17.8, 18.5, 18.9, 18.3, 18.9, 19.5, 22.0];
+        let b = [
+            28.2, 26.6, 20.1, 23.3, 25.2, 22.1, 17.7, 27.6, 20.6, 13.7, 23.2, 17.5, 20.6, 18.0,
+            23.9, 21.6, 24.3, 20.4, 23.9, 13.3,
+        ];
+        let rel = |got: f64, want: f64| (got - want).abs() <= 1e-6 * want.abs();
+        let w = welch_t_test(&a, &b).unwrap();
+        assert!(rel(w.t, -2.225512039969852), "{w:?}");
+        assert!(rel(w.df, 24.524634944257343), "{w:?}");
+        assert!(rel(w.p, 0.035484530830010394), "{w:?}");
+        // Swapping the groups negates t and keeps the degrees of freedom and p.
+        let s = welch_t_test(&b, &a).unwrap();
+        assert_eq!(s.t, -w.t);
+        assert!(rel(s.df, w.df) && rel(s.p, w.p), "{s:?} vs {w:?}");
+    }
+
+    #[test]
+    fn welch_matches_closed_forms_of_small_degrees_of_freedom() {
+        // One constant group: df = n - 1 of the other. Two-sided p of Student's t has closed
+        // forms for df = 2, p = 1 - |t| / sqrt(2 + t^2), and for df = 3,
+        // p = 1 - 2 / pi (theta + sin theta cos theta), theta = atan(|t| / sqrt 3).
+        let w = welch_t_test(&[1.0, 2.0, 3.0], &[7.0, 7.0]).unwrap();
+        let t = -5.0 * 3f64.sqrt(); // (2 - 7) / sqrt(1 / 3)
+        assert!(
+            (w.t - t).abs() < 1e-12 && (w.df - 2.0).abs() < 1e-12,
+            "{w:?}"
+        );
+        let p = 1.0 - t.abs() / (2.0 + t * t).sqrt();
+        assert!((w.p - p).abs() < 1e-9 * p, "{} vs {p}", w.p);
+
+        let w = welch_t_test(&[5.0, 5.0, 5.0], &[1.0, 2.0, 3.0, 4.0]).unwrap();
+        let t = 2.5 / (5.0f64 / 12.0).sqrt();
+        assert!(
+            (w.t - t).abs() < 1e-12 && (w.df - 3.0).abs() < 1e-12,
+            "{w:?}"
+        );
+        let th = (t / 3f64.sqrt()).atan();
+        let p = 1.0 - 2.0 / std::f64::consts::PI * (th + th.sin() * th.cos());
+        assert!((w.p - p).abs() < 1e-9 * p, "{} vs {p}", w.p);
+        // scipy: p = 0.030466291662170977.
+        assert!((w.p - 0.030466291662170977).abs() < 1e-6 * w.p);
+
+        // Equal variances and sizes: t is the pooled t, df = 2 (n - 1), equal means p = 1.
+        let w = welch_t_test(&[1.0, 3.0], &[3.0, 1.0]).unwrap();
+        assert_eq!(w.t, 0.0);
+        assert!(
+            (w.df - 2.0).abs() < 1e-12 && (w.p - 1.0).abs() < 1e-12,
+            "{w:?}"
+        );
+    }
+
+    #[test]
+    fn welch_degenerate_cases() {
+        assert!(welch_t_test(&[1.0], &[2.0, 3.0]).is_err());
+        assert!(welch_t_test(&[1.0, 2.0], &[]).is_err());
+        assert!(welch_t_test(&[1.0, f64::NAN], &[2.0, 3.0]).is_err());
+        assert!(welch_t_test(&[1.0, 2.0], &[f64::INFINITY, 3.0]).is_err());
+        // Both constant with the same value (up to rounding): no answer.
+        assert!(welch_t_test(&[2.0, 2.0], &[2.0, 2.0, 2.0]).is_err());
+        assert!(welch_t_test(&[0.1 + 0.2; 2], &[0.3; 2]).is_err());
+        // Both constant with different values: t = +-inf, p = 0.
+        let w = welch_t_test(&[1.0, 1.0], &[2.0, 2.0, 2.0]).unwrap();
+        assert_eq!((w.t, w.p, w.df), (f64::NEG_INFINITY, 0.0, 3.0));
+        let w = welch_t_test(&[2.0, 2.0, 2.0], &[1.0, 1.0]).unwrap();
+        assert_eq!((w.t, w.p), (f64::INFINITY, 0.0));
+        // Values whose squares overflow are an error, not a NaN.
+        assert!(welch_t_test(&[1e200, -1e200], &[3e200, 1e200]).is_err());
     }
 
     #[test]
