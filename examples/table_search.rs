@@ -37,14 +37,14 @@ use haptic::policy::table::{Episode, EpisodeConfig, Start, TableFilter, TableTas
 use haptic::policy::teacher::{Demonstration, Teacher};
 use haptic::policy::{BeliefFeatures, Greedy, Hybrid, Policy, SpeedLaw};
 use haptic::prelude::*;
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use plotters::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 mod support;
-use support::figure::{Figure, Mark, Panel};
+use support::figure::{Figure, Mark, Panel, PanelGrid};
+use support::{progress, seed_of};
 
 /// Compare search policies learned from demonstrations with greedy and coastal navigation.
 #[derive(Parser, Debug)]
@@ -114,28 +114,6 @@ fn features(
     c: &mut Compressor<3>,
 ) -> impl FnMut(&TableFilter) -> haptic::policy::Result<BeliefFeatures<3>> + '_ {
     move |f| f.compress_with(c)
-}
-
-/// A seed for one piece of the study, independent of the order in which pieces run.
-fn seed_of(seed: u64, parts: &[u64]) -> u64 {
-    // SplitMix64 over the parts.
-    let mut h = seed ^ 0x9e37_79b9_7f4a_7c15;
-    for &p in parts {
-        h = (h ^ p).wrapping_add(0x9e37_79b9_7f4a_7c15);
-        h = (h ^ (h >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        h = (h ^ (h >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        h ^= h >> 31;
-    }
-    h
-}
-
-/// A progress bar on stderr, shown once the run takes longer than a moment.
-fn progress(len: u64) -> Result<ProgressBar, Box<dyn StdError>> {
-    let bar = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::stderr());
-    bar.set_style(ProgressStyle::with_template(
-        "{msg:>16} {bar:40} {pos}/{len} searches {elapsed} (eta {eta})",
-    )?);
-    Ok(bar)
 }
 
 fn main() -> Result<(), Box<dyn StdError>> {
@@ -609,18 +587,13 @@ fn draw_trajectories(
 ) -> Result<PathBuf, Box<dyn StdError>> {
     let path = out.join("trajectories.png");
     let room = task.room();
-    let (w, gap_x, gap_y, left, top) = (250, 90, 96, 90, 110);
-    let probe = Panel::new(
-        (0, 0),
-        w,
-        (room.min().x, room.max().x),
-        (room.min().y, room.max().y),
+    let grid = PanelGrid::new(
+        (POLICIES.len(), EXPERIMENTS.len()),
+        250,
+        ((room.min().x, room.max().x), (room.min().y, room.max().y)),
+        (90, 96),
     );
-    let h = probe.size.1;
-    let size = (
-        (left + EXPERIMENTS.len() as i32 * (w + gap_x)) as u32,
-        (top + POLICIES.len() as i32 * (h + gap_y) + 40) as u32,
-    );
+    let size = grid.size();
     let f = Figure::new(
         &path,
         size,
@@ -629,12 +602,7 @@ fn draw_trajectories(
     )?;
     for (p, policy) in POLICIES.iter().enumerate() {
         for (e, name) in EXPERIMENTS.iter().enumerate() {
-            let panel = Panel::new(
-                (left + e as i32 * (w + gap_x), top + p as i32 * (h + gap_y)),
-                w,
-                (room.min().x, room.max().x),
-                (room.min().y, room.max().y),
-            );
+            let panel = grid.panel(p, e);
             draw_table(&f, &panel, task)?;
             let shown = if e == 0 { 8 } else { 3 };
             for r in runs
@@ -658,7 +626,7 @@ fn draw_trajectories(
         }
     }
     f.legend(
-        (left, size.1 as i32 - 34),
+        grid.legend_at(),
         &[
             (Mark::Line(COLOURS[0]), "greedy"),
             (Mark::Line(COLOURS[1]), "GMM"),

@@ -429,3 +429,68 @@ impl Panel {
         )
     }
 }
+
+/// Equal panels in rows and columns under a figure's title: each `width` pixels wide, showing
+/// the world rectangle `x` by `y` at equal scale, `gap` pixels apart (room for the tick
+/// labels, axis labels and titles).
+pub struct PanelGrid {
+    rows: usize,
+    cols: usize,
+    width: i32,
+    height: i32,
+    gap: (i32, i32),
+    x: (f64, f64),
+    y: (f64, f64),
+}
+
+impl PanelGrid {
+    /// Left margin (for the first column's axis labels) and top margin (for the title).
+    const MARGIN: (i32, i32) = (100, 110);
+
+    /// A grid of `rows` by `cols` panels.
+    pub fn new(
+        (rows, cols): (usize, usize),
+        width: i32,
+        (x, y): ((f64, f64), (f64, f64)),
+        gap: (i32, i32),
+    ) -> Self {
+        let height = Panel::new((0, 0), width, x, y).size.1;
+        PanelGrid {
+            rows,
+            cols,
+            width,
+            height,
+            gap,
+            x,
+            y,
+        }
+    }
+
+    /// The figure's size in pixels, with a line for a legend at the bottom.
+    pub fn size(&self) -> (u32, u32) {
+        let (l, t) = Self::MARGIN;
+        (
+            (l + self.cols as i32 * (self.width + self.gap.0)) as u32,
+            (t + self.rows as i32 * (self.height + self.gap.1) + 40) as u32,
+        )
+    }
+
+    /// Where the legend goes: the left margin, near the bottom.
+    pub fn legend_at(&self) -> (i32, i32) {
+        (Self::MARGIN.0, self.size().1 as i32 - 34)
+    }
+
+    /// The panel in `row`, `col`.
+    pub fn panel(&self, row: usize, col: usize) -> Panel {
+        let (l, t) = Self::MARGIN;
+        Panel::new(
+            (
+                l + col as i32 * (self.width + self.gap.0),
+                t + row as i32 * (self.height + self.gap.1),
+            ),
+            self.width,
+            self.x,
+            self.y,
+        )
+    }
+}

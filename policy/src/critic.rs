@@ -377,10 +377,16 @@ impl Lwr {
         weights: &[f64],
     ) -> Result<Lwr> {
         let mut lwr = Lwr::new(inputs, dim, targets, bandwidths, neighbours)?;
-        let (w, _) = checked_weights(lwr.len(), Some(weights), "locally weighted regression")?;
-        let log: Vec<f64> = w.iter().map(|v| v.ln()).collect();
-        lwr.weights = Some((w, log));
+        lwr.set_weights(weights)?;
         Ok(lwr)
+    }
+
+    /// Sets the sample weights (checked as in [`Lwr::with_weights`]).
+    fn set_weights(&mut self, weights: &[f64]) -> Result<()> {
+        let (w, _) = checked_weights(self.len(), Some(weights), "locally weighted regression")?;
+        let log: Vec<f64> = w.iter().map(|v| v.ln()).collect();
+        self.weights = Some((w, log));
+        Ok(())
     }
 
     /// The sample weights of a regression built by [`Lwr::with_weights`] (`None` when
@@ -689,7 +695,10 @@ impl<'a> Transitions<'a> {
 /// regressor.
 ///
 /// `V_0 = 0`; sweep `k` sets the targets `y_i = r_i + gamma V_k(b'_i)` (`r_i` alone after a
-/// terminal transition) and refits the regression on the same points, giving `V_{k+1}`. The
+/// terminal transition) and refits the regression on the same points, giving `V_{k+1}`.
+/// `V_k(b'_i)` is clipped to the range of the targets of sweep `k`: the local linear fit is
+/// not a non-expansion where it extrapolates (a successor beyond the data), and unclipped
+/// sweeps can grow without bound there; inside the data's range the clip changes nothing. The
 /// sweeps stop when the Bellman residual `max_i |V_{k+1}(b_i) - V_k(b_i)|` is below
 /// `epsilon`, or after `max_sweeps`.
 #[derive(Clone, Debug, PartialEq)]
@@ -799,23 +808,16 @@ impl FittedPolicyEvaluation {
     fn run(&self, data: &Transitions<'_>, weights: Option<&[f64]>) -> Result<ValueFit> {
         let m = data.len();
         let zeros = vec![0.0; m];
-        let mut value = match weights {
-            None => Lwr::new(
-                data.beliefs,
-                data.dim,
-                &zeros,
-                &self.bandwidths,
-                self.neighbours,
-            )?,
-            Some(w) => Lwr::with_weights(
-                data.beliefs,
-                data.dim,
-                &zeros,
-                &self.bandwidths,
-                self.neighbours,
-                w,
-            )?,
-        };
+        let mut value = Lwr::new(
+            data.beliefs,
+            data.dim,
+            &zeros,
+            &self.bandwidths,
+            self.neighbours,
+        )?;
+        if let Some(w) = weights {
+            value.set_weights(w)?;
+        }
         // The estimates at the points and at their successors as linear smoothers of the
         // targets, computed once.
         let mut scratch = Scratch::default();
@@ -836,8 +838,17 @@ impl FittedPolicyEvaluation {
         let mut v = vec![0.0; m];
         let (mut sweeps, mut residual, mut converged) = (0, f64::INFINITY, false);
         while sweeps < self.max_sweeps {
+            // The successors' estimates clipped to the targets' range: a local linear fit
+            // that extrapolates is not a non-expansion, and unclipped sweeps can diverge.
+            let lo = y.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = y.iter().copied().fold(f64::NEG_INFINITY, f64::max);
             for i in 0..m {
-                next_y[i] = data.reward(i) + self.gamma * after[i].apply(&y);
+                let ahead = if data.terminal(i) {
+                    0.0
+                } else {
+                    after[i].apply(&y).clamp(lo, hi)
+                };
+                next_y[i] = data.reward(i) + self.gamma * ahead;
             }
             std::mem::swap(&mut y, &mut next_y);
             sweeps += 1;
@@ -1545,6 +1556,34 @@ mod tests {
             let want = -(1.0 - 0.95f64.powi(s as i32)) / 0.05;
             let got = fit.value.predict(&feature(s)).unwrap();
             assert!((got - want).abs() < 1e-6, "state {s}: {got} vs {want}");
+        }
+    }
+
+    #[test]
+    fn critic_fitted_evaluation_stays_bounded_where_the_fit_extrapolates() {
+        // Two beliefs, a local line through both, and a successor at 3: unclipped, the sweep
+        // is y0 <- -1 + g (3 y1 - 2 y0), y1 <- -1 + g y0, whose matrix has the eigenvalue
+        // -3 g and diverges. Clipped to the targets' range it converges inside
+        // [-1 / (1 - g), 0].
+        let g = 0.99;
+        let b = [0.0, 1.0];
+        let next = [3.0, 0.0];
+        let data = Transitions::new(1, &b, &[-1.0, -1.0], &next, &[false, false]).unwrap();
+        let fit = FittedPolicyEvaluation::new(g, 1e-9, 100_000, &[1.0], 2)
+            .unwrap()
+            .evaluate(&data)
+            .unwrap();
+        assert!(
+            fit.converged,
+            "{} sweeps, residual {}",
+            fit.sweeps, fit.residual
+        );
+        for x in [0.0, 1.0] {
+            let v = fit.value.predict(&[x]).unwrap();
+            assert!(
+                v.is_finite() && (-1.0 / (1.0 - g) - 1e-6..=0.0).contains(&v),
+                "{v}"
+            );
         }
     }
 

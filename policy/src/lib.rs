@@ -4,7 +4,9 @@
 //! position and the entropy, Gaussian mixture models fitted by weighted EM and selected by BIC,
 //! Gaussian mixture regression, policies learned from demonstrations, greedy, hybrid and
 //! coastal-navigation planners, the table-search task in 3D with its synthetic teachers, and the
-//! information-seeking planner of the search-and-map job.
+//! information-seeking planner of the search-and-map job; and reinforcement learning in belief
+//! space (chapter 4): a critic learned from demonstrations, the Q-EM actor update and the
+//! power-socket search in 3D.
 //!
 //! ```
 //! use haptic_core::{Point3, Vector3};
@@ -27,15 +29,17 @@
 //! | [`compress`] | belief compression (section 3.4): modes by mean-shift, a mixture fitted by EM at them, the entropy bound eq. 3.5 and the MAP eq. 3.6 for particle sets; the MAP cell and the entropy for grid beliefs; [`compress::Compress`] for every backend |
 //! | [`gmm`] | Gaussian mixture models on nalgebra: weighted EM with k-means++ seeding, BIC selection, conditioning (eq. 3.10), regression (eq. 3.11), validated JSON files |
 //! | [`control`] | the GMM policy (section 3.5.3): the direction-weighted expectation (eq. 3.12-3.13) that keeps the current mode, the speed law (eq. 3.14) |
-//! | [`critic`] | the critic and the actor update (section 4.5): a kd-tree, locally weighted regression (eq. 4.3-4.4), fitted policy evaluation (algorithm 4.1), temporal-difference errors (eq. 4.8), Q-EM (eq. 4.19-4.22) |
+//! | [`critic`] | the critic and the actor update (section 4.5): a kd-tree, locally weighted regression (eq. 4.3-4.4), fitted policy evaluation (algorithm 4.1), temporal-difference errors (eq. 4.8), Q-EM (eq. 4.19-4.22), the offline actor-critic iteration |
 //! | [`coastal`], [`dijkstra`] | the information-gain map (eq. 3.9), coastal navigation (eq. 3.8) by Dijkstra on the grid |
-//! | crate root | [`Policy`], [`Greedy`], [`Hybrid`], [`SpeedLaw`] |
+//! | crate root | [`Policy`], [`Greedy`], [`Hybrid`], [`SpeedLaw`], [`Noisy`] (exploration noise) |
 //! | [`table`], [`teacher`] | the blindfolded table search in 3D (sections 3.3-3.4): the world, its contact physics, the regularised SIR belief, the episode loop, the starts of figure 3.13; synthetic teachers that give demonstrations |
-//! | [`study`] | the statistics of a comparison: summaries, one-way ANOVA (tables 3.3-3.4), the risk factor (table 3.1) |
+//! | [`socket`] | the power-socket search in 3D (sections 4.3-4.4): wall, socket and binary contact features, the point-mass belief, the episode loop, the starts of section 4.7, the experience the critic and the actor learn from; synthetic teachers in [`socket::teacher`] |
+//! | [`study`] | the statistics of a comparison: summaries, one-way ANOVA (tables 3.3-3.4), Welch's t-test, the risk factor (table 3.1) |
 //! | [`planner`] | the information-seeking planner of the 2D search-and-map job, for any SLAM belief |
 //!
-//! The study that puts them together is `examples/table_search.rs`
-//! (`cargo run --release --example table_search`); its results are in `docs/policies.md`.
+//! The studies that put them together are `examples/table_search.rs` (chapter 3) and
+//! `examples/socket_search.rs` (chapter 4), `cargo run --release --example table_search` and
+//! `--example socket_search`; their results are in `docs/policies.md`.
 //!
 //! ## The policy contract
 //! A [`Policy`] sees the belief only through its compression, [`BeliefFeatures`] (the most
@@ -284,6 +288,40 @@ mod tests {
     }
 
     #[test]
+    fn noisy_turns_the_direction_and_keeps_the_speed() {
+        use haptic_core::{Point3, Vector3};
+        let law = SpeedLaw::new(Point3::new(1.0, 0.0, 0.0), 0.5, 0.01, 0.02).unwrap();
+        let belief = BeliefFeatures {
+            map: Point3::origin(),
+            entropy: 0.0,
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let plain = Greedy::new(law)
+            .velocity(&belief, &Vector3::zeros(), &mut rng)
+            .unwrap();
+        let mut still = Noisy::new(Greedy::new(law), 0.0).unwrap();
+        assert_eq!(
+            still
+                .velocity(&belief, &Vector3::zeros(), &mut rng)
+                .unwrap(),
+            plain
+        );
+        let mut noisy = Noisy::new(Greedy::new(law), 0.3).unwrap();
+        let mut mean_cos = 0.0;
+        for _ in 0..2000 {
+            let v = noisy
+                .velocity(&belief, &Vector3::zeros(), &mut rng)
+                .unwrap();
+            assert!((v.norm() - plain.norm()).abs() < 1e-12);
+            mean_cos += v.dot(&plain) / (plain.norm_squared() * 2000.0);
+        }
+        // Turned, on average by a clear but moderate angle (about 0.3 rad per axis).
+        assert!((0.8..0.98).contains(&mean_cos), "{mean_cos}");
+        assert!(Noisy::new(Greedy::new(law), -1.0).is_err());
+        assert!(Noisy::new(Greedy::new(law), f64::NAN).is_err());
+    }
+
+    #[test]
     fn speed_law_clamps_the_proportional_speed() {
         let s = law();
         assert_eq!(s.speed(&Point2::new(-9.0, 0.0)), 0.05); // 5 m away: capped
@@ -324,5 +362,52 @@ mod tests {
             .velocity(&at_goal, &Vector2::new(0.0, 1.0), &mut rng)
             .unwrap();
         assert_eq!(v, Vector2::new(0.0, 0.01));
+    }
+}
+
+/// A policy with exploration noise: the inner policy's velocity plus an isotropic Gaussian
+/// of `sd` times its length, scaled back to the inner velocity's length (a random turn of
+/// the direction, about `sd` radians for small `sd`, at the same speed). The thesis gathers
+/// the Q-Greedy demonstrations with such random perturbations of the greedy velocity
+/// (section 4.7.3).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Noisy<P> {
+    inner: P,
+    sd: f64,
+}
+
+impl<P> Noisy<P> {
+    /// The policy `inner` with exploration noise `sd >= 0` (finite). Errors:
+    /// `InvalidParameter`.
+    pub fn new(inner: P, sd: f64) -> Result<Self> {
+        if !(sd.is_finite() && sd >= 0.0) {
+            return Err(Error::InvalidParameter {
+                name: "sd",
+                reason: format!("must be finite and non-negative, got {sd}"),
+            });
+        }
+        Ok(Noisy { inner, sd })
+    }
+}
+
+impl<P: Policy<3>> Policy<3> for Noisy<P> {
+    fn velocity(
+        &mut self,
+        belief: &BeliefFeatures<3>,
+        direction: &Vector<3>,
+        rng: &mut dyn Rng,
+    ) -> Result<Vector<3>> {
+        let v = self.inner.velocity(belief, direction, rng)?;
+        let n = v.norm();
+        if n.is_nan() || n <= 0.0 || self.sd == 0.0 {
+            return Ok(v);
+        }
+        let turned = v + table::gaussian3(rng, Vector::<3>::repeat(self.sd * n));
+        let m = turned.norm();
+        Ok(if m > 0.0 { turned * (n / m) } else { v })
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset()
     }
 }

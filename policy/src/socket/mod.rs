@@ -69,9 +69,16 @@
 //! [`SocketConfig::hold_slope`] times as fast as it moves sideways presses on by
 //! [`SocketConfig::press`] instead of its `x` part, standing in for the thesis's hybrid
 //! force controller, which keeps a constant contact force along `x` (section 4.6). The filter
-//! is moved by the plug's measured displacement (the thesis's measured velocity), so a
+//! is moved by the plug's measured displacement (the thesis's measured velocity): the true
+//! displacement plus Gaussian noise of the covariance the filter's motion model assumes,
+//! `sigma0^2 + k |v|` per axis ([`SocketConfig`]), so that the model is right about its
+//! sensor and a belief can still drift from the truth, as a blindfolded searcher's does. A
 //! hypothesis that the move would carry into a solid, or off the workspace, is ruled out.
 
+pub mod teacher;
+
+use crate::critic::Transitions;
+use crate::gmm::Samples;
 use crate::{BeliefFeatures, Error, Policy, Result};
 use haptic_core::sensing::AxisBox;
 use haptic_core::{BayesFilter, Cell, Grid3, GridFrame, GridMarginal, Point3, Vector3};
@@ -83,6 +90,9 @@ pub const READINGS: usize = 32;
 
 /// Points closer than this (metres) to a face count as touching it.
 const TOUCH: f64 = 1e-3;
+
+/// How far the socket's collision box reaches into the wall (metres).
+const SOCKET_FOOT: f64 = 1e-3;
 
 /// Ties of the most likely cell within this relative margin of the largest mass are broken
 /// toward the centre of the tied cells.
@@ -223,7 +233,11 @@ impl SocketGeometry {
             ));
         }
         let volume: f64 = (0..3).map(|k| start.max()[k] - start.min()[k]).product();
-        if !(volume > 0.0) || !within(start, room) || start.max().x > socket.min().x {
+        if volume.is_nan()
+            || volume <= 0.0
+            || !within(start, room)
+            || start.max().x > socket.min().x
+        {
             return Err(param(
                 "start",
                 "must be a box of positive volume in the room, in front of the socket".into(),
@@ -348,6 +362,19 @@ impl SocketTask {
         [self.geometry.wall, self.geometry.socket]
     }
 
+    /// The solids as the physics sees them: the socket reaches [`SOCKET_FOOT`] into the wall,
+    /// so that a plug sliding on the wall's face (exactly at the socket's back plane) meets its
+    /// sides.
+    fn collide(&self) -> [AxisBox<3>; 2] {
+        let s = self.geometry.socket;
+        let mut back = s.max();
+        back.x += SOCKET_FOOT;
+        [
+            self.geometry.wall,
+            AxisBox::new(s.min(), back).expect("the socket box, deepened"),
+        ]
+    }
+
     /// Whether `p` is strictly inside the wall or the socket.
     pub fn in_solid(&self, p: Point3) -> bool {
         self.solids().iter().any(|b| b.interior_contains(p))
@@ -368,7 +395,7 @@ impl SocketTask {
                 p.x = b.min().x;
             }
         }
-        crate::table::slide_among(&self.solids(), room, p, delta)
+        crate::table::slide_among(&self.collide(), room, p, delta)
     }
 
     /// What the plug feels at `p` (module docs).
@@ -720,8 +747,9 @@ impl SocketStart {
 pub struct SocketConfig {
     /// The episode ends after this many control steps if the socket is not found.
     pub max_steps: usize,
-    /// The filter's motion noise: standard deviation at rest (metres) and growth of the
-    /// variance with the displacement (m²/m), `Sigma = sigma0^2 + k |v|` (section 4.4.1).
+    /// The noise of the measured displacement, which the filter's motion model assumes:
+    /// standard deviation at rest (metres) and growth of the variance with the displacement
+    /// (m²/m), `Sigma = sigma0^2 + k |v|` per axis (section 4.4.1).
     pub sigma0: f64,
     /// See `sigma0`.
     pub k: f64,
@@ -813,26 +841,88 @@ impl SocketEpisode {
                 (n > 0.0).then(|| (c / n, *f))
             })
     }
+}
 
-    /// The transitions `(b_t, r_{t+1}, b_{t+1}, terminal)` for the critic (section 4.5.2),
-    /// appended to row-major buffers of dimension 4 (`[x_map, U]`): reward -1 per step and 0
-    /// for the step that reaches the socket, which is terminal.
-    pub fn append_transitions(
-        &self,
-        beliefs: &mut Vec<f64>,
-        rewards: &mut Vec<f64>,
-        successors: &mut Vec<f64>,
-        terminals: &mut Vec<bool>,
-    ) {
+/// What the actor and the critic learn from (sections 4.5.1-4.5.3), gathered from episodes:
+/// for every step with a non-zero command, the sample `x = [direction (3), x_map (3), U]` of
+/// the mixture policy and the transition `(b_t, r_{t+1}, b_{t+1}, terminal)` of the critic,
+/// row for row. The reward is -1 per step and 0 for the step that finds the socket, which is
+/// terminal (a search that ran out of steps ends on a non-terminal transition).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Experience {
+    samples: Vec<f64>,
+    beliefs: Vec<f64>,
+    rewards: Vec<f64>,
+    successors: Vec<f64>,
+    terminals: Vec<bool>,
+}
+
+impl Experience {
+    /// No experience yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds an episode's steps.
+    pub fn add(&mut self, episode: &SocketEpisode) {
         let row = |f: &BeliefFeatures<3>| [f.map.x, f.map.y, f.map.z, f.entropy];
-        for t in 0..self.steps {
-            let last = t + 1 == self.steps;
-            let goal = last && self.reached;
-            beliefs.extend(row(&self.features[t]));
-            successors.extend(row(&self.features[t + 1]));
-            rewards.push(if goal { 0.0 } else { -1.0 });
-            terminals.push(goal);
+        for t in 0..episode.steps.min(episode.commands.len()) {
+            let c = episode.commands[t];
+            let n = c.norm();
+            if n.is_nan() || n <= 0.0 || t + 1 >= episode.features.len() {
+                continue;
+            }
+            let goal = t + 1 == episode.steps && episode.reached;
+            let b = row(&episode.features[t]);
+            self.samples.extend((c / n).iter());
+            self.samples.extend(b);
+            self.beliefs.extend(b);
+            self.successors.extend(row(&episode.features[t + 1]));
+            self.rewards.push(if goal { 0.0 } else { -1.0 });
+            self.terminals.push(goal);
         }
+    }
+
+    /// The number of steps held.
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Whether no step is held.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// The mixture policy's samples, `[direction, x_map, U]` per row (dimension 7).
+    pub fn samples(&self) -> Result<Samples<'_>> {
+        Samples::new(&self.samples, 7)
+    }
+
+    /// The critic's transitions over the belief features `[x_map, U]` (dimension 4).
+    pub fn transitions(&self) -> Result<Transitions<'_>> {
+        Transitions::new(
+            4,
+            &self.beliefs,
+            &self.rewards,
+            &self.successors,
+            &self.terminals,
+        )
+    }
+
+    /// The samples as `(direction, belief features)` pairs, for [`GmmPolicy::fit`](crate::control::GmmPolicy::fit).
+    pub fn tuples(&self) -> Vec<(Vector3, BeliefFeatures<3>)> {
+        self.samples
+            .chunks_exact(7)
+            .map(|r| {
+                (
+                    Vector3::new(r[0], r[1], r[2]),
+                    BeliefFeatures {
+                        map: Point3::new(r[3], r[4], r[5]),
+                        entropy: r[6],
+                    },
+                )
+            })
+            .collect()
     }
 }
 
@@ -934,9 +1024,13 @@ pub fn run_search(
         }
         let next = task.slide(plug, v);
         let moved = next - plug;
+        // The displacement as measured: the true one plus the noise the filter's motion
+        // model assumes, `N(0, sigma0^2 + k |v|)` per axis.
+        let sd = (config.sigma0 * config.sigma0 + config.k * moved.norm()).sqrt();
+        let measured = moved + crate::table::gaussian3(rng, Vector3::repeat(sd));
         plug = next;
         touch = task.feel(plug);
-        observe(&mut pmf, touch, Some(moved))?;
+        observe(&mut pmf, touch, Some(measured))?;
         if ep.first_contact.is_none() && touch.contact {
             ep.first_contact = Some(plug);
         }
@@ -970,5 +1064,231 @@ impl SocketTask {
     /// The cell of the grid holding `p` (`None` outside the room).
     pub fn cell_of(&self, p: Point3) -> Option<Cell<3>> {
         self.frame.cell_from_world(&p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Greedy, SpeedLaw};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn task() -> SocketTask {
+        SocketTask::standard().unwrap()
+    }
+
+    #[test]
+    fn socket_physics_slides_along_the_wall_and_stops_at_the_socket() {
+        let t = task();
+        // Into the wall at an angle: stops on the face and slides right by the sideways part.
+        let p = t.slide(Point3::new(-0.01, 0.2, 0.1), Vector3::new(0.05, 0.03, 0.0));
+        assert!((p - Point3::new(0.0, 0.23, 0.1)).norm() < 1e-12, "{p:?}");
+        // Along the wall towards the socket: stopped by its left side at y = -0.04.
+        let p = t.slide(Point3::new(0.0, -0.1, 0.0), Vector3::new(0.0, 0.1, 0.0));
+        assert!((p - Point3::new(0.0, -0.04, 0.0)).norm() < 1e-12, "{p:?}");
+        assert!(t.reached(p));
+        // Head-on onto the socket's face.
+        let p = t.slide(Point3::new(-0.1, 0.01, 0.01), Vector3::new(0.2, 0.0, 0.0));
+        assert!((p.x + 0.025).abs() < 1e-12 && t.reached(p));
+        // The room's limits stop the plug; a non-finite move leaves it.
+        let p = t.slide(Point3::new(-0.5, 0.55, 0.3), Vector3::new(0.0, 0.2, 0.2));
+        assert_eq!((p.y, p.z), (0.6, 0.36));
+        let q = Point3::new(-0.3, 0.0, 0.0);
+        assert_eq!(t.slide(q, Vector3::new(f64::NAN, 0.0, 0.0)), q);
+    }
+
+    #[test]
+    fn socket_features_by_hand() {
+        let t = task();
+        let at = |x, y, z| t.feel(Point3::new(x, y, z));
+        assert_eq!(at(-0.2, 0.0, 0.0), Touch::default());
+        assert_eq!(at(-0.0005, 0.3, 0.1).code(), 1); // the wall's face, no edge
+        // Within 1.5 cm of the right edge, and of the top right corner.
+        assert_eq!(
+            at(0.0, 0.49, 0.0),
+            Touch {
+                contact: true,
+                right: true,
+                ..Touch::default()
+            }
+        );
+        assert_eq!(
+            at(0.0, 0.49, 0.24),
+            Touch {
+                contact: true,
+                right: true,
+                up: true,
+                ..Touch::default()
+            }
+        );
+        // Beyond the wall's edge: nothing.
+        assert_eq!(at(0.0, 0.52, 0.0), Touch::default());
+        // Against the socket's left side: the socket is on the right.
+        assert_eq!(
+            at(0.0, -0.04, 0.0),
+            Touch {
+                contact: true,
+                right: true,
+                ..Touch::default()
+            }
+        );
+        // Below the socket, against its bottom: the socket is above.
+        assert_eq!(
+            at(-0.01, 0.0, -0.04),
+            Touch {
+                contact: true,
+                up: true,
+                ..Touch::default()
+            }
+        );
+        // On the socket's face at its centre: contact only; on the ring, right of the centre.
+        assert_eq!(at(-0.025, 0.0, 0.0).code(), 1);
+        assert_eq!(
+            at(-0.025, 0.02, 0.001),
+            Touch {
+                contact: true,
+                right: true,
+                ..Touch::default()
+            }
+        );
+        for code in 0..READINGS {
+            assert_eq!(Touch::from_code(code).code(), code);
+        }
+    }
+
+    #[test]
+    fn socket_likelihoods_are_distributions_over_readings() {
+        let t = task();
+        let n = t.frame().grid().len();
+        let (mut full, mut solid) = (0, 0);
+        for i in 0..n {
+            let sum: f64 = (0..READINGS).map(|o| t.likelihoods[o][i]).sum();
+            let centre = t.frame().world_from_cell(t.frame().grid().cell_inside(i));
+            // Each point's model is a distribution over the 32 readings: the sum is the share
+            // of the cell's points outside the solids.
+            assert!(sum <= 1.0 + 1e-12, "cell {i}: {sum}");
+            if !t.free[i] {
+                assert_eq!(sum, 0.0);
+                solid += 1;
+            } else if (sum - 1.0).abs() < 1e-12 {
+                full += 1;
+            }
+            if t.in_solid(centre) && t.free[i] {
+                assert!(sum < 1.0);
+            }
+        }
+        assert!(
+            solid > 0 && full > n / 2,
+            "{solid} solid, {full} free of {n}"
+        );
+        // Far from everything "nothing" is likely, "contact" is not; on the wall's face the
+        // converse.
+        let air = t.cell_of(Point3::new(-0.3, 0.0, 0.0)).unwrap();
+        let face = t.cell_of(Point3::new(-0.005, 0.3, 0.1)).unwrap();
+        let (air, face) = (
+            t.frame().grid().index_inside(air),
+            t.frame().grid().index_inside(face),
+        );
+        let none = t.likelihood(Touch::default());
+        let contact = t.likelihood(Touch::from_code(1));
+        let e = t.epsilon();
+        assert!((none[air] - (1.0 - e).powi(5)).abs() < 1e-15);
+        assert!((contact[air] - e * (1.0 - e).powi(4)).abs() < 1e-15);
+        assert!(contact[face] > 0.9 && none[face] < 0.05);
+    }
+
+    #[test]
+    fn socket_uniform_belief_compresses_to_the_start_region_centre() {
+        let t = task();
+        let start = SocketStart::center(&t);
+        let pmf = PointMassFilter::new(t.frame(), t.prior(&start).unwrap(), PmfConfig::default())
+            .unwrap();
+        let f = t.compress(&pmf);
+        let centre = Point3::new(-0.45, 0.0, 0.1) - t.goal();
+        assert!((f.map - Point3::from(centre)).norm() <= 0.5 * 0.02 * 3f64.sqrt() + 1e-12);
+        // Uniform over the 5 x 26 x 10 cells whose centres lie in the (closed) start region,
+        // of 8e-6 m³ each.
+        assert!(
+            (f.entropy - (1300.0 * 8e-6f64).ln()).abs() < 1e-9,
+            "{}",
+            f.entropy
+        );
+        // A set belief puts the most likely position at the believed start.
+        let case = SocketStart::case1(&t);
+        let pmf =
+            PointMassFilter::new(t.frame(), t.prior(&case).unwrap(), PmfConfig::default()).unwrap();
+        let b = case.believed.unwrap() - t.goal();
+        assert!((t.compress(&pmf).map - Point3::from(b)).norm() < 0.02);
+    }
+
+    #[test]
+    fn socket_episodes_are_reproducible_and_learnable() {
+        let t = task();
+        let config = SocketConfig {
+            max_steps: 120,
+            ..SocketConfig::default()
+        };
+        let speed = SpeedLaw::new(Point3::origin(), 0.1, 0.005, 0.02).unwrap();
+        let run = |seed| {
+            let mut g = Greedy::new(speed);
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            run_socket_episode(&t, &SocketStart::center(&t), &mut g, &config, &mut rng).unwrap()
+        };
+        let (a, b, c) = (run(4), run(4), run(5));
+        assert_eq!(a, b);
+        assert_ne!(a.path, c.path);
+        assert!(
+            a.reached,
+            "greedy from the centre finds the socket within 120 steps"
+        );
+        let walked: f64 = a.path.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+        assert!((walked - a.distance).abs() < 1e-12);
+        let mut x = Experience::new();
+        x.add(&a);
+        let (s, tr) = (x.samples().unwrap(), x.transitions().unwrap());
+        assert_eq!(s.len(), tr.len());
+        for i in 0..tr.len() {
+            assert_eq!(&s.row(i)[3..], &tr.beliefs()[4 * i..4 * i + 4]);
+            let d = &s.row(i)[..3];
+            assert!((d.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-12);
+        }
+        let rewards = tr.rewards();
+        assert_eq!(*rewards.last().unwrap(), 0.0);
+        assert!(rewards[..rewards.len() - 1].iter().all(|&r| r == -1.0));
+        assert_eq!(tr.terminals().iter().filter(|&&t| t).count(), 1);
+    }
+
+    #[test]
+    fn socket_task_validates() {
+        let g = SocketGeometry::standard_with_socket_at(0.0, 0.0);
+        assert!(SocketTask::new(g, 0.0).is_err());
+        assert!(SocketTask::new(g, 0.5).is_err());
+        assert!(SocketTask::new(SocketGeometry { cell: 0.03, ..g }, 0.02).is_err());
+        assert!(
+            SocketTask::new(
+                SocketGeometry {
+                    ring_radius: 0.05,
+                    ..g
+                },
+                0.02
+            )
+            .is_err()
+        );
+        assert!(task().with_socket_at(0.48, 0.0).is_err()); // off the wall's face
+        assert!(task().with_socket_at(0.35, 0.15).is_ok());
+        let bad = SocketStart {
+            truth: Point3::new(0.0, 0.0, 0.0),
+            believed: None,
+        };
+        let mut g = Greedy::new(SpeedLaw::new(Point3::origin(), 0.1, 0.005, 0.02).unwrap());
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let r = run_socket_episode(&task(), &bad, &mut g, &SocketConfig::default(), &mut rng);
+        assert!(r.is_err());
+        let zero = SocketConfig {
+            max_steps: 0,
+            ..SocketConfig::default()
+        };
+        assert!(zero.validate().is_err());
     }
 }
