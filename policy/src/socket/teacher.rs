@@ -1,0 +1,1177 @@
+//! Synthetic teachers for the power-socket search (thesis, section 4.3).
+//!
+//! In the thesis, ten blindfolded people each searched the wall fifteen times for the socket,
+//! starting somewhere in the start region, facing the wall and disoriented, and their searches
+//! were recorded as demonstrations. The teachers here are **synthetic**: scripted searchers
+//! written to behave the way the thesis describes its humans, not recordings of people. Their
+//! habits (speeds, heading noise, certainty thresholds, routes, detours) are drawn from ranges
+//! chosen to describe plausible human habits; they were not tuned to give any ranking of the
+//! policies learned from them.
+//!
+//! Like a blindfolded human, a teacher acts only on what a human has: the belief features (the
+//! most likely position in the socket's frame and the entropy), what the plug feels now
+//! ([`Touch`]), its memory of the current search (its phase, which edges and corners it has
+//! felt, how far it has moved along the wall) and the layout it was told about (the wall's
+//! extent and the socket's place on it, from [`SocketTask::geometry`] and
+//! [`SocketTask::goal`]). It never sees the true position: [`SocketTeacher::act`] has no
+//! argument that holds it.
+//!
+//! ```
+//! use haptic_policy::socket::teacher::{SocketStyle, SocketTeacher};
+//! use haptic_policy::socket::{SocketConfig, SocketStart, SocketTask};
+//! use rand::SeedableRng;
+//!
+//! let task = SocketTask::standard()?;
+//! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+//! let panel = SocketTeacher::panel(&mut rng);
+//! assert_eq!(panel.len(), 10);
+//! // One search by a direct teacher, from in front of the socket's column.
+//! let mut teacher = SocketTeacher::new(SocketStyle::Direct, &mut rng);
+//! let config = SocketConfig { max_steps: 60, ..SocketConfig::default() };
+//! let episode = teacher.demonstrate(&task, &SocketStart::center(&task), &config, &mut rng)?;
+//! assert!(episode.first_contact.is_some()); // it went forward to the wall
+//! assert_eq!(episode.tuples().count(), episode.steps); // it never stands still
+//! # Ok::<(), haptic_policy::Error>(())
+//! ```
+//!
+//! ## How they search
+//! Every teacher first goes forward through the air until it touches the wall; then, by style
+//! ([`SocketStyle`]):
+//! - [`SocketStyle::TopEdge`]: straight up to the top edge, then, by a habit drawn per
+//!   demonstration (30 to 70% of the time, per teacher), along the edge to a top corner and
+//!   from there straight to the socket; otherwise along the edge to the believed socket's
+//!   column and down to the socket's height, which the top edge told it (not trusting the
+//!   belief's side, which it has not localised).
+//! - [`SocketStyle::Corner`]: diagonally up towards the top corner nearer by the belief (the
+//!   preferred one when the belief does not tell, as it does not after a uniform start), along
+//!   whichever edge it meets first to the corner, and straight to the socket once certain.
+//! - [`SocketStyle::Direct`]: straight at the believed socket, following the belief's most
+//!   likely position as it moves.
+//! - [`SocketStyle::Poor`]: any of these routes, searched poorly: noisy headings; fast, sloppy
+//!   moves that slip off the wall's edges; detours that leave the wall (a chance of 1.5 to 3%
+//!   per step on it) and random wandering on it (2 to 4%); slow to trust the belief (a
+//!   certainty it seldom reaches, so that it feels a corner for 25 to 40 steps; half the time
+//!   or more the other top corner too; and after losing the wall, 30 to 60% of the time, a top
+//!   corner again).
+//!
+//! When the socket is not where the belief puts it (the belief has the plug within 2.5 cm of
+//! the socket's centre and it touches nothing), a teacher searches around it: along the
+//! believed height, 25 to 35 cm one way and twice that back, when it knows its height but not
+//! its side; otherwise a growing square spiral (rings 4 to 7 cm apart, out to 10 to 16 cm for
+//! a direct teacher, 6 to 10 cm for the others) around the believed socket. When that fails
+//! too it localises at a top corner (the other one if it has felt one) and heads for the
+//! socket again. A teacher that loses the wall (over an edge, or pulling back by mistake)
+//! backs off it, approaches it again and moves carefully (60% of its speed) for a while.
+//!
+//! The teachers move 1.5 to 2 cm per step in the air and 1.2 to 1.8 cm on the wall, pressing
+//! on it. A careful (not poor) teacher never moves more than 95% of the edge band along `y` or
+//! `z` in a step on the wall (1.4 cm on the standard wall), so it cannot step over an edge
+//! without feeling it; a poor teacher moves 1.3 to 2 cm without that care. Heading noise is a
+//! Gaussian of 0.05 to 0.15 (direct teachers 0.08 to 0.2, poor ones 0.25 to 0.4) added to the
+//! unit heading. Speeds and noise vary by up to 10% and 20% between demonstrations, within 1 to
+//! 2 cm per step; the side and the route are drawn per demonstration.
+//!
+//! ## Certainty
+//! "Certain" is a drop of the entropy below its value at the start by a per-teacher amount:
+//! 4.5 to 5.5 nats (6 to 6.6 for poor teachers), varied by up to 0.2 nats per demonstration.
+//! Measured on the standard task from a uniform start (about -4.6 nats): touching the wall
+//! lowers the entropy by about 1 nat, feeling the top edge by 2.5 to 4, reaching a top corner
+//! by 4 to 6, and a few small moves feeling the corner by up to 6.3 (the motion noise raises
+//! it again as the plug moves on). The teachers ask at a corner: a careful one is usually
+//! certain at once or after a few small moves; one that stays uncertain trusts its belief
+//! anyway after feeling the corner for a while (8 to 20 steps; poor teachers, whose threshold
+//! is seldom reached, 25 to 40).
+//!
+//! ## Measured
+//! The panel of [`SocketTeacher::panel`] (seed 1 of `ChaCha8Rng`), teacher `i` searching from
+//! starts `i, i + 10, ..., i + 140` of [`SocketStart::grid`]`(task, 3, 10, 5)` (the thesis's
+//! 150) on the standard task with [`SocketConfig::default`] (at most 300 steps):
+//!
+//! | teacher | style | found | mean path (m, all 15) | mean steps |
+//! |---|---|---|---|---|
+//! | 0 | TopEdge | 15/15 | 1.53 | 114 |
+//! | 1 | TopEdge | 15/15 | 1.45 | 98 |
+//! | 2 | TopEdge | 15/15 | 1.42 | 98 |
+//! | 3 | Corner | 15/15 | 1.44 | 89 |
+//! | 4 | Corner | 15/15 | 1.51 | 96 |
+//! | 5 | Corner | 15/15 | 1.50 | 102 |
+//! | 6 | Direct | 15/15 | 1.21 | 75 |
+//! | 7 | Direct | 13/15 | 1.64 | 127 |
+//! | 8 | Poor | 9/15 | 3.53 | 244 |
+//! | 9 | Poor | 10/15 | 3.07 | 201 |
+//!
+//! The panel finds the socket in 137 of the 150 searches (91%). Over seeds 1 to 4 it finds it
+//! in 134 to 145 (89 to 97%); the careful teachers in 12 to 15 of 15 with mean paths of 1.2 to
+//! 1.7 m, the poor ones in 9 to 14 with mean paths of 2.5 to 3.6 m, always the two longest.
+//! The 150 searches take about 16,600 to 18,700 control steps: 15 to 25 s in a release build
+//! on one core, as the machine was more or less busy. The filter's step (1 to 1.3 ms) is
+//! nearly all of it; the teachers' own choices take about 15 ms in all. The ignored test
+//! `socket_teacher_panel_numbers` prints these numbers.
+
+use super::{SocketConfig, SocketEpisode, SocketStart, SocketTask, Touch, run_search};
+use crate::table::{gaussian3, normal_pair};
+use crate::{BeliefFeatures, Error, Result};
+use haptic_core::{Vector2, Vector3};
+use rand::{Rng, RngExt};
+
+/// How a teacher searches (section 4.3: the humans localise on the wall's top edge and its
+/// corners, or head for the socket straight away; a few search poorly).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum SocketStyle {
+    /// Forward to the wall and up to its top edge; then, by a habit drawn per demonstration,
+    /// along the edge to a top corner and from there straight to the socket, or down to the
+    /// believed socket height and along it.
+    TopEdge,
+    /// Forward to the wall, diagonally up to the nearer top corner by the belief (the
+    /// preferred one when the belief does not tell), and straight to the socket once certain.
+    Corner,
+    /// Forward to the wall and straight at the believed socket; when it is not there, a growing
+    /// square spiral around the believed socket, then a top corner to localise.
+    Direct,
+    /// Any of the routes above, searched poorly: noisy headings and fast, sloppy moves that
+    /// slip off the wall's edges, detours that leave the wall, random wandering on it, and slow
+    /// to trust the belief (a stricter certainty, and now and then the other top corner too).
+    Poor,
+}
+
+/// The route a teacher takes in one demonstration.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+enum Plan {
+    /// Up to the top edge, along it to a top corner, then to the socket.
+    #[default]
+    TopCorner,
+    /// Up to the top edge, down to the believed socket height, then along it.
+    TopColumn,
+    /// Diagonally up to a top corner, then to the socket.
+    Corner,
+    /// Straight at the believed socket, then a spiral.
+    Direct,
+}
+
+/// The phase of a teacher's search.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+enum Phase {
+    /// Forward, through the air, to the wall.
+    #[default]
+    Approach,
+    /// Up the wall to its top edge.
+    Climb,
+    /// Along the top edge to the believed socket's column.
+    Column,
+    /// To a top corner: diagonally up until an edge is felt, then along it.
+    ToCorner,
+    /// At a corner: feeling it with small moves until certain (or out of patience).
+    FeelCorner,
+    /// On the wall, straight at the believed socket.
+    ToSocket,
+    /// Along the believed socket height, one way and then the other.
+    Sweep,
+    /// A growing square spiral around the point where the socket was believed to be.
+    Spiral,
+    /// Contact lost unexpectedly: back off the wall, then approach it again.
+    Recover,
+    /// A detour off the wall in a random direction.
+    Detour,
+    /// Wandering on the wall in a random direction.
+    Wander,
+}
+
+impl Phase {
+    /// Whether the teacher expects to be on the wall in this phase.
+    fn on_wall(self) -> bool {
+        !matches!(self, Phase::Approach | Phase::Recover | Phase::Detour)
+    }
+}
+
+/// A teacher's habits: drawn per teacher, varied a little per demonstration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Habits {
+    /// Step in the air (metres).
+    air_speed: f64,
+    /// Step on the wall (metres).
+    wall_speed: f64,
+    /// Heading noise: the standard deviation of a Gaussian added to the unit heading.
+    noise: f64,
+    /// The push into the wall of a move on it, relative to its sideways part.
+    press: f64,
+    /// Entropy drop below the start's (nats) that counts as certain.
+    drop: f64,
+    /// Steps spent feeling a corner before trusting the belief anyway.
+    patience: usize,
+    /// Preferred side: `1` right (`+y`), `-1` left.
+    side: f64,
+    /// Chance of taking the preferred side in a demonstration.
+    keep_side: f64,
+    /// Chance of going on from the top edge to a corner (rather than down to the socket's
+    /// height).
+    corner_bias: f64,
+    /// Sideways part of the diagonal towards a top corner, relative to its upward part.
+    lean: f64,
+    /// Spacing of the search spiral's rings (metres).
+    spiral_step: f64,
+    /// Half-width of the spiral before giving up on it (metres).
+    spiral_reach: f64,
+    /// Half-length of a sweep along the socket's height (metres).
+    sweep: f64,
+    /// Per-step chance of a detour off the wall.
+    detour: f64,
+    /// Per-step chance of wandering on the wall.
+    wander: f64,
+    /// Chance of checking the other top corner before trusting the belief.
+    second_corner: f64,
+    /// Chance of localising again at a top corner after losing the wall.
+    distrust: f64,
+}
+
+/// The layout a teacher knows, in the socket's frame (the frame of the belief features).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Layout {
+    /// The wall's face, `x`.
+    face: f64,
+    /// The wall's extent in `y`.
+    y: (f64, f64),
+    /// The wall's extent in `z`.
+    z: (f64, f64),
+    /// Edges are felt within this distance (metres).
+    band: f64,
+}
+
+/// What a teacher remembers of the current search.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Memory {
+    plan: Plan,
+    phase: Phase,
+    /// The phase to go on with after a recovery, a detour or a wander.
+    resume: Option<Phase>,
+    /// Steps in the current phase.
+    steps: usize,
+    /// Steps in the search.
+    total: usize,
+    /// Distance moved along the wall in the current phase or leg (metres, as commanded).
+    odo: f64,
+    /// The entropy at the start.
+    u0: Option<f64>,
+    /// The side of this search's corner (`1` right, `-1` left).
+    side: f64,
+    /// Turn of the spiral (`1` or `-1`).
+    hand: f64,
+    /// The top edge has been felt.
+    top_known: bool,
+    /// A side edge has been felt.
+    side_known: bool,
+    /// Corners felt.
+    corners: usize,
+    /// The other top corner has been checked (poor teachers).
+    checked: bool,
+    /// Times the socket was not where it was believed.
+    misses: usize,
+    /// Legs of the spiral or the sweep done.
+    leg: usize,
+    /// Current sweep direction (`1` right, `-1` left).
+    sweep_dir: f64,
+    /// A committed direction (recovery, detour, wander) and its length in steps.
+    heading: Vector3,
+    length: usize,
+    /// Steps of careful (slower) moves left after a slip.
+    careful: usize,
+    /// The last command (metres).
+    last: Vector3,
+}
+
+impl Memory {
+    fn enter(&mut self, phase: Phase) {
+        self.phase = phase;
+        self.steps = 0;
+        self.odo = 0.0;
+        self.leg = 0;
+    }
+}
+
+/// A move chosen by a phase.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Move {
+    /// Along the wall's plane (`y`, `z`), pressing on it, at `scale` times the wall speed.
+    Wall(Vector2, f64),
+    /// Through the air, at the air speed.
+    Air(Vector3),
+}
+
+/// A synthetic socket-search teacher (see the module docs): its style, its randomised habits
+/// and its memory of the current search.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SocketTeacher {
+    style: SocketStyle,
+    habits: Habits,
+    /// The habits of the current demonstration.
+    today: Habits,
+    /// The largest step along the wall (metres): below the edge band for careful teachers.
+    wall_cap: f64,
+    layout: Option<Layout>,
+    memory: Memory,
+}
+
+fn uniform(rng: &mut dyn Rng, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * rng.random::<f64>()
+}
+
+fn unit3(v: Vector3) -> Vector3 {
+    let n = v.norm();
+    if n > 1e-12 { v / n } else { Vector3::zeros() }
+}
+
+fn unit2(v: Vector2) -> Vector2 {
+    let n = v.norm();
+    if n > 1e-12 { v / n } else { Vector2::zeros() }
+}
+
+/// The believed socket is taken as missed when the belief puts the plug this close (metres,
+/// in the wall's plane) to the socket's centre without touching the socket.
+const ARRIVE: f64 = 0.025;
+
+/// Steps of pulling back off the wall in a recovery.
+const BACK_STEPS: usize = 3;
+
+/// Steps of careful moves after a slip off the wall.
+const CAREFUL_STEPS: usize = 12;
+
+impl SocketTeacher {
+    /// A teacher of the given style, its habits drawn at random (module docs): its speed (1.5
+    /// to 2 cm per step in the air, 1.2 to 1.8 cm on the wall, 1.3 to 2 cm for a poor teacher),
+    /// heading noise, how certain it must be and how long it feels a corner, its preferred
+    /// side, how often it goes from the top edge to a corner, its spiral and sweep, and (poor
+    /// teachers) how often it makes detours, wanders, checks the other corner or distrusts its
+    /// belief.
+    pub fn new(style: SocketStyle, rng: &mut dyn Rng) -> Self {
+        let poor = style == SocketStyle::Poor;
+        let habits = Habits {
+            air_speed: uniform(rng, 0.015, 0.02),
+            wall_speed: if poor {
+                uniform(rng, 0.013, 0.02)
+            } else {
+                uniform(rng, 0.012, 0.018)
+            },
+            noise: match style {
+                SocketStyle::Poor => uniform(rng, 0.25, 0.4),
+                SocketStyle::Direct => uniform(rng, 0.08, 0.2),
+                _ => uniform(rng, 0.05, 0.15),
+            },
+            press: uniform(rng, 0.2, 0.4),
+            drop: if poor {
+                uniform(rng, 6.0, 6.6)
+            } else {
+                uniform(rng, 4.5, 5.5)
+            },
+            patience: if poor {
+                25 + (rng.random::<f64>() * 15.0) as usize
+            } else {
+                8 + (rng.random::<f64>() * 12.0) as usize
+            },
+            side: if rng.random::<f64>() < 0.5 { -1.0 } else { 1.0 },
+            keep_side: uniform(rng, 0.6, 0.9),
+            corner_bias: uniform(rng, 0.3, 0.7),
+            lean: uniform(rng, 0.7, 1.5),
+            spiral_step: uniform(rng, 0.04, 0.07),
+            spiral_reach: if style == SocketStyle::Direct {
+                uniform(rng, 0.1, 0.16)
+            } else {
+                uniform(rng, 0.06, 0.1)
+            },
+            sweep: uniform(rng, 0.25, 0.35),
+            detour: if poor { uniform(rng, 0.015, 0.03) } else { 0.0 },
+            wander: if poor { uniform(rng, 0.02, 0.04) } else { 0.0 },
+            second_corner: if poor { uniform(rng, 0.5, 0.8) } else { 0.0 },
+            distrust: if poor { uniform(rng, 0.3, 0.6) } else { 0.0 },
+        };
+        SocketTeacher {
+            style,
+            habits,
+            today: habits,
+            wall_cap: f64::INFINITY,
+            layout: None,
+            memory: Memory::default(),
+        }
+    }
+
+    /// The panel of the thesis's size, 10 teachers, each with its own habits: 3
+    /// [`SocketStyle::TopEdge`], 3 [`SocketStyle::Corner`], 2 [`SocketStyle::Direct`] and 2
+    /// [`SocketStyle::Poor`], in that order.
+    pub fn panel(rng: &mut dyn Rng) -> Vec<SocketTeacher> {
+        [
+            (SocketStyle::TopEdge, 3),
+            (SocketStyle::Corner, 3),
+            (SocketStyle::Direct, 2),
+            (SocketStyle::Poor, 2),
+        ]
+        .iter()
+        .flat_map(|&(s, n)| std::iter::repeat_n(s, n))
+        .map(|s| SocketTeacher::new(s, rng))
+        .collect()
+    }
+
+    /// The teacher's style.
+    pub fn style(&self) -> SocketStyle {
+        self.style
+    }
+
+    /// Starts a new search on `task`: forgets the last one, takes the task's layout (the
+    /// wall, the socket's place on it: what the teacher was told), and draws the habits of this
+    /// demonstration (speeds and noise varied by up to 10% and 20%, within 1 to 2 cm per step;
+    /// the certainty by up to 0.2 nats; the side and the route).
+    pub fn begin(&mut self, task: &SocketTask, rng: &mut dyn Rng) {
+        let g = task.geometry();
+        let c = task.goal();
+        let layout = Layout {
+            face: g.wall.min().x - c.x,
+            y: (g.wall.min().y - c.y, g.wall.max().y - c.y),
+            z: (g.wall.min().z - c.z, g.wall.max().z - c.z),
+            band: g.edge_band,
+        };
+        self.layout = Some(layout);
+        self.wall_cap = if self.style == SocketStyle::Poor {
+            f64::INFINITY
+        } else {
+            0.95 * layout.band
+        };
+        let h = self.habits;
+        let mut today = h;
+        today.air_speed = (h.air_speed * uniform(rng, 0.9, 1.1)).clamp(0.01, 0.02);
+        today.wall_speed = (h.wall_speed * uniform(rng, 0.9, 1.1)).clamp(0.01, 0.02);
+        today.noise *= uniform(rng, 0.8, 1.2);
+        today.drop += uniform(rng, -0.2, 0.2);
+        self.today = today;
+        let side = if rng.random::<f64>() < h.keep_side {
+            h.side
+        } else {
+            -h.side
+        };
+        let corner = rng.random::<f64>() < h.corner_bias;
+        let plan = match self.style {
+            SocketStyle::TopEdge if corner => Plan::TopCorner,
+            SocketStyle::TopEdge => Plan::TopColumn,
+            SocketStyle::Corner => Plan::Corner,
+            SocketStyle::Direct => Plan::Direct,
+            SocketStyle::Poor => match rng.random::<f64>() {
+                u if u < 0.35 => Plan::Corner,
+                u if u < 0.65 => Plan::TopCorner,
+                u if u < 0.85 => Plan::TopColumn,
+                _ => Plan::Direct,
+            },
+        };
+        self.memory = Memory {
+            plan,
+            side,
+            sweep_dir: side,
+            hand: if rng.random::<f64>() < 0.5 { -1.0 } else { 1.0 },
+            ..Memory::default()
+        };
+    }
+
+    /// Runs one search with this teacher through the episode loop of the policies
+    /// ([`run_search`]), starting a new search first ([`SocketTeacher::begin`]).
+    pub fn demonstrate(
+        &mut self,
+        task: &SocketTask,
+        start: &SocketStart,
+        config: &SocketConfig,
+        rng: &mut dyn Rng,
+    ) -> Result<SocketEpisode> {
+        self.begin(task, rng);
+        run_search(
+            task,
+            start,
+            &mut |b, t, d, r| self.act(b, t, d, r),
+            config,
+            rng,
+        )
+    }
+
+    /// The teacher's next displacement (metres) from what it has: the belief features (socket
+    /// frame), the felt reading, the current direction of motion (checked, not otherwise used)
+    /// and its memory of the search. It never sees the true position. Errors: `InvalidData`
+    /// on non-finite inputs, or before [`SocketTeacher::begin`].
+    pub fn act(
+        &mut self,
+        belief: &BeliefFeatures<3>,
+        touch: &Touch,
+        direction: &Vector3,
+        rng: &mut dyn Rng,
+    ) -> Result<Vector3> {
+        let finite = belief.map.iter().all(|v| v.is_finite())
+            && belief.entropy.is_finite()
+            && direction.iter().all(|v| v.is_finite());
+        if !finite {
+            return Err(Error::InvalidData {
+                what: "a socket teacher's inputs",
+                reason: format!(
+                    "belief and direction must be finite, got {belief:?} and {direction:?}"
+                ),
+            });
+        }
+        let Some(layout) = self.layout else {
+            return Err(Error::InvalidData {
+                what: "a socket teacher's inputs",
+                reason: "no task yet: call begin (or demonstrate) first".into(),
+            });
+        };
+        let h = self.today;
+        let m = &mut self.memory;
+        m.u0.get_or_insert(belief.entropy);
+        m.steps += 1;
+        m.total += 1;
+        m.careful = m.careful.saturating_sub(1);
+        if touch.contact {
+            m.top_known |= touch.up;
+            m.side_known |= touch.left || touch.right;
+        }
+        if m.phase.on_wall() && !touch.contact {
+            // Slipped off the wall (over an edge, or pulled back): back off, then come again.
+            let lateral = unit2(m.last.yz());
+            let inward = if lateral == Vector2::zeros() {
+                unit2(-belief.map.coords.yz())
+            } else {
+                -lateral
+            };
+            m.heading = Vector3::new(-1.0, 0.5 * inward.x, 0.5 * inward.y);
+            m.resume = Some(match m.phase {
+                Phase::Wander => m.resume.unwrap_or(Phase::ToSocket),
+                p => p,
+            });
+            m.enter(Phase::Recover);
+        } else if h.detour > 0.0 || h.wander > 0.0 {
+            let settled = m.phase.on_wall() && m.phase != Phase::Wander;
+            let u = rng.random::<f64>();
+            if settled && u < h.detour + h.wander {
+                let a = uniform(rng, 0.0, std::f64::consts::TAU);
+                m.resume = Some(m.phase);
+                if u < h.detour {
+                    m.heading = Vector3::new(-0.1, a.cos(), a.sin());
+                    m.length = 6 + (rng.random::<f64>() * 10.0) as usize;
+                    m.enter(Phase::Detour);
+                } else {
+                    m.heading = Vector3::new(0.0, a.cos(), a.sin());
+                    m.length = 4 + (rng.random::<f64>() * 10.0) as usize;
+                    m.enter(Phase::Wander);
+                }
+            }
+        }
+        // A phase may hand over to another within the step; a few hand-overs at most.
+        let mut chosen = None;
+        for _ in 0..6 {
+            chosen = self.heading(&layout, belief, touch, rng);
+            if chosen.is_some() {
+                break;
+            }
+        }
+        let chosen = chosen.unwrap_or(Move::Wall(Vector2::new(0.0, 1.0), 1.0));
+        let v = self.command(chosen, rng);
+        let m = &mut self.memory;
+        if let Move::Wall(..) = chosen {
+            m.odo += v.yz().norm();
+        }
+        m.last = v;
+        Ok(v)
+    }
+
+    /// The displacement of a move: noisy heading, the teacher's speed.
+    fn command(&self, chosen: Move, rng: &mut dyn Rng) -> Vector3 {
+        let h = &self.today;
+        let slow = if self.memory.careful > 0 { 0.6 } else { 1.0 };
+        match chosen {
+            Move::Air(d) => {
+                let d = unit3(d);
+                let noisy = unit3(d + gaussian3(rng, Vector3::repeat(h.noise)));
+                let u = if noisy == Vector3::zeros() { d } else { noisy };
+                let u = if u == Vector3::zeros() {
+                    Vector3::x()
+                } else {
+                    u
+                };
+                u * h.air_speed * slow
+            }
+            Move::Wall(d, scale) => {
+                let d = unit2(d);
+                let (a, b) = normal_pair(rng);
+                let (c, _) = normal_pair(rng);
+                let noisy = unit2(d + Vector2::new(a, b) * h.noise);
+                let u = if noisy == Vector2::zeros() { d } else { noisy };
+                let u = if u == Vector2::zeros() {
+                    Vector2::new(0.0, 1.0)
+                } else {
+                    u
+                };
+                // No part along `y` or `z` longer than the cap: a careful teacher cannot step
+                // over an edge's band without feeling it.
+                let speed = h.wall_speed * scale * slow;
+                let speed = speed.min(self.wall_cap / u.x.abs().max(u.y.abs()));
+                // Pressing on, less noisy than the sideways heading.
+                let x = h.press + 0.6 * h.noise * c;
+                Vector3::new(x * speed, u.x * speed, u.y * speed)
+            }
+        }
+    }
+
+    /// Whether the belief is certain enough: its entropy has dropped by the teacher's amount.
+    fn certain(&self, entropy: f64) -> bool {
+        self.memory.u0.unwrap_or(entropy) - entropy >= self.today.drop
+    }
+
+    /// The first phase on the wall of this search's route.
+    fn on_contact(&self) -> Phase {
+        match self.memory.plan {
+            Plan::TopCorner | Plan::TopColumn => Phase::Climb,
+            Plan::Corner => Phase::ToCorner,
+            Plan::Direct => Phase::ToSocket,
+        }
+    }
+
+    /// The socket was not found where it was searched for: localise again at a top corner
+    /// (the other one if a corner has been felt), or, after several misses, search again.
+    fn relocalise(&mut self) {
+        let m = &mut self.memory;
+        m.misses += 1;
+        if m.misses > 3 {
+            m.enter(Phase::Spiral);
+            return;
+        }
+        if m.corners > 0 {
+            m.side = -m.side;
+        }
+        m.enter(Phase::ToCorner);
+    }
+
+    /// The move of the current phase, or `None` after a hand-over to another phase.
+    fn heading(
+        &mut self,
+        lay: &Layout,
+        belief: &BeliefFeatures<3>,
+        touch: &Touch,
+        rng: &mut dyn Rng,
+    ) -> Option<Move> {
+        let map = belief.map;
+        let h = self.today;
+        let phase = self.memory.phase;
+        let s = self.memory.side;
+        // The side edge of this search's corner, and the other one.
+        let (near, far) = if s > 0.0 {
+            (touch.right, touch.left)
+        } else {
+            (touch.left, touch.right)
+        };
+        // Along the top edge in `y` direction `t`, keeping the edge felt.
+        let along_top = |t: f64| {
+            let dz = if touch.up { -0.15 } else { 0.6 };
+            Move::Wall(Vector2::new(t, dz), 1.0)
+        };
+        match phase {
+            Phase::Approach => {
+                if touch.contact {
+                    let mut next = self.memory.resume.take().unwrap_or(self.on_contact());
+                    let m = &mut self.memory;
+                    if m.steps > 1 && m.total > m.steps && rng.random::<f64>() < h.distrust {
+                        // Back on the wall after losing it: not trusting the belief any more,
+                        // localise again at a top corner.
+                        m.corners = 0;
+                        next = Phase::ToCorner;
+                    }
+                    if next == Phase::ToCorner && m.corners == 0 && map.y.abs() > 0.05 {
+                        // The nearer top corner by the belief, when it tells.
+                        m.side = map.y.signum();
+                    }
+                    m.enter(next);
+                    return None;
+                }
+                // Where the belief is beside or above the wall, first get in front of it.
+                let m = 0.03;
+                let target = Vector2::new(
+                    map.y.clamp(lay.y.0 + m, lay.y.1 - m),
+                    map.z.clamp(lay.z.0 + m, lay.z.1 - m),
+                );
+                let aside = target - map.coords.yz();
+                if aside.norm() > 0.005 {
+                    let back = if map.x > lay.face - 0.012 { -1.0 } else { 0.0 };
+                    let a = unit2(aside);
+                    return Some(Move::Air(Vector3::new(back, a.x, a.y)));
+                }
+                Some(Move::Air(Vector3::x()))
+            }
+            Phase::Climb => {
+                let m = &mut self.memory;
+                if touch.up {
+                    let next = match m.plan {
+                        Plan::TopColumn => Phase::Column,
+                        _ => Phase::ToCorner,
+                    };
+                    m.enter(next);
+                    return None;
+                }
+                if touch.left || touch.right {
+                    // At a side edge: its top corner is the nearer one.
+                    m.side = if touch.right { 1.0 } else { -1.0 };
+                    m.enter(Phase::ToCorner);
+                    return None;
+                }
+                if m.steps > 80 {
+                    m.enter(Phase::ToSocket);
+                    return None;
+                }
+                Some(Move::Wall(Vector2::new(0.0, 1.0), 1.0))
+            }
+            Phase::Column => {
+                let m = &mut self.memory;
+                if map.y.abs() <= 0.03 || m.steps > 40 {
+                    m.enter(Phase::ToSocket);
+                    return None;
+                }
+                Some(along_top(-map.y.signum()))
+            }
+            Phase::ToCorner => {
+                let m = &mut self.memory;
+                if far && !near {
+                    // The other side's edge: its corner is nearer.
+                    m.side = -s;
+                    return None;
+                }
+                if touch.up && near {
+                    m.corners += 1;
+                    m.enter(Phase::FeelCorner);
+                    return None;
+                }
+                if m.steps > 150 {
+                    // Lost along the edges: turn round.
+                    m.side = -s;
+                    m.steps = 0;
+                }
+                let s = m.side;
+                Some(if touch.up {
+                    along_top(s)
+                } else if near {
+                    Move::Wall(Vector2::new(-0.15 * s, 1.0), 1.0)
+                } else {
+                    Move::Wall(Vector2::new(h.lean * s, 1.0), 1.0)
+                })
+            }
+            Phase::FeelCorner => {
+                if self.certain(belief.entropy) || self.memory.steps > h.patience {
+                    let m = &mut self.memory;
+                    if m.corners == 1 && !m.checked && rng.random::<f64>() < h.second_corner {
+                        // Not yet trusting it: the other top corner too.
+                        m.checked = true;
+                        m.side = -s;
+                        m.enter(Phase::ToCorner);
+                    } else {
+                        m.enter(Phase::ToSocket);
+                    }
+                    return None;
+                }
+                let dy = if near { -s } else { s };
+                let dz = if touch.up { -1.0 } else { 1.0 };
+                Some(Move::Wall(Vector2::new(dy, dz), 0.4))
+            }
+            Phase::ToSocket => {
+                let m = &mut self.memory;
+                // Knowing the height from the top edge but not the side, only the height is
+                // trusted.
+                let known_y = m.side_known || m.corners > 0;
+                let known_z = m.top_known || m.corners > 0;
+                let dy = if known_y || !known_z { -map.y } else { 0.0 };
+                let d = Vector2::new(dy, -map.z);
+                if d.norm() < ARRIVE || m.steps > 150 {
+                    let next = if m.top_known && !known_y {
+                        Phase::Sweep
+                    } else {
+                        Phase::Spiral
+                    };
+                    m.enter(next);
+                    return None;
+                }
+                Some(Move::Wall(d, 1.0))
+            }
+            Phase::Sweep => {
+                let m = &mut self.memory;
+                let len = if m.leg == 0 { h.sweep } else { 2.0 * h.sweep };
+                let edge = if m.sweep_dir > 0.0 {
+                    touch.right
+                } else {
+                    touch.left
+                };
+                if m.odo >= len || edge {
+                    m.leg += 1;
+                    m.odo = 0.0;
+                    m.sweep_dir = -m.sweep_dir;
+                    if m.leg >= 2 {
+                        if m.corners == 0 {
+                            self.relocalise();
+                        } else {
+                            m.enter(Phase::Spiral);
+                        }
+                        return None;
+                    }
+                }
+                let dz = (-map.z / 0.04).clamp(-1.0, 1.0) * 0.5;
+                Some(Move::Wall(Vector2::new(m.sweep_dir, dz), 1.0))
+            }
+            Phase::Spiral => {
+                let m = &mut self.memory;
+                let reach = h.spiral_reach * (1.0 + m.misses.saturating_sub(3) as f64);
+                let mut len = h.spiral_step * (m.leg / 2 + 1) as f64;
+                if m.odo >= len {
+                    m.leg += 1;
+                    m.odo = 0.0;
+                    len = h.spiral_step * (m.leg / 2 + 1) as f64;
+                }
+                if len > 2.0 * reach {
+                    self.relocalise();
+                    return None;
+                }
+                let d = match m.leg % 4 {
+                    0 => Vector2::new(1.0, 0.0),
+                    1 => Vector2::new(0.0, m.hand),
+                    2 => Vector2::new(-1.0, 0.0),
+                    _ => Vector2::new(0.0, -m.hand),
+                };
+                Some(Move::Wall(d, 1.0))
+            }
+            Phase::Recover => {
+                let m = &mut self.memory;
+                if m.steps <= BACK_STEPS {
+                    return Some(Move::Air(m.heading));
+                }
+                m.careful = CAREFUL_STEPS;
+                m.enter(Phase::Approach);
+                None
+            }
+            Phase::Detour => {
+                let m = &mut self.memory;
+                if m.steps <= 2 {
+                    return Some(Move::Air(-Vector3::x()));
+                }
+                if m.steps > m.length {
+                    m.enter(Phase::Approach);
+                    return None;
+                }
+                Some(Move::Air(m.heading))
+            }
+            Phase::Wander => {
+                let m = &mut self.memory;
+                if m.steps > m.length {
+                    let next = m.resume.take().unwrap_or(Phase::ToSocket);
+                    m.enter(next);
+                    return None;
+                }
+                Some(Move::Wall(m.heading.yz(), 1.0))
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// The standard task, built once (its likelihood tables take a while unoptimised).
+    fn task() -> &'static SocketTask {
+        static TASK: std::sync::OnceLock<SocketTask> = std::sync::OnceLock::new();
+        TASK.get_or_init(|| SocketTask::standard().unwrap())
+    }
+
+    /// An episode with the teacher's raw commands (before the contact rule) and the inputs
+    /// it chose them on.
+    type Recorded = (
+        SocketEpisode,
+        Vec<(BeliefFeatures<3>, Touch, Vector3)>,
+        Vec<Vector3>,
+    );
+
+    fn record(
+        teacher: &mut SocketTeacher,
+        task: &SocketTask,
+        start: &SocketStart,
+        config: &SocketConfig,
+        rng: &mut ChaCha8Rng,
+    ) -> Recorded {
+        let (mut inputs, mut raw) = (Vec::new(), Vec::new());
+        let ep = run_search(
+            task,
+            start,
+            &mut |b, t, d, r| {
+                inputs.push((*b, *t, *d));
+                let v = teacher.act(b, t, d, r)?;
+                raw.push(v);
+                Ok(v)
+            },
+            config,
+            rng,
+        )
+        .unwrap();
+        (ep, inputs, raw)
+    }
+
+    #[test]
+    fn socket_teacher_panel_is_mixed() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let panel = SocketTeacher::panel(&mut rng);
+        assert_eq!(panel.len(), 10);
+        let count = |s| panel.iter().filter(|t| t.style() == s).count();
+        assert_eq!(
+            [
+                count(SocketStyle::TopEdge),
+                count(SocketStyle::Corner),
+                count(SocketStyle::Direct),
+                count(SocketStyle::Poor)
+            ],
+            [3, 3, 2, 2]
+        );
+        // Habits differ between teachers of one style.
+        assert_ne!(panel[0].habits, panel[1].habits);
+        for t in &panel {
+            let h = &t.habits;
+            assert!((0.01..=0.02).contains(&h.air_speed) && (0.01..=0.02).contains(&h.wall_speed));
+        }
+    }
+
+    #[test]
+    fn socket_teacher_demonstrations_are_reproducible() {
+        let task = task();
+        let config = SocketConfig {
+            max_steps: 30,
+            ..SocketConfig::default()
+        };
+        let start = SocketStart::grid(task, 3, 10, 5)[17];
+        let run = |seed| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let mut panel = SocketTeacher::panel(&mut rng);
+            let poor = panel.last_mut().unwrap();
+            poor.demonstrate(task, &start, &config, &mut rng).unwrap()
+        };
+        let (a, b, c) = (run(5), run(5), run(6));
+        assert_eq!(a, b);
+        assert_ne!(a.commands, c.commands);
+    }
+
+    #[test]
+    fn socket_teacher_commands_are_finite_and_nonzero() {
+        let task = task();
+        let config = SocketConfig {
+            max_steps: 100,
+            ..SocketConfig::default()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let starts = SocketStart::grid(task, 3, 10, 5);
+        for (k, style) in [SocketStyle::Poor, SocketStyle::Direct]
+            .into_iter()
+            .enumerate()
+        {
+            let mut teacher = SocketTeacher::new(style, &mut rng);
+            teacher.begin(task, &mut rng);
+            let (ep, _, raw) = record(&mut teacher, task, &starts[40 + 70 * k], &config, &mut rng);
+            assert_eq!(raw.len(), ep.steps);
+            for v in raw.iter().chain(&ep.commands) {
+                assert!(v.iter().all(|x| x.is_finite()) && v.norm() > 1e-4, "{v:?}");
+                // At most 2 cm along the wall or through the air (with a push into the wall).
+                assert!(v.norm() <= 0.03, "{v:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn socket_teacher_demonstrations_give_tuples() {
+        let task = task();
+        let config = SocketConfig {
+            max_steps: 40,
+            ..SocketConfig::default()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut teacher = SocketTeacher::new(SocketStyle::TopEdge, &mut rng);
+        let ep = teacher
+            .demonstrate(task, &SocketStart::right(task), &config, &mut rng)
+            .unwrap();
+        let tuples: Vec<_> = ep.tuples().collect();
+        assert_eq!(tuples.len(), ep.steps);
+        assert!(ep.steps > 30);
+        for ((dir, f), g) in tuples.iter().zip(&ep.features) {
+            assert!((dir.norm() - 1.0).abs() < 1e-9);
+            assert_eq!(f, g);
+        }
+        // Forward to the wall first, then along it.
+        assert!(tuples[0].0.x > 0.8);
+        assert!(ep.first_contact.is_some());
+    }
+
+    #[test]
+    fn socket_teacher_commands_do_not_depend_on_the_truth() {
+        let task = task();
+        let config = SocketConfig {
+            max_steps: 45,
+            ..SocketConfig::default()
+        };
+        // From two true starts with the same prior, the same seed gives the same commands
+        // until what the plug feels differs.
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let teacher = SocketTeacher::new(SocketStyle::Direct, &mut rng);
+        let runs: Vec<Recorded> = [SocketStart::center(task), SocketStart::left(task)]
+            .iter()
+            .map(|start| {
+                let mut t = teacher.clone();
+                let mut r = ChaCha8Rng::seed_from_u64(12);
+                t.begin(task, &mut r);
+                record(&mut t, task, start, &config, &mut r)
+            })
+            .collect();
+        let (a, b) = (&runs[0], &runs[1]);
+        assert_ne!(a.0.path, b.0.path);
+        let same =
+            a.0.touches
+                .iter()
+                .zip(&b.0.touches)
+                .take_while(|(x, y)| x == y)
+                .count();
+        // Through the approach and the first moves on the wall.
+        assert!(same > 25, "{same}");
+        let n = same.min(a.2.len()).min(b.2.len());
+        assert_eq!(a.2[..n], b.2[..n]);
+        // The same inputs, up to the rounding of displacements measured at different places.
+        for ((fa, ta, da), (fb, tb, db)) in a.1[..n].iter().zip(&b.1[..n]) {
+            assert_eq!((fa.map, ta), (fb.map, tb));
+            assert!((fa.entropy - fb.entropy).abs() < 1e-9 && (da - db).norm() < 1e-9);
+        }
+        // The commands are a function of the inputs, the memory and the generator: replaying
+        // the inputs of a search into the same teacher gives its commands, with no world.
+        let mut t = teacher.clone();
+        let mut r = ChaCha8Rng::seed_from_u64(12);
+        t.begin(task, &mut r);
+        for ((belief, touch, direction), v) in b.1.iter().zip(&b.2) {
+            assert_eq!(t.act(belief, touch, direction, &mut r).unwrap(), *v);
+        }
+    }
+
+    #[test]
+    fn socket_teacher_rejects_bad_inputs() {
+        let task = task();
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let mut teacher = SocketTeacher::new(SocketStyle::Corner, &mut rng);
+        let belief = BeliefFeatures {
+            map: haptic_core::Point3::new(-0.4, 0.0, 0.1),
+            entropy: -4.6,
+        };
+        let touch = Touch::default();
+        let zero = Vector3::zeros();
+        // Before a task is given.
+        assert!(teacher.act(&belief, &touch, &zero, &mut rng).is_err());
+        teacher.begin(task, &mut rng);
+        let v = teacher.act(&belief, &touch, &zero, &mut rng).unwrap();
+        assert!(v.x > 0.0);
+        let bad = BeliefFeatures {
+            entropy: f64::NAN,
+            ..belief
+        };
+        assert!(teacher.act(&bad, &touch, &zero, &mut rng).is_err());
+        let inf = Vector3::new(f64::INFINITY, 0.0, 0.0);
+        assert!(teacher.act(&belief, &touch, &inf, &mut rng).is_err());
+        let none = SocketConfig {
+            max_steps: 0,
+            ..SocketConfig::default()
+        };
+        let start = SocketStart::center(task);
+        assert!(teacher.demonstrate(task, &start, &none, &mut rng).is_err());
+        let outside = SocketStart {
+            truth: haptic_core::Point3::new(-0.1, 0.0, 0.1),
+            believed: None,
+        };
+        let config = SocketConfig::default();
+        assert!(
+            teacher
+                .demonstrate(task, &outside, &config, &mut rng)
+                .is_err()
+        );
+    }
+
+    /// Every style finds the socket from the centre of the start region (in front of the
+    /// socket's column, 10 cm above it): measured 4 of 4 seeds for every style.
+    #[test]
+    #[cfg_attr(
+        debug_assertions,
+        ignore = "whole searches, slow unoptimised: run with --release"
+    )]
+    fn socket_teacher_each_style_reaches_the_socket_from_the_centre() {
+        let task = task();
+        let config = SocketConfig::default();
+        let start = SocketStart::center(task);
+        for style in [
+            SocketStyle::TopEdge,
+            SocketStyle::Corner,
+            SocketStyle::Direct,
+            SocketStyle::Poor,
+        ] {
+            let reached = (0..4)
+                .filter(|&seed| {
+                    let mut rng = ChaCha8Rng::seed_from_u64(100 + seed);
+                    let mut t = SocketTeacher::new(style, &mut rng);
+                    t.demonstrate(task, &start, &config, &mut rng)
+                        .unwrap()
+                        .reached
+                })
+                .count();
+            assert!(reached >= 2, "{style:?}: {reached} of 4");
+        }
+    }
+
+    /// The numbers of the module docs: the panel over the thesis's 150 starts, 15 per
+    /// teacher. `SEED=n` picks another seed (the docs give the spread over seeds 1 to 4).
+    #[test]
+    #[ignore = "a measurement, 15 to 25 s in release: cargo test --release -p haptic-policy \
+                --lib socket_teacher_panel_numbers -- --ignored --nocapture"]
+    fn socket_teacher_panel_numbers() {
+        let task = task();
+        let starts = SocketStart::grid(task, 3, 10, 5);
+        let config = SocketConfig::default();
+        let seed = std::env::var("SEED")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(1);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut panel = SocketTeacher::panel(&mut rng);
+        let t0 = std::time::Instant::now();
+        let mut rows = Vec::new();
+        for (i, teacher) in panel.iter_mut().enumerate() {
+            let eps: Vec<SocketEpisode> = (0..15)
+                .map(|k| {
+                    teacher
+                        .demonstrate(task, &starts[i + 10 * k], &config, &mut rng)
+                        .unwrap()
+                })
+                .collect();
+            let reached = eps.iter().filter(|e| e.reached).count();
+            let path = eps.iter().map(|e| e.distance).sum::<f64>() / 15.0;
+            let steps = eps.iter().map(|e| e.steps).sum::<usize>();
+            println!(
+                "teacher {i} {:?}: reached {reached}/15, mean path {path:.2} m, mean steps {:.0}",
+                teacher.style(),
+                steps as f64 / 15.0
+            );
+            rows.push((teacher.style(), reached, path, steps));
+        }
+        let reached: usize = rows.iter().map(|r| r.1).sum();
+        let steps: usize = rows.iter().map(|r| r.3).sum();
+        println!(
+            "panel (seed {seed}): reached {reached}/150, {steps} steps, {:.1} s",
+            t0.elapsed().as_secs_f64()
+        );
+        assert!((90..=147).contains(&reached), "{reached} of 150");
+        type Row = (SocketStyle, usize, f64, usize);
+        let (poor, good): (Vec<&Row>, Vec<&Row>) =
+            rows.iter().partition(|r| r.0 == SocketStyle::Poor);
+        let longest = good.iter().map(|r| r.2).fold(0.0, f64::max);
+        let fewest = good.iter().map(|r| r.1).min().unwrap();
+        for r in &good {
+            assert!((1.0..=3.0).contains(&r.2), "{r:?}");
+        }
+        for r in &poor {
+            assert!(
+                r.2 > longest && r.1 <= fewest,
+                "{r:?} against {longest} m, {fewest}/15"
+            );
+        }
+    }
+}
