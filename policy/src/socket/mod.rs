@@ -85,8 +85,6 @@ use haptic_core::{BayesFilter, Cell, Grid3, GridFrame, GridMarginal, Point3, Vec
 use haptic_pmf::{PmfConfig, PointMassFilter};
 use rand::{Rng, RngExt};
 
-pub mod teacher;
-
 /// The number of distinct readings: five binary features.
 pub const READINGS: usize = 32;
 
