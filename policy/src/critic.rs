@@ -934,14 +934,14 @@ pub fn rescale_unit(values: &[f64]) -> Result<Vec<f64>> {
 /// mixture policy with every sample weighted by its (rescaled) temporal-difference error in
 /// place of `Q^pi`.
 ///
-/// This is [`Gmm::fit_from_means`] with `td_weights` as the sample weights, started from the
-/// means of `initial`: its E step is the responsibility eq. 4.20 and its M step, with
-/// sample weights `q_m`, is exactly the weighted update of eq. 4.19 (means), eq. 4.21
-/// (covariances, about the updated means) and eq. 4.22 (weights, normalised by the total
-/// weight), plus `config.covariance_floor` on the diagonal of every covariance. The initial
-/// mixture enters through its means only (every sample is first assigned to its nearest
-/// mean, as in [`Gmm::fit_from_means`]); its weights and covariances are not used, and
-/// `config.components` is ignored (the number of components is that of `initial`).
+/// This is [`Gmm::fit_from_mixture`] with `td_weights` as the sample weights, started from
+/// `initial` (the policy being improved): the first E step takes the responsibilities
+/// eq. 4.20 of `initial`, and every M step, with sample weights `q_m`, is exactly the
+/// weighted update of eq. 4.19 (means), eq. 4.21 (covariances, about the updated means) and
+/// eq. 4.22 (weights, normalised by the total weight), plus `config.covariance_floor` on the
+/// diagonal of every covariance; E and M steps then alternate until the weighted
+/// log-likelihood settles. `config.components` is ignored (the number of components is that
+/// of `initial`). Equal weights leave a mixture that EM has converged on where it is.
 ///
 /// `td_weights` are one per sample, finite and non-negative with a positive total (the output
 /// of [`rescale_unit`]); errors (`InvalidData`) otherwise or when the data's dimension is not
@@ -962,12 +962,7 @@ pub fn q_em(
             ),
         ));
     }
-    let means: Vec<f64> = initial
-        .means()
-        .iter()
-        .flat_map(|m| m.iter().copied())
-        .collect();
-    Gmm::fit_from_means(data, Some(td_weights), &means, config)
+    Gmm::fit_from_mixture(data, Some(td_weights), initial, config)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1668,16 +1663,26 @@ mod tests {
         let x = two_clusters(100, &mut rng);
         let data = Samples::new(&x, 2).unwrap();
         let init = initial(&[[-1.0, 0.0], [1.0, 0.0]]);
-        let config = EmConfig::default();
+        let config = EmConfig {
+            tolerance: 1e-14,
+            max_iterations: 5000,
+            ..EmConfig::default()
+        };
         let means = [-1.0, 0.0, 1.0, 0.0];
         let (em, _) = Gmm::fit_from_means(data, None, &means, &config).unwrap();
         for w in [1.0, 0.5] {
+            // From a rough start, equal weights give EM: the same fixed point.
             let (q, report) = q_em(data, &vec![w; 200], &init, &config).unwrap();
             assert!(report.iterations >= 1);
+            // From EM's own fit, equal weights stay there.
+            let (same, _) = q_em(data, &vec![w; 200], &em, &config).unwrap();
             for k in 0..2 {
-                assert!((q.weights()[k] - em.weights()[k]).abs() < 1e-9);
-                assert!((&q.means()[k] - &em.means()[k]).norm() < 1e-9);
-                assert!((&q.covariances()[k] - &em.covariances()[k]).norm() < 1e-9);
+                assert!((q.weights()[k] - em.weights()[k]).abs() < 1e-7);
+                assert!((&q.means()[k] - &em.means()[k]).norm() < 1e-7);
+                assert!((&q.covariances()[k] - &em.covariances()[k]).norm() < 1e-7);
+                assert!((same.weights()[k] - em.weights()[k]).abs() < 1e-9);
+                assert!((&same.means()[k] - &em.means()[k]).norm() < 1e-9);
+                assert!((&same.covariances()[k] - &em.covariances()[k]).norm() < 1e-9);
             }
         }
         // A dimension mismatch and bad weights are errors.

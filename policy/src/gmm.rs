@@ -1117,6 +1117,61 @@ impl Gmm {
         fit_flat(data, &w, total, initial_means, &config)
     }
 
+    /// Fits by EM started from a whole mixture: the first E step takes the responsibilities
+    /// of `initial` (its weights, means and covariances), then EM runs as in
+    /// [`Gmm::fit`] (`config.components` is ignored: the number of components is that of
+    /// `initial`). With weighted samples every M step is the weighted update; from a mixture
+    /// that EM has converged on, unweighted, EM stays where it is. Deterministic. Errors
+    /// (`InvalidData`) on data of another dimension than `initial` or bad weights.
+    pub fn fit_from_mixture(
+        data: Samples<'_>,
+        weights: Option<&[f64]>,
+        initial: &Gmm,
+        config: &EmConfig,
+    ) -> Result<(Gmm, FitReport)> {
+        let (d, k) = (data.dim(), initial.len());
+        if initial.dim() != d {
+            return Err(invalid(
+                "mixture fit",
+                format!("samples of dimension {d} for a mixture of {}", initial.dim()),
+            ));
+        }
+        let config = EmConfig {
+            components: k,
+            ..*config
+        };
+        config.validate()?;
+        let (w, total) = checked_weights(data.len(), weights, "mixture fit")?;
+        let mut em = Em::default();
+        em.reset(d, k, data.len());
+        let dd = d * d;
+        for c in 0..k {
+            em.weights[c] = initial.weights()[c];
+            em.means[c * d..(c + 1) * d].copy_from_slice(initial.means()[c].as_slice());
+            // Symmetric: the column-major storage is also the row-major matrix.
+            em.covs[c * dd..(c + 1) * dd].copy_from_slice(initial.covariances()[c].as_slice());
+        }
+        em.refresh()?;
+        let floor = config.covariance_floor;
+        let (iterations, converged) = em.run(
+            data.values(),
+            &w,
+            None,
+            total,
+            config.max_iterations,
+            config.tolerance,
+            floor,
+        )?;
+        let gmm = Gmm::from_em(&em)?;
+        let report = FitReport {
+            iterations,
+            log_likelihood: std::mem::take(&mut em.trace),
+            converged,
+            components: gmm.len(),
+        };
+        Ok((gmm, report))
+    }
+
     /// Conditions on the values of the dimensions `given` (eq. 3.10): the mixture over the
     /// other dimensions, in increasing order. Builds a [`Conditioner`]; to condition often on
     /// one split, keep one.
