@@ -24,8 +24,9 @@
 //!
 //! Outputs (in `--out`, default `out/socket_search`): `value_function.png` (the critic over
 //! belief space), `trajectories.png` (each policy's paths seen from the front, per start),
-//! `first_contact.png` (where each policy first touches the wall) and `qem_policy.json` (the
-//! Q-EM mixture, for `haptic_policy::gmm::Gmm::load`). The results of the default run, and
+//! `first_contact.png` (where each policy first touches the wall), and `gmm_policy.json` and
+//! `qem_policy.json` (the GMM and Q-EM mixtures learned from all demonstrations, for
+//! `haptic_policy::gmm::Gmm::load`). The results of the default run, and
 //! what they show, are in `docs/policies.md`.
 
 use std::error::Error as StdError;
@@ -318,6 +319,7 @@ fn main() -> Result<(), Box<dyn StdError>> {
         seed_of(args.seed, &[6]),
     )?;
     let learn_time = t.elapsed();
+    main.gmm.gmm().save(args.out.join("gmm_policy.json"))?;
     main.qem.gmm().save(args.out.join("qem_policy.json"))?;
 
     let mut policies = Policies {

@@ -1133,7 +1133,10 @@ impl Gmm {
         if initial.dim() != d {
             return Err(invalid(
                 "mixture fit",
-                format!("samples of dimension {d} for a mixture of {}", initial.dim()),
+                format!(
+                    "samples of dimension {d} for a mixture of {}",
+                    initial.dim()
+                ),
             ));
         }
         let config = EmConfig {

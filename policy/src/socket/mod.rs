@@ -42,7 +42,10 @@
 //! of radius 2 cm on its face, and a start region of 10 cm x 50 cm x 20 cm in the air 40 to
 //! 50 cm in front of the wall, at and above the socket's height (figure 4.1). The workspace
 //! (the filter's grid, 2 cm cells) reaches 10 cm past the wall's sides and 11 cm past its top
-//! and bottom; its limits stop the plug but are not felt (the arm's reach).
+//! and bottom, and 4 cm behind the wall's face; its limits stop the plug. Its sides, top and
+//! bottom are felt like walls (a frame around the set-up), so that a plug that has passed the
+//! wall's edge is not stopped there without a sensation; its front and back are not felt (a
+//! plug past the wall's edge feels no wall behind it).
 //!
 //! ## Features
 //! [`Touch`] holds the five binary features of the thesis: `contact`, and `left`, `right`,
@@ -50,8 +53,9 @@
 //! face within [`SocketTask::edge_band`] of one of its edges, the direction of that edge is set
 //! (two near a corner); on the socket's face, the direction of the socket's nearby border, and
 //! of the ring where the plug rests on it (the direction from the socket's centre); against a
-//! side of the socket, the direction of the socket. The plug feels a face it touches (within
-//! 1 mm). The search ends when the plug touches the socket (its sides or its face: the
+//! side of the socket, the direction of the socket; against a side, the top or the bottom of the
+//! workspace, contact and that limit's direction. The plug feels a face
+//! it touches (within 1 mm). The search ends when the plug touches the socket (its sides or its face: the
 //! socket's edge is found), the thesis's first condition, evaluated in simulation there too.
 //!
 //! ## Measurement model
@@ -200,7 +204,7 @@ impl SocketGeometry {
             socket: boxed([-0.025, y - 0.04, z - 0.04], [0.0, y + 0.04, z + 0.04]),
             ring_radius: 0.02,
             start: boxed([-0.5, -0.25, 0.0], [-0.4, 0.25, 0.2]),
-            edge_band: 0.015,
+            edge_band: 0.025,
             socket_band: 0.006,
             cell: 0.02,
         }
@@ -443,6 +447,19 @@ impl SocketTask {
                     t.down |= dz < 0.0;
                     t.up |= dz > 0.0;
                 }
+            }
+        }
+        // The workspace's sides, top and bottom are felt like walls, on their side.
+        let room = &g.room;
+        for k in 1..3 {
+            let (lo, hi) = (p[k] - room.min()[k] <= reach, room.max()[k] - p[k] <= reach);
+            t.contact |= lo || hi;
+            if k == 1 {
+                t.left |= lo;
+                t.right |= hi;
+            } else {
+                t.down |= lo;
+                t.up |= hi;
             }
         }
         // Against the socket's sides: the socket is felt in its direction.
@@ -1104,7 +1121,7 @@ mod tests {
         let at = |x, y, z| t.feel(Point3::new(x, y, z));
         assert_eq!(at(-0.2, 0.0, 0.0), Touch::default());
         assert_eq!(at(-0.0005, 0.3, 0.1).code(), 1); // the wall's face, no edge
-        // Within 1.5 cm of the right edge, and of the top right corner.
+        // Within 2.5 cm of the right edge, and of the top right corner.
         assert_eq!(
             at(0.0, 0.49, 0.0),
             Touch {

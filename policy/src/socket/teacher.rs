@@ -65,8 +65,9 @@
 //!
 //! The teachers move 1.5 to 2 cm per step in the air and 1.2 to 1.8 cm on the wall, pressing
 //! on it. A careful (not poor) teacher never moves more than 95% of the edge band along `y` or
-//! `z` in a step on the wall (1.4 cm on the standard wall), so it cannot step over an edge
-//! without feeling it; a poor teacher moves 1.3 to 2 cm without that care. Heading noise is a
+//! `z` in a step on the wall, so it cannot step over an edge without feeling it; a poor
+//! teacher moves 1.3 to 2 cm without that care (on the standard wall, whose edges are felt
+//! within 2.5 cm, no step is long enough to cross that band unfelt). Heading noise is a
 //! Gaussian of 0.05 to 0.15 (direct teachers 0.08 to 0.2, poor ones 0.25 to 0.4) added to the
 //! unit heading. Speeds and noise vary by up to 10% and 20% between demonstrations, within 1 to
 //! 2 cm per step; the side and the route are drawn per demonstration.
