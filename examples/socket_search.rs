@@ -51,7 +51,7 @@ use rayon::prelude::*;
 
 mod support;
 use support::figure::{Figure, Mark, Panel, PanelGrid};
-use support::{progress, seed_of};
+use support::study::{progress, seed_of};
 
 /// Compare Q-EM with the GMM policy and Greedy on the socket search.
 #[derive(Parser, Debug)]
@@ -975,29 +975,29 @@ fn draw_first_contact(
         &path,
         size,
         "Socket search: the first contact with the wall, seen from the front",
-        "every run's first touch of the wall or the socket; ellipses: two standard deviations of \
-         a fitted Gaussian",
+        "each run's first touch; crosses grow from greedy to GMM to Q-EM; ellipses: 2 sd",
     )?;
     for (panel, g) in panels.iter().zip(["center", "right"]) {
         draw_wall(&f, panel, task)?;
-        for (p, &colour) in COLOURS.iter().enumerate() {
+        let start = if g == "center" {
+            SocketStart::center(task)
+        } else {
+            SocketStart::right(task)
+        };
+        // Larger crosses first, so that coincident contacts of several policies all show.
+        for (p, &colour) in COLOURS.iter().enumerate().rev() {
             let pts: Vec<(f64, f64)> = runs
                 .iter()
                 .filter(|r| !r.moved && r.policy == p && r.group == g)
                 .filter_map(|r| r.episode.first_contact.map(|c| (c.y, c.z)))
                 .collect();
             for &q in &pts {
-                panel.mark(&f, q, Mark::Cross(colour), 4)?;
+                panel.mark(&f, q, Mark::Cross(colour), 4 + 3 * p as i32)?;
             }
             if let Some(e) = ellipse(&pts) {
                 panel.line(&f, &e, colour, 2)?;
             }
         }
-        let start = if g == "center" {
-            SocketStart::center(task)
-        } else {
-            SocketStart::right(task)
-        };
         panel.mark(&f, (start.truth.y, start.truth.z), TRUTH, 6)?;
         panel.frame(&f, &format!("{g} start"), "y (cm)", "z (cm)", 0.1)?;
     }

@@ -44,7 +44,7 @@ use rayon::prelude::*;
 
 mod support;
 use support::figure::{Figure, Mark, Panel, PanelGrid};
-use support::{progress, seed_of};
+use support::study::{progress, seed_of};
 
 /// Compare search policies learned from demonstrations with greedy and coastal navigation.
 #[derive(Parser, Debug)]

@@ -1,12 +1,12 @@
-//! Helpers shared by the examples: seeds and a progress bar for the studies, a
+//! Helpers shared by the examples: seeds and a progress bar for the studies ([`study`]), a
 //! dark-blue-to-yellow colour map and a small pixel font (the bitmap backend is built without font support, so titles, axis labels and legends
 //! are drawn with it).
 
 pub mod figure;
+pub mod study;
 
 use std::error::Error as StdError;
 
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -127,26 +127,4 @@ pub fn colour(t: f64) -> RGBColor {
     let f = (t - t0) / (t1 - t0);
     let mix = |k: usize| (c0[k] + f * (c1[k] - c0[k])).round() as u8;
     RGBColor(mix(0), mix(1), mix(2))
-}
-
-/// A seed for one piece of the study, independent of the order in which pieces run.
-pub fn seed_of(seed: u64, parts: &[u64]) -> u64 {
-    // SplitMix64 over the parts.
-    let mut h = seed ^ 0x9e37_79b9_7f4a_7c15;
-    for &p in parts {
-        h = (h ^ p).wrapping_add(0x9e37_79b9_7f4a_7c15);
-        h = (h ^ (h >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        h = (h ^ (h >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        h ^= h >> 31;
-    }
-    h
-}
-
-/// A progress bar on stderr counting searches.
-pub fn progress(len: u64) -> Result<ProgressBar, Box<dyn StdError>> {
-    let bar = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::stderr());
-    bar.set_style(ProgressStyle::with_template(
-        "{msg:>16} {bar:40} {pos}/{len} searches {elapsed} (eta {eta})",
-    )?);
-    Ok(bar)
 }

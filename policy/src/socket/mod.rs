@@ -87,7 +87,8 @@ use crate::{BeliefFeatures, Error, Policy, Result};
 use haptic_core::sensing::AxisBox;
 use haptic_core::{BayesFilter, Cell, Grid3, GridFrame, GridMarginal, Point3, Vector3};
 use haptic_pmf::{PmfConfig, PointMassFilter};
-use rand::{Rng, RngExt};
+use rand::{Rng, RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 /// The number of distinct readings: five binary features.
 pub const READINGS: usize = 32;
@@ -973,7 +974,9 @@ pub fn run_socket_episode<P: Policy<3> + ?Sized>(
 }
 
 /// The episode loop of [`run_socket_episode`] for any searcher, one that may also act on
-/// the felt reading (a teacher). A non-finite displacement is an error.
+/// the felt reading (a teacher). The noise of the measured displacements comes from a
+/// generator seeded by one draw from `rng` at the start; every other draw from `rng` is the
+/// searcher's. A non-finite displacement is an error.
 pub fn run_search(
     task: &SocketTask,
     start: &SocketStart,
@@ -984,6 +987,9 @@ pub fn run_search(
     config.validate()?;
     start.validate(task)?;
     let mut pmf = PointMassFilter::new(task.frame, task.prior(start)?, config.pmf())?;
+    // The measurement noise has its own stream, so that the searcher's draws from `rng` do
+    // not depend on how many steps the world has taken.
+    let mut noise = ChaCha8Rng::seed_from_u64(rng.next_u64());
     let mut restarts = 0;
     let mut observe = |pmf: &mut PointMassFilter<3>, touch: Touch, moved: Option<Vector3>| {
         let step = match moved {
@@ -1044,7 +1050,7 @@ pub fn run_search(
         // The displacement as measured: the true one plus the noise the filter's motion
         // model assumes, `N(0, sigma0^2 + k |v|)` per axis.
         let sd = (config.sigma0 * config.sigma0 + config.k * moved.norm()).sqrt();
-        let measured = moved + crate::table::gaussian3(rng, Vector3::repeat(sd));
+        let measured = moved + crate::table::gaussian3(&mut noise, Vector3::repeat(sd));
         plug = next;
         touch = task.feel(plug);
         observe(&mut pmf, touch, Some(measured))?;

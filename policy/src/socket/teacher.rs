@@ -90,23 +90,21 @@
 //!
 //! | teacher | style | found | mean path (m, all 15) | mean steps |
 //! |---|---|---|---|---|
-//! | 0 | TopEdge | 15/15 | 1.53 | 114 |
-//! | 1 | TopEdge | 15/15 | 1.45 | 98 |
-//! | 2 | TopEdge | 15/15 | 1.42 | 98 |
-//! | 3 | Corner | 15/15 | 1.44 | 89 |
-//! | 4 | Corner | 15/15 | 1.51 | 96 |
-//! | 5 | Corner | 15/15 | 1.50 | 102 |
-//! | 6 | Direct | 15/15 | 1.21 | 75 |
-//! | 7 | Direct | 13/15 | 1.64 | 127 |
-//! | 8 | Poor | 9/15 | 3.53 | 244 |
-//! | 9 | Poor | 10/15 | 3.07 | 201 |
+//! | 0 | TopEdge | 15/15 | 1.55 | 117 |
+//! | 1 | TopEdge | 15/15 | 1.60 | 109 |
+//! | 2 | TopEdge | 15/15 | 1.27 | 88 |
+//! | 3 | Corner | 15/15 | 1.51 | 90 |
+//! | 4 | Corner | 15/15 | 1.44 | 85 |
+//! | 5 | Corner | 15/15 | 1.52 | 102 |
+//! | 6 | Direct | 13/15 | 2.02 | 130 |
+//! | 7 | Direct | 12/15 | 1.56 | 124 |
+//! | 8 | Poor | 8/15 | 3.10 | 227 |
+//! | 9 | Poor | 8/15 | 3.37 | 230 |
 //!
-//! The panel finds the socket in 137 of the 150 searches (91%). Over seeds 1 to 4 it finds it
-//! in 134 to 145 (89 to 97%); the careful teachers in 12 to 15 of 15 with mean paths of 1.2 to
-//! 1.7 m, the poor ones in 9 to 14 with mean paths of 2.5 to 3.6 m, always the two longest.
-//! The 150 searches take about 16,600 to 18,700 control steps: 15 to 25 s in a release build
-//! on one core, as the machine was more or less busy. The filter's step (1 to 1.3 ms) is
-//! nearly all of it; the teachers' own choices take about 15 ms in all. The ignored test
+//! The panel finds the socket in 131 of the 150 searches (87%): the careful teachers in 12 to
+//! 15 of 15 with mean paths of 1.3 to 2 m, the poor ones in 8 each with the two longest paths,
+//! above 3 m. The 150 searches take 19,541 control steps, 23 s in a release build on one core;
+//! the filter's step (about 1 ms) is nearly all of it. The ignored test
 //! `socket_teacher_panel_numbers` prints these numbers.
 
 use super::{SocketConfig, SocketEpisode, SocketStart, SocketTask, Touch, run_search};
@@ -1042,6 +1040,7 @@ mod tests {
         let mut t = teacher.clone();
         let mut r = ChaCha8Rng::seed_from_u64(12);
         t.begin(task, &mut r);
+        r.next_u64(); // the episode's seed of its measurement noise
         for ((belief, touch, direction), v) in b.1.iter().zip(&b.2) {
             assert_eq!(t.act(belief, touch, direction, &mut r).unwrap(), *v);
         }
@@ -1089,7 +1088,8 @@ mod tests {
     }
 
     /// Every style finds the socket from the centre of the start region (in front of the
-    /// socket's column, 10 cm above it): measured 4 of 4 seeds for every style.
+    /// socket's column, 10 cm above it): measured 12 of 12 seeds for the careful styles and 5
+    /// of 12 for the poor one; asserted at 9 and 3.
     #[test]
     #[cfg_attr(
         debug_assertions,
@@ -1105,7 +1105,7 @@ mod tests {
             SocketStyle::Direct,
             SocketStyle::Poor,
         ] {
-            let reached = (0..4)
+            let reached = (0..12)
                 .filter(|&seed| {
                     let mut rng = ChaCha8Rng::seed_from_u64(100 + seed);
                     let mut t = SocketTeacher::new(style, &mut rng);
@@ -1114,12 +1114,13 @@ mod tests {
                         .reached
                 })
                 .count();
-            assert!(reached >= 2, "{style:?}: {reached} of 4");
+            let least = if style == SocketStyle::Poor { 3 } else { 9 };
+            assert!(reached >= least, "{style:?}: {reached} of 12");
         }
     }
 
     /// The numbers of the module docs: the panel over the thesis's 150 starts, 15 per
-    /// teacher. `SEED=n` picks another seed (the docs give the spread over seeds 1 to 4).
+    /// teacher. `SEED=n` picks another seed.
     #[test]
     #[ignore = "a measurement, 15 to 25 s in release: cargo test --release -p haptic-policy \
                 --lib socket_teacher_panel_numbers -- --ignored --nocapture"]
