@@ -1155,24 +1155,7 @@ impl Gmm {
             em.covs[c * dd..(c + 1) * dd].copy_from_slice(initial.covariances()[c].as_slice());
         }
         em.refresh()?;
-        let floor = config.covariance_floor;
-        let (iterations, converged) = em.run(
-            data.values(),
-            &w,
-            None,
-            total,
-            config.max_iterations,
-            config.tolerance,
-            floor,
-        )?;
-        let gmm = Gmm::from_em(&em)?;
-        let report = FitReport {
-            iterations,
-            log_likelihood: std::mem::take(&mut em.trace),
-            converged,
-            components: gmm.len(),
-        };
-        Ok((gmm, report))
+        run_to_mixture(&mut em, data, &w, total, &config)
     }
 
     /// Conditions on the values of the dimensions `given` (eq. 3.10): the mixture over the
@@ -1222,8 +1205,18 @@ fn fit_flat(
     let (d, k) = (data.dim(), init.len() / data.dim());
     let mut em = Em::default();
     em.reset(d, k, data.len());
-    let floor = config.covariance_floor;
-    em.hard_init(data.values(), w, init, None, total, floor)?;
+    em.hard_init(data.values(), w, init, None, total, config.covariance_floor)?;
+    run_to_mixture(&mut em, data, w, total, config)
+}
+
+/// Runs EM from the engine's current parameters and returns the mixture and its report.
+fn run_to_mixture(
+    em: &mut Em,
+    data: Samples<'_>,
+    w: &[f64],
+    total: f64,
+    config: &EmConfig,
+) -> Result<(Gmm, FitReport)> {
     let (iterations, converged) = em.run(
         data.values(),
         w,
@@ -1231,9 +1224,9 @@ fn fit_flat(
         total,
         config.max_iterations,
         config.tolerance,
-        floor,
+        config.covariance_floor,
     )?;
-    let gmm = Gmm::from_em(&em)?;
+    let gmm = Gmm::from_em(em)?;
     let report = FitReport {
         iterations,
         log_likelihood: std::mem::take(&mut em.trace),
