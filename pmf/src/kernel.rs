@@ -582,7 +582,7 @@ impl FftLine {
             *s *= k;
         }
         spec[0].im = 0.0;
-        if self.fft_len % 2 == 0 {
+        if self.fft_len.is_multiple_of(2) {
             let last = spec.len() - 1;
             spec[last].im = 0.0;
         }

@@ -82,7 +82,7 @@ fn check_points(values: &[f64], dim: usize, what: &'static str) -> Result<usize>
     if dim == 0 {
         return Err(invalid(what, "the dimension is zero".into()));
     }
-    if values.is_empty() || values.len() % dim != 0 {
+    if values.is_empty() || !values.len().is_multiple_of(dim) {
         return Err(invalid(
             what,
             format!(
@@ -1533,7 +1533,7 @@ mod tests {
     fn critic_fitted_evaluation_in_two_dimensions() {
         // The chain embedded in 2D on a zigzag, every state visited by two transitions.
         let n = 12;
-        let feature = |s: usize| [s as f64, if s % 2 == 0 { 0.0 } else { 0.5 }];
+        let feature = |s: usize| [s as f64, if s.is_multiple_of(2) { 0.0 } else { 0.5 }];
         let (mut b, mut next, mut r, mut t) = (vec![], vec![], vec![], vec![]);
         for _ in 0..2 {
             for s in 0..=n {

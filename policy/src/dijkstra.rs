@@ -37,7 +37,7 @@ const NO_MOVE: u8 = u8::MAX;
 /// The axis move with index `a`: axis `a / 2`, towards `-` for even `a`, `+` for odd `a`.
 fn action_delta<const D: usize>(a: u8) -> [i64; D] {
     let mut d = [0i64; D];
-    d[usize::from(a / 2)] = if a % 2 == 0 { -1 } else { 1 };
+    d[usize::from(a / 2)] = if a.is_multiple_of(2) { -1 } else { 1 };
     d
 }
 

@@ -61,7 +61,7 @@ impl<'a> Samples<'a> {
         if dim == 0 {
             return Err(invalid("samples", "the dimension is zero".into()));
         }
-        if values.len() % dim != 0 {
+        if !values.len().is_multiple_of(dim) {
             return Err(invalid(
                 "samples",
                 format!("{} values are not rows of {dim}", values.len()),
@@ -1096,7 +1096,7 @@ impl Gmm {
         config: &EmConfig,
     ) -> Result<(Gmm, FitReport)> {
         let d = data.dim();
-        if initial_means.is_empty() || initial_means.len() % d != 0 {
+        if initial_means.is_empty() || !initial_means.len().is_multiple_of(d) {
             return Err(invalid(
                 "mixture fit",
                 format!(

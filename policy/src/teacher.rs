@@ -452,7 +452,7 @@ impl Teacher {
                     self.enter(Phase::Wander);
                     return None;
                 }
-                if self.memory.steps == 1 || self.memory.steps % 20 == 0 {
+                if self.memory.steps == 1 || self.memory.steps.is_multiple_of(20) {
                     // A blind searcher commits to a heading instead of chasing every change of
                     // its belief: towards the table top (or the goal), coming down.
                     let target = match self.style {
