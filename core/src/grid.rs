@@ -363,7 +363,7 @@ impl<const D: usize> Grid<D> {
     #[inline]
     pub fn index(&self, cell: Cell<D>) -> Result<usize> {
         if self.contains(cell) {
-            Ok(self.index_inside(cell))
+            Ok(self.index_unchecked(cell))
         } else {
             Err(Error::OutOfGrid {
                 cell: cell.to_string(),
@@ -372,11 +372,23 @@ impl<const D: usize> Grid<D> {
         }
     }
 
-    /// The index of a cell known to be inside (checked in debug builds only). Use it on cells
-    /// that come from the grid itself ([`Grid::cells`], [`Grid::offset`], [`Grid::cell`]).
+    /// The index of a cell known to be inside. Use it on cells that come from the grid itself
+    /// ([`Grid::cells`], [`Grid::offset`], [`Grid::cell`]); [`Grid::index`] is the fallible
+    /// form.
+    ///
+    /// # Panics
+    ///
+    /// If `cell` lies outside the grid, in every build: a cell past an extent would otherwise
+    /// alias another cell (`(5, 0)` on a 3 x 2 grid is not the cell `(2, 1)`).
     #[inline]
     pub fn index_inside(&self, cell: Cell<D>) -> usize {
-        debug_assert!(self.contains(cell), "{cell} is outside the {self}");
+        assert!(self.contains(cell), "{cell} is outside the {self}");
+        self.index_unchecked(cell)
+    }
+
+    /// The index of a cell the caller has checked to be inside.
+    #[inline]
+    fn index_unchecked(&self, cell: Cell<D>) -> usize {
         let mut i = 0;
         for k in (0..D).rev() {
             i = i * self.dims[k] + cell.0[k];
@@ -388,7 +400,7 @@ impl<const D: usize> Grid<D> {
     #[inline]
     pub fn cell(&self, index: usize) -> Result<Cell<D>> {
         if index < self.len() {
-            Ok(self.cell_inside(index))
+            Ok(self.cell_unchecked(index))
         } else {
             Err(Error::OutOfGrid {
                 cell: format!("index {index}"),
@@ -397,10 +409,21 @@ impl<const D: usize> Grid<D> {
         }
     }
 
-    /// The cell at an index known to be below [`Grid::len`] (checked in debug builds only).
+    /// The cell at an index known to be below [`Grid::len`]; [`Grid::cell`] is the fallible
+    /// form.
+    ///
+    /// # Panics
+    ///
+    /// If `index` is not below [`Grid::len`], in every build.
     #[inline]
-    pub fn cell_inside(&self, mut index: usize) -> Cell<D> {
-        debug_assert!(index < self.len(), "index {index} is outside the {self}");
+    pub fn cell_inside(&self, index: usize) -> Cell<D> {
+        assert!(index < self.len(), "index {index} is outside the {self}");
+        self.cell_unchecked(index)
+    }
+
+    /// The cell at an index the caller has checked to be below [`Grid::len`].
+    #[inline]
+    fn cell_unchecked(&self, mut index: usize) -> Cell<D> {
         let mut c = [0; D];
         for (ck, &n) in c.iter_mut().zip(&self.dims) {
             *ck = index % n;
@@ -447,7 +470,7 @@ impl<const D: usize> Grid<D> {
 
     /// Every cell, in index order (x fastest).
     pub fn cells(&self) -> impl Iterator<Item = Cell<D>> + '_ {
-        (0..self.len()).map(|i| self.cell_inside(i))
+        (0..self.len()).map(|i| self.cell_unchecked(i))
     }
 
     /// Checks that `other` is this grid.
@@ -818,6 +841,11 @@ mod tests {
         for i in 0..g3.len() {
             assert_eq!(g3.index(g3.cell(i).unwrap()).unwrap(), i);
         }
+        // The infallible forms refuse, in release builds too, rather than alias a cell.
+        let aliased = std::panic::catch_unwind(|| g.index_inside(Cell::new(5, 0)));
+        assert!(aliased.is_err());
+        assert!(std::panic::catch_unwind(|| g.cell_inside(6)).is_err());
+        assert_eq!(g.index_inside(Cell::new(2, 1)), 5);
         let g1 = Grid1::new(5).unwrap();
         assert_eq!(g1.index(Cell::at([4])).unwrap(), 4);
         assert_eq!((g1.height(), g1.depth()), (1, 1));

@@ -45,14 +45,16 @@ pub fn normalize_log_weights(log_weights: &mut [f64]) -> Option<f64> {
 /// where `max` is the largest `l(i)` over the cells with mass. Returns `(sum of out, max)`, so
 /// the log of the normaliser is `max + ln(sum)`.
 ///
-/// `-inf` marks an impossible cell. Errors: NaN or `+inf` (`InvalidLikelihood`, naming the
-/// index), or no cell with mass possible (`ZeroEvidence`); `out` is scratch either way.
+/// `-inf` marks an impossible cell. Errors: `out` not as long as `mass` (`ShapeMismatch`), NaN
+/// or `+inf` (`InvalidLikelihood`, naming the index), or no cell with mass possible
+/// (`ZeroEvidence`); `out` is scratch either way.
 pub fn weigh_by_log_likelihood(
     mass: &[f64],
     out: &mut [f64],
     log_likelihood: impl Fn(usize) -> f64,
 ) -> crate::Result<(f64, f64)> {
-    for (i, o) in out.iter_mut().enumerate().take(mass.len()) {
+    check_len("output", mass.len(), out.len())?;
+    for (i, o) in out.iter_mut().enumerate() {
         *o = log_likelihood(i);
     }
     weigh_logs_in_place(mass, out)
@@ -70,11 +72,26 @@ pub fn weigh_logs_in_place(mass: &[f64], logs: &mut [f64]) -> crate::Result<(f64
     Ok((z, max))
 }
 
+/// `ShapeMismatch` unless `found == expected`.
+fn check_len(what: &'static str, expected: usize, found: usize) -> crate::Result<()> {
+    if found == expected {
+        Ok(())
+    } else {
+        Err(crate::Error::ShapeMismatch {
+            what,
+            expected,
+            found,
+        })
+    }
+}
+
 /// The shift for exponentiating log-likelihoods `logs[i]` against masses (or weights)
 /// `mass[i]`: the largest log-likelihood over the entries with mass. `-inf` marks an
-/// impossible entry. Errors: NaN or `+inf` (`InvalidLikelihood`, naming the first index), or
-/// no entry with mass possible (`ZeroEvidence`).
+/// impossible entry. Errors: `logs` not as long as `mass` (`ShapeMismatch`), NaN or `+inf`
+/// (`InvalidLikelihood`, naming the first index), or no entry with mass possible
+/// (`ZeroEvidence`).
 pub fn max_log_likelihood(mass: &[f64], logs: &[f64]) -> crate::Result<f64> {
+    check_len("log-likelihood", mass.len(), logs.len())?;
     let mut max = f64::NEG_INFINITY;
     for (i, (&l, &p)) in logs.iter().zip(mass).enumerate() {
         if l.is_nan() || l == f64::INFINITY {
@@ -92,23 +109,30 @@ pub fn max_log_likelihood(mass: &[f64], logs: &[f64]) -> crate::Result<f64> {
     Ok(max)
 }
 
+/// Below this normaliser, products of masses and linear likelihoods may have lost precision
+/// to underflow (their relevant terms can be subnormal): [`weigh_by_likelihood`] then redoes
+/// the products in log space.
+pub const RESCALE_BELOW: f64 = f64::MIN_POSITIVE / f64::EPSILON;
+
 /// Bayes' rule over a mass vector with a linear likelihood per cell:
-/// `out[i] = mass[i] * likelihood[i]`. Returns the sum of `out` (the normaliser).
+/// `out[i] = mass[i] * likelihood[i] * exp(-log_scale)`. Returns `(sum of out, log_scale)`, so
+/// the log of the normaliser is `log_scale + ln(sum)`.
 ///
-/// Errors: a length that is not the mass's (`ShapeMismatch`), or a likelihood that is negative,
-/// NaN or infinite (`InvalidLikelihood`, naming the index); `out` is scratch either way.
+/// `log_scale` is 0 unless the plain products sum to less than [`RESCALE_BELOW`] (tiny
+/// likelihoods, say `1e-310`): then the products are formed in log space, shifted by the
+/// largest log-likelihood over the cells with mass, so any finite positive evidence gives the
+/// exact posterior.
+///
+/// Errors: `likelihood` or `out` not as long as `mass` (`ShapeMismatch`), a likelihood that is
+/// negative, NaN or infinite (`InvalidLikelihood`, naming the index), or a likelihood of zero
+/// at every cell with mass (`ZeroEvidence`); `out` is scratch either way.
 pub fn weigh_by_likelihood(
     mass: &[f64],
     out: &mut [f64],
     likelihood: &[f64],
-) -> crate::Result<f64> {
-    if likelihood.len() != mass.len() {
-        return Err(crate::Error::ShapeMismatch {
-            what: "likelihood",
-            expected: mass.len(),
-            found: likelihood.len(),
-        });
-    }
+) -> crate::Result<(f64, f64)> {
+    check_len("likelihood", mass.len(), likelihood.len())?;
+    check_len("output", mass.len(), out.len())?;
     let mut z = 0.0;
     for (i, ((o, &p), &l)) in out.iter_mut().zip(mass).zip(likelihood).enumerate() {
         if !(l.is_finite() && l >= 0.0) {
@@ -117,7 +141,25 @@ pub fn weigh_by_likelihood(
         *o = p * l;
         z += *o;
     }
-    Ok(z)
+    if z >= RESCALE_BELOW {
+        return Ok((z, 0.0));
+    }
+    for (o, &l) in out.iter_mut().zip(likelihood) {
+        *o = l.ln();
+    }
+    weigh_logs_in_place(mass, out)
+}
+
+/// Divides `values` by their normaliser `z` (finite and positive): by one multiplication with
+/// `1 / z` when that is finite, else by a division per value, so a subnormal `z` still gives
+/// the exact quotients.
+pub fn divide_by_normaliser(values: &mut [f64], z: f64) {
+    let inv = 1.0 / z;
+    if inv.is_finite() {
+        values.iter_mut().for_each(|v| *v *= inv);
+    } else {
+        values.iter_mut().for_each(|v| *v /= z);
+    }
 }
 
 /// Shannon entropy in nats of a probability vector (terms with `p == 0` contribute 0).
@@ -159,5 +201,50 @@ mod tests {
         assert_eq!(normalize_log_weights(&mut dead), None);
         assert!((entropy(&[0.5, 0.5, 0.0]) - 2f64.ln()).abs() < 1e-15);
         assert_eq!(entropy(&[1.0, 0.0]), 0.0);
+    }
+    #[test]
+    fn lengths_are_checked() {
+        let mass = [0.5, 0.5];
+        let mut short = [0.0; 1];
+        let mut long = [0.0; 3];
+        let shape =
+            |r: crate::Result<(f64, f64)>| matches!(r, Err(crate::Error::ShapeMismatch { .. }));
+        assert!(shape(weigh_by_likelihood(&mass, &mut short, &[1.0, 1.0])));
+        assert!(shape(weigh_by_likelihood(&mass, &mut long, &[1.0, 1.0])));
+        assert!(shape(weigh_by_likelihood(&mass, &mut [0.0; 2], &[1.0])));
+        assert!(shape(weigh_by_log_likelihood(&mass, &mut short, |_| 0.0)));
+        assert!(shape(weigh_by_log_likelihood(&mass, &mut long, |_| 0.0)));
+        assert!(shape(weigh_logs_in_place(&mass, &mut long)));
+        assert!(max_log_likelihood(&mass, &[0.0]).is_err());
+        assert_eq!(
+            weigh_by_log_likelihood(&mass, &mut [0.0; 2], |i| i as f64).unwrap(),
+            (0.5 * (-1f64).exp() + 0.5, 1.0)
+        );
+    }
+
+    #[test]
+    fn tiny_likelihoods_keep_the_exact_posterior() {
+        let mass = [0.25, 0.75, 0.0];
+        let mut out = [0.0; 3];
+        // 1e-310 is subnormal: the plain products lose digits, and 1 / sum overflows.
+        let (z, scale) = weigh_by_likelihood(&mass, &mut out, &[1e-310, 2e-310, 1.0]).unwrap();
+        let ln_z = scale + z.ln();
+        let exact = 1.75f64.ln() + 1e-310f64.ln();
+        assert!((ln_z - exact).abs() < 1e-12 * exact.abs());
+        divide_by_normaliser(&mut out, z);
+        assert!((out[0] - 1.0 / 7.0).abs() < 1e-12 && (out[1] - 6.0 / 7.0).abs() < 1e-12);
+        assert_eq!(out[2], 0.0);
+        // Products that underflow to zero are recovered too.
+        let (z, scale) =
+            weigh_by_likelihood(&[0.5, 0.5], &mut [0.0; 2], &[1e-200, 1e-200]).unwrap();
+        assert!((scale + z.ln() - 1e-200f64.ln()).abs() < 1e-12 * 460.0);
+        // A true contradiction is still no evidence.
+        assert!(matches!(
+            weigh_by_likelihood(&mass, &mut out, &[0.0, 0.0, 1.0]),
+            Err(crate::Error::ZeroEvidence { .. })
+        ));
+        let mut v = [5e-324, 0.0];
+        divide_by_normaliser(&mut v, 5e-324);
+        assert_eq!(v, [1.0, 0.0]);
     }
 }

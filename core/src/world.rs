@@ -111,6 +111,31 @@ impl ContactSensor {
         }
     }
 
+    /// The natural log of [`ContactSensor::wall_factors`], formed as a sum of the logs of each
+    /// wall's term, so that tiny probabilities (`1e-310` per wall, say) do not underflow: the
+    /// log likelihood of `walls` at a cell is the sum over axes `k` of
+    /// `factors.axis(k)[cell[k]]`. `-inf` marks an impossible coordinate.
+    pub fn wall_log_factors<const D: usize>(
+        &self,
+        grid: Grid<D>,
+        walls: &WallReadings<D>,
+        factors: &mut WallFactors<D>,
+    ) {
+        factors.resize(grid);
+        let g = |reading: Option<bool>, touching: bool| match reading {
+            Some(r) => self.likelihood(r, touching).ln(),
+            None => 0.0,
+        };
+        for k in 0..D {
+            let n = grid.extent(k);
+            let start = factors.offsets[k];
+            let [lo, hi] = walls.0[k];
+            for (c, f) in factors.values[start..start + n].iter_mut().enumerate() {
+                *f = g(lo, c == 0) + g(hi, c + 1 == n);
+            }
+        }
+    }
+
     /// The likelihood of `walls` for an agent at `cell`.
     pub fn wall_likelihood<const D: usize>(
         &self,
@@ -493,6 +518,24 @@ mod tests {
         assert!((fx[1] - 0.09).abs() < 1e-15);
         assert!((fx[2] - 0.02).abs() < 1e-15);
         assert!((fy[0] - 0.1).abs() < 1e-15 && (fy[1] - 0.8).abs() < 1e-15);
+    }
+
+    #[test]
+    fn wall_log_factors_do_not_underflow() {
+        let g = Grid2::new(3, 2).unwrap();
+        let s = ContactSensor::new(0, 1e-310, 1e-310).unwrap();
+        let walls = WallReadings([[Some(true), Some(true)], [Some(false), None]]);
+        let mut f = WallFactors::new(g);
+        s.wall_log_factors(g, &walls, &mut f);
+        assert!(f.axis(0).iter().all(|&l| l == 2.0 * 1e-310f64.ln()));
+        assert_eq!(f.axis(1), &[(1.0 - 1e-310f64).ln(), 0.0]);
+        let mut lin = WallFactors::new(g);
+        let s = ContactSensor::new(0, 0.9, 0.2).unwrap();
+        s.wall_factors(g, &walls, &mut lin);
+        s.wall_log_factors(g, &walls, &mut f);
+        for (l, e) in f.values.iter().zip(&lin.values) {
+            assert!((l - e.ln()).abs() < 1e-15);
+        }
     }
 
     #[test]

@@ -2,7 +2,7 @@
 
 use haptic_core::{
     BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, GridMarginal, GridMove,
-    LogLikelihood, Reading, Result, SlamBelief, WallFactors, motion, try_zeroed,
+    LogLikelihood, Reading, Result, SlamBelief, WallFactors, WallReadings, motion, try_zeroed,
 };
 
 use crate::check_normaliser;
@@ -91,19 +91,37 @@ impl<const D: usize> HistogramFilter<D> {
     /// Normalises the candidate in `scratch` and swaps it in, or leaves the belief untouched.
     fn commit(&mut self, z: f64, log_scale: f64, during: EvidenceSource) -> Result<()> {
         let z = check_normaliser(z, during)?;
-        let inv = 1.0 / z;
-        self.scratch.iter_mut().for_each(|p| *p *= inv);
+        haptic_core::logspace::divide_by_normaliser(&mut self.scratch, z);
         std::mem::swap(&mut self.mass, &mut self.scratch);
         self.log_evidence += z.ln() + log_scale;
         Ok(())
     }
 
     /// Multiplies the belief by a per-cell likelihood (x fastest, one non-negative finite value
-    /// per cell) and renormalises.
+    /// per cell) and renormalises. Any likelihood that is positive somewhere in the belief's
+    /// support, however small, gives the exact posterior and log evidence.
     pub fn update_likelihood(&mut self, likelihood: &[f64]) -> Result<()> {
-        let z =
+        let (z, log_scale) =
             haptic_core::logspace::weigh_by_likelihood(&self.mass, &mut self.scratch, likelihood)?;
-        self.commit(z, 0.0, EvidenceSource::Measurement)
+        self.commit(z, log_scale, EvidenceSource::Measurement)
+    }
+
+    /// The wall update in log space, for when the linear products underflow: fills `scratch`
+    /// with the log of each cell's wall likelihood, then weighs the belief by it.
+    fn weigh_walls_in_log_space(&mut self, readings: &WallReadings<D>) -> Result<(f64, f64)> {
+        self.sensor
+            .wall_log_factors(self.grid, readings, &mut self.walls);
+        let w = self.grid.width();
+        let walls = &self.walls;
+        let logs = &mut self.scratch;
+        let fx = walls.axis(0);
+        self.grid.for_each_line(|start, outer| {
+            let l_outer: f64 = (1..D).map(|k| walls.axis(k)[outer[k]]).sum();
+            for (l, &fx) in logs[start..start + w].iter_mut().zip(fx) {
+                *l = fx + l_outer;
+            }
+        });
+        haptic_core::logspace::weigh_logs_in_place(&self.mass, &mut self.scratch)
     }
 }
 
@@ -182,7 +200,12 @@ impl<const D: usize> BayesFilter<D> for HistogramFilter<D> {
             }
             z += line;
         });
-        self.commit(z, 0.0, EvidenceSource::Measurement)
+        if z >= haptic_core::logspace::RESCALE_BELOW {
+            return self.commit(z, 0.0, EvidenceSource::Measurement);
+        }
+        // Tiny likelihoods (or a contradiction): redo the products in log space.
+        let (z, max) = self.weigh_walls_in_log_space(&reading.walls)?;
+        self.commit(z, max, EvidenceSource::Measurement)
     }
 
     /// Multiplies the belief by `exp(likelihood.log_likelihood(cell))` and renormalises.
@@ -258,5 +281,75 @@ mod tests {
         let expected = ((1.0 + 1f64.exp() + 2f64.exp()) / 3.0).ln();
         assert!((a.log_evidence() - expected).abs() < 1e-12);
         assert!((b.log_evidence() - (expected - 1000.0)).abs() < 1e-9);
+    }
+    /// A 3-cell corridor whose sensor reads 1 with probability 1e-310 whatever the contact.
+    fn faint_corridor(p: f64) -> HistogramFilter {
+        let g = Grid2::new(3, 1).unwrap();
+        HistogramFilter::new(
+            GridMarginal::uniform(g),
+            ContactSensor::new(0, p, p).unwrap(),
+        )
+        .unwrap()
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() <= 1e-12 * b.abs().max(1e-300)
+    }
+
+    #[test]
+    fn tiny_wall_likelihoods_give_the_exact_posterior() {
+        for p in [1e-300, 1e-310] {
+            let mut f = faint_corridor(p);
+            // Two steps, each reading both x walls: every cell has likelihood p^2 per step.
+            let both = Reading::walls([Some(true), Some(true), None, None]);
+            f.predict(&GridMove::shift(1, 0)).unwrap();
+            f.update(&both).unwrap();
+            f.update(&both).unwrap();
+            let exact = [0.0, 0.5, 0.5];
+            for (m, e) in f.mass().iter().zip(exact) {
+                assert!(close(*m, e), "{:?}", f.mass());
+            }
+            let ev = 4.0 * p.ln() + (2.0f64 / 3.0).ln();
+            assert!(close(f.log_evidence(), ev), "{} vs {ev}", f.log_evidence());
+            assert_eq!(f.marginal().mass(), f.mass());
+        }
+    }
+
+    #[test]
+    fn tiny_likelihood_vector_gives_the_uniform_posterior() {
+        let mut f = faint_corridor(0.5);
+        f.update_likelihood(&[1e-310; 3]).unwrap();
+        for &m in f.mass() {
+            assert!(close(m, 1.0 / 3.0));
+        }
+        assert!(close(f.log_evidence(), 1e-310f64.ln()));
+        assert_eq!(f.marginal().mass(), f.mass());
+        f.update_likelihood(&[1e-310, 2e-310, 0.0]).unwrap();
+        assert!(close(f.mass()[0], 1.0 / 3.0) && close(f.mass()[1], 2.0 / 3.0));
+        assert_eq!(f.mass()[2], 0.0);
+    }
+
+    #[test]
+    fn a_true_contradiction_is_still_zero_evidence() {
+        let mut f = faint_corridor(0.0);
+        f.predict(&GridMove::shift(1, 0)).unwrap();
+        let (before, ev) = (f.mass().to_vec(), f.log_evidence());
+        let zero = |r: Result<()>| {
+            matches!(
+                r,
+                Err(Error::ZeroEvidence {
+                    during: EvidenceSource::Measurement
+                })
+            )
+        };
+        assert!(zero(f.update(&Reading::walls([
+            Some(true),
+            None,
+            None,
+            None
+        ]))));
+        assert!(zero(f.update_likelihood(&[1.0, 0.0, 0.0])));
+        assert_eq!(f.mass(), &before[..]);
+        assert_eq!(f.log_evidence(), ev);
     }
 }

@@ -334,8 +334,7 @@ impl<const D: usize> PointMassFilter<D> {
         if !(z > 0.0 && z.is_finite()) {
             return Err(Error::ZeroEvidence { during });
         }
-        let inv = 1.0 / z;
-        self.scratch.iter_mut().for_each(|p| *p *= inv);
+        haptic_core::logspace::divide_by_normaliser(&mut self.scratch, z);
         if let Some(frac) = self.config.prune_below {
             let cut = frac * self.scratch.iter().copied().fold(0.0, f64::max);
             let mut kept = 0.0;
@@ -397,9 +396,9 @@ impl<const D: usize> PointMassFilter<D> {
     /// Multiplies the belief by a per-cell likelihood (x fastest, finite, non-negative): the
     /// linear fast path of [`BayesFilter::update_log_likelihood`].
     pub fn update_likelihood(&mut self, likelihood: &[f64]) -> Result<()> {
-        let z =
+        let (z, log_scale) =
             haptic_core::logspace::weigh_by_likelihood(&self.mass, &mut self.scratch, likelihood)?;
-        self.commit(z, 0.0, EvidenceSource::Measurement)
+        self.commit(z, log_scale, EvidenceSource::Measurement)
     }
 }
 
