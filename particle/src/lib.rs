@@ -680,15 +680,26 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
         }
         self.log_evidence += log_scale + sum.ln();
         std::mem::swap(&mut self.w, &mut self.next_w);
-        if may_resample && self.config.should_resample(sum * sum / sq) {
-            self.w_total = sum;
-            self.resample();
+        let inv = 1.0 / sum;
+        if inv.is_finite() && sq >= f64::MIN_POSITIVE {
+            if may_resample && self.config.should_resample(sum * sum / sq) {
+                self.w_total = sum;
+                self.resample();
+                return Ok(());
+            }
+            self.w.iter_mut().for_each(|w| *w *= inv);
+            self.w_total = 1.0;
+            self.w_sq = sq * inv * inv;
             return Ok(());
         }
-        let inv = 1.0 / sum;
-        self.w.iter_mut().for_each(|w| *w *= inv);
+        // A tiny sum: `1 / sum` overflows or the squares underflow. Divide by the sum instead,
+        // then take the effective sample size from the normalised weights.
+        haptic_core::logspace::divide_by_normaliser(&mut self.w, sum);
         self.w_total = 1.0;
-        self.w_sq = sq * inv * inv;
+        self.w_sq = self.w.iter().map(|w| w * w).sum();
+        if may_resample && self.config.should_resample(self.effective_sample_size()) {
+            self.resample();
+        }
         Ok(())
     }
 
@@ -712,12 +723,21 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
     /// Multiplies the weights by a linear likelihood (finite, non-negative) and renormalises:
     /// the fast path for bounded likelihoods, with no logarithm per particle (the one way in
     /// for log-likelihoods is [`BayesFilter::update_log_likelihood`]).
+    ///
+    /// Likelihoods so small that the reweighed sum falls below
+    /// [`haptic_core::logspace::RESCALE_BELOW`] (`1e-310`, say) are redone through their
+    /// logarithms, so any likelihood positive at some weighted particle gives the exact
+    /// weights and log evidence; one that is zero at every weighted particle is
+    /// [`Error::ZeroEvidence`], with the filter unchanged.
     pub fn update_likelihood<F: Fn(&S) -> f64 + Sync>(&mut self, likelihood: F) -> Result<()> {
         let r = self.reweigh(|_, p| likelihood(p));
         let (sum, sq) = r.map_err(|index| Error::InvalidLikelihood {
             index,
             value: likelihood(&self.particles[index]),
         })?;
+        if sum < haptic_core::logspace::RESCALE_BELOW {
+            return self.update_log_likelihood(&|p: &S| likelihood(p).ln());
+        }
         self.commit_weights(sum, sq, 0.0, EvidenceSource::Measurement, true)
     }
 
@@ -932,5 +952,98 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> BayesFilter<D> for ParticleFil
             value: f64::NAN,
         })?;
         self.commit_weights(sum, sq, max, EvidenceSource::Measurement, true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use haptic_core::{Grid2, Point2};
+    use rand::SeedableRng;
+
+    /// Particles at the centres of a 3-cell corridor, equally weighted, no noise, bounded by
+    /// the corridor, never resampling.
+    fn corridor() -> ParticleFilter<Point2, ChaCha8Rng> {
+        let frame = GridFrame::unit(Grid2::new(3, 1).unwrap());
+        let particles = (0..300)
+            .map(|i| Point2::new((i % 3) as f64 + 0.5, 0.5))
+            .collect();
+        let config = ParticleConfig {
+            particles: 300,
+            motion_sigma: 0.0,
+            ess_fraction: 0.0,
+            bounds: Some((Point2::new(0.0, 0.0), Point2::new(2.999, 0.999))),
+            chunk: 64,
+            ..ParticleConfig::default()
+        };
+        ParticleFilter::from_particles(frame, particles, config, ChaCha8Rng::seed_from_u64(1))
+            .unwrap()
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() <= 1e-12 * b.abs().max(1e-300)
+    }
+
+    #[test]
+    fn tiny_likelihoods_keep_the_exact_weights_and_evidence() {
+        for p in [1e-300, 1e-310] {
+            let mut pf = corridor();
+            pf.predict_with(|_, q| Point2::new(q.x + 1.0, q.y)).unwrap();
+            // Two steps of two wall readings, each of likelihood p whatever the cell.
+            for _ in 0..4 {
+                pf.update_likelihood(|_| p).unwrap();
+            }
+            for (q, &w) in pf.particles().iter().zip(pf.weights()) {
+                let exact = if q.x < 1.0 || q.x > 3.0 {
+                    0.0
+                } else {
+                    1.0 / 200.0
+                };
+                assert!(close(w, exact), "{w} at {q:?}");
+            }
+            let ev = 4.0 * p.ln() + (2.0f64 / 3.0).ln();
+            assert!(
+                close(pf.log_evidence(), ev),
+                "{} vs {ev}",
+                pf.log_evidence()
+            );
+            assert!(close(pf.effective_sample_size(), 200.0));
+            let agent = pf.marginal();
+            assert!(close(agent.mass()[1], 0.5) && close(agent.mass()[2], 0.5));
+        }
+    }
+
+    #[test]
+    fn a_subnormal_weight_sum_is_normalised_exactly() {
+        let mut pf = corridor();
+        // One particle left with a subnormal likelihood, the rest impossible.
+        pf.update_likelihood(|q| if q.x < 1.0 { 1e-310 } else { 0.0 })
+            .unwrap();
+        pf.update_log_likelihood(&|q: &Point2| if q.x < 1.0 { 0.0 } else { f64::NEG_INFINITY })
+            .unwrap();
+        let total: f64 = pf.weights().iter().sum();
+        assert!(close(total, 1.0));
+        assert!(close(
+            pf.log_evidence(),
+            1e-310f64.ln() + (1.0f64 / 3.0).ln()
+        ));
+    }
+
+    #[test]
+    fn a_true_contradiction_is_still_zero_evidence() {
+        let mut pf = corridor();
+        pf.update_likelihood(|q| if q.x < 1.0 { 0.0 } else { 1.0 })
+            .unwrap();
+        let (w, ev) = (pf.weights().to_vec(), pf.log_evidence());
+        let r = pf.update_likelihood(|q| if q.x < 1.0 { 1.0 } else { 0.0 });
+        assert!(matches!(
+            r,
+            Err(Error::ZeroEvidence {
+                during: EvidenceSource::Measurement
+            })
+        ));
+        assert!(pf.update_likelihood(|_| 0.0).is_err());
+        assert_eq!(pf.weights(), &w[..]);
+        assert_eq!(pf.log_evidence(), ev);
     }
 }
