@@ -74,23 +74,12 @@ impl Kernel1d {
         Ok(())
     }
 
-    /// [`Self::shift_and_blur`] in place, reusing the tap buffer.
-    pub(crate) fn set_shift_and_blur(&mut self, u: f64, sigma: f64, truncate: f64) -> Result<()> {
-        Self::shift_and_blur_check(u, sigma, truncate)?;
-        self.fill_shift_and_blur(u, sigma, truncate);
-        Ok(())
-    }
-
     /// The taps of a checked [`Self::shift_and_blur`]: the normalised Gaussian, then the
     /// interpolating shift applied in place (`taps[i] = (1 - f) g[i] + f g[i - 1]`).
     fn fill_shift_and_blur(&mut self, u: f64, sigma: f64, truncate: f64) {
         let n = u.floor();
         let f = u - n;
-        let r = if sigma > 0.0 {
-            (truncate * sigma + 0.5).floor() as i64
-        } else {
-            0
-        };
+        let r = Self::radius(sigma, truncate);
         let taps = &mut self.taps;
         taps.clear();
         taps.extend((-r..=r).map(|j| {
@@ -111,6 +100,86 @@ impl Kernel1d {
             taps[0] *= 1.0 - f;
         }
         self.start = n as i64 - r;
+    }
+
+    /// [`Self::shift_and_blur`] in place (reusing the tap buffer) for a kernel applied along an axis of `extent` cells with
+    /// `boundary`: a kernel whose taps reach past `extent - 1` cells either way is clipped to
+    /// that window, with the same effect on the grid. Past the window every tap carries all
+    /// its mass off the grid ([`Boundary::Drop`]: those taps are left out) or onto the edge
+    /// cell ([`Boundary::Clamp`]: they are merged into the edge tap). Kernels inside the window
+    /// are [`Self::shift_and_blur`]'s, bit for bit; a clipped one has at most
+    /// `2 extent - 1` taps, and nothing is allocated for the taps it leaves out.
+    pub(crate) fn set_shift_and_blur_within(
+        &mut self,
+        u: f64,
+        sigma: f64,
+        truncate: f64,
+        extent: usize,
+        boundary: Boundary,
+    ) -> Result<()> {
+        Self::shift_and_blur_check(u, sigma, truncate)?;
+        let n0 = u.floor();
+        let f = u - n0;
+        let (n0, r) = (n0 as i64, Self::radius(sigma, truncate));
+        let (omin, omax) = (n0 - r, n0 + r + i64::from(f != 0.0));
+        // Extents are at most `isize::MAX`.
+        let hi = extent as i64 - 1;
+        let lo = -hi;
+        if omin >= lo && omax <= hi {
+            self.fill_shift_and_blur(u, sigma, truncate);
+            return Ok(());
+        }
+        let gauss = |j: i64| {
+            if sigma > 0.0 {
+                (-0.5 * (j as f64 / sigma).powi(2)).exp()
+            } else {
+                1.0
+            }
+        };
+        let gs: f64 = (-r..=r).map(gauss).sum();
+        let g = |j: i64| if j.abs() > r { 0.0 } else { gauss(j) / gs };
+        // The weight of offset `o`, as `fill_shift_and_blur` computes it.
+        let w = |o: i64| {
+            let j = o - n0;
+            if f != 0.0 {
+                (1.0 - f) * g(j) + f * g(j - 1)
+            } else {
+                g(j)
+            }
+        };
+        let (a, b) = (omin.max(lo), omax.min(hi));
+        let taps = &mut self.taps;
+        taps.clear();
+        if a > b {
+            // Every tap lies past one edge: all the mass leaves, or lands on that edge.
+            let total: f64 = (omin..=omax).map(w).sum();
+            self.start = match boundary {
+                Boundary::Drop => hi + 1,
+                Boundary::Clamp if omin > hi => hi,
+                Boundary::Clamp => lo,
+            };
+            taps.push(total);
+            return Ok(());
+        }
+        taps.extend((a..=b).map(w));
+        if boundary == Boundary::Clamp {
+            let below: f64 = (omin..a).map(w).sum();
+            let above: f64 = (b + 1..=omax).map(w).sum();
+            taps[0] += below;
+            let last = taps.len() - 1;
+            taps[last] += above;
+        }
+        self.start = a;
+        Ok(())
+    }
+
+    /// The Gaussian's radius in cells, of checked parameters.
+    fn radius(sigma: f64, truncate: f64) -> i64 {
+        if sigma > 0.0 {
+            (truncate * sigma + 0.5).floor() as i64
+        } else {
+            0
+        }
     }
 
     /// A kernel with no taps (allocates nothing): a placeholder for a buffer to fill.

@@ -118,7 +118,8 @@ pub struct PmfConfig {
     pub sigma0: f64,
     /// Growth of the noise variance with the displacement: `Sigma = sigma0^2 + k |v|` (m²/m).
     pub k: f64,
-    /// Kernel radius in standard deviations (4, as scipy's `gaussian_filter`).
+    /// Kernel radius in standard deviations (4, as scipy's `gaussian_filter`): positive and at
+    /// most [`PmfConfig::MAX_TRUNCATE`].
     pub truncate: f64,
     /// Mass carried past the edge: dropped or kept.
     pub boundary: Boundary,
@@ -142,6 +143,10 @@ impl Default for PmfConfig {
 }
 
 impl PmfConfig {
+    /// The largest [`PmfConfig::truncate`]: 40 standard deviations, past which every Gaussian
+    /// tap (`exp(-800)`) is zero in `f64`, so a wider truncation would change nothing.
+    pub const MAX_TRUNCATE: f64 = 40.0;
+
     fn validate(&self) -> Result<()> {
         let bad = |name: &'static str, reason: &str| {
             Err(Error::InvalidParameter {
@@ -155,8 +160,11 @@ impl PmfConfig {
         if !(self.k.is_finite() && self.k >= 0.0) {
             return bad("k", "must be finite and non-negative");
         }
-        if !(self.truncate.is_finite() && self.truncate > 0.0) {
-            return bad("truncate", "must be positive and finite");
+        if !(self.truncate > 0.0 && self.truncate <= Self::MAX_TRUNCATE) {
+            return bad(
+                "truncate",
+                "must be positive and at most 40 (PmfConfig::MAX_TRUNCATE)",
+            );
         }
         if let Some(p) = self.prune_below
             && !(p.is_finite() && (0.0..1.0).contains(&p))
@@ -232,9 +240,12 @@ impl<const D: usize> PointMassFilter<D> {
     /// `v[a] / cell_size` cells and the Gaussian of standard deviation
     /// `sqrt(sigma0^2 + k |v|) / cell_size` cells.
     ///
-    /// A shift that carries every tap past the grid is shortened to one that still does (the
-    /// result of the motion update is the same). Errors: a displacement that is not finite, or
-    /// noise wider than [`Kernel1d::MAX_RADIUS`] cells.
+    /// A shift that carries every tap past the grid is shortened to one that still does, and a
+    /// kernel reaching further than the grid's extent along its axis is clipped to it (taps
+    /// past it are dropped, or merged into the edge tap under [`Boundary::Clamp`]): the result
+    /// of the motion update is the same, and no kernel has more than `2 extent - 1` taps.
+    /// Errors: a displacement that is not finite, or noise wider than
+    /// [`Kernel1d::MAX_RADIUS`] cells; the filter is unchanged by a failed `predict`.
     pub fn kernels(&self, v: &Vector<D>) -> Result<[Kernel1d; D]> {
         let mut ks = std::array::from_fn(|_| Kernel1d::empty());
         self.kernels_into(v, &mut ks)?;
@@ -252,7 +263,7 @@ impl<const D: usize> PointMassFilter<D> {
         for (a, k) in ks.iter_mut().enumerate() {
             let reach = g.extent(a) as f64 + c.truncate * sigma + 3.0;
             let u = (v[a] / h).clamp(-reach, reach);
-            k.set_shift_and_blur(u, sigma, c.truncate)?;
+            k.set_shift_and_blur_within(u, sigma, c.truncate, g.extent(a), c.boundary)?;
         }
         Ok(())
     }
@@ -624,5 +635,102 @@ mod tests {
             PointMassFilter::new(GridFrame::unit(grid), other, PmfConfig::default()),
             Err(Error::GridMismatch { .. })
         ));
+    }
+    /// The motion update of `prior` by the unclipped kernel, tap by tap.
+    fn reference_1d(prior: &[f64], k: &Kernel1d, boundary: Boundary) -> (Vec<f64>, f64) {
+        let n = prior.len() as i64;
+        let mut out = vec![0.0; prior.len()];
+        for (i, &p) in prior.iter().enumerate() {
+            for (t, &w) in k.taps.iter().enumerate() {
+                let to = i as i64 + k.start + t as i64;
+                let to = match boundary {
+                    Boundary::Drop if !(0..n).contains(&to) => continue,
+                    Boundary::Drop => to,
+                    Boundary::Clamp => to.clamp(0, n - 1),
+                };
+                out[to as usize] += p * w;
+            }
+        }
+        let z: f64 = out.iter().sum();
+        out.iter_mut().for_each(|v| *v /= z);
+        (out, z.ln())
+    }
+
+    #[test]
+    fn kernels_wider_than_the_grid_are_clipped_exactly() {
+        let grid = Grid1::new(5).unwrap();
+        let frame = GridFrame::new(grid, 1.0, Point::<1>::new(0.0)).unwrap();
+        let prior = random_prior(&mut Rng(7), grid);
+        for boundary in [Boundary::Drop, Boundary::Clamp] {
+            for (sigma0, v) in [
+                (3.0, 0.3),
+                (3.0, -7.5),
+                (2e4, 1.0),
+                (0.5, 40.25),
+                (0.0, -9.5),
+            ] {
+                let config = PmfConfig {
+                    sigma0,
+                    boundary,
+                    fft_taps: 4,
+                    ..PmfConfig::default()
+                };
+                let mut f = PointMassFilter::new(frame, prior.clone(), config).unwrap();
+                let ks = f.kernels(&Vector::<1>::new(v)).unwrap();
+                assert!(ks[0].taps.len() < 2 * 5, "{} taps", ks[0].taps.len());
+                let u = (v / 1.0f64).clamp(-(5.0 + 4.0 * sigma0 + 3.0), 5.0 + 4.0 * sigma0 + 3.0);
+                let full = Kernel1d::shift_and_blur(u, sigma0, 4.0).unwrap();
+                let (exact, ev) = reference_1d(prior.mass(), &full, boundary);
+                match f.predict(&Vector::<1>::new(v)) {
+                    Ok(()) => {
+                        for (a, b) in f.mass().iter().zip(&exact) {
+                            assert!((a - b).abs() < 1e-12, "{boundary:?} {sigma0} {v}");
+                        }
+                        assert!((f.log_evidence() - ev).abs() < 1e-12 * ev.abs().max(1.0));
+                    }
+                    Err(e) => {
+                        assert!(exact.iter().all(|p| p.is_nan()), "{e}");
+                        assert_eq!(f.mass(), prior.mass());
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn huge_truncation_or_growth_is_an_error_not_a_panic() {
+        let grid = Grid1::new(3).unwrap();
+        let frame = GridFrame::unit(grid);
+        let prior = GridMarginal::uniform(grid);
+        for truncate in [1e300, f64::INFINITY, f64::NAN, 0.0, 40.5] {
+            let config = PmfConfig {
+                sigma0: 0.5,
+                truncate,
+                ..PmfConfig::default()
+            };
+            assert!(PointMassFilter::new(frame, prior.clone(), config).is_err());
+        }
+        let config = PmfConfig {
+            sigma0: 0.5,
+            truncate: PmfConfig::MAX_TRUNCATE,
+            ..PmfConfig::default()
+        };
+        let mut f = PointMassFilter::new(frame, prior.clone(), config).unwrap();
+        f.predict(&Vector::<1>::new(1.0)).unwrap();
+        assert!(f.kernels(&Vector::<1>::new(1.0)).unwrap()[0].taps.len() <= 5);
+        for k in [1e300, f64::MAX] {
+            let config = PmfConfig {
+                k,
+                ..PmfConfig::default()
+            };
+            let mut f = PointMassFilter::new(frame, prior.clone(), config).unwrap();
+            assert!(f.kernels(&Vector::<1>::new(1.0)).is_err());
+            assert!(matches!(
+                f.predict(&Vector::<1>::new(1.0)),
+                Err(Error::InvalidParameter { .. })
+            ));
+            assert_eq!(f.mass(), prior.mass());
+            assert_eq!(f.log_evidence(), 0.0);
+        }
     }
 }
