@@ -227,27 +227,43 @@ impl<const D: usize> JointHistogram<D> {
     }
 
     /// Fills `levels[M]` with the wall factor of every agent cell and returns the smallest
-    /// factor used anywhere in this reading.
-    fn prepare_reading(&mut self, reading: &Reading<D>) -> f64 {
+    /// factor used anywhere in this reading, and the log of the scale taken out of the factors.
+    ///
+    /// Each group of factors (the wall readings along one axis, one object's contact reading)
+    /// is divided by its largest value, so that no product of factors underflows merely
+    /// because the sensor's probabilities are tiny (`1e-310`, say); the wall factors are formed
+    /// in log space for the same reason. The likelihood of a state is the product of the
+    /// scaled factors times `exp(log_scale)`.
+    fn prepare_reading(&mut self, reading: &Reading<D>) -> (f64, f64) {
         let n = self.grid.len();
         let w = self.grid.width();
         self.sensor
-            .wall_factors(self.grid, &reading.walls, &mut self.walls);
-        let top = &mut self.levels[self.num_objects * n..];
+            .wall_log_factors(self.grid, &reading.walls, &mut self.walls);
         let walls = &self.walls;
+        let max: [f64; D] = std::array::from_fn(|k| {
+            let m = walls
+                .axis(k)
+                .iter()
+                .copied()
+                .fold(f64::NEG_INFINITY, f64::max);
+            // An axis impossible everywhere leaves every factor zero.
+            if m.is_finite() { m } else { 0.0 }
+        });
+        let mut log_scale: f64 = max.iter().sum();
+        let top = &mut self.levels[self.num_objects * n..];
         self.grid.for_each_line(|start, outer| {
-            let f_outer: f64 = (1..D).map(|k| walls.axis(k)[outer[k]]).product();
-            for (f, &fx) in top[start..start + w].iter_mut().zip(walls.axis(0)) {
-                *f = fx * f_outer;
+            let l_outer: f64 = (1..D).map(|k| walls.axis(k)[outer[k]] - max[k]).sum();
+            for (f, &lx) in top[start..start + w].iter_mut().zip(walls.axis(0)) {
+                *f = (lx - max[0] + l_outer).exp();
             }
         });
         let mut min = top.iter().copied().fold(1.0, f64::min);
-        for r in reading.contacts.iter().flatten() {
-            min = min
-                .min(self.sensor.likelihood(*r, true))
-                .min(self.sensor.likelihood(*r, false));
+        for &r in reading.contacts.iter().flatten() {
+            let (near, far, scale) = scaled_contact(self.sensor, r);
+            min = min.min(near).min(far);
+            log_scale += scale;
         }
-        min
+        (min, log_scale)
     }
 
     /// Visits every block with the product of its factors: `visit(block_index, factors)`.
@@ -282,8 +298,7 @@ impl<const D: usize> JointHistogram<D> {
                 match reading {
                     None => dst.copy_from_slice(src),
                     Some(r) => {
-                        let g_far = ctx.sensor.likelihood(r, false);
-                        let g_near = ctx.sensor.likelihood(r, true);
+                        let (g_near, g_far, _) = scaled_contact(ctx.sensor, r);
                         for (d, s) in dst.iter_mut().zip(src) {
                             *d = s * g_far;
                         }
@@ -315,6 +330,18 @@ impl<const D: usize> JointHistogram<D> {
         // The table may be moved out by the caller: take the block count from the shape.
         let blocks = n.pow(m as u32);
         descend(m, 0, blocks, &mut self.levels, &ctx, visit);
+    }
+}
+
+/// The likelihoods of a contact reading `r` with and without contact, divided by the larger
+/// of the two (unless both are zero), and the log of that divisor (0 if both are zero).
+fn scaled_contact(sensor: ContactSensor, r: bool) -> (f64, f64, f64) {
+    let (near, far) = (sensor.likelihood(r, true), sensor.likelihood(r, false));
+    let m = near.max(far);
+    if m > 0.0 {
+        (near / m, far / m, m.ln())
+    } else {
+        (near, far, 0.0)
     }
 }
 
@@ -403,8 +430,15 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
                 continue;
             }
             motion::apply_move(grid, mv, block, &mut self.block_a, &mut self.block_b);
-            for (t, &s) in block.iter_mut().zip(&self.block_a) {
-                *t = s * inv;
+            if inv.is_finite() {
+                for (t, &s) in block.iter_mut().zip(&self.block_a) {
+                    *t = s * inv;
+                }
+            } else {
+                // A subnormal normaliser: its inverse overflows, the quotients do not.
+                for (t, &s) in block.iter_mut().zip(&self.block_a) {
+                    *t = s / kept;
+                }
             }
         }
         self.log_evidence += kept.ln();
@@ -420,7 +454,7 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
             return Ok(());
         }
         let n = self.grid.len();
-        let min_factor = self.prepare_reading(reading);
+        let (min_factor, log_scale) = self.prepare_reading(reading);
         // Every factor is >= min_factor and the largest cell >= 1 / len, so the normaliser is
         // at least min_factor^(M+1) / len: when that cannot underflow, one pass is safe.
         let floor = min_factor.powi(self.num_objects as i32 + 1) / self.table.len() as f64;
@@ -454,10 +488,9 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
             });
             z
         };
-        let inv = 1.0 / z;
-        table.iter_mut().for_each(|t| *t *= inv);
+        haptic_core::logspace::divide_by_normaliser(&mut table, z);
         self.table = table;
-        self.log_evidence += z.ln();
+        self.log_evidence += z.ln() + log_scale;
         Ok(())
     }
 
@@ -485,8 +518,7 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
             z += p * *f;
         }
         let z = check_normaliser(z, EvidenceSource::Measurement)?;
-        let inv = 1.0 / z;
-        self.block_a.iter_mut().for_each(|f| *f *= inv);
+        haptic_core::logspace::divide_by_normaliser(&mut self.block_a, z);
         for block in self.table.chunks_exact_mut(grid.len()) {
             for (t, &f) in block.iter_mut().zip(&self.block_a) {
                 *t *= f;
@@ -494,5 +526,71 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
         }
         self.log_evidence += z.ln() + max;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use haptic_core::Grid2;
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() <= 1e-12 * b.abs().max(1e-300)
+    }
+
+    fn faint(p: f64, objects: usize) -> JointHistogram {
+        let u = GridMarginal::uniform(Grid2::new(3, 1).unwrap());
+        let sensor = ContactSensor::new(0, p, p).unwrap();
+        JointHistogram::new(u.clone(), vec![u; objects], sensor).unwrap()
+    }
+
+    #[test]
+    fn tiny_sensor_probabilities_give_the_exact_posterior() {
+        for p in [1e-300, 1e-310] {
+            let mut j = faint(p, 0);
+            let both = Reading::walls([Some(true), Some(true), None, None]);
+            j.predict(&GridMove::shift(1, 0)).unwrap();
+            j.update(&both).unwrap();
+            j.update(&both).unwrap();
+            for (m, e) in j.agent_marginal().mass().iter().zip([0.0, 0.5, 0.5]) {
+                assert!(close(*m, e));
+            }
+            let ev = 4.0 * p.ln() + (2.0f64 / 3.0).ln();
+            assert!(close(j.log_evidence(), ev), "{} vs {ev}", j.log_evidence());
+            // With an object: a contact reading of likelihood p whatever the state.
+            let mut j = faint(p, 1);
+            let mut reading = Reading::walls([Some(true), None, None, None]);
+            reading.contacts = vec![Some(true)];
+            j.update(&reading).unwrap();
+            j.update(&reading).unwrap();
+            for (m, o) in j
+                .agent_marginal()
+                .mass()
+                .iter()
+                .zip(j.object_marginal(0).unwrap().mass())
+            {
+                assert!(close(*m, 1.0 / 3.0) && close(*o, 1.0 / 3.0));
+            }
+            assert!(close(j.log_evidence(), 4.0 * p.ln()));
+        }
+    }
+
+    #[test]
+    fn a_true_contradiction_is_still_zero_evidence() {
+        let mut j = faint(0.0, 1);
+        j.predict(&GridMove::shift(1, 0)).unwrap();
+        let (before, ev) = (j.agent_marginal(), j.log_evidence());
+        let mut reading = Reading::walls([Some(true), None, None, None]);
+        reading.contacts = vec![None];
+        assert!(matches!(
+            j.update(&reading),
+            Err(Error::ZeroEvidence {
+                during: EvidenceSource::Measurement
+            })
+        ));
+        reading = Reading::contacts(vec![Some(true)]);
+        assert!(j.update(&reading).is_err());
+        assert_eq!(j.agent_marginal(), before);
+        assert_eq!(j.log_evidence(), ev);
     }
 }
