@@ -239,10 +239,13 @@ where
                     }
                 }
                 if !st.reading.walls.is_empty() {
-                    sensor.wall_factors(grid, &st.reading.walls, &mut factors);
+                    // In log space: a product of tiny wall probabilities must not underflow.
+                    sensor.wall_log_factors(grid, &st.reading.walls, &mut factors);
                     let factors = &factors;
-                    f.update_likelihood(|p: &Point<D>| {
-                        frame.cell_from_world(p).map_or(0.0, |c| factors.at(c))
+                    f.update_log_likelihood(&|p: &Point<D>| {
+                        frame
+                            .cell_from_world(p)
+                            .map_or(f64::NEG_INFINITY, |c| log_wall(factors, c))
                     })?;
                 }
                 Ok(())
@@ -250,6 +253,12 @@ where
         }
     };
     Ok(out)
+}
+
+/// The log wall likelihood at `cell` from factors filled by
+/// [`ContactSensor::wall_log_factors`].
+fn log_wall<const D: usize>(factors: &WallFactors<D>, cell: haptic_core::Cell<D>) -> f64 {
+    (0..D).map(|k| factors.axis(k)[cell.0[k]]).sum()
 }
 
 /// Refuses scenarios with objects for an agent-only backend.
@@ -266,7 +275,8 @@ fn agent_only<const D: usize>(scenario: &Scenario<D>, backend: &str) -> Result<(
 /// One step of the `pmf` backend, with its scratch: the point-mass filter on unit cells
 /// ([`GridFrame::unit`]) moves by the step's whole-cell displacement (in metres, one per cell),
 /// applies the step's noise kernel, then weighs every cell by the likelihood of the step's wall
-/// readings (linear, from [`ContactSensor::wall_factors`]).
+/// readings (in log space, from [`ContactSensor::wall_log_factors`], so that products of tiny
+/// probabilities do not underflow).
 ///
 /// This is what `haptic replay --backend pmf` runs for each step; tests drive a
 /// [`PointMassFilter`] through [`Scenario::replay_with`] with it to get the tool's answer
@@ -292,7 +302,6 @@ fn agent_only<const D: usize>(scenario: &Scenario<D>, backend: &str) -> Result<(
 pub struct PmfStep<const D: usize> {
     sensor: ContactSensor,
     factors: WallFactors<D>,
-    likelihood: Vec<f64>,
 }
 
 impl<const D: usize> PmfStep<D> {
@@ -301,7 +310,6 @@ impl<const D: usize> PmfStep<D> {
         PmfStep {
             sensor,
             factors: WallFactors::new(grid),
-            likelihood: Vec::new(),
         }
     }
 
@@ -315,13 +323,15 @@ impl<const D: usize> PmfStep<D> {
             filter.apply_noise_kernel(k)?;
         }
         if !step.reading.walls.is_empty() {
-            let grid = filter.frame().grid();
+            let frame = filter.frame();
             self.sensor
-                .wall_factors(grid, &step.reading.walls, &mut self.factors);
-            self.likelihood.resize(grid.len(), 0.0);
-            let (factors, like) = (&self.factors, &mut self.likelihood);
-            grid.for_each_cell(|i, c| like[i] = factors.at(c));
-            filter.update_likelihood(like)?;
+                .wall_log_factors(frame.grid(), &step.reading.walls, &mut self.factors);
+            let factors = &self.factors;
+            filter.update_log_likelihood(&|p: &Point<D>| {
+                frame
+                    .cell_from_world(p)
+                    .map_or(f64::NEG_INFINITY, |c| log_wall(factors, c))
+            })?;
         }
         Ok(())
     }
@@ -343,6 +353,62 @@ where
             let json = replay(args, stdin)?;
             writeln!(stdout, "{json}")
                 .map_err(|e| Failure::line(format!("cannot write output: {e}")))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// A 3-cell corridor whose sensor reads 1 with probability `p` whatever the contact, and
+    /// two steps of readings of both x walls.
+    fn faint_corridor(p: &str) -> String {
+        format!(
+            r#"{{"grid": {{"width": 3, "height": 1}}, "agent_prior": "uniform", "objects": [],
+              "sensor": {{"radius": 0, "p_detect": {p}, "p_false": {p}}},
+              "steps": [{{"move": [1, 0], "walls": [true, true, null, null]}},
+                        {{"move": [0, 0], "walls": [true, true, null, null]}}]}}"#
+        )
+    }
+
+    #[test]
+    fn every_backend_survives_tiny_sensor_probabilities() {
+        for p in ["1e-300", "1e-310"] {
+            let file = std::env::temp_dir().join(format!("haptic-cli-faint-{p}.json"));
+            std::fs::write(&file, faint_corridor(p)).unwrap();
+            let ln_p = p.parse::<f64>().unwrap().ln();
+            let ev = 4.0 * ln_p + (2.0f64 / 3.0).ln();
+            for backend in ["joint", "mlmf", "histogram", "pmf", "particle"] {
+                let args = [
+                    "haptic",
+                    "replay",
+                    "--backend",
+                    backend,
+                    file.to_str().unwrap(),
+                ];
+                let mut out = Vec::new();
+                crate::run(args, &mut std::io::empty(), &mut out)
+                    .unwrap_or_else(|f| panic!("{backend} at {p}: {}", f.message));
+                let json: serde_json::Value = serde_json::from_slice(&out).unwrap();
+                let agent: Vec<f64> = (0..3)
+                    .map(|x| json["agent"][0][x].as_f64().unwrap())
+                    .collect();
+                let got = json["log_evidence"].as_f64().unwrap();
+                if backend == "particle" {
+                    // Sampled: the evidence of the move is a fraction of the particles.
+                    assert_eq!(agent[0], 0.0, "{backend}");
+                    assert!((agent[1] - 0.5).abs() < 0.02, "{backend}: {agent:?}");
+                    assert!((got - ev).abs() < 0.02, "{backend}: {got} vs {ev}");
+                } else {
+                    for (a, e) in agent.iter().zip([0.0, 0.5, 0.5]) {
+                        assert!((a - e).abs() < 1e-12, "{backend}: {agent:?}");
+                    }
+                    assert!(
+                        (got - ev).abs() < 1e-12 * ev.abs(),
+                        "{backend}: {got} vs {ev}"
+                    );
+                }
+            }
+            std::fs::remove_file(&file).ok();
         }
     }
 }

@@ -136,6 +136,30 @@ impl ContactSensor {
         }
     }
 
+    /// [`ContactSensor::wall_factors`] with each axis's factors divided by the largest of
+    /// them, formed in log space ([`ContactSensor::wall_log_factors`]) so that tiny
+    /// probabilities do not underflow. Returns the log of the product of the divisors: the
+    /// likelihood of `walls` at a cell is `exp(returned) * factors.at(cell)`. An axis whose
+    /// factors are all zero is left so (divisor 1).
+    pub fn scaled_wall_factors<const D: usize>(
+        &self,
+        grid: Grid<D>,
+        walls: &WallReadings<D>,
+        factors: &mut WallFactors<D>,
+    ) -> f64 {
+        self.wall_log_factors(grid, walls, factors);
+        let mut log_scale = 0.0;
+        for k in 0..D {
+            let start = factors.offsets[k];
+            let values = &mut factors.values[start..start + grid.extent(k)];
+            let m = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let m = if m.is_finite() { m } else { 0.0 };
+            values.iter_mut().for_each(|v| *v = (*v - m).exp());
+            log_scale += m;
+        }
+        log_scale
+    }
+
     /// The likelihood of `walls` for an agent at `cell`.
     pub fn wall_likelihood<const D: usize>(
         &self,
@@ -529,6 +553,11 @@ mod tests {
         s.wall_log_factors(g, &walls, &mut f);
         assert!(f.axis(0).iter().all(|&l| l == 2.0 * 1e-310f64.ln()));
         assert_eq!(f.axis(1), &[(1.0 - 1e-310f64).ln(), 0.0]);
+        let mut scaled = WallFactors::new(g);
+        let scale = s.scaled_wall_factors(g, &walls, &mut scaled);
+        assert_eq!(scale, 2.0 * 1e-310f64.ln() + (1.0 - 1e-310f64).ln());
+        assert_eq!(scaled.axis(0), &[1.0; 3]);
+        assert_eq!(scaled.axis(1), &[1.0, 1.0]);
         let mut lin = WallFactors::new(g);
         let s = ContactSensor::new(0, 0.9, 0.2).unwrap();
         s.wall_factors(g, &walls, &mut lin);

@@ -426,7 +426,8 @@ impl<const D: usize> Exact<D> {
     /// Fills `v_next` with `v(a) * walls(a + d)` for the separable wall factors in `self.walls`.
     fn stage_walls(&mut self, walls: &WallReadings<D>) {
         let g = self.grid;
-        self.sensor.wall_factors(g, walls, &mut self.walls);
+        // Scaled per axis, in log space: tiny wall probabilities must not underflow.
+        let log_scale = self.sensor.scaled_wall_factors(g, walls, &mut self.walls);
         let d = self.d;
         let inside = shifted_box(g, d);
         let x = inside[0].clone();
@@ -454,7 +455,7 @@ impl<const D: usize> Exact<D> {
                 *o = vv * outer_factor * fv;
             }
         });
-        self.v_next_scale = self.v_scale;
+        self.v_next_scale = self.v_scale + log_scale;
         self.rescale_v_next();
     }
 
