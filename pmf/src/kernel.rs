@@ -198,9 +198,10 @@ impl Kernel1d {
         }
     }
 
-    /// Whether the kernel moves all mass by one whole number of cells.
+    /// Whether the kernel moves all mass by one whole number of cells: one tap, of weight 1
+    /// (a kernel clipped to a grid may keep one tap of less).
     pub fn is_whole_shift(&self) -> bool {
-        self.taps.len() == 1
+        self.taps.len() == 1 && self.taps[0] == 1.0
     }
 }
 

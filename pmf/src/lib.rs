@@ -658,39 +658,45 @@ mod tests {
 
     #[test]
     fn kernels_wider_than_the_grid_are_clipped_exactly() {
-        let grid = Grid1::new(5).unwrap();
-        let frame = GridFrame::new(grid, 1.0, Point::<1>::new(0.0)).unwrap();
-        let prior = random_prior(&mut Rng(7), grid);
-        for boundary in [Boundary::Drop, Boundary::Clamp] {
-            for (sigma0, v) in [
-                (3.0, 0.3),
-                (3.0, -7.5),
-                (2e4, 1.0),
-                (0.5, 40.25),
-                (0.0, -9.5),
-            ] {
-                let config = PmfConfig {
-                    sigma0,
-                    boundary,
-                    fft_taps: 4,
-                    ..PmfConfig::default()
-                };
-                let mut f = PointMassFilter::new(frame, prior.clone(), config).unwrap();
-                let ks = f.kernels(&Vector::<1>::new(v)).unwrap();
-                assert!(ks[0].taps.len() < 2 * 5, "{} taps", ks[0].taps.len());
-                let u = (v / 1.0f64).clamp(-(5.0 + 4.0 * sigma0 + 3.0), 5.0 + 4.0 * sigma0 + 3.0);
-                let full = Kernel1d::shift_and_blur(u, sigma0, 4.0).unwrap();
-                let (exact, ev) = reference_1d(prior.mass(), &full, boundary);
-                match f.predict(&Vector::<1>::new(v)) {
-                    Ok(()) => {
-                        for (a, b) in f.mass().iter().zip(&exact) {
-                            assert!((a - b).abs() < 1e-12, "{boundary:?} {sigma0} {v}");
+        let cases = [
+            (3.0, 0.3),
+            (3.0, -7.5),
+            (2e4, 1.0),
+            (0.5, 40.25),
+            (0.0, -9.5),
+        ];
+        for n in [1, 5] {
+            let grid = Grid1::new(n).unwrap();
+            let frame = GridFrame::new(grid, 1.0, Point::<1>::new(0.0)).unwrap();
+            let prior = random_prior(&mut Rng(7), grid);
+            for boundary in [Boundary::Drop, Boundary::Clamp] {
+                for (sigma0, v) in cases {
+                    let config = PmfConfig {
+                        sigma0,
+                        boundary,
+                        fft_taps: 4,
+                        ..PmfConfig::default()
+                    };
+                    let mut f = PointMassFilter::new(frame, prior.clone(), config).unwrap();
+                    let ks = f.kernels(&Vector::<1>::new(v)).unwrap();
+                    assert!(ks[0].taps.len() < 2 * n, "{} taps", ks[0].taps.len());
+                    let reach = n as f64 + 4.0 * sigma0 + 3.0;
+                    let full =
+                        Kernel1d::shift_and_blur(v.clamp(-reach, reach), sigma0, 4.0).unwrap();
+                    let (exact, ev) = reference_1d(prior.mass(), &full, boundary);
+                    let case = format!("n {n} {boundary:?} sigma {sigma0} v {v}");
+                    match f.predict(&Vector::<1>::new(v)) {
+                        Ok(()) => {
+                            for (a, b) in f.mass().iter().zip(&exact) {
+                                assert!((a - b).abs() < 1e-12, "{case}");
+                            }
+                            let d = (f.log_evidence() - ev).abs();
+                            assert!(d < 1e-12 * ev.abs().max(1.0), "{case}: {d}");
                         }
-                        assert!((f.log_evidence() - ev).abs() < 1e-12 * ev.abs().max(1.0));
-                    }
-                    Err(e) => {
-                        assert!(exact.iter().all(|p| p.is_nan()), "{e}");
-                        assert_eq!(f.mass(), prior.mass());
+                        Err(e) => {
+                            assert!(exact.iter().all(|p| p.is_nan()), "{case}: {e}");
+                            assert_eq!(f.mass(), prior.mass());
+                        }
                     }
                 }
             }
