@@ -6,6 +6,24 @@
 //! their Chebyshev distance is at most the sensor radius.
 
 use crate::error::{Error, Result};
+
+/// Sizes `factors` for `grid` and sets each axis's entries: entry `c` of axis `k` (of extent
+/// `n`) to `term(k, c, n)`.
+fn fill_axes<const D: usize>(
+    grid: Grid<D>,
+    factors: &mut WallFactors<D>,
+    term: impl Fn(usize, usize, usize) -> f64,
+) {
+    factors.resize(grid);
+    for k in 0..D {
+        let n = grid.extent(k);
+        let start = factors.offsets[k];
+        for (c, f) in factors.values[start..start + n].iter_mut().enumerate() {
+            *f = term(k, c, n);
+        }
+    }
+}
+
 #[cfg(test)]
 use crate::grid::Grid2;
 use crate::grid::{Cell, Grid, Wall};
@@ -101,14 +119,7 @@ impl ContactSensor {
         walls: &WallReadings<D>,
         factors: &mut WallFactors<D>,
     ) {
-        factors.resize(grid);
-        for k in 0..D {
-            let n = grid.extent(k);
-            let start = factors.offsets[k];
-            for (c, f) in factors.values[start..start + n].iter_mut().enumerate() {
-                *f = self.wall_term(walls.0[k], c, n);
-            }
-        }
+        fill_axes(grid, factors, |k, c, n| self.wall_term(walls.0[k], c, n));
     }
 
     /// The natural log of [`ContactSensor::wall_factors`], formed as a sum of the logs of each
@@ -121,19 +132,14 @@ impl ContactSensor {
         walls: &WallReadings<D>,
         factors: &mut WallFactors<D>,
     ) {
-        factors.resize(grid);
         let g = |reading: Option<bool>, touching: bool| match reading {
             Some(r) => self.likelihood(r, touching).ln(),
             None => 0.0,
         };
-        for k in 0..D {
-            let n = grid.extent(k);
-            let start = factors.offsets[k];
+        fill_axes(grid, factors, |k, c, n| {
             let [lo, hi] = walls.0[k];
-            for (c, f) in factors.values[start..start + n].iter_mut().enumerate() {
-                *f = g(lo, c == 0) + g(hi, c + 1 == n);
-            }
-        }
+            g(lo, c == 0) + g(hi, c + 1 == n)
+        });
     }
 
     /// [`ContactSensor::wall_factors`] with each axis's factors divided by the largest of

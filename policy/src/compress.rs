@@ -670,8 +670,14 @@ fn grid_features<const D: usize>(mass: &[f64], frame: &GridFrame<D>) -> BeliefFe
     let cell = frame.grid().cell_inside(haptic_core::argmax(mass));
     BeliefFeatures {
         map: frame.world_from_cell(cell),
-        entropy: haptic_core::logspace::entropy(mass) + D as f64 * frame.cell_size().ln(),
+        entropy: grid_entropy(mass, frame),
     }
+}
+
+/// The differential entropy (nats) of a grid belief placed in the world by `frame`: the
+/// Shannon entropy over cells plus the log of a cell's volume.
+pub(crate) fn grid_entropy<const D: usize>(mass: &[f64], frame: &GridFrame<D>) -> f64 {
+    haptic_core::logspace::entropy(mass) + D as f64 * frame.cell_size().ln()
 }
 
 /// A belief that can be compressed to [`BeliefFeatures`] by a [`Compressor`]: one call for

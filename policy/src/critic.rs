@@ -76,6 +76,20 @@ fn invalid(what: &'static str, reason: String) -> Error {
     Error::InvalidData { what, reason }
 }
 
+/// Checks a regression's bandwidths (positive, finite) and number of neighbours (at least 1).
+fn check_regression(bandwidths: &[f64], neighbours: usize) -> Result<()> {
+    if let Some(h) = bandwidths.iter().find(|h| !(h.is_finite() && **h > 0.0)) {
+        return Err(param(
+            "bandwidths",
+            format!("must be positive and finite, got {h}"),
+        ));
+    }
+    if neighbours == 0 {
+        return Err(param("neighbours", "must be at least 1".into()));
+    }
+    Ok(())
+}
+
 /// Checks a row-major point set: positive dimension, whole rows, finite values, at least one
 /// point. Returns the number of points.
 fn check_points(values: &[f64], dim: usize, what: &'static str) -> Result<usize> {
@@ -338,15 +352,7 @@ impl Lwr {
                 format!("{} bandwidths for dimension {dim}", bandwidths.len()),
             ));
         }
-        if let Some(h) = bandwidths.iter().find(|h| !(h.is_finite() && **h > 0.0)) {
-            return Err(param(
-                "bandwidths",
-                format!("must be positive and finite, got {h}"),
-            ));
-        }
-        if neighbours == 0 {
-            return Err(param("neighbours", "must be at least 1".into()));
-        }
+        check_regression(bandwidths, neighbours)?;
         check_targets(targets, n)?;
         let inv_bandwidth: Vec<f64> = bandwidths.iter().map(|h| 1.0 / h).collect();
         let scaled: Vec<f64> = inputs
@@ -750,15 +756,7 @@ impl FittedPolicyEvaluation {
         if bandwidths.is_empty() {
             return Err(param("bandwidths", "no bandwidth".into()));
         }
-        if let Some(h) = bandwidths.iter().find(|h| !(h.is_finite() && **h > 0.0)) {
-            return Err(param(
-                "bandwidths",
-                format!("must be positive and finite, got {h}"),
-            ));
-        }
-        if neighbours == 0 {
-            return Err(param("neighbours", "must be at least 1".into()));
-        }
+        check_regression(bandwidths, neighbours)?;
         Ok(FittedPolicyEvaluation {
             gamma,
             epsilon,

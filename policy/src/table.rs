@@ -488,12 +488,7 @@ impl Prior {
                 "at least one particle is needed".into(),
             ));
         }
-        let s = task.start;
-        let uniform = |rng: &mut dyn Rng| {
-            Point3::from(Vector3::from_fn(|k, _| {
-                s.min()[k] + (s.max()[k] - s.min()[k]) * rng.random::<f64>()
-            }))
-        };
+        let uniform = |rng: &mut dyn Rng| uniform_in(&task.start, rng);
         Ok((0..n)
             .map(|_| match *self {
                 Prior::Mixture {
@@ -505,12 +500,31 @@ impl Prior {
                     // so this ends quickly; the centre itself after 64 misses).
                     (0..64)
                         .map(|_| centre + gaussian3(rng, Vector3::repeat(sigma)))
-                        .find(|p| s.contains(*p))
+                        .find(|p| task.start.contains(*p))
                         .unwrap_or(centre)
                 }
                 _ => uniform(rng),
             })
             .collect())
+    }
+}
+
+/// A point drawn uniformly in a box.
+pub(crate) fn uniform_in(b: &AxisBox<3>, rng: &mut dyn Rng) -> Point3 {
+    Point3::from(Vector3::from_fn(|k, _| {
+        b.min()[k] + (b.max()[k] - b.min()[k]) * rng.random::<f64>()
+    }))
+}
+
+/// A searcher's command, checked: a non-finite displacement is an error.
+pub(crate) fn check_command(v: &Vector3) -> Result<()> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(Error::InvalidData {
+            what: "commanded displacement",
+            reason: format!("must be finite, got {v:?}"),
+        })
     }
 }
 
@@ -559,12 +573,8 @@ impl Start {
     /// The uniform experiment (section 3.6.3, "Uniform"): the true start drawn uniformly from
     /// the start region and the belief uniform over it.
     pub fn uniform(task: &TableTask, rng: &mut dyn Rng) -> Self {
-        let s = task.start;
-        let truth = Point3::from(Vector3::from_fn(|k, _| {
-            s.min()[k] + (s.max()[k] - s.min()[k]) * rng.random::<f64>()
-        }));
         Start {
-            truth,
+            truth: uniform_in(&task.start, rng),
             prior: Prior::Uniform,
         }
     }
@@ -895,12 +905,7 @@ pub(crate) fn run_with(
             });
         }
         let mut v = act(&f, &sensed, &direction, rng)?;
-        if !v.iter().all(|x| x.is_finite()) {
-            return Err(Error::InvalidData {
-                what: "commanded displacement",
-                reason: format!("must be finite, got {v:?}"),
-            });
-        }
+        check_command(&v)?;
         if config.hold_slope > 0.0
             && v.z < config.hold_slope * v.xy().norm()
             && task.near_top(hand, PRESS)

@@ -87,7 +87,7 @@ use crate::{BeliefFeatures, Error, Policy, Result};
 use haptic_core::sensing::AxisBox;
 use haptic_core::{BayesFilter, Cell, Grid3, GridFrame, GridMarginal, Point3, Vector3};
 use haptic_pmf::{PmfConfig, PointMassFilter};
-use rand::{Rng, RngExt, SeedableRng};
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// The number of distinct readings: five binary features.
@@ -423,21 +423,20 @@ impl SocketTask {
         let inside = |b: &AxisBox<3>, k: usize| (b.min()[k]..=b.max()[k]).contains(&p[k]);
         let on_socket_face = inside(s, 1) && inside(s, 2) && near(s.min().x - p.x);
         let on_wall = inside(w, 1) && inside(w, 2) && near(w.min().x - p.x) && !on_socket_face;
-        if on_wall {
+        // On a face, its borders within `band` are felt in their directions.
+        let borders = |t: &mut Touch, b: &AxisBox<3>, band: f64| {
             t.contact = true;
-            let band = g.edge_band;
-            t.left |= p.y - w.min().y <= band;
-            t.right |= w.max().y - p.y <= band;
-            t.down |= p.z - w.min().z <= band;
-            t.up |= w.max().z - p.z <= band;
+            t.left |= p.y - b.min().y <= band;
+            t.right |= b.max().y - p.y <= band;
+            t.down |= p.z - b.min().z <= band;
+            t.up |= b.max().z - p.z <= band;
+        };
+        if on_wall {
+            borders(&mut t, w, g.edge_band);
         }
         if on_socket_face {
-            t.contact = true;
+            borders(&mut t, s, g.socket_band);
             let band = g.socket_band;
-            t.left |= p.y - s.min().y <= band;
-            t.right |= s.max().y - p.y <= band;
-            t.down |= p.z - s.min().z <= band;
-            t.up |= s.max().z - p.z <= band;
             let c = self.goal();
             let (dy, dz) = (p.y - c.y, p.z - c.z);
             if ((dy * dy + dz * dz).sqrt() - g.ring_radius).abs() <= band {
@@ -597,10 +596,9 @@ impl SocketTask {
                 }
             }
         }
-        let entropy = haptic_core::logspace::entropy(mass) + 3.0 * self.frame.cell_size().ln();
         BeliefFeatures {
             map: Point3::from(best.1 - self.goal()),
-            entropy,
+            entropy: crate::compress::grid_entropy(mass, &self.frame),
         }
     }
 }
@@ -727,11 +725,8 @@ impl SocketStart {
     /// A true start drawn uniformly in the start region, uniform prior.
     pub fn uniform(task: &SocketTask, rng: &mut dyn Rng) -> Self {
         let s = task.geometry.start;
-        let truth = Point3::from(Vector3::from_fn(|k, _| {
-            s.min()[k] + rng.random::<f64>() * (s.max()[k] - s.min()[k])
-        }));
         SocketStart {
-            truth,
+            truth: crate::table::uniform_in(&s, rng),
             believed: None,
         }
     }
@@ -1035,13 +1030,8 @@ pub fn run_search(
             .last()
             .expect("one entry per step and the start");
         let mut v = act(&f, &touch, &direction, rng)?;
-        if !v.iter().all(|x| x.is_finite()) {
-            return Err(Error::InvalidData {
-                what: "commanded displacement",
-                reason: format!("must be finite, got {v:?}"),
-            });
-        }
-        let pressing = task.feel(plug).contact && task.facing_face(plug);
+        crate::table::check_command(&v)?;
+        let pressing = touch.contact && task.facing_face(plug);
         if pressing && config.hold_slope > 0.0 && -v.x < config.hold_slope * v.yz().norm() {
             v.x = config.press;
         }
