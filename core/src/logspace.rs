@@ -61,15 +61,43 @@ pub fn weigh_by_log_likelihood(
 }
 
 /// [`weigh_by_log_likelihood`] with the log-likelihoods already in `logs`: overwrites them with
-/// `mass[i] * exp(logs[i] - max)` and returns `(sum, max)`. On error `logs` is scratch.
+/// `mass[i] * exp(logs[i] - shift)` and returns `(sum, shift)`. On error `logs` is scratch.
+///
+/// The shift is the largest log-likelihood over the entries with mass, unless some product
+/// `mass[i] * exp(logs[i] - max)` falls below the normal range (a tiny mass times a small
+/// factor): then it is the log of the largest product, so that every product whose share of
+/// the sum is representable keeps full precision.
 pub fn weigh_logs_in_place(mass: &[f64], logs: &mut [f64]) -> crate::Result<(f64, f64)> {
     let max = max_log_likelihood(mass, logs)?;
     let mut z = 0.0;
+    let mut lost = false;
     for (o, &p) in logs.iter_mut().zip(mass) {
-        *o = if p == 0.0 { 0.0 } else { p * (*o - max).exp() };
+        let v = if p == 0.0 { 0.0 } else { p * (*o - max).exp() };
+        if v < f64::MIN_POSITIVE && p > 0.0 && *o > f64::NEG_INFINITY {
+            // Kept as the product's logarithm, below ln(MIN_POSITIVE) < 0, so it cannot be
+            // mistaken for a product (which is never negative).
+            *o = p.ln() + (*o - max);
+            lost = true;
+        } else {
+            *o = v;
+            z += v;
+        }
+    }
+    if !lost {
+        return Ok((z, max));
+    }
+    // Shift everything by the largest product, found among both kinds of entries.
+    let log_of = |o: f64| if o < 0.0 { o } else { o.ln() };
+    let c = logs
+        .iter()
+        .map(|&o| log_of(o))
+        .fold(f64::NEG_INFINITY, f64::max);
+    let mut z = 0.0;
+    for o in logs.iter_mut() {
+        *o = (log_of(*o) - c).exp();
         z += *o;
     }
-    Ok((z, max))
+    Ok((z, max + c))
 }
 
 /// `ShapeMismatch` unless `found == expected`.
@@ -109,23 +137,25 @@ pub fn max_log_likelihood(mass: &[f64], logs: &[f64]) -> crate::Result<f64> {
     Ok(max)
 }
 
-/// Below this normaliser, products of masses and linear likelihoods may have lost precision
-/// to underflow (their relevant terms can be subnormal): [`weigh_by_likelihood`] then redoes
-/// the products in log space.
-pub const RESCALE_BELOW: f64 = f64::MIN_POSITIVE / f64::EPSILON;
+/// Whether the product `v = p * l` of a mass `p` and a likelihood `l` (both non-negative) lost
+/// precision: it is positive in exact arithmetic but below the normal range of `f64`.
+#[inline(always)]
+pub fn product_lost(v: f64, p: f64, l: f64) -> bool {
+    (v < f64::MIN_POSITIVE) & (p > 0.0) & (l > 0.0)
+}
 
 /// Bayes' rule over a mass vector with a linear likelihood per cell:
 /// `out[i] = mass[i] * likelihood[i] * exp(-log_scale)`. Returns `(sum of out, log_scale)`, so
 /// the log of the normaliser is `log_scale + ln(sum)`.
 ///
-/// `log_scale` is 0 unless the plain products sum to less than [`RESCALE_BELOW`] (tiny
-/// likelihoods, say `1e-310`): then the products are formed in log space, shifted by the
-/// largest log-likelihood over the cells with mass, so any finite positive evidence gives the
-/// exact posterior.
+/// `log_scale` is 0 unless some product of a positive mass and a positive likelihood falls
+/// below the normal range of `f64` (tiny likelihoods, say `1e-310`, or tiny masses), or the
+/// sum overflows: then the products are formed in log space
+/// ([`weigh_logs_in_place`]), so any finite positive evidence gives the exact posterior.
 ///
 /// Errors: `likelihood` or `out` not as long as `mass` (`ShapeMismatch`), a likelihood that is
-/// negative, NaN or infinite (`InvalidLikelihood`, naming the index), or a likelihood of zero
-/// at every cell with mass (`ZeroEvidence`); `out` is scratch either way.
+/// negative, NaN or infinite (`InvalidLikelihood`, naming the first such index), or a
+/// likelihood of zero at every cell with mass (`ZeroEvidence`); `out` is scratch either way.
 pub fn weigh_by_likelihood(
     mass: &[f64],
     out: &mut [f64],
@@ -133,15 +163,45 @@ pub fn weigh_by_likelihood(
 ) -> crate::Result<(f64, f64)> {
     check_len("likelihood", mass.len(), likelihood.len())?;
     check_len("output", mass.len(), out.len())?;
-    let mut z = 0.0;
-    for (i, ((o, &p), &l)) in out.iter_mut().zip(mass).zip(likelihood).enumerate() {
-        if !(l.is_finite() && l >= 0.0) {
-            return Err(crate::Error::InvalidLikelihood { index: i, value: l });
+    // No branch per cell: validity and underflow are collected as flags, and the sum runs in
+    // four independent chains, so the loop vectorises.
+    let (mut s, mut ok, mut lost) = ([0.0; 4], true, false);
+    let mut outs = out.chunks_exact_mut(4);
+    let mut masses = mass.chunks_exact(4);
+    let mut ls = likelihood.chunks_exact(4);
+    for ((o, p), l) in outs.by_ref().zip(masses.by_ref()).zip(ls.by_ref()) {
+        for j in 0..4 {
+            let v = p[j] * l[j];
+            ok &= (l[j] >= 0.0) & l[j].is_finite();
+            lost |= product_lost(v, p[j], l[j]);
+            o[j] = v;
+            s[j] += v;
         }
-        *o = p * l;
-        z += *o;
     }
-    if z >= RESCALE_BELOW {
+    for ((o, &p), &l) in outs
+        .into_remainder()
+        .iter_mut()
+        .zip(masses.remainder())
+        .zip(ls.remainder())
+    {
+        let v = p * l;
+        ok &= (l >= 0.0) & l.is_finite();
+        lost |= product_lost(v, p, l);
+        *o = v;
+        s[0] += v;
+    }
+    if !ok {
+        let index = likelihood
+            .iter()
+            .position(|l| !(l.is_finite() && *l >= 0.0))
+            .unwrap_or_default(); // `ok` is false only where such a likelihood exists
+        return Err(crate::Error::InvalidLikelihood {
+            index,
+            value: likelihood[index],
+        });
+    }
+    let z = (s[0] + s[1]) + (s[2] + s[3]);
+    if !lost && z > 0.0 && z.is_finite() {
         return Ok((z, 0.0));
     }
     for (o, &l) in out.iter_mut().zip(likelihood) {

@@ -187,23 +187,28 @@ impl<const D: usize> BayesFilter<D> for HistogramFilter<D> {
         let walls = &self.walls;
         let (mass, scratch) = (&self.mass, &mut self.scratch);
         let fx = walls.axis(0);
-        let mut z = 0.0;
+        let (mut z, mut lost) = (0.0, false);
         self.grid.for_each_line(|start, outer| {
             let f_outer: f64 = (1..D).map(|k| walls.axis(k)[outer[k]]).product();
+            // Whether the outer factors are positive in exact arithmetic (their product may
+            // have underflowed).
+            let outer_positive = (1..D).all(|k| walls.axis(k)[outer[k]] > 0.0);
             let srow = &mut scratch[start..start + w];
-            // A local sum per line: a running total captured by the closure would live in
-            // memory and serialise the loop on store-to-load latency.
-            let mut line = 0.0;
+            // A local sum and flag per line: running values captured by the closure would live
+            // in memory and serialise the loop on store-to-load latency.
+            let (mut line, mut line_lost) = (0.0, false);
             for ((s, &p), &fx) in srow.iter_mut().zip(&mass[start..start + w]).zip(fx) {
                 *s = p * fx * f_outer;
+                line_lost |= (*s < f64::MIN_POSITIVE) & (p > 0.0) & (fx > 0.0) & outer_positive;
                 line += *s;
             }
             z += line;
+            lost |= line_lost;
         });
-        if z >= haptic_core::logspace::RESCALE_BELOW {
+        if !lost && z > 0.0 {
             return self.commit(z, 0.0, EvidenceSource::Measurement);
         }
-        // Tiny likelihoods (or a contradiction): redo the products in log space.
+        // Products below the normal range (or a contradiction): redo them in log space.
         let (z, max) = self.weigh_walls_in_log_space(&reading.walls)?;
         self.commit(z, max, EvidenceSource::Measurement)
     }

@@ -226,15 +226,16 @@ impl<const D: usize> JointHistogram<D> {
         agent
     }
 
-    /// Fills `levels[M]` with the wall factor of every agent cell and returns the smallest
-    /// factor used anywhere in this reading, and the log of the scale taken out of the factors.
+    /// Fills `levels[M]` with the wall factor of every agent cell (its logarithm if `log`) and
+    /// returns the log of the scale taken out of the reading's factors, and whether some
+    /// linear wall factor fell below the normal range of `f64` from a finite logarithm.
     ///
     /// Each group of factors (the wall readings along one axis, one object's contact reading)
     /// is divided by its largest value, so that no product of factors underflows merely
     /// because the sensor's probabilities are tiny (`1e-310`, say); the wall factors are formed
     /// in log space for the same reason. The likelihood of a state is the product of the
     /// scaled factors times `exp(log_scale)`.
-    fn prepare_reading(&mut self, reading: &Reading<D>) -> (f64, f64) {
+    fn prepare_reading(&mut self, reading: &Reading<D>, log: bool) -> (f64, bool) {
         let n = self.grid.len();
         let w = self.grid.width();
         self.sensor
@@ -251,27 +252,30 @@ impl<const D: usize> JointHistogram<D> {
         });
         let mut log_scale: f64 = max.iter().sum();
         let top = &mut self.levels[self.num_objects * n..];
+        let mut lost = false;
         self.grid.for_each_line(|start, outer| {
             let l_outer: f64 = (1..D).map(|k| walls.axis(k)[outer[k]] - max[k]).sum();
             for (f, &lx) in top[start..start + w].iter_mut().zip(walls.axis(0)) {
-                *f = (lx - max[0] + l_outer).exp();
+                let l = lx - max[0] + l_outer;
+                *f = if log { l } else { l.exp() };
+                lost |= !log & (*f < f64::MIN_POSITIVE) & (l > f64::NEG_INFINITY);
             }
         });
-        let mut min = top.iter().copied().fold(1.0, f64::min);
         for &r in reading.contacts.iter().flatten() {
-            let (near, far, scale) = scaled_contact(self.sensor, r);
-            min = min.min(near).min(far);
-            log_scale += scale;
+            log_scale += scaled_contact(self.sensor, r).2;
         }
-        (min, log_scale)
+        (log_scale, lost)
     }
 
-    /// Visits every block with the product of its factors: `visit(block_index, factors)`.
+    /// Visits every block with the product of its factors (their sum, for log factors from
+    /// `prepare_reading(.., true)`): `visit(block_index, factors)`. Returns whether some
+    /// product of positive linear factors fell below the normal range of `f64`.
     fn for_each_block_factor(
         &mut self,
         reading: &Reading<D>,
+        log: bool,
         visit: &mut dyn FnMut(usize, &[f64]),
-    ) {
+    ) -> bool {
         let n = self.grid.len();
         let m = self.num_objects;
         let grid = self.grid;
@@ -284,13 +288,14 @@ impl<const D: usize> JointHistogram<D> {
             levels: &mut [f64],
             ctx: &Ctx<'_, D>,
             visit: &mut dyn FnMut(usize, &[f64]),
-        ) {
+        ) -> bool {
             let n = ctx.grid.len();
             if k == 0 {
                 visit(base, &levels[..n]);
-                return;
+                return false;
             }
             let reading = ctx.contacts[k - 1];
+            let mut lost = false;
             for o in 0..n {
                 let (lower, upper) = levels.split_at_mut(k * n);
                 let src = &upper[..n];
@@ -299,19 +304,35 @@ impl<const D: usize> JointHistogram<D> {
                     None => dst.copy_from_slice(src),
                     Some(r) => {
                         let (g_near, g_far, _) = scaled_contact(ctx.sensor, r);
-                        for (d, s) in dst.iter_mut().zip(src) {
-                            *d = s * g_far;
-                        }
-                        for run in &ctx.runs[ctx.runs_at[o]..ctx.runs_at[o + 1]] {
-                            for i in run.clone() {
-                                dst[i] = src[i] * g_near;
+                        if ctx.log {
+                            let (g_near, g_far) = (g_near.ln(), g_far.ln());
+                            for (d, s) in dst.iter_mut().zip(src) {
+                                *d = s + g_far;
+                            }
+                            for run in &ctx.runs[ctx.runs_at[o]..ctx.runs_at[o + 1]] {
+                                for i in run.clone() {
+                                    dst[i] = src[i] + g_near;
+                                }
+                            }
+                        } else {
+                            for (d, &s) in dst.iter_mut().zip(src) {
+                                *d = s * g_far;
+                                lost |= haptic_core::logspace::product_lost(*d, s, g_far);
+                            }
+                            for run in &ctx.runs[ctx.runs_at[o]..ctx.runs_at[o + 1]] {
+                                for i in run.clone() {
+                                    dst[i] = src[i] * g_near;
+                                    lost |=
+                                        haptic_core::logspace::product_lost(dst[i], src[i], g_near);
+                                }
                             }
                         }
                     }
                 }
                 let sub = stride / n;
-                descend(k - 1, base + o * sub, sub, &mut levels[..k * n], ctx, visit);
+                lost |= descend(k - 1, base + o * sub, sub, &mut levels[..k * n], ctx, visit);
             }
+            lost
         }
         struct Ctx<'a, const D: usize> {
             grid: Grid<D>,
@@ -319,6 +340,7 @@ impl<const D: usize> JointHistogram<D> {
             runs: &'a [std::ops::Range<usize>],
             runs_at: &'a [usize],
             contacts: &'a [Option<bool>],
+            log: bool,
         }
         let ctx = Ctx {
             grid,
@@ -326,10 +348,44 @@ impl<const D: usize> JointHistogram<D> {
             runs: &self.footprint_runs,
             runs_at: &self.footprint_at,
             contacts: &reading.contacts,
+            log,
         };
         // The table may be moved out by the caller: take the block count from the shape.
         let blocks = n.pow(m as u32);
-        descend(m, 0, blocks, &mut self.levels, &ctx, visit);
+        descend(m, 0, blocks, &mut self.levels, &ctx, visit)
+    }
+
+    /// The exact update in log space, for readings whose linear products lose precision: each
+    /// state's `ln(mass) + ln(likelihood)` is shifted by the largest, so the largest posterior
+    /// term is 1. Returns the log of the normaliser (without the reading's scale), or
+    /// `ZeroEvidence` with the table untouched.
+    fn update_in_log_space(&mut self, reading: &Reading<D>, table: &mut [f64]) -> Result<f64> {
+        let n = self.grid.len();
+        let mut c = f64::NEG_INFINITY;
+        self.for_each_block_factor(reading, true, &mut |b, f| {
+            for (&t, &l) in table[b * n..(b + 1) * n].iter().zip(f) {
+                if t > 0.0 {
+                    c = c.max(t.ln() + l);
+                }
+            }
+        });
+        if c == f64::NEG_INFINITY {
+            return Err(Error::ZeroEvidence {
+                during: EvidenceSource::Measurement,
+            });
+        }
+        let mut z = 0.0;
+        self.for_each_block_factor(reading, true, &mut |b, f| {
+            for (t, &l) in table[b * n..(b + 1) * n].iter_mut().zip(f) {
+                if *t > 0.0 {
+                    *t = (t.ln() + l - c).exp();
+                    z += *t;
+                }
+            }
+        });
+        // z >= 1: the largest term is exactly 1.
+        table.iter_mut().for_each(|t| *t /= z);
+        Ok(c + z.ln())
     }
 }
 
@@ -445,52 +501,50 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
         Ok(())
     }
 
-    /// Multiplies every state by the likelihood of the reading. When some factor of the reading
-    /// is zero (a perfect sensor), the normaliser is computed in a read-only pass first, so
-    /// contradictory readings leave the table untouched.
+    /// Multiplies every state by the likelihood of the reading. The normaliser is computed in a
+    /// read-only pass first, so contradictory readings leave the table untouched; products
+    /// that would fall below the normal range of `f64` (tiny sensor probabilities or masses)
+    /// are formed in log space instead, so any finite positive evidence gives the exact
+    /// posterior and log evidence.
     fn update(&mut self, reading: &Reading<D>) -> Result<()> {
         reading.ensure_objects(self.num_objects)?;
         if reading.is_empty() {
             return Ok(());
         }
         let n = self.grid.len();
-        let (min_factor, log_scale) = self.prepare_reading(reading);
-        // Every factor is >= min_factor and the largest cell >= 1 / len, so the normaliser is
-        // at least min_factor^(M+1) / len: when that cannot underflow, one pass is safe.
-        let floor = min_factor.powi(self.num_objects as i32 + 1) / self.table.len() as f64;
+        let (log_scale, walls_lost) = self.prepare_reading(reading, false);
         let mut table = std::mem::take(&mut self.table);
-        let z = if floor > 1e-290 {
-            let mut z = 0.0;
-            self.for_each_block_factor(reading, &mut |b, f| {
-                for (t, &l) in table[b * n..(b + 1) * n].iter_mut().zip(f) {
-                    *t *= l;
-                    z += *t;
-                }
-            });
-            // Cannot fail: z >= floor > 0 by the bound above.
-            debug_assert!(z > 0.0 && z.is_finite());
-            z
-        } else {
-            let mut z = 0.0;
-            self.for_each_block_factor(reading, &mut |b, f| {
-                for (t, &l) in table[b * n..(b + 1) * n].iter().zip(f) {
-                    z += t * l;
-                }
-            });
-            if let Err(e) = check_normaliser(z, EvidenceSource::Measurement) {
-                self.table = table;
-                return Err(e);
+        // A read-only pass first, so that a contradiction or a loss of precision leaves the
+        // table as it was.
+        let (mut z, mut lost) = (0.0, walls_lost);
+        let factors_lost = self.for_each_block_factor(reading, false, &mut |b, f| {
+            for (&t, &l) in table[b * n..(b + 1) * n].iter().zip(f) {
+                let v = t * l;
+                lost |= haptic_core::logspace::product_lost(v, t, l);
+                z += v;
             }
-            self.for_each_block_factor(reading, &mut |b, f| {
+        });
+        let log_z = if !lost && !factors_lost && z > 0.0 && z.is_finite() {
+            self.for_each_block_factor(reading, false, &mut |b, f| {
                 for (t, &l) in table[b * n..(b + 1) * n].iter_mut().zip(f) {
                     *t *= l;
                 }
             });
-            z
+            haptic_core::logspace::divide_by_normaliser(&mut table, z);
+            z.ln()
+        } else {
+            // Tiny products (or a contradiction): the exact pass in log space.
+            self.prepare_reading(reading, true);
+            match self.update_in_log_space(reading, &mut table) {
+                Ok(log_z) => log_z,
+                Err(e) => {
+                    self.table = table;
+                    return Err(e);
+                }
+            }
         };
-        haptic_core::logspace::divide_by_normaliser(&mut table, z);
         self.table = table;
-        self.log_evidence += z.ln() + log_scale;
+        self.log_evidence += log_z + log_scale;
         Ok(())
     }
 
@@ -506,25 +560,22 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
         sum_blocks(&self.table, &mut self.agent_buf);
         let logs = &mut self.block_b;
         grid.for_each_cell(|i, c| logs[i] = likelihood.log_likelihood(&c));
-        let max = haptic_core::logspace::max_log_likelihood(&self.agent_buf, &self.block_b)?;
-        let mut z = 0.0;
-        for ((f, &l), &p) in self
-            .block_a
-            .iter_mut()
-            .zip(&self.block_b)
-            .zip(&self.agent_buf)
-        {
-            *f = (l - max).exp();
-            z += p * *f;
-        }
+        // The agent's posterior, exact whatever the magnitudes (see `weigh_logs_in_place`).
+        let (z, shift) =
+            haptic_core::logspace::weigh_logs_in_place(&self.agent_buf, &mut self.block_b)?;
         let z = check_normaliser(z, EvidenceSource::Measurement)?;
-        haptic_core::logspace::divide_by_normaliser(&mut self.block_a, z);
+        haptic_core::logspace::divide_by_normaliser(&mut self.block_b, z);
+        // Each state keeps its share of its agent cell: `t' = (t / agent) * agent'`, a
+        // conditional in [0, 1] times a posterior, so nothing overflows or underflows that
+        // the posterior can hold.
         for block in self.table.chunks_exact_mut(grid.len()) {
-            for (t, &f) in block.iter_mut().zip(&self.block_a) {
-                *t *= f;
+            for ((t, &a), &post) in block.iter_mut().zip(&self.agent_buf).zip(&self.block_b) {
+                if *t > 0.0 {
+                    *t = (*t / a).min(1.0) * post;
+                }
             }
         }
-        self.log_evidence += z.ln() + max;
+        self.log_evidence += z.ln() + shift;
         Ok(())
     }
 }

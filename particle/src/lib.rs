@@ -307,6 +307,9 @@ struct ChunkSums {
     squares: f64,
     /// First invalid index, or `usize::MAX`.
     bad: usize,
+    /// Whether some product of a positive weight and a positive likelihood fell below the
+    /// normal range.
+    lost: bool,
 }
 
 impl Default for ChunkSums {
@@ -315,6 +318,7 @@ impl Default for ChunkSums {
             sum: 0.0,
             squares: 0.0,
             bad: usize::MAX,
+            lost: false,
         }
     }
 }
@@ -390,12 +394,14 @@ fn weigh_chunk<S, F: Fn(usize, &S) -> f64>(
     // The new weights first, with nothing but the loop live across the calls of `f` (an
     // opaque `exp` in it would make running sums spill every time), then their sums in a
     // separate, vectorisable pass over the cached chunk.
-    let mut ok = true;
+    let (mut ok, mut lost) = (true, false);
     for (k, ((nw, p), &wi)) in ws.iter_mut().zip(ps).zip(w).enumerate() {
         let l = f(base + k, p);
         ok &= (l >= 0.0) & l.is_finite();
         *nw = wi * l;
+        lost |= haptic_core::logspace::product_lost(*nw, wi, l);
     }
+    out.lost = lost;
     let (mut s, mut q) = ([0.0; 4], [0.0; 4]);
     let mut quads = ws.chunks_exact(4);
     for nw in quads.by_ref() {
@@ -426,13 +432,32 @@ fn weigh_chunk<S, F: Fn(usize, &S) -> f64>(
 
 /// The totals over the chunks (added in chunk order, so the same for any thread count), or
 /// the first invalid index.
-fn chunk_totals(sums: &[ChunkSums]) -> std::result::Result<(f64, f64), usize> {
+fn chunk_totals(sums: &[ChunkSums]) -> std::result::Result<Totals, usize> {
     match sums.iter().map(|s| s.bad).min() {
         Some(bad) if bad != usize::MAX => Err(bad),
-        _ => Ok((
-            sums.iter().map(|s| s.sum).sum(),
-            sums.iter().map(|s| s.squares).sum(),
-        )),
+        _ => Ok(Totals {
+            sum: sums.iter().map(|s| s.sum).sum(),
+            squares: sums.iter().map(|s| s.squares).sum(),
+            lost: sums.iter().any(|s| s.lost),
+        }),
+    }
+}
+
+/// The totals of a weighting pass.
+#[derive(Clone, Copy, Debug)]
+struct Totals {
+    sum: f64,
+    squares: f64,
+    /// Whether some product fell below the normal range (the pass must be redone in log
+    /// space to keep its precision).
+    lost: bool,
+}
+
+impl Totals {
+    /// Whether the pass's weights can be committed as they are: no product lost precision and
+    /// the sum is positive and finite (otherwise the log-space path decides).
+    fn exact(&self) -> bool {
+        !self.lost && self.sum > 0.0 && self.sum.is_finite()
     }
 }
 
@@ -709,7 +734,7 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
     fn reweigh<F: Fn(usize, &S) -> f64 + Sync>(
         &mut self,
         f: F,
-    ) -> std::result::Result<(f64, f64), usize> {
+    ) -> std::result::Result<Totals, usize> {
         let chunk = self.config.chunk;
         let (w, particles) = (&self.w, &self.particles);
         for_weight_chunks(&mut self.next_w, &mut self.sums, chunk, |c, ws, out| {
@@ -724,20 +749,21 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
     /// the fast path for bounded likelihoods, with no logarithm per particle (the one way in
     /// for log-likelihoods is [`BayesFilter::update_log_likelihood`]).
     ///
-    /// Likelihoods so small that the reweighed sum falls below
-    /// [`haptic_core::logspace::RESCALE_BELOW`] (`1e-310`, say) are redone through their
-    /// logarithms, so any likelihood positive at some weighted particle gives the exact
-    /// weights and log evidence; one that is zero at every weighted particle is
-    /// [`Error::ZeroEvidence`], with the filter unchanged.
+    /// Products of weights and likelihoods that fall below the normal range of `f64` (a
+    /// likelihood of `1e-310`, say, or a tiny weight) are redone through their logarithms, so
+    /// any likelihood positive at some weighted particle gives the exact weights and log
+    /// evidence; one that is zero at every weighted particle is [`Error::ZeroEvidence`], with
+    /// the filter unchanged.
     pub fn update_likelihood<F: Fn(&S) -> f64 + Sync>(&mut self, likelihood: F) -> Result<()> {
         let r = self.reweigh(|_, p| likelihood(p));
-        let (sum, sq) = r.map_err(|index| Error::InvalidLikelihood {
+        let t = r.map_err(|index| Error::InvalidLikelihood {
             index,
             value: likelihood(&self.particles[index]),
         })?;
-        if sum < haptic_core::logspace::RESCALE_BELOW {
+        if !t.exact() {
             return self.update_log_likelihood(&|p: &S| likelihood(p).ln());
         }
+        let (sum, sq) = (t.sum, t.squares);
         self.commit_weights(sum, sq, 0.0, EvidenceSource::Measurement, true)
     }
 
@@ -944,14 +970,45 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> BayesFilter<D> for ParticleFil
             }
         };
         // `min(0)` only matters for particles of weight zero, whose log-likelihood may exceed
-        // the shift by any amount: their factor must not overflow into `0 * inf`.
-        let r = self.reweigh(|i, _| (logs[i] - max).min(0.0).exp());
+        // the shift by any amount: their factor must not overflow into `0 * inf`. A factor
+        // that underflows is kept at the smallest subnormal, so that the pass sees its product
+        // as lost rather than as a zero likelihood.
+        let r = self.reweigh(|i, _| {
+            let f = (logs[i] - max).min(0.0).exp();
+            if logs[i] > f64::NEG_INFINITY {
+                f.max(f64::from_bits(1))
+            } else {
+                f
+            }
+        });
+        let t = match r {
+            Ok(t) => t,
+            Err(index) => {
+                self.log_scratch = logs;
+                return Err(Error::InvalidLikelihood {
+                    index,
+                    value: f64::NAN,
+                });
+            }
+        };
+        if t.lost {
+            // Rare: tiny products. Redo the pass serially, shifted by the largest product
+            // (the same for any thread count).
+            let r = haptic_core::logspace::weigh_logs_in_place(&self.w, &mut logs);
+            let (sum, shift) = match r {
+                Ok(v) => v,
+                Err(e) => {
+                    self.log_scratch = logs;
+                    return Err(e);
+                }
+            };
+            let sq = logs.iter().map(|w| w * w).sum();
+            std::mem::swap(&mut self.next_w, &mut logs);
+            self.log_scratch = logs;
+            return self.commit_weights(sum, sq, shift, EvidenceSource::Measurement, true);
+        }
         self.log_scratch = logs;
-        let (sum, sq) = r.map_err(|index| Error::InvalidLikelihood {
-            index,
-            value: f64::NAN,
-        })?;
-        self.commit_weights(sum, sq, max, EvidenceSource::Measurement, true)
+        self.commit_weights(t.sum, t.squares, max, EvidenceSource::Measurement, true)
     }
 }
 

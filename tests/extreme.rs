@@ -1,0 +1,550 @@
+//! Extreme evidence: probabilities and likelihoods drawn down to the smallest subnormal, checked
+//! against an independent reference that keeps every mass as a logarithm.
+//!
+//! A belief stored as `f64` probabilities cannot hold a mass below the smallest subnormal, and
+//! holds masses below the normal range (`f64::MIN_POSITIVE`, about `2.2e-308`) with fewer
+//! digits. The claim checked here is that the filters are exact whenever that limit does not
+//! matter: the reference runs twice, once exactly and once flushing every mass below the normal
+//! range to zero after each step; while the two agree (in marginals and log evidence, or in
+//! the step that leaves no hypothesis), every deterministic backend must agree with them.
+
+use haptic::core::logspace::{log_add_exp, log_sum_exp};
+use haptic::core::scenario::{Dim, FormatDim, Scenario, Step};
+use haptic::prelude::*;
+use haptic_particle::{ParticleConfig, ParticleFilter};
+use haptic_pmf::{PmfConfig, PointMassFilter};
+use proptest::prelude::*;
+use rand::{Rng, RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::common::{Gen, flat, random_scenario, rng};
+
+/// The smallest positive `f64` (a subnormal).
+const TINY: f64 = 5e-324;
+
+/// `ln` of the smallest normal `f64`.
+fn ln_min_normal() -> f64 {
+    f64::MIN_POSITIVE.ln()
+}
+
+/// A probability drawn across the whole range of `f64`: exactly 0 or 1, the smallest
+/// subnormal, the smallest normal, one minus a tiny amount, or `e^-u` for `u` up to the
+/// logarithm of the smallest subnormal.
+fn extreme_probability(r: &mut impl Rng) -> f64 {
+    match r.random_range(0..10) {
+        0 => 0.0,
+        1 => 1.0,
+        2 => TINY,
+        3 => f64::MIN_POSITIVE,
+        4 => 1.0 - f64::EPSILON,
+        5 => f64::from_bits(r.random_range(1..1u64 << 52)), // any subnormal
+        _ => (-r.random_range(0.0..=-TINY.ln())).exp(),
+    }
+}
+
+/// The reference: masses over full states (agent slowest, then objects) as logarithms, with
+/// the scenario format's semantics written out by hand.
+struct LogReference<const D: usize> {
+    dims: [usize; D],
+    sensor: ContactSensor,
+    m: usize,
+    /// `ln` of the normalised masses.
+    lp: Vec<f64>,
+    log_evidence: f64,
+    /// Flush masses below the normal range after every step.
+    flush: bool,
+}
+
+impl<const D: usize> LogReference<D> {
+    fn new(s: &Scenario<D>, flush: bool) -> Self {
+        let dims = s.grid().dims();
+        let n: usize = dims.iter().product();
+        let m = s.num_objects();
+        let lp = (0..n.pow(m as u32 + 1))
+            .map(|idx| {
+                let st = decode(n, m, idx);
+                let mut l = s.agent_prior().mass()[st[0]].ln();
+                for k in 0..m {
+                    l += s.object_priors()[k].mass()[st[k + 1]].ln();
+                }
+                l
+            })
+            .collect();
+        LogReference {
+            dims,
+            sensor: s.sensor(),
+            m,
+            lp,
+            log_evidence: 0.0,
+            flush,
+        }
+    }
+
+    fn coords(&self, mut i: usize) -> [i64; D] {
+        std::array::from_fn(|k| {
+            let c = (i % self.dims[k]) as i64;
+            i /= self.dims[k];
+            c
+        })
+    }
+
+    fn index(&self, c: [i64; D]) -> Option<usize> {
+        let mut i = 0usize;
+        for k in (0..D).rev() {
+            if c[k] < 0 || c[k] >= self.dims[k] as i64 {
+                return None;
+            }
+            i = i * self.dims[k] + c[k] as usize;
+        }
+        Some(i)
+    }
+
+    fn normalise(&mut self, q: Vec<f64>) -> Result<(), ()> {
+        let z = log_sum_exp(&q);
+        if z == f64::NEG_INFINITY {
+            return Err(());
+        }
+        let floor = if self.flush {
+            ln_min_normal()
+        } else {
+            f64::NEG_INFINITY
+        };
+        self.lp = q
+            .into_iter()
+            .map(|l| {
+                if l - z < floor {
+                    f64::NEG_INFINITY
+                } else {
+                    l - z
+                }
+            })
+            .collect();
+        self.log_evidence += z;
+        Ok(())
+    }
+
+    /// `ln` of the sensor's probability of reading `y` at `contact`.
+    fn ln_likelihood(&self, y: bool, contact: bool) -> f64 {
+        self.sensor.likelihood(y, contact).ln()
+    }
+
+    fn step(&mut self, step: &Step<D>) -> Result<(), ()> {
+        let n: usize = self.dims.iter().product();
+        let mv = &step.motion;
+        let kernel: Vec<([i64; D], f64)> = match &mv.noise {
+            None => vec![([0; D], 1.0)],
+            Some(k) => k.taps().collect(),
+        };
+        let mut q = vec![f64::NEG_INFINITY; self.lp.len()];
+        for (idx, &l) in self.lp.iter().enumerate() {
+            if l == f64::NEG_INFINITY {
+                continue;
+            }
+            let mut st = decode(n, self.m, idx);
+            let a = self.coords(st[0]);
+            let shifted: [i64; D] = std::array::from_fn(|k| a[k] + mv.delta[k]);
+            if self.index(shifted).is_none() {
+                continue;
+            }
+            for &(off, w) in &kernel {
+                let t: [i64; D] = std::array::from_fn(|d| shifted[d] + off[d]);
+                if let Some(ti) = self.index(t)
+                    && w > 0.0
+                {
+                    st[0] = ti;
+                    let j = encode(n, &st);
+                    q[j] = log_add_exp(q[j], l + w.ln());
+                }
+            }
+        }
+        self.normalise(q)?;
+        let r = &step.reading;
+        let mut q = self.lp.clone();
+        for (idx, v) in q.iter_mut().enumerate() {
+            let st = decode(n, self.m, idx);
+            let a = self.coords(st[0]);
+            for ((&ak, &nk), walls) in a.iter().zip(&self.dims).zip(&r.walls.0) {
+                let touching = [ak == 0, ak == nk as i64 - 1];
+                for (reading, t) in walls.iter().zip(touching) {
+                    if let Some(y) = reading {
+                        *v += self.ln_likelihood(*y, t);
+                    }
+                }
+            }
+            for (k, reading) in r.contacts.iter().enumerate() {
+                if let Some(y) = reading {
+                    let o = self.coords(st[k + 1]);
+                    let dist = (0..D).map(|d| a[d].abs_diff(o[d])).max().unwrap_or(0);
+                    *v += self.ln_likelihood(*y, dist <= self.sensor.radius() as u64);
+                }
+            }
+        }
+        self.normalise(q)
+    }
+
+    /// The marginal of component `k` (0: the agent, `k >= 1`: object `k - 1`).
+    fn marginal(&self, k: usize) -> Vec<f64> {
+        let n: usize = self.dims.iter().product();
+        let mut out = vec![f64::NEG_INFINITY; n];
+        for (idx, &l) in self.lp.iter().enumerate() {
+            let c = decode(n, self.m, idx)[k];
+            out[c] = log_add_exp(out[c], l);
+        }
+        out.into_iter().map(f64::exp).collect()
+    }
+}
+
+fn decode(n: usize, m: usize, mut idx: usize) -> Vec<usize> {
+    let mut st = vec![0; m + 1];
+    for k in (0..=m).rev() {
+        st[k] = idx % n;
+        idx /= n;
+    }
+    st
+}
+
+fn encode(n: usize, st: &[usize]) -> usize {
+    st.iter().fold(0, |acc, &d| acc * n + d)
+}
+
+/// What a run ended with: the marginals (agent first) and the log evidence, or the step that
+/// left no hypothesis.
+#[derive(Debug)]
+enum Outcome {
+    Done(Vec<Vec<f64>>, f64),
+    Contradiction(usize),
+}
+
+/// Marginals as close as `f64` allows: relative `1e-9` for masses in the normal range well
+/// above the flush level, absolute `1e-290` below it.
+fn close_marginal(a: &[f64], e: &[f64]) -> bool {
+    a.len() == e.len()
+        && a.iter()
+            .zip(e)
+            .all(|(&a, &e)| (a - e).abs() <= (1e-9 * e).max(1e-290))
+}
+
+fn close_evidence(a: f64, e: f64) -> bool {
+    (a - e).abs() <= 1e-11 * e.abs().max(1.0)
+}
+
+fn agree(a: &Outcome, b: &Outcome) -> bool {
+    agree_within(a, b, 0.0)
+}
+
+/// [`agree`], with an absolute tolerance `objects_abs` on the object marginals (the MLMF skips
+/// start cells of posterior weight below `1e-16 / N` when it correlates them: an absolute error
+/// below `1e-16` in all).
+fn agree_within(a: &Outcome, b: &Outcome, objects_abs: f64) -> bool {
+    match (a, b) {
+        (Outcome::Done(ma, ea), Outcome::Done(mb, eb)) => {
+            close_evidence(*ea, *eb)
+                && ma.len() == mb.len()
+                && ma.iter().zip(mb).enumerate().all(|(k, (x, y))| {
+                    close_marginal(x, y)
+                        || (k > 0 && x.iter().zip(y).all(|(a, b)| (a - b).abs() <= objects_abs))
+                })
+        }
+        (Outcome::Contradiction(x), Outcome::Contradiction(y)) => x == y,
+        _ => false,
+    }
+}
+
+fn run_reference<const D: usize>(s: &Scenario<D>, flush: bool) -> Outcome {
+    let mut r = LogReference::new(s, flush);
+    for (k, st) in s.steps().iter().enumerate() {
+        if r.step(st).is_err() {
+            return Outcome::Contradiction(k);
+        }
+    }
+    let marginals = (0..=s.num_objects()).map(|k| r.marginal(k)).collect();
+    Outcome::Done(marginals, r.log_evidence)
+}
+
+/// Replays `s` through `haptic replay --backend backend`.
+fn run_cli<const D: usize>(s: &Scenario<D>, backend: &str, tag: u64) -> Outcome
+where
+    Dim<D>: FormatDim<D>,
+{
+    let file = std::env::temp_dir().join(format!("haptic-extreme-{backend}-{tag}.json"));
+    std::fs::write(&file, s.to_json()).unwrap();
+    let args = [
+        "haptic",
+        "replay",
+        "--backend",
+        backend,
+        file.to_str().unwrap(),
+    ];
+    let mut out = Vec::new();
+    let r = haptic_cli::run(args, &mut std::io::empty(), &mut out);
+    std::fs::remove_file(&file).ok();
+    match r {
+        Ok(()) => {
+            let json: serde_json::Value = serde_json::from_slice(&out).unwrap();
+            let mut marginals = vec![flat(json["agent"].as_array().unwrap())];
+            for o in json["objects"].as_array().unwrap() {
+                marginals.push(flat(o.as_array().unwrap()));
+            }
+            Outcome::Done(marginals, json["log_evidence"].as_f64().unwrap_or(f64::NAN))
+        }
+        Err(f) => {
+            let step = f
+                .message
+                .split("steps[")
+                .nth(1)
+                .and_then(|t| t.split(']').next())
+                .and_then(|t| t.parse().ok())
+                .unwrap_or_else(|| panic!("{backend}: {}", f.message));
+            Outcome::Contradiction(step)
+        }
+    }
+}
+
+/// A random scenario whose sensor probabilities are extreme (the readings were simulated with
+/// an ordinary sensor, so some may now be very unlikely or impossible).
+fn extreme_scenario<const D: usize>(seed: u64, g: Gen) -> Scenario<D> {
+    let mut r = rng(seed);
+    let s = random_scenario::<D>(&mut r, g, 0.0);
+    let sensor = ContactSensor::new(
+        s.sensor().radius(),
+        extreme_probability(&mut r),
+        extreme_probability(&mut r),
+    )
+    .unwrap();
+    Scenario::new(
+        s.grid(),
+        s.agent_prior().clone(),
+        s.object_priors().to_vec(),
+        sensor,
+        s.steps().to_vec(),
+    )
+    .unwrap()
+}
+
+fn config(cases: u32) -> ProptestConfig {
+    ProptestConfig {
+        cases,
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    }
+}
+
+/// Checks every deterministic backend against the exact reference, where the flushed one
+/// agrees with it.
+fn check_backends<const D: usize>(s: &Scenario<D>, backends: &[&str], seed: u64)
+where
+    Dim<D>: FormatDim<D>,
+{
+    let exact = run_reference(s, false);
+    if !agree(&exact, &run_reference(s, true)) {
+        return; // beyond what f64 masses can hold
+    }
+    let noisy = s.steps().iter().any(|st| st.motion.noise.is_some());
+    for backend in backends {
+        if noisy && *backend == "mlmf" {
+            continue; // approximate under motion noise (it keeps a bounded set of noise paths)
+        }
+        let got = run_cli(s, backend, seed);
+        let objects_abs = if *backend == "mlmf" { 1e-15 } else { 0.0 };
+        assert!(
+            agree_within(&got, &exact, objects_abs),
+            "{backend}, sensor {:?}: got {got:?}, expected {exact:?}",
+            s.sensor()
+        );
+    }
+}
+
+proptest! {
+    #![proptest_config(config(160))]
+
+    /// Agent-only scenarios (motion noise, walls) through the four deterministic backends.
+    #[test]
+    fn extreme_sensors_agent_only(seed in any::<u64>()) {
+        let g = Gen { max_objects: 0, max_width: 6, max_height: 3, max_steps: 8, ..Gen::default() };
+        let s = extreme_scenario::<2>(seed, g);
+        check_backends(&s, &["joint", "histogram", "pmf"], seed);
+    }
+
+    /// Scenarios with objects (no motion noise: the MLMF is exact without it).
+    #[test]
+    fn extreme_sensors_with_objects(seed in any::<u64>()) {
+        let g = Gen { max_objects: 2, max_width: 4, max_height: 3, max_steps: 6, noise: false, ..Gen::default() };
+        let s = extreme_scenario::<2>(seed, g);
+        check_backends(&s, &["joint"], seed);
+    }
+
+    /// 3D agent-only scenarios.
+    #[test]
+    fn extreme_sensors_in_3d(seed in any::<u64>()) {
+        let g = Gen { max_objects: 1, max_width: 3, max_height: 3, max_depth: 2, max_steps: 5, noise: false, ..Gen::default() };
+        let s = extreme_scenario::<3>(seed, g);
+        if s.num_objects() == 0 {
+            check_backends(&s, &["joint", "histogram", "pmf"], seed);
+        } else {
+            check_backends(&s, &["joint"], seed);
+        }
+    }
+
+    /// Arbitrary per-cell likelihood vectors through the direct update APIs of the histogram,
+    /// point-mass and particle filters (one unresampled particle per cell).
+    #[test]
+    fn extreme_likelihood_vectors(seed in any::<u64>()) {
+        let mut r = ChaCha8Rng::seed_from_u64(seed);
+        let n = r.random_range(1..=6usize);
+        let grid = Grid2::new(n, 1).unwrap();
+        let prior: Vec<f64> = (0..n).map(|_| r.random_range(0.0..1.0f64).max(1e-3)).collect();
+        let prior = GridMarginal::from_weights(grid, prior).unwrap();
+        let updates: Vec<Vec<f64>> = (0..r.random_range(1..=4))
+            .map(|_| (0..n).map(|_| extreme_probability(&mut r)).collect())
+            .collect();
+        check_likelihood_vectors(&prior, &updates);
+    }
+}
+
+/// Runs the likelihood updates `updates` from `prior` through every filter with a direct
+/// update API, against the exact and flushed log-space references.
+fn check_likelihood_vectors(prior: &GridMarginal<2>, updates: &[Vec<f64>]) {
+    let reference = |flush: bool| -> Outcome {
+        let mut lp: Vec<f64> = prior.mass().iter().map(|p| p.ln()).collect();
+        let mut ev = 0.0;
+        for (k, l) in updates.iter().enumerate() {
+            let q: Vec<f64> = lp.iter().zip(l).map(|(a, b)| a + b.ln()).collect();
+            let z = log_sum_exp(&q);
+            if z == f64::NEG_INFINITY {
+                return Outcome::Contradiction(k);
+            }
+            ev += z;
+            lp = q
+                .iter()
+                .map(|v| {
+                    if flush && v - z < ln_min_normal() {
+                        f64::NEG_INFINITY
+                    } else {
+                        v - z
+                    }
+                })
+                .collect();
+        }
+        Outcome::Done(vec![lp.iter().map(|v| v.exp()).collect()], ev)
+    };
+    let exact = reference(false);
+    if !agree(&exact, &reference(true)) {
+        return;
+    }
+    let grid = prior.grid();
+    let n = grid.len();
+    let outcome = |r: Vec<Result<(), Error>>, mass: Vec<f64>, ev: f64| match r
+        .iter()
+        .position(Result::is_err)
+    {
+        Some(k) => {
+            assert!(
+                matches!(r[k], Err(Error::ZeroEvidence { .. })),
+                "{:?}",
+                r[k]
+            );
+            Outcome::Contradiction(k)
+        }
+        None => Outcome::Done(vec![mass], ev),
+    };
+    // The histogram filter, linear and log-space entry points.
+    for log in [false, true] {
+        let mut h = HistogramFilter::new(prior.clone(), ContactSensor::perfect(0)).unwrap();
+        let mut results = Vec::new();
+        for l in updates {
+            let r = if log {
+                let logs: Vec<f64> = l.iter().map(|v| v.ln()).collect();
+                h.update_log_likelihood(&|c: &Cell| logs[c.0[0]])
+            } else {
+                h.update_likelihood(l)
+            };
+            let failed = r.is_err();
+            results.push(r);
+            if failed {
+                break;
+            }
+        }
+        let got = outcome(results, h.mass().to_vec(), h.log_evidence());
+        assert!(
+            agree(&got, &exact),
+            "histogram (log {log}): {got:?} vs {exact:?}"
+        );
+    }
+    // The point-mass filter.
+    let frame = GridFrame::unit(grid);
+    let mut p = PointMassFilter::new(frame, prior.clone(), PmfConfig::default()).unwrap();
+    let mut results = Vec::new();
+    for l in updates {
+        let r = p.update_likelihood(l);
+        let failed = r.is_err();
+        results.push(r);
+        if failed {
+            break;
+        }
+    }
+    let got = outcome(results, p.marginal().mass().to_vec(), p.log_evidence());
+    assert!(agree(&got, &exact), "pmf: {got:?} vs {exact:?}");
+    // The particle filter: one particle per cell at its centre, weighted by the prior, never
+    // resampled, so its weights are the posterior.
+    for log in [false, true] {
+        let particles: Vec<Point2> = (0..n).map(|i| Point2::new(i as f64 + 0.5, 0.5)).collect();
+        let config = ParticleConfig {
+            particles: n,
+            motion_sigma: 0.0,
+            ess_fraction: 0.0,
+            chunk: 2,
+            ..ParticleConfig::default()
+        };
+        let mut f =
+            ParticleFilter::from_particles(frame, particles, config, ChaCha8Rng::seed_from_u64(0))
+                .unwrap();
+        let cell = |p: &Point2| p.x as usize;
+        // Weighted by the prior: its evidence is exactly the mean prior mass, 1 / n.
+        f.update_likelihood(|p: &Point2| prior.mass()[cell(p)])
+            .unwrap();
+        let offset = f.log_evidence();
+        let mut results = Vec::new();
+        for l in updates {
+            let r = if log {
+                f.update_log_likelihood(&|p: &Point2| l[cell(p)].ln())
+            } else {
+                f.update_likelihood(|p: &Point2| l[cell(p)])
+            };
+            let failed = r.is_err();
+            results.push(r);
+            if failed {
+                break;
+            }
+        }
+        let got = outcome(
+            results,
+            f.marginal().mass().to_vec(),
+            f.log_evidence() - offset,
+        );
+        assert!(
+            agree(&got, &exact),
+            "particle (log {log}): {got:?} vs {exact:?}"
+        );
+    }
+}
+
+/// The case that once lost the evidence: a tiny mass times a tiny likelihood underflowed before
+/// normalising, although its posterior was representable.
+#[test]
+fn a_tiny_mass_times_a_tiny_likelihood_keeps_its_posterior() {
+    let prior = GridMarginal::uniform(Grid2::new(5, 1).unwrap());
+    let e = |u: f64| (-u).exp();
+    let updates = [
+        vec![0.0, 0.0, 0.0, e(185.3), 1.0],
+        vec![0.0, 0.0, 0.0, e(639.9), e(282.7)],
+        vec![0.0, 0.0, 0.0, 1.0, 0.0],
+    ];
+    check_likelihood_vectors(&prior, &updates);
+    // And the reference really does cover it (the flushed run agrees).
+    let mut h = HistogramFilter::new(prior, ContactSensor::perfect(0)).unwrap();
+    for l in &updates {
+        h.update_likelihood(l).unwrap();
+    }
+    let expected = (0.2f64).ln() - 185.3 - 639.9;
+    assert!((h.log_evidence() - expected).abs() < 1e-9 * expected.abs());
+}
