@@ -1,12 +1,19 @@
 //! Extreme evidence: probabilities and likelihoods drawn down to the smallest subnormal, checked
 //! against an independent reference that keeps every mass as a logarithm.
 //!
-//! A belief stored as `f64` probabilities cannot hold a mass below the smallest subnormal, and
-//! holds masses below the normal range (`f64::MIN_POSITIVE`, about `2.2e-308`) with fewer
-//! digits. The claim checked here is that the filters are exact whenever that limit does not
-//! matter: the reference runs twice, once exactly and once flushing every mass below the normal
-//! range to zero after each step; while the two agree (in marginals and log evidence, or in
-//! the step that leaves no hypothesis), every deterministic backend must agree with them.
+//! A belief stored as `f64` probabilities holds masses below the normal range
+//! (`f64::MIN_POSITIVE`, about `2.2e-308`) with fewer digits, or not at all: the grid backends
+//! and the particle filter flush such normalised masses to zero. The claims checked here:
+//!
+//! - the grid backends agree with a log-space reference that flushes the same way after every
+//!   normalisation (in marginals and log evidence, or in the step that leaves no hypothesis),
+//!   so they are exact whenever that limit does not matter (where the flushing reference
+//!   agrees with the exact one);
+//! - the MLMF agrees with the exact reference on runs whose posterior never holds a positive
+//!   mass below the normal range.
+//!
+//! Runs that put a mass within rounding of `f64::MIN_POSITIVE` (where flushing or not is a
+//! matter of the last bit) are skipped.
 
 use haptic::core::logspace::{log_add_exp, log_sum_exp};
 use haptic::core::scenario::{Dim, FormatDim, Scenario, Step};
@@ -51,8 +58,12 @@ struct LogReference<const D: usize> {
     /// `ln` of the normalised masses.
     lp: Vec<f64>,
     log_evidence: f64,
-    /// Flush masses below the normal range after every step.
+    /// Flush masses below the normal range after every normalisation.
     flush: bool,
+    /// Whether some normalised mass was positive but below the normal range.
+    below_normal: bool,
+    /// Whether some normalised mass lay within rounding of `f64::MIN_POSITIVE`.
+    borderline: bool,
 }
 
 impl<const D: usize> LogReference<D> {
@@ -77,6 +88,8 @@ impl<const D: usize> LogReference<D> {
             lp,
             log_evidence: 0.0,
             flush,
+            below_normal: false,
+            borderline: false,
         }
     }
 
@@ -104,21 +117,10 @@ impl<const D: usize> LogReference<D> {
         if z == f64::NEG_INFINITY {
             return Err(());
         }
-        let floor = if self.flush {
-            ln_min_normal()
-        } else {
-            f64::NEG_INFINITY
-        };
-        self.lp = q
-            .into_iter()
-            .map(|l| {
-                if l - z < floor {
-                    f64::NEG_INFINITY
-                } else {
-                    l - z
-                }
-            })
-            .collect();
+        let (lp, below, border) = flush_logs(&q, z, self.flush);
+        self.lp = lp;
+        self.below_normal |= below;
+        self.borderline |= border;
         self.log_evidence += z;
         Ok(())
     }
@@ -194,6 +196,27 @@ impl<const D: usize> LogReference<D> {
     }
 }
 
+/// The normalised logs `q - z`, flushed below the normal range if `flush`; and whether some
+/// positive mass was below the normal range, or within rounding of its edge.
+fn flush_logs(q: &[f64], z: f64, flush: bool) -> (Vec<f64>, bool, bool) {
+    let edge = ln_min_normal();
+    let (mut below, mut border) = (false, false);
+    let lp = q
+        .iter()
+        .map(|&l| {
+            let v = l - z;
+            below |= v > f64::NEG_INFINITY && v < edge;
+            border |= (v - edge).abs() < 1e-9;
+            if flush && v < edge {
+                f64::NEG_INFINITY
+            } else {
+                v
+            }
+        })
+        .collect();
+    (lp, below, border)
+}
+
 fn decode(n: usize, m: usize, mut idx: usize) -> Vec<usize> {
     let mut st = vec![0; m + 1];
     for k in (0..=m).rev() {
@@ -250,15 +273,32 @@ fn agree_within(a: &Outcome, b: &Outcome, objects_abs: f64) -> bool {
     }
 }
 
-fn run_reference<const D: usize>(s: &Scenario<D>, flush: bool) -> Outcome {
+/// A reference run: its outcome, whether some mass fell below the normal range, and whether
+/// some mass lay within rounding of its edge.
+struct RefRun {
+    outcome: Outcome,
+    below_normal: bool,
+    borderline: bool,
+}
+
+fn run_reference<const D: usize>(s: &Scenario<D>, flush: bool) -> RefRun {
     let mut r = LogReference::new(s, flush);
+    let mut outcome = None;
     for (k, st) in s.steps().iter().enumerate() {
         if r.step(st).is_err() {
-            return Outcome::Contradiction(k);
+            outcome = Some(Outcome::Contradiction(k));
+            break;
         }
     }
-    let marginals = (0..=s.num_objects()).map(|k| r.marginal(k)).collect();
-    Outcome::Done(marginals, r.log_evidence)
+    let outcome = outcome.unwrap_or_else(|| {
+        let marginals = (0..=s.num_objects()).map(|k| r.marginal(k)).collect();
+        Outcome::Done(marginals, r.log_evidence)
+    });
+    RefRun {
+        outcome,
+        below_normal: r.below_normal,
+        borderline: r.borderline,
+    }
 }
 
 /// Replays `s` through `haptic replay --backend backend`.
@@ -329,26 +369,34 @@ fn config(cases: u32) -> ProptestConfig {
     }
 }
 
-/// Checks every deterministic backend against the exact reference, where the flushed one
-/// agrees with it.
+/// Checks the grid backends against the flushing reference, and the MLMF against the exact
+/// one on runs that never leave the normal range.
 fn check_backends<const D: usize>(s: &Scenario<D>, backends: &[&str], seed: u64)
 where
     Dim<D>: FormatDim<D>,
 {
     let exact = run_reference(s, false);
-    if !agree(&exact, &run_reference(s, true)) {
-        return; // beyond what f64 masses can hold
+    let flushed = run_reference(s, true);
+    if exact.borderline || flushed.borderline {
+        return; // flushing or not is a matter of the last bit
     }
     let noisy = s.steps().iter().any(|st| st.motion.noise.is_some());
     for backend in backends {
-        if noisy && *backend == "mlmf" {
-            continue; // approximate under motion noise (it keeps a bounded set of noise paths)
-        }
+        let expected = if *backend == "mlmf" {
+            if noisy || exact.below_normal {
+                // Approximate under motion noise (a bounded set of noise paths); linear
+                // memories below the normal range.
+                continue;
+            }
+            &exact.outcome
+        } else {
+            &flushed.outcome
+        };
         let got = run_cli(s, backend, seed);
         let objects_abs = if *backend == "mlmf" { 1e-15 } else { 0.0 };
         assert!(
-            agree_within(&got, &exact, objects_abs),
-            "{backend}, sensor {:?}: got {got:?}, expected {exact:?}",
+            agree_within(&got, expected, objects_abs),
+            "{backend}, sensor {:?}: got {got:?}, expected {expected:?}",
             s.sensor()
         );
     }
@@ -402,35 +450,27 @@ proptest! {
 }
 
 /// Runs the likelihood updates `updates` from `prior` through every filter with a direct
-/// update API, against the exact and flushed log-space references.
+/// update API, against the flushing log-space reference.
 fn check_likelihood_vectors(prior: &GridMarginal<2>, updates: &[Vec<f64>]) {
-    let reference = |flush: bool| -> Outcome {
-        let mut lp: Vec<f64> = prior.mass().iter().map(|p| p.ln()).collect();
-        let mut ev = 0.0;
-        for (k, l) in updates.iter().enumerate() {
-            let q: Vec<f64> = lp.iter().zip(l).map(|(a, b)| a + b.ln()).collect();
-            let z = log_sum_exp(&q);
-            if z == f64::NEG_INFINITY {
-                return Outcome::Contradiction(k);
-            }
-            ev += z;
-            lp = q
-                .iter()
-                .map(|v| {
-                    if flush && v - z < ln_min_normal() {
-                        f64::NEG_INFINITY
-                    } else {
-                        v - z
-                    }
-                })
-                .collect();
+    let mut lp: Vec<f64> = prior.mass().iter().map(|p| p.ln()).collect();
+    let mut ev = 0.0;
+    let mut expected = None;
+    for (k, l) in updates.iter().enumerate() {
+        let q: Vec<f64> = lp.iter().zip(l).map(|(a, b)| a + b.ln()).collect();
+        let z = log_sum_exp(&q);
+        if z == f64::NEG_INFINITY {
+            expected = Some(Outcome::Contradiction(k));
+            break;
         }
-        Outcome::Done(vec![lp.iter().map(|v| v.exp()).collect()], ev)
-    };
-    let exact = reference(false);
-    if !agree(&exact, &reference(true)) {
-        return;
+        ev += z;
+        let (next, _, borderline) = flush_logs(&q, z, true);
+        if borderline {
+            return; // flushing or not is a matter of the last bit
+        }
+        lp = next;
     }
+    let reference =
+        expected.unwrap_or_else(|| Outcome::Done(vec![lp.iter().map(|v| v.exp()).collect()], ev));
     let grid = prior.grid();
     let n = grid.len();
     let outcome = |r: Vec<Result<(), Error>>, mass: Vec<f64>, ev: f64| match r
@@ -466,8 +506,8 @@ fn check_likelihood_vectors(prior: &GridMarginal<2>, updates: &[Vec<f64>]) {
         }
         let got = outcome(results, h.mass().to_vec(), h.log_evidence());
         assert!(
-            agree(&got, &exact),
-            "histogram (log {log}): {got:?} vs {exact:?}"
+            agree(&got, &reference),
+            "histogram (log {log}): {got:?} vs {reference:?}"
         );
     }
     // The point-mass filter.
@@ -483,7 +523,7 @@ fn check_likelihood_vectors(prior: &GridMarginal<2>, updates: &[Vec<f64>]) {
         }
     }
     let got = outcome(results, p.marginal().mass().to_vec(), p.log_evidence());
-    assert!(agree(&got, &exact), "pmf: {got:?} vs {exact:?}");
+    assert!(agree(&got, &reference), "pmf: {got:?} vs {reference:?}");
     // The particle filter: one particle per cell at its centre, weighted by the prior, never
     // resampled, so its weights are the posterior.
     for log in [false, true] {
@@ -522,8 +562,8 @@ fn check_likelihood_vectors(prior: &GridMarginal<2>, updates: &[Vec<f64>]) {
             f.log_evidence() - offset,
         );
         assert!(
-            agree(&got, &exact),
-            "particle (log {log}): {got:?} vs {exact:?}"
+            agree(&got, &reference),
+            "particle (log {log}): {got:?} vs {reference:?}"
         );
     }
 }

@@ -14,3 +14,4 @@ mod particle_states;
 mod pmf;
 mod properties;
 mod scenario_format;
+mod soak;

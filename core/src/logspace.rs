@@ -101,7 +101,7 @@ pub fn weigh_logs_in_place(mass: &[f64], logs: &mut [f64]) -> crate::Result<(f64
 }
 
 /// `ShapeMismatch` unless `found == expected`.
-fn check_len(what: &'static str, expected: usize, found: usize) -> crate::Result<()> {
+pub(crate) fn check_len(what: &'static str, expected: usize, found: usize) -> crate::Result<()> {
     if found == expected {
         Ok(())
     } else {
@@ -212,14 +212,29 @@ pub fn weigh_by_likelihood(
 
 /// Divides `values` by their normaliser `z` (finite and positive): by one multiplication with
 /// `1 / z` when that is finite, else by a division per value, so a subnormal `z` still gives
-/// the exact quotients.
+/// the exact quotients. Quotients below the normal range of `f64` become zero
+/// ([`flush_subnormal`]): a normalised belief holds no subnormal numbers.
 pub fn divide_by_normaliser(values: &mut [f64], z: f64) {
     let inv = 1.0 / z;
     if inv.is_finite() {
-        values.iter_mut().for_each(|v| *v *= inv);
+        values
+            .iter_mut()
+            .for_each(|v| *v = flush_subnormal(*v * inv));
     } else {
-        values.iter_mut().for_each(|v| *v /= z);
+        values.iter_mut().for_each(|v| *v = flush_subnormal(*v / z));
     }
+}
+
+/// `v`, or zero if `v` is below the normal range of `f64` (`f64::MIN_POSITIVE`, about
+/// `2.2e-308`).
+///
+/// Every backend flushes the normalised masses (or weights) of its belief this way: a mass
+/// that small holds fewer digits than the others, and carried on it could later dominate the
+/// belief with a large relative error. A belief is therefore exact up to rounding, with
+/// masses below `f64::MIN_POSITIVE` of the total treated as zero.
+#[inline(always)]
+pub fn flush_subnormal(v: f64) -> f64 {
+    if v < f64::MIN_POSITIVE { 0.0 } else { v }
 }
 
 /// Shannon entropy in nats of a probability vector (terms with `p == 0` contribute 0).
@@ -306,5 +321,12 @@ mod tests {
         let mut v = [5e-324, 0.0];
         divide_by_normaliser(&mut v, 5e-324);
         assert_eq!(v, [1.0, 0.0]);
+        // Quotients below the normal range are flushed; the smallest normal is kept.
+        let mut v = [1e-300, 1.0, f64::MIN_POSITIVE];
+        divide_by_normaliser(&mut v, 1e10);
+        assert_eq!(v, [0.0, 1e-10, 0.0]);
+        let mut v = [f64::MIN_POSITIVE, 1.0];
+        divide_by_normaliser(&mut v, 1.0);
+        assert_eq!(v, [f64::MIN_POSITIVE, 1.0]);
     }
 }

@@ -3,8 +3,12 @@
 //!
 //! They are the building blocks of every grid backend's motion update and of the per-agent
 //! blocks of the joint table. Each reads `src` and overwrites `dst` completely; none allocates.
+//! Buffers that are not one grid long are [`Error::ShapeMismatch`](crate::Error::ShapeMismatch),
+//! with `dst` untouched.
 
+use crate::Result;
 use crate::grid::Grid;
+use crate::logspace::check_len;
 use crate::world::{GridMove, NoiseKernel};
 
 /// Calls `f(dst_start, src_start, len)` for every run of cells along x that the displacement
@@ -28,32 +32,48 @@ fn for_each_run<const D: usize>(
     });
 }
 
+/// `ShapeMismatch` unless `src` and `dst` are one grid long.
+fn check_buffers<const D: usize>(grid: Grid<D>, src: &[f64], dst: &[f64]) -> Result<()> {
+    check_len("motion source", grid.len(), src.len())?;
+    check_len("motion destination", grid.len(), dst.len())
+}
+
 /// `dst(c) = src(c - delta)`, zero where the source lies off the grid.
-///
-/// # Panics
-/// If `src` or `dst` is not one grid long (a programming error, never user input).
-pub fn shift_into<const D: usize>(grid: Grid<D>, src: &[f64], dst: &mut [f64], delta: [i64; D]) {
-    let n = grid.len();
-    assert!(src.len() == n && dst.len() == n, "buffer length");
+pub fn shift_into<const D: usize>(
+    grid: Grid<D>,
+    src: &[f64],
+    dst: &mut [f64],
+    delta: [i64; D],
+) -> Result<()> {
+    check_buffers(grid, src, dst)?;
     dst.fill(0.0);
     for_each_run(grid, delta, |d, s, len| {
         dst[d..d + len].copy_from_slice(&src[s..s + len]);
     });
+    Ok(())
 }
 
 /// `dst(c) += weight * src(c - delta)` where the source lies on the grid.
-///
-/// # Panics
-/// If `src` or `dst` is not one grid long.
 pub fn shift_add_into<const D: usize>(
     grid: Grid<D>,
     src: &[f64],
     dst: &mut [f64],
     delta: [i64; D],
     weight: f64,
+) -> Result<()> {
+    check_buffers(grid, src, dst)?;
+    shift_add(grid, src, dst, delta, weight);
+    Ok(())
+}
+
+/// [`shift_add_into`] on checked buffers.
+fn shift_add<const D: usize>(
+    grid: Grid<D>,
+    src: &[f64],
+    dst: &mut [f64],
+    delta: [i64; D],
+    weight: f64,
 ) {
-    let n = grid.len();
-    assert!(src.len() == n && dst.len() == n, "buffer length");
     for_each_run(grid, delta, |d, s, len| {
         for (d, s) in dst[d..d + len].iter_mut().zip(&src[s..s + len]) {
             *d += weight * s;
@@ -63,36 +83,34 @@ pub fn shift_add_into<const D: usize>(
 
 /// `dst(c) = sum_o k(o) src(c - o)` over the kernel's offsets `o` in `{-1, 0, 1}^D`: mass at each
 /// cell spreads by `o` with weight `k(o)`; what would leave the grid is dropped.
-///
-/// # Panics
-/// If `src` or `dst` is not one grid long.
 pub fn noise_into<const D: usize>(
     grid: Grid<D>,
     kernel: &NoiseKernel<D>,
     src: &[f64],
     dst: &mut [f64],
-) {
-    let n = grid.len();
-    assert!(src.len() == n && dst.len() == n, "buffer length");
+) -> Result<()> {
+    check_buffers(grid, src, dst)?;
     dst.fill(0.0);
     for (off, w) in kernel.taps() {
-        shift_add_into(grid, src, dst, off, w);
+        shift_add(grid, src, dst, off, w);
     }
+    Ok(())
 }
 
 /// Applies a whole [`GridMove`]: `dst = noise(shift(src))`, using `tmp` as scratch when there
-/// is noise. All three buffers are one grid long.
+/// is noise. All three buffers must be one grid long.
 pub fn apply_move<const D: usize>(
     grid: Grid<D>,
     mv: &GridMove<D>,
     src: &[f64],
     dst: &mut [f64],
     tmp: &mut [f64],
-) {
+) -> Result<()> {
+    check_len("motion scratch", grid.len(), tmp.len())?;
     match &mv.noise {
         Some(k) if !k.is_identity() => {
-            shift_into(grid, src, tmp, mv.delta);
-            noise_into(grid, k, tmp, dst);
+            shift_into(grid, src, tmp, mv.delta)?;
+            noise_into(grid, k, tmp, dst)
         }
         _ => shift_into(grid, src, dst, mv.delta),
     }
@@ -120,11 +138,11 @@ mod tests {
         let mut dst = vec![0.0; 20];
         for dx in -6..=6 {
             for dy in -5..=5 {
-                shift_into(g, &src, &mut dst, [dx, dy]);
+                shift_into(g, &src, &mut dst, [dx, dy]).unwrap();
                 assert_eq!(dst, brute_shift(g, &src, [dx, dy]), "({dx}, {dy})");
             }
         }
-        shift_into(g, &src, &mut dst, [i64::MIN, 0]);
+        shift_into(g, &src, &mut dst, [i64::MIN, 0]).unwrap();
         assert!(dst.iter().all(|&v| v == 0.0));
     }
 
@@ -136,7 +154,7 @@ mod tests {
         for dx in -4..=4 {
             for dy in -3..=3 {
                 for dz in -3..=3 {
-                    shift_into(g, &src, &mut dst, [dx, dy, dz]);
+                    shift_into(g, &src, &mut dst, [dx, dy, dz]).unwrap();
                     assert_eq!(
                         dst,
                         brute_shift(g, &src, [dx, dy, dz]),
@@ -148,7 +166,7 @@ mod tests {
         let g1 = crate::grid::Grid1::new(5).unwrap();
         let src = [1.0, 2.0, 3.0, 4.0, 5.0];
         let mut dst = [0.0; 5];
-        shift_into(g1, &src, &mut dst, [2]);
+        shift_into(g1, &src, &mut dst, [2]).unwrap();
         assert_eq!(dst, [0.0, 0.0, 1.0, 2.0, 3.0]);
     }
 
@@ -159,7 +177,7 @@ mod tests {
         let mut src = vec![0.0; 9];
         src[0] = 1.0; // corner (0, 0)
         let mut dst = vec![0.0; 9];
-        noise_into(g, &k, &src, &mut dst);
+        noise_into(g, &k, &src, &mut dst).unwrap();
         // Stays: 0.4; moves +x (i = 2, j = 1): 0.1 to (1, 0); moves +y (j = 2): 0.2 to (0, 1).
         // Moves -x (0.2) and -y (0.1) leave the grid.
         let expect = [0.4, 0.1, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0];
@@ -180,10 +198,29 @@ mod tests {
         let centre = g.index(crate::Cell::at([1, 1, 1])).unwrap();
         src[centre] = 1.0;
         let mut dst = vec![0.0; 27];
-        noise_into(g, &k, &src, &mut dst);
+        noise_into(g, &k, &src, &mut dst).unwrap();
         assert_eq!(dst[centre], 0.5);
         assert_eq!(dst[g.index(crate::Cell::at([1, 1, 2])).unwrap()], 0.3);
         assert_eq!(dst[g.index(crate::Cell::at([2, 0, 1])).unwrap()], 0.2);
         assert!((dst.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn buffers_of_the_wrong_length_are_errors() {
+        let g = Grid2::new(3, 2).unwrap();
+        let src = [1.0; 6];
+        let mut dst = [7.0; 6];
+        let mut short = [7.0; 5];
+        let shape = |r: Result<()>| matches!(r, Err(crate::Error::ShapeMismatch { .. }));
+        assert!(shape(shift_into(g, &src, &mut short, [1, 0])));
+        assert!(shape(shift_into(g, &src[..5], &mut dst, [1, 0])));
+        assert!(shape(shift_add_into(g, &src, &mut short, [1, 0], 0.5)));
+        let k = NoiseKernel::new([[0.0, 0.1, 0.0], [0.2, 0.4, 0.1], [0.0, 0.2, 0.0]]).unwrap();
+        assert!(shape(noise_into(g, &k, &src, &mut short)));
+        let mv = GridMove::by([1, 0]);
+        assert!(shape(apply_move(g, &mv, &src, &mut dst, &mut short)));
+        // Nothing was written.
+        assert_eq!(dst, [7.0; 6]);
+        assert_eq!(short, [7.0; 5]);
     }
 }

@@ -1101,7 +1101,7 @@ mod tests {
         fn predict(&mut self, mv: &GridMove<D>) -> Result<()> {
             let mut dst = vec![0.0; self.grid.len()];
             let mut tmp = vec![0.0; self.grid.len()];
-            motion::apply_move(self.grid, mv, &self.mass, &mut dst, &mut tmp);
+            motion::apply_move(self.grid, mv, &self.mass, &mut dst, &mut tmp)?;
             self.renormalise(dst, EvidenceSource::Motion)
         }
         fn update(&mut self, r: &Reading<D>) -> Result<()> {

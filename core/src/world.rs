@@ -113,13 +113,32 @@ impl ContactSensor {
 
     /// Fills the separable wall likelihood of a reading: the likelihood of `walls` at a cell is
     /// the product over axes `k` of `factors.axis(k)[cell[k]]`.
+    ///
+    /// Returns whether every factor is exact: `false` if some factor that is positive in exact
+    /// arithmetic fell below the normal range of `f64` (tiny sensor probabilities, say
+    /// `1e-200` per wall), where [`ContactSensor::wall_log_factors`] keeps the precision.
     pub fn wall_factors<const D: usize>(
         &self,
         grid: Grid<D>,
         walls: &WallReadings<D>,
         factors: &mut WallFactors<D>,
-    ) {
+    ) -> bool {
         fill_axes(grid, factors, |k, c, n| self.wall_term(walls.0[k], c, n));
+        // Each factor is a product of two terms: it is exactly zero only if a term is.
+        let term_zero = |k: usize, c: usize, n: usize| {
+            let g = |reading: Option<bool>, touching: bool| {
+                reading.is_some_and(|r| self.likelihood(r, touching) == 0.0)
+            };
+            g(walls.0[k][0], c == 0) || g(walls.0[k][1], c + 1 == n)
+        };
+        (0..D).all(|k| {
+            let n = grid.extent(k);
+            factors
+                .axis(k)
+                .iter()
+                .enumerate()
+                .all(|(c, &f)| f >= f64::MIN_POSITIVE || term_zero(k, c, n))
+        })
     }
 
     /// The natural log of [`ContactSensor::wall_factors`], formed as a sum of the logs of each
@@ -538,7 +557,7 @@ mod tests {
         let s = ContactSensor::new(0, 0.8, 0.1).unwrap();
         let mut f = WallFactors::new(g);
         let walls = WallReadings::new([Some(true), Some(false), None, Some(true)]);
-        s.wall_factors(g, &walls, &mut f);
+        assert!(s.wall_factors(g, &walls, &mut f));
         let (fx, fy) = (f.axis(0), f.axis(1));
         for c in g.cells() {
             assert_eq!(f.at(c), s.wall_likelihood(g, &walls, c));
@@ -565,8 +584,14 @@ mod tests {
         assert_eq!(scaled.axis(0), &[1.0; 3]);
         assert_eq!(scaled.axis(1), &[1.0, 1.0]);
         let mut lin = WallFactors::new(g);
+        // Linear factors of 1e-620 underflow to 0: not exact.
+        assert!(!s.wall_factors(g, &walls, &mut lin));
+        // A perfect sensor's zeros are exact.
+        let perfect = ContactSensor::perfect(0);
+        assert!(perfect.wall_factors(g, &walls, &mut lin));
+        assert_eq!(lin.axis(0), &[0.0; 3]);
         let s = ContactSensor::new(0, 0.9, 0.2).unwrap();
-        s.wall_factors(g, &walls, &mut lin);
+        assert!(s.wall_factors(g, &walls, &mut lin));
         s.wall_log_factors(g, &walls, &mut f);
         for (l, e) in f.values.iter().zip(&lin.values) {
             assert!((l - e.ln()).abs() < 1e-15);

@@ -140,6 +140,8 @@ impl<const D: usize> Belief<D> for HistogramFilter<D> {
         self.log_evidence
     }
 
+    // Cannot fail: the mass is the validated prior or non-negative finite values divided by
+    // their positive finite sum (`commit`), so it is finite, non-negative, with a positive entry.
     fn marginal(&self) -> GridMarginal<D> {
         GridMarginal::from_weights(self.grid, self.mass.clone())
             .expect("the filter's mass is always normalised and non-empty")
@@ -171,7 +173,7 @@ impl<const D: usize> BayesFilter<D> for HistogramFilter<D> {
             &self.mass,
             &mut self.scratch,
             &mut self.scratch2,
-        );
+        )?;
         let z = self.scratch.iter().sum();
         self.commit(z, 0.0, EvidenceSource::Motion)
     }
@@ -181,8 +183,14 @@ impl<const D: usize> BayesFilter<D> for HistogramFilter<D> {
         if reading.walls.is_empty() {
             return Ok(());
         }
-        self.sensor
-            .wall_factors(self.grid, &reading.walls, &mut self.walls);
+        if !self
+            .sensor
+            .wall_factors(self.grid, &reading.walls, &mut self.walls)
+        {
+            // Factors below the normal range: the products in log space.
+            let (z, max) = self.weigh_walls_in_log_space(&reading.walls)?;
+            return self.commit(z, max, EvidenceSource::Measurement);
+        }
         let w = self.grid.width();
         let walls = &self.walls;
         let (mass, scratch) = (&self.mass, &mut self.scratch);
@@ -190,8 +198,8 @@ impl<const D: usize> BayesFilter<D> for HistogramFilter<D> {
         let (mut z, mut lost) = (0.0, false);
         self.grid.for_each_line(|start, outer| {
             let f_outer: f64 = (1..D).map(|k| walls.axis(k)[outer[k]]).product();
-            // Whether the outer factors are positive in exact arithmetic (their product may
-            // have underflowed).
+            // Whether the outer factors are positive (exact, as every factor is: their product
+            // may still underflow).
             let outer_positive = (1..D).all(|k| walls.axis(k)[outer[k]] > 0.0);
             let srow = &mut scratch[start..start + w];
             // A local sum and flag per line: running values captured by the closure would live

@@ -1,5 +1,6 @@
 //! The exact joint histogram over the agent and `M` objects.
 
+use haptic_core::logspace::flush_subnormal;
 use haptic_core::{
     BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, GridMarginal, GridMove,
     LogLikelihood, Reading, Result, SlamBelief, WallFactors, motion, try_zeroed,
@@ -213,6 +214,9 @@ impl<const D: usize> JointHistogram<D> {
                 rest /= n;
             }
         }
+        // Cannot fail: sums of a table that is always normalised (every update divides
+        // non-negative finite values by their positive finite sum) are finite, non-negative
+        // and have a positive entry.
         let wrap = |w: Vec<f64>| {
             GridMarginal::from_weights(self.grid, w)
                 .expect("the joint table is always normalised and non-empty")
@@ -305,7 +309,15 @@ impl<const D: usize> JointHistogram<D> {
                     Some(r) => {
                         let (g_near, g_far, _) = scaled_contact(ctx.sensor, r);
                         if ctx.log {
-                            let (g_near, g_far) = (g_near.ln(), g_far.ln());
+                            // From the logs of the probabilities, not of the scaled ratios
+                            // (which may be subnormal, with fewer digits).
+                            let m = ctx
+                                .sensor
+                                .likelihood(r, true)
+                                .max(ctx.sensor.likelihood(r, false));
+                            let ln = |p: f64| if m > 0.0 { p.ln() - m.ln() } else { p.ln() };
+                            let g_near = ln(ctx.sensor.likelihood(r, true));
+                            let g_far = ln(ctx.sensor.likelihood(r, false));
                             for (d, s) in dst.iter_mut().zip(src) {
                                 *d = s + g_far;
                             }
@@ -384,7 +396,7 @@ impl<const D: usize> JointHistogram<D> {
             }
         });
         // z >= 1: the largest term is exactly 1.
-        table.iter_mut().for_each(|t| *t /= z);
+        table.iter_mut().for_each(|t| *t = flush_subnormal(*t / z));
         Ok(c + z.ln())
     }
 }
@@ -427,6 +439,7 @@ impl<const D: usize> Belief<D> for JointHistogram<D> {
         self.log_evidence
     }
 
+    // Cannot fail, as in `marginals`.
     fn marginal(&self) -> GridMarginal<D> {
         GridMarginal::from_weights(self.grid, self.agent_mass())
             .expect("the joint table is always normalised and non-empty")
@@ -477,7 +490,7 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
             &self.agent_buf,
             &mut self.block_a,
             &mut self.block_b,
-        );
+        )?;
         let kept = check_normaliser(self.block_a.iter().sum(), EvidenceSource::Motion)?;
         let inv = 1.0 / kept;
         let n = grid.len();
@@ -485,15 +498,16 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
             if block.iter().all(|&p| p == 0.0) {
                 continue;
             }
-            motion::apply_move(grid, mv, block, &mut self.block_a, &mut self.block_b);
+            // Cannot fail: the buffers are as long as in the call above, which succeeded.
+            motion::apply_move(grid, mv, block, &mut self.block_a, &mut self.block_b)?;
             if inv.is_finite() {
                 for (t, &s) in block.iter_mut().zip(&self.block_a) {
-                    *t = s * inv;
+                    *t = flush_subnormal(s * inv);
                 }
             } else {
                 // A subnormal normaliser: its inverse overflows, the quotients do not.
                 for (t, &s) in block.iter_mut().zip(&self.block_a) {
-                    *t = s / kept;
+                    *t = flush_subnormal(s / kept);
                 }
             }
         }
@@ -571,7 +585,7 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
         for block in self.table.chunks_exact_mut(grid.len()) {
             for ((t, &a), &post) in block.iter_mut().zip(&self.agent_buf).zip(&self.block_b) {
                 if *t > 0.0 {
-                    *t = (*t / a).min(1.0) * post;
+                    *t = flush_subnormal((*t / a).min(1.0) * post);
                 }
             }
         }

@@ -105,7 +105,7 @@
 //! One particle step (2D points: motion with noise, a box-edge likelihood,
 //! normalisation, ESS, systematic resampling) takes 0.16 / 1.6 / 20 ms for 10^4 / 10^5 / 10^6
 //! particles on one core of the reference machine, 5.6x / 6.7x / 6.8x faster than the
-//! vectorised numpy step measured in the same session (`benches/particle.rs`,
+//! vectorised numpy step measured in the same run (`benches/particle.rs`,
 //! `benches/REPORT.md`); the generic filter is as fast as the 2D-only one it replaced
 //! (0.20 / 2.3 / 20 ms against 0.22 / 2.0 / 22 ms, measured back to back on a slower day).
 //! Motion noise comes from a 32-bit, 256-layer Marsaglia-Tsang ziggurat,
@@ -712,7 +712,9 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
                 self.resample();
                 return Ok(());
             }
-            self.w.iter_mut().for_each(|w| *w *= inv);
+            self.w
+                .iter_mut()
+                .for_each(|w| *w = haptic_core::logspace::flush_subnormal(*w * inv));
             self.w_total = 1.0;
             self.w_sq = sq * inv * inv;
             return Ok(());
@@ -908,6 +910,8 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> Belief<D> for ParticleFilter<S
     fn marginal(&self) -> GridMarginal<D> {
         let (w, total) = self.binned();
         if total > 0.0 {
+            // Cannot fail: sums of the weights (finite and non-negative, as every update
+            // checks) with a positive total.
             GridMarginal::from_weights(self.frame.grid(), w).expect("binned weights are valid")
         } else {
             GridMarginal::uniform(self.frame.grid())

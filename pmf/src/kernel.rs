@@ -569,6 +569,8 @@ fn smooth_at_least(n: usize) -> usize {
             }
             k == 1
         })
+        // Cannot fail: the next power of two at or above `n` is 2-3-5-smooth, and `n` (a grid
+        // line plus a kernel, both bounded at construction) is far below `usize::MAX`.
         .expect("smooth numbers are unbounded")
 }
 
@@ -621,6 +623,7 @@ impl FftLine {
         let mut buf = vec![0.0; fft_len];
         buf[..k.taps.len()].copy_from_slice(&k.taps);
         let mut spec = r2c.make_output_vec();
+        // Cannot fail: `buf` and `spec` are made to the plan's sizes just above.
         r2c.process(&mut buf, &mut spec)
             .expect("lengths match the plan");
         FftLine {
@@ -647,6 +650,7 @@ impl FftLine {
         buf.fill(0.0);
         buf[..self.len].copy_from_slice(inp);
         spec.resize(self.fft_len / 2 + 1, Complex::new(0.0, 0.0));
+        // Cannot fail: both were resized to the plan's sizes above.
         self.r2c.process(buf, spec).expect("lengths match the plan");
         for (s, k) in spec.iter_mut().zip(&self.kernel_spectrum) {
             *s *= k;

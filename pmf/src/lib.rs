@@ -89,7 +89,7 @@
 //!
 //! Measured on one core (`benches/pmf.rs`, `benches/REPORT.md`), shift (-0.6, 1.35) cells and
 //! sigma 1.5 cells: 0.24 / 1.0 / 4.5 ms on 256² / 512² / 1024² grids, 8.8-10.5x faster than
-//! `scipy.ndimage.shift` + `gaussian_filter` measured in the same session. On a later, slower
+//! `scipy.ndimage.shift` + `gaussian_filter` measured in the same run. On a later, slower
 //! day the dimension-generic pass took 0.32 / 1.76 / 5.93 ms against 0.52 / 2.17 / 7.02 ms for
 //! the 2D-only pass it replaced, run back to back. In 3D, the same workload (shift
 //! (0.4, -0.7, 1.2) cells, sigma 1.5 cells, 14 taps per axis, zero boundary) takes 0.82 ms on a
@@ -368,7 +368,7 @@ impl<const D: usize> PointMassFilter<D> {
         if kernel.is_identity() {
             return Ok(());
         }
-        motion::noise_into(self.frame.grid(), kernel, &self.mass, &mut self.scratch);
+        motion::noise_into(self.frame.grid(), kernel, &self.mass, &mut self.scratch)?;
         let z = self.scratch.iter().sum();
         self.commit(z, 0.0, EvidenceSource::Motion)
     }
@@ -384,7 +384,7 @@ impl<const D: usize> PointMassFilter<D> {
         let direct =
             if ks.iter().all(Kernel1d::is_whole_shift) && self.config.boundary == Boundary::Drop {
                 let delta = std::array::from_fn(|a| ks[a].start);
-                motion::shift_into(g, &self.mass, &mut self.scratch, delta);
+                motion::shift_into(g, &self.mass, &mut self.scratch, delta)?;
                 Some(self.scratch.iter().sum())
             } else if ks.iter().all(|k| k.taps.len() <= self.config.fft_taps) {
                 self.apply_direct(ks)
@@ -432,6 +432,8 @@ impl<const D: usize> Belief<D> for PointMassFilter<D> {
         self.log_evidence
     }
 
+    // Cannot fail: the mass is the validated prior or non-negative finite values divided by
+    // their positive finite sum (`commit`), so it is finite, non-negative, with a positive entry.
     fn marginal(&self) -> GridMarginal<D> {
         GridMarginal::from_weights(self.frame.grid(), self.mass.clone())
             .expect("the filter's mass is always normalised and non-empty")
