@@ -228,9 +228,11 @@ impl<const D: usize> WallFactors<D> {
         self.values.resize(at, 1.0);
     }
 
-    /// The factors along `axis`, one per coordinate.
+    /// The factors along `axis`, one per coordinate (none past the grid's dimension).
     pub fn axis(&self, axis: usize) -> &[f64] {
-        let start = self.offsets[axis];
+        let Some(&start) = self.offsets.get(axis) else {
+            return &[];
+        };
         let end = self
             .offsets
             .get(axis + 1)
@@ -559,6 +561,7 @@ mod tests {
         let walls = WallReadings::new([Some(true), Some(false), None, Some(true)]);
         assert!(s.wall_factors(g, &walls, &mut f));
         let (fx, fy) = (f.axis(0), f.axis(1));
+        assert!(f.axis(2).is_empty());
         for c in g.cells() {
             assert_eq!(f.at(c), s.wall_likelihood(g, &walls, c));
         }
