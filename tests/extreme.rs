@@ -24,7 +24,7 @@ use proptest::prelude::*;
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::common::{Gen, flat, random_scenario, rng};
+use crate::common::{Gen, Reference, flat, random_scenario, rng};
 
 /// The smallest positive `f64` (a subnormal).
 const TINY: f64 = 5e-324;
@@ -49,12 +49,11 @@ fn extreme_probability(r: &mut impl Rng) -> f64 {
     }
 }
 
-/// The reference: masses over full states (agent slowest, then objects) as logarithms, with
-/// the scenario format's semantics written out by hand.
+/// The reference: masses over full states as logarithms, moved and weighed through the
+/// brute-force reference's enumeration of transitions and sensor factors (the scenario format's
+/// semantics written out by hand).
 struct LogReference<const D: usize> {
-    dims: [usize; D],
-    sensor: ContactSensor,
-    m: usize,
+    states: Reference<D>,
     /// `ln` of the normalised masses.
     lp: Vec<f64>,
     log_evidence: f64,
@@ -68,48 +67,25 @@ struct LogReference<const D: usize> {
 
 impl<const D: usize> LogReference<D> {
     fn new(s: &Scenario<D>, flush: bool) -> Self {
-        let dims = s.grid().dims();
-        let n: usize = dims.iter().product();
-        let m = s.num_objects();
-        let lp = (0..n.pow(m as u32 + 1))
+        let states = Reference::new(s);
+        let lp = (0..states.states())
             .map(|idx| {
-                let st = decode(n, m, idx);
+                let st = states.components(idx);
                 let mut l = s.agent_prior().mass()[st[0]].ln();
-                for k in 0..m {
-                    l += s.object_priors()[k].mass()[st[k + 1]].ln();
+                for (k, &o) in st[1..].iter().enumerate() {
+                    l += s.object_priors()[k].mass()[o].ln();
                 }
                 l
             })
             .collect();
         LogReference {
-            dims,
-            sensor: s.sensor(),
-            m,
+            states,
             lp,
             log_evidence: 0.0,
             flush,
             below_normal: false,
             borderline: false,
         }
-    }
-
-    fn coords(&self, mut i: usize) -> [i64; D] {
-        std::array::from_fn(|k| {
-            let c = (i % self.dims[k]) as i64;
-            i /= self.dims[k];
-            c
-        })
-    }
-
-    fn index(&self, c: [i64; D]) -> Option<usize> {
-        let mut i = 0usize;
-        for k in (0..D).rev() {
-            if c[k] < 0 || c[k] >= self.dims[k] as i64 {
-                return None;
-            }
-            i = i * self.dims[k] + c[k] as usize;
-        }
-        Some(i)
     }
 
     fn normalise(&mut self, q: Vec<f64>) -> Result<(), ()> {
@@ -125,71 +101,30 @@ impl<const D: usize> LogReference<D> {
         Ok(())
     }
 
-    /// `ln` of the sensor's probability of reading `y` at `contact`.
-    fn ln_likelihood(&self, y: bool, contact: bool) -> f64 {
-        self.sensor.likelihood(y, contact).ln()
-    }
-
     fn step(&mut self, step: &Step<D>) -> Result<(), ()> {
-        let n: usize = self.dims.iter().product();
-        let mv = &step.motion;
-        let kernel: Vec<([i64; D], f64)> = match &mv.noise {
-            None => vec![([0; D], 1.0)],
-            Some(k) => k.taps().collect(),
-        };
         let mut q = vec![f64::NEG_INFINITY; self.lp.len()];
         for (idx, &l) in self.lp.iter().enumerate() {
-            if l == f64::NEG_INFINITY {
-                continue;
-            }
-            let mut st = decode(n, self.m, idx);
-            let a = self.coords(st[0]);
-            let shifted: [i64; D] = std::array::from_fn(|k| a[k] + mv.delta[k]);
-            if self.index(shifted).is_none() {
-                continue;
-            }
-            for &(off, w) in &kernel {
-                let t: [i64; D] = std::array::from_fn(|d| shifted[d] + off[d]);
-                if let Some(ti) = self.index(t)
-                    && w > 0.0
-                {
-                    st[0] = ti;
-                    let j = encode(n, &st);
-                    q[j] = log_add_exp(q[j], l + w.ln());
-                }
+            if l > f64::NEG_INFINITY {
+                self.states.for_each_transition(idx, &step.motion, |t, w| {
+                    q[t] = log_add_exp(q[t], l + w.ln())
+                });
             }
         }
         self.normalise(q)?;
-        let r = &step.reading;
         let mut q = self.lp.clone();
         for (idx, v) in q.iter_mut().enumerate() {
-            let st = decode(n, self.m, idx);
-            let a = self.coords(st[0]);
-            for ((&ak, &nk), walls) in a.iter().zip(&self.dims).zip(&r.walls.0) {
-                let touching = [ak == 0, ak == nk as i64 - 1];
-                for (reading, t) in walls.iter().zip(touching) {
-                    if let Some(y) = reading {
-                        *v += self.ln_likelihood(*y, t);
-                    }
-                }
-            }
-            for (k, reading) in r.contacts.iter().enumerate() {
-                if let Some(y) = reading {
-                    let o = self.coords(st[k + 1]);
-                    let dist = (0..D).map(|d| a[d].abs_diff(o[d])).max().unwrap_or(0);
-                    *v += self.ln_likelihood(*y, dist <= self.sensor.radius() as u64);
-                }
-            }
+            self.states
+                .for_each_factor(idx, &step.reading, |p| *v += p.ln());
         }
         self.normalise(q)
     }
 
     /// The marginal of component `k` (0: the agent, `k >= 1`: object `k - 1`).
     fn marginal(&self, k: usize) -> Vec<f64> {
-        let n: usize = self.dims.iter().product();
+        let n = self.states.marginal(0).len();
         let mut out = vec![f64::NEG_INFINITY; n];
         for (idx, &l) in self.lp.iter().enumerate() {
-            let c = decode(n, self.m, idx)[k];
+            let c = self.states.components(idx)[k];
             out[c] = log_add_exp(out[c], l);
         }
         out.into_iter().map(f64::exp).collect()
@@ -215,19 +150,6 @@ fn flush_logs(q: &[f64], z: f64, flush: bool) -> (Vec<f64>, bool, bool) {
         })
         .collect();
     (lp, below, border)
-}
-
-fn decode(n: usize, m: usize, mut idx: usize) -> Vec<usize> {
-    let mut st = vec![0; m + 1];
-    for k in (0..=m).rev() {
-        st[k] = idx % n;
-        idx /= n;
-    }
-    st
-}
-
-fn encode(n: usize, st: &[usize]) -> usize {
-    st.iter().fold(0, |acc, &d| acc * n + d)
 }
 
 /// What a run ended with: the marginals (agent first) and the log evidence, or the step that

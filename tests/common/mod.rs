@@ -101,55 +101,75 @@ impl<const D: usize> Reference<D> {
         }
     }
 
-    /// One step; `Err(())` when the evidence leaves no hypothesis.
-    pub fn step(&mut self, step: &Step<D>) -> Result<(), ()> {
+    /// Every transition of state `idx` under the move `mv`: `f(target, weight)`, with the
+    /// weight of each noise tap that lands on the grid (none if the whole-cell move leaves it).
+    pub fn for_each_transition(&self, idx: usize, mv: &GridMove<D>, mut f: impl FnMut(usize, f64)) {
         let n: usize = self.dims.iter().product();
-        let mv = &step.motion;
-        let kernel = Self::kernel(mv);
-        let mut q = vec![0.0; self.p.len()];
-        for (idx, &mass) in self.p.iter().enumerate() {
-            if mass == 0.0 {
-                continue;
+        let mut st = Self::decode(n, self.m, idx);
+        let a = self.coords(st[0]);
+        let shifted: [i64; D] = std::array::from_fn(|k| a[k] + mv.delta[k]);
+        if self.index(shifted).is_none() {
+            return;
+        }
+        for (off, k) in Self::kernel(mv) {
+            let t: [i64; D] = std::array::from_fn(|d| shifted[d] + off[d]);
+            match self.index(t) {
+                Some(ti) if k != 0.0 => {
+                    st[0] = ti;
+                    f(Self::encode(n, &st), k);
+                }
+                _ => {}
             }
-            let mut st = Self::decode(n, self.m, idx);
-            let a = self.coords(st[0]);
-            let shifted: [i64; D] = std::array::from_fn(|k| a[k] + mv.delta[k]);
-            if self.index(shifted).is_none() {
-                continue;
-            }
-            for &(off, k) in &kernel {
-                let t: [i64; D] = std::array::from_fn(|d| shifted[d] + off[d]);
-                match self.index(t) {
-                    Some(ti) if k != 0.0 => {
-                        st[0] = ti;
-                        q[Self::encode(n, &st)] += mass * k;
-                    }
-                    _ => {}
+        }
+    }
+
+    /// Every sensor probability of the reading `r` at state `idx`: `f(P(reading | state))`
+    /// for each wall and object read.
+    pub fn for_each_factor(&self, idx: usize, r: &Reading<D>, mut f: impl FnMut(f64)) {
+        let n: usize = self.dims.iter().product();
+        let st = Self::decode(n, self.m, idx);
+        let a = self.coords(st[0]);
+        for ((&ak, &n), walls) in a.iter().zip(&self.dims).zip(&r.walls.0) {
+            let touching = [ak == 0, ak == n as i64 - 1];
+            for (reading, t) in walls.iter().zip(touching) {
+                if let Some(y) = reading {
+                    f(self.sensor.likelihood(*y, t));
                 }
             }
         }
+        for (k, reading) in r.contacts.iter().enumerate() {
+            if let Some(y) = reading {
+                let o = self.coords(st[k + 1]);
+                let dist = (0..D).map(|d| a[d].abs_diff(o[d])).max().unwrap_or(0);
+                let contact = dist <= self.sensor.radius() as u64;
+                f(self.sensor.likelihood(*y, contact));
+            }
+        }
+    }
+
+    /// The number of full states (agent and objects).
+    pub fn states(&self) -> usize {
+        self.p.len()
+    }
+
+    /// The state index of each component's cell: agent first, then the objects.
+    pub fn components(&self, idx: usize) -> Vec<usize> {
+        let n: usize = self.dims.iter().product();
+        Self::decode(n, self.m, idx)
+    }
+
+    /// One step; `Err(())` when the evidence leaves no hypothesis.
+    pub fn step(&mut self, step: &Step<D>) -> Result<(), ()> {
+        let mut q = vec![0.0; self.p.len()];
+        for (idx, &mass) in self.p.iter().enumerate() {
+            if mass != 0.0 {
+                self.for_each_transition(idx, &step.motion, |t, k| q[t] += mass * k);
+            }
+        }
         self.normalise(q)?;
-        let r = &step.reading;
         let mut q = self.p.clone();
         for (idx, v) in q.iter_mut().enumerate() {
-            let st = Self::decode(n, self.m, idx);
-            let a = self.coords(st[0]);
-            for ((&ak, &n), walls) in a.iter().zip(&self.dims).zip(&r.walls.0) {
-                let touching = [ak == 0, ak == n as i64 - 1];
-                for (reading, t) in walls.iter().zip(touching) {
-                    if let Some(y) = reading {
-                        *v *= self.sensor.likelihood(*y, t);
-                    }
-                }
-            }
-            for (k, reading) in r.contacts.iter().enumerate() {
-                if let Some(y) = reading {
-                    let o = self.coords(st[k + 1]);
-                    let dist = (0..D).map(|d| a[d].abs_diff(o[d])).max().unwrap_or(0);
-                    let contact = dist <= self.sensor.radius() as u64;
-                    *v *= self.sensor.likelihood(*y, contact);
-                }
-            }
+            self.for_each_factor(idx, &step.reading, |l| *v *= l);
         }
         self.normalise(q)
     }
