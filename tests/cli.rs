@@ -429,3 +429,323 @@ fn errors_in_3d_files_are_one_line_naming_the_field_or_step() {
     let f = run(&["replay", "--cell-budget", "1000", &golden_3d("h02")]).unwrap_err();
     assert!(f.message.contains("19683 cells"), "{}", f.message);
 }
+
+// Saved runs: `--save-state` and `--resume`.
+
+/// A fresh directory for one test's files.
+fn scratch_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("haptic-cli-{}-{name}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The scenario document with only `steps[range]`; `other_prior` replaces the agent prior (a
+/// resumed run must not use it).
+fn part(doc: &serde_json::Value, range: std::ops::Range<usize>, other_prior: bool) -> String {
+    let mut d = doc.clone();
+    let steps = d["steps"].as_array().unwrap()[range].to_vec();
+    d["steps"] = serde_json::Value::Array(steps);
+    if other_prior {
+        d["agent_prior"] = serde_json::json!("uniform");
+    }
+    d.to_string()
+}
+
+/// Replays `doc` in one go and split after step `k` (saved, then resumed, and for three parts
+/// resumed and saved again), with and without `--every-step`: the outputs agree byte for byte,
+/// and the first part's output is what the first part alone prints.
+fn check_split_run(
+    doc: &serde_json::Value,
+    backend_args: &[&str],
+    k: usize,
+    dir: &std::path::Path,
+) {
+    let n = doc["steps"].as_array().unwrap().len();
+    let k = k.min(n);
+    let write = |name: &str, text: String| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_owned()
+    };
+    let whole = write("whole.json", doc.to_string());
+    let a = write("a.json", part(doc, 0..k, false));
+    let b = write("b.json", part(doc, k..n, true));
+    let mid = (k + n) / 2;
+    let b1 = write("b1.json", part(doc, k..mid, true));
+    let b2 = write("b2.json", part(doc, mid..n, true));
+    let state = dir.join("run.state").to_str().unwrap().to_owned();
+    let state2 = dir.join("run2.state").to_str().unwrap().to_owned();
+    for every in [false, true] {
+        let with = |extra: &[&str], file: &str| {
+            let mut args = vec!["replay"];
+            args.extend_from_slice(backend_args);
+            if every {
+                args.push("--every-step");
+            }
+            args.extend_from_slice(extra);
+            args.push(file);
+            run(&args)
+        };
+        let single = with(&[], &whole);
+        let first = with(&["--save-state", &state], &a);
+        match &single {
+            Err(f) => {
+                // The error comes from A or from B, with the step counted over the whole run.
+                let resumed = first.and_then(|_| with(&["--resume", &state], &b));
+                assert_eq!(resumed.unwrap_err(), *f, "{backend_args:?} k = {k}");
+            }
+            Ok(single) => {
+                assert_eq!(
+                    first.unwrap(),
+                    with(&[], &a).unwrap(),
+                    "saving changes nothing"
+                );
+                let resumed = with(&["--resume", &state], &b).unwrap();
+                assert_eq!(
+                    &resumed, single,
+                    "{backend_args:?} k = {k}, every = {every}"
+                );
+                // Three parts: resume and save in one run.
+                with(&["--resume", &state, "--save-state", &state2], &b1).unwrap();
+                let third = with(&["--resume", &state2], &b2).unwrap();
+                assert_eq!(&third, single, "{backend_args:?} k = {k}, mid = {mid}");
+            }
+        }
+    }
+    // No temporary files are left behind.
+    let names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(names.iter().all(|n| !n.starts_with('.')), "{names:?}");
+}
+
+#[test]
+fn a_saved_and_resumed_run_prints_what_one_run_prints() {
+    use crate::common::{Gen, random_scenario, rng};
+    let dir = scratch_dir("split");
+    let particle = ["--backend", "particle", "--particles", "300", "--seed", "5"];
+    let mlmf = ["--backend", "mlmf", "--max-branches", "4"];
+    for seed in 0..12u64 {
+        let k = seed as usize % 5;
+        let slam = Gen {
+            max_steps: 8,
+            ..Gen::default()
+        };
+        let alone = Gen {
+            max_objects: 0,
+            max_steps: 8,
+            ..Gen::default()
+        };
+        let flip = if seed % 3 == 0 { 0.2 } else { 0.0 };
+        let docs = [
+            (
+                random_scenario::<2>(&mut rng(seed), slam, flip).to_json(),
+                true,
+            ),
+            (
+                random_scenario::<3>(
+                    &mut rng(seed),
+                    Gen {
+                        max_width: 3,
+                        max_height: 3,
+                        ..slam
+                    },
+                    flip,
+                )
+                .to_json(),
+                true,
+            ),
+            (
+                random_scenario::<2>(&mut rng(seed), alone, flip).to_json(),
+                false,
+            ),
+            (
+                random_scenario::<3>(
+                    &mut rng(seed),
+                    Gen {
+                        max_width: 3,
+                        max_height: 3,
+                        ..alone
+                    },
+                    flip,
+                )
+                .to_json(),
+                false,
+            ),
+        ];
+        for (text, objects) in docs {
+            let doc: serde_json::Value = serde_json::from_str(&text).unwrap();
+            check_split_run(&doc, &["--backend", "joint"], k, &dir);
+            check_split_run(&doc, &mlmf, k, &dir);
+            if !objects {
+                check_split_run(&doc, &["--backend", "histogram"], k, &dir);
+                check_split_run(&doc, &["--backend", "pmf"], k, &dir);
+                check_split_run(&doc, &particle, k, &dir);
+            }
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn resuming_a_mismatched_or_corrupt_state_fails_cleanly() {
+    let dir = scratch_dir("mismatch");
+    let path = |name: &str| dir.join(name).to_str().unwrap().to_owned();
+    let room = |width: u32, p_detect: f64, objects: &str, dims: &str| {
+        format!(
+            r#"{{"grid": {{"width": {width}, "height": 3{dims}}}, "agent_prior": "uniform", "objects": {objects},
+              "sensor": {{"radius": 0, "p_detect": {p_detect}, "p_false": 0.1}},
+              "steps": [{{"move": [1, 0{z}], "walls": [false, null, null, null{w}]}}]}}"#,
+            z = if dims.is_empty() { "" } else { ", 0" },
+            w = if dims.is_empty() { "" } else { ", null, null" },
+        )
+    };
+    let write = |name: &str, text: &str| {
+        std::fs::write(path(name), text).unwrap();
+        path(name)
+    };
+    let base = write("base.json", &room(4, 0.9, "[]", ""));
+    let state = path("s.state");
+    for backend in ["joint", "histogram", "pmf", "particle", "mlmf"] {
+        let args = [
+            "replay",
+            "--backend",
+            backend,
+            "--save-state",
+            &state,
+            &base,
+        ];
+        run(&args).unwrap();
+        let saved = std::fs::read_to_string(&state).unwrap();
+        let resume = |extra: &[&str], file: &str| {
+            let mut a = vec!["replay", "--backend", backend, "--resume", &state];
+            a.extend_from_slice(extra);
+            a.push(file);
+            run(&a)
+        };
+        assert!(resume(&[], &base).is_ok());
+        let mut cases = vec![
+            (write("wide.json", &room(5, 0.9, "[]", "")), "grid"),
+            (write("sensor.json", &room(4, 0.8, "[]", "")), "sensor"),
+            (
+                write("3d.json", &room(4, 0.9, "[]", r#", "depth": 2"#)),
+                "3D",
+            ),
+        ];
+        if matches!(backend, "joint" | "mlmf") {
+            cases.push((
+                write("objects.json", &room(4, 0.9, r#"["uniform"]"#, "")),
+                "objects",
+            ));
+        }
+        for (file, what) in &cases {
+            let f = resume(&[], file).unwrap_err();
+            assert_eq!(f.status, 1, "{backend} {what}: {}", f.message);
+            assert!(
+                f.message.contains(what) && !f.message.contains('\n'),
+                "{backend}: {}",
+                f.message
+            );
+        }
+        let other = if backend == "joint" { "mlmf" } else { "joint" };
+        let f = run(&["replay", "--backend", other, "--resume", &state, &base]).unwrap_err();
+        assert!(
+            f.message.contains(&format!("--backend {backend}")),
+            "{}",
+            f.message
+        );
+        if backend == "particle" {
+            let f = resume(&["--seed", "1"], &base).unwrap_err();
+            assert!(f.message.contains("--seed 0"), "{}", f.message);
+            let f = resume(&["--particles", "10"], &base).unwrap_err();
+            assert!(f.message.contains("--particles 100000"), "{}", f.message);
+        }
+        if backend == "joint" {
+            let f = resume(&["--cell-budget", "4"], &base).unwrap_err();
+            assert!(f.message.contains("budget"), "{}", f.message);
+        }
+        // Corrupt, truncated, edited: errors of one line, and a failed run keeps the state.
+        let mut v: serde_json::Value = serde_json::from_str(&saved).unwrap();
+        v["filter"]["version"] = serde_json::json!(7);
+        let edited = v.to_string();
+        let mut v: serde_json::Value = serde_json::from_str(&saved).unwrap();
+        v["snapshots"] = serde_json::json!([]);
+        v["steps"] = serde_json::json!(3);
+        let short = v.to_string();
+        for bad in [
+            "not json".to_owned(),
+            saved[..saved.len() / 2].to_owned(),
+            saved[..saved.len() - 3].to_owned(),
+            edited,
+            short,
+            String::new(),
+        ] {
+            std::fs::write(&state, &bad).unwrap();
+            let f = resume(&["--save-state", &state], &base).unwrap_err();
+            assert_eq!(f.status, 1);
+            assert!(
+                f.message.starts_with(&state) && !f.message.contains('\n'),
+                "{}",
+                f.message
+            );
+            assert_eq!(std::fs::read_to_string(&state).unwrap(), bad);
+        }
+        std::fs::remove_file(&state).ok();
+        let f = resume(&[], &base).unwrap_err();
+        assert!(f.message.starts_with("cannot read"), "{}", f.message);
+    }
+    // A state that cannot be written is an error too, and leaves nothing behind.
+    let nowhere = path("no/such/dir/s.state");
+    let f = run(&[
+        "replay",
+        "--backend",
+        "histogram",
+        "--save-state",
+        &nowhere,
+        &base,
+    ])
+    .unwrap_err();
+    assert_eq!(f.status, 1);
+    assert!(f.message.contains("cannot save"), "{}", f.message);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_failed_resumed_run_names_the_step_of_the_whole_run() {
+    let dir = scratch_dir("steps");
+    let a = dir.join("a.json");
+    let b = dir.join("b.json");
+    let head = r#"{"grid": {"width": 3, "height": 1}, "agent_prior": "uniform",
+        "sensor": {"radius": 0, "p_detect": 1.0, "p_false": 0.0}, "steps": "#;
+    std::fs::write(
+        &a,
+        format!(r#"{head}[{{"move": [1, 0]}}, {{"move": [0, 0]}}]}}"#),
+    )
+    .unwrap();
+    // Step 1 of B (step 3 of the run) is a contradiction: the agent is at x >= 1.
+    std::fs::write(
+        &b,
+        format!(
+            r#"{head}[{{"move": [0, 0]}}, {{"move": [0, 0], "walls": [true, null, null, null]}}]}}"#
+        ),
+    )
+    .unwrap();
+    let state = dir.join("s.state");
+    let (a, b, state) = (
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        state.to_str().unwrap(),
+    );
+    for backend in ["joint", "histogram", "pmf", "mlmf"] {
+        run(&["replay", "--backend", backend, "--save-state", state, a]).unwrap();
+        let f = run(&["replay", "--backend", backend, "--resume", state, b]).unwrap_err();
+        assert!(
+            f.message.starts_with("steps[3]: "),
+            "{backend}: {}",
+            f.message
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -2,6 +2,7 @@
 
 mod common;
 
+mod checkpoint;
 mod cli;
 mod conformance;
 mod golden;

@@ -1,7 +1,9 @@
 //! The `haptic` command-line tool, as a library so that it can be driven and tested in-process.
 //!
 //! ```text
-//! haptic replay [--backend joint|mlmf|histogram|pmf|particle] [--every-step] [--cell-budget N] FILE
+//! haptic replay [--backend joint|mlmf|histogram|pmf|particle] [--every-step] [--cell-budget N]
+//!               [--particles N] [--seed S] [--max-branches N]
+//!               [--save-state STATE] [--resume STATE] FILE
 //! ```
 //!
 //! `replay` prints the scenario format's JSON output (agent and object marginals, log
@@ -9,6 +11,19 @@
 //! `[z][y][x]` for a 3D one (a grid with a `depth`, format version 2). Every backend runs in
 //! both dimensions. On any error the tool prints one line on stderr and exits with status 1;
 //! on a usage error, clap's message and status 2.
+//!
+//! `--save-state STATE` writes the run after the file's last step to `STATE` (a temporary file
+//! in the same directory, then a rename, so that `STATE` is never half-written): the backend,
+//! its options, the grid, sensor and number of objects, the number of steps so far, the
+//! snapshot after each of them, and the filter's own state (see `haptic_core::checkpoint`).
+//! `--resume STATE` continues a saved run with `FILE`'s steps: `FILE` must repeat the saved
+//! grid, sensor and number of objects (its priors are not used), and the backend and its options
+//! (`--particles` and `--seed` for `particle`, `--max-branches` for `mlmf`) must be the saved
+//! run's; the joint table must fit `--cell-budget`. The output, with `--every-step` or without,
+//! and the step numbers of errors (`steps[i]`, counted over the whole run) are exactly those of
+//! one replay of the saved steps followed by `FILE`'s. Both flags may be combined. A corrupt,
+//! truncated or mismatched state file is an error (status 1, one line), and a run that fails
+//! saves nothing.
 //!
 //! ```
 //! let file = std::env::temp_dir().join("haptic-cli-doc.json");
@@ -36,14 +51,20 @@
 use std::io::{Read, Write};
 
 use clap::{Parser, Subcommand, ValueEnum};
-use haptic_core::scenario::{AnyScenario, Dim, FormatDim, ReplayOutput, Scenario, Step};
-use haptic_core::{BayesFilter, ContactSensor, Error, Grid, GridFrame, Point, Vector, WallFactors};
+use haptic_core::checkpoint;
+use haptic_core::scenario::{AnyScenario, Dim, FormatDim, ReplayOutput, Scenario, Snapshot, Step};
+use haptic_core::{
+    BayesFilter, ContactSensor, Error, Grid, GridFrame, GridMove, Point, Reading, SlamBelief,
+    Vector, WallFactors,
+};
 use haptic_histogram::{HistogramFilter, JointHistogram};
 use haptic_mlmf::{MeasurementMemoryFilter, MlmfConfig};
 use haptic_particle::{ParticleConfig, ParticleFilter};
 use haptic_pmf::{PmfConfig, PointMassFilter};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
 
 /// Bayes filters for localisation and mapping by touch.
 #[derive(Parser, Debug)]
@@ -80,11 +101,21 @@ struct ReplayArgs {
     /// Noise paths the MLMF keeps under motion noise.
     #[arg(long, default_value_t = MlmfConfig::default().max_branches)]
     max_branches: usize,
+    /// Save the run after the file's last step to STATE (written atomically), to be continued
+    /// with `--resume`.
+    #[arg(long, value_name = "STATE")]
+    save_state: Option<String>,
+    /// Continue the run saved in STATE with this file's steps. The file must repeat the saved
+    /// run's grid, sensor and number of objects (its priors are not used), and the backend and
+    /// its options must be the saved run's.
+    #[arg(long, value_name = "STATE")]
+    resume: Option<String>,
     /// The scenario file (`-` reads standard input).
     file: String,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 enum Backend {
     /// The exact joint histogram over agent and objects (ground truth, small grids).
     Joint,
@@ -138,17 +169,24 @@ fn read_input(file: &str, stdin: &mut dyn Read) -> Result<String, Failure> {
 /// Replays a scenario of either dimension and returns the output as one line of JSON.
 fn replay(args: &ReplayArgs, stdin: &mut dyn Read) -> Result<String, Failure> {
     let text = read_input(&args.file, stdin)?;
-    let json = match AnyScenario::from_json(&text)? {
-        AnyScenario::Two(s) => serde_json::to_string(&replay_in(&s, args)?),
-        AnyScenario::Three(s) => serde_json::to_string(&replay_in(&s, args)?),
+    let scenario = AnyScenario::from_json(&text)?;
+    let saved = match &args.resume {
+        Some(path) => Some(SavedRun::read(path, stdin)?),
+        None => None,
+    };
+    let json = match scenario {
+        AnyScenario::Two(s) => serde_json::to_string(&replay_in(&s, args, saved)?),
+        AnyScenario::Three(s) => serde_json::to_string(&replay_in(&s, args, saved)?),
     };
     json.map_err(|e| Failure::line(e.to_string()))
 }
 
-/// Replays a `D`-dimensional scenario through the chosen backend.
+/// Replays a `D`-dimensional scenario through the chosen backend, from the scenario's priors or
+/// from a saved run.
 fn replay_in<const D: usize>(
     scenario: &Scenario<D>,
     args: &ReplayArgs,
+    saved: Option<SavedRun>,
 ) -> Result<ReplayOutput<D>, Failure>
 where
     Dim<D>: FormatDim<D>,
@@ -156,43 +194,54 @@ where
     let prior = scenario.agent_prior().clone();
     let grid = scenario.grid();
     let sensor = scenario.sensor();
+    if matches!(
+        args.backend,
+        Backend::Histogram | Backend::Pmf | Backend::Particle
+    ) {
+        agent_only(scenario, args.backend.name())?;
+    }
+    let resumed = match saved {
+        Some(saved) => Some(saved.check(scenario, args)?),
+        None => None,
+    };
     let out = match args.backend {
         Backend::Joint => {
-            let mut f = JointHistogram::with_cell_budget(
-                prior,
-                scenario.object_priors().to_vec(),
-                sensor,
-                args.cell_budget,
-            )?;
-            scenario.replay(&mut f, args.every_step)?
+            let make = || {
+                JointHistogram::with_cell_budget(
+                    prior,
+                    scenario.object_priors().to_vec(),
+                    sensor,
+                    args.cell_budget,
+                )
+            };
+            drive(scenario, args, resumed, make, grid_step)?
         }
         Backend::Mlmf => {
             let config = MlmfConfig {
                 max_branches: args.max_branches,
                 ..MlmfConfig::default()
             };
-            let mut f = MeasurementMemoryFilter::with_config(
-                prior,
-                scenario.object_priors().to_vec(),
-                sensor,
-                config,
-            )?;
-            scenario.replay(&mut f, args.every_step)?
+            let make = || {
+                MeasurementMemoryFilter::with_config(
+                    prior,
+                    scenario.object_priors().to_vec(),
+                    sensor,
+                    config,
+                )
+            };
+            drive(scenario, args, resumed, make, grid_step)?
         }
         Backend::Histogram => {
-            agent_only(scenario, "histogram")?;
-            let mut f = HistogramFilter::new(prior, sensor)?;
-            scenario.replay(&mut f, args.every_step)?
+            let make = || HistogramFilter::new(prior, sensor);
+            drive(scenario, args, resumed, make, grid_step)?
         }
         Backend::Pmf => {
-            agent_only(scenario, "pmf")?;
             let frame = GridFrame::unit(grid);
-            let mut f = PointMassFilter::new(frame, prior, PmfConfig::default())?;
+            let make = || PointMassFilter::new(frame, prior, PmfConfig::default());
             let mut step = PmfStep::new(grid, sensor);
-            scenario.replay_with(&mut f, args.every_step, |f, st| step.apply(f, st))?
+            drive(scenario, args, resumed, make, |f, st| step.apply(f, st))?
         }
         Backend::Particle => {
-            agent_only(scenario, "particle")?;
             let frame = GridFrame::unit(grid);
             // The grid's unit cells are the room, `[0, extent)` along each axis: particles
             // outside are impossible (the bounds are closed, so the top is the last float
@@ -203,10 +252,12 @@ where
                 bounds: Some((lo, hi.map(f64::next_down))),
                 ..ParticleConfig::default()
             };
-            let rng = ChaCha8Rng::seed_from_u64(args.seed);
-            let mut f = ParticleFilter::from_prior(frame, &prior, config, rng)?;
+            let make = || {
+                let rng = ChaCha8Rng::seed_from_u64(args.seed);
+                ParticleFilter::from_prior(frame, &prior, config, rng)
+            };
             let mut factors = WallFactors::new(grid);
-            scenario.replay_with(&mut f, args.every_step, |f, st| {
+            let step = |f: &mut ParticleFilter<Point<D>, ChaCha8Rng, D>, st: &Step<D>| {
                 let d = st.motion.delta.map(|c| c as f64);
                 match &st.motion.noise {
                     None => f.predict_with(|_, p: Point<D>| {
@@ -249,10 +300,333 @@ where
                     })?;
                 }
                 Ok(())
-            })?
+            };
+            drive(scenario, args, resumed, make, step)?
         }
     };
     Ok(out)
+}
+
+/// One step of a grid filter: the move, then the reading.
+fn grid_step<const D: usize, F>(filter: &mut F, step: &Step<D>) -> Result<(), Error>
+where
+    F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>>,
+{
+    filter.predict(&step.motion)?;
+    filter.update(&step.reading)
+}
+
+/// Runs the scenario's steps through a new filter (`make`) or the saved one, then saves the run
+/// when asked. Step indices in errors and the per-step snapshots count the saved steps too.
+fn drive<const D: usize, F>(
+    scenario: &Scenario<D>,
+    args: &ReplayArgs,
+    resumed: Option<Resumed<D>>,
+    make: impl FnOnce() -> Result<F, Error>,
+    step: impl FnMut(&mut F, &Step<D>) -> Result<(), Error>,
+) -> Result<ReplayOutput<D>, Failure>
+where
+    Dim<D>: FormatDim<D>,
+    F: SlamBelief<D> + Serialize + DeserializeOwned,
+{
+    let (mut filter, done, mut snapshots) = match resumed {
+        Some(r) => {
+            let Resumed {
+                path,
+                steps,
+                snapshots,
+                filter,
+            } = r;
+            let filter = serde_json::from_value::<F>(filter)
+                .map_err(|e| Failure::line(format!("{path}: invalid saved state: {e}")))?;
+            (filter, steps, snapshots)
+        }
+        None => (make()?, 0, Vec::new()),
+    };
+    let collect = args.every_step || args.save_state.is_some();
+    let out = scenario
+        .replay_with(&mut filter, collect, step)
+        .map_err(|e| match e {
+            Error::AtStep { step, error } => Error::AtStep {
+                step: step + done,
+                error,
+            },
+            e => e,
+        })?;
+    snapshots.extend(out.steps.into_iter().flatten());
+    if let Some(path) = &args.save_state {
+        let run = SavedRunRef {
+            kind: RUN_KIND,
+            version: checkpoint::FORMAT_VERSION,
+            backend: args.backend,
+            dim: D,
+            grid: scenario.grid(),
+            sensor: scenario.sensor(),
+            objects: scenario.num_objects(),
+            options: Options::of(args),
+            steps: done + scenario.steps().len(),
+            snapshots: &snapshots,
+            filter: &filter,
+        };
+        let json = serde_json::to_string(&run)
+            .map_err(|e| Failure::line(format!("cannot save the state: {e}")))?;
+        write_atomically(path, &json)?;
+    }
+    Ok(ReplayOutput {
+        last: out.last,
+        steps: args.every_step.then_some(snapshots),
+    })
+}
+
+/// What `kind` a saved run has.
+const RUN_KIND: &str = "haptic-replay";
+
+/// The backend options a saved run depends on (the others are `null`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Options {
+    particles: Option<usize>,
+    seed: Option<u64>,
+    max_branches: Option<usize>,
+}
+
+impl Options {
+    fn of(args: &ReplayArgs) -> Self {
+        let particle = args.backend == Backend::Particle;
+        Options {
+            particles: particle.then_some(args.particles),
+            seed: particle.then_some(args.seed),
+            max_branches: (args.backend == Backend::Mlmf).then_some(args.max_branches),
+        }
+    }
+
+    fn describe(&self) -> String {
+        let mut parts = Vec::new();
+        if let Some(n) = self.particles {
+            parts.push(format!("--particles {n}"));
+        }
+        if let Some(s) = self.seed {
+            parts.push(format!("--seed {s}"));
+        }
+        if let Some(b) = self.max_branches {
+            parts.push(format!("--max-branches {b}"));
+        }
+        parts.join(" ")
+    }
+}
+
+/// A saved run as written.
+#[derive(Serialize)]
+struct SavedRunRef<'a, const D: usize, F>
+where
+    Dim<D>: FormatDim<D>,
+{
+    kind: &'static str,
+    version: u32,
+    backend: Backend,
+    dim: usize,
+    grid: Grid<D>,
+    sensor: ContactSensor,
+    objects: usize,
+    options: Options,
+    steps: usize,
+    snapshots: &'a [Snapshot<D>],
+    filter: &'a F,
+}
+
+/// A saved run as read, before its dimension and backend are known.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SavedRun {
+    #[serde(skip)]
+    path: String,
+    kind: String,
+    version: u32,
+    backend: Backend,
+    dim: usize,
+    grid: serde_json::Value,
+    sensor: ContactSensor,
+    objects: usize,
+    options: Options,
+    steps: usize,
+    snapshots: serde_json::Value,
+    filter: serde_json::Value,
+}
+
+/// A saved run checked against the scenario that continues it.
+struct Resumed<const D: usize>
+where
+    Dim<D>: FormatDim<D>,
+{
+    path: String,
+    steps: usize,
+    snapshots: Vec<Snapshot<D>>,
+    filter: serde_json::Value,
+}
+
+impl SavedRun {
+    fn read(path: &str, stdin: &mut dyn Read) -> Result<Self, Failure> {
+        let text = read_input(path, stdin)?;
+        let mut run: SavedRun = serde_json::from_str(&text)
+            .map_err(|e| Failure::line(format!("{path}: invalid saved state: {e}")))?;
+        run.path = path.to_string();
+        Ok(run)
+    }
+
+    fn invalid(&self, e: impl std::fmt::Display) -> Failure {
+        Failure::line(format!("{}: invalid saved state: {e}", self.path))
+    }
+
+    /// Checks that `scenario` and `args` continue this run.
+    fn check<const D: usize>(
+        self,
+        scenario: &Scenario<D>,
+        args: &ReplayArgs,
+    ) -> Result<Resumed<D>, Failure>
+    where
+        Dim<D>: FormatDim<D>,
+    {
+        let path = &self.path;
+        let mismatch = |what: String| Failure::line(format!("{path}: {what}"));
+        checkpoint::check_header(RUN_KIND, &self.kind, self.version)
+            .map_err(|e| self.invalid(e))?;
+        if self.backend != args.backend {
+            return Err(mismatch(format!(
+                "the saved run used --backend {}, not {}",
+                self.backend.name(),
+                args.backend.name()
+            )));
+        }
+        if self.dim != D {
+            return Err(mismatch(format!(
+                "the saved run is {}D, the scenario {D}D",
+                self.dim
+            )));
+        }
+        let grid: Grid<D> =
+            serde_json::from_value(self.grid.clone()).map_err(|e| self.invalid(e))?;
+        if grid != scenario.grid() {
+            return Err(mismatch(format!(
+                "the saved run is on a {grid}, the scenario on a {}",
+                scenario.grid()
+            )));
+        }
+        if self.sensor != scenario.sensor() {
+            return Err(mismatch(
+                "the saved run's sensor differs from the scenario's".into(),
+            ));
+        }
+        if self.objects != scenario.num_objects() {
+            return Err(mismatch(format!(
+                "the saved run tracks {} objects, the scenario has {}",
+                self.objects,
+                scenario.num_objects()
+            )));
+        }
+        let options = Options::of(args);
+        if self.options != options {
+            return Err(mismatch(format!(
+                "the saved run used {}, not {}",
+                self.options.describe(),
+                options.describe()
+            )));
+        }
+        if args.backend == Backend::Joint {
+            let cells = JointHistogram::<D>::required_cells(grid.len(), self.objects);
+            if cells > u128::from(args.cell_budget) {
+                return Err(Failure::from(Error::TooLarge {
+                    cells,
+                    budget: args.cell_budget,
+                    bytes: cells.saturating_mul(8),
+                }));
+            }
+        }
+        let snapshots: Vec<Snapshot<D>> = serde_json::from_value(self.snapshots)
+            .map_err(|e| Failure::line(format!("{path}: invalid saved state: snapshots: {e}")))?;
+        if snapshots.len() != self.steps {
+            return Err(mismatch(format!(
+                "invalid saved state: {} snapshots for {} steps",
+                snapshots.len(),
+                self.steps
+            )));
+        }
+        for (k, s) in snapshots.iter().enumerate() {
+            if !snapshot_fits(s, grid, self.objects) {
+                return Err(mismatch(format!(
+                    "invalid saved state: snapshot {k} does not fit the {grid} with {} objects",
+                    self.objects
+                )));
+            }
+        }
+        Ok(Resumed {
+            path: self.path,
+            steps: self.steps,
+            snapshots,
+            filter: self.filter,
+        })
+    }
+}
+
+/// Whether a snapshot has the grid's shape (outermost axis first) and one marginal per object,
+/// every value finite.
+fn snapshot_fits<const D: usize>(s: &Snapshot<D>, grid: Grid<D>, objects: usize) -> bool
+where
+    Dim<D>: FormatDim<D>,
+{
+    fn fits(v: &serde_json::Value, dims: &[usize]) -> bool {
+        match (v, dims.split_last()) {
+            (serde_json::Value::Number(n), None) => n.as_f64().is_some_and(f64::is_finite),
+            (serde_json::Value::Array(items), Some((&outer, rest))) => {
+                items.len() == outer && items.iter().all(|i| fits(i, rest))
+            }
+            _ => false,
+        }
+    }
+    let dims = grid.dims();
+    let shaped = |a: &<Dim<D> as FormatDim<D>>::Array| {
+        serde_json::to_value(a).is_ok_and(|v| fits(&v, &dims))
+    };
+    s.log_evidence.is_finite()
+        && shaped(&s.agent)
+        && s.objects.len() == objects
+        && s.objects.iter().all(shaped)
+}
+
+/// Writes `text` to `path` through a temporary file in the same directory and a rename, so that
+/// `path` holds either its old content or all of the new one.
+fn write_atomically(path: &str, text: &str) -> Result<(), Failure> {
+    let target = std::path::Path::new(path);
+    let name = target.file_name().ok_or_else(|| {
+        Failure::line(format!("cannot save the state to {path}: not a file name"))
+    })?;
+    let mut tmp_name = std::ffi::OsString::from(".");
+    tmp_name.push(name);
+    tmp_name.push(format!(".tmp{}", std::process::id()));
+    let tmp = target.with_file_name(tmp_name);
+    let fail = |e: std::io::Error| Failure::line(format!("cannot save the state to {path}: {e}"));
+    let written = std::fs::File::create(&tmp).and_then(|mut f| {
+        f.write_all(text.as_bytes())?;
+        f.write_all(b"\n")?;
+        f.sync_all()
+    });
+    if let Err(e) = written.and_then(|()| std::fs::rename(&tmp, target)) {
+        std::fs::remove_file(&tmp).ok();
+        return Err(fail(e));
+    }
+    Ok(())
+}
+
+impl Backend {
+    /// The name on the command line.
+    fn name(self) -> &'static str {
+        match self {
+            Backend::Joint => "joint",
+            Backend::Histogram => "histogram",
+            Backend::Pmf => "pmf",
+            Backend::Particle => "particle",
+            Backend::Mlmf => "mlmf",
+        }
+    }
 }
 
 /// The log wall likelihood at `cell` from factors filled by

@@ -148,6 +148,16 @@ pub enum Error {
         /// What went wrong there.
         error: Box<Error>,
     },
+    /// A saved filter state (a checkpoint) is malformed, of another filter or version, or
+    /// inconsistent (lengths that do not match its grid, values out of range); nothing was
+    /// restored.
+    #[error("invalid saved state: {what}: {reason}")]
+    InvalidState {
+        /// The part of the state at fault.
+        what: String,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// A scenario file is malformed or violates a rule of the format.
     #[error("{path}: {message}")]
     Scenario {

@@ -8,7 +8,8 @@
 //! continuous geometry on nalgebra ([`Point2`], [`Point3`], [`Isometry2`], [`GridFrame`],
 //! [`Position`]), the thesis's
 //! sensing models ([`sensing`]), log-space helpers ([`logspace`]), the JSON scenario format
-//! ([`scenario`], behind the default `serde` feature) and the one error type [`Error`].
+//! ([`scenario`], behind the default `serde` feature), checkpoints of filter states
+//! ([`checkpoint`], behind the same feature) and the one error type [`Error`].
 //!
 //! ```
 //! use haptic_core::{Cell, ContactSensor, Grid2, GridMarginal, GridMove, WallFactors, WallReadings, motion};
@@ -35,6 +36,8 @@
 //! # Ok::<(), haptic_core::Error>(())
 //! ```
 
+#[cfg(feature = "serde")]
+pub mod checkpoint;
 pub mod error;
 pub mod geometry;
 pub mod grid;

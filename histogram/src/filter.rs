@@ -7,6 +7,9 @@ use haptic_core::{
 
 use crate::check_normaliser;
 
+#[cfg(feature = "serde")]
+mod checkpoint;
+
 /// Histogram filter for the agent alone on a grid of dimension `D` (pure localisation).
 /// `HistogramFilter` alone is the 2D filter.
 ///

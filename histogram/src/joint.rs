@@ -7,6 +7,9 @@ use haptic_core::{
 
 use crate::check_normaliser;
 
+#[cfg(feature = "serde")]
+mod checkpoint;
+
 /// The exact Bayes filter over the agent and `M` static objects on a grid of `N` cells, in
 /// any dimension `D` (`JointHistogram` alone is the 2D filter).
 ///

@@ -28,6 +28,32 @@
 //! assert!((joint.log_evidence() - expected).abs() < 1e-12);
 //! # Ok::<(), haptic_core::Error>(())
 //! ```
+//!
+//! With the `serde` feature, both filters serialise their state (a checkpoint) and restore it
+//! bit for bit, so that a run saved half-way and continued ends exactly as the uninterrupted
+//! run does. Loading validates the state and never yields a half-loaded filter:
+//!
+//! ```
+//! # #[cfg(feature = "serde")] {
+//! use haptic_core::{BayesFilter, Belief, ContactSensor, Grid2, GridMarginal, GridMove, checkpoint};
+//! use haptic_histogram::HistogramFilter;
+//!
+//! let grid = Grid2::new(5, 1)?;
+//! let mut f = HistogramFilter::new(GridMarginal::uniform(grid), ContactSensor::perfect(0))?;
+//! f.predict(&GridMove::shift(-2, 0))?;
+//! let saved = checkpoint::to_json(&f)?;
+//!
+//! let mut g: HistogramFilter = checkpoint::from_json(&saved)?;
+//! f.predict(&GridMove::shift(1, 0))?;
+//! g.predict(&GridMove::shift(1, 0))?;
+//! assert_eq!(g.mass(), f.mass());
+//! assert_eq!(g.log_evidence().to_bits(), f.log_evidence().to_bits());
+//!
+//! // A corrupt state is an error.
+//! assert!(checkpoint::from_json::<HistogramFilter>(&saved.replace("mass", "muss")).is_err());
+//! # }
+//! # Ok::<(), haptic_core::Error>(())
+//! ```
 
 mod filter;
 mod joint;

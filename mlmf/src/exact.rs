@@ -10,6 +10,9 @@ use crate::memory::{
     Counts, EntryLikelihood, Offsets, footprint, footprint_len, index_shift, shifted_box,
 };
 
+#[cfg(feature = "serde")]
+mod checkpoint;
+
 /// Relative error bound past which an incrementally updated `Z_m(a)` is recomputed exactly.
 const REFRESH_RELATIVE_ERROR: f64 = 1e-11;
 /// Start cells with posterior weight below this fraction of `1 / N` are skipped by the object

@@ -134,6 +134,11 @@
 //! 100, the same day): a step costs 0.19 / 0.85 ms for M = 1 / 8 (the M = 8 samples spread over
 //! 0.6-1.3 ms), all object marginals 3.4 / 29 ms; the FFT over three axes takes over when the
 //! weighted start cells and the memory's support are both large.
+//!
+//! With the `serde` feature, [`MeasurementMemoryFilter`] serialises its state (every branch's
+//! memories, scales and weights, the pruned mass) and restores it bit for bit through
+//! `haptic_core::checkpoint`; the caches that are functions of the memory, the undo records and
+//! the scratch are rebuilt on load.
 mod correlate;
 mod exact;
 mod memory;

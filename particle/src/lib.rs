@@ -137,10 +137,20 @@
 //! thesis, eq. 3.5, needs a fitted mixture, which the policy layer provides), and
 //! [`Belief::map_estimate`] the weighted mean ([`ParticleState::moments`]) of the particles in
 //! the most probable cell.
+//!
+//! With the `serde` feature, [`ParticleFilter`] serialises its state (frame, configuration,
+//! particles, weights, the generator's state, log evidence, resamplings) when its state type and
+//! generator do (`Point2`, `Point3`, `Isometry2`, and `ChaCha8Rng`, whose `serde` feature this
+//! feature enables), and restores it bit for bit through `haptic_core::checkpoint`: a restored
+//! filter draws the same random numbers the original would have. The spare buffers are rebuilt
+//! on load.
 
 mod normal;
 mod resample;
 mod state;
+
+#[cfg(feature = "serde")]
+mod checkpoint;
 
 use haptic_core::{
     BayesFilter, Belief, Error, EvidenceSource, GridFrame, GridMarginal, Isometry2, LogLikelihood,

@@ -97,8 +97,15 @@
 //! `gaussian_filter` in the same run (9.1x / 9.0x). The 3D pass does about 42 multiply-adds
 //! per cell; in the default build (baseline x86-64, two doubles per vector) that is close to
 //! its arithmetic bound, so wider vectors by runtime CPU dispatch are the way to more speed.
+//!
+//! With the `serde` feature, [`PointMassFilter`] serialises its state (frame, configuration,
+//! mass, log evidence) and restores it bit for bit through `haptic_core::checkpoint`; the
+//! scratch buffers and FFT plans are rebuilt on load.
 
 mod kernel;
+
+#[cfg(feature = "serde")]
+mod checkpoint;
 
 use haptic_core::{
     BayesFilter, Belief, Cell, Error, EvidenceSource, GridFrame, GridMarginal, LogLikelihood,
