@@ -466,6 +466,14 @@ fn corrupt_states_are_errors_not_panics() {
         edit(&h, |v| v["grid"]["width"] = json!(0)),
         edit(&h, |v| v["grid"]["depth"] = json!(2)),
     ];
+    // The error names the field at fault, once.
+    let e = from_json::<HistogramFilter<2>>(&bad_histograms[6])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("invalid saved state: checkpoint: mass: sums to 0"),
+        "{e}"
+    );
     for bad in &bad_histograms {
         assert!(
             matches!(

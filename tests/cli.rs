@@ -690,6 +690,8 @@ fn resuming_a_mismatched_or_corrupt_state_fails_cleanly() {
                 "{}",
                 f.message
             );
+            let prefixes = f.message.matches("invalid saved state").count();
+            assert!(prefixes <= 1, "{}", f.message);
             assert_eq!(std::fs::read_to_string(&state).unwrap(), bad);
         }
         std::fs::remove_file(&state).ok();

@@ -337,8 +337,13 @@ where
                 snapshots,
                 filter,
             } = r;
-            let filter = serde_json::from_value::<F>(filter)
-                .map_err(|e| Failure::line(format!("{path}: invalid saved state: {e}")))?;
+            let filter = serde_json::from_value::<F>(filter).map_err(|e| {
+                let message = e.to_string();
+                let reason = message
+                    .strip_prefix("invalid saved state: ")
+                    .unwrap_or(&message);
+                Failure::line(format!("{path}: invalid saved state: {reason}"))
+            })?;
             (filter, steps, snapshots)
         }
         None => (make()?, 0, Vec::new()),

@@ -49,8 +49,16 @@ pub fn to_json<T: Serialize + ?Sized>(value: &T) -> Result<String> {
 /// Restores a filter's state from JSON written by [`to_json`]; a malformed, truncated or
 /// invalid state is [`Error::InvalidState`], and nothing is restored.
 pub fn from_json<T: DeserializeOwned>(json: &str) -> Result<T> {
-    serde_json::from_str(json).map_err(|e| invalid("checkpoint", e.to_string()))
+    serde_json::from_str(json).map_err(|e| {
+        // A validation error arrives as serde's message: keep its text, not its prefix twice.
+        let message = e.to_string();
+        let reason = message.strip_prefix(STATE_PREFIX).unwrap_or(&message);
+        invalid("checkpoint", reason)
+    })
 }
+
+/// How [`Error::InvalidState`] messages begin.
+const STATE_PREFIX: &str = "invalid saved state: ";
 
 /// The error [`Error::InvalidState`] for `what`.
 pub fn invalid(what: impl Into<String>, reason: impl Into<String>) -> Error {
