@@ -61,8 +61,12 @@ impl<const D: usize> JointHistogram<D> {
 
     /// Number of cells of the joint table for `n` grid cells and `m` objects (saturating).
     pub fn required_cells(n: usize, m: usize) -> u128 {
+        if n <= 1 {
+            return n as u128; // 0 or 1 for any number of objects
+        }
+        // n >= 2 saturates within 128 factors: more objects change nothing.
         let mut cells: u128 = 1;
-        for _ in 0..=m {
+        for _ in 0..=m.min(128) {
             cells = cells.saturating_mul(n as u128);
         }
         cells
@@ -610,6 +614,19 @@ mod tests {
         let u = GridMarginal::uniform(Grid2::new(3, 1).unwrap());
         let sensor = ContactSensor::new(0, p, p).unwrap();
         JointHistogram::new(u.clone(), vec![u; objects], sensor).unwrap()
+    }
+
+    #[test]
+    fn required_cells_saturates_at_once() {
+        assert_eq!(JointHistogram::<2>::required_cells(3, 2), 27);
+        assert_eq!(JointHistogram::<2>::required_cells(0, 5), 0);
+        // Would take forever one multiplication at a time past saturation.
+        assert_eq!(
+            JointHistogram::<2>::required_cells(2, usize::MAX),
+            u128::MAX
+        );
+        assert_eq!(JointHistogram::<2>::required_cells(1, usize::MAX), 1);
+        assert_eq!(JointHistogram::<2>::required_cells(2, 126), 1 << 127);
     }
 
     #[test]

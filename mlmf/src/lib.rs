@@ -90,7 +90,7 @@
 //!   per non-zero kernel weight, weighted by it, and only the [`MlmfConfig::max_branches`]
 //!   paths of highest posterior weight are kept. Kept paths are exact (with no pruning the
 //!   mixture *is* the joint: the test suite checks this to 1e-9 in 1D, 2D and 3D); the error is
-//!   the posterior mass of the dropped paths, reported by
+//!   the posterior mass of the dropped paths, summed over the prunings by
 //!   [`MeasurementMemoryFilter::pruned_mass`]. Measured against the 2D joint histogram with the
 //!   default 256 branches: over 48 random noisy scenarios (grids up to 5x5, up to 2 objects, up
 //!   to 16 steps, a kernel on about a third of the steps) the worst total variation of any
@@ -279,8 +279,9 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
         self.branches.len()
     }
 
-    /// Posterior mass dropped by pruning noise paths so far (0 under deterministic motion): an
-    /// estimate of the approximation error.
+    /// The share of the posterior each pruning of noise paths dropped, summed over every
+    /// pruning so far (0 under deterministic motion): a measure of the approximation, not a
+    /// probability (over many prunings it can exceed 1).
     pub fn pruned_mass(&self) -> f64 {
         self.pruned
     }

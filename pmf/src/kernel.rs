@@ -667,7 +667,9 @@ impl FftLine {
         out.fill(0.0);
         for (j, &b) in buf[..self.len + self.taps - 1].iter().enumerate() {
             let t = j as i64 + self.start;
-            let v = b * scale;
+            // FFT rounding leaves errors of about 1e-16 of the largest mass, of either sign: a
+            // mass is never negative.
+            let v = (b * scale).max(0.0);
             if (0..n).contains(&t) {
                 out[t as usize] += v;
             } else if boundary == Boundary::Clamp {

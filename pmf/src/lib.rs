@@ -509,7 +509,7 @@ impl<const D: usize> BayesFilter<D> for PointMassFilter<D> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use haptic_core::{Cell, Grid, Grid1, Grid3, Point3, Vector3};
+    use haptic_core::{Cell, Grid, Grid1, Grid2, Grid3, Point3, Vector3};
 
     /// A small deterministic generator (xorshift64*), uniform in `[0, 1)`.
     struct Rng(u64);
@@ -709,6 +709,28 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn fft_motion_never_leaves_negative_mass() {
+        // FFT rounding once left masses of about -1e-30 here, and `marginal` panicked on them.
+        let grid = Grid2::new(24, 20).unwrap();
+        let frame = GridFrame::unit(grid);
+        let prior = random_prior(&mut Rng(3), grid);
+        for (fft_taps, sigma0) in [(1, 0.3), (2, 0.35), (1, 0.4)] {
+            let config = PmfConfig {
+                sigma0,
+                fft_taps,
+                ..PmfConfig::default()
+            };
+            let mut f = PointMassFilter::new(frame, prior.clone(), config).unwrap();
+            for step in 0..20 {
+                f.predict(&Vector::<2>::new(0.7, -0.45)).unwrap();
+                assert!(f.mass().iter().all(|&p| p >= 0.0), "step {step}");
+            }
+            let m = f.marginal();
+            assert!((m.mass().iter().sum::<f64>() - 1.0).abs() < 1e-12);
         }
     }
 
