@@ -232,9 +232,10 @@ fn agree(a: &Outcome, b: &Outcome) -> bool {
     agree_within(a, b, 0.0)
 }
 
-/// [`agree`], with an absolute tolerance `objects_abs` on the object marginals (the MLMF skips
-/// start cells of posterior weight below `1e-16 / N` when it correlates them: an absolute error
-/// below `1e-16` in all).
+/// [`agree`], with an absolute tolerance `objects_abs` per cell of the object marginals, on top
+/// of the relative one (the MLMF skips start cells of posterior weight below `1e-16 / N` when it
+/// correlates them, an absolute error below `1e-16` in all, and its sparse and FFT correlations
+/// have absolute rounding errors; the reference's own, relative, is about `|ln E|` ulps).
 fn agree_within(a: &Outcome, b: &Outcome, objects_abs: f64) -> bool {
     match (a, b) {
         (Outcome::Done(ma, ea), Outcome::Done(mb, eb)) => {
@@ -242,7 +243,11 @@ fn agree_within(a: &Outcome, b: &Outcome, objects_abs: f64) -> bool {
                 && ma.len() == mb.len()
                 && ma.iter().zip(mb).enumerate().all(|(k, (x, y))| {
                     close_marginal(x, y)
-                        || (k > 0 && x.iter().zip(y).all(|(a, b)| (a - b).abs() <= objects_abs))
+                        || (k > 0
+                            && x.len() == y.len()
+                            && x.iter()
+                                .zip(y)
+                                .all(|(&a, &e)| (a - e).abs() <= (1e-9 * e).max(objects_abs)))
                 })
         }
         (Outcome::Contradiction(x), Outcome::Contradiction(y)) => x == y,
@@ -362,7 +367,7 @@ proptest! {
     fn extreme_sensors_agent_only(seed in any::<u64>()) {
         let g = Gen { max_objects: 0, max_width: 6, max_height: 3, max_steps: 8, ..Gen::default() };
         let s = extreme_scenario::<2>(seed, g);
-        check_backends(&s, &["joint", "histogram", "pmf"], seed);
+        check_backends(&s, &["joint", "histogram", "pmf", "mlmf"], seed);
     }
 
     /// Scenarios with objects (no motion noise: the MLMF is exact without it).
@@ -370,7 +375,7 @@ proptest! {
     fn extreme_sensors_with_objects(seed in any::<u64>()) {
         let g = Gen { max_objects: 2, max_width: 4, max_height: 3, max_steps: 6, noise: false, ..Gen::default() };
         let s = extreme_scenario::<2>(seed, g);
-        check_backends(&s, &["joint"], seed);
+        check_backends(&s, &["joint", "mlmf"], seed);
     }
 
     /// 3D agent-only scenarios.
@@ -379,9 +384,9 @@ proptest! {
         let g = Gen { max_objects: 1, max_width: 3, max_height: 3, max_depth: 2, max_steps: 5, noise: false, ..Gen::default() };
         let s = extreme_scenario::<3>(seed, g);
         if s.num_objects() == 0 {
-            check_backends(&s, &["joint", "histogram", "pmf"], seed);
+            check_backends(&s, &["joint", "histogram", "pmf", "mlmf"], seed);
         } else {
-            check_backends(&s, &["joint"], seed);
+            check_backends(&s, &["joint", "mlmf"], seed);
         }
     }
 

@@ -17,6 +17,19 @@ const REFRESH_RELATIVE_ERROR: f64 = 1e-11;
 const SUPPORT_CUTOFF: f64 = 1e-16;
 /// Magnitudes outside `[1 / RESCALE, RESCALE]` trigger a rescale of `Z_m` (and its scale).
 const RESCALE: f64 = 1e150;
+/// In linear mode a live start cell's `v_rel` below this is not stored: the staged value holds
+/// its logarithm instead (a negative number, below `ln V_FLOOR`), and the step then either
+/// rules the cell out (its posterior is below `f64::MIN_POSITIVE`) or moves to log mode.
+const V_FLOOR: f64 = 1e-270;
+/// A linear `Z_m(a)` is trusted when it is at least this multiple (2^60) of its object's
+/// underflow slack: what underflow may have dropped is then below `1e-18` of it.
+const SLACK_MARGIN: f64 = (1u64 << 60) as f64;
+/// ... and at least this (`2^53 f64::MIN_POSITIVE`): far enough above the subnormals to keep
+/// full relative precision.
+const Z_FLOOR: f64 = f64::MIN_POSITIVE * (1u64 << 53) as f64;
+/// Per-axis wall factors below this (relative to the axis's largest) are multiplied in log
+/// space: a product of two of them could otherwise underflow.
+const WALL_FLOOR: f64 = 1e-100;
 
 /// How an object marginal's correlation `C(o) = sum_a W(a) rho(o - a)` is computed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -34,6 +47,12 @@ pub enum Correlation {
     /// the largest term (memories of many confident readings) lose their relative precision.
     Fft,
 }
+
+/// The largest rounding-error bound, relative to the result's total, that the sparse and FFT
+/// correlations may have before the direct one replaces them. The bound (`4 eps` times the
+/// number of terms times their largest magnitude) is pessimistic by orders of magnitude: with
+/// ordinary memories it stays below about `1e-10`; under cancellation it exceeds 1.
+const CANCELLATION: f64 = 1e-6;
 
 /// The largest ratio `max(rho) / min(rho > 0)` of a memory for which [`Correlation::Auto`] may
 /// choose the FFT: its absolute error then stays below about `1e-12` of every cell's value.
@@ -53,6 +72,7 @@ struct Undo {
     touched: usize,
     hard_list: usize,
     scale: f64,
+    slack: f64,
     /// `(offset, acc, hits)` of the footprint before the change.
     footprint: Vec<(usize, f64, u32)>,
     z_swapped: bool,
@@ -80,8 +100,16 @@ struct Object {
     touched_flag: Vec<bool>,
     /// `sum_soft ln g(y, 0) + sum_hard ln g(y, 1)`: the part of `ln rho` common to all offsets.
     log_const: f64,
-    /// `rho_rel = rho / exp(log_const + scale)`; `z` holds `Z_m / exp(log_const + scale)`.
+    /// `rho_rel = rho / exp(log_const + scale)`; `z` holds `Z_m / exp(log_const + scale)`, or
+    /// in log mode its logarithm `ln Z_m - log_const - scale` (`scale` is then 0).
     scale: f64,
+    /// Linear mode: a bound on what underflow (terms `pi_m(o) rho_rel` below
+    /// `f64::MIN_POSITIVE`) may have dropped from any `z[a]`, in the units of `z`; 0 as long
+    /// as no `rho_rel` of a possible offset has fallen below `rho_floor`.
+    slack: f64,
+    /// `2^53 f64::MIN_POSITIVE / min_o pi_m(o > 0)`: a `rho_rel` at least this keeps every
+    /// product with a prior mass far from underflow.
+    rho_floor: f64,
     z: Vec<f64>,
     z_err: Vec<f64>,
     z_next: Vec<f64>,
@@ -98,6 +126,12 @@ impl Object {
     fn new(prior: Vec<f64>, offsets: usize, footprint: usize) -> Result<Self> {
         let n = prior.len();
         let total: f64 = prior.iter().sum();
+        let p_min = prior
+            .iter()
+            .copied()
+            .filter(|&p| p > 0.0)
+            .fold(f64::INFINITY, f64::min);
+        let rho_floor = Z_FLOOR / p_min;
         let k = offsets;
         let what = "an object's memory";
         let mut undo_footprint = Vec::new();
@@ -121,6 +155,13 @@ impl Object {
             touched_flag: try_filled(k, false, what)?,
             log_const: 0.0,
             scale: 0.0,
+            // `rho_rel` starts at 1 everywhere.
+            slack: if rho_floor > 1.0 {
+                (n + 1) as f64 * f64::MIN_POSITIVE
+            } else {
+                0.0
+            },
+            rho_floor,
             z: try_filled(n, total, what)?,
             z_err: try_filled(n, n as f64 * f64::EPSILON * total, what)?,
             z_next: try_zeroed(n, what)?,
@@ -142,6 +183,39 @@ impl Object {
         }
     }
 
+    /// `ln rho_rel` at an offset index (`-inf` where `rho` vanishes).
+    #[inline]
+    fn log_rho(&self, i: usize) -> f64 {
+        if self.hits[i] == self.hard {
+            self.acc[i] - self.scale
+        } else {
+            f64::NEG_INFINITY
+        }
+    }
+
+    /// The smallest linear `z[a]` trusted to full precision (see [`SLACK_MARGIN`]).
+    #[inline]
+    fn floor(&self) -> f64 {
+        (self.slack * SLACK_MARGIN).max(Z_FLOOR)
+    }
+
+    /// Whether `ln rho_rel` at a possible offset (an `acc` that is finite and counts every
+    /// hard constraint) is below `ln rho_floor`, so that its products may underflow.
+    #[inline]
+    fn below_floor(&self, acc: f64, hits: u32) -> bool {
+        hits == self.hard && acc > f64::NEG_INFINITY && acc - self.scale < self.rho_floor.ln()
+    }
+
+    /// Whether some possible offset's `rho_rel` is below `rho_floor` (a scan of the touched
+    /// offsets and the base).
+    fn any_below_floor(&self) -> bool {
+        (self.hard == 0 && self.below_floor(0.0, 0))
+            || self
+                .touched
+                .iter()
+                .any(|&i| self.below_floor(self.acc[i as usize], self.hits[i as usize]))
+    }
+
     /// `rho_rel` at offsets no reading touched.
     fn base(&self) -> f64 {
         if self.hard == 0 {
@@ -149,6 +223,16 @@ impl Object {
         } else {
             0.0
         }
+    }
+
+    /// Whether some `rho_rel` is large enough that a linear correlation could overflow.
+    fn rho_may_overflow(&self) -> bool {
+        let big = 600.0;
+        (self.hard == 0 && -self.scale > big)
+            || self.touched.iter().any(|&i| {
+                let i = i as usize;
+                self.hits[i] == self.hard && self.acc[i] - self.scale > big
+            })
     }
 
     fn bytes(&self) -> usize {
@@ -170,7 +254,8 @@ pub(crate) struct Exact<const D: usize> {
     agent_prior: Vec<f64>,
     /// Cumulative displacement `d_t`.
     d: [i64; D],
-    /// `v_rel(a)`: feasibility and agent-only likelihoods, scaled by `exp(v_scale)`.
+    /// `v_rel(a)`: feasibility and agent-only likelihoods, scaled by `exp(v_scale)`; in log
+    /// mode `ln v_rel(a)` (`-inf` for impossible start cells).
     v: Vec<f64>,
     v_next: Vec<f64>,
     v_scale: f64,
@@ -187,6 +272,10 @@ pub(crate) struct Exact<const D: usize> {
     walls: WallFactors<D>,
     /// Scratch: the offsets of one reading's footprint.
     deltas: Vec<usize>,
+    /// Log mode: `v` and every `z` hold logarithms, so that factors spanning more than the
+    /// range of `f64` stay exact. Entered (for good) when the linear form would lose a start
+    /// cell whose posterior is representable.
+    log_mode: bool,
 }
 
 /// The sensor's footprint radii on a grid: `r_k = min(r, n_k - 1)` per axis (an object and the
@@ -243,8 +332,15 @@ impl<const D: usize> Exact<D> {
             walls: WallFactors::new(grid),
             deltas,
             foot,
+            log_mode: false,
         };
-        let total = f.combine(false);
+        let total = match f.combine(false) {
+            Some(total) => total,
+            None => {
+                f.enter_log_mode();
+                f.combine(false).unwrap_or(0.0)
+            }
+        };
         if total.is_nan() || total <= 0.0 {
             return Err(Error::EmptyPrior {
                 what: "the joint prior".into(),
@@ -306,50 +402,92 @@ impl<const D: usize> Exact<D> {
 
     /// Computes `w_next = v' pi_a prod Z'` (with `v'` = `v_next` when `walls`, and `z_next` for
     /// each object with a staged reading) and returns its sum; redoes the product in log space
-    /// when it underflows, so that only a true zero reports zero evidence.
-    fn combine(&mut self, walls: bool) -> f64 {
+    /// when a product of positive factors leaves the normal range and the sum is below 1 (the
+    /// lost products could then hold a representable posterior), so that only a true zero
+    /// reports zero evidence.
+    ///
+    /// In linear mode a live start cell whose `v'` is held as a logarithm (below [`V_FLOOR`])
+    /// or whose `Z'_m` is below its object's trusted floor is *suspect*: if every suspect cell's
+    /// posterior is provably below `f64::MIN_POSITIVE` they are ruled out (what a flush of
+    /// unrepresentable masses does), otherwise `None`: the step needs log mode.
+    fn combine(&mut self, walls: bool) -> Option<f64> {
         self.w_next_scale = 0.0;
         if self
             .objects
             .iter()
             .any(|o| o.log_const == f64::NEG_INFINITY)
         {
-            return 0.0;
+            return Some(0.0);
+        }
+        if self.log_mode {
+            return Some(self.combine_log(walls));
         }
         let v = if walls { &self.v_next } else { &self.v };
-        let z_of = |o: &Object, a: usize| {
-            if o.undo.z_swapped {
-                o.z_next[a]
-            } else {
-                o.z[a]
-            }
-        };
-        let mut total = 0.0;
+        let (mut total, mut lost, mut suspect) = (0.0, false, false);
         for (a, w) in self.w_next.iter_mut().enumerate() {
-            let mut p = v[a] * self.agent_prior[a];
+            let va = v[a];
+            let mut p = va * self.agent_prior[a];
             if p != 0.0 {
+                suspect |= va < 0.0;
                 for o in &self.objects {
-                    p *= z_of(o, a);
+                    let z = staged_z(o, a);
+                    suspect |= !(o.floor() <= z && z < f64::INFINITY);
+                    p *= z;
                 }
+                lost |= p < f64::MIN_POSITIVE;
             }
             *w = p;
             total += p;
         }
-        if total > 1e-280 || total.is_nan() {
-            return total;
+        if suspect {
+            return self.combine_suspects(walls);
         }
+        if total.is_finite() && (!lost || total >= 1.0) {
+            return Some(total);
+        }
+        Some(self.combine_log(walls))
+    }
+
+    /// `ln v` of a start cell, in either mode (a linear-mode suspect holds its logarithm).
+    #[inline]
+    fn log_v(&self, va: f64) -> f64 {
+        if self.log_mode || va < 0.0 {
+            va
+        } else {
+            va.ln()
+        }
+    }
+
+    /// `ln Z_m(a)` (relative to the object's constant and scale) in either mode.
+    #[inline]
+    fn log_z(&self, z: f64) -> f64 {
+        if self.log_mode { z } else { z.ln() }
+    }
+
+    /// [`Exact::combine`] in log space: `ln w = ln v + ln pi_a + sum ln Z`, shifted by its
+    /// largest value.
+    fn combine_log(&mut self, walls: bool) -> f64 {
+        let n = self.grid.len();
         let mut max = f64::NEG_INFINITY;
-        for (a, w) in self.w_next.iter_mut().enumerate() {
-            let mut lp = v[a].ln() + self.agent_prior[a].ln();
+        for a in 0..n {
+            let va = if walls { self.v_next[a] } else { self.v[a] };
+            let mut lp = self.log_v(va) + self.agent_prior[a].ln();
             if lp != f64::NEG_INFINITY {
                 for o in &self.objects {
-                    lp += z_of(o, a).ln();
+                    lp += self.log_z(staged_z(o, a));
                 }
             }
-            *w = lp;
+            self.w_next[a] = lp;
             max = max.max(lp);
         }
+        self.shift_w_next(max)
+    }
+
+    /// Turns the logarithms in `w_next` into weights relative to `max` (their largest) and
+    /// returns their sum (0 when `max` is `-inf` or NaN).
+    fn shift_w_next(&mut self, max: f64) -> f64 {
         if max == f64::NEG_INFINITY || max.is_nan() {
+            self.w_next.fill(0.0);
             return 0.0;
         }
         let mut total = 0.0;
@@ -359,6 +497,91 @@ impl<const D: usize> Exact<D> {
         }
         self.w_next_scale = max;
         total
+    }
+
+    /// [`Exact::combine`] with suspect start cells (linear mode): every cell in log space, the
+    /// suspects bounded from above (`Z + slack` for an imprecise `Z`, the exact logarithm for
+    /// a tiny `v`) against the sum of the others; all ruled out if each is below
+    /// `f64::MIN_POSITIVE` of it, else `None`.
+    fn combine_suspects(&mut self, walls: bool) -> Option<f64> {
+        let n = self.grid.len();
+        let mut suspects: Vec<(usize, f64)> = Vec::new();
+        let mut max = f64::NEG_INFINITY;
+        for a in 0..n {
+            let va = if walls { self.v_next[a] } else { self.v[a] };
+            let pa = self.agent_prior[a];
+            if va == 0.0 || pa == 0.0 {
+                self.w_next[a] = f64::NEG_INFINITY;
+                continue;
+            }
+            let base = self.log_v(va) + pa.ln();
+            let (mut lp, mut up, mut suspect) = (base, base, va < 0.0);
+            for o in &self.objects {
+                let z = staged_z(o, a);
+                if z.is_nan() || z == f64::INFINITY {
+                    return None;
+                }
+                if z < o.floor() {
+                    suspect = true;
+                    up += (z + o.slack).ln();
+                } else {
+                    up += z.ln();
+                }
+                lp += z.ln();
+            }
+            if suspect {
+                suspects.push((a, up));
+                self.w_next[a] = f64::NEG_INFINITY;
+            } else {
+                self.w_next[a] = lp;
+                max = max.max(lp);
+            }
+        }
+        if max == f64::NEG_INFINITY || max.is_nan() {
+            return None;
+        }
+        let sum: f64 = self.w_next.iter().map(|&l| (l - max).exp()).sum();
+        let log_total = max + sum.ln();
+        let flush = f64::MIN_POSITIVE.ln();
+        // NaN counts as not negligible.
+        if suspects
+            .iter()
+            .any(|&(_, up)| (up - log_total).partial_cmp(&flush) != Some(std::cmp::Ordering::Less))
+        {
+            return None;
+        }
+        for &(a, _) in &suspects {
+            if walls {
+                self.v_next[a] = 0.0;
+            } else {
+                self.v[a] = 0.0;
+                self.live[a] = 0.0;
+            }
+        }
+        Some(self.shift_w_next(max))
+    }
+
+    /// Moves to log mode (for good), keeping the posterior: `v` becomes `ln v`, and each
+    /// object's `Z` is recomputed in log space from its memory (its scale and slack set to 0).
+    /// Leaves `w` stale: the caller combines next.
+    fn enter_log_mode(&mut self) {
+        self.log_mode = true;
+        self.v.iter_mut().for_each(|v| *v = v.ln());
+        for o in &mut self.objects {
+            o.scale = 0.0;
+            o.slack = 0.0;
+            o.z_err.fill(0.0);
+            let lp: Vec<f64> = o.prior.iter().map(|p| p.ln()).collect();
+            for a in 0..self.grid.len() {
+                let z = if self.live[a] == 0.0 {
+                    f64::NEG_INFINITY
+                } else {
+                    z_log_exact(o, self.grid, self.off, &self.foot, a, &lp)
+                };
+                o.z_next[a] = z;
+            }
+            std::mem::swap(&mut o.z, &mut o.z_next);
+        }
     }
 
     fn commit_w(&mut self, total: f64) {
@@ -394,11 +617,16 @@ impl<const D: usize> Exact<D> {
         // Zero every start cell outside the box, line by line.
         let x = inside[0].clone();
         let w = g.width();
+        let impossible = if self.log_mode {
+            f64::NEG_INFINITY
+        } else {
+            0.0
+        };
         let (v, wt, live) = (&mut self.v, &mut self.w, &mut self.live);
         g.for_each_line(|s, outer| {
             let line_inside = (1..D).all(|k| inside[k].contains(&outer[k]));
             let mut clear = |r: std::ops::Range<usize>| {
-                v[r.clone()].fill(0.0);
+                v[r.clone()].fill(impossible);
                 wt[r.clone()].fill(0.0);
                 live[r].fill(0.0);
             };
@@ -410,29 +638,51 @@ impl<const D: usize> Exact<D> {
             }
         });
         self.w_total = kept;
+        if kept < 1.0 / RESCALE {
+            // What is left may be far below the normal range: renormalise.
+            self.w.iter_mut().for_each(|w| *w /= kept);
+            self.w_scale += kept.ln();
+            self.w_total = 1.0;
+        }
         self.d = nd;
         self.rescale_v();
         Ok(())
     }
 
     fn rescale_v(&mut self) {
+        if self.log_mode {
+            return;
+        }
         let max = self.v.iter().copied().fold(0.0, f64::max);
         if max > 0.0 && !(1.0 / RESCALE..=RESCALE).contains(&max) {
             self.v.iter_mut().for_each(|v| *v /= max);
             self.v_scale += max.ln();
+            // `w` (still `v pi_a prod Z` in the old units) keeps its value.
+            self.w_scale -= max.ln();
         }
     }
 
     /// Fills `v_next` with `v(a) * walls(a + d)` for the separable wall factors in `self.walls`.
     fn stage_walls(&mut self, walls: &WallReadings<D>) {
         let g = self.grid;
+        // The factors' logarithms first: whether some are too small to multiply linearly.
+        self.sensor.wall_log_factors(g, walls, &mut self.walls);
+        let tiny = WALL_FLOOR.ln();
+        let spread = (0..D).any(|k| {
+            let axis = self.walls.axis(k);
+            let m = axis.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            axis.iter().any(|&l| l > f64::NEG_INFINITY && l - m < tiny)
+        });
+        if self.log_mode || spread {
+            return self.stage_walls_logs();
+        }
         // Scaled per axis, in log space: tiny wall probabilities must not underflow.
         let log_scale = self.sensor.scaled_wall_factors(g, walls, &mut self.walls);
         let d = self.d;
         let inside = shifted_box(g, d);
         let x = inside[0].clone();
         let w = g.width();
-        let (v, vn, f) = (&self.v, &mut self.v_next, &self.walls);
+        let (v, vn, f, live) = (&self.v, &mut self.v_next, &self.walls, &self.live);
         let fx = f.axis(0);
         g.for_each_line(|s, outer| {
             let line = &mut vn[s..s + w];
@@ -447,24 +697,111 @@ impl<const D: usize> Exact<D> {
             line[..x.start].fill(0.0);
             line[x.end..].fill(0.0);
             let tx = (x.start as i64 + d[0]) as usize;
-            for ((o, &vv), &fv) in line[x.clone()]
+            for (j, ((o, &vv), &fv)) in line[x.clone()]
                 .iter_mut()
                 .zip(&v[s + x.start..s + x.end])
                 .zip(&fx[tx..tx + x.len()])
+                .enumerate()
             {
-                *o = vv * outer_factor * fv;
+                let p = vv * outer_factor * fv;
+                *o = p;
+                if p < V_FLOOR && vv > 0.0 && outer_factor > 0.0 && fv > 0.0 {
+                    // Each factor is normal: their product's logarithm is exact.
+                    *o = if live[s + x.start + j] == 0.0 {
+                        0.0
+                    } else {
+                        vv.ln() + outer_factor.ln() + fv.ln()
+                    };
+                }
             }
         });
         self.v_next_scale = self.v_scale + log_scale;
         self.rescale_v_next();
     }
 
-    /// Keeps `v_next` in range by moving a factor into its scale.
+    /// [`Exact::stage_walls`] from the log factors in `self.walls`: in log mode `v_next` is
+    /// `v + ln walls`; in linear mode each product is formed in log space (shifted by the
+    /// axes' largest factors) and kept linear unless it falls below [`V_FLOOR`].
+    fn stage_walls_logs(&mut self) {
+        let g = self.grid;
+        let d = self.d;
+        let inside = shifted_box(g, d);
+        let x = inside[0].clone();
+        let w = g.width();
+        let log_mode = self.log_mode;
+        let mut shift = [0.0; D];
+        if !log_mode {
+            for (k, m) in shift.iter_mut().enumerate() {
+                let top = self
+                    .walls
+                    .axis(k)
+                    .iter()
+                    .copied()
+                    .fold(f64::NEG_INFINITY, f64::max);
+                *m = if top.is_finite() { top } else { 0.0 };
+            }
+        }
+        let zero = if log_mode { f64::NEG_INFINITY } else { 0.0 };
+        let (v, vn, f, live) = (&self.v, &mut self.v_next, &self.walls, &self.live);
+        let fx = f.axis(0);
+        g.for_each_line(|s, outer| {
+            let line = &mut vn[s..s + w];
+            if x.is_empty() || !(1..D).all(|k| inside[k].contains(&outer[k])) {
+                line.fill(zero);
+                return;
+            }
+            let mut outer_log = 0.0;
+            for k in 1..D {
+                outer_log += f.axis(k)[(outer[k] as i64 + d[k]) as usize] - shift[k];
+            }
+            line[..x.start].fill(zero);
+            line[x.end..].fill(zero);
+            let tx = (x.start as i64 + d[0]) as usize;
+            for (j, ((o, &vv), &fv)) in line[x.clone()]
+                .iter_mut()
+                .zip(&v[s + x.start..s + x.end])
+                .zip(&fx[tx..tx + x.len()])
+                .enumerate()
+            {
+                let l = outer_log + fv - shift[0];
+                *o = if log_mode {
+                    vv + l
+                } else if vv == 0.0 || l == f64::NEG_INFINITY || live[s + x.start + j] == 0.0 {
+                    0.0
+                } else {
+                    let lp = vv.ln() + l;
+                    if lp < V_FLOOR.ln() { lp } else { lp.exp() }
+                };
+            }
+        });
+        self.v_next_scale = self.v_scale + shift.iter().sum::<f64>();
+        self.rescale_v_next();
+    }
+
+    /// Keeps `v_next` in range by moving a factor into its scale (linear mode; logarithms of
+    /// tiny values, negative, are shifted, and values falling below [`V_FLOOR`] become them).
     fn rescale_v_next(&mut self) {
+        if self.log_mode {
+            return;
+        }
         let max = self.v_next.iter().copied().fold(0.0, f64::max);
         if max > 0.0 && !(1.0 / RESCALE..=RESCALE).contains(&max) {
-            self.v_next.iter_mut().for_each(|v| *v /= max);
-            self.v_next_scale += max.ln();
+            let ln_max = max.ln();
+            let floor = V_FLOOR.ln();
+            self.v_next.iter_mut().for_each(|v| {
+                if *v > 0.0 {
+                    let scaled = *v / max;
+                    *v = if scaled < V_FLOOR {
+                        v.ln() - ln_max
+                    } else {
+                        scaled
+                    };
+                } else if *v < 0.0 {
+                    let l = *v - ln_max;
+                    *v = if l < floor { l } else { l.exp() };
+                }
+            });
+            self.v_next_scale += ln_max;
         }
     }
 
@@ -473,8 +810,33 @@ impl<const D: usize> Exact<D> {
     where
         L: LogLikelihood<Cell<D>> + ?Sized,
     {
+        if self.try_update_agent(model)? {
+            return Ok(());
+        }
+        self.retry_in_log_mode(|f| f.try_update_agent(model).map(|_| ()))
+    }
+
+    /// Runs `step` again after moving to log mode; on error the filter is restored as it was.
+    fn retry_in_log_mode(&mut self, step: impl FnOnce(&mut Self) -> Result<()>) -> Result<()> {
+        let before = self.clone();
+        self.enter_log_mode();
+        let r = step(self);
+        if r.is_err() {
+            *self = before;
+        }
+        r
+    }
+
+    /// [`Exact::update_agent`] in the current mode: `Ok(false)` (nothing changed) when linear
+    /// mode cannot hold the result.
+    fn try_update_agent<L>(&mut self, model: &L) -> Result<bool>
+    where
+        L: LogLikelihood<Cell<D>> + ?Sized,
+    {
         let g = self.grid;
         let d = self.d;
+        let log_mode = self.log_mode;
+        let dead = if log_mode { f64::NEG_INFINITY } else { 0.0 };
         // v' (a) = v(a) * exp(l(a + d) - max), over the start cells still possible: the
         // log-likelihoods first, line by line over the start cells whose agent cell `a + d` is
         // on the grid (`-inf` elsewhere), then weighed in place.
@@ -495,7 +857,7 @@ impl<const D: usize> Exact<D> {
                 .clone()
                 .zip(line[x.clone()].iter_mut().zip(&v[s + x.start..]))
             {
-                *l = if va == 0.0 {
+                *l = if va == dead {
                     f64::NEG_INFINITY
                 } else {
                     agent.0[0] = (ax as i64 + d[0]) as usize;
@@ -503,8 +865,9 @@ impl<const D: usize> Exact<D> {
                 };
             }
         });
-        let (_, max) = haptic_core::logspace::weigh_logs_in_place(&self.v, &mut self.v_next)
-            .map_err(|e| match e {
+        let mass = if log_mode { &self.live } else { &self.v };
+        let max = haptic_core::logspace::max_log_likelihood(mass, &self.v_next).map_err(|e| {
+            match e {
                 // Name the agent's cell, not the start cell: only start cells inside the
                 // shifted box were asked, so `a + d` is on the grid.
                 Error::InvalidLikelihood { index, value } => Error::InvalidLikelihood {
@@ -512,10 +875,36 @@ impl<const D: usize> Exact<D> {
                     value,
                 },
                 e => e,
-            })?;
-        self.v_next_scale = self.v_scale + max;
+            }
+        })?;
+        if log_mode {
+            for (l, &va) in self.v_next.iter_mut().zip(&self.v) {
+                *l += va;
+            }
+            self.v_next_scale = self.v_scale;
+        } else {
+            for ((l, &va), &live) in self.v_next.iter_mut().zip(&self.v).zip(&self.live) {
+                *l = if va == 0.0 || *l == f64::NEG_INFINITY {
+                    0.0
+                } else {
+                    let e = *l - max;
+                    let p = va * e.exp();
+                    if p >= V_FLOOR {
+                        p
+                    } else if live == 0.0 {
+                        0.0
+                    } else {
+                        // Kept as the product's logarithm (negative): see `V_FLOOR`.
+                        va.ln() + e
+                    }
+                };
+            }
+            self.v_next_scale = self.v_scale + max;
+        }
         self.rescale_v_next();
-        let total = self.combine(true);
+        let Some(total) = self.combine(true) else {
+            return Ok(false);
+        };
         if !(total > 0.0 && total.is_finite()) {
             return Err(Error::ZeroEvidence {
                 during: EvidenceSource::Measurement,
@@ -523,14 +912,21 @@ impl<const D: usize> Exact<D> {
         }
         self.commit_v();
         self.commit_w(total);
-        Ok(())
+        Ok(true)
     }
 
     fn commit_v(&mut self) {
         std::mem::swap(&mut self.v, &mut self.v_next);
         self.v_scale = self.v_next_scale;
+        let log_mode = self.log_mode;
         for ((l, &v), &p) in self.live.iter_mut().zip(&self.v).zip(&self.agent_prior) {
-            *l = v * p;
+            *l = if !log_mode {
+                v * p
+            } else if v == f64::NEG_INFINITY {
+                0.0
+            } else {
+                p
+            };
         }
     }
 
@@ -540,6 +936,15 @@ impl<const D: usize> Exact<D> {
         if reading.is_empty() {
             return Ok(());
         }
+        if self.try_update(reading)? {
+            return Ok(());
+        }
+        self.retry_in_log_mode(|f| f.try_update(reading).map(|_| ()))
+    }
+
+    /// [`Exact::update`] in the current mode: `Ok(false)` (nothing changed) when linear mode
+    /// cannot hold the result.
+    fn try_update(&mut self, reading: &Reading<D>) -> Result<bool> {
         let walls = !reading.walls.is_empty();
         if walls {
             self.stage_walls(&reading.walls);
@@ -554,14 +959,18 @@ impl<const D: usize> Exact<D> {
             }
         }
         let total = self.combine(walls);
-        if !(total > 0.0 && total.is_finite()) {
+        if !total.is_some_and(|t| t > 0.0 && t.is_finite()) {
             for o in &mut self.objects {
                 undo(o);
             }
-            return Err(Error::ZeroEvidence {
-                during: EvidenceSource::Measurement,
-            });
+            return match total {
+                None => Ok(false),
+                Some(_) => Err(Error::ZeroEvidence {
+                    during: EvidenceSource::Measurement,
+                }),
+            };
         }
+        let total = total.unwrap_or_default();
         for o in &mut self.objects {
             if o.undo.z_swapped {
                 std::mem::swap(&mut o.z, &mut o.z_next);
@@ -574,7 +983,7 @@ impl<const D: usize> Exact<D> {
             self.commit_v();
         }
         self.commit_w(total);
-        Ok(())
+        Ok(true)
     }
 
     #[allow(clippy::needless_range_loop)] // indexes several per-cell arrays at once
@@ -602,6 +1011,7 @@ impl<const D: usize> Exact<D> {
             touched: o.touched.len(),
             hard_list: o.hard_list.len(),
             scale: o.scale,
+            slack: o.slack,
             footprint: std::mem::take(&mut o.undo.footprint),
             z_swapped: true,
         };
@@ -637,6 +1047,7 @@ impl<const D: usize> Exact<D> {
             }
         }
         let old_hard = o.undo.hard;
+        let mut underflow = o.slack > 0.0;
         for &i in deltas.iter() {
             o.undo.footprint.push((i, o.acc[i], o.hits[i]));
             let s = off.offset(i);
@@ -652,6 +1063,7 @@ impl<const D: usize> Exact<D> {
             }
             o.acc[i] = acc;
             o.hits[i] = hits;
+            underflow |= o.below_floor(acc, hits);
             if !o.touched_flag[i] {
                 o.touched_flag[i] = true;
                 o.touched.push(i as u32);
@@ -659,6 +1071,25 @@ impl<const D: usize> Exact<D> {
         }
         // Tentative Z.
         let n = grid.len();
+        if self.log_mode {
+            // From scratch in log space, over the start cells still possible.
+            let lp: Vec<f64> = o.prior.iter().map(|p| p.ln()).collect();
+            for a in 0..n {
+                let z = if live[a] == 0.0 {
+                    f64::NEG_INFINITY
+                } else {
+                    z_log_exact(o, grid, off, foot, a, &lp)
+                };
+                o.z_next[a] = z;
+            }
+            return;
+        }
+        // Once some `rho_rel` may underflow, every term of a step (the footprint's changes,
+        // or a recomputation of up to `N` terms) may drop a `pi rho_rel` below the normal
+        // range.
+        if underflow {
+            o.slack += (n + deltas.len() + 1) as f64 * f64::MIN_POSITIVE;
+        }
         if became_hard {
             // Only offsets inside this footprint can survive: recompute exactly.
             o.z_next.fill(0.0);
@@ -718,11 +1149,102 @@ impl<const D: usize> Exact<D> {
         // Keep the magnitudes of Z in range by moving a factor into the object's scale.
         let max = o.z_next.iter().copied().fold(0.0, f64::max);
         if max > 0.0 && !(1.0 / RESCALE..=RESCALE).contains(&max) {
-            o.z_next.iter_mut().for_each(|z| *z /= max);
+            let mut lost = false;
+            for z in o.z_next.iter_mut() {
+                let scaled = *z / max;
+                lost |= *z > 0.0 && scaled < Z_FLOOR;
+                *z = scaled;
+            }
             o.err_next.iter_mut().for_each(|e| *e /= max);
             o.scale += max.ln();
+            // A larger scale shrinks every `rho_rel`: some may now fall below the floor.
+            lost |= max > 1.0 && o.slack == 0.0 && o.any_below_floor();
+            if o.slack > 0.0 || lost {
+                o.slack = o.slack / max + (n + 1) as f64 * f64::MIN_POSITIVE;
+            }
         }
     }
+}
+
+/// Object `o`'s `Z(a)` with its staged reading, if any.
+#[inline]
+fn staged_z(o: &Object, a: usize) -> f64 {
+    if o.undo.z_swapped {
+        o.z_next[a]
+    } else {
+        o.z[a]
+    }
+}
+
+/// A log-sum-exp accumulated one term at a time.
+#[derive(Clone, Copy)]
+struct LogSum {
+    max: f64,
+    sum: f64,
+}
+
+impl LogSum {
+    const EMPTY: LogSum = LogSum {
+        max: f64::NEG_INFINITY,
+        sum: 0.0,
+    };
+
+    #[inline]
+    fn add(&mut self, t: f64) {
+        if t == f64::NEG_INFINITY {
+        } else if t > self.max {
+            self.sum = self.sum * (self.max - t).exp() + 1.0;
+            self.max = t;
+        } else {
+            self.sum += (t - self.max).exp();
+        }
+    }
+
+    fn ln(self) -> f64 {
+        if self.max == f64::NEG_INFINITY {
+            f64::NEG_INFINITY
+        } else {
+            self.max + self.sum.ln()
+        }
+    }
+}
+
+/// `ln Z_m(a) = ln sum_o pi_m(o) rho_rel(o - a)` in log space (`lp`: `ln pi_m`), exact for
+/// any magnitudes; [`z_exact`]'s terms.
+fn z_log_exact<const D: usize>(
+    o: &Object,
+    grid: Grid<D>,
+    off: Offsets<D>,
+    foot: &[[i64; D]],
+    a: usize,
+    lp: &[f64],
+) -> f64 {
+    let c = grid.cell_inside(a);
+    let mut z = LogSum::EMPTY;
+    if let Some(&first) = o.hard_list.first() {
+        let h = off.offset(first as usize);
+        for e in foot {
+            let d: [i64; D] = std::array::from_fn(|k| h[k] + e[k]);
+            if let (Some(i), Some(t)) = (off.index(d), grid.offset(c, d)) {
+                z.add(lp[grid.index_inside(t)] + o.log_rho(i));
+            }
+        }
+    } else {
+        let w = grid.width();
+        grid.for_each_line(|s, outer| {
+            let mut first = [0i64; D];
+            for k in 1..D {
+                first[k] = outer[k] as i64 - c[k] as i64;
+            }
+            first[0] = -(c[0] as i64);
+            if let Some(i0) = off.index(first) {
+                for (x, &l) in lp[s..s + w].iter().enumerate() {
+                    z.add(l + o.log_rho(i0 + x));
+                }
+            }
+        });
+    }
+    z.ln()
 }
 
 /// `out[a] += alpha * src[a + delta]` for every cell `a` with `a + delta` on the grid.
@@ -801,6 +1323,7 @@ fn undo(o: &mut Object) {
     o.hard = u.hard;
     o.log_const = u.log_const;
     o.scale = u.scale;
+    o.slack = u.slack;
     o.visited.truncate(u.visited);
     o.hard_list.truncate(u.hard_list);
     for &i in &o.touched[u.touched..] {
@@ -833,8 +1356,8 @@ impl<const D: usize> Exact<D> {
 
     #[allow(clippy::needless_range_loop)] // indexes several per-cell arrays at once
     /// `W_m(a) = v pi_a prod_{k != m} Z_k(a)` for every m at once (prefix and suffix products,
-    /// never `w / Z_m`), each scaled to a maximum of 1. Falls back to log space per cell when
-    /// the plain product underflows. `only`: just that object's (the others come back empty).
+    /// never `w / Z_m`), each scaled so that its largest `W_m Z_m` is 1. Falls back to log
+    /// space when the plain product underflows. `only`: just that object's (the others come back empty).
     fn weights_excluding(&self, only: Option<usize>) -> Vec<Vec<f64>> {
         let m = self.objects.len();
         let n = self.grid.len();
@@ -870,6 +1393,28 @@ impl<const D: usize> Exact<D> {
                 log_mode = true;
             }
         }
+        let z = &self.objects;
+        if !log_mode {
+            // Scale each `W_m` so that its largest `W_m Z_m` (a start cell's weight) is 1: the
+            // correlation's terms `W_m(a) rho(o - a)` of the start cells that matter are then
+            // far from underflow.
+            for (k, wk) in out.iter_mut().enumerate().filter(|(k, _)| wanted(*k)) {
+                let top = wk
+                    .iter()
+                    .zip(&z[k].z)
+                    .map(|(w, z)| w * z)
+                    .fold(0.0, f64::max);
+                let ok = top >= f64::MIN_POSITIVE && top.is_finite() && {
+                    let inv = 1.0 / top;
+                    wk.iter().all(|&w| (w * inv).is_finite())
+                };
+                if !ok {
+                    log_mode = true;
+                    break;
+                }
+                wk.iter_mut().for_each(|w| *w /= top);
+            }
+        }
         if log_mode {
             for (k, wk) in out.iter_mut().enumerate().filter(|(k, _)| wanted(*k)) {
                 let mut max = f64::NEG_INFINITY;
@@ -881,7 +1426,7 @@ impl<const D: usize> Exact<D> {
                         }
                     }
                     *w = lp;
-                    max = max.max(lp);
+                    max = max.max(lp + z[k].z[a].ln());
                 }
                 for w in wk.iter_mut() {
                     *w = if max == f64::NEG_INFINITY {
@@ -908,16 +1453,18 @@ impl<const D: usize> Exact<D> {
         corr: &Correlator<D>,
         only: Option<usize>,
     ) -> Vec<Vec<f64>> {
+        if self.log_mode || self.objects.iter().any(Object::rho_may_overflow) {
+            return self.object_masses_log(only);
+        }
         let mut weights = self.weights_excluding(only);
         let n = self.grid.len();
         let threshold = SUPPORT_CUTOFF * self.w_total / n as f64;
         let live: Vec<bool> = self.w.iter().map(|&w| w > threshold).collect();
         let support: Vec<usize> = (0..n).filter(|&a| live[a]).collect();
-        self.objects
-            .iter()
-            .zip(weights.iter_mut())
+        weights
+            .iter_mut()
             .enumerate()
-            .map(|(m, (o, wm))| {
+            .map(|(m, wm)| {
                 if only.is_some_and(|k| k != m) {
                     return Vec::new();
                 }
@@ -925,19 +1472,78 @@ impl<const D: usize> Exact<D> {
                     .zip(&live)
                     .filter(|(_, l)| !**l)
                     .for_each(|(w, _)| *w = 0.0);
-                self.object_mass(o, wm, &support, how, corr)
+                self.object_mass(m, wm, &support, how, corr)
+            })
+            .collect()
+    }
+
+    /// [`Exact::object_masses`] in log space, over every possible start cell:
+    /// `ln P(O_m = o) = ln pi_m(o) + LSE_a (ln W_m(a) + ln rho_m(o - a))`, normalised.
+    fn object_masses_log(&self, only: Option<usize>) -> Vec<Vec<f64>> {
+        let g = self.grid;
+        let n = g.len();
+        let base: Vec<f64> = (0..n)
+            .map(|a| self.log_v(self.v[a]) + self.agent_prior[a].ln())
+            .collect();
+        (0..self.objects.len())
+            .map(|m| {
+                if only.is_some_and(|k| k != m) {
+                    return Vec::new();
+                }
+                let starts: Vec<([usize; D], f64)> = (0..n)
+                    .filter_map(|a| {
+                        let mut l = base[a];
+                        if l == f64::NEG_INFINITY {
+                            return None;
+                        }
+                        for (k, o) in self.objects.iter().enumerate() {
+                            if k != m {
+                                l += self.log_z(o.z[a]);
+                            }
+                        }
+                        (l > f64::NEG_INFINITY).then(|| (g.cell_inside(a).0, l))
+                    })
+                    .collect();
+                let o = &self.objects[m];
+                let mut out: Vec<f64> = (0..n)
+                    .map(|c| {
+                        let p = o.prior[c];
+                        if p == 0.0 {
+                            return f64::NEG_INFINITY;
+                        }
+                        let co = g.cell_inside(c).0;
+                        let mut sum = LogSum::EMPTY;
+                        for (ca, l) in &starts {
+                            let d = std::array::from_fn(|k| co[k] as i64 - ca[k] as i64);
+                            if let Some(i) = self.off.index(d) {
+                                sum.add(l + o.log_rho(i));
+                            }
+                        }
+                        p.ln() + sum.ln()
+                    })
+                    .collect();
+                let mut total = LogSum::EMPTY;
+                out.iter().for_each(|&l| total.add(l));
+                let total = total.ln();
+                if total.is_finite() {
+                    out.iter_mut().for_each(|l| *l = (*l - total).exp());
+                } else {
+                    out.fill(0.0);
+                }
+                out
             })
             .collect()
     }
 
     fn object_mass(
         &self,
-        o: &Object,
+        m: usize,
         wm: &[f64],
         support: &[usize],
         how: Correlation,
         corr: &Correlator<D>,
     ) -> Vec<f64> {
+        let o = &self.objects[m];
         let g = self.grid;
         let off = self.off;
         let n = g.len();
@@ -967,6 +1573,10 @@ impl<const D: usize> Exact<D> {
             h => h,
         };
         let mut c = vec![0.0; n];
+        // The sparse and FFT correlations' rounding errors are absolute: a bound on the largest
+        // term they add or subtract in a cell, and on the number of terms.
+        let mut magnitude = 0.0;
+        let mut terms = 0usize;
         match how {
             Correlation::Direct | Correlation::Auto => {
                 let rho: Vec<f64> = (0..off.len()).map(|i| o.rho(i)).collect();
@@ -991,19 +1601,25 @@ impl<const D: usize> Exact<D> {
                 let base = o.base();
                 let total: f64 = wm.iter().sum();
                 c.fill(base * total);
+                magnitude = base;
+                terms = o.touched.len() + 1;
                 for &i in &o.touched {
                     let i = i as usize;
                     let delta = o.rho(i) - base;
+                    magnitude += delta.abs();
                     if delta != 0.0 {
                         // C(o) += delta * W(o - offset).
                         let d = off.offset(i);
                         axpy_shifted(g, d.map(|v| -v), delta, wm, &mut c);
                     }
                 }
+                magnitude *= total;
                 c.iter_mut().for_each(|v| *v = v.max(0.0));
             }
             Correlation::Fft => {
                 let rho: Vec<f64> = (0..off.len()).map(|i| o.rho(i)).collect();
+                magnitude = rho.iter().copied().fold(0.0, f64::max) * wm.iter().sum::<f64>();
+                terms = n;
                 corr.correlate(wm, &rho, &mut c);
                 c.iter_mut().for_each(|v| *v = v.max(0.0));
             }
@@ -1013,8 +1629,19 @@ impl<const D: usize> Exact<D> {
             *cv *= p;
             total += *cv;
         }
-        if total > 0.0 {
+        // Cancellation: when the result is not well above the rounding of its terms (a memory
+        // whose likelihood ratios span many orders, say), the direct sum of positive terms.
+        let p_max = o.prior.iter().copied().fold(0.0, f64::max);
+        let noise = 4.0 * f64::EPSILON * terms as f64 * magnitude * p_max;
+        let clean = noise <= CANCELLATION * total; // false for NaN
+        if how != Correlation::Direct && !clean {
+            return self.object_mass(m, wm, support, Correlation::Direct, corr);
+        }
+        if total > 0.0 && total.is_finite() {
             c.iter_mut().for_each(|v| *v /= total);
+        } else {
+            // Every product underflowed: in log space.
+            return self.object_masses_log(Some(m)).swap_remove(m);
         }
         c
     }
@@ -1044,5 +1671,236 @@ mod tests {
         assert_eq!(two.foot.len(), 693);
         assert!(two.memory_bytes() as u128 <= big + 4096);
         assert!(two.memory_bytes() as u128 >= big - 4096);
+    }
+
+    fn corridor(n: usize) -> Grid<2> {
+        haptic_core::Grid2::new(n, 1).unwrap()
+    }
+
+    fn mass(g: Grid<2>, w: Vec<f64>) -> GridMarginal<2> {
+        GridMarginal::from_weights(g, w).unwrap()
+    }
+
+    fn close(a: f64, b: f64, rel: f64) -> bool {
+        (a - b).abs() <= rel * b.abs().max(f64::MIN_POSITIVE)
+    }
+
+    /// Two objects whose evidence about the start cell cancels: object 0's `Z` spans `e^758`
+    /// over the start cells and object 1's `e^-379`, so no single scale per object holds them,
+    /// yet the posterior is `[pf / pd, 1]` (normalised), about `[2.3e-165, 1]`.
+    #[test]
+    fn opposing_objects_beyond_one_scale_are_exact_in_log_mode() {
+        let g = corridor(2);
+        let (pd, pf) = (1.6840942122573299e-12, 3.9475811236998625e-177);
+        let sensor = ContactSensor::new(0, pd, pf).unwrap();
+        let objects = [mass(g, vec![0.0, 1.0]), mass(g, vec![1.0, 0.0])];
+        let mut f = Exact::new(&GridMarginal::uniform(g), &objects, sensor).unwrap();
+        f.update(&Reading::contacts(vec![Some(true), None]))
+            .unwrap();
+        assert!(!f.log_mode, "one reading fits the linear form");
+        f.update(&Reading::contacts(vec![Some(true), Some(true)]))
+            .unwrap();
+        assert!(f.log_mode);
+        // Start 0: pf (step 0) * pf pd (step 1); start 1: pd * pd pf.
+        let ratio = pf / pd;
+        let m = f.agent_mass();
+        assert!(close(m[0], ratio / (1.0 + ratio), 1e-12), "{m:?}");
+        assert!(close(m[1], 1.0 / (1.0 + ratio), 1e-12), "{m:?}");
+        let evidence = 0.5f64.ln() + pd.ln() + pf.ln() + (pd + pf).ln();
+        assert!(
+            close(f.log_evidence(), evidence, 1e-13),
+            "{}",
+            f.log_evidence()
+        );
+        // The object marginals keep their one-cell priors, by every correlation.
+        let corr = Correlator::new(g);
+        for how in [Correlation::Auto, Correlation::Direct, Correlation::Sparse] {
+            let o = f.object_masses(how, &corr, None);
+            assert_eq!(o, vec![vec![0.0, 1.0], vec![1.0, 0.0]], "{how:?}");
+        }
+    }
+
+    /// A wall reading of probability `p` at the left end of a 3-cell corridor, then a move of 2
+    /// that only the leftmost start survives: `P(data) = p / 2 / 3`, the agent surely at the
+    /// right end. With `p = 1e-200` the linear form holds it (and the move's rescale of `v`
+    /// keeps the evidence); with `p = 1e-300` the start cell's `v` falls below the linear floor
+    /// while its posterior (`~7e-301`) is representable: log mode.
+    #[test]
+    fn a_tiny_wall_likelihood_survives_a_move_that_keeps_only_it() {
+        let g = corridor(3);
+        for (p, log_mode) in [(1e-200, false), (1e-300, true)] {
+            let sensor = ContactSensor::new(0, p, 0.5).unwrap();
+            let mut f = Exact::new(&GridMarginal::uniform(g), &[], sensor).unwrap();
+            let mut walls = WallReadings::NONE;
+            walls.set(haptic_core::Wall::X_MIN, Some(true)); // touching at x = 0: p, else 0.5
+            walls.set(haptic_core::Wall::X_MAX, Some(false)); // 1 - p at x = 2, else 0.5
+            f.update(&Reading::of_walls(walls)).unwrap();
+            assert_eq!(f.log_mode, log_mode, "p = {p:e}");
+            f.predict([2, 0]).unwrap();
+            assert_eq!(f.agent_mass(), vec![0.0, 0.0, 1.0], "p = {p:e}");
+            let evidence = p.ln() + 0.5f64.ln() - 3f64.ln();
+            assert!(
+                close(f.log_evidence(), evidence, 1e-13),
+                "p = {p:e}: {} vs {evidence}",
+                f.log_evidence()
+            );
+        }
+    }
+
+    /// The same with the tiny factor from an agent-only log-likelihood: `-700` at the left
+    /// end, below the linear floor, the start cell's posterior `e^-700 / 2` representable.
+    #[test]
+    fn a_tiny_agent_likelihood_survives_a_move_that_keeps_only_it() {
+        let g = corridor(3);
+        let mut f = Exact::new(&GridMarginal::uniform(g), &[], ContactSensor::perfect(0)).unwrap();
+        f.update_agent(&|c: &Cell<2>| if c.x() == 0 { -700.0 } else { 0.0 })
+            .unwrap();
+        assert!(f.log_mode);
+        assert!(close(f.agent_mass()[0], (-700f64).exp() / 2.0, 1e-12));
+        f.predict([2, 0]).unwrap();
+        assert_eq!(f.agent_mass(), vec![0.0, 0.0, 1.0]);
+        assert!(close(f.log_evidence(), -700.0 - 3f64.ln(), 1e-13));
+    }
+
+    /// The smallest subnormal as `p_detect`, exact on the linear path: one object surely at
+    /// the left end of a 3-cell corridor, a contact reading (`5e-324` there, `1e-300`
+    /// elsewhere), then a move of 2 that only the left start survives: `P(data) = 5e-324 / 3`.
+    #[test]
+    fn the_smallest_subnormal_p_detect_is_exact() {
+        let g = corridor(3);
+        let sensor = ContactSensor::new(0, 5e-324, 1e-300).unwrap();
+        let object = mass(g, vec![1.0, 0.0, 0.0]);
+        let mut f = Exact::new(&GridMarginal::uniform(g), &[object], sensor).unwrap();
+        f.update(&Reading::contacts(vec![Some(true)])).unwrap();
+        assert!(!f.log_mode);
+        // Start 0 weighs 5e-324 against 1e-300 for each of the others.
+        let ratio = 5e-324f64.ln() - 1e-300f64.ln();
+        assert!(
+            close(f.agent_mass()[0], ratio.exp() / 2.0, 1e-12),
+            "{:?}",
+            f.agent_mass()
+        );
+        f.predict([2, 0]).unwrap();
+        assert_eq!(f.agent_mass(), vec![0.0, 0.0, 1.0]);
+        let evidence = 5e-324f64.ln() - 3f64.ln();
+        assert!(
+            close(f.log_evidence(), evidence, 1e-13),
+            "{}",
+            f.log_evidence()
+        );
+    }
+
+    /// A start cell whose posterior is below the normal range is ruled out (as a flush of
+    /// unrepresentable masses does), without leaving linear mode: `e^-800` against 1.
+    #[test]
+    fn an_unrepresentable_start_cell_is_ruled_out_in_linear_mode() {
+        let g = corridor(3);
+        let mut f = Exact::new(&GridMarginal::uniform(g), &[], ContactSensor::perfect(0)).unwrap();
+        f.update_agent(&|c: &Cell<2>| match c.x() {
+            0 => -800.0,
+            1 => -720.0,
+            _ => 0.0,
+        })
+        .unwrap();
+        assert!(!f.log_mode);
+        assert_eq!(f.live[0], 0.0);
+        assert_eq!(f.live[1], 0.0);
+        assert!(close(f.log_evidence(), -(3f64.ln()), 1e-15));
+        // Which the move then shows: nothing is left where only those starts could go.
+        let err = f.predict([2, 0]).unwrap_err();
+        assert!(matches!(err, Error::ZeroEvidence { .. }), "{err:?}");
+    }
+
+    /// A hard contradiction that linear mode cannot tell from underflow (every `Z` is 0): the
+    /// log-space retry finds it true, reports it, and leaves the filter as it was (linear).
+    #[test]
+    fn a_true_contradiction_after_the_log_retry_leaves_the_filter_unchanged() {
+        let g = corridor(3);
+        let agent = mass(g, vec![0.0, 0.5, 0.5]);
+        let object = mass(g, vec![1.0, 0.0, 0.0]);
+        let mut f = Exact::new(&agent, &[object], ContactSensor::perfect(0)).unwrap();
+        let (before, ev) = (f.agent_mass(), f.log_evidence());
+        let err = f.update(&Reading::contacts(vec![Some(true)])).unwrap_err();
+        assert!(matches!(err, Error::ZeroEvidence { .. }), "{err:?}");
+        assert!(!f.log_mode);
+        assert_eq!(f.agent_mass(), before);
+        assert_eq!(f.log_evidence(), ev);
+        assert_eq!(f.objects[0].visited.len(), 0);
+        assert_eq!(f.objects[0].z, vec![1.0; 3]);
+    }
+
+    /// The sparse correlation's cancellation: `W` sits where `rho` is `e^-122` of the memory's
+    /// base, so `base sum W - (nearly all of it)` is rounding noise; the direct sum replaces it.
+    /// The object's prior holds one cell: its marginal is that cell.
+    #[test]
+    fn sparse_cancellation_falls_back_to_the_direct_sum() {
+        let g = corridor(2);
+        let sensor = ContactSensor::new(0, 8.57687971518653e-309, 1.8122554614247458e-255).unwrap();
+        let agent = mass(g, vec![0.9040378319139066, 0.09596216808609347]);
+        let mut f = Exact::new(&agent, &[mass(g, vec![0.0, 1.0])], sensor).unwrap();
+        let walls = |w: [bool; 4]| WallReadings::from_flat(&w.map(Some)).unwrap();
+        let steps = [
+            (Some(false), walls([true, false, true, true])),
+            (Some(false), WallReadings::NONE),
+            (Some(true), walls([true; 4])),
+            (Some(false), WallReadings::NONE),
+        ];
+        for (c, w) in steps {
+            f.update(&Reading {
+                contacts: vec![c],
+                walls: w,
+            })
+            .unwrap();
+        }
+        let corr = Correlator::new(g);
+        for how in [Correlation::Sparse, Correlation::Fft, Correlation::Auto] {
+            assert_eq!(
+                f.object_masses(how, &corr, None),
+                vec![vec![0.0, 1.0]],
+                "{how:?}"
+            );
+        }
+    }
+
+    /// A sensor whose footprint covers the whole grid says nothing about where the object is:
+    /// its marginal stays its prior, even when the start cell's weight (`~1e-214`) times the
+    /// memory's ratios (`~1e-107`) would underflow unless the weights are scaled first.
+    #[test]
+    fn object_marginals_scale_their_weights_before_correlating() {
+        let g = haptic_core::Grid3::new(1, 2, 2).unwrap();
+        let agent = GridMarginal::from_weights(g, vec![0.0, 0.27, 0.52, 0.21]).unwrap();
+        let prior = vec![0.0, 0.33, 0.26, 0.41];
+        let object = GridMarginal::from_weights(g, prior.clone()).unwrap();
+        let sensor =
+            ContactSensor::new(1, 2.2250738585072014e-308, 4.974642524998127e-255).unwrap();
+        let mut f = Exact::new(&agent, &[object], sensor).unwrap();
+        let b = |v: i8| match v {
+            0 => Some(false),
+            1 => Some(true),
+            _ => None,
+        };
+        let steps: [([i64; 3], i8, [i8; 6]); 5] = [
+            ([0, 0, 0], 1, [1, 1, 2, 2, 0, 1]),
+            ([0, 1, 0], 0, [1, 1, 2, 0, 0, 1]),
+            ([0, 0, 0], 2, [2; 6]),
+            ([0, 0, 0], 1, [1, 1, 0, 1, 2, 2]),
+            ([0, 0, 0], 2, [1, 2, 0, 2, 0, 1]),
+        ];
+        let corr = Correlator::new(g);
+        for (mv, c, w) in steps {
+            f.predict(mv).unwrap();
+            let walls = WallReadings::from_flat(&w.map(b)).unwrap();
+            f.update(&Reading {
+                contacts: vec![b(c)],
+                walls,
+            })
+            .unwrap();
+            for how in [Correlation::Direct, Correlation::Sparse, Correlation::Fft] {
+                let o = &f.object_masses(how, &corr, None)[0];
+                for (x, p) in o.iter().zip(&prior) {
+                    assert!((x - p).abs() < 1e-13, "{how:?}: {o:?}");
+                }
+            }
+        }
     }
 }

@@ -80,6 +80,36 @@
 //! a zero-padded FFT over all `D` axes. All three are exact. All scales live in log space;
 //! 10^5 readings neither underflow nor overflow.
 //!
+//! ## Numerical range
+//! The filter is exact for any finite positive evidence, with sensor probabilities and
+//! likelihoods down to the smallest subnormal (`5e-324`), whenever the posterior fits in
+//! `f64`. That means every start cell whose posterior mass is at least `f64::MIN_POSITIVE`
+//! keeps full relative precision, and the log evidence is exact. Only a true contradiction
+//! (every hypothesis exactly 0) is [`Error::ZeroEvidence`], and a failed step leaves the
+//! filter as it was.
+//!
+//! - **Linear mode** (the common path, as fast as without these checks): `v`, each `Z_m` and
+//!   `w` are linear, with one log scale each. Each step cheaply checks whether they still hold
+//!   every start cell that matters. A start cell is *suspect* when its `v` is below `1e-270`
+//!   (the step then keeps its exact logarithm) or when a `Z_m(a)` is below `2^60` times a
+//!   bound on what underflow can have dropped from it (a per-object slack, grown by
+//!   `(N + |B| + 1) f64::MIN_POSITIVE` per reading and by rescales). Suspects whose posterior
+//!   is provably below `f64::MIN_POSITIVE` are ruled out, as any `f64` filter flushes such
+//!   masses. Any other suspect sends the filter to log mode, for good.
+//! - **Log mode**: `ln v` and `ln Z_m` per start cell. At each reading of an object, its `Z_m`
+//!   is recomputed from the memory by log-sum-exp: `O(N^2)` per reading (`O(N |B|)` once a
+//!   hard constraint holds), and object marginals cost `O(N^2)`. Ordinary sensors (`p_detect`
+//!   0.6-0.99, `p_false` 0-0.3) stay in linear mode, except in the rare case where one factor
+//!   outweighs the others by more than about `e^620`.
+//! - **Limits**: as in every backend that stores `f64` masses, a hypothesis whose posterior
+//!   drops below `f64::MIN_POSITIVE` is lost, even if later evidence would have made it
+//!   dominant. The log evidence and the agent marginal are exact to rounding (relative `1e-9`
+//!   in the test suite, below `1e-12` in practice). Object marginals carry an absolute error
+//!   below `1e-15` per cell, from the skipped start cells (below) and from the rounding of the
+//!   sparse and FFT correlations. When the rounding bound of either exceeds `1e-13` of its
+//!   result (cancellation, say, in a memory whose ratios span many orders of magnitude), the
+//!   direct sum of positive terms replaces it.
+//!
 //! ## Exactness
 //! - **Deterministic motion** (the scenario format's measured moves, no noise): exact. The
 //!   marginals and the log evidence equal the joint histogram's up to rounding; the test suite
@@ -189,6 +219,14 @@ impl<const D: usize> Branch<D> {
 /// The Measurement Likelihood Memory Filter: exact agent and object marginals for SLAM under
 /// negative information, in space linear in the number of objects (see the crate docs), on a
 /// grid of `D` = 1, 2 or 3 dimensions (2 by default).
+///
+/// Numerical range (see the crate docs' section): exact for any finite positive evidence,
+/// sensor probabilities and likelihoods down to `5e-324`, whenever the posterior fits in
+/// `f64` (masses at least `f64::MIN_POSITIVE`). Ordinary sensors stay on the linear fast path;
+/// when that path cannot hold a start cell whose posterior is representable, the filter
+/// switches for good to a log-space mode that is exact and costs `O(N^2)` per object reading.
+/// Object marginals carry an absolute error below `1e-15` per cell. Only a true contradiction
+/// is [`Error::ZeroEvidence`], and a failed step changes nothing.
 #[derive(Clone, Debug)]
 pub struct MeasurementMemoryFilter<const D: usize = 2> {
     grid: Grid<D>,
