@@ -1159,7 +1159,19 @@ impl<const D: usize> Exact<D> {
             o.scale += max.ln();
             // A larger scale shrinks every `rho_rel`: some may now fall below the floor.
             lost |= max > 1.0 && o.slack == 0.0 && o.any_below_floor();
-            if o.slack > 0.0 || lost {
+            if o.slack > 0.0 && max < 1.0 {
+                // What underflow dropped grows with `1 / max` in the new units: recompute the
+                // live cells from the memory instead, which drops at most `N` terms below the
+                // normal range.
+                for a in 0..n {
+                    if live[a] != 0.0 {
+                        let z = z_exact(o, grid, off, foot, a);
+                        o.z_next[a] = z;
+                        o.err_next[a] = n as f64 * f64::EPSILON * z;
+                    }
+                }
+                o.slack = (n + 1) as f64 * f64::MIN_POSITIVE;
+            } else if o.slack > 0.0 || lost {
                 o.slack = o.slack / max + (n + 1) as f64 * f64::MIN_POSITIVE;
             }
         }
@@ -1902,5 +1914,37 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A long history of negative readings (the agent sweeping a 6-cell corridor) drives some
+    /// `rho_rel` below the floor and rescales `Z` down many times: the live `Z` are then
+    /// recomputed instead of the underflow slack growing with each rescale, so the filter stays
+    /// in linear mode. `P(data) = (1/6) (1/6) sum_o 0.1^n_o 0.95^(T - n_o)`, `n_o` the visits
+    /// of cell `o` (only the start at the left end survives the sweeps).
+    #[test]
+    fn a_long_negative_history_stays_linear_and_exact() {
+        let g = corridor(6);
+        let sensor = ContactSensor::new(0, 0.9, 0.05).unwrap();
+        let u = GridMarginal::uniform(g);
+        let mut f = Exact::new(&u, std::slice::from_ref(&u), sensor).unwrap();
+        let (mut x, mut visits, steps) = (0i64, [0u64; 6], 20_000);
+        for k in 0..steps {
+            let dx = if (k / 5) % 2 == 0 { 1 } else { -1 };
+            f.predict([dx, 0]).unwrap();
+            f.update(&Reading::contacts(vec![Some(false)])).unwrap();
+            x += dx;
+            visits[x as usize] += 1;
+        }
+        assert!(!f.log_mode);
+        let terms: Vec<f64> = visits
+            .iter()
+            .map(|&n| n as f64 * 0.1f64.ln() + (steps - n) as f64 * 0.95f64.ln())
+            .collect();
+        let evidence = haptic_core::logspace::log_sum_exp(&terms) - 2.0 * 6f64.ln();
+        assert!(
+            close(f.log_evidence(), evidence, 1e-10),
+            "{} vs {evidence}",
+            f.log_evidence()
+        );
     }
 }

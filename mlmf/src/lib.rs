@@ -92,8 +92,10 @@
 //!   `w` are linear, with one log scale each. Each step cheaply checks whether they still hold
 //!   every start cell that matters. A start cell is *suspect* when its `v` is below `1e-270`
 //!   (the step then keeps its exact logarithm) or when a `Z_m(a)` is below `2^60` times a
-//!   bound on what underflow can have dropped from it (a per-object slack, grown by
-//!   `(N + |B| + 1) f64::MIN_POSITIVE` per reading and by rescales). Suspects whose posterior
+//!   bound on what underflow can have dropped from it. That bound is a per-object slack. It
+//!   stays 0 until some possible `rho_rel` falls low enough for its products to underflow, then
+//!   grows by `(N + |B| + 1) f64::MIN_POSITIVE` per reading. A downward rescale recomputes
+//!   the live `Z_m` from the memory rather than growing it. Suspects whose posterior
 //!   is provably below `f64::MIN_POSITIVE` are ruled out, as any `f64` filter flushes such
 //!   masses. Any other suspect sends the filter to log mode, for good.
 //! - **Log mode**: `ln v` and `ln Z_m` per start cell. At each reading of an object, its `Z_m`
