@@ -230,6 +230,46 @@ fn poses(s: &Scenario<2>, k: usize, seed: u64) -> Result<(), TestCaseError> {
     )
 }
 
+/// `s` with a sensor whose false contacts have a tiny probability (`1e-320`).
+fn faint<const D: usize>(s: Scenario<D>) -> Scenario<D> {
+    let sensor = ContactSensor::new(s.sensor().radius(), 0.5, 1e-320).unwrap();
+    let steps = s.steps().to_vec();
+    Scenario::new(
+        s.grid(),
+        s.agent_prior().clone(),
+        s.object_priors().to_vec(),
+        sensor,
+        steps,
+    )
+    .unwrap()
+}
+
+/// The faint sensors do put the MLMF in log space, and it resumes from there bit for bit.
+#[test]
+fn the_mlmf_saves_and_resumes_in_log_space() {
+    let mut resumed = 0;
+    for seed in 0..60 {
+        let g = Gen {
+            noise: false,
+            ..gen_2d()
+        };
+        let s = faint(random_scenario::<2>(&mut rng(seed), g, 0.0));
+        let (a, o) = (s.agent_prior().clone(), s.object_priors().to_vec());
+        let mut f = MeasurementMemoryFilter::new(a, o, s.sensor()).unwrap();
+        // The first step after which the saved state is in log space.
+        let at = s.steps().iter().position(|st| {
+            grid_step(&mut f, st).is_err() || to_json(&f).unwrap().contains("\"log_mode\":true")
+        });
+        if let Some(k) = at
+            && to_json(&f).unwrap().contains("\"log_mode\":true")
+        {
+            mlmf(&s, k + 1, 0).unwrap();
+            resumed += 1;
+        }
+    }
+    assert!(resumed >= 5, "only {resumed} runs reached log space");
+}
+
 fn gen_2d() -> Gen {
     Gen {
         max_steps: 12,
@@ -278,6 +318,14 @@ proptest! {
     fn mlmf_resumes_bit_for_bit(seed in any::<u64>(), k in 0usize..14, choice in 0u64..12, flip in prop_oneof![Just(0.0), Just(0.15)]) {
         mlmf(&random_scenario::<2>(&mut rng(seed), gen_2d(), flip), k, choice)?;
         mlmf(&random_scenario::<3>(&mut rng(seed), gen_3d(), flip), k, choice)?;
+    }
+
+    /// MLMF with sensors so faint that its memories leave the normal range of `f64` (it then
+    /// works in log space), noiseless moves, 2D.
+    #[test]
+    fn mlmf_resumes_bit_for_bit_under_faint_sensors(seed in any::<u64>(), k in 0usize..14, choice in 0u64..12) {
+        let g = Gen { noise: false, ..gen_2d() };
+        mlmf(&faint(random_scenario::<2>(&mut rng(seed), g, 0.0)), k, choice)?;
     }
 
     /// Point-mass filter with blur, clamping and pruning, 2D and 3D.

@@ -288,7 +288,12 @@ fn extreme_scenario<const D: usize>(seed: u64, g: Gen) -> Scenario<D> {
     .unwrap()
 }
 
+/// `cases` per property, or `PROPTEST_CASES` when set (for a wider search by hand).
 fn config(cases: u32) -> ProptestConfig {
+    let cases = std::env::var("PROPTEST_CASES")
+        .ok()
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(cases);
     ProptestConfig {
         cases,
         failure_persistence: None,

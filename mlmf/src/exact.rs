@@ -125,16 +125,21 @@ const PER_OFFSET: usize = std::mem::size_of::<Counts>() + 8 + 1 + 8 + 4 + 1;
 /// Bytes per footprint entry of an object's undo record.
 const UNDO_ENTRY: usize = std::mem::size_of::<(usize, f64, u32)>();
 
+/// The `rho_floor` of an object with this prior: `Z_FLOOR` over its smallest positive mass.
+fn rho_floor_of(prior: &[f64]) -> f64 {
+    let p_min = prior
+        .iter()
+        .copied()
+        .filter(|&p| p > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    Z_FLOOR / p_min
+}
+
 impl Object {
     fn new(prior: Vec<f64>, offsets: usize, footprint: usize) -> Result<Self> {
         let n = prior.len();
         let total: f64 = prior.iter().sum();
-        let p_min = prior
-            .iter()
-            .copied()
-            .filter(|&p| p > 0.0)
-            .fold(f64::INFINITY, f64::min);
-        let rho_floor = Z_FLOOR / p_min;
+        let rho_floor = rho_floor_of(&prior);
         let k = offsets;
         let what = "an object's memory";
         let mut undo_footprint = Vec::new();
@@ -1085,6 +1090,8 @@ impl<const D: usize> Exact<D> {
                 };
                 o.z_next[a] = z;
             }
+            // Log space keeps no error bounds: `Z` is recomputed exactly.
+            o.err_next.fill(0.0);
             return;
         }
         // Once some `rho_rel` may underflow, every term of a step (the footprint's changes,

@@ -74,6 +74,8 @@ struct BranchState<'a> {
     w_scale: f64,
     #[serde(with = "float")]
     w_total: f64,
+    /// Whether the branch works in log space (`v` and each object's `z` then hold logs).
+    log_mode: bool,
     objects: Vec<ObjectState<'a>>,
 }
 
@@ -100,6 +102,9 @@ struct ObjectState<'a> {
     z: Cow<'a, [f64]>,
     #[serde(with = "floats")]
     z_err: Cow<'a, [f64]>,
+    /// The bound on what underflow may have dropped from `z`.
+    #[serde(with = "float")]
+    slack: f64,
 }
 
 impl From<MlmfConfig> for ConfigState {
@@ -139,6 +144,16 @@ fn check_below_inf(what: &str, v: f64) -> Result<()> {
     } else {
         Ok(())
     }
+}
+
+/// `n` values: non-negative and finite, or in log mode logarithms (below `+inf`, `-inf` for
+/// zero).
+fn check_values(what: &str, values: &[f64], n: usize, log_mode: bool) -> Result<()> {
+    if !log_mode {
+        return check_non_negative(what, values, n);
+    }
+    check_len(what, n, values.len())?;
+    values.iter().try_for_each(|&v| check_below_inf(what, v))
 }
 
 /// An offset index on the offset grid of `k` entries, seen at most once.
@@ -181,15 +196,23 @@ impl Object {
             scale: self.scale,
             z: Cow::Borrowed(&self.z),
             z_err: Cow::Borrowed(&self.z_err),
+            slack: self.slack,
         }
     }
 
     /// Fills a freshly built object (all caches at their initial values) from a state.
-    fn restore(&mut self, s: ObjectState<'_>, sensor: ContactSensor) -> Result<()> {
+    /// `log_mode`: whether `z` holds logarithms.
+    fn restore(&mut self, s: ObjectState<'_>, sensor: ContactSensor, log_mode: bool) -> Result<()> {
         let n = self.prior.len();
         let k = self.counts.len();
         check_non_negative("object prior", &s.prior, n)?;
-        check_non_negative("object z", &s.z, n)?;
+        check_values("object z", &s.z, n, log_mode)?;
+        if !(s.slack.is_finite() && s.slack >= 0.0) {
+            return Err(invalid(
+                "object slack",
+                format!("must be finite and non-negative, got {}", s.slack),
+            ));
+        }
         check_non_negative("object z_err", &s.z_err, n)?;
         check_below_inf("object log_const", s.log_const)?;
         check_finite("object scale", s.scale)?;
@@ -243,11 +266,13 @@ impl Object {
             self.touched_flag[i] = true;
             self.touched.push(i as u32);
         }
+        self.rho_floor = super::rho_floor_of(&s.prior);
         self.prior = s.prior.into_owned();
         self.log_const = s.log_const;
         self.scale = s.scale;
         self.z = s.z.into_owned();
         self.z_err = s.z_err.into_owned();
+        self.slack = s.slack;
         Ok(())
     }
 }
@@ -264,6 +289,7 @@ impl<const D: usize> Exact<D> {
             w: Cow::Borrowed(&self.w),
             w_scale: self.w_scale,
             w_total: self.w_total,
+            log_mode: self.log_mode,
             objects: self.objects.iter().map(Object::state).collect(),
         }
     }
@@ -272,7 +298,7 @@ impl<const D: usize> Exact<D> {
     fn restore(&mut self, s: BranchState<'_>) -> Result<()> {
         let n = self.grid.len();
         check_non_negative("agent_prior", &s.agent_prior, n)?;
-        check_non_negative("v", &s.v, n)?;
+        check_values("v", &s.v, n, s.log_mode)?;
         check_non_negative("live", &s.live, n)?;
         check_non_negative("w", &s.w, n)?;
         check_finite("v_scale", s.v_scale)?;
@@ -292,7 +318,7 @@ impl<const D: usize> Exact<D> {
         }
         check_len("objects", s.objects.len(), self.objects.len())?;
         for (o, st) in self.objects.iter_mut().zip(s.objects) {
-            o.restore(st, self.sensor)?;
+            o.restore(st, self.sensor, s.log_mode)?;
         }
         self.agent_prior = s.agent_prior.into_owned();
         self.d = d;
@@ -302,6 +328,7 @@ impl<const D: usize> Exact<D> {
         self.w = s.w.into_owned();
         self.w_scale = s.w_scale;
         self.w_total = s.w_total;
+        self.log_mode = s.log_mode;
         if !self.log_evidence().is_finite() {
             return Err(invalid("branch", "its log evidence is not finite"));
         }
