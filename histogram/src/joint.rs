@@ -514,15 +514,25 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
             .zip(&self.block_b)
             .zip(&self.agent_buf)
         {
-            *f = (l - max).exp();
+            // An agent cell without mass may have any log-likelihood above `max`: its factor
+            // must not overflow into `0 * inf` in the table.
+            *f = if p == 0.0 { 0.0 } else { (l - max).exp() };
             z += p * *f;
         }
         let z = check_normaliser(z, EvidenceSource::Measurement)?;
-        haptic_core::logspace::divide_by_normaliser(&mut self.block_a, z);
+        // The factors are at most 1, so `f / z` is finite when `1 / z` is; for a subnormal `z`
+        // the table is weighed first and then divided entry by entry.
+        let fold = (1.0 / z).is_finite();
+        if fold {
+            haptic_core::logspace::divide_by_normaliser(&mut self.block_a, z);
+        }
         for block in self.table.chunks_exact_mut(grid.len()) {
             for (t, &f) in block.iter_mut().zip(&self.block_a) {
                 *t *= f;
             }
+        }
+        if !fold {
+            haptic_core::logspace::divide_by_normaliser(&mut self.table, z);
         }
         self.log_evidence += z.ln() + max;
         Ok(())

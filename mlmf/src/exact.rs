@@ -513,6 +513,17 @@ impl<const D: usize> Exact<D> {
                 },
                 e => e,
             })?;
+        // Log-likelihoods near `f64::MAX` can push the log scale past it: the evidence is then
+        // no number, and the marginals would be NaN.
+        if !(self.v_scale + max).is_finite() {
+            return Err(Error::InvalidParameter {
+                name: "log-likelihood",
+                reason: format!(
+                    "a largest value of {max} on top of the evidence so far ({}) overflows",
+                    self.v_scale
+                ),
+            });
+        }
         self.v_next_scale = self.v_scale + max;
         self.rescale_v_next();
         let total = self.combine(true);
@@ -820,14 +831,13 @@ impl<const D: usize> Exact<D> {
     pub fn agent_mass(&self) -> Vec<f64> {
         let g = self.grid;
         let mut out = vec![0.0; g.len()];
-        let inv = 1.0 / self.w_total;
         let shift = index_shift(g.strides(), self.d);
         g.for_each_run_in(&shifted_box(g, self.d), |a| {
             let t = (a.start as isize + shift) as usize;
-            for (o, &w) in out[t..t + a.len()].iter_mut().zip(&self.w[a]) {
-                *o = w * inv;
-            }
+            out[t..t + a.len()].copy_from_slice(&self.w[a]);
         });
+        // A subnormal total (a move that kept only subnormal masses) has no finite inverse.
+        haptic_core::logspace::divide_by_normaliser(&mut out, self.w_total);
         out
     }
 
@@ -1013,9 +1023,54 @@ impl<const D: usize> Exact<D> {
             *cv *= p;
             total += *cv;
         }
-        if total > 0.0 {
-            c.iter_mut().for_each(|v| *v /= total);
+        if !(total > 0.0 && total.is_finite()) {
+            // Likelihood ratios far below 1: the sparse sum's cancellations or the FFT's
+            // rounding lost every cell the prior allows, and the direct sum has positive terms
+            // only. Ratios spanning more than `f64`'s range (the scale follows the live start
+            // cells, so others may sit at `exp(+large)`) need the direct sum in log space.
+            return if how == Correlation::Direct {
+                self.object_mass_in_log_space(o, wm, support)
+            } else {
+                self.object_mass(o, wm, support, Correlation::Direct, corr)
+            };
         }
+        c.iter_mut().for_each(|v| *v /= total);
+        c
+    }
+
+    /// The direct correlation of [`Self::object_mass`] in log space, term by term: exact
+    /// whatever the range of the memory's ratios, and slow (the fallback when the linear sums
+    /// underflow or overflow). All zero when no cell is possible.
+    fn object_mass_in_log_space(&self, o: &Object, wm: &[f64], support: &[usize]) -> Vec<f64> {
+        let g = self.grid;
+        let off = self.off;
+        let mut c = vec![f64::NEG_INFINITY; g.len()];
+        for (t, lc) in c.iter_mut().enumerate() {
+            if o.prior[t] <= 0.0 {
+                continue;
+            }
+            let oc = g.cell_inside(t);
+            let mut acc = f64::NEG_INFINITY;
+            for &a in support {
+                let ac = g.cell_inside(a);
+                let d = std::array::from_fn(|k| oc[k] as i64 - ac[k] as i64);
+                let i = off
+                    .index(d)
+                    .expect("offsets between cells lie on the offset grid");
+                if wm[a] > 0.0 && o.hits[i] == o.hard {
+                    let term = wm[a].ln() + o.acc[i] - o.scale;
+                    acc = haptic_core::logspace::log_add_exp(acc, term);
+                }
+            }
+            *lc = acc + o.prior[t].ln();
+        }
+        let max = c.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if !max.is_finite() {
+            return vec![0.0; g.len()];
+        }
+        c.iter_mut().for_each(|v| *v = (*v - max).exp());
+        let total: f64 = c.iter().sum();
+        c.iter_mut().for_each(|v| *v /= total);
         c
     }
 }

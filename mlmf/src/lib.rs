@@ -504,8 +504,9 @@ impl<const D: usize> BayesFilter<D> for MeasurementMemoryFilter<D> {
 
     /// An agent-only measurement model (a known map's features, say), `ln p(z | A_t)` at the
     /// agent's current cell. NaN or `+inf` is [`Error::InvalidLikelihood`] (naming the agent's
-    /// cell index), evidence impossible everywhere [`Error::ZeroEvidence`]; either way the
-    /// filter is unchanged.
+    /// cell index), evidence impossible everywhere [`Error::ZeroEvidence`], log-likelihoods so
+    /// large (near `f64::MAX`) that the log evidence would overflow [`Error::InvalidParameter`];
+    /// in each case the filter is unchanged.
     fn update_log_likelihood<L>(&mut self, likelihood: &L) -> Result<()>
     where
         L: LogLikelihood<Cell<D>> + Sync + ?Sized,

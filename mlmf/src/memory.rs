@@ -47,10 +47,11 @@ impl<const D: usize> Offsets<D> {
     pub fn index(&self, d: [i64; D]) -> Option<usize> {
         let mut i = 0;
         for k in 0..D {
-            let c = d[k] + self.n[k] - 1;
-            if c < 0 || c as usize >= self.dims[k] {
+            // `|d_k| < n_k`, compared before adding so that no `d` overflows.
+            if d[k] <= -self.n[k] || d[k] >= self.n[k] {
                 return None;
             }
+            let c = d[k] + self.n[k] - 1;
             i += c as usize * self.strides[k];
         }
         Some(i)

@@ -663,7 +663,9 @@ impl FftLine {
         out.fill(0.0);
         for (j, &b) in buf[..self.len + self.taps - 1].iter().enumerate() {
             let t = j as i64 + self.start;
-            let v = b * scale;
+            // A convolution of masses with a kernel of non-negative taps is non-negative: the
+            // transforms' rounding may leave a cell slightly below zero, which is no mass.
+            let v = (b * scale).max(0.0);
             if (0..n).contains(&t) {
                 out[t as usize] += v;
             } else if boundary == Boundary::Clamp {
