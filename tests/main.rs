@@ -4,6 +4,7 @@ mod common;
 
 mod cli;
 mod conformance;
+mod fuzz_corpus;
 mod golden;
 mod histogram;
 mod joint;
