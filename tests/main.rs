@@ -6,6 +6,7 @@ mod checkpoint;
 mod cli;
 mod conformance;
 mod extreme;
+mod fuzz_corpus;
 mod golden;
 mod histogram;
 mod joint;

@@ -885,6 +885,17 @@ impl<const D: usize> Exact<D> {
                 e => e,
             }
         })?;
+        // Log-likelihoods near `f64::MAX` can push the log scale past it: the evidence is then
+        // no number, and the marginals would be NaN.
+        if !(self.v_scale + max).is_finite() {
+            return Err(Error::InvalidParameter {
+                name: "log-likelihood",
+                reason: format!(
+                    "a largest value of {max} on top of the evidence so far ({}) overflows",
+                    self.v_scale
+                ),
+            });
+        }
         if log_mode {
             for (l, &va) in self.v_next.iter_mut().zip(&self.v) {
                 *l += va;
@@ -1365,14 +1376,13 @@ impl<const D: usize> Exact<D> {
     pub fn agent_mass(&self) -> Vec<f64> {
         let g = self.grid;
         let mut out = vec![0.0; g.len()];
-        let inv = 1.0 / self.w_total;
         let shift = index_shift(g.strides(), self.d);
         g.for_each_run_in(&shifted_box(g, self.d), |a| {
             let t = (a.start as isize + shift) as usize;
-            for (o, &w) in out[t..t + a.len()].iter_mut().zip(&self.w[a]) {
-                *o = w * inv;
-            }
+            out[t..t + a.len()].copy_from_slice(&self.w[a]);
         });
+        // A subnormal total (a move that kept only subnormal masses) has no finite inverse.
+        haptic_core::logspace::divide_by_normaliser(&mut out, self.w_total);
         out
     }
 
@@ -1667,6 +1677,7 @@ impl<const D: usize> Exact<D> {
         }
         c
     }
+
 }
 
 #[cfg(test)]
