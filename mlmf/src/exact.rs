@@ -1677,7 +1677,6 @@ impl<const D: usize> Exact<D> {
         }
         c
     }
-
 }
 
 #[cfg(test)]
