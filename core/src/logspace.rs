@@ -163,17 +163,17 @@ pub fn weigh_by_likelihood(
 ) -> crate::Result<(f64, f64)> {
     check_len("likelihood", mass.len(), likelihood.len())?;
     check_len("output", mass.len(), out.len())?;
-    // No branch per cell: validity and underflow are collected as flags, and the sum runs in
-    // four independent chains, so the loop vectorises.
-    let (mut s, mut ok, mut lost) = ([0.0; 4], true, false);
+    // No branch per cell: validity and underflow are collected per lane as flags, and the sum
+    // runs in four independent chains, so the loop vectorises.
+    let (mut s, mut bad, mut lost) = ([0.0; 4], [0u64; 4], [0u64; 4]);
     let mut outs = out.chunks_exact_mut(4);
     let mut masses = mass.chunks_exact(4);
     let mut ls = likelihood.chunks_exact(4);
     for ((o, p), l) in outs.by_ref().zip(masses.by_ref()).zip(ls.by_ref()) {
         for j in 0..4 {
             let v = p[j] * l[j];
-            ok &= (l[j] >= 0.0) & l[j].is_finite();
-            lost |= product_lost(v, p[j], l[j]);
+            bad[j] |= u64::from(!((l[j] >= 0.0) & (l[j] <= f64::MAX)));
+            lost[j] |= u64::from(product_lost(v, p[j], l[j]));
             o[j] = v;
             s[j] += v;
         }
@@ -185,11 +185,12 @@ pub fn weigh_by_likelihood(
         .zip(ls.remainder())
     {
         let v = p * l;
-        ok &= (l >= 0.0) & l.is_finite();
-        lost |= product_lost(v, p, l);
+        bad[0] |= u64::from(!((l >= 0.0) & (l <= f64::MAX)));
+        lost[0] |= u64::from(product_lost(v, p, l));
         *o = v;
         s[0] += v;
     }
+    let (ok, lost) = (bad == [0; 4], lost != [0; 4]);
     if !ok {
         let index = likelihood
             .iter()
