@@ -172,7 +172,7 @@ pub fn weigh_by_likelihood(
     for ((o, p), l) in outs.by_ref().zip(masses.by_ref()).zip(ls.by_ref()) {
         for j in 0..4 {
             let v = p[j] * l[j];
-            bad[j] |= u64::from(!((l[j] >= 0.0) & (l[j] <= f64::MAX)));
+            bad[j] |= u64::from(!(0.0..=f64::MAX).contains(&l[j]));
             lost[j] |= u64::from(product_lost(v, p[j], l[j]));
             o[j] = v;
             s[j] += v;
@@ -185,7 +185,7 @@ pub fn weigh_by_likelihood(
         .zip(ls.remainder())
     {
         let v = p * l;
-        bad[0] |= u64::from(!((l >= 0.0) & (l <= f64::MAX)));
+        bad[0] |= u64::from(!(0.0..=f64::MAX).contains(&l));
         lost[0] |= u64::from(product_lost(v, p, l));
         *o = v;
         s[0] += v;
