@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! haptic replay [--backend joint|mlmf|histogram|pmf|particle] [--every-step] [--cell-budget N]
-//!               [--particles N] [--seed S] [--max-branches N]
+//!               [--particles N] [--seed S] [--max-branches N] [--threads N]
 //!               [--save-state STATE] [--resume STATE] FILE
 //! ```
 //!
@@ -11,6 +11,9 @@
 //! `[z][y][x]` for a 3D one (a grid with a `depth`, format version 2). Every backend runs in
 //! both dimensions. On any error the tool prints one line on stderr and exits with status 1;
 //! on a usage error, clap's message and status 2.
+//!
+//! `--threads N` sets the worker threads of the particle backend's parallel passes (default 0:
+//! one per core); the output is the same bit for bit at any count.
 //!
 //! `--save-state STATE` writes the run after the file's last step to `STATE` (a temporary file
 //! in the same directory, then a rename, so that `STATE` is never half-written): the backend,
@@ -101,6 +104,10 @@ struct ReplayArgs {
     /// Noise paths the MLMF keeps under motion noise.
     #[arg(long, default_value_t = MlmfConfig::default().max_branches)]
     max_branches: usize,
+    /// Worker threads for the particle backend's parallel passes (0: one per core). The output
+    /// is the same bit for bit at any count.
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
     /// Save the run after the file's last step to STATE (written atomically), to be continued
     /// with `--resume`.
     #[arg(long, value_name = "STATE")]
@@ -174,10 +181,14 @@ fn replay(args: &ReplayArgs, stdin: &mut dyn Read) -> Result<String, Failure> {
         Some(path) => Some(SavedRun::read(path, stdin)?),
         None => None,
     };
-    let json = match scenario {
-        AnyScenario::Two(s) => serde_json::to_string(&replay_in(&s, args, saved)?),
-        AnyScenario::Three(s) => serde_json::to_string(&replay_in(&s, args, saved)?),
-    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads)
+        .build()
+        .map_err(|e| Failure::line(format!("--threads {}: {e}", args.threads)))?;
+    let json = pool.install(|| match scenario {
+        AnyScenario::Two(s) => replay_in(&s, args, saved).map(|o| serde_json::to_string(&o)),
+        AnyScenario::Three(s) => replay_in(&s, args, saved).map(|o| serde_json::to_string(&o)),
+    })?;
     json.map_err(|e| Failure::line(e.to_string()))
 }
 
@@ -747,6 +758,46 @@ mod tests {
               "steps": [{{"move": [1, 0], "walls": [true, true, null, null]}},
                         {{"move": [0, 0], "walls": [true, true, null, null]}}]}}"#
         )
+    }
+
+    #[test]
+    fn the_output_is_the_same_at_any_thread_count() {
+        // 5,000 particles (several chunks of the parallel passes) in a 6x4 room, with noise.
+        let file = std::env::temp_dir().join("haptic-cli-threads.json");
+        std::fs::write(
+            &file,
+            r#"{"grid": {"width": 6, "height": 4}, "agent_prior": "uniform", "objects": [],
+              "sensor": {"radius": 0, "p_detect": 0.9, "p_false": 0.1},
+              "steps": [{"move": [1, 0], "walls": [false, false, true, false]},
+                        {"move": [1, 1], "noise": [[0, 0.1, 0], [0.1, 0.6, 0.1], [0, 0.1, 0]],
+                         "walls": [false, false, false, false]},
+                        {"move": [-1, 0], "walls": [null, true, null, null]}]}"#,
+        )
+        .unwrap();
+        let replay = |backend: &str, threads: &str| {
+            let args = [
+                "haptic",
+                "replay",
+                "--backend",
+                backend,
+                "--every-step",
+                "--particles",
+                "5000",
+                "--threads",
+                threads,
+                file.to_str().unwrap(),
+            ];
+            let mut out = Vec::new();
+            crate::run(args, &mut std::io::empty(), &mut out).unwrap();
+            out
+        };
+        for backend in ["particle", "pmf", "joint"] {
+            let one = replay(backend, "1");
+            assert_eq!(replay(backend, "2"), one, "{backend}");
+            assert_eq!(replay(backend, "3"), one, "{backend}");
+            assert_eq!(replay(backend, "0"), one, "{backend}");
+        }
+        std::fs::remove_file(&file).ok();
     }
 
     #[test]
