@@ -41,6 +41,13 @@ fn replay(target: &str, body: fn(&[u8])) -> usize {
     files.len()
 }
 
+/// Every way the MLMF can correlate an object marginal.
+const CORRELATIONS: [Correlation; 4] = [
+    Correlation::Auto,
+    Correlation::Direct,
+    Correlation::Sparse,
+    Correlation::Fft,
+];
 #[test]
 fn scenario_parse_corpus_passes() {
     assert!(replay("scenario_parse", targets::scenario_parse) >= 50);
@@ -233,12 +240,7 @@ fn mlmf_object_marginal_when_ratios_span_more_than_f64() {
         contacts: vec![Some(true), Some(true)],
         walls: WallReadings([[Some(true), Some(true)]]),
     };
-    for how in [
-        Correlation::Auto,
-        Correlation::Direct,
-        Correlation::Sparse,
-        Correlation::Fft,
-    ] {
+    for how in CORRELATIONS {
         let config = MlmfConfig {
             correlation: how,
             ..MlmfConfig::default()
@@ -283,12 +285,7 @@ fn mlmf_object_marginal_survives_tiny_likelihood_ratios() {
     let uniform = GridMarginal::uniform(grid);
     let right = GridMarginal::delta(grid, Cell::new(1, 0)).unwrap();
     let sensor = ContactSensor::new(0, 2.8219043493716016e-289, 0.9137254901960784).unwrap();
-    for how in [
-        Correlation::Auto,
-        Correlation::Direct,
-        Correlation::Sparse,
-        Correlation::Fft,
-    ] {
+    for how in CORRELATIONS {
         let config = MlmfConfig {
             correlation: how,
             ..MlmfConfig::default()
