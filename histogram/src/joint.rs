@@ -314,17 +314,12 @@ impl<const D: usize> JointHistogram<D> {
                 match reading {
                     None => dst.copy_from_slice(src),
                     Some(r) => {
-                        let (g_near, g_far, _) = scaled_contact(ctx.sensor, r);
+                        let (g_near, g_far, log_scale) = scaled_contact(ctx.sensor, r);
                         if ctx.log {
                             // From the logs of the probabilities, not of the scaled ratios
                             // (which may be subnormal, with fewer digits).
-                            let m = ctx
-                                .sensor
-                                .likelihood(r, true)
-                                .max(ctx.sensor.likelihood(r, false));
-                            let ln = |p: f64| if m > 0.0 { p.ln() - m.ln() } else { p.ln() };
-                            let g_near = ln(ctx.sensor.likelihood(r, true));
-                            let g_far = ln(ctx.sensor.likelihood(r, false));
+                            let ln = |contact| ctx.sensor.likelihood(r, contact).ln() - log_scale;
+                            let (g_near, g_far) = (ln(true), ln(false));
                             for (d, s) in dst.iter_mut().zip(src) {
                                 *d = s + g_far;
                             }

@@ -113,6 +113,8 @@ struct Object {
     /// `2^53 f64::MIN_POSITIVE / min_o pi_m(o > 0)`: a `rho_rel` at least this keeps every
     /// product with a prior mass far from underflow.
     rho_floor: f64,
+    /// `ln prior`, filled on entering log mode (empty before): log mode's `Z` sums over it.
+    log_prior: Vec<f64>,
     z: Vec<f64>,
     z_err: Vec<f64>,
     z_next: Vec<f64>,
@@ -170,6 +172,7 @@ impl Object {
                 0.0
             },
             rho_floor,
+            log_prior: Vec::new(),
             z: try_filled(n, total, what)?,
             z_err: try_filled(n, n as f64 * f64::EPSILON * total, what)?,
             z_next: try_zeroed(n, what)?,
@@ -579,12 +582,12 @@ impl<const D: usize> Exact<D> {
             o.scale = 0.0;
             o.slack = 0.0;
             o.z_err.fill(0.0);
-            let lp: Vec<f64> = o.prior.iter().map(|p| p.ln()).collect();
+            o.log_prior = o.prior.iter().map(|p| p.ln()).collect();
             for a in 0..self.grid.len() {
                 let z = if self.live[a] == 0.0 {
                     f64::NEG_INFINITY
                 } else {
-                    z_log_exact(o, self.grid, self.off, &self.foot, a, &lp)
+                    z_log_exact(o, self.grid, self.off, &self.foot, a)
                 };
                 o.z_next[a] = z;
             }
@@ -1092,12 +1095,11 @@ impl<const D: usize> Exact<D> {
         let n = grid.len();
         if self.log_mode {
             // From scratch in log space, over the start cells still possible.
-            let lp: Vec<f64> = o.prior.iter().map(|p| p.ln()).collect();
             for a in 0..n {
                 let z = if live[a] == 0.0 {
                     f64::NEG_INFINITY
                 } else {
-                    z_log_exact(o, grid, off, foot, a, &lp)
+                    z_log_exact(o, grid, off, foot, a)
                 };
                 o.z_next[a] = z;
             }
@@ -1242,7 +1244,7 @@ impl LogSum {
     }
 }
 
-/// `ln Z_m(a) = ln sum_o pi_m(o) rho_rel(o - a)` in log space (`lp`: `ln pi_m`), exact for
+/// `ln Z_m(a) = ln sum_o pi_m(o) rho_rel(o - a)` in log space (over `o.log_prior`), exact for
 /// any magnitudes; [`z_exact`]'s terms.
 fn z_log_exact<const D: usize>(
     o: &Object,
@@ -1250,8 +1252,8 @@ fn z_log_exact<const D: usize>(
     off: Offsets<D>,
     foot: &[[i64; D]],
     a: usize,
-    lp: &[f64],
 ) -> f64 {
+    let lp = &o.log_prior;
     let c = grid.cell_inside(a);
     let mut z = LogSum::EMPTY;
     if let Some(&first) = o.hard_list.first() {

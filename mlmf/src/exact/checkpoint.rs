@@ -267,6 +267,9 @@ impl Object {
             self.touched.push(i as u32);
         }
         self.rho_floor = super::rho_floor_of(&s.prior);
+        if log_mode {
+            self.log_prior = s.prior.iter().map(|p| p.ln()).collect();
+        }
         self.prior = s.prior.into_owned();
         self.log_const = s.log_const;
         self.scale = s.scale;
