@@ -279,14 +279,13 @@ impl<const D: usize> JointHistogram<D> {
     }
 
     /// Visits every block with the product of its factors (their sum, for log factors from
-    /// `prepare_reading(.., true)`): `visit(block_index, factors)`. Returns whether some
-    /// product of positive linear factors fell below the normal range of `f64`.
+    /// `prepare_reading(.., true)`): `visit(block_index, factors)`.
     fn for_each_block_factor(
         &mut self,
         reading: &Reading<D>,
         log: bool,
         visit: &mut dyn FnMut(usize, &[f64]),
-    ) -> bool {
+    ) {
         let n = self.grid.len();
         let m = self.num_objects;
         let grid = self.grid;
@@ -299,14 +298,13 @@ impl<const D: usize> JointHistogram<D> {
             levels: &mut [f64],
             ctx: &Ctx<'_, D>,
             visit: &mut dyn FnMut(usize, &[f64]),
-        ) -> bool {
+        ) {
             let n = ctx.grid.len();
             if k == 0 {
                 visit(base, &levels[..n]);
-                return false;
+                return;
             }
             let reading = ctx.contacts[k - 1];
-            let mut lost = false;
             for o in 0..n {
                 let (lower, upper) = levels.split_at_mut(k * n);
                 let src = &upper[..n];
@@ -331,22 +329,18 @@ impl<const D: usize> JointHistogram<D> {
                         } else {
                             for (d, &s) in dst.iter_mut().zip(src) {
                                 *d = s * g_far;
-                                lost |= haptic_core::logspace::product_lost(*d, s, g_far);
                             }
                             for run in &ctx.runs[ctx.runs_at[o]..ctx.runs_at[o + 1]] {
                                 for i in run.clone() {
                                     dst[i] = src[i] * g_near;
-                                    lost |=
-                                        haptic_core::logspace::product_lost(dst[i], src[i], g_near);
                                 }
                             }
                         }
                     }
                 }
                 let sub = stride / n;
-                lost |= descend(k - 1, base + o * sub, sub, &mut levels[..k * n], ctx, visit);
+                descend(k - 1, base + o * sub, sub, &mut levels[..k * n], ctx, visit);
             }
-            lost
         }
         struct Ctx<'a, const D: usize> {
             grid: Grid<D>,
@@ -413,6 +407,27 @@ fn scaled_contact(sensor: ContactSensor, r: bool) -> (f64, f64, f64) {
     } else {
         (near, far, 0.0)
     }
+}
+
+/// The smallest positive value (`inf` if none), in four independent lanes of selects (not
+/// `f64::min`, whose NaN rule keeps a fold serial), so that the pass vectorises.
+fn smallest_positive(values: &[f64]) -> f64 {
+    let pick = |acc: f64, v: f64| {
+        let v = if v > 0.0 { v } else { f64::INFINITY };
+        if v < acc { v } else { acc }
+    };
+    let mut lanes = [f64::INFINITY; 4];
+    let mut quads = values.chunks_exact(4);
+    for q in quads.by_ref() {
+        for j in 0..4 {
+            lanes[j] = pick(lanes[j], q[j]);
+        }
+    }
+    let rest = quads
+        .remainder()
+        .iter()
+        .fold(f64::INFINITY, |acc, &v| pick(acc, v));
+    lanes.into_iter().fold(rest, pick)
 }
 
 /// `out = sum of the agent blocks of the table` (the agent marginal).
@@ -530,10 +545,48 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
         let n = self.grid.len();
         let (log_scale, walls_lost) = self.prepare_reading(reading, false);
         let mut table = std::mem::take(&mut self.table);
-        // A read-only pass first, so that a contradiction or a loss of precision leaves the
-        // table as it was.
+        // One pass suffices when no product can be zero or leave the normal range: every
+        // state's likelihood is at least the product `min_factor` of each group's smallest
+        // factor (each group scaled to a largest of 1), and every mass is 0 or at least
+        // `min_mass`. The normaliser is then positive, and the table can be weighed in place.
+        let m = self.num_objects;
+        // The smallest factor, and the smallest positive one, of each group, multiplied up.
+        let top = &self.levels[m * n..];
+        let smallest = |positive: bool| {
+            let min = |acc: f64, f: f64| {
+                if positive && f == 0.0 {
+                    acc
+                } else {
+                    acc.min(f)
+                }
+            };
+            let walls = top.iter().copied().fold(1.0, min);
+            reading.contacts.iter().flatten().fold(walls, |acc, &r| {
+                let (near, far, _) = scaled_contact(self.sensor, r);
+                acc * min(min(1.0, near), far)
+            })
+        };
+        let (min_factor, min_positive_factor) = (smallest(false), smallest(true));
+        let min_mass = smallest_positive(&table);
+        if !walls_lost && min_mass * min_factor >= f64::MIN_POSITIVE {
+            let mut z = 0.0;
+            self.for_each_block_factor(reading, false, &mut |b, f| {
+                for (t, &l) in table[b * n..(b + 1) * n].iter_mut().zip(f) {
+                    *t *= l;
+                    z += *t;
+                }
+            });
+            haptic_core::logspace::divide_by_normaliser(&mut table, z);
+            self.table = table;
+            self.log_evidence += z.ln() + log_scale;
+            return Ok(());
+        }
+        // Otherwise a read-only pass first, so that a contradiction or a loss of precision
+        // leaves the table as it was.
         let (mut z, mut lost) = (0.0, walls_lost);
-        let factors_lost = self.for_each_block_factor(reading, false, &mut |b, f| {
+        // A product of positive factors can underflow only if the smallest can.
+        let factors_lost = min_positive_factor < f64::MIN_POSITIVE;
+        self.for_each_block_factor(reading, false, &mut |b, f| {
             for (&t, &l) in table[b * n..(b + 1) * n].iter().zip(f) {
                 let v = t * l;
                 lost |= haptic_core::logspace::product_lost(v, t, l);
@@ -609,6 +662,19 @@ mod tests {
         let u = GridMarginal::uniform(Grid2::new(3, 1).unwrap());
         let sensor = ContactSensor::new(0, p, p).unwrap();
         JointHistogram::new(u.clone(), vec![u; objects], sensor).unwrap()
+    }
+
+    #[test]
+    fn smallest_positive_skips_zeros() {
+        assert_eq!(
+            smallest_positive(&[0.0, 3.0, 0.5, 0.0, 2.0, 0.25, 0.0]),
+            0.25
+        );
+        assert_eq!(smallest_positive(&[0.0; 5]), f64::INFINITY);
+        assert_eq!(
+            smallest_positive(&[f64::MIN_POSITIVE, 1.0]),
+            f64::MIN_POSITIVE
+        );
     }
 
     #[test]
