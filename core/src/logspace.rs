@@ -163,52 +163,125 @@ pub fn weigh_by_likelihood(
 ) -> crate::Result<(f64, f64)> {
     check_len("likelihood", mass.len(), likelihood.len())?;
     check_len("output", mass.len(), out.len())?;
-    // No branch per cell: validity and underflow are collected per lane as flags, and the sum
-    // runs in four independent chains, so the loop vectorises.
-    let (mut s, mut bad, mut lost) = ([0.0; 4], [0u64; 4], [0u64; 4]);
-    let mut outs = out.chunks_exact_mut(4);
-    let mut masses = mass.chunks_exact(4);
-    let mut ls = likelihood.chunks_exact(4);
-    for ((o, p), l) in outs.by_ref().zip(masses.by_ref()).zip(ls.by_ref()) {
-        for j in 0..4 {
-            let v = p[j] * l[j];
-            bad[j] |= u64::from(!(0.0..=f64::MAX).contains(&l[j]));
-            lost[j] |= u64::from(product_lost(v, p[j], l[j]));
-            o[j] = v;
-            s[j] += v;
-        }
-    }
-    for ((o, &p), &l) in outs
-        .into_remainder()
-        .iter_mut()
-        .zip(masses.remainder())
-        .zip(ls.remainder())
-    {
-        let v = p * l;
-        bad[0] |= u64::from(!(0.0..=f64::MAX).contains(&l));
-        lost[0] |= u64::from(product_lost(v, p, l));
-        *o = v;
-        s[0] += v;
-    }
-    let (ok, lost) = (bad == [0; 4], lost != [0; 4]);
-    if !ok {
-        let index = likelihood
-            .iter()
-            .position(|l| !(l.is_finite() && *l >= 0.0))
-            .unwrap_or_default(); // `ok` is false only where such a likelihood exists
-        return Err(crate::Error::InvalidLikelihood {
-            index,
-            value: likelihood[index],
-        });
-    }
-    let z = (s[0] + s[1]) + (s[2] + s[3]);
-    if !lost && z > 0.0 && z.is_finite() {
+    let (z, smallest, _) = weigh_linear(mass, out, likelihood);
+    if smallest < 0.0 || !z.is_finite() {
+        check_likelihoods(likelihood)?;
+    } else if z > 0.0 && !any_product_lost(mass, likelihood, out) {
         return Ok((z, 0.0));
     }
+    weigh_in_log_space(mass, out, likelihood)
+}
+
+/// Bayes' rule over a mass vector with a linear likelihood per cell, normalised:
+/// `out[i] = mass[i] * likelihood[i] / Z`, returning `ln Z`. The same posterior as
+/// [`weigh_by_likelihood`] followed by [`divide_by_normaliser`], with the same errors and the
+/// same exactness for tiny likelihoods, in two passes over the cells (products and their sum,
+/// then the scaling); this is the per-reading path of the grid filters.
+///
+/// The check for products that lost precision rides on the first pass: a positive product
+/// below the normal range is a subnormal number, caught by the smallest positive product, and
+/// one that underflowed to zero would normalise below the normal range unless `Z` is tiny,
+/// which is then checked cell by cell.
+pub fn bayes_rule(mass: &[f64], out: &mut [f64], likelihood: &[f64]) -> crate::Result<f64> {
+    check_len("likelihood", mass.len(), likelihood.len())?;
+    check_len("output", mass.len(), out.len())?;
+    let (z, smallest, smallest_product) = weigh_linear(mass, out, likelihood);
+    if smallest < 0.0 || !z.is_finite() {
+        check_likelihoods(likelihood)?;
+    } else if smallest_product >= f64::MIN_POSITIVE
+        && (z > TINY_SUM || (z > 0.0 && !any_product_lost(mass, likelihood, out)))
+    {
+        divide_by_normaliser(out, z);
+        return Ok(z.ln());
+    }
+    let (z, log_scale) = weigh_in_log_space(mass, out, likelihood)?;
+    divide_by_normaliser(out, z);
+    Ok(log_scale + z.ln())
+}
+
+/// Below this sum a product that underflowed to zero (below `2^-1075`) could have a
+/// normalised share in the normal range (`2^-1075 / 2^-53 = 2^-1022`).
+const TINY_SUM: f64 = 1.0 / (1u64 << 53) as f64;
+
+/// `InvalidLikelihood` naming the first likelihood that is negative, NaN or infinite.
+fn check_likelihoods(likelihood: &[f64]) -> crate::Result<()> {
+    match likelihood
+        .iter()
+        .position(|l| !(l.is_finite() && *l >= 0.0))
+    {
+        Some(index) => Err(crate::Error::InvalidLikelihood {
+            index,
+            value: likelihood[index],
+        }),
+        None => Ok(()),
+    }
+}
+
+/// The products `mass[i] * likelihood[i]` formed in log space ([`weigh_logs_in_place`]).
+fn weigh_in_log_space(
+    mass: &[f64],
+    out: &mut [f64],
+    likelihood: &[f64],
+) -> crate::Result<(f64, f64)> {
     for (o, &l) in out.iter_mut().zip(likelihood) {
         *o = l.ln();
     }
     weigh_logs_in_place(mass, out)
+}
+
+/// Whether some product `out[i] = mass[i] * likelihood[i]` of a positive mass and a positive
+/// likelihood fell below the normal range ([`product_lost`]).
+fn any_product_lost(mass: &[f64], likelihood: &[f64], out: &[f64]) -> bool {
+    let mut lost = false;
+    for ((&v, &p), &l) in out.iter().zip(mass).zip(likelihood) {
+        lost |= product_lost(v, p, l);
+    }
+    lost
+}
+
+/// `out[i] = mass[i] * likelihood[i]` (equal lengths), returning the sum of `out`, the
+/// smallest likelihood and the smallest positive product. A negative smallest likelihood, or a
+/// sum that is not finite, flags a likelihood that may be negative, NaN or infinite
+/// (`0 * NaN` and `0 * inf` are NaN).
+///
+/// Written with explicit four-lane vectors, two accumulators each: the sum's order, and with
+/// it the result, is fixed whatever the target. The minima use `fast_min`, one instruction,
+/// which may skip a NaN; the sum catches those.
+fn weigh_linear(mass: &[f64], out: &mut [f64], likelihood: &[f64]) -> (f64, f64, f64) {
+    use wide::f64x4;
+    let (zero, inf) = (f64x4::ZERO, f64x4::splat(f64::INFINITY));
+    let (mut s, mut m, mut q) = ([zero; 2], [inf; 2], [inf; 2]);
+    let (oc, o_tail) = out.as_chunks_mut::<8>();
+    let (pc, p_tail) = mass.as_chunks::<8>();
+    let (lc, l_tail) = likelihood.as_chunks::<8>();
+    for ((o, p), l) in oc.iter_mut().zip(pc).zip(lc) {
+        let (o0, o1) = o.split_at_mut(4);
+        for (j, (o, (p, l))) in [(o0, (&p[..4], &l[..4])), (o1, (&p[4..], &l[4..]))]
+            .into_iter()
+            .enumerate()
+        {
+            let p = f64x4::new(p.try_into().unwrap_or([0.0; 4]));
+            let l = f64x4::new(l.try_into().unwrap_or([0.0; 4]));
+            let v = p * l;
+            o.copy_from_slice(&v.to_array());
+            s[j] += v;
+            m[j] = m[j].fast_min(l);
+            q[j] = q[j].fast_min(v.simd_gt(zero).select(v, inf));
+        }
+    }
+    let mut z = (s[0] + s[1]).to_array();
+    let mut lmin = m[0].fast_min(m[1]).to_array();
+    let mut qmin = q[0].fast_min(q[1]).to_array();
+    for ((o, &p), &l) in o_tail.iter_mut().zip(p_tail).zip(l_tail) {
+        *o = p * l;
+        z[0] += *o;
+        lmin[0] = lmin[0].min(l);
+        if *o > 0.0 {
+            qmin[0] = qmin[0].min(*o);
+        }
+    }
+    let min = |a: [f64; 4]| a.into_iter().fold(f64::INFINITY, f64::min);
+    ((z[0] + z[1]) + (z[2] + z[3]), min(lmin), min(qmin))
 }
 
 /// Divides `values` by their normaliser `z` (finite and positive): by one multiplication with
@@ -239,12 +312,26 @@ pub fn flush_subnormal(v: f64) -> f64 {
 }
 
 /// Shannon entropy in nats of a probability vector (terms with `p == 0` contribute 0).
+///
+/// Four lanes at a time with a vectorised logarithm (within a few units in the last place of
+/// `f64::ln`), the lanes summed in a fixed order: the same result on every target.
 pub fn entropy(p: &[f64]) -> f64 {
-    let h = -p
-        .iter()
-        .filter(|&&p| p > 0.0)
-        .map(|&p| p * p.ln())
-        .sum::<f64>();
+    use wide::f64x4;
+    let zero = f64x4::ZERO;
+    let mut acc = [zero; 2];
+    let (chunks, tail) = p.as_chunks::<8>();
+    for c in chunks {
+        for (j, half) in c.chunks_exact(4).enumerate() {
+            let v = f64x4::new(half.try_into().unwrap_or([0.0; 4]));
+            // ln(0) is -inf and 0 * -inf NaN: zero masses are replaced by 1 (ln 1 = 0).
+            let positive = v.simd_gt(zero);
+            let l = positive.select(v, f64x4::ONE).ln();
+            acc[j] += positive.select(v * l, zero);
+        }
+    }
+    let lanes = (acc[0] + acc[1]).to_array();
+    let tail: f64 = tail.iter().filter(|&&p| p > 0.0).map(|&p| p * p.ln()).sum();
+    let h = -(((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + tail);
     // A point mass whose value rounds to just above 1 would give -0.0 or -1e-17.
     h.max(0.0)
 }
@@ -278,6 +365,30 @@ mod tests {
         assert!((entropy(&[0.5, 0.5, 0.0]) - 2f64.ln()).abs() < 1e-15);
         assert_eq!(entropy(&[1.0, 0.0]), 0.0);
     }
+    #[test]
+    fn entropy_matches_the_scalar_sum() {
+        // Masses over many decades, zeros among them, and a length that leaves a tail.
+        let mut p: Vec<f64> = (0..1003)
+            .map(|i| match i % 7 {
+                0 => 0.0,
+                k => (-(i as f64) * 0.7 / k as f64).exp(),
+            })
+            .collect();
+        p.push(f64::MIN_POSITIVE);
+        let z: f64 = p.iter().sum();
+        p.iter_mut().for_each(|v| *v /= z);
+        let exact: f64 = -p
+            .iter()
+            .filter(|&&v| v > 0.0)
+            .map(|&v| v * v.ln())
+            .sum::<f64>();
+        let h = entropy(&p);
+        assert!((h - exact).abs() <= 1e-13 * exact, "{h} vs {exact}");
+        let n = 1000;
+        let uniform = vec![1.0 / n as f64; n];
+        assert!((entropy(&uniform) - (n as f64).ln()).abs() < 1e-12);
+    }
+
     #[test]
     fn lengths_are_checked() {
         let mass = [0.5, 0.5];

@@ -104,9 +104,10 @@ impl<const D: usize> HistogramFilter<D> {
     /// per cell) and renormalises. Any likelihood that is positive somewhere in the belief's
     /// support, however small, gives the exact posterior and log evidence.
     pub fn update_likelihood(&mut self, likelihood: &[f64]) -> Result<()> {
-        let (z, log_scale) =
-            haptic_core::logspace::weigh_by_likelihood(&self.mass, &mut self.scratch, likelihood)?;
-        self.commit(z, log_scale, EvidenceSource::Measurement)
+        let ln_z = haptic_core::logspace::bayes_rule(&self.mass, &mut self.scratch, likelihood)?;
+        std::mem::swap(&mut self.mass, &mut self.scratch);
+        self.log_evidence += ln_z;
+        Ok(())
     }
 
     /// The wall update in log space, for when the linear products underflow: fills `scratch`
