@@ -205,7 +205,8 @@ fn t5_pmf_motion_3d(n: usize, a: &Args) -> Res<(f64, f64)> {
 /// `exp(-(beta d)^2) + floor`, `d` the distance to the boundary of [0, 4] x [0, 3].
 fn box_edge(p: &Point2) -> f64 {
     let (qx, qy) = ((p.x - 2.0).abs() - 2.0, (p.y - 1.5).abs() - 1.5);
-    let sdf = qx.max(0.0).hypot(qy.max(0.0)) + qx.max(qy).min(0.0);
+    let (ox, oy) = (qx.max(0.0), qy.max(0.0));
+    let sdf = (ox * ox + oy * oy).sqrt() + qx.max(qy).min(0.0);
     (-(5.0 * sdf).powi(2)).exp() + 1e-3
 }
 

@@ -671,7 +671,13 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
         // Straight into the spare buffer, from the weights as they are (no normalisation pass).
         let from = &self.particles;
         let (w, total) = (&self.w, self.w_total);
-        (self.config.scheme).fill(w, total, &mut self.rng, &mut self.next, |i| from[i]);
+        let (rng, next, chunk) = (&mut self.rng, &mut self.next, self.config.chunk);
+        match self.config.scheme {
+            Scheme::Systematic => {
+                resample::systematic_chunked(w, total, rng, chunk, next, |i| from[i]);
+            }
+            scheme => scheme.fill(w, total, rng, next, |i| from[i]),
+        }
         std::mem::swap(&mut self.particles, &mut self.next);
         if self.config.regularise {
             let h = self.bandwidth();

@@ -177,6 +177,73 @@ impl Resampler for Systematic {
     }
 }
 
+/// [`Systematic`] resampling over fixed chunks of `chunk` weights, in parallel with the
+/// `rayon` feature: the cumulative weight at the start of each chunk comes from the chunks'
+/// sums, added in order, and every chunk then fills its own run of `out`. The chunks do not
+/// depend on the thread count, so neither does the result; with one chunk it is
+/// [`Systematic::fill`] bit for bit.
+pub(crate) fn systematic_chunked<T, R>(
+    weights: &[f64],
+    total: f64,
+    rng: &mut R,
+    chunk: usize,
+    out: &mut [T],
+    item: impl Fn(usize) -> T + Sync,
+) where
+    T: Copy + Send,
+    R: Rng + ?Sized,
+{
+    // The same single draw as `Systematic::fill`.
+    let v = ((rng.next_u64() >> 12) as f64 + 0.5) * f64::EPSILON;
+    let n = out.len();
+    let Some(last) = weights.iter().rposition(|&w| w > 0.0) else {
+        out.fill(item(0));
+        return;
+    };
+    let used = &weights[..=last];
+    let chunk = chunk.max(1);
+    let (scale, top) = (n as f64 / total, n as i64);
+    let slot = |cum: f64| ((cum * scale + v) as i64).clamp(0, top) as usize;
+    let sums: Vec<f64> = used.chunks(chunk).map(|c| c.iter().sum()).collect();
+    // Each chunk's cumulative start and its run of output slots; the last run ends at `n`.
+    let mut jobs = Vec::with_capacity(sums.len());
+    let (mut rest, mut start, mut first) = (&mut out[..], 0.0, 0);
+    for (c, (ws, &sum)) in used.chunks(chunk).zip(&sums).enumerate() {
+        let end = if c + 1 == sums.len() {
+            n
+        } else {
+            slot(start + sum).max(first)
+        };
+        let (run, tail) = rest.split_at_mut(end - first);
+        jobs.push((c * chunk, ws, start, first, run));
+        (rest, start, first) = (tail, start + sum, end);
+    }
+    let fill = |(base, ws, start, first, run): (usize, &[f64], f64, usize, &mut [T])| {
+        let (mut cum, mut s, mut kept) = (start, 0, 0);
+        for (k, &w) in ws.iter().enumerate() {
+            cum += w;
+            if w > 0.0 {
+                kept = k;
+            }
+            let e = slot(cum).saturating_sub(first).min(run.len());
+            if e > s {
+                run[s..e].fill(item(base + k));
+                s = e;
+            }
+        }
+        // Rounding between the chunk's own running sum and the chunks' sums: the rest of the
+        // run goes to its last particle with weight.
+        run[s..].fill(item(base + kept));
+    };
+    #[cfg(feature = "rayon")]
+    if crate::in_parallel(jobs.len()) {
+        use rayon::prelude::*;
+        jobs.into_par_iter().for_each(fill);
+        return;
+    }
+    jobs.into_iter().for_each(fill);
+}
+
 /// `floor(N w_i)` copies of each particle, then multinomial draws on the residuals
 /// `N w_i - floor(N w_i)`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -254,5 +321,72 @@ impl Resampler for Scheme {
             Scheme::Systematic => Systematic.fill(weights, total, rng, out, item),
             Scheme::Residual => Residual.fill(weights, total, rng, out, item),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Weights over many decades with zeros, including leading and trailing runs of zeros.
+    fn weights(n: usize, seed: u64) -> Vec<f64> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|i| {
+                if i < 3 || i + 5 > n || rng.random_bool(0.2) {
+                    0.0
+                } else {
+                    (-8.0 * rng.random::<f64>()).exp()
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn chunked_systematic_is_systematic() {
+        for (n, seed) in [(1usize, 1u64), (7, 2), (1000, 3), (4099, 4)] {
+            let w = weights(n.max(9), seed);
+            let total: f64 = w.iter().sum();
+            // One chunk: the serial scheme, bit for bit.
+            let mut a = vec![0usize; n];
+            let mut b = vec![0usize; n];
+            Systematic.fill(&w, total, &mut ChaCha8Rng::seed_from_u64(9), &mut a, |i| i);
+            let mut r = ChaCha8Rng::seed_from_u64(9);
+            systematic_chunked(&w, total, &mut r, w.len(), &mut b, |i| i);
+            assert_eq!(a, b);
+            // Any chunk size: only particles with weight, each copied floor or ceil of its
+            // expected count (up to the rounding of the cumulative sums).
+            for chunk in [1usize, 3, 64, 1000] {
+                let mut out = vec![usize::MAX; n];
+                let mut r = ChaCha8Rng::seed_from_u64(9);
+                systematic_chunked(&w, total, &mut r, chunk, &mut out, |i| i);
+                let mut count = vec![0usize; w.len()];
+                for &i in &out {
+                    assert!(w[i] > 0.0, "chunk {chunk}: copied particle {i} of weight 0");
+                    count[i] += 1;
+                }
+                assert!(out.windows(2).all(|p| p[0] <= p[1]), "the order is kept");
+                for (i, (&c, &wi)) in count.iter().zip(&w).enumerate() {
+                    let expected = n as f64 * wi / total;
+                    assert!(
+                        (c as f64 - expected).abs() < 1.0 + 1e-9 * n as f64,
+                        "chunk {chunk}, particle {i}: {c} copies, {expected} expected"
+                    );
+                }
+            }
+        }
+        // No weight at all: the first particle everywhere, as the serial scheme does.
+        let mut out = vec![5usize; 4];
+        systematic_chunked(
+            &[0.0; 3],
+            1.0,
+            &mut ChaCha8Rng::seed_from_u64(1),
+            2,
+            &mut out,
+            |i| i,
+        );
+        assert_eq!(out, [0; 4]);
     }
 }
