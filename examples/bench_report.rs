@@ -33,7 +33,8 @@
 //!   (x, y, z) and the same blur, from the prior `1e-3 + exp(-20 |p - (0.5, 0.4, 0.6)|^2)`.
 //! - `mlmf_step`, `mlmf_object_marginals`: the MLMF on a 96 x 96 grid with 8 objects after a
 //!   100-step random walk with readings drawn from the sensor model (p_detect 0.9,
-//!   p_false 0.02); a step is one move, one reading of every object and the agent marginal.
+//!   p_false 0.02) and the walls read exactly; a step is one move, one reading of every object
+//!   and the agent marginal.
 //! - `control_loop`: one step of the 3D search loop on a 50^3 point-mass belief (1 cm cells):
 //!   predict with a 1 cm displacement, update with a no-contact likelihood, compress the belief to
 //!   (MAP, entropy) and condition a 10-component Gaussian mixture policy on it for the velocity.
@@ -300,11 +301,12 @@ impl<const D: usize> Walk<D> {
                     Some(self.rng.random_bool(p))
                 })
                 .collect();
+            let mut walls = WallReadings::NONE;
+            for w in Wall::all(D) {
+                walls.set(w, Some(self.grid.touches(self.agent, w)));
+            }
             f.predict(&GridMove::by(delta))?;
-            f.update(&Reading {
-                contacts,
-                walls: WallReadings::NONE,
-            })?;
+            f.update(&Reading { contacts, walls })?;
         }
         Ok(())
     }
