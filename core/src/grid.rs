@@ -792,20 +792,63 @@ impl GridMarginal<3> {
     }
 }
 
-/// Index of the largest value (the first among ties; 0 for an empty slice).
+/// Index of the largest value (the first among ties; 0 for an empty slice). NaN values are
+/// passed over, unless the first value is NaN: then the answer is 0.
 pub fn argmax(values: &[f64]) -> usize {
-    let mut best = 0;
-    for (i, &v) in values.iter().enumerate() {
-        if v > values[best] {
-            best = i;
-        }
+    use wide::f64x4;
+    let Some(&first) = values.first() else {
+        return 0;
+    };
+    if first.is_nan() {
+        return 0;
     }
-    best
+    // The maximum four lanes at a time (`maxpd(v, m)` keeps `m` when `v` is NaN), then the
+    // first index holding it.
+    let (chunks, tail) = values.as_chunks::<4>();
+    let mut m = f64x4::splat(first);
+    for c in chunks {
+        m = f64x4::new(*c).fast_max(m);
+    }
+    let max = tail
+        .iter()
+        .chain(&m.to_array())
+        .fold(first, |m, &v| if v > m { v } else { m });
+    values.iter().position(|&v| v == max).unwrap_or(0)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn argmax_is_the_first_largest() {
+        /// The plain definition: the first index strictly above everything before it.
+        fn reference(v: &[f64]) -> usize {
+            let mut best = 0;
+            for (i, &x) in v.iter().enumerate() {
+                if x > v[best] {
+                    best = i;
+                }
+            }
+            best
+        }
+        let cases: Vec<Vec<f64>> = vec![
+            vec![],
+            vec![3.0],
+            vec![f64::NAN, 5.0, 1.0],
+            vec![1.0, f64::NAN, 7.0, 7.0, f64::NAN, 2.0],
+            vec![-3.0, -1.0, -2.0, -1.0, -5.0, -1.0, -0.5, -9.0, -0.5],
+            vec![0.0, -0.0, 0.0, 0.0, -0.0],
+            (0..37).map(|i| ((i * 7919) % 31) as f64).collect(),
+            (0..64).map(|i| if i == 63 { 2.0 } else { 1.0 }).collect(),
+            (0..9)
+                .map(|i| if i % 2 == 0 { f64::NAN } else { -(i as f64) })
+                .collect(),
+        ];
+        for v in &cases {
+            assert_eq!(argmax(v), reference(v), "{v:?}");
+        }
+    }
 
     #[test]
     fn index_roundtrip_and_walls() {

@@ -311,29 +311,74 @@ pub fn flush_subnormal(v: f64) -> f64 {
     if v < f64::MIN_POSITIVE { 0.0 } else { v }
 }
 
-/// Shannon entropy in nats of a probability vector (terms with `p == 0` contribute 0).
+/// Shannon entropy in nats of a probability vector (terms with `p == 0` contribute 0, and so
+/// do subnormal `p`, whose terms are below `1e-305`).
 ///
-/// Four lanes at a time with a vectorised logarithm (within a few units in the last place of
+/// Four lanes at a time with a vectorised logarithm ([`ln_lanes`], within an ulp or two of
 /// `f64::ln`), the lanes summed in a fixed order: the same result on every target.
 pub fn entropy(p: &[f64]) -> f64 {
     use wide::f64x4;
-    let zero = f64x4::ZERO;
+    let (zero, normal) = (f64x4::ZERO, f64x4::splat(f64::MIN_POSITIVE));
     let mut acc = [zero; 2];
     let (chunks, tail) = p.as_chunks::<8>();
     for c in chunks {
         for (j, half) in c.chunks_exact(4).enumerate() {
             let v = f64x4::new(half.try_into().unwrap_or([0.0; 4]));
-            // ln(0) is -inf and 0 * -inf NaN: zero masses are replaced by 1 (ln 1 = 0).
-            let positive = v.simd_gt(zero);
-            let l = positive.select(v, f64x4::ONE).ln();
-            acc[j] += positive.select(v * l, zero);
+            // ln(0) is -inf and 0 * -inf NaN: masses out of the normal range are replaced by 1
+            // (ln 1 = 0), and their terms by 0.
+            let kept = v.simd_ge(normal);
+            let l = ln_lanes(kept.select(v, f64x4::ONE));
+            acc[j] += kept.select(v * l, zero);
         }
     }
     let lanes = (acc[0] + acc[1]).to_array();
-    let tail: f64 = tail.iter().filter(|&&p| p > 0.0).map(|&p| p * p.ln()).sum();
+    let tail: f64 = tail
+        .iter()
+        .filter(|&&p| p >= f64::MIN_POSITIVE)
+        .map(|&p| p * p.ln())
+        .sum();
     let h = -(((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + tail);
     // A point mass whose value rounds to just above 1 would give -0.0 or -1e-17.
     h.max(0.0)
+}
+
+/// The natural logarithm of four positive normal numbers (finite, at least
+/// `f64::MIN_POSITIVE`), as in fdlibm's `e_log.c`: `x = 2^k (1 + f)` with `1 + f` in
+/// `[sqrt(2)/2, sqrt(2))`, `ln(1 + f) = 2s + s R(s^2)` for `s = f / (2 + f)` and a minimax
+/// polynomial `R`, and `k ln 2` in two parts. Error below 1 ulp.
+fn ln_lanes(x: wide::f64x4) -> wide::f64x4 {
+    use wide::{f64x4, u64x4};
+    const LG: [f64; 7] = [
+        6.666_666_666_666_735e-1,
+        3.999_999_999_940_942e-1,
+        2.857_142_874_366_239e-1,
+        2.222_219_843_214_978_4e-1,
+        1.818_357_216_161_805e-1,
+        1.531_383_769_920_937_3e-1,
+        1.479_819_860_511_658_6e-1,
+    ];
+    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    const TWO_52: f64 = 4_503_599_627_370_496.0;
+    let splat = f64x4::splat;
+    let bits: u64x4 = bytemuck::cast(x);
+    // The biased exponent as a double: its bits under those of 2^52, minus 2^52 and the bias.
+    let biased: f64x4 = bytemuck::cast((bits >> 52) | u64x4::splat(TWO_52.to_bits()));
+    let k = biased - splat(TWO_52 + 1023.0);
+    let mantissa = (bits & u64x4::splat((1 << 52) - 1)) | u64x4::splat(1f64.to_bits());
+    let m: f64x4 = bytemuck::cast(mantissa);
+    let big = m.simd_gt(splat(std::f64::consts::SQRT_2));
+    let m = big.select(m * splat(0.5), m);
+    let k = big.select(k + f64x4::ONE, k);
+    let f = m - f64x4::ONE;
+    let hfsq = splat(0.5) * f * f;
+    let s = f / (splat(2.0) + f);
+    let z = s * s;
+    let w = z * z;
+    let t1 = w * (splat(LG[1]) + w * (splat(LG[3]) + w * splat(LG[5])));
+    let t2 = z * (splat(LG[0]) + w * (splat(LG[2]) + w * (splat(LG[4]) + w * splat(LG[6]))));
+    let r = t2 + t1;
+    k * splat(LN2_HI) - ((hfsq - (s * (hfsq + r) + k * splat(LN2_LO))) - f)
 }
 
 #[cfg(test)]
@@ -365,6 +410,35 @@ mod tests {
         assert!((entropy(&[0.5, 0.5, 0.0]) - 2f64.ln()).abs() < 1e-15);
         assert_eq!(entropy(&[1.0, 0.0]), 0.0);
     }
+    #[test]
+    fn vectorised_ln_is_within_an_ulp() {
+        let mut worst = 0.0f64;
+        let mut x = f64::MIN_POSITIVE;
+        // Every binade from the smallest normal to 2^1023, at irregular points within each.
+        while x < f64::MAX / 3.0 {
+            for t in [
+                1.0,
+                1.0 + 1e-15,
+                1.1,
+                1.3,
+                1.414,
+                std::f64::consts::SQRT_2,
+                1.5,
+                1.9,
+                1.999_999,
+            ] {
+                let v = x * t;
+                let got = ln_lanes(wide::f64x4::splat(v)).to_array()[0];
+                let exact = v.ln();
+                let ulp = f64::EPSILON * exact.abs().max(f64::MIN_POSITIVE);
+                worst = worst.max((got - exact).abs() / ulp);
+            }
+            x *= 2.0;
+        }
+        assert_eq!(ln_lanes(wide::f64x4::ONE).to_array(), [0.0; 4]);
+        assert!(worst <= 1.0, "worst error {worst} ulp");
+    }
+
     #[test]
     fn entropy_matches_the_scalar_sum() {
         // Masses over many decades, zeros among them, and a length that leaves a tail.
