@@ -314,7 +314,7 @@ pub fn flush_subnormal(v: f64) -> f64 {
 /// Shannon entropy in nats of a probability vector (terms with `p == 0` contribute 0, and so
 /// do subnormal `p`, whose terms are below `1e-305`).
 ///
-/// Four lanes at a time with a vectorised logarithm ([`ln_lanes`], within an ulp or two of
+/// Four lanes at a time with a vectorised logarithm (fdlibm's, within an ulp of
 /// `f64::ln`), the lanes summed in a fixed order: the same result on every target.
 pub fn entropy(p: &[f64]) -> f64 {
     use wide::f64x4;
