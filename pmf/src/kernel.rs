@@ -3,6 +3,7 @@
 use std::sync::Arc;
 
 use haptic_core::{Error, Result};
+use multiversion::multiversion;
 
 use realfft::num_complex::Complex;
 use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
@@ -217,6 +218,8 @@ pub enum Boundary {
 
 /// `dst = sum_k w_k src[s_k..s_k + n]` for the terms `(w_k, s_k)`, `n = dst.len()`: up to
 /// eight terms per pass, so that each pass reads and writes `dst` once for eight taps.
+// Inlined so that it is compiled for the vector width of the dispatched pass that calls it.
+#[inline(always)]
 fn weighted_sum(dst: &mut [f64], src: &[f64], terms: &[(f64, usize)]) {
     if terms.is_empty() {
         dst.fill(0.0);
@@ -250,25 +253,29 @@ fn sum_pass<const N: usize>(terms: [(f64, usize); N], dst: &mut [f64], src: &[f6
         w[k] = terms[k].0;
         x[k] = &src[terms[k].1..terms[k].1 + n];
     }
-    let term = |i: usize| {
-        let mut s = w[0] * x[0][i];
-        for k in 1..N {
-            s += w[k] * x[k][i];
-        }
-        s
-    };
+    // Written out rather than as a closure, which would be compiled once for the baseline and
+    // called per cell from the wider versions.
     if first {
         for (i, d) in dst.iter_mut().enumerate() {
-            *d = term(i);
+            let mut s = w[0] * x[0][i];
+            for k in 1..N {
+                s += w[k] * x[k][i];
+            }
+            *d = s;
         }
     } else {
         for (i, d) in dst.iter_mut().enumerate() {
-            *d += term(i);
+            let mut s = w[0] * x[0][i];
+            for k in 1..N {
+                s += w[k] * x[k][i];
+            }
+            *d += s;
         }
     }
 }
 
 /// The sum of a slice with four running sums (no single chain of dependent additions).
+#[inline(always)]
 fn sum4(xs: &[f64]) -> f64 {
     let mut s = [0.0; 4];
     let mut quads = xs.chunks_exact(4);
@@ -346,6 +353,7 @@ fn slab_terms(
 /// `dst = k (*) src` along an axis of `n` slabs of `inner` contiguous cells (`src` and `dst`
 /// are `n * inner` long): the slabs every tap reaches inside, and that no clamped edge
 /// collects into, in one weighted sum over all of them; the others one by one.
+#[inline(always)]
 fn slab_pass(
     taps: &[(f64, i64)],
     n: usize,
@@ -362,19 +370,16 @@ fn slab_pass(
     // Interior slabs t0..=t1: t - o lies in [0, n) for every tap o.
     let clamp = i64::from(boundary == Boundary::Clamp);
     let (t0, t1) = (omax.max(clamp), (n - 1 + omin).min(n - 1 - clamp));
-    let mut slab = |t: i64, terms: &mut Vec<(f64, usize)>| {
+    // The edge slabs one by one (a loop, not a closure, so that the sums are compiled for the
+    // caller's vector width).
+    let (below, above) = if t0 > t1 { (n, n) } else { (t0, t1 + 1) };
+    for t in (0..below).chain(above..n) {
         slab_terms(taps, t, n, inner, boundary, terms);
         let t = t as usize;
         weighted_sum(&mut dst[t * inner..(t + 1) * inner], src, terms);
-    };
-    if t0 > t1 {
-        for t in 0..n {
-            slab(t, terms);
-        }
-        return;
     }
-    for t in (0..t0).chain(t1 + 1..n) {
-        slab(t, terms);
+    if t0 > t1 {
+        return;
     }
     terms.clear();
     terms.extend(taps.iter().map(|&(w, o)| (w, (t0 - o) as usize * inner)));
@@ -386,12 +391,44 @@ fn slab_pass(
 /// output row, the column taps are gathered into the middle of a zero-padded row (which stays
 /// in L1), and the row taps are gathered from it into the output row, up to eight taps per
 /// pass in both directions. Returns the total mass written.
+///
+/// The pass is compiled for several instruction sets and the widest the CPU has is chosen at
+/// run time; every version does the same IEEE operations in the same order (products and sums,
+/// no fused multiply-add), so the results are the same bit for bit on every CPU.
 #[allow(clippy::too_many_arguments)]
 pub fn apply_separable(
     kx: &Kernel1d,
     ky: &Kernel1d,
     width: usize,
     height: usize,
+    boundary: Boundary,
+    inp: &[f64],
+    out: &mut [f64],
+    scratch: &mut SeparableScratch,
+) -> f64 {
+    separable_dispatched(kx, ky, [width, height], boundary, inp, out, scratch)
+}
+
+/// [`separable`] compiled for the widest vectors the CPU has.
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx512bw", "x86_64+avx2+fma"))]
+fn separable_dispatched(
+    kx: &Kernel1d,
+    ky: &Kernel1d,
+    dims: [usize; 2],
+    boundary: Boundary,
+    inp: &[f64],
+    out: &mut [f64],
+    scratch: &mut SeparableScratch,
+) -> f64 {
+    separable(kx, ky, dims, boundary, inp, out, scratch)
+}
+
+/// The body of [`apply_separable`], inlined into each compiled version.
+#[inline(always)]
+fn separable(
+    kx: &Kernel1d,
+    ky: &Kernel1d,
+    [width, height]: [usize; 2],
     boundary: Boundary,
     inp: &[f64],
     out: &mut [f64],
@@ -453,6 +490,7 @@ fn row_setup(
 
 /// With a clamped boundary, adds to the edge cells of `dst` the mass the taps `tx` carry past
 /// the ends of the row `mid` (`n` cells).
+#[inline(always)]
 fn clamp_spill(tx: &[(f64, i64)], mid: &[f64], dst: &mut [f64], n: i64) {
     let last = dst.len() - 1;
     for &(w, o) in tx {
@@ -478,10 +516,39 @@ pub struct VolumeScratch {
 
 /// Applies `kz` along z, `ky` along y and `kx` along x over a `dims[0] x dims[1] x dims[2]`
 /// volume in one pass over it: for each output plane, the z taps are gathered as whole
-/// contiguous input planes into `planes[..w h]`, and [`apply_separable`] applies `ky` and `kx`
-/// to that plane. `planes` is at least one plane long. Returns the total mass written.
+/// contiguous input planes into `planes[..w h]`, and the pass of [`apply_separable`] applies
+/// `ky` and `kx` to that plane. `planes` is at least one plane long. Returns the total mass
+/// written. Dispatched as [`apply_separable`], with the same results on every CPU.
 #[allow(clippy::too_many_arguments)]
 pub fn apply_separable_3d(
+    ks: [&Kernel1d; 3],
+    dims: [usize; 3],
+    boundary: Boundary,
+    inp: &[f64],
+    out: &mut [f64],
+    planes: &mut [f64],
+    scratch: &mut VolumeScratch,
+) -> f64 {
+    separable_3d_dispatched(ks, dims, boundary, inp, out, planes, scratch)
+}
+
+/// [`separable_3d`] compiled for the widest vectors the CPU has.
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx512bw", "x86_64+avx2+fma"))]
+fn separable_3d_dispatched(
+    ks: [&Kernel1d; 3],
+    dims: [usize; 3],
+    boundary: Boundary,
+    inp: &[f64],
+    out: &mut [f64],
+    planes: &mut [f64],
+    scratch: &mut VolumeScratch,
+) -> f64 {
+    separable_3d(ks, dims, boundary, inp, out, planes, scratch)
+}
+
+/// The body of [`apply_separable_3d`], inlined into each compiled version.
+#[inline(always)]
+fn separable_3d(
     [kx, ky, kz]: [&Kernel1d; 3],
     dims: [usize; 3],
     boundary: Boundary,
@@ -501,20 +568,47 @@ pub fn apply_separable_3d(
     for (t, plane) in out.chunks_exact_mut(wh).take(d).enumerate() {
         slab_terms(tz, t as i64, d as i64, wh, boundary, terms);
         weighted_sum(pz, inp, terms);
-        total += apply_separable(kx, ky, w, h, boundary, pz, plane, planar);
+        total += separable(kx, ky, [w, h], boundary, pz, plane, planar);
     }
     total
 }
 
 /// Applies `k` along one axis of a grid stored as `outer` blocks of `n` slabs of `inner`
 /// contiguous cells each (the axis has `n` cells and stride `inner`): each output slab is a
-/// weighted sum of whole input slabs. For the axes other than x (`inner > 1`).
+/// weighted sum of whole input slabs. For the axes other than x (`inner > 1`). Dispatched as
+/// [`apply_separable`], with the same results on every CPU.
 #[allow(clippy::too_many_arguments)]
 pub fn apply_slabs(
     k: &Kernel1d,
     outer: usize,
     n: usize,
     inner: usize,
+    boundary: Boundary,
+    inp: &[f64],
+    out: &mut [f64],
+    scratch: &mut VolumeScratch,
+) {
+    slabs_dispatched(k, [outer, n, inner], boundary, inp, out, scratch);
+}
+
+/// [`slabs`] compiled for the widest vectors the CPU has.
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx512bw", "x86_64+avx2+fma"))]
+fn slabs_dispatched(
+    k: &Kernel1d,
+    shape: [usize; 3],
+    boundary: Boundary,
+    inp: &[f64],
+    out: &mut [f64],
+    scratch: &mut VolumeScratch,
+) {
+    slabs(k, shape, boundary, inp, out, scratch);
+}
+
+/// The body of [`apply_slabs`], inlined into each compiled version.
+#[inline(always)]
+fn slabs(
+    k: &Kernel1d,
+    [outer, n, inner]: [usize; 3],
     boundary: Boundary,
     inp: &[f64],
     out: &mut [f64],
@@ -708,6 +802,173 @@ mod tests {
             .map(|(i, w)| w * (k.start + i as i64) as f64)
             .sum();
         assert!((mean - 1.35).abs() < 1e-12, "{mean}");
+    }
+
+    /// The passes compiled for AVX2 alone: on a CPU with AVX-512 the dispatched passes run at
+    /// another width, and on one without AVX2 both fall back to the baseline.
+    #[multiversion(targets("x86_64+avx2+fma"))]
+    fn separable_avx2(
+        ks: [&Kernel1d; 2],
+        dims: [usize; 2],
+        boundary: Boundary,
+        inp: &[f64],
+        out: &mut [f64],
+        scratch: &mut SeparableScratch,
+    ) -> f64 {
+        separable(ks[0], ks[1], dims, boundary, inp, out, scratch)
+    }
+
+    #[multiversion(targets("x86_64+avx2+fma"))]
+    fn separable_3d_avx2(
+        ks: [&Kernel1d; 3],
+        dims: [usize; 3],
+        boundary: Boundary,
+        inp: &[f64],
+        out: &mut [f64],
+        planes: &mut [f64],
+        scratch: &mut VolumeScratch,
+    ) -> f64 {
+        separable_3d(ks, dims, boundary, inp, out, planes, scratch)
+    }
+
+    #[multiversion(targets("x86_64+avx2+fma"))]
+    fn slabs_avx2(
+        k: &Kernel1d,
+        shape: [usize; 3],
+        boundary: Boundary,
+        inp: &[f64],
+        out: &mut [f64],
+        scratch: &mut VolumeScratch,
+    ) {
+        slabs(k, shape, boundary, inp, out, scratch);
+    }
+
+    /// Deterministic masses in `(0, 1]` with a spread of magnitudes (xorshift64*).
+    fn masses(n: usize, seed: u64) -> Vec<f64> {
+        let mut x = seed | 1;
+        (0..n)
+            .map(|_| {
+                x ^= x >> 12;
+                x ^= x << 25;
+                x ^= x >> 27;
+                let u = (x.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 / (1u64 << 53) as f64;
+                (u * 30.0 - 25.0).exp2()
+            })
+            .collect()
+    }
+
+    /// Kernels of the shift `u` and blur `sigma`, clipped to `extent` cells.
+    fn clipped(u: f64, sigma: f64, extent: usize, boundary: Boundary) -> Kernel1d {
+        let mut k = Kernel1d::empty();
+        k.set_shift_and_blur_within(u, sigma, 4.0, extent, boundary)
+            .unwrap();
+        k
+    }
+
+    fn same_bits(a: &[f64], b: &[f64]) -> bool {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+    }
+
+    #[test]
+    fn every_compiled_pass_gives_the_same_bits() {
+        let moves = [
+            (-0.6, 1.35, 1.5),
+            (2.25, -3.5, 0.7),
+            (0.0, 0.5, 3.0),
+            (7.0, -1.0, 0.0),
+        ];
+        // Cases that keep some mass (a few move it all off the smallest grids).
+        let mut kept = 0;
+        for (w, h) in [(1, 1), (3, 17), (13, 9), (37, 24), (64, 5), (129, 33)] {
+            let inp = masses(w * h, (w * 1000 + h) as u64);
+            for boundary in [Boundary::Drop, Boundary::Clamp] {
+                for &(ux, uy, sigma) in &moves {
+                    let kx = clipped(ux, sigma, w, boundary);
+                    let ky = clipped(uy, sigma * 0.8, h, boundary);
+                    let mut runs = Vec::new();
+                    for version in 0..3 {
+                        let mut out = vec![0.0; w * h];
+                        let mut scratch = SeparableScratch::default();
+                        let (ks, dims) = ([&kx, &ky], [w, h]);
+                        let total = match version {
+                            0 => apply_separable(
+                                &kx,
+                                &ky,
+                                w,
+                                h,
+                                boundary,
+                                &inp,
+                                &mut out,
+                                &mut scratch,
+                            ),
+                            1 => separable_avx2(ks, dims, boundary, &inp, &mut out, &mut scratch),
+                            _ => separable(&kx, &ky, dims, boundary, &inp, &mut out, &mut scratch),
+                        };
+                        out.push(total);
+                        runs.push(out);
+                    }
+                    let case = format!("{w}x{h} {boundary:?} {ux} {uy} {sigma}");
+                    kept += usize::from(runs[0].iter().any(|&m| m > 0.0));
+                    assert!(same_bits(&runs[0], &runs[2]), "dispatched: {case}");
+                    assert!(same_bits(&runs[1], &runs[2]), "AVX2: {case}");
+                }
+            }
+        }
+        for dims in [[1, 1, 1], [5, 3, 18], [23, 11, 14], [50, 4, 9]] {
+            let [w, h, d] = dims;
+            let inp = masses(w * h * d, (w * h + d) as u64);
+            for boundary in [Boundary::Drop, Boundary::Clamp] {
+                for &(u, v, sigma) in &moves {
+                    let kx = clipped(u, sigma, w, boundary);
+                    let ky = clipped(v, sigma, h, boundary);
+                    let kz = clipped(u - v, sigma * 1.3, d, boundary);
+                    let mut runs = Vec::new();
+                    for version in 0..3 {
+                        let mut out = vec![0.0; w * h * d];
+                        let mut planes = vec![0.0; w * h];
+                        let mut scratch = VolumeScratch::default();
+                        let (ks, s) = ([&kx, &ky, &kz], &mut scratch);
+                        let total = match version {
+                            0 => apply_separable_3d(
+                                ks,
+                                dims,
+                                boundary,
+                                &inp,
+                                &mut out,
+                                &mut planes,
+                                s,
+                            ),
+                            1 => separable_3d_avx2(
+                                ks,
+                                dims,
+                                boundary,
+                                &inp,
+                                &mut out,
+                                &mut planes,
+                                s,
+                            ),
+                            _ => separable_3d(ks, dims, boundary, &inp, &mut out, &mut planes, s),
+                        };
+                        out.push(total);
+                        // The y axis alone, as the FFT path's per-axis passes apply it.
+                        let mut alone = vec![0.0; w * h * d];
+                        let shape = [d, h, w];
+                        match version {
+                            0 => apply_slabs(&ky, d, h, w, boundary, &inp, &mut alone, s),
+                            1 => slabs_avx2(&ky, shape, boundary, &inp, &mut alone, s),
+                            _ => slabs(&ky, shape, boundary, &inp, &mut alone, s),
+                        }
+                        out.extend(alone);
+                        runs.push(out);
+                    }
+                    let case = format!("{dims:?} {boundary:?} {u} {v} {sigma}");
+                    kept += usize::from(runs[0].iter().any(|&m| m > 0.0));
+                    assert!(same_bits(&runs[0], &runs[2]), "dispatched: {case}");
+                    assert!(same_bits(&runs[1], &runs[2]), "AVX2: {case}");
+                }
+            }
+        }
+        assert!(kept >= 70, "{kept} of 96 cases keep mass");
     }
 
     #[test]
