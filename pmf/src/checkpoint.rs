@@ -85,7 +85,7 @@ impl<const D: usize> PointMassFilter<D> {
         check_finite("log_evidence", s.log_evidence)?;
         // The constructor validates the configuration.
         let mut f = PointMassFilter::new(s.frame, GridMarginal::uniform(grid), s.config.into())?;
-        f.mass = s.mass.into_owned();
+        f.mass.copy_from_slice(&s.mass);
         f.log_evidence = s.log_evidence;
         Ok(f)
     }

@@ -2,8 +2,10 @@
 
 use std::sync::Arc;
 
+use haptic_core::logspace::flush_subnormal;
 use haptic_core::{Error, Result};
 use multiversion::multiversion;
+use multiversion::target::target_cfg_f;
 
 use realfft::num_complex::Complex;
 use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
@@ -206,6 +208,81 @@ impl Kernel1d {
     }
 }
 
+/// A grid's cells at a chosen offset from a 4 KiB boundary (an over-allocated buffer and an
+/// offset into it), dereferencing to the cells. On a 64-byte boundary, the vector passes read
+/// and write whole cache lines, where a `Vec`'s 16-byte alignment would split every 64-byte
+/// access across two; and an input and an output grid placed half a row of 256 cells apart
+/// (1 KiB) modulo 4 KiB keep the loads of one from seeming to depend on the recent stores to the
+/// other, which the CPU detects by the low 12 bits of the addresses.
+#[derive(Debug, Default)]
+pub struct Cells {
+    buf: Vec<f64>,
+    start: usize,
+    len: usize,
+    phase: usize,
+}
+
+impl Cells {
+    /// Cells per 4 KiB page.
+    const PAGE: usize = 512;
+
+    /// `len` zeros starting `phase` cells (a multiple of 8, below 512) past a 4 KiB
+    /// boundary. Errors as [`haptic_core::try_zeroed`].
+    pub fn zeroed(len: usize, phase: usize, what: &'static str) -> Result<Self> {
+        let buf = haptic_core::try_zeroed(len + Self::PAGE - 1, what)?;
+        let start = Self::start(&buf, phase);
+        Ok(Cells {
+            buf,
+            start,
+            len,
+            phase,
+        })
+    }
+
+    /// The first cell of `buf` at `phase` cells past a 4 KiB boundary.
+    fn start(buf: &[f64], phase: usize) -> usize {
+        // An address, not a dereference: cells are 8-byte aligned.
+        let at = buf.as_ptr() as usize / 8 % Self::PAGE;
+        (phase + Self::PAGE - at) % Self::PAGE
+    }
+
+    /// A copy of `values`, placed as [`Self::zeroed`].
+    pub fn from_slice(values: &[f64], phase: usize, what: &'static str) -> Result<Self> {
+        let mut c = Self::zeroed(values.len(), phase, what)?;
+        c.copy_from_slice(values);
+        Ok(c)
+    }
+}
+
+impl Clone for Cells {
+    // A copy placed afresh (a cloned `Vec` has an address of its own).
+    fn clone(&self) -> Self {
+        let buf = vec![0.0; self.buf.len()];
+        let start = Self::start(&buf, self.phase);
+        let mut c = Cells {
+            buf,
+            start,
+            len: self.len,
+            phase: self.phase,
+        };
+        c.copy_from_slice(self);
+        c
+    }
+}
+
+impl std::ops::Deref for Cells {
+    type Target = [f64];
+    fn deref(&self) -> &[f64] {
+        &self.buf[self.start..self.start + self.len]
+    }
+}
+
+impl std::ops::DerefMut for Cells {
+    fn deref_mut(&mut self) -> &mut [f64] {
+        &mut self.buf[self.start..self.start + self.len]
+    }
+}
+
 /// What happens to mass a kernel carries past the edge.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Boundary {
@@ -216,36 +293,46 @@ pub enum Boundary {
     Clamp,
 }
 
+/// Whether the versions of the passes for CPUs with FMA (AVX2 with FMA, AVX-512) fuse each
+/// product into its sum, rounding once: fewer instructions, and results that are the same bit
+/// for bit on every such CPU but may differ in the last bits from a CPU without FMA, whose
+/// version rounds products and sums separately (a software fused multiply-add is far slower).
+const FUSE: bool = true;
+
+/// The most terms [`weighted_sum`] adds in one pass over `dst`.
+const GROUP: usize = 16;
+
 /// `dst = sum_k w_k src[s_k..s_k + n]` for the terms `(w_k, s_k)`, `n = dst.len()`: up to
-/// eight terms per pass, so that each pass reads and writes `dst` once for eight taps.
+/// [`GROUP`] terms per pass (a Gaussian of sigma 1.5 cells composed with a sub-cell shift has
+/// 14), so that each pass reads and writes `dst` once for all of them.
 // Inlined so that it is compiled for the vector width of the dispatched pass that calls it.
 #[inline(always)]
-fn weighted_sum(dst: &mut [f64], src: &[f64], terms: &[(f64, usize)]) {
+fn weighted_sum(dst: &mut [f64], src: &[f64], terms: &[(f64, usize)], fused: bool) {
     if terms.is_empty() {
         dst.fill(0.0);
     }
-    for (g, group) in terms.chunks(8).enumerate() {
-        match *group {
-            [a] => sum_pass([a], dst, src, g == 0),
-            [a, b] => sum_pass([a, b], dst, src, g == 0),
-            [a, b, c] => sum_pass([a, b, c], dst, src, g == 0),
-            [a, b, c, d] => sum_pass([a, b, c, d], dst, src, g == 0),
-            [a, b, c, d, e] => sum_pass([a, b, c, d, e], dst, src, g == 0),
-            [a, b, c, d, e, f] => sum_pass([a, b, c, d, e, f], dst, src, g == 0),
-            [a, b, c, d, e, f, h] => sum_pass([a, b, c, d, e, f, h], dst, src, g == 0),
-            [a, b, c, d, e, f, h, i] => sum_pass([a, b, c, d, e, f, h, i], dst, src, g == 0),
-            _ => {
-                for (k, &t) in group.iter().enumerate() {
-                    sum_pass([t], dst, src, g == 0 && k == 0);
-                }
-            }
+    for (g, group) in terms.chunks(GROUP).enumerate() {
+        macro_rules! by_count {
+            ($($n:literal)*) => {
+                $(if let Ok(t) = <[(f64, usize); $n]>::try_from(group) {
+                    sum_pass(t, dst, src, g == 0, fused);
+                })*
+            };
         }
+        by_count!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16);
     }
 }
 
-/// One pass of [`weighted_sum`] over `N` terms, writing (`first`) or adding to `dst`.
+/// One pass of [`weighted_sum`] over `N` terms, writing (`first`) or adding to `dst`; each
+/// product is added with one rounding (`fused`, a fused multiply-add) or two.
 #[inline(always)]
-fn sum_pass<const N: usize>(terms: [(f64, usize); N], dst: &mut [f64], src: &[f64], first: bool) {
+fn sum_pass<const N: usize>(
+    terms: [(f64, usize); N],
+    dst: &mut [f64],
+    src: &[f64],
+    first: bool,
+    fused: bool,
+) {
     let n = dst.len();
     let mut w = [0.0; N];
     let mut x: [&[f64]; N] = [&[]; N];
@@ -253,39 +340,59 @@ fn sum_pass<const N: usize>(terms: [(f64, usize); N], dst: &mut [f64], src: &[f6
         w[k] = terms[k].0;
         x[k] = &src[terms[k].1..terms[k].1 + n];
     }
-    // Written out rather than as a closure, which would be compiled once for the baseline and
-    // called per cell from the wider versions.
-    if first {
-        for (i, d) in dst.iter_mut().enumerate() {
-            let mut s = w[0] * x[0][i];
-            for k in 1..N {
-                s += w[k] * x[k][i];
+    // A function, not a closure: a closure would be compiled once for the baseline, and could
+    // be called per cell from the wider versions.
+    #[inline(always)]
+    fn term(w: f64, x: f64, s: f64, fused: bool) -> f64 {
+        if fused { w.mul_add(x, s) } else { s + w * x }
+    }
+    // Two chains of dependent multiply-adds (even and odd terms), half as long as one.
+    for (i, d) in dst.iter_mut().enumerate() {
+        let mut even = w[0] * x[0][i];
+        let s = if N > 1 {
+            let mut odd = w[1] * x[1][i];
+            let mut k = 2;
+            while k + 1 < N {
+                even = term(w[k], x[k][i], even, fused);
+                odd = term(w[k + 1], x[k + 1][i], odd, fused);
+                k += 2;
             }
-            *d = s;
-        }
-    } else {
-        for (i, d) in dst.iter_mut().enumerate() {
-            let mut s = w[0] * x[0][i];
-            for k in 1..N {
-                s += w[k] * x[k][i];
+            if k < N {
+                even = term(w[k], x[k][i], even, fused);
             }
-            *d += s;
-        }
+            even + odd
+        } else {
+            even
+        };
+        *d = if first { s } else { *d + s };
     }
 }
 
-/// The sum of a slice with four running sums (no single chain of dependent additions).
+/// The number of running sums of [`sum_lanes`].
+const LANES: usize = 32;
+
+/// The sum of a slice with [`LANES`] running sums (a few vectors of them, so no long chain of
+/// dependent additions at any vector width), combined in a fixed order.
 #[inline(always)]
-fn sum4(xs: &[f64]) -> f64 {
-    let mut s = [0.0; 4];
-    let mut quads = xs.chunks_exact(4);
-    for q in quads.by_ref() {
-        for k in 0..4 {
-            s[k] += q[k];
+fn sum_lanes(xs: &[f64]) -> f64 {
+    let mut s = [0.0; LANES];
+    let mut chunks = xs.chunks_exact(LANES);
+    for c in chunks.by_ref() {
+        for k in 0..LANES {
+            s[k] += c[k];
         }
     }
-    let rest: f64 = quads.remainder().iter().sum();
-    (s[0] + s[1]) + (s[2] + s[3]) + rest
+    for (k, &x) in chunks.remainder().iter().enumerate() {
+        s[k] += x;
+    }
+    let mut half = LANES / 2;
+    while half > 0 {
+        for k in 0..half {
+            s[k] += s[k + half];
+        }
+        half /= 2;
+    }
+    s[0]
 }
 
 /// Reusable buffers of [`apply_separable`], so that the pass allocates nothing once the filter
@@ -350,10 +457,22 @@ fn slab_terms(
     }
 }
 
+/// The interior slabs `t0..=t1` of an axis of `n` slabs (none if `t0 > t1`): those every tap
+/// `(weight, o)` reaches inside (`t - o` in `[0, n)`) and that no clamped edge collects into,
+/// whose terms are the taps in order ([`slab_terms`]).
+fn interior(taps: &[(f64, i64)], n: i64, boundary: Boundary) -> (i64, i64) {
+    let (omin, omax) = taps
+        .iter()
+        .fold((0, 0), |(lo, hi), t| (t.1.min(lo), t.1.max(hi)));
+    let clamp = i64::from(boundary == Boundary::Clamp);
+    (omax.max(clamp), (n - 1 + omin).min(n - 1 - clamp))
+}
+
 /// `dst = k (*) src` along an axis of `n` slabs of `inner` contiguous cells (`src` and `dst`
 /// are `n * inner` long): the slabs every tap reaches inside, and that no clamped edge
 /// collects into, in one weighted sum over all of them; the others one by one.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn slab_pass(
     taps: &[(f64, i64)],
     n: usize,
@@ -362,21 +481,17 @@ fn slab_pass(
     src: &[f64],
     dst: &mut [f64],
     terms: &mut Vec<(f64, usize)>,
+    fused: bool,
 ) {
     let n = n as i64;
-    let (omin, omax) = taps
-        .iter()
-        .fold((0, 0), |(lo, hi), t| (t.1.min(lo), t.1.max(hi)));
-    // Interior slabs t0..=t1: t - o lies in [0, n) for every tap o.
-    let clamp = i64::from(boundary == Boundary::Clamp);
-    let (t0, t1) = (omax.max(clamp), (n - 1 + omin).min(n - 1 - clamp));
+    let (t0, t1) = interior(taps, n, boundary);
     // The edge slabs one by one (a loop, not a closure, so that the sums are compiled for the
     // caller's vector width).
     let (below, above) = if t0 > t1 { (n, n) } else { (t0, t1 + 1) };
     for t in (0..below).chain(above..n) {
         slab_terms(taps, t, n, inner, boundary, terms);
         let t = t as usize;
-        weighted_sum(&mut dst[t * inner..(t + 1) * inner], src, terms);
+        weighted_sum(&mut dst[t * inner..(t + 1) * inner], src, terms, fused);
     }
     if t0 > t1 {
         return;
@@ -384,7 +499,7 @@ fn slab_pass(
     terms.clear();
     terms.extend(taps.iter().map(|&(w, o)| (w, (t0 - o) as usize * inner)));
     let (a, b) = (t0 as usize * inner, (t1 as usize + 1) * inner);
-    weighted_sum(&mut dst[a..b], src, terms);
+    weighted_sum(&mut dst[a..b], src, terms, fused);
 }
 
 /// Applies `ky` along columns and then `kx` along rows in one pass over the grid: for each
@@ -420,12 +535,23 @@ fn separable_dispatched(
     out: &mut [f64],
     scratch: &mut SeparableScratch,
 ) -> f64 {
-    separable(kx, ky, dims, boundary, inp, out, scratch)
+    separable(
+        FUSE && target_cfg_f!(target_feature = "fma"),
+        kx,
+        ky,
+        dims,
+        boundary,
+        inp,
+        out,
+        scratch,
+    )
 }
 
 /// The body of [`apply_separable`], inlined into each compiled version.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn separable(
+    fused: bool,
     kx: &Kernel1d,
     ky: &Kernel1d,
     [width, height]: [usize; 2],
@@ -444,16 +570,22 @@ fn separable(
     } = scratch;
     nonzero_taps(ky, ty);
     let pad = row_setup(kx, width, row, tx, row_terms);
+    let (t0, t1) = interior(ty, h, boundary);
     let mut total = 0.0;
     for t in 0..h {
-        slab_terms(ty, t, h, width, boundary, col_terms);
-        weighted_sum(&mut row[pad..pad + width], inp, col_terms);
+        if (t0 + 1..=t1).contains(&t) {
+            // The terms of the row above, one row further down.
+            col_terms.iter_mut().for_each(|c| c.1 += width);
+        } else {
+            slab_terms(ty, t, h, width, boundary, col_terms);
+        }
+        weighted_sum(&mut row[pad..pad + width], inp, col_terms, fused);
         let dst = &mut out[t as usize * width..(t as usize + 1) * width];
-        weighted_sum(dst, row, row_terms);
+        weighted_sum(dst, row, row_terms, fused);
         if boundary == Boundary::Clamp {
             clamp_spill(tx, &row[pad..pad + width], dst, n);
         }
-        total += sum4(dst);
+        total += sum_lanes(dst);
     }
     total
 }
@@ -543,12 +675,23 @@ fn separable_3d_dispatched(
     planes: &mut [f64],
     scratch: &mut VolumeScratch,
 ) -> f64 {
-    separable_3d(ks, dims, boundary, inp, out, planes, scratch)
+    separable_3d(
+        FUSE && target_cfg_f!(target_feature = "fma"),
+        ks,
+        dims,
+        boundary,
+        inp,
+        out,
+        planes,
+        scratch,
+    )
 }
 
 /// The body of [`apply_separable_3d`], inlined into each compiled version.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn separable_3d(
+    fused: bool,
     [kx, ky, kz]: [&Kernel1d; 3],
     dims: [usize; 3],
     boundary: Boundary,
@@ -567,8 +710,8 @@ fn separable_3d(
     let mut total = 0.0;
     for (t, plane) in out.chunks_exact_mut(wh).take(d).enumerate() {
         slab_terms(tz, t as i64, d as i64, wh, boundary, terms);
-        weighted_sum(pz, inp, terms);
-        total += separable(kx, ky, [w, h], boundary, pz, plane, planar);
+        weighted_sum(pz, inp, terms, fused);
+        total += separable(fused, kx, ky, [w, h], boundary, pz, plane, planar);
     }
     total
 }
@@ -601,12 +744,21 @@ fn slabs_dispatched(
     out: &mut [f64],
     scratch: &mut VolumeScratch,
 ) {
-    slabs(k, shape, boundary, inp, out, scratch);
+    slabs(
+        FUSE && target_cfg_f!(target_feature = "fma"),
+        k,
+        shape,
+        boundary,
+        inp,
+        out,
+        scratch,
+    );
 }
 
 /// The body of [`apply_slabs`], inlined into each compiled version.
 #[inline(always)]
 fn slabs(
+    fused: bool,
     k: &Kernel1d,
     [outer, n, inner]: [usize; 3],
     boundary: Boundary,
@@ -629,7 +781,23 @@ fn slabs(
             src,
             dst,
             &mut scratch.terms,
+            fused,
         );
+    }
+}
+
+/// [`haptic_core::logspace::divide_by_normaliser`], the same operations in the same order
+/// (so the same bits), dispatched as [`apply_separable`]: the motion update's second pass over
+/// the grid.
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx512bw", "x86_64+avx2+fma"))]
+pub fn divide_by_normaliser(values: &mut [f64], z: f64) {
+    let inv = 1.0 / z;
+    if inv.is_finite() {
+        values
+            .iter_mut()
+            .for_each(|v| *v = flush_subnormal(*v * inv));
+    } else {
+        values.iter_mut().for_each(|v| *v = flush_subnormal(*v / z));
     }
 }
 
@@ -815,7 +983,16 @@ mod tests {
         out: &mut [f64],
         scratch: &mut SeparableScratch,
     ) -> f64 {
-        separable(ks[0], ks[1], dims, boundary, inp, out, scratch)
+        separable(
+            FUSE && target_cfg_f!(target_feature = "fma"),
+            ks[0],
+            ks[1],
+            dims,
+            boundary,
+            inp,
+            out,
+            scratch,
+        )
     }
 
     #[multiversion(targets("x86_64+avx2+fma"))]
@@ -828,7 +1005,16 @@ mod tests {
         planes: &mut [f64],
         scratch: &mut VolumeScratch,
     ) -> f64 {
-        separable_3d(ks, dims, boundary, inp, out, planes, scratch)
+        separable_3d(
+            FUSE && target_cfg_f!(target_feature = "fma"),
+            ks,
+            dims,
+            boundary,
+            inp,
+            out,
+            planes,
+            scratch,
+        )
     }
 
     #[multiversion(targets("x86_64+avx2+fma"))]
@@ -840,7 +1026,15 @@ mod tests {
         out: &mut [f64],
         scratch: &mut VolumeScratch,
     ) {
-        slabs(k, shape, boundary, inp, out, scratch);
+        slabs(
+            FUSE && target_cfg_f!(target_feature = "fma"),
+            k,
+            shape,
+            boundary,
+            inp,
+            out,
+            scratch,
+        );
     }
 
     /// Deterministic masses in `(0, 1]` with a spread of magnitudes (xorshift64*).
@@ -869,8 +1063,37 @@ mod tests {
         a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
     }
 
+    /// Whether the dispatched passes fuse their multiply-adds on this CPU.
+    fn dispatched_fuse() -> bool {
+        #[cfg(target_arch = "x86_64")]
+        let fma = std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
+        #[cfg(not(target_arch = "x86_64"))]
+        let fma = false;
+        FUSE && fma
+    }
+
+    /// Whether `a` and `b` agree to `1e-13` of their largest entry.
+    fn close(a: &[f64], b: &[f64]) -> bool {
+        let top = a.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-13 * top)
+    }
+
+    /// Runs `pass(version)` for the four versions of a pass (dispatched, AVX2, baseline with the
+    /// dispatched pass's fusing, baseline unfused) and checks that the first three agree bit for
+    /// bit and the last to rounding; returns whether the pass kept some mass.
+    fn versions_agree(case: &str, mut pass: impl FnMut(usize) -> Vec<f64>) -> bool {
+        let runs: Vec<Vec<f64>> = (0..4).map(&mut pass).collect();
+        assert!(same_bits(&runs[0], &runs[2]), "dispatched: {case}");
+        if cfg!(target_arch = "x86_64") && std::is_x86_feature_detected!("avx2") {
+            assert!(same_bits(&runs[1], &runs[2]), "AVX2: {case}");
+        }
+        assert!(close(&runs[0], &runs[3]), "unfused: {case}");
+        runs[0].iter().any(|&m| m > 0.0)
+    }
+
     #[test]
     fn every_compiled_pass_gives_the_same_bits() {
+        let fuse = dispatched_fuse();
         let moves = [
             (-0.6, 1.35, 1.5),
             (2.25, -3.5, 0.7),
@@ -885,32 +1108,20 @@ mod tests {
                 for &(ux, uy, sigma) in &moves {
                     let kx = clipped(ux, sigma, w, boundary);
                     let ky = clipped(uy, sigma * 0.8, h, boundary);
-                    let mut runs = Vec::new();
-                    for version in 0..3 {
+                    let case = format!("{w}x{h} {boundary:?} {ux} {uy} {sigma}");
+                    kept += usize::from(versions_agree(&case, |version| {
                         let mut out = vec![0.0; w * h];
-                        let mut scratch = SeparableScratch::default();
-                        let (ks, dims) = ([&kx, &ky], [w, h]);
+                        let s = &mut SeparableScratch::default();
+                        let (ks, dims, o) = ([&kx, &ky], [w, h], &mut out);
                         let total = match version {
-                            0 => apply_separable(
-                                &kx,
-                                &ky,
-                                w,
-                                h,
-                                boundary,
-                                &inp,
-                                &mut out,
-                                &mut scratch,
-                            ),
-                            1 => separable_avx2(ks, dims, boundary, &inp, &mut out, &mut scratch),
-                            _ => separable(&kx, &ky, dims, boundary, &inp, &mut out, &mut scratch),
+                            0 => apply_separable(&kx, &ky, w, h, boundary, &inp, o, s),
+                            1 => separable_avx2(ks, dims, boundary, &inp, o, s),
+                            2 => separable(fuse, &kx, &ky, dims, boundary, &inp, o, s),
+                            _ => separable(false, &kx, &ky, dims, boundary, &inp, o, s),
                         };
                         out.push(total);
-                        runs.push(out);
-                    }
-                    let case = format!("{w}x{h} {boundary:?} {ux} {uy} {sigma}");
-                    kept += usize::from(runs[0].iter().any(|&m| m > 0.0));
-                    assert!(same_bits(&runs[0], &runs[2]), "dispatched: {case}");
-                    assert!(same_bits(&runs[1], &runs[2]), "AVX2: {case}");
+                        out
+                    }));
                 }
             }
         }
@@ -922,53 +1133,47 @@ mod tests {
                     let kx = clipped(u, sigma, w, boundary);
                     let ky = clipped(v, sigma, h, boundary);
                     let kz = clipped(u - v, sigma * 1.3, d, boundary);
-                    let mut runs = Vec::new();
-                    for version in 0..3 {
+                    let case = format!("{dims:?} {boundary:?} {u} {v} {sigma}");
+                    kept += usize::from(versions_agree(&case, |version| {
                         let mut out = vec![0.0; w * h * d];
                         let mut planes = vec![0.0; w * h];
-                        let mut scratch = VolumeScratch::default();
-                        let (ks, s) = ([&kx, &ky, &kz], &mut scratch);
+                        let s = &mut VolumeScratch::default();
+                        let (ks, o, p) = ([&kx, &ky, &kz], &mut out, &mut planes);
                         let total = match version {
-                            0 => apply_separable_3d(
-                                ks,
-                                dims,
-                                boundary,
-                                &inp,
-                                &mut out,
-                                &mut planes,
-                                s,
-                            ),
-                            1 => separable_3d_avx2(
-                                ks,
-                                dims,
-                                boundary,
-                                &inp,
-                                &mut out,
-                                &mut planes,
-                                s,
-                            ),
-                            _ => separable_3d(ks, dims, boundary, &inp, &mut out, &mut planes, s),
+                            0 => apply_separable_3d(ks, dims, boundary, &inp, o, p, s),
+                            1 => separable_3d_avx2(ks, dims, boundary, &inp, o, p, s),
+                            2 => separable_3d(fuse, ks, dims, boundary, &inp, o, p, s),
+                            _ => separable_3d(false, ks, dims, boundary, &inp, o, p, s),
                         };
                         out.push(total);
                         // The y axis alone, as the FFT path's per-axis passes apply it.
                         let mut alone = vec![0.0; w * h * d];
-                        let shape = [d, h, w];
+                        let (shape, a) = ([d, h, w], &mut alone);
                         match version {
-                            0 => apply_slabs(&ky, d, h, w, boundary, &inp, &mut alone, s),
-                            1 => slabs_avx2(&ky, shape, boundary, &inp, &mut alone, s),
-                            _ => slabs(&ky, shape, boundary, &inp, &mut alone, s),
+                            0 => apply_slabs(&ky, d, h, w, boundary, &inp, a, s),
+                            1 => slabs_avx2(&ky, shape, boundary, &inp, a, s),
+                            2 => slabs(fuse, &ky, shape, boundary, &inp, a, s),
+                            _ => slabs(false, &ky, shape, boundary, &inp, a, s),
                         }
                         out.extend(alone);
-                        runs.push(out);
-                    }
-                    let case = format!("{dims:?} {boundary:?} {u} {v} {sigma}");
-                    kept += usize::from(runs[0].iter().any(|&m| m > 0.0));
-                    assert!(same_bits(&runs[0], &runs[2]), "dispatched: {case}");
-                    assert!(same_bits(&runs[1], &runs[2]), "AVX2: {case}");
+                        out
+                    }));
                 }
             }
         }
         assert!(kept >= 70, "{kept} of 96 cases keep mass");
+    }
+
+    #[test]
+    fn cells_sit_at_their_phase() {
+        for (len, phase) in [(1, 0), (3, 128), (1000, 384), (4096, 504)] {
+            let values = masses(len, len as u64);
+            let c = Cells::from_slice(&values, phase, "test").unwrap();
+            for cells in [&c, &c.clone()] {
+                assert_eq!(&cells[..], &values[..]);
+                assert_eq!(cells.as_ptr() as usize % 4096, phase * 8);
+            }
+        }
     }
 
     #[test]

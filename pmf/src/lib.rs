@@ -83,20 +83,17 @@
 //! planned once per line length; each such axis computes its kernel's spectrum afresh (one
 //! small allocation per axis and update). In 2D, per output row,
 //! the column taps are gathered into a zero-padded row that stays in L1, and the row taps are
-//! gathered from it into the output, up to eight taps per pass over a row. In 3D, per output
+//! gathered from it into the output, up to 16 taps per pass over a row. In 3D, per output
 //! plane, the z taps are gathered as whole contiguous planes (vectorised sums over contiguous
 //! memory) into one plane, which the 2D pass then blurs along y and x.
 //!
-//! Measured on one core (`benches/pmf.rs`, `benches/REPORT.md`), shift (-0.6, 1.35) cells and
-//! sigma 1.5 cells: 0.24 / 1.0 / 4.5 ms on 256² / 512² / 1024² grids, 8.8-10.5x faster than
-//! `scipy.ndimage.shift` + `gaussian_filter` measured in the same run. On a later, slower
-//! day the dimension-generic pass took 0.32 / 1.76 / 5.93 ms against 0.52 / 2.17 / 7.02 ms for
-//! the 2D-only pass it replaced, run back to back. In 3D, the same workload (shift
-//! (0.4, -0.7, 1.2) cells, sigma 1.5 cells, 14 taps per axis, zero boundary) takes 0.82 ms on a
-//! 50³ grid and 6.6 ms on 100³, against 7.4 / 60 ms for `scipy.ndimage.shift` +
-//! `gaussian_filter` in the same run (9.1x / 9.0x). The 3D pass does about 42 multiply-adds
-//! per cell; in the default build (baseline x86-64, two doubles per vector) that is close to
-//! its arithmetic bound, so wider vectors by runtime CPU dispatch are the way to more speed.
+//! The passes (and the renormalisation after them) are compiled for AVX-512, for AVX2 with FMA
+//! and for the baseline, and the widest the CPU has is chosen at run time, once per motion
+//! update (the `multiversion` crate; no `target-cpu` flag is needed). On CPUs with FMA each
+//! tap is one fused multiply-add, so the results are the same bit for bit on every CPU with
+//! AVX2 and FMA or AVX-512, and may differ in the last bits from those of a CPU without FMA.
+//! The grids sit on 64-byte boundaries, so that the vector loads and stores are whole cache
+//! lines.
 //!
 //! With the `serde` feature, [`PointMassFilter`] serialises its state (frame, configuration,
 //! mass, log evidence) and restores it bit for bit through `haptic_core::checkpoint`; the
@@ -109,13 +106,14 @@ mod checkpoint;
 
 use haptic_core::{
     BayesFilter, Belief, Cell, Error, EvidenceSource, GridFrame, GridMarginal, LogLikelihood,
-    NoiseKernel, Point, Result, SlamBelief, Vector, ensure_finite, motion, try_zeroed,
+    NoiseKernel, Point, Result, SlamBelief, Vector, ensure_finite, motion,
 };
 
 pub use kernel::{Boundary, Kernel1d};
 
 use kernel::{
-    FftLine, FftPlans, LineScratch, VolumeScratch, apply_separable, apply_separable_3d, apply_slabs,
+    Cells, FftLine, FftPlans, LineScratch, VolumeScratch, apply_separable, apply_separable_3d,
+    apply_slabs,
 };
 
 /// Parameters of a [`PointMassFilter`], validated at construction.
@@ -187,11 +185,11 @@ impl PmfConfig {
 pub struct PointMassFilter<const D: usize = 2> {
     frame: GridFrame<D>,
     config: PmfConfig,
-    mass: Vec<f64>,
-    scratch: Vec<f64>,
-    scratch2: Vec<f64>,
+    mass: Cells,
+    scratch: Cells,
+    scratch2: Cells,
     /// One plane for the fused 3D pass (empty in 1D and 2D).
-    planes: Vec<f64>,
+    planes: Cells,
     volume: VolumeScratch,
     plans: FftPlans,
     lines: LineScratch,
@@ -212,11 +210,13 @@ impl<const D: usize> PointMassFilter<D> {
         Ok(PointMassFilter {
             frame,
             config,
-            mass: prior.into_mass(),
-            scratch: try_zeroed(n, "PMF scratch")?,
-            scratch2: try_zeroed(n, "PMF scratch")?,
-            planes: try_zeroed(
+            // The input and output grids of a pass 1 KiB apart modulo 4 KiB (see `Cells`).
+            mass: Cells::from_slice(prior.mass(), 0, "PMF mass")?,
+            scratch: Cells::zeroed(n, 128, "PMF scratch")?,
+            scratch2: Cells::zeroed(n, 256, "PMF scratch")?,
+            planes: Cells::zeroed(
                 if D == 3 { g.width() * g.height() } else { 0 },
+                384,
                 "PMF scratch",
             )?,
             volume: VolumeScratch::default(),
@@ -352,7 +352,7 @@ impl<const D: usize> PointMassFilter<D> {
         if !(z > 0.0 && z.is_finite()) {
             return Err(Error::ZeroEvidence { during });
         }
-        haptic_core::logspace::divide_by_normaliser(&mut self.scratch, z);
+        kernel::divide_by_normaliser(&mut self.scratch, z);
         if let Some(frac) = self.config.prune_below {
             let cut = frac * self.scratch.iter().copied().fold(0.0, f64::max);
             let mut kept = 0.0;
@@ -442,7 +442,7 @@ impl<const D: usize> Belief<D> for PointMassFilter<D> {
     // Cannot fail: the mass is the validated prior or non-negative finite values divided by
     // their positive finite sum (`commit`), so it is finite, non-negative, with a positive entry.
     fn marginal(&self) -> GridMarginal<D> {
-        GridMarginal::from_weights(self.frame.grid(), self.mass.clone())
+        GridMarginal::from_weights(self.frame.grid(), self.mass.to_vec())
             .expect("the filter's mass is always normalised and non-empty")
     }
 }
