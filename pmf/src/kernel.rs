@@ -504,12 +504,13 @@ fn slab_pass(
 
 /// Applies `ky` along columns and then `kx` along rows in one pass over the grid: for each
 /// output row, the column taps are gathered into the middle of a zero-padded row (which stays
-/// in L1), and the row taps are gathered from it into the output row, up to eight taps per
+/// in L1), and the row taps are gathered from it into the output row, up to [`GROUP`] taps per
 /// pass in both directions. Returns the total mass written.
 ///
-/// The pass is compiled for several instruction sets and the widest the CPU has is chosen at
-/// run time; every version does the same IEEE operations in the same order (products and sums,
-/// no fused multiply-add), so the results are the same bit for bit on every CPU.
+/// The pass is compiled for AVX-512, for AVX2 with FMA and for the baseline, and the widest
+/// the CPU has is chosen at run time. Every version does the same IEEE operations in the same
+/// order at any vector width, so the results are the same bit for bit on every CPU with FMA,
+/// and on every CPU without it; the two may differ in the last bits ([`FUSE`]).
 #[allow(clippy::too_many_arguments)]
 pub fn apply_separable(
     kx: &Kernel1d,
@@ -650,7 +651,7 @@ pub struct VolumeScratch {
 /// volume in one pass over it: for each output plane, the z taps are gathered as whole
 /// contiguous input planes into `planes[..w h]`, and the pass of [`apply_separable`] applies
 /// `ky` and `kx` to that plane. `planes` is at least one plane long. Returns the total mass
-/// written. Dispatched as [`apply_separable`], with the same results on every CPU.
+/// written. Dispatched as [`apply_separable`], with the same results.
 #[allow(clippy::too_many_arguments)]
 pub fn apply_separable_3d(
     ks: [&Kernel1d; 3],
@@ -719,7 +720,7 @@ fn separable_3d(
 /// Applies `k` along one axis of a grid stored as `outer` blocks of `n` slabs of `inner`
 /// contiguous cells each (the axis has `n` cells and stride `inner`): each output slab is a
 /// weighted sum of whole input slabs. For the axes other than x (`inner > 1`). Dispatched as
-/// [`apply_separable`], with the same results on every CPU.
+/// [`apply_separable`], with the same results.
 #[allow(clippy::too_many_arguments)]
 pub fn apply_slabs(
     k: &Kernel1d,
