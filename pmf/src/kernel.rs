@@ -211,9 +211,10 @@ impl Kernel1d {
 /// A grid's cells at a chosen offset from a 4 KiB boundary (an over-allocated buffer and an
 /// offset into it), dereferencing to the cells. On a 64-byte boundary, the vector passes read
 /// and write whole cache lines, where a `Vec`'s 16-byte alignment would split every 64-byte
-/// access across two; and an input and an output grid placed half a row of 256 cells apart
-/// (1 KiB) modulo 4 KiB keep the loads of one from seeming to depend on the recent stores to the
-/// other, which the CPU detects by the low 12 bits of the addresses.
+/// access across two. The input and output grids of a pass are also placed 1 KiB apart modulo
+/// 4 KiB, so their addresses never agree in the low 12 bits, the bits by which a CPU guesses
+/// whether a load depends on an earlier store ("4K aliasing"); no gain from this placement was
+/// measured on the reference machine, and it costs nothing.
 #[derive(Debug, Default)]
 pub struct Cells {
     buf: Vec<f64>,

@@ -363,6 +363,13 @@ impl<const D: usize> PointMassFilter<D> {
             return Err(Error::ZeroEvidence { during });
         }
         kernel::divide_by_normaliser(&mut self.scratch, z);
+        self.prune_and_swap(z.ln() + log_scale);
+        Ok(())
+    }
+
+    /// Prunes the normalised candidate in `scratch` ([`PmfConfig::prune_below`]), swaps it in
+    /// and counts `ln_z` in the evidence.
+    fn prune_and_swap(&mut self, ln_z: f64) {
         if let Some(frac) = self.config.prune_below {
             let cut = frac * self.scratch.iter().copied().fold(0.0, f64::max);
             let mut kept = 0.0;
@@ -375,8 +382,7 @@ impl<const D: usize> PointMassFilter<D> {
             self.scratch.iter_mut().for_each(|p| *p /= kept);
         }
         std::mem::swap(&mut self.mass, &mut self.scratch);
-        self.log_evidence += z.ln() + log_scale;
-        Ok(())
+        self.log_evidence += ln_z;
     }
 
     /// Applies the scenario format's 3^D noise kernel (after a whole-cell move); mass it would
@@ -424,9 +430,9 @@ impl<const D: usize> PointMassFilter<D> {
     /// Multiplies the belief by a per-cell likelihood (x fastest, finite, non-negative): the
     /// linear fast path of [`BayesFilter::update_log_likelihood`].
     pub fn update_likelihood(&mut self, likelihood: &[f64]) -> Result<()> {
-        let (z, log_scale) =
-            haptic_core::logspace::weigh_by_likelihood(&self.mass, &mut self.scratch, likelihood)?;
-        self.commit(z, log_scale, EvidenceSource::Measurement)
+        let ln_z = haptic_core::logspace::bayes_rule(&self.mass, &mut self.scratch, likelihood)?;
+        self.prune_and_swap(ln_z);
+        Ok(())
     }
 }
 
