@@ -7,7 +7,8 @@ use haptic_core::{
 
 use crate::correlate::Correlator;
 use crate::memory::{
-    Counts, EntryLikelihood, Offsets, footprint, footprint_len, index_shift, shifted_box,
+    Counts, EntryLikelihood, Offsets, Region, fill_outside, footprint, footprint_len, full_region,
+    index_shift, intersect, shifted_box, support_region, translate, zero_outside,
 };
 
 #[cfg(feature = "serde")]
@@ -236,6 +237,15 @@ impl Object {
         }
     }
 
+    /// `rho_rel` at every offset (`len` of them): the base, then the touched offsets.
+    fn rho_all(&self, len: usize) -> Vec<f64> {
+        let mut rho = vec![self.base(); len];
+        for &i in &self.touched {
+            rho[i as usize] = self.rho(i as usize);
+        }
+        rho
+    }
+
     /// Whether some `rho_rel` is large enough that a linear correlation could overflow.
     fn rho_may_overflow(&self) -> bool {
         let big = 600.0;
@@ -273,6 +283,16 @@ pub(crate) struct Exact<const D: usize> {
     v_next_scale: f64,
     /// `v(a) * pi_a(a)`: nonzero exactly for the start cells still possible.
     live: Vec<f64>,
+    /// A region outside which every start cell is impossible (`v` impossible, `w` and `live`
+    /// zero): the intersection of the boxes the moves so far kept.
+    feasible: Region<D>,
+    /// A region holding every live start cell (linear mode's per-cell work on `Z` stays in it).
+    live_box: Region<D>,
+    /// Per object, the regions outside which `[z and z_err, z_next and err_next]` are zero
+    /// (linear mode; log mode works on the whole grid).
+    z_boxes: Vec<[Region<D>; 2]>,
+    /// The regions outside which `[w, w_next]` are zero.
+    w_boxes: [Region<D>; 2],
     objects: Vec<Object>,
     /// `w_rel(a) = v pi_a prod Z`, scaled by `exp(w_scale)`, and its sum.
     w: Vec<f64>,
@@ -331,6 +351,10 @@ impl<const D: usize> Exact<D> {
             v_scale: 0.0,
             v_next_scale: 0.0,
             live: agent_prior.mass().to_vec(),
+            feasible: full_region(grid),
+            live_box: support_region(grid, agent_prior.mass()),
+            w_boxes: [full_region(grid), full_region(grid)],
+            z_boxes: vec![[full_region(grid), full_region(grid)]; object_priors.len()],
             objects: object_priors
                 .iter()
                 .map(|p| Object::new(p.mass().to_vec(), off.len(), foot.len()))
@@ -434,22 +458,30 @@ impl<const D: usize> Exact<D> {
             return Some(self.combine_log(walls));
         }
         let v = if walls { &self.v_next } else { &self.v };
+        // `v pi_a` vanishes outside the live region: `w_next` is zero there (and the total
+        // the same sum without those zeros).
+        let (g, lb) = (self.grid, &self.live_box);
+        zero_outside(g, &mut self.w_next, &self.w_boxes[1], lb);
+        self.w_boxes[1] = lb.clone();
         let (mut total, mut lost, mut suspect) = (0.0, false, false);
-        for (a, w) in self.w_next.iter_mut().enumerate() {
-            let va = v[a];
-            let mut p = va * self.agent_prior[a];
-            if p != 0.0 {
-                suspect |= va < 0.0;
-                for o in &self.objects {
-                    let z = staged_z(o, a);
-                    suspect |= !(o.floor() <= z && z < f64::INFINITY);
-                    p *= z;
+        let (w_next, prior, objects) = (&mut self.w_next, &self.agent_prior, &self.objects);
+        g.for_each_run_in(lb, |r| {
+            for a in r {
+                let va = v[a];
+                let mut p = va * prior[a];
+                if p != 0.0 {
+                    suspect |= va < 0.0;
+                    for o in objects {
+                        let z = staged_z(o, a);
+                        suspect |= !(o.floor() <= z && z < f64::INFINITY);
+                        p *= z;
+                    }
+                    lost |= p < f64::MIN_POSITIVE;
                 }
-                lost |= p < f64::MIN_POSITIVE;
+                w_next[a] = p;
+                total += p;
             }
-            *w = p;
-            total += p;
-        }
+        });
         if suspect {
             return self.combine_suspects(walls);
         }
@@ -479,6 +511,7 @@ impl<const D: usize> Exact<D> {
     /// largest value.
     fn combine_log(&mut self, walls: bool) -> f64 {
         let n = self.grid.len();
+        self.w_boxes[1] = full_region(self.grid);
         let mut max = f64::NEG_INFINITY;
         for a in 0..n {
             let va = if walls { self.v_next[a] } else { self.v[a] };
@@ -516,6 +549,7 @@ impl<const D: usize> Exact<D> {
     /// `f64::MIN_POSITIVE` of it, else `None`.
     fn combine_suspects(&mut self, walls: bool) -> Option<f64> {
         let n = self.grid.len();
+        self.w_boxes[1] = full_region(self.grid);
         let mut suspects: Vec<(usize, f64)> = Vec::new();
         let mut max = f64::NEG_INFINITY;
         for a in 0..n {
@@ -593,10 +627,13 @@ impl<const D: usize> Exact<D> {
             }
             std::mem::swap(&mut o.z, &mut o.z_next);
         }
+        let full = full_region(self.grid);
+        self.z_boxes.fill([full.clone(), full]);
     }
 
     fn commit_w(&mut self, total: f64) {
         std::mem::swap(&mut self.w, &mut self.w_next);
+        self.w_boxes.swap(0, 1);
         self.w_scale = self.w_next_scale;
         self.w_total = total;
     }
@@ -618,36 +655,26 @@ impl<const D: usize> Exact<D> {
         }
         let g = self.grid;
         let inside = shifted_box(g, nd);
+        // `w` is zero outside the live region: the same sum over fewer zeros.
         let mut kept = 0.0;
-        g.for_each_run_in(&inside, |r| {
+        g.for_each_run_in(&intersect(&inside, &self.live_box), |r| {
             kept += self.w[r].iter().sum::<f64>();
         });
         if kept.is_nan() || kept <= 0.0 {
             return Err(zero);
         }
-        // Zero every start cell outside the box, line by line.
-        let x = inside[0].clone();
-        let w = g.width();
+        // Every start cell outside the box becomes impossible; outside the feasible region
+        // they already are.
         let impossible = if self.log_mode {
             f64::NEG_INFINITY
         } else {
             0.0
         };
-        let (v, wt, live) = (&mut self.v, &mut self.w, &mut self.live);
-        g.for_each_line(|s, outer| {
-            let line_inside = (1..D).all(|k| inside[k].contains(&outer[k]));
-            let mut clear = |r: std::ops::Range<usize>| {
-                v[r.clone()].fill(impossible);
-                wt[r.clone()].fill(0.0);
-                live[r].fill(0.0);
-            };
-            if line_inside && !x.is_empty() {
-                clear(s..s + x.start);
-                clear(s + x.end..s + w);
-            } else {
-                clear(s..s + w);
-            }
-        });
+        let feasible = &self.feasible;
+        fill_outside(g, &mut self.v, feasible, &inside, impossible);
+        fill_outside(g, &mut self.w, feasible, &inside, 0.0);
+        fill_outside(g, &mut self.live, feasible, &inside, 0.0);
+        self.feasible = intersect(&self.feasible, &inside);
         self.w_total = kept;
         if kept < 1.0 / RESCALE {
             // What is left may be far below the normal range: renormalise.
@@ -655,6 +682,7 @@ impl<const D: usize> Exact<D> {
             self.w_scale += kept.ln();
             self.w_total = 1.0;
         }
+        self.live_box = intersect(&self.live_box, &inside);
         self.d = nd;
         self.rescale_v();
         Ok(())
@@ -950,6 +978,7 @@ impl<const D: usize> Exact<D> {
                 p
             };
         }
+        self.live_box = support_region(self.grid, &self.live);
     }
 
     /// A reading: walls (agent-only) and one contact entry per object.
@@ -993,10 +1022,11 @@ impl<const D: usize> Exact<D> {
             };
         }
         let total = total.unwrap_or_default();
-        for o in &mut self.objects {
+        for (o, boxes) in self.objects.iter_mut().zip(&mut self.z_boxes) {
             if o.undo.z_swapped {
                 std::mem::swap(&mut o.z, &mut o.z_next);
                 std::mem::swap(&mut o.z_err, &mut o.err_next);
+                boxes.swap(0, 1);
             }
             o.undo.active = false;
             o.undo.z_swapped = false;
@@ -1093,6 +1123,7 @@ impl<const D: usize> Exact<D> {
         }
         // Tentative Z.
         let n = grid.len();
+        let boxes = &mut self.z_boxes[m];
         if self.log_mode {
             // From scratch in log space, over the start cells still possible.
             for a in 0..n {
@@ -1105,8 +1136,15 @@ impl<const D: usize> Exact<D> {
             }
             // Log space keeps no error bounds: `Z` is recomputed exactly.
             o.err_next.fill(0.0);
+            boxes[1] = full_region(grid);
             return;
         }
+        // Dead start cells keep `Z = 0`, so all the per-cell work stays in the live region:
+        // clear what the buffers held outside it.
+        let lb = &self.live_box;
+        zero_outside(grid, &mut o.z_next, &boxes[1], lb);
+        zero_outside(grid, &mut o.err_next, &boxes[1], lb);
+        boxes[1] = lb.clone();
         // Once some `rho_rel` may underflow, every term of a step (the footprint's changes,
         // or a recomputation of up to `N` terms) may drop a `pi rho_rel` below the normal
         // range.
@@ -1115,20 +1153,24 @@ impl<const D: usize> Exact<D> {
         }
         if became_hard {
             // Only offsets inside this footprint can survive: recompute exactly.
-            o.z_next.fill(0.0);
+            grid.for_each_run_in(lb, |r| o.z_next[r].fill(0.0));
             for &i in deltas.iter() {
                 let rho = o.rho(i);
                 if rho != 0.0 {
-                    axpy_shifted(grid, off.offset(i), rho, &o.prior, &mut o.z_next);
+                    axpy_shifted_in(grid, off.offset(i), rho, &o.prior, &mut o.z_next, lb);
                 }
             }
-            o.err_next
-                .iter_mut()
-                .zip(&o.z_next)
-                .for_each(|(e, z)| *e = 4.0 * deltas.len() as f64 * f64::EPSILON * z);
+            let bound = 4.0 * deltas.len() as f64 * f64::EPSILON;
+            grid.for_each_run_in(lb, |r| {
+                for (e, z) in o.err_next[r.clone()].iter_mut().zip(&o.z_next[r]) {
+                    *e = bound * z;
+                }
+            });
         } else {
-            o.z_next.copy_from_slice(&o.z);
-            o.err_next.copy_from_slice(&o.z_err);
+            grid.for_each_run_in(lb, |r| {
+                o.z_next[r.clone()].copy_from_slice(&o.z[r.clone()]);
+                o.err_next[r.clone()].copy_from_slice(&o.z_err[r]);
+            });
             for (k, &i) in deltas.iter().enumerate() {
                 let (_, acc_old, hits_old) = o.undo.footprint[k];
                 let rho_old = if hits_old == old_hard {
@@ -1139,46 +1181,58 @@ impl<const D: usize> Exact<D> {
                 let delta = o.rho(i) - rho_old;
                 if delta != 0.0 {
                     let off_i = off.offset(i);
-                    axpy_shifted(grid, off_i, delta, &o.prior, &mut o.z_next);
-                    axpy_shifted(
+                    axpy_shifted_in(grid, off_i, delta, &o.prior, &mut o.z_next, lb);
+                    axpy_shifted_in(
                         grid,
                         off_i,
                         2.0 * f64::EPSILON * delta.abs(),
                         &o.prior,
                         &mut o.err_next,
+                        lb,
                     );
                 }
             }
-            for a in 0..n {
-                if live[a] == 0.0 {
-                    continue;
+            grid.for_each_run_in(lb, |r| {
+                for a in r {
+                    if live[a] == 0.0 {
+                        continue;
+                    }
+                    o.err_next[a] += 2.0 * f64::EPSILON * o.z_next[a].abs();
+                    if o.z_next[a] < 0.0 || o.err_next[a] > REFRESH_RELATIVE_ERROR * o.z_next[a] {
+                        let z = z_exact(o, grid, off, foot, a);
+                        o.z_next[a] = z;
+                        o.err_next[a] = grid.len() as f64 * f64::EPSILON * z;
+                    }
                 }
-                o.err_next[a] += 2.0 * f64::EPSILON * o.z_next[a].abs();
-                if o.z_next[a] < 0.0 || o.err_next[a] > REFRESH_RELATIVE_ERROR * o.z_next[a] {
-                    let z = z_exact(o, grid, off, foot, a);
-                    o.z_next[a] = z;
-                    o.err_next[a] = grid.len() as f64 * f64::EPSILON * z;
-                }
-            }
+            });
         }
         // Start cells already ruled out never come back: keep their Z at zero, so that only
         // live cells steer the rescaling below.
-        for (a, (z, e)) in o.z_next.iter_mut().zip(o.err_next.iter_mut()).enumerate() {
-            if live[a] == 0.0 {
-                *z = 0.0;
-                *e = 0.0;
+        let mut max = 0.0f64;
+        grid.for_each_run_in(lb, |r| {
+            for ((z, e), &l) in o.z_next[r.clone()]
+                .iter_mut()
+                .zip(&mut o.err_next[r.clone()])
+                .zip(&live[r])
+            {
+                if l == 0.0 {
+                    *z = 0.0;
+                    *e = 0.0;
+                }
+                max = max.max(*z);
             }
-        }
+        });
         // Keep the magnitudes of Z in range by moving a factor into the object's scale.
-        let max = o.z_next.iter().copied().fold(0.0, f64::max);
         if max > 0.0 && !(1.0 / RESCALE..=RESCALE).contains(&max) {
             let mut lost = false;
-            for z in o.z_next.iter_mut() {
-                let scaled = *z / max;
-                lost |= *z > 0.0 && scaled < Z_FLOOR;
-                *z = scaled;
-            }
-            o.err_next.iter_mut().for_each(|e| *e /= max);
+            grid.for_each_run_in(lb, |r| {
+                for z in o.z_next[r.clone()].iter_mut() {
+                    let scaled = *z / max;
+                    lost |= *z > 0.0 && scaled < Z_FLOOR;
+                    *z = scaled;
+                }
+                o.err_next[r].iter_mut().for_each(|e| *e /= max);
+            });
             o.scale += max.ln();
             // A larger scale shrinks every `rho_rel`: some may now fall below the floor.
             lost |= max > 1.0 && o.slack == 0.0 && o.any_below_floor();
@@ -1186,13 +1240,15 @@ impl<const D: usize> Exact<D> {
                 // What underflow dropped grows with `1 / max` in the new units: recompute the
                 // live cells from the memory instead, which drops at most `N` terms below the
                 // normal range.
-                for a in 0..n {
-                    if live[a] != 0.0 {
-                        let z = z_exact(o, grid, off, foot, a);
-                        o.z_next[a] = z;
-                        o.err_next[a] = n as f64 * f64::EPSILON * z;
+                grid.for_each_run_in(lb, |r| {
+                    for a in r {
+                        if live[a] != 0.0 {
+                            let z = z_exact(o, grid, off, foot, a);
+                            o.z_next[a] = z;
+                            o.err_next[a] = n as f64 * f64::EPSILON * z;
+                        }
                     }
-                }
+                });
                 o.slack = (n + 1) as f64 * f64::MIN_POSITIVE;
             } else if o.slack > 0.0 || lost {
                 o.slack = o.slack / max + (n + 1) as f64 * f64::MIN_POSITIVE;
@@ -1282,16 +1338,32 @@ fn z_log_exact<const D: usize>(
     z.ln()
 }
 
-/// `out[a] += alpha * src[a + delta]` for every cell `a` with `a + delta` on the grid.
-fn axpy_shifted<const D: usize>(
+/// The smallest region holding the cells `cells`.
+fn region_of<const D: usize>(grid: Grid<D>, cells: &[usize]) -> Region<D> {
+    let mut lo = [usize::MAX; D];
+    let mut hi = [0; D];
+    for &a in cells {
+        let c = grid.cell_inside(a);
+        for k in 0..D {
+            lo[k] = lo[k].min(c[k]);
+            hi[k] = hi[k].max(c[k] + 1);
+        }
+    }
+    std::array::from_fn(|k| if lo[k] < hi[k] { lo[k]..hi[k] } else { 0..0 })
+}
+
+/// `out[a] += alpha * src[a + delta]` for every cell `a` of `region` with `a + delta` on the
+/// grid.
+fn axpy_shifted_in<const D: usize>(
     grid: Grid<D>,
     delta: [i64; D],
     alpha: f64,
     src: &[f64],
     out: &mut [f64],
+    region: &Region<D>,
 ) {
     let shift = index_shift(grid.strides(), delta);
-    grid.for_each_run_in(&shifted_box(grid, delta), |a| {
+    grid.for_each_run_in(&intersect(&shifted_box(grid, delta), region), |a| {
         let s = (a.start as isize + shift) as usize;
         for (d, v) in out[a.clone()].iter_mut().zip(&src[s..s + a.len()]) {
             *d += alpha * v;
@@ -1495,6 +1567,7 @@ impl<const D: usize> Exact<D> {
         let threshold = SUPPORT_CUTOFF * self.w_total / n as f64;
         let live: Vec<bool> = self.w.iter().map(|&w| w > threshold).collect();
         let support: Vec<usize> = (0..n).filter(|&a| live[a]).collect();
+        let region = region_of(self.grid, &support);
         weights
             .iter_mut()
             .enumerate()
@@ -1506,7 +1579,7 @@ impl<const D: usize> Exact<D> {
                     .zip(&live)
                     .filter(|(_, l)| !**l)
                     .for_each(|(w, _)| *w = 0.0);
-                self.object_mass(m, wm, &support, how, corr)
+                self.object_mass(m, wm, &support, &region, how, corr)
             })
             .collect()
     }
@@ -1569,11 +1642,13 @@ impl<const D: usize> Exact<D> {
             .collect()
     }
 
+    /// `region` holds every start cell of `support`, outside which `wm` is zero.
     fn object_mass(
         &self,
         m: usize,
         wm: &[f64],
         support: &[usize],
+        region: &Region<D>,
         how: Correlation,
         corr: &Correlator<D>,
     ) -> Vec<f64> {
@@ -1584,9 +1659,16 @@ impl<const D: usize> Exact<D> {
         let how = match how {
             Correlation::Auto => {
                 let direct = support.len() as f64 * n as f64;
-                let sparse = o.touched.len() as f64 * n as f64;
-                let (lo, hi) = (0..off.len())
-                    .map(|i| o.rho(i))
+                // Each touched offset adds `W` shifted: over the region of its support.
+                let cells: usize = region.iter().map(|r| r.len()).product();
+                let sparse = o.touched.len() as f64 * cells as f64;
+                // Offsets no reading touched all hold the base.
+                let untouched = (o.touched.len() < off.len()).then(|| o.base());
+                let (lo, hi) = o
+                    .touched
+                    .iter()
+                    .map(|&i| o.rho(i as usize))
+                    .chain(untouched)
                     .filter(|&r| r > 0.0)
                     .fold((f64::INFINITY, 0.0f64), |(lo, hi), r| {
                         (lo.min(r), hi.max(r))
@@ -1613,7 +1695,7 @@ impl<const D: usize> Exact<D> {
         let mut terms = 0usize;
         match how {
             Correlation::Direct | Correlation::Auto => {
-                let rho: Vec<f64> = (0..off.len()).map(|i| o.rho(i)).collect();
+                let rho = o.rho_all(off.len());
                 let w = g.width();
                 for &a in support {
                     let ac = g.cell_inside(a);
@@ -1642,16 +1724,17 @@ impl<const D: usize> Exact<D> {
                     let delta = o.rho(i) - base;
                     magnitude += delta.abs();
                     if delta != 0.0 {
-                        // C(o) += delta * W(o - offset).
+                        // C(o) += delta * W(o - offset), nonzero only on `region + offset`.
                         let d = off.offset(i);
-                        axpy_shifted(g, d.map(|v| -v), delta, wm, &mut c);
+                        let out = translate(g, region, d);
+                        axpy_shifted_in(g, d.map(|v| -v), delta, wm, &mut c, &out);
                     }
                 }
                 magnitude *= total;
                 c.iter_mut().for_each(|v| *v = v.max(0.0));
             }
             Correlation::Fft => {
-                let rho: Vec<f64> = (0..off.len()).map(|i| o.rho(i)).collect();
+                let rho = o.rho_all(off.len());
                 magnitude = rho.iter().copied().fold(0.0, f64::max) * wm.iter().sum::<f64>();
                 terms = n;
                 corr.correlate(wm, &rho, &mut c);
@@ -1669,7 +1752,7 @@ impl<const D: usize> Exact<D> {
         let noise = 4.0 * f64::EPSILON * terms as f64 * magnitude * p_max;
         let clean = noise <= CANCELLATION * total; // false for NaN
         if how != Correlation::Direct && !clean {
-            return self.object_mass(m, wm, support, Correlation::Direct, corr);
+            return self.object_mass(m, wm, support, region, Correlation::Direct, corr);
         }
         if total > 0.0 && total.is_finite() {
             c.iter_mut().for_each(|v| *v /= total);
@@ -1705,6 +1788,75 @@ mod tests {
         assert_eq!(two.foot.len(), 693);
         assert!(two.memory_bytes() as u128 <= big + 4096);
         assert!(two.memory_bytes() as u128 >= big - 4096);
+    }
+
+    /// Per-cell work stays in regions: every live start cell lies in the live region, the
+    /// buffers hold zeros (and impossible start cells) outside theirs, and the incremental `Z`
+    /// agree with a recomputation from the memory at every live start cell, while moves and
+    /// wall readings shrink the live set.
+    #[test]
+    fn regions_hold_every_live_start_cell_and_zeros_outside() {
+        let g = haptic_core::Grid2::new(9, 7).unwrap();
+        let agent = GridMarginal::uniform_box(g, Cell::at([0, 0]), Cell::at([7, 5])).unwrap();
+        let u = GridMarginal::uniform(g);
+        let sensor = ContactSensor::new(1, 0.9, 0.05).unwrap();
+        let mut f = Exact::new(&agent, &[u.clone(), u], sensor).unwrap();
+        let within = |r: &Region<2>, a: usize| {
+            let c = g.cell_inside(a);
+            (0..2).all(|k| r[k].contains(&c[k]))
+        };
+        // Each cycle of moves returns to the start; the walk reaches x + 3 and y + 2.
+        let moves = [
+            [1, 0],
+            [1, 1],
+            [0, 1],
+            [-1, 0],
+            [2, 0],
+            [0, -1],
+            [-3, 0],
+            [0, -1],
+        ];
+        for (t, mv) in moves.iter().cycle().take(40).enumerate() {
+            f.predict(*mv).unwrap();
+            let mut walls = WallReadings::NONE;
+            if t % 4 == 1 {
+                walls.set(haptic_core::Wall::X_MAX, Some(false));
+            }
+            f.update(&Reading {
+                contacts: vec![Some(t % 3 == 0), Some(t % 5 == 1)],
+                walls,
+            })
+            .unwrap();
+            assert!(!f.log_mode);
+            for a in 0..g.len() {
+                if f.live[a] != 0.0 {
+                    assert!(within(&f.live_box, a), "step {t}: live {a} outside");
+                }
+                if !within(&f.feasible, a) {
+                    assert_eq!((f.v[a], f.w[a], f.live[a]), (0.0, 0.0, 0.0), "step {t}");
+                }
+                if f.w[a] != 0.0 || f.w_next[a] != 0.0 {
+                    let b = if f.w[a] != 0.0 { 0 } else { 1 };
+                    assert!(within(&f.w_boxes[b], a), "step {t}: w at {a}");
+                }
+                for (o, boxes) in f.objects.iter().zip(&f.z_boxes) {
+                    if o.z[a] != 0.0 || o.z_err[a] != 0.0 {
+                        assert!(within(&boxes[0], a), "step {t}: z at {a}");
+                    }
+                    if o.z_next[a] != 0.0 || o.err_next[a] != 0.0 {
+                        assert!(within(&boxes[1], a), "step {t}: z_next at {a}");
+                    }
+                    if f.live[a] != 0.0 {
+                        let z = z_exact(o, g, f.off, &f.foot, a);
+                        assert!(close(o.z[a], z, 1e-9), "step {t} at {a}: {} vs {z}", o.z[a]);
+                    }
+                }
+            }
+        }
+        // The moves kept only starts with x <= 5 and y <= 4 of the prior's 8 x 6.
+        assert_eq!(f.live_box, [0..6, 0..5]);
+        let total: f64 = f.agent_mass().iter().sum();
+        assert!((total - 1.0).abs() < 1e-12);
     }
 
     fn corridor(n: usize) -> Grid<2> {

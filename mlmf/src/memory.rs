@@ -144,6 +144,93 @@ pub(crate) fn shifted_box<const D: usize>(
     )
 }
 
+/// A box of grid cells, one index range per axis (as [`Grid::clip`] gives them); empty when
+/// some range is.
+pub(crate) type Region<const D: usize> = [std::ops::Range<usize>; D];
+
+/// The whole grid as a [`Region`].
+pub(crate) fn full_region<const D: usize>(grid: Grid<D>) -> Region<D> {
+    grid.dims().map(|n| 0..n)
+}
+
+/// The cells two regions share.
+pub(crate) fn intersect<const D: usize>(a: &Region<D>, b: &Region<D>) -> Region<D> {
+    std::array::from_fn(|k| {
+        let (lo, hi) = (a[k].start.max(b[k].start), a[k].end.min(b[k].end));
+        if lo < hi { lo..hi } else { 0..0 }
+    })
+}
+
+/// The region `r + d`, clipped to the grid.
+pub(crate) fn translate<const D: usize>(grid: Grid<D>, r: &Region<D>, d: [i64; D]) -> Region<D> {
+    if r.iter().any(|x| x.is_empty()) {
+        return std::array::from_fn(|_| 0..0);
+    }
+    grid.clip(
+        std::array::from_fn(|k| r[k].start as i64 + d[k]),
+        std::array::from_fn(|k| r[k].end as i64 - 1 + d[k]),
+    )
+}
+
+/// The smallest region holding every nonzero value of a per-cell buffer.
+pub(crate) fn support_region<const D: usize>(grid: Grid<D>, values: &[f64]) -> Region<D> {
+    let mut lo = [usize::MAX; D];
+    let mut hi = [0usize; D];
+    let w = grid.width();
+    grid.for_each_line(|s, outer| {
+        let line = &values[s..s + w];
+        if let Some(first) = line.iter().position(|&v| v != 0.0) {
+            let last = line.iter().rposition(|&v| v != 0.0).unwrap_or(first);
+            lo[0] = lo[0].min(first);
+            hi[0] = hi[0].max(last + 1);
+            for k in 1..D {
+                lo[k] = lo[k].min(outer[k]);
+                hi[k] = hi[k].max(outer[k] + 1);
+            }
+        }
+    });
+    if lo[0] == usize::MAX {
+        return std::array::from_fn(|_| 0..0);
+    }
+    std::array::from_fn(|k| lo[k]..hi[k])
+}
+
+/// Zeroes the cells of `dirty` outside `keep` in a per-cell buffer.
+pub(crate) fn zero_outside<const D: usize>(
+    grid: Grid<D>,
+    buf: &mut [f64],
+    dirty: &Region<D>,
+    keep: &Region<D>,
+) {
+    fill_outside(grid, buf, dirty, keep, 0.0);
+}
+
+/// Sets the cells of `dirty` outside `keep` to `value` in a per-cell buffer.
+pub(crate) fn fill_outside<const D: usize>(
+    grid: Grid<D>,
+    buf: &mut [f64],
+    dirty: &Region<D>,
+    keep: &Region<D>,
+    value: f64,
+) {
+    let (dx, kx) = (dirty[0].clone(), keep[0].clone());
+    grid.for_each_run_in(dirty, |r| {
+        let c = grid.cell_inside(r.start);
+        if kx.is_empty() || !(1..D).all(|k| keep[k].contains(&c[k])) {
+            buf[r].fill(value);
+            return;
+        }
+        let line = r.start - dx.start;
+        let left = dx.start..dx.end.min(kx.start);
+        let right = dx.start.max(kx.end)..dx.end;
+        for part in [left, right] {
+            if !part.is_empty() {
+                buf[line + part.start..line + part.end].fill(value);
+            }
+        }
+    });
+}
+
 /// The index shift `sum_k d_k stride_k` of a displacement (meaningful where both ends lie on the
 /// grid).
 #[inline]

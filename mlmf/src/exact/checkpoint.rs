@@ -328,6 +328,12 @@ impl<const D: usize> Exact<D> {
         self.v = s.v.into_owned();
         self.v_scale = s.v_scale;
         self.live = s.live.into_owned();
+        // Regions are caches: the live one from `live`, the `Z` ones the whole grid.
+        self.live_box = crate::memory::support_region(self.grid, &self.live);
+        let full = crate::memory::full_region(self.grid);
+        self.z_boxes.fill([full.clone(), full.clone()]);
+        self.w_boxes = [full.clone(), full.clone()];
+        self.feasible = full;
         self.w = s.w.into_owned();
         self.w_scale = s.w_scale;
         self.w_total = s.w_total;
