@@ -86,6 +86,8 @@ struct Undo {
 #[derive(Clone, Debug)]
 struct Object {
     prior: Vec<f64>,
+    /// The largest prior mass.
+    prior_max: f64,
     /// Reading counts per displacement (offset grid).
     counts: Vec<Counts>,
     /// Cached per displacement: soft log-ratio, and whether it is a hard constraint.
@@ -153,6 +155,7 @@ impl Object {
                 bytes: footprint as u128 * UNDO_ENTRY as u128,
             })?;
         Ok(Object {
+            prior_max: prior.iter().copied().fold(0.0, f64::max),
             prior,
             counts: try_filled(k, Counts::default(), what)?,
             ratio: try_zeroed(k, what)?,
@@ -1462,18 +1465,25 @@ impl<const D: usize> Exact<D> {
 
     #[allow(clippy::needless_range_loop)] // indexes several per-cell arrays at once
     /// `W_m(a) = v pi_a prod_{k != m} Z_k(a)` for every m at once (prefix and suffix products,
-    /// never `w / Z_m`), each scaled so that its largest `W_m Z_m` is 1. Falls back to log
-    /// space when the plain product underflows. `only`: just that object's (the others come back empty).
-    fn weights_excluding(&self, only: Option<usize>) -> Vec<Vec<f64>> {
+    /// never `w / Z_m`) at the start cells `cells` (every live one: `W_m` is zero elsewhere),
+    /// each scaled so that its largest `W_m Z_m` is 1. Falls back to log space when the plain
+    /// product underflows. `only`: just that object's (the others come back empty).
+    fn weights_excluding(&self, cells: &[usize], only: Option<usize>) -> Vec<Vec<f64>> {
         let m = self.objects.len();
-        let n = self.grid.len();
+        let len = cells.len();
         let wanted = |k: usize| only.is_none_or(|j| j == k);
         let mut out: Vec<Vec<f64>> = (0..m)
-            .map(|k| if wanted(k) { vec![0.0; n] } else { Vec::new() })
+            .map(|k| {
+                if wanted(k) {
+                    vec![0.0; len]
+                } else {
+                    Vec::new()
+                }
+            })
             .collect();
         let mut prefix = vec![0.0; m + 1];
         let mut log_mode = false;
-        for a in 0..n {
+        for (j, &a) in cells.iter().enumerate() {
             let base = self.v[a] * self.agent_prior[a];
             if base == 0.0 {
                 continue;
@@ -1484,7 +1494,7 @@ impl<const D: usize> Exact<D> {
             }
             let mut suffix = 1.0;
             for k in (0..m).rev() {
-                if let Some(w) = out[k].get_mut(a) {
+                if let Some(w) = out[k].get_mut(j) {
                     *w = prefix[k] * suffix;
                 }
                 suffix *= self.objects[k].z[a];
@@ -1495,8 +1505,14 @@ impl<const D: usize> Exact<D> {
             if max > 0.0 && max < 1e-250 {
                 log_mode = true;
             }
-            if max == 0.0 && self.objects[k].z.iter().any(|&z| z > 0.0) {
-                log_mode = true;
+            if max == 0.0 {
+                // `z` is zero outside its region.
+                let z = &self.objects[k].z;
+                let mut any = false;
+                self.grid.for_each_run_in(&self.z_boxes[k][0], |r| {
+                    any |= z[r].iter().any(|&z| z > 0.0);
+                });
+                log_mode |= any;
             }
         }
         let z = &self.objects;
@@ -1507,8 +1523,8 @@ impl<const D: usize> Exact<D> {
             for (k, wk) in out.iter_mut().enumerate().filter(|(k, _)| wanted(*k)) {
                 let top = wk
                     .iter()
-                    .zip(&z[k].z)
-                    .map(|(w, z)| w * z)
+                    .zip(cells)
+                    .map(|(w, &a)| w * z[k].z[a])
                     .fold(0.0, f64::max);
                 let ok = top >= f64::MIN_POSITIVE && top.is_finite() && {
                     let inv = 1.0 / top;
@@ -1524,7 +1540,7 @@ impl<const D: usize> Exact<D> {
         if log_mode {
             for (k, wk) in out.iter_mut().enumerate().filter(|(k, _)| wanted(*k)) {
                 let mut max = f64::NEG_INFINITY;
-                for (a, w) in wk.iter_mut().enumerate() {
+                for (w, &a) in wk.iter_mut().zip(cells) {
                     let mut lp = (self.v[a] * self.agent_prior[a]).ln();
                     for (j, o) in self.objects.iter().enumerate() {
                         if j != k {
@@ -1562,26 +1578,33 @@ impl<const D: usize> Exact<D> {
         if self.log_mode || self.objects.iter().any(Object::rho_may_overflow) {
             return self.object_masses_log(only);
         }
-        let mut weights = self.weights_excluding(only);
-        let n = self.grid.len();
+        // Every weight lives in the live region: the start cells there, in index order.
+        let g = self.grid;
+        let n = g.len();
+        let mut cells = Vec::new();
+        g.for_each_run_in(&self.live_box, |r| cells.extend(r));
+        let weights = self.weights_excluding(&cells, only);
         let threshold = SUPPORT_CUTOFF * self.w_total / n as f64;
-        let live: Vec<bool> = self.w.iter().map(|&w| w > threshold).collect();
-        let support: Vec<usize> = (0..n).filter(|&a| live[a]).collect();
-        let region = region_of(self.grid, &support);
-        weights
-            .iter_mut()
-            .enumerate()
-            .map(|(m, wm)| {
-                if only.is_some_and(|k| k != m) {
-                    return Vec::new();
-                }
-                wm.iter_mut()
-                    .zip(&live)
-                    .filter(|(_, l)| !**l)
-                    .for_each(|(w, _)| *w = 0.0);
-                self.object_mass(m, wm, &support, &region, how, corr)
-            })
-            .collect()
+        let support: Vec<usize> = cells
+            .iter()
+            .copied()
+            .filter(|&a| self.w[a] > threshold)
+            .collect();
+        let region = region_of(g, &support);
+        // One `W_m` at a time on the whole grid, zero outside the live region.
+        let mut wm = vec![0.0; n];
+        let mut out = Vec::with_capacity(weights.len());
+        for (m, wk) in weights.iter().enumerate() {
+            if only.is_some_and(|k| k != m) {
+                out.push(Vec::new());
+                continue;
+            }
+            for (&a, &w) in cells.iter().zip(wk) {
+                wm[a] = if self.w[a] > threshold { w } else { 0.0 };
+            }
+            out.push(self.object_mass(m, &wm, &support, &region, how, corr));
+        }
+        out
     }
 
     /// [`Exact::object_masses`] in log space, over every possible start cell:
@@ -1693,6 +1716,7 @@ impl<const D: usize> Exact<D> {
         // term they add or subtract in a cell, and on the number of terms.
         let mut magnitude = 0.0;
         let mut terms = 0usize;
+        let mut clamp = false;
         match how {
             Correlation::Direct | Correlation::Auto => {
                 let rho = o.rho_all(off.len());
@@ -1715,7 +1739,11 @@ impl<const D: usize> Exact<D> {
             }
             Correlation::Sparse => {
                 let base = o.base();
-                let total: f64 = wm.iter().sum();
+                // `wm` is zero outside `region`: the same sum without those zeros.
+                let mut total = 0.0;
+                g.for_each_run_in(region, |r| {
+                    total = wm[r].iter().fold(total, |t, &w| t + w);
+                });
                 c.fill(base * total);
                 magnitude = base;
                 terms = o.touched.len() + 1;
@@ -1731,24 +1759,32 @@ impl<const D: usize> Exact<D> {
                     }
                 }
                 magnitude *= total;
-                c.iter_mut().for_each(|v| *v = v.max(0.0));
+                clamp = true;
             }
             Correlation::Fft => {
                 let rho = o.rho_all(off.len());
                 magnitude = rho.iter().copied().fold(0.0, f64::max) * wm.iter().sum::<f64>();
                 terms = n;
                 corr.correlate(wm, &rho, &mut c);
-                c.iter_mut().for_each(|v| *v = v.max(0.0));
+                clamp = true;
             }
         }
         let mut total = 0.0;
-        for (cv, &p) in c.iter_mut().zip(&o.prior) {
-            *cv *= p;
-            total += *cv;
+        if clamp {
+            // The sparse and FFT sums may round below zero.
+            for (cv, &p) in c.iter_mut().zip(&o.prior) {
+                *cv = cv.max(0.0) * p;
+                total += *cv;
+            }
+        } else {
+            for (cv, &p) in c.iter_mut().zip(&o.prior) {
+                *cv *= p;
+                total += *cv;
+            }
         }
         // Cancellation: when the result is not well above the rounding of its terms (a memory
         // whose likelihood ratios span many orders, say), the direct sum of positive terms.
-        let p_max = o.prior.iter().copied().fold(0.0, f64::max);
+        let p_max = o.prior_max;
         let noise = 4.0 * f64::EPSILON * terms as f64 * magnitude * p_max;
         let clean = noise <= CANCELLATION * total; // false for NaN
         if how != Correlation::Direct && !clean {

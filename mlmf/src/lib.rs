@@ -373,6 +373,15 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
 
     /// Mixture over branches of the object masses (`only`: just that object, the rest empty).
     fn mix_objects(&self, how: Correlation, only: Option<usize>) -> Vec<Vec<f64>> {
+        if let [b] = self.branches.as_slice() {
+            // One branch: its masses, weighed in place (`0 + w v`, as the sum below).
+            let w = self.weights()[0];
+            let mut out = b.exact.object_masses(how, &self.correlator, only);
+            for v in out.iter_mut().flatten() {
+                *v = 0.0 + w * *v;
+            }
+            return out;
+        }
         let n = self.grid.len();
         let mut out: Vec<Vec<f64>> = (0..self.num_objects())
             .map(|m| {

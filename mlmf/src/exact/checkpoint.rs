@@ -271,6 +271,7 @@ impl Object {
             self.log_prior = s.prior.iter().map(|p| p.ln()).collect();
         }
         self.prior = s.prior.into_owned();
+        self.prior_max = self.prior.iter().copied().fold(0.0, f64::max);
         self.log_const = s.log_const;
         self.scale = s.scale;
         self.z = s.z.into_owned();
