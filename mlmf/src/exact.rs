@@ -7,8 +7,9 @@ use haptic_core::{
 
 use crate::correlate::Correlator;
 use crate::memory::{
-    Counts, EntryLikelihood, Offsets, Region, fill_outside, footprint, footprint_len, full_region,
-    index_shift, intersect, shifted_box, support_region, translate, zero_outside,
+    Counts, EntryLikelihood, Offsets, Region, fill_outside, footprint, footprint_len,
+    for_each_line_in, full_region, index_shift, intersect, shifted_box, support_region, translate,
+    zero_outside,
 };
 
 #[cfg(feature = "serde")]
@@ -306,6 +307,8 @@ pub(crate) struct Exact<const D: usize> {
     walls: WallFactors<D>,
     /// Scratch: the offsets of one reading's footprint.
     deltas: Vec<usize>,
+    /// Scratch: the footprint's changes to one object's `Z`.
+    terms: Vec<Term<D>>,
     /// Log mode: `v` and every `z` hold logarithms, so that factors spanning more than the
     /// range of `f64` stay exact. Entered (for good) when the linear form would lose a start
     /// cell whose posterior is representable.
@@ -342,6 +345,13 @@ impl<const D: usize> Exact<D> {
                 what: "the sensor footprint",
                 bytes: foot.len() as u128 * 8,
             })?;
+        let mut terms = Vec::new();
+        terms
+            .try_reserve_exact(foot.len())
+            .map_err(|_| Error::OutOfMemory {
+                what: "the sensor footprint",
+                bytes: foot.len() as u128 * std::mem::size_of::<Term<D>>() as u128,
+            })?;
         let n = grid.len();
         let mut f = Exact {
             grid,
@@ -369,6 +379,7 @@ impl<const D: usize> Exact<D> {
             w_total: 0.0,
             walls: WallFactors::new(grid),
             deltas,
+            terms,
             foot,
             log_mode: false,
         };
@@ -414,7 +425,8 @@ impl<const D: usize> Exact<D> {
             footprint_len(footprint_radii(grid, radius))
         };
         let per_object = n * 8 * 5 + k * PER_OFFSET as u128 + foot * UNDO_ENTRY as u128;
-        n * 8 * 6 + foot * (8 * D as u128 + 8) + m as u128 * per_object
+        let per_foot = 8 * D as u128 + 8 + std::mem::size_of::<Term<D>>() as u128;
+        n * 8 * 6 + foot * per_foot + m as u128 * per_object
     }
 
     pub fn memory_bytes(&self) -> usize {
@@ -423,6 +435,7 @@ impl<const D: usize> Exact<D> {
         8 * (n * 5 + extents)
             + self.foot.capacity() * 8 * D
             + self.deltas.capacity() * 8
+            + self.terms.capacity() * std::mem::size_of::<Term<D>>()
             + self.objects.iter().map(Object::bytes).sum::<usize>()
     }
 
@@ -1051,6 +1064,7 @@ impl<const D: usize> Exact<D> {
         let foot = &self.foot;
         let live = &self.live;
         let deltas = &mut self.deltas;
+        let terms = &mut self.terms;
         let o = &mut self.objects[m];
         let c0 = o.counts[di];
         let old = EntryLikelihood::of(c0, pd, pf);
@@ -1154,6 +1168,8 @@ impl<const D: usize> Exact<D> {
         if underflow {
             o.slack += (n + deltas.len() + 1) as f64 * f64::MIN_POSITIVE;
         }
+        // The largest live `Z`, for the rescaling below.
+        let mut max = 0.0f64;
         if became_hard {
             // Only offsets inside this footprint can survive: recompute exactly.
             grid.for_each_run_in(lb, |r| o.z_next[r].fill(0.0));
@@ -1169,11 +1185,11 @@ impl<const D: usize> Exact<D> {
                     *e = bound * z;
                 }
             });
+            max = zero_dead_and_max(grid, lb, live, &mut o.z_next, &mut o.err_next);
         } else {
-            grid.for_each_run_in(lb, |r| {
-                o.z_next[r.clone()].copy_from_slice(&o.z[r.clone()]);
-                o.err_next[r.clone()].copy_from_slice(&o.z_err[r]);
-            });
+            // The footprint's changes, each a shifted copy of the prior on the part of the live
+            // region it reaches.
+            terms.clear();
             for (k, &i) in deltas.iter().enumerate() {
                 let (_, acc_old, hits_old) = o.undo.footprint[k];
                 let rho_old = if hits_old == old_hard {
@@ -1184,19 +1200,39 @@ impl<const D: usize> Exact<D> {
                 let delta = o.rho(i) - rho_old;
                 if delta != 0.0 {
                     let off_i = off.offset(i);
-                    axpy_shifted_in(grid, off_i, delta, &o.prior, &mut o.z_next, lb);
-                    axpy_shifted_in(
-                        grid,
-                        off_i,
-                        2.0 * f64::EPSILON * delta.abs(),
-                        &o.prior,
-                        &mut o.err_next,
-                        lb,
-                    );
+                    terms.push(Term {
+                        region: intersect(&shifted_box(grid, off_i), lb),
+                        shift: index_shift(grid.strides(), off_i),
+                        dz: delta,
+                        de: 2.0 * f64::EPSILON * delta.abs(),
+                    });
                 }
             }
-            grid.for_each_run_in(lb, |r| {
-                for a in r {
+            // One line of the live region at a time, while it is in cache: each cell gets
+            // the changes in the footprint's order, then its refresh check, then the clearing
+            // of dead cells.
+            let xs = lb[0].clone();
+            for_each_line_in(grid, lb, |line, outer| {
+                let run = line + xs.start..line + xs.end;
+                o.z_next[run.clone()].copy_from_slice(&o.z[run.clone()]);
+                o.err_next[run.clone()].copy_from_slice(&o.z_err[run.clone()]);
+                for t in terms.iter() {
+                    if t.region[0].is_empty() || !(1..D).all(|k| t.region[k].contains(&outer[k])) {
+                        continue;
+                    }
+                    let cells = line + t.region[0].start..line + t.region[0].end;
+                    let s0 = (cells.start as isize + t.shift) as usize;
+                    let src = &o.prior[s0..s0 + cells.len()];
+                    for ((z, e), &p) in o.z_next[cells.clone()]
+                        .iter_mut()
+                        .zip(&mut o.err_next[cells])
+                        .zip(src)
+                    {
+                        *z += t.dz * p;
+                        *e += t.de * p;
+                    }
+                }
+                for a in run.clone() {
                     if live[a] == 0.0 {
                         continue;
                     }
@@ -1207,24 +1243,13 @@ impl<const D: usize> Exact<D> {
                         o.err_next[a] = grid.len() as f64 * f64::EPSILON * z;
                     }
                 }
+                max = max.max(zero_dead_and_max_run(
+                    &live[run.clone()],
+                    &mut o.z_next[run.clone()],
+                    &mut o.err_next[run],
+                ));
             });
         }
-        // Start cells already ruled out never come back: keep their Z at zero, so that only
-        // live cells steer the rescaling below.
-        let mut max = 0.0f64;
-        grid.for_each_run_in(lb, |r| {
-            for ((z, e), &l) in o.z_next[r.clone()]
-                .iter_mut()
-                .zip(&mut o.err_next[r.clone()])
-                .zip(&live[r])
-            {
-                if l == 0.0 {
-                    *z = 0.0;
-                    *e = 0.0;
-                }
-                max = max.max(*z);
-            }
-        });
         // Keep the magnitudes of Z in range by moving a factor into the object's scale.
         if max > 0.0 && !(1.0 / RESCALE..=RESCALE).contains(&max) {
             let mut lost = false;
@@ -1339,6 +1364,47 @@ fn z_log_exact<const D: usize>(
         });
     }
     z.ln()
+}
+
+/// One change of a reading's footprint to an object's `Z`: `z += dz pi(a + shift)` and
+/// `err += de pi(a + shift)` on the start cells `a` of `region`.
+#[derive(Clone, Debug)]
+struct Term<const D: usize> {
+    region: Region<D>,
+    shift: isize,
+    dz: f64,
+    de: f64,
+}
+
+/// Start cells already ruled out never come back: their `Z` (and its error bound) is kept at
+/// zero, so that only live cells steer the rescaling. Returns the largest `Z` of the run.
+#[inline]
+fn zero_dead_and_max_run(live: &[f64], z: &mut [f64], err: &mut [f64]) -> f64 {
+    let mut max = 0.0f64;
+    for ((z, e), &l) in z.iter_mut().zip(err.iter_mut()).zip(live) {
+        if l == 0.0 {
+            *z = 0.0;
+            *e = 0.0;
+        }
+        max = max.max(*z);
+    }
+    max
+}
+
+/// [`zero_dead_and_max_run`] over a region.
+fn zero_dead_and_max<const D: usize>(
+    grid: Grid<D>,
+    region: &Region<D>,
+    live: &[f64],
+    z: &mut [f64],
+    err: &mut [f64],
+) -> f64 {
+    let mut max = 0.0f64;
+    grid.for_each_run_in(region, |r| {
+        let m = zero_dead_and_max_run(&live[r.clone()], &mut z[r.clone()], &mut err[r]);
+        max = max.max(m);
+    });
+    max
 }
 
 /// The smallest region holding the cells `cells`.
@@ -1813,7 +1879,7 @@ mod tests {
         // Clipped per axis to what the grid holds: 11 x 9 x 7.
         assert_eq!(foot(100), 693);
         let (small, big) = (Exact::bytes_needed(g, 2, 1), Exact::bytes_needed(g, 2, 100));
-        let per_entry = (8 * 3 + 8 + 2 * UNDO_ENTRY) as u128;
+        let per_entry = (8 * 3 + 8 + std::mem::size_of::<Term<3>>() + 2 * UNDO_ENTRY) as u128;
         assert_eq!(big - small, (693 - 27) * per_entry);
         assert_eq!(Exact::bytes_needed(g, 0, 1), Exact::bytes_needed(g, 0, 100));
         let u = GridMarginal::uniform(g);

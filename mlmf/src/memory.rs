@@ -195,6 +195,36 @@ pub(crate) fn support_region<const D: usize>(grid: Grid<D>, values: &[f64]) -> R
     std::array::from_fn(|k| lo[k]..hi[k])
 }
 
+/// Calls `f(line, outer)` for every line along x that `region` crosses, in index order: `line`
+/// is the index of the line's first cell (x = 0), `outer` its coordinates along the other axes
+/// (`outer[0]` is 0); nothing for an empty region.
+pub(crate) fn for_each_line_in<const D: usize>(
+    grid: Grid<D>,
+    region: &Region<D>,
+    mut f: impl FnMut(usize, [usize; D]),
+) {
+    if region.iter().any(|r| r.is_empty()) {
+        return;
+    }
+    let strides = grid.strides();
+    let mut outer: [usize; D] = std::array::from_fn(|k| if k == 0 { 0 } else { region[k].start });
+    loop {
+        f((1..D).map(|k| outer[k] * strides[k]).sum(), outer);
+        let mut k = 1;
+        loop {
+            if k >= D {
+                return;
+            }
+            outer[k] += 1;
+            if outer[k] < region[k].end {
+                break;
+            }
+            outer[k] = region[k].start;
+            k += 1;
+        }
+    }
+}
+
 /// Zeroes the cells of `dirty` outside `keep` in a per-cell buffer.
 pub(crate) fn zero_outside<const D: usize>(
     grid: Grid<D>,
