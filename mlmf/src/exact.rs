@@ -6,6 +6,7 @@ use haptic_core::{
 };
 
 use crate::correlate::Correlator;
+use crate::kernels::{add_scaled, add_scaled_pair};
 use crate::memory::{
     Counts, EntryLikelihood, Offsets, Region, fill_outside, footprint, footprint_len,
     for_each_line_in, full_region, index_shift, intersect, shifted_box, support_region, translate,
@@ -1223,14 +1224,13 @@ impl<const D: usize> Exact<D> {
                     let cells = line + t.region[0].start..line + t.region[0].end;
                     let s0 = (cells.start as isize + t.shift) as usize;
                     let src = &o.prior[s0..s0 + cells.len()];
-                    for ((z, e), &p) in o.z_next[cells.clone()]
-                        .iter_mut()
-                        .zip(&mut o.err_next[cells])
-                        .zip(src)
-                    {
-                        *z += t.dz * p;
-                        *e += t.de * p;
-                    }
+                    add_scaled_pair(
+                        &mut o.z_next[cells.clone()],
+                        &mut o.err_next[cells],
+                        src,
+                        t.dz,
+                        t.de,
+                    );
                 }
                 for a in run.clone() {
                     if live[a] == 0.0 {
@@ -1434,9 +1434,7 @@ fn axpy_shifted_in<const D: usize>(
     let shift = index_shift(grid.strides(), delta);
     grid.for_each_run_in(&intersect(&shifted_box(grid, delta), region), |a| {
         let s = (a.start as isize + shift) as usize;
-        for (d, v) in out[a.clone()].iter_mut().zip(&src[s..s + a.len()]) {
-            *d += alpha * v;
-        }
+        add_scaled(&mut out[a.clone()], &src[s..s + a.len()], alpha);
     });
 }
 

@@ -135,11 +135,15 @@
 //! Memory `O(M (N + K + |B|))`: per object, dense caches on the offset grid of
 //! `prod_k (2 n_k - 1)` displacements (`(2W - 1) x (2H - 1)` in 2D, about `8 N` in 3D), `Z_m`
 //! and an undo record of the footprint `B` (built only when there are objects); [`MeasurementMemoryFilter::memory_bytes`] reports it, and
-//! [`MlmfConfig::memory_budget`] bounds it before anything is allocated. A step costs
-//! `O(M N |B|)` (`|B| = (2r + 1)^D`); the agent marginal `O(M N)`; object marginals
-//! `O(N min(|supp W|, |S|))` or `O(P log P)` by FFT (`P ~ 2^D N`). Start cells whose posterior
-//! weight is below `1e-16 / N` are skipped by the object correlations (a total-variation change
-//! below 1e-16).
+//! [`MlmfConfig::memory_budget`] bounds it before anything is allocated. Only the start cells
+//! still possible carry weight, and `Z_m` is kept at zero elsewhere, so the per-cell work stays
+//! in `L`, the smallest box holding them (at most `N` cells; a start known to a small box, or
+//! moves that rule starts out, keep it small): a step costs `O(M |L| |B|)` (`|B| = (2r + 1)^D`)
+//! plus `O(N)` for the move; the agent marginal `O(M |L| + N)`; object marginals
+//! `O(N |supp W|)` directly, `O(|S| |L|)` over the memory's support `S` (each touched offset
+//! shifts `W`, which lives in `L`), or `O(P log P)` by FFT (`P ~ 2^D N`), plus `O(N)` each to
+//! normalise. Start cells whose posterior weight is below `1e-16 / N` are skipped by the
+//! object correlations (a total-variation change below 1e-16).
 //!
 //! Measured (criterion, the workspace's `benches/mlmf.rs`, one core of the
 //! 2-core reference machine, radius-1 sensor with `p_detect = 0.9`, `p_false = 0.02`, seeded
@@ -169,10 +173,11 @@
 //!
 //! With the `serde` feature, [`MeasurementMemoryFilter`] serialises its state (every branch's
 //! memories, scales and weights, the pruned mass) and restores it bit for bit through
-//! `haptic_core::checkpoint`; the caches that are functions of the memory, the undo records and
-//! the scratch are rebuilt on load.
+//! `haptic_core::checkpoint`; the caches that are functions of the memory, the undo records,
+//! the scratch and the regions that bound the per-cell work are rebuilt on load.
 mod correlate;
 mod exact;
+mod kernels;
 mod memory;
 
 use haptic_core::{
