@@ -164,7 +164,13 @@
 //! per-object cost of the marginals rises slowly with M. The table is from the 2D-only code; the
 //! dimension-generic code, timed back to back with it on a later, slower day (96x96, K = 100),
 //! took 0.10 / 0.38 ms per step for M = 1 / 8 (against 0.15 / 0.45 ms) and 0.33 / 3.05 ms for
-//! all object marginals (against 0.29 / 2.81 ms).
+//! all object marginals (against 0.29 / 2.81 ms). Now that the per-cell work on `Z`, `w` and
+//! `W_m` stays in the box of live start cells (`|L|` = 460 of the 9216 cells there), that code
+//! is beaten back to back on a loaded day (96x96, M = 8, K = 100) by 5-13x per step and 6-13x
+//! for all object marginals; by instruction count (callgrind), 9.7 M against 1.2 M per step and
+//! 55 M against 7.5 M for the marginals, of which building the `GridMarginal`s
+//! (`GridMarginal::from_weights`) is now about a third. In 3D (M = 8, K = 100) the counts fall
+//! from 24.5 M to 4.9 M per step and from 473 M to 54 M for the marginals.
 //!
 //! In 3D (`mlmf_3d`: a 24x24x24 room, N = 13824, offset grid 47^3, a 27-cell footprint, K =
 //! 100, the same day): a step costs 0.19 / 0.85 ms for M = 1 / 8 (the M = 8 samples spread over
