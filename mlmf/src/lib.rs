@@ -135,11 +135,15 @@
 //! Memory `O(M (N + K + |B|))`: per object, dense caches on the offset grid of
 //! `prod_k (2 n_k - 1)` displacements (`(2W - 1) x (2H - 1)` in 2D, about `8 N` in 3D), `Z_m`
 //! and an undo record of the footprint `B` (built only when there are objects); [`MeasurementMemoryFilter::memory_bytes`] reports it, and
-//! [`MlmfConfig::memory_budget`] bounds it before anything is allocated. A step costs
-//! `O(M N |B|)` (`|B| = (2r + 1)^D`); the agent marginal `O(M N)`; object marginals
-//! `O(N min(|supp W|, |S|))` or `O(P log P)` by FFT (`P ~ 2^D N`). Start cells whose posterior
-//! weight is below `1e-16 / N` are skipped by the object correlations (a total-variation change
-//! below 1e-16).
+//! [`MlmfConfig::memory_budget`] bounds it before anything is allocated. Only the start cells
+//! still possible carry weight, and `Z_m` is kept at zero elsewhere, so the per-cell work stays
+//! in `L`, the smallest box holding them (at most `N` cells; a start known to a small box, or
+//! moves that rule starts out, keep it small): a step costs `O(M |L| |B|)` (`|B| = (2r + 1)^D`)
+//! plus `O(N)` for the move; the agent marginal `O(M |L| + N)`; object marginals
+//! `O(N |supp W|)` directly, `O(|S| |L|)` over the memory's support `S` (each touched offset
+//! shifts `W`, which lives in `L`), or `O(P log P)` by FFT (`P ~ 2^D N`), plus `O(N)` each to
+//! normalise. Start cells whose posterior weight is below `1e-16 / N` are skipped by the
+//! object correlations (a total-variation change below 1e-16).
 //!
 //! Measured (criterion, the workspace's `benches/mlmf.rs`, one core of the
 //! 2-core reference machine, radius-1 sensor with `p_detect = 0.9`, `p_false = 0.02`, seeded
@@ -160,7 +164,13 @@
 //! per-object cost of the marginals rises slowly with M. The table is from the 2D-only code; the
 //! dimension-generic code, timed back to back with it on a later, slower day (96x96, K = 100),
 //! took 0.10 / 0.38 ms per step for M = 1 / 8 (against 0.15 / 0.45 ms) and 0.33 / 3.05 ms for
-//! all object marginals (against 0.29 / 2.81 ms).
+//! all object marginals (against 0.29 / 2.81 ms). Now that the per-cell work on `Z`, `w` and
+//! `W_m` stays in the box of live start cells (`|L|` = 460 of the 9216 cells there), that code
+//! is beaten back to back on a loaded day (96x96, M = 8, K = 100) by 5-13x per step and 6-13x
+//! for all object marginals; by instruction count (callgrind), 9.7 M against 1.2 M per step and
+//! 55 M against 7.5 M for the marginals, of which building the `GridMarginal`s
+//! (`GridMarginal::from_weights`) is now about a third. In 3D (M = 8, K = 100) the counts fall
+//! from 24.5 M to 4.9 M per step and from 473 M to 54 M for the marginals.
 //!
 //! In 3D (`mlmf_3d`: a 24x24x24 room, N = 13824, offset grid 47^3, a 27-cell footprint, K =
 //! 100, the same day): a step costs 0.19 / 0.85 ms for M = 1 / 8 (the M = 8 samples spread over
@@ -169,10 +179,11 @@
 //!
 //! With the `serde` feature, [`MeasurementMemoryFilter`] serialises its state (every branch's
 //! memories, scales and weights, the pruned mass) and restores it bit for bit through
-//! `haptic_core::checkpoint`; the caches that are functions of the memory, the undo records and
-//! the scratch are rebuilt on load.
+//! `haptic_core::checkpoint`; the caches that are functions of the memory, the undo records,
+//! the scratch and the regions that bound the per-cell work are rebuilt on load.
 mod correlate;
 mod exact;
+mod kernels;
 mod memory;
 
 use haptic_core::{
@@ -373,6 +384,15 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
 
     /// Mixture over branches of the object masses (`only`: just that object, the rest empty).
     fn mix_objects(&self, how: Correlation, only: Option<usize>) -> Vec<Vec<f64>> {
+        if let [b] = self.branches.as_slice() {
+            // One branch: its masses, weighed in place (`0 + w v`, as the sum below).
+            let w = self.weights()[0];
+            let mut out = b.exact.object_masses(how, &self.correlator, only);
+            for v in out.iter_mut().flatten() {
+                *v = 0.0 + w * *v;
+            }
+            return out;
+        }
         let n = self.grid.len();
         let mut out: Vec<Vec<f64>> = (0..self.num_objects())
             .map(|m| {

@@ -271,6 +271,7 @@ impl Object {
             self.log_prior = s.prior.iter().map(|p| p.ln()).collect();
         }
         self.prior = s.prior.into_owned();
+        self.prior_max = self.prior.iter().copied().fold(0.0, f64::max);
         self.log_const = s.log_const;
         self.scale = s.scale;
         self.z = s.z.into_owned();
@@ -328,6 +329,12 @@ impl<const D: usize> Exact<D> {
         self.v = s.v.into_owned();
         self.v_scale = s.v_scale;
         self.live = s.live.into_owned();
+        // Regions are caches: the live one from `live`, the `Z` ones the whole grid.
+        self.live_box = crate::memory::support_region(self.grid, &self.live);
+        let full = crate::memory::full_region(self.grid);
+        self.z_boxes.fill([full.clone(), full.clone()]);
+        self.w_boxes = [full.clone(), full.clone()];
+        self.feasible = full;
         self.w = s.w.into_owned();
         self.w_scale = s.w_scale;
         self.w_total = s.w_total;
