@@ -585,6 +585,19 @@ impl<const D: usize> GridMarginal<D> {
                 found: weights.len(),
             });
         }
+        // The common case in three vectorised passes: the weights' smallest, largest and sum
+        // (which is NaN or infinite if a weight is), their sum over the largest, the scaling.
+        let (smallest, max, sum) = lane_stats(&weights);
+        if smallest >= 0.0 && sum.is_finite() && max >= f64::MIN_POSITIVE {
+            let inv = 1.0 / max;
+            let total = lane_sum_scaled(&weights, inv);
+            let scale = inv / total;
+            weights.iter_mut().for_each(|w| *w *= scale);
+            return Ok(GridMarginal {
+                grid,
+                mass: weights,
+            });
+        }
         if let Some((index, &value)) = weights
             .iter()
             .enumerate()
@@ -790,6 +803,43 @@ impl GridMarginal<3> {
             mass: m,
         }
     }
+}
+
+/// The smallest, the largest (NaN passed over) and the sum of `values`, four lanes at a time.
+fn lane_stats(values: &[f64]) -> (f64, f64, f64) {
+    use wide::f64x4;
+    let (chunks, tail) = values.as_chunks::<4>();
+    let inf = f64::INFINITY;
+    let (mut lo, mut hi, mut sum) = (f64x4::splat(inf), f64x4::splat(-inf), f64x4::ZERO);
+    for c in chunks {
+        let v = f64x4::new(*c);
+        lo = v.fast_min(lo);
+        hi = v.fast_max(hi);
+        sum += v;
+    }
+    let (lo, hi, sum) = (lo.to_array(), hi.to_array(), sum.to_array());
+    let mut out = (
+        lo.into_iter().fold(inf, f64::min),
+        hi.into_iter().fold(-inf, f64::max),
+        (sum[0] + sum[1]) + (sum[2] + sum[3]),
+    );
+    for &v in tail {
+        out = (out.0.min(v), out.1.max(v), out.2 + v);
+    }
+    out
+}
+
+/// The sum of `values[i] * scale`, four lanes at a time.
+fn lane_sum_scaled(values: &[f64], scale: f64) -> f64 {
+    use wide::f64x4;
+    let (chunks, tail) = values.as_chunks::<4>();
+    let (k, mut sum) = (f64x4::splat(scale), f64x4::ZERO);
+    for c in chunks {
+        sum += f64x4::new(*c) * k;
+    }
+    let s = sum.to_array();
+    tail.iter()
+        .fold((s[0] + s[1]) + (s[2] + s[3]), |acc, &v| acc + v * scale)
 }
 
 /// Index of the largest value (the first among ties; 0 for an empty slice). NaN values are
