@@ -314,40 +314,59 @@ pub fn flush_subnormal(v: f64) -> f64 {
 /// Shannon entropy in nats of a probability vector (terms with `p == 0` contribute 0, and so
 /// do subnormal `p`, whose terms are below `1e-305`).
 ///
-/// Four lanes at a time with a vectorised logarithm (fdlibm's, within an ulp of
-/// `f64::ln`), the lanes summed in a fixed order: the same result on every target.
+/// The terms `p ln p` are formed a block at a time with fdlibm's logarithm (within an ulp of
+/// `f64::ln`) in a loop the compiler vectorises, at the widest vectors the CPU has (runtime
+/// dispatch), and summed in [`LANES`] running sums combined in a fixed order: the same bits on
+/// every target.
 pub fn entropy(p: &[f64]) -> f64 {
-    use wide::f64x4;
-    let (zero, normal) = (f64x4::ZERO, f64x4::splat(f64::MIN_POSITIVE));
-    let mut acc = [zero; 2];
-    let (chunks, tail) = p.as_chunks::<8>();
-    for c in chunks {
-        for (j, half) in c.chunks_exact(4).enumerate() {
-            let v = f64x4::new(half.try_into().unwrap_or([0.0; 4]));
-            // ln(0) is -inf and 0 * -inf NaN: masses out of the normal range are replaced by 1
-            // (ln 1 = 0), and their terms by 0.
-            let kept = v.simd_ge(normal);
-            let l = ln_lanes(kept.select(v, f64x4::ONE));
-            acc[j] += kept.select(v * l, zero);
-        }
-    }
-    let lanes = (acc[0] + acc[1]).to_array();
-    let tail: f64 = tail
-        .iter()
-        .filter(|&&p| p >= f64::MIN_POSITIVE)
-        .map(|&p| p * p.ln())
-        .sum();
-    let h = -(((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + tail);
     // A point mass whose value rounds to just above 1 would give -0.0 or -1e-17.
-    h.max(0.0)
+    (-sum_p_ln_p(p)).max(0.0)
 }
 
-/// The natural logarithm of four positive normal numbers (finite, at least
-/// `f64::MIN_POSITIVE`), as in fdlibm's `e_log.c`: `x = 2^k (1 + f)` with `1 + f` in
-/// `[sqrt(2)/2, sqrt(2))`, `ln(1 + f) = 2s + s R(s^2)` for `s = f / (2 + f)` and a minimax
-/// polynomial `R`, and `k ln 2` in two parts. Error below 1 ulp.
-fn ln_lanes(x: wide::f64x4) -> wide::f64x4 {
-    use wide::{f64x4, u64x4};
+/// The number of running sums of [`sum_p_ln_p`].
+const LANES: usize = 32;
+
+/// `sum p ln p` over the normal `p` ([`entropy`]).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512dq", "x86_64+avx2+fma",))]
+fn sum_p_ln_p(p: &[f64]) -> f64 {
+    const BLOCK: usize = 8 * LANES;
+    let mut terms = [0.0; BLOCK];
+    let mut s = [0.0; LANES];
+    for block in p.chunks(BLOCK) {
+        let t = &mut terms[..block.len()];
+        for (t, &v) in t.iter_mut().zip(block) {
+            // ln(0) is -inf and 0 * -inf NaN: masses out of the normal range are replaced by 1
+            // (ln 1 = 0), and their terms by 0.
+            let kept = v >= f64::MIN_POSITIVE;
+            let l = ln_normal(if kept { v } else { 1.0 });
+            *t = if kept { v * l } else { 0.0 };
+        }
+        let mut chunks = t.chunks_exact(LANES);
+        for c in chunks.by_ref() {
+            for k in 0..LANES {
+                s[k] += c[k];
+            }
+        }
+        for (k, &x) in chunks.remainder().iter().enumerate() {
+            s[k] += x;
+        }
+    }
+    let mut half = LANES / 2;
+    while half > 0 {
+        for k in 0..half {
+            s[k] += s[k + half];
+        }
+        half /= 2;
+    }
+    s[0]
+}
+
+/// The natural logarithm of a positive normal number (finite, at least `f64::MIN_POSITIVE`),
+/// as in fdlibm's `e_log.c`: `x = 2^k (1 + f)` with `1 + f` in `[sqrt(2)/2, sqrt(2))`,
+/// `ln(1 + f) = 2s + s R(s^2)` for `s = f / (2 + f)` and a minimax polynomial `R`, and `k ln 2`
+/// in two parts. Error below 1 ulp. Branch-free, so that a loop over it vectorises.
+#[inline(always)]
+fn ln_normal(x: f64) -> f64 {
     const LG: [f64; 7] = [
         6.666_666_666_666_735e-1,
         3.999_999_999_940_942e-1,
@@ -360,25 +379,22 @@ fn ln_lanes(x: wide::f64x4) -> wide::f64x4 {
     const LN2_HI: f64 = 6.931_471_803_691_238e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
     const TWO_52: f64 = 4_503_599_627_370_496.0;
-    let splat = f64x4::splat;
-    let bits: u64x4 = bytemuck::cast(x);
+    let bits = x.to_bits();
     // The biased exponent as a double: its bits under those of 2^52, minus 2^52 and the bias.
-    let biased: f64x4 = bytemuck::cast((bits >> 52) | u64x4::splat(TWO_52.to_bits()));
-    let k = biased - splat(TWO_52 + 1023.0);
-    let mantissa = (bits & u64x4::splat((1 << 52) - 1)) | u64x4::splat(1f64.to_bits());
-    let m: f64x4 = bytemuck::cast(mantissa);
-    let big = m.simd_gt(splat(std::f64::consts::SQRT_2));
-    let m = big.select(m * splat(0.5), m);
-    let k = big.select(k + f64x4::ONE, k);
-    let f = m - f64x4::ONE;
-    let hfsq = splat(0.5) * f * f;
-    let s = f / (splat(2.0) + f);
+    let k = f64::from_bits((bits >> 52) | TWO_52.to_bits()) - (TWO_52 + 1023.0);
+    let m = f64::from_bits((bits & ((1 << 52) - 1)) | 1f64.to_bits());
+    let big = m > std::f64::consts::SQRT_2;
+    let m = if big { m * 0.5 } else { m };
+    let k = if big { k + 1.0 } else { k };
+    let f = m - 1.0;
+    let hfsq = 0.5 * f * f;
+    let s = f / (2.0 + f);
     let z = s * s;
     let w = z * z;
-    let t1 = w * (splat(LG[1]) + w * (splat(LG[3]) + w * splat(LG[5])));
-    let t2 = z * (splat(LG[0]) + w * (splat(LG[2]) + w * (splat(LG[4]) + w * splat(LG[6]))));
+    let t1 = w * (LG[1] + w * (LG[3] + w * LG[5]));
+    let t2 = z * (LG[0] + w * (LG[2] + w * (LG[4] + w * LG[6])));
     let r = t2 + t1;
-    k * splat(LN2_HI) - ((hfsq - (s * (hfsq + r) + k * splat(LN2_LO))) - f)
+    k * LN2_HI - ((hfsq - (s * (hfsq + r) + k * LN2_LO)) - f)
 }
 
 #[cfg(test)]
@@ -428,14 +444,14 @@ mod tests {
                 1.999_999,
             ] {
                 let v = x * t;
-                let got = ln_lanes(wide::f64x4::splat(v)).to_array()[0];
+                let got = ln_normal(v);
                 let exact = v.ln();
                 let ulp = f64::EPSILON * exact.abs().max(f64::MIN_POSITIVE);
                 worst = worst.max((got - exact).abs() / ulp);
             }
             x *= 2.0;
         }
-        assert_eq!(ln_lanes(wide::f64x4::ONE).to_array(), [0.0; 4]);
+        assert_eq!(ln_normal(1.0), 0.0);
         assert!(worst <= 1.0, "worst error {worst} ulp");
     }
 
