@@ -244,58 +244,67 @@ fn any_product_lost(mass: &[f64], likelihood: &[f64], out: &[f64]) -> bool {
 /// sum that is not finite, flags a likelihood that may be negative, NaN or infinite
 /// (`0 * NaN` and `0 * inf` are NaN).
 ///
-/// Written with explicit four-lane vectors, two accumulators each: the sum's order, and with
-/// it the result, is fixed whatever the target. The minima use `fast_min`, one instruction,
-/// which may skip a NaN; the sum catches those.
+/// A block at a time: the products in a plain loop, then the sum and the minima in [`LANES`]
+/// running lanes, combined in a fixed order, so every target gives the same bits; dispatched
+/// to the CPU's widest vectors. The minima are comparisons, not `f64::min`, so that each is one
+/// vector instruction (a NaN may pass them; the sum catches it).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512dq", "x86_64+avx2+fma",))]
 fn weigh_linear(mass: &[f64], out: &mut [f64], likelihood: &[f64]) -> (f64, f64, f64) {
-    use wide::f64x4;
-    let (zero, inf) = (f64x4::ZERO, f64x4::splat(f64::INFINITY));
-    let (mut s, mut m, mut q) = ([zero; 2], [inf; 2], [inf; 2]);
-    let (oc, o_tail) = out.as_chunks_mut::<8>();
-    let (pc, p_tail) = mass.as_chunks::<8>();
-    let (lc, l_tail) = likelihood.as_chunks::<8>();
-    for ((o, p), l) in oc.iter_mut().zip(pc).zip(lc) {
-        let (o0, o1) = o.split_at_mut(4);
-        for (j, (o, (p, l))) in [(o0, (&p[..4], &l[..4])), (o1, (&p[4..], &l[4..]))]
-            .into_iter()
-            .enumerate()
-        {
-            let p = f64x4::new(p.try_into().unwrap_or([0.0; 4]));
-            let l = f64x4::new(l.try_into().unwrap_or([0.0; 4]));
-            let v = p * l;
-            o.copy_from_slice(&v.to_array());
-            s[j] += v;
-            m[j] = m[j].fast_min(l);
-            q[j] = q[j].fast_min(v.simd_gt(zero).select(v, inf));
+    const BLOCK: usize = 8 * LANES;
+    let inf = f64::INFINITY;
+    let (mut s, mut m, mut q) = ([0.0; LANES], [inf; LANES], [inf; LANES]);
+    let blocks = out
+        .chunks_mut(BLOCK)
+        .zip(mass.chunks(BLOCK))
+        .zip(likelihood.chunks(BLOCK));
+    for ((o, p), l) in blocks {
+        for ((o, &p), &l) in o.iter_mut().zip(p).zip(l) {
+            *o = p * l;
+        }
+        let (vs, v_tail) = o.as_chunks::<LANES>();
+        let (ls, l_tail) = l.as_chunks::<LANES>();
+        for (v, l) in vs.iter().zip(ls) {
+            for k in 0..LANES {
+                s[k] += v[k];
+                m[k] = if l[k] < m[k] { l[k] } else { m[k] };
+                let positive = if v[k] > 0.0 { v[k] } else { inf };
+                q[k] = if positive < q[k] { positive } else { q[k] };
+            }
+        }
+        for (k, (&v, &l)) in v_tail.iter().zip(l_tail).enumerate() {
+            s[k] += v;
+            m[k] = if l < m[k] { l } else { m[k] };
+            q[k] = if v > 0.0 && v < q[k] { v } else { q[k] };
         }
     }
-    let mut z = (s[0] + s[1]).to_array();
-    let mut lmin = m[0].fast_min(m[1]).to_array();
-    let mut qmin = q[0].fast_min(q[1]).to_array();
-    for ((o, &p), &l) in o_tail.iter_mut().zip(p_tail).zip(l_tail) {
-        *o = p * l;
-        z[0] += *o;
-        lmin[0] = lmin[0].min(l);
-        if *o > 0.0 {
-            qmin[0] = qmin[0].min(*o);
+    let mut half = LANES / 2;
+    while half > 0 {
+        for k in 0..half {
+            s[k] += s[k + half];
+            m[k] = m[k].min(m[k + half]);
+            q[k] = q[k].min(q[k + half]);
         }
+        half /= 2;
     }
-    let min = |a: [f64; 4]| a.into_iter().fold(f64::INFINITY, f64::min);
-    ((z[0] + z[1]) + (z[2] + z[3]), min(lmin), min(qmin))
+    (s[0], m[0], q[0])
 }
 
 /// Divides `values` by their normaliser `z` (finite and positive): by one multiplication with
 /// `1 / z` when that is finite, else by a division per value, so a subnormal `z` still gives
 /// the exact quotients. Quotients below the normal range of `f64` become zero
 /// ([`flush_subnormal`]): a normalised belief holds no subnormal numbers.
+// Dispatched to the CPU's widest vectors: the same operations, so the same bits everywhere.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512dq", "x86_64+avx2+fma",))]
 pub fn divide_by_normaliser(values: &mut [f64], z: f64) {
     let inv = 1.0 / z;
     if inv.is_finite() {
-        values
-            .iter_mut()
-            .for_each(|v| *v = flush_subnormal(*v * inv));
+        for v in values.iter_mut() {
+            *v = flush_subnormal(*v * inv);
+        }
     } else {
-        values.iter_mut().for_each(|v| *v = flush_subnormal(*v / z));
+        for v in values.iter_mut() {
+            *v = flush_subnormal(*v / z);
+        }
     }
 }
 

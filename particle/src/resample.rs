@@ -177,6 +177,22 @@ impl Resampler for Systematic {
     }
 }
 
+/// The sum of `values` in eight running sums combined in a fixed order (no chain of
+/// dependent additions as long as the slice).
+fn lane_sum(values: &[f64]) -> f64 {
+    let mut s = [0.0; 8];
+    let (chunks, tail) = values.as_chunks::<8>();
+    for c in chunks {
+        for k in 0..8 {
+            s[k] += c[k];
+        }
+    }
+    for (k, &v) in tail.iter().enumerate() {
+        s[k] += v;
+    }
+    ((s[0] + s[4]) + (s[2] + s[6])) + ((s[1] + s[5]) + (s[3] + s[7]))
+}
+
 /// [`Systematic`] resampling over fixed chunks of `chunk` weights, in parallel with the
 /// `rayon` feature: the cumulative weight at the start of each chunk comes from the chunks'
 /// sums, added in order, and every chunk then fills its own run of `out`. The chunks do not
@@ -204,7 +220,7 @@ pub(crate) fn systematic_chunked<T, R>(
     let chunk = chunk.max(1);
     let (scale, top) = (n as f64 / total, n as i64);
     let slot = |cum: f64| ((cum * scale + v) as i64).clamp(0, top) as usize;
-    let sums: Vec<f64> = used.chunks(chunk).map(|c| c.iter().sum()).collect();
+    let sums: Vec<f64> = used.chunks(chunk).map(lane_sum).collect();
     // Each chunk's cumulative start and its run of output slots; the last run ends at `n`.
     let mut jobs = Vec::with_capacity(sums.len());
     let (mut rest, mut start, mut first) = (&mut out[..], 0.0, 0);
@@ -225,11 +241,21 @@ pub(crate) fn systematic_chunked<T, R>(
             if w > 0.0 {
                 kept = k;
             }
-            let e = slot(cum).saturating_sub(first).min(run.len());
-            if e > s {
-                run[s..e].fill(item(base + k));
-                s = e;
+            let e = slot(cum).saturating_sub(first).min(run.len()).max(s);
+            // As in `Systematic::fill`: the first two slots written unconditionally (a slot
+            // past `e` is overwritten by the next particle or the rest of the run), so most
+            // particles cost no call and no branch on their count.
+            let x = item(base + k);
+            if s + 1 < run.len() {
+                run[s] = x;
+                run[s + 1] = x;
+            } else if s < run.len() {
+                run[s] = x;
             }
+            if e > s + 2 {
+                run[s + 2..e].fill(x);
+            }
+            s = e;
         }
         // Rounding between the chunk's own running sum and the chunks' sums: the rest of the
         // run goes to its last particle with weight.

@@ -2,7 +2,6 @@
 
 use std::sync::Arc;
 
-use haptic_core::logspace::flush_subnormal;
 use haptic_core::{Error, Result};
 use multiversion::multiversion;
 use multiversion::target::target_cfg_f;
@@ -785,21 +784,6 @@ fn slabs(
             &mut scratch.terms,
             fused,
         );
-    }
-}
-
-/// [`haptic_core::logspace::divide_by_normaliser`], the same operations in the same order
-/// (so the same bits), dispatched as [`apply_separable`]: the motion update's second pass over
-/// the grid.
-#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx512bw", "x86_64+avx2+fma"))]
-pub fn divide_by_normaliser(values: &mut [f64], z: f64) {
-    let inv = 1.0 / z;
-    if inv.is_finite() {
-        values
-            .iter_mut()
-            .for_each(|v| *v = flush_subnormal(*v * inv));
-    } else {
-        values.iter_mut().for_each(|v| *v = flush_subnormal(*v / z));
     }
 }
 

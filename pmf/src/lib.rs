@@ -362,7 +362,7 @@ impl<const D: usize> PointMassFilter<D> {
         if !(z > 0.0 && z.is_finite()) {
             return Err(Error::ZeroEvidence { during });
         }
-        kernel::divide_by_normaliser(&mut self.scratch, z);
+        haptic_core::logspace::divide_by_normaliser(&mut self.scratch, z);
         self.prune_and_swap(z.ln() + log_scale);
         Ok(())
     }
