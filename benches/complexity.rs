@@ -56,7 +56,7 @@ fn pmf_direct_vs_fft(c: &mut Criterion) {
     let side = 256;
     let grid = Grid2::new(side, side).expect("grid");
     let prior = GridMarginal::from_weights(grid, field(side, 1e-3, (0.5, 0.5))).expect("prior");
-    for sigma in [1.0f64, 2.0, 4.0, 8.0, 16.0] {
+    for sigma in [1.0f64, 2.0, 4.0, 8.0, 16.0, 24.0, 32.0] {
         // Taps per axis: the Gaussian's 4-sigma support plus the interpolation's one.
         let taps = 2 * (4.0 * sigma).ceil() as usize + 2;
         for (name, fft_taps) in [("direct", usize::MAX), ("fft", 0)] {

@@ -666,12 +666,12 @@ fn scaling(dir: &Path, a: &Args) -> Res {
         ("grid cells (log10)", "cells per second (log10)"),
         &[
             (
-                Mark::Circle(support::colour(0.2)),
+                Mark::Circle(support::colour(0.55)),
                 "histogram update",
                 &t1[..],
             ),
             (
-                Mark::Triangle(support::colour(0.8)),
+                Mark::Triangle(support::colour(0.9)),
                 "point-mass motion",
                 &t2,
             ),
@@ -682,9 +682,9 @@ fn scaling(dir: &Path, a: &Args) -> Res {
         "Cost of a step and all marginals, 8 x 8 room",
         ("objects", "seconds per step (log10)"),
         &[
-            (Mark::Circle(support::colour(0.2)), "MLMF", &mlmf_cost[..]),
+            (Mark::Circle(support::colour(0.55)), "MLMF", &mlmf_cost[..]),
             (
-                Mark::Cross(support::colour(0.8)),
+                Mark::Cross(support::colour(0.9)),
                 "joint histogram",
                 &joint_cost,
             ),

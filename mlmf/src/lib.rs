@@ -145,37 +145,15 @@
 //! normalise. Start cells whose posterior weight is below `1e-16 / N` are skipped by the
 //! object correlations (a total-variation change below 1e-16).
 //!
-//! Measured (criterion, the workspace's `benches/mlmf.rs`, one core of the
-//! 2-core reference machine, radius-1 sensor with `p_detect = 0.9`, `p_false = 0.02`, seeded
-//! random-walk histories):
-//!
-//! | 96x96 grid | step (move, readings, agent marginal) | all object marginals |
-//! |---|---|---|
-//! | M = 1, K = 10 / 100 / 1000 | 0.12 / 0.12 / 0.16 ms | 0.13 / 0.26 / 0.27 ms |
-//! | M = 4 | 0.22 / 0.21 / 0.25 ms | 0.59 / 1.09 / 0.87 ms |
-//! | M = 8 | 0.38 / 0.38 / 0.39 ms | 1.06 / 2.43 / 1.74 ms |
-//! | M = 16 | 0.64 / 0.90 / 0.72 ms | 2.37 / 5.64 / 4.68 ms |
-//! | M = 32 | 1.43 / 1.25 / 1.64 ms | 5.38 / 15.1 / 10.6 ms |
-//!
-//! One step plus every marginal against the joint histogram: N = 25, M = 3: 4.8 µs vs 2.2 ms;
-//! N = 100, M = 2: 11 µs vs 4.3 ms; N = 400, M = 1: 17 µs vs 0.64 ms; N = 400, M = 3 (a 205 GB
-//! joint table): 38 µs. Per object the state is about 1.7 MB on a 96x96 grid (dense caches on
-//! the offset grid), so beyond a few objects it outgrows the core's 2 MiB L2, which is why the
-//! per-object cost of the marginals rises slowly with M. The table is from the 2D-only code; the
-//! dimension-generic code, timed back to back with it on a later, slower day (96x96, K = 100),
-//! took 0.10 / 0.38 ms per step for M = 1 / 8 (against 0.15 / 0.45 ms) and 0.33 / 3.05 ms for
-//! all object marginals (against 0.29 / 2.81 ms). Now that the per-cell work on `Z`, `w` and
-//! `W_m` stays in the box of live start cells (`|L|` = 460 of the 9216 cells there), that code
-//! is beaten back to back on a loaded day (96x96, M = 8, K = 100) by 5-13x per step and 6-13x
-//! for all object marginals; by instruction count (callgrind), 9.7 M against 1.2 M per step and
-//! 55 M against 7.5 M for the marginals, of which building the `GridMarginal`s
-//! (`GridMarginal::from_weights`) is now about a third. In 3D (M = 8, K = 100) the counts fall
-//! from 24.5 M to 4.9 M per step and from 473 M to 54 M for the marginals.
-//!
-//! In 3D (`mlmf_3d`: a 24x24x24 room, N = 13824, offset grid 47^3, a 27-cell footprint, K =
-//! 100, the same day): a step costs 0.19 / 0.85 ms for M = 1 / 8 (the M = 8 samples spread over
-//! 0.6-1.3 ms), all object marginals 3.4 / 29 ms; the FFT over three axes takes over when the
-//! weighted start cells and the memory's support are both large.
+//! Measured on one core of the 2-core reference machine (96x96 grid, 8 objects, radius-1
+//! sensor with `p_detect = 0.9`, `p_false = 0.02`, after a 100-step seeded random walk; the
+//! workspace's `bench_report` example): a step (move, readings, agent marginal) takes about
+//! 0.06 ms and all eight object marginals about 0.5 ms, where the live start cells are 460 of
+//! the 9216. The workspace's `docs/benchmarks.md` has the numbers of one run and the cost
+//! against the number of objects beside the joint histogram, and `benches/mlmf.rs` and
+//! `benches/complexity.rs` time the filter over grid sizes, objects and history lengths. Per
+//! object the state is about 1.7 MB on a 96x96 grid (dense caches on the offset grid). The hot
+//! loops run on the widest vectors the CPU has (runtime dispatch, the same bits everywhere).
 //!
 //! With the `serde` feature, [`MeasurementMemoryFilter`] serialises its state (every branch's
 //! memories, scales and weights, the pruned mass) and restores it bit for bit through

@@ -95,15 +95,13 @@
 //! The grids sit on 64-byte boundaries, so that the vector loads and stores are whole cache
 //! lines.
 //!
-//! Measured on one core of a shared two-core Xeon with AVX-512, per `predict` (medians of
-//! single calls, the filter's periodic restart left out), shift (-0.6, 1.35) cells and sigma
-//! 1.5 cells (14 taps per axis), zero boundary: 0.13-0.15 / 0.57-0.78 / 2.5-3.1 ms on
-//! 256² / 512² / 1024² grids, against 0.24-0.28 / 1.04-1.47 / 4.6-7.0 ms for the baseline-only
-//! build of the same passes run back to back. A plain C pass (gcc `-O3 -march=native`, FMA,
-//! 13 taps, no renormalisation) took 0.09 / 0.47 / 2.25 ms on a quiet core in the same
-//! session. In 3D (shift (0.4, -0.7, 1.2) cells, same blur), 0.55-0.63 ms on 50³ and
-//! 3.6-3.9 ms on 100³ (0.58-0.86 / 4.7-7.3 ms baseline-only), 15x or more faster than
-//! `scipy.ndimage.shift` + `gaussian_filter` (9.6 / 93 ms at best in the same session).
+//! Measured on one core of the 2-core reference machine (Xeon with AVX-512), per `predict`,
+//! shift (-0.6, 1.35) cells and sigma 1.5 cells (14 taps per axis), zero boundary, evidence
+//! and renormalisation included: 0.13 / 0.58 / 2.65 ms on 256² / 512² / 1024² grids, 16-17x
+//! faster than `scipy.ndimage.shift` + `gaussian_filter` and 1.2-1.75x a plain C loop built
+//! with `-march=native` in the same run; in 3D (shift (0.4, -0.7, 1.2) cells, same blur)
+//! 0.58 / 3.8 ms on 50³ / 100³, 12-16x faster than scipy. The workspace's
+//! `docs/benchmarks.md` has the whole run.
 //!
 //! With the `serde` feature, [`PointMassFilter`] serialises its state (frame, configuration,
 //! mass, log evidence) and restores it bit for bit through `haptic_core::checkpoint`; the
