@@ -325,7 +325,7 @@ pub fn flush_subnormal(v: f64) -> f64 {
 ///
 /// The terms `p ln p` are formed a block at a time with fdlibm's logarithm (within an ulp of
 /// `f64::ln`) in a loop the compiler vectorises, at the widest vectors the CPU has (runtime
-/// dispatch), and summed in [`LANES`] running sums combined in a fixed order: the same bits on
+/// dispatch), and summed in 32 running sums combined in a fixed order: the same bits on
 /// every target.
 pub fn entropy(p: &[f64]) -> f64 {
     // A point mass whose value rounds to just above 1 would give -0.0 or -1e-17.
