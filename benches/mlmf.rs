@@ -14,98 +14,17 @@
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use haptic::mlmf::MeasurementMemoryFilter;
 use haptic::prelude::*;
-use rand::{RngExt, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
 
-struct Sim<const D: usize> {
-    grid: Grid<D>,
-    sensor: ContactSensor,
-    agent: Cell<D>,
-    objects: Vec<Cell<D>>,
-    rng: ChaCha8Rng,
-}
+mod walk;
+use walk::Walk;
 
-impl<const D: usize> Sim<D> {
-    fn new(grid: Grid<D>, m: usize, seed: u64) -> Self {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let dims = grid.dims();
-        let agent = Cell(std::array::from_fn(|k| {
-            rng.random_range(0..dims[k].min(24))
-        }));
-        let objects = (0..m)
-            .map(|_| Cell(std::array::from_fn(|k| rng.random_range(0..dims[k]))))
-            .collect();
-        let sensor = ContactSensor::new(1, 0.9, 0.02).expect("sensor");
-        Sim {
-            grid,
-            sensor,
-            agent,
-            objects,
-            rng,
-        }
-    }
-
-    fn priors(&self) -> (GridMarginal<D>, Vec<GridMarginal<D>>) {
-        let hi = Cell(self.grid.dims().map(|n| n.min(24) - 1));
-        let agent = GridMarginal::uniform_box(self.grid, Cell([0; D]), hi).expect("box");
-        (
-            agent,
-            vec![GridMarginal::uniform(self.grid); self.objects.len()],
-        )
-    }
-
-    /// One step of a random walk: the measured move and the readings after it.
-    fn step(&mut self) -> (GridMove<D>, Reading<D>) {
-        let delta = loop {
-            let d: [i64; D] = std::array::from_fn(|_| self.rng.random_range(-1i64..=1));
-            if d != [0; D] && self.grid.offset(self.agent, d).is_some() {
-                break d;
-            }
-        };
-        self.agent = self.grid.offset(self.agent, delta).expect("inside");
-        let contacts = self
-            .objects
-            .iter()
-            .map(|&o| {
-                let p = if self.sensor.in_contact(self.agent, o) {
-                    self.sensor.p_detect()
-                } else {
-                    self.sensor.p_false()
-                };
-                Some(self.rng.random_bool(p))
-            })
-            .collect();
-        let mut walls = WallReadings::NONE;
-        for w in Wall::all(D) {
-            walls.set(w, Some(self.grid.touches(self.agent, w)));
-        }
-        (GridMove::by(delta), Reading { contacts, walls })
-    }
-
-    fn drive<F>(&mut self, f: &mut F, steps: usize)
-    where
-        F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>>,
-    {
-        for _ in 0..steps {
-            let (mv, r) = self.step();
-            f.predict(&mv).expect("move");
-            f.update(&r).expect("reading");
-        }
-    }
-}
-
-/// A step that keeps the displacement set fixed: there and back again, with the last reading.
+/// [`walk::back_and_forth`], which the benches expect to succeed.
 fn back_and_forth<const D: usize, F>(f: &mut F, sign: &mut i64, m: usize)
 where
     F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>>,
 {
-    *sign = -*sign;
-    let mut d = [0; D];
-    d[0] = *sign;
-    f.predict(&GridMove::by(d)).expect("move");
-    f.update(&Reading::contacts(vec![Some(false); m]))
-        .expect("reading");
+    walk::back_and_forth(f, sign, m).expect("step");
 }
 
 fn mlmf_vs_joint(c: &mut Criterion) {
@@ -115,11 +34,11 @@ fn mlmf_vs_joint(c: &mut Criterion) {
         let grid = Grid2::new(side, side).expect("grid");
         for m in 1..=3 {
             let id = format!("N{}_M{m}", grid.len());
-            let mut sim = Sim::new(grid, m, 11);
-            let (agent, objects) = sim.priors();
+            let mut sim = Walk::new(grid, m, 11).expect("walk");
+            let (agent, objects) = sim.priors().expect("priors");
             let mut mlmf = MeasurementMemoryFilter::new(agent.clone(), objects.clone(), sim.sensor)
                 .expect("mlmf");
-            sim.drive(&mut mlmf, 20);
+            sim.drive(&mut mlmf, 20).expect("history");
             let mut sign = 1;
             g.bench_function(BenchmarkId::new("mlmf", &id), |b| {
                 b.iter(|| {
@@ -131,9 +50,9 @@ fn mlmf_vs_joint(c: &mut Criterion) {
                 })
             });
             if JointHistogram::<2>::required_cells(grid.len(), m) <= 20_000_000 {
-                let mut sim = Sim::new(grid, m, 11);
+                let mut sim = Walk::new(grid, m, 11).expect("walk");
                 let mut joint = JointHistogram::new(agent, objects, sim.sensor).expect("joint");
-                sim.drive(&mut joint, 20);
+                sim.drive(&mut joint, 20).expect("history");
                 g.bench_function(BenchmarkId::new("joint", &id), |b| {
                     b.iter(|| {
                         back_and_forth(&mut joint, &mut sign, m);
@@ -151,10 +70,10 @@ fn scaling<const D: usize>(c: &mut Criterion, name: &str, grid: Grid<D>, ms: &[u
     g.sample_size(20);
     for &m in ms {
         for history in [10usize, 100, 1000] {
-            let mut sim = Sim::new(grid, m, 5);
-            let (agent, objects) = sim.priors();
+            let mut sim = Walk::new(grid, m, 5).expect("walk");
+            let (agent, objects) = sim.priors().expect("priors");
             let mut f = MeasurementMemoryFilter::new(agent, objects, sim.sensor).expect("mlmf");
-            sim.drive(&mut f, history);
+            sim.drive(&mut f, history).expect("history");
             let id = format!("M{m}_K{history}");
             let mut sign = 1;
             g.bench_function(BenchmarkId::new("step", &id), |b| {

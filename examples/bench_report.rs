@@ -45,7 +45,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use haptic::core::nalgebra::{DMatrix, DVector};
-use haptic::core::{Grid, GridFrame, GridMarginal, Point, Point2, Vector, Vector2, Vector3};
+use haptic::core::{GridFrame, GridMarginal, Point, Point2, Vector, Vector2, Vector3};
 use haptic::mlmf::MeasurementMemoryFilter;
 use haptic::particle::{ParticleConfig, ParticleFilter, Scheme};
 use haptic::pmf::{PmfConfig, PointMassFilter};
@@ -60,6 +60,9 @@ use rand_chacha::ChaCha8Rng;
 
 mod support;
 use support::figure::{Figure, Mark, Panel};
+#[path = "../benches/walk.rs"]
+mod walk;
+use walk::{Walk, back_and_forth};
 
 type Res<T = ()> = Result<T, Box<dyn StdError>>;
 
@@ -235,94 +238,6 @@ fn t3_particle_step(m: usize, a: &Args) -> Res<(f64, f64)> {
         a.samples,
         a.min_sample_ms * 1e-3,
     )
-}
-
-/// A simulated agent on a random walk among objects, reading them with the sensor model.
-struct Walk<const D: usize> {
-    grid: Grid<D>,
-    sensor: ContactSensor,
-    agent: Cell<D>,
-    objects: Vec<Cell<D>>,
-    rng: ChaCha8Rng,
-}
-
-impl<const D: usize> Walk<D> {
-    fn new(grid: Grid<D>, m: usize, seed: u64) -> Res<Self> {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let dims = grid.dims();
-        let agent = Cell(std::array::from_fn(|k| {
-            rng.random_range(0..dims[k].min(24))
-        }));
-        let objects = (0..m)
-            .map(|_| Cell(std::array::from_fn(|k| rng.random_range(0..dims[k]))))
-            .collect();
-        let sensor = ContactSensor::new(1, 0.9, 0.02)?;
-        Ok(Walk {
-            grid,
-            sensor,
-            agent,
-            objects,
-            rng,
-        })
-    }
-
-    /// The agent's start known to a 24-cell box, the objects anywhere.
-    fn priors(&self) -> Res<(GridMarginal<D>, Vec<GridMarginal<D>>)> {
-        let hi = Cell(self.grid.dims().map(|n| n.min(24) - 1));
-        let agent = GridMarginal::uniform_box(self.grid, Cell([0; D]), hi)?;
-        Ok((
-            agent,
-            vec![GridMarginal::uniform(self.grid); self.objects.len()],
-        ))
-    }
-
-    /// Drives `f` along `steps` steps of the walk.
-    fn drive<F>(&mut self, f: &mut F, steps: usize) -> Res
-    where
-        F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>>,
-    {
-        for _ in 0..steps {
-            let delta = loop {
-                let d: [i64; D] = std::array::from_fn(|_| self.rng.random_range(-1i64..=1));
-                if d != [0; D] && self.grid.offset(self.agent, d).is_some() {
-                    break d;
-                }
-            };
-            self.agent = self.grid.offset(self.agent, delta).ok_or("off the grid")?;
-            let contacts = self
-                .objects
-                .iter()
-                .map(|&o| {
-                    let p = if self.sensor.in_contact(self.agent, o) {
-                        self.sensor.p_detect()
-                    } else {
-                        self.sensor.p_false()
-                    };
-                    Some(self.rng.random_bool(p))
-                })
-                .collect();
-            let mut walls = WallReadings::NONE;
-            for w in Wall::all(D) {
-                walls.set(w, Some(self.grid.touches(self.agent, w)));
-            }
-            f.predict(&GridMove::by(delta))?;
-            f.update(&Reading { contacts, walls })?;
-        }
-        Ok(())
-    }
-}
-
-/// A step that keeps the displacements seen fixed: there and back again, then a reading.
-fn back_and_forth<const D: usize, F>(f: &mut F, sign: &mut i64, m: usize) -> Res
-where
-    F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>>,
-{
-    *sign = -*sign;
-    let mut d = [0; D];
-    d[0] = *sign;
-    f.predict(&GridMove::by(d))?;
-    f.update(&Reading::contacts(vec![Some(false); m]))?;
-    Ok(())
 }
 
 fn mlmf(side: usize, objects: usize, steps: usize) -> Res<MeasurementMemoryFilter<2>> {

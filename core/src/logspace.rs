@@ -325,15 +325,45 @@ pub fn flush_subnormal(v: f64) -> f64 {
 ///
 /// The terms `p ln p` are formed a block at a time with fdlibm's logarithm (within an ulp of
 /// `f64::ln`) in a loop the compiler vectorises, at the widest vectors the CPU has (runtime
-/// dispatch), and summed in 32 running sums combined in a fixed order: the same bits on
-/// every target.
+/// dispatch), and summed in [`LANES`] running sums combined in a fixed order
+/// ([`add_to_lanes`]): the same bits on every target.
 pub fn entropy(p: &[f64]) -> f64 {
     // A point mass whose value rounds to just above 1 would give -0.0 or -1e-17.
     (-sum_p_ln_p(p)).max(0.0)
 }
 
-/// The number of running sums of [`sum_p_ln_p`].
-const LANES: usize = 32;
+/// The number of running sums of [`add_to_lanes`]: a few vectors of them at any width, so no
+/// long chain of dependent additions.
+pub const LANES: usize = 32;
+
+/// Adds `xs` to the running sums `s`, element `k` of every run of [`LANES`] to `s[k]`: a sum
+/// whose order does not depend on the vector width. Inlined, so that it vectorises at the
+/// width of the (dispatched) caller.
+#[inline(always)]
+pub fn add_to_lanes(s: &mut [f64; LANES], xs: &[f64]) {
+    let (chunks, tail) = xs.as_chunks::<LANES>();
+    for c in chunks {
+        for k in 0..LANES {
+            s[k] += c[k];
+        }
+    }
+    for (k, &x) in tail.iter().enumerate() {
+        s[k] += x;
+    }
+}
+
+/// The total of running sums ([`add_to_lanes`]), combined pairwise in a fixed order.
+#[inline(always)]
+pub fn sum_of_lanes(mut s: [f64; LANES]) -> f64 {
+    let mut half = LANES / 2;
+    while half > 0 {
+        for k in 0..half {
+            s[k] += s[k + half];
+        }
+        half /= 2;
+    }
+    s[0]
+}
 
 /// `sum p ln p` over the normal `p` ([`entropy`]).
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512dq", "x86_64+avx2+fma",))]
@@ -350,24 +380,9 @@ fn sum_p_ln_p(p: &[f64]) -> f64 {
             let l = ln_normal(if kept { v } else { 1.0 });
             *t = if kept { v * l } else { 0.0 };
         }
-        let mut chunks = t.chunks_exact(LANES);
-        for c in chunks.by_ref() {
-            for k in 0..LANES {
-                s[k] += c[k];
-            }
-        }
-        for (k, &x) in chunks.remainder().iter().enumerate() {
-            s[k] += x;
-        }
+        add_to_lanes(&mut s, t);
     }
-    let mut half = LANES / 2;
-    while half > 0 {
-        for k in 0..half {
-            s[k] += s[k + half];
-        }
-        half /= 2;
-    }
-    s[0]
+    sum_of_lanes(s)
 }
 
 /// The natural logarithm of a positive normal number (finite, at least `f64::MIN_POSITIVE`),

@@ -368,31 +368,13 @@ fn sum_pass<const N: usize>(
     }
 }
 
-/// The number of running sums of [`sum_lanes`].
-const LANES: usize = 32;
-
-/// The sum of a slice with [`LANES`] running sums (a few vectors of them, so no long chain of
-/// dependent additions at any vector width), combined in a fixed order.
+/// The sum of a slice in [`LANES`](haptic_core::logspace::LANES) running sums, combined in a
+/// fixed order (the same bits at any vector width).
 #[inline(always)]
 fn sum_lanes(xs: &[f64]) -> f64 {
-    let mut s = [0.0; LANES];
-    let mut chunks = xs.chunks_exact(LANES);
-    for c in chunks.by_ref() {
-        for k in 0..LANES {
-            s[k] += c[k];
-        }
-    }
-    for (k, &x) in chunks.remainder().iter().enumerate() {
-        s[k] += x;
-    }
-    let mut half = LANES / 2;
-    while half > 0 {
-        for k in 0..half {
-            s[k] += s[k + half];
-        }
-        half /= 2;
-    }
-    s[0]
+    let mut s = [0.0; haptic_core::logspace::LANES];
+    haptic_core::logspace::add_to_lanes(&mut s, xs);
+    haptic_core::logspace::sum_of_lanes(s)
 }
 
 /// Reusable buffers of [`apply_separable`], so that the pass allocates nothing once the filter
