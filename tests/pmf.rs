@@ -62,7 +62,9 @@ fn whole_cell_replay<const D: usize>(s: &Scenario<D>) -> Result<(), TestCaseErro
         if h.is_err() {
             break;
         }
-        prop_assert!(max_diff(pmf.mass(), hist.mass()) < 1e-15);
+        // The point-mass filter weighs walls through log-likelihoods (one `exp` per cell), the
+        // histogram in linear space: a few ulps apart, masses being at most 1.
+        prop_assert!(max_diff(pmf.mass(), hist.mass()) < 1e-14);
         prop_assert!((pmf.log_evidence() - hist.log_evidence()).abs() < 1e-12);
     }
     Ok(())

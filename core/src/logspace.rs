@@ -244,38 +244,33 @@ fn any_product_lost(mass: &[f64], likelihood: &[f64], out: &[f64]) -> bool {
 /// sum that is not finite, flags a likelihood that may be negative, NaN or infinite
 /// (`0 * NaN` and `0 * inf` are NaN).
 ///
-/// A block at a time: the products in a plain loop, then the sum and the minima in [`LANES`]
-/// running lanes, combined in a fixed order, so every target gives the same bits; dispatched
-/// to the CPU's widest vectors. The minima are comparisons, not `f64::min`, so that each is one
+/// In [`LANES`] running lanes (the products, their sum and the minima), combined in a fixed
+/// order, so every target gives the same bits; dispatched to the CPU's widest vectors. The minima are comparisons, not `f64::min`, so that each is one
 /// vector instruction (a NaN may pass them; the sum catches it).
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512dq", "x86_64+avx2+fma",))]
 fn weigh_linear(mass: &[f64], out: &mut [f64], likelihood: &[f64]) -> (f64, f64, f64) {
-    const BLOCK: usize = 8 * LANES;
     let inf = f64::INFINITY;
     let (mut s, mut m, mut q) = ([0.0; LANES], [inf; LANES], [inf; LANES]);
-    let blocks = out
-        .chunks_mut(BLOCK)
-        .zip(mass.chunks(BLOCK))
-        .zip(likelihood.chunks(BLOCK));
-    for ((o, p), l) in blocks {
-        for ((o, &p), &l) in o.iter_mut().zip(p).zip(l) {
-            *o = p * l;
-        }
-        let (vs, v_tail) = o.as_chunks::<LANES>();
-        let (ls, l_tail) = l.as_chunks::<LANES>();
-        for (v, l) in vs.iter().zip(ls) {
-            for k in 0..LANES {
-                s[k] += v[k];
-                m[k] = if l[k] < m[k] { l[k] } else { m[k] };
-                let positive = if v[k] > 0.0 { v[k] } else { inf };
-                q[k] = if positive < q[k] { positive } else { q[k] };
-            }
-        }
-        for (k, (&v, &l)) in v_tail.iter().zip(l_tail).enumerate() {
+    let (oc, o_tail) = out.as_chunks_mut::<LANES>();
+    let (pc, p_tail) = mass.as_chunks::<LANES>();
+    let (lc, l_tail) = likelihood.as_chunks::<LANES>();
+    for ((o, p), l) in oc.iter_mut().zip(pc).zip(lc) {
+        for k in 0..LANES {
+            let v = p[k] * l[k];
+            o[k] = v;
             s[k] += v;
-            m[k] = if l < m[k] { l } else { m[k] };
-            q[k] = if v > 0.0 && v < q[k] { v } else { q[k] };
+            m[k] = if l[k] < m[k] { l[k] } else { m[k] };
+            let positive = if v > 0.0 { v } else { inf };
+            q[k] = if positive < q[k] { positive } else { q[k] };
         }
+    }
+    let tail = o_tail.iter_mut().zip(p_tail).zip(l_tail);
+    for (k, ((o, &p), &l)) in tail.enumerate() {
+        let v = p * l;
+        *o = v;
+        s[k] += v;
+        m[k] = if l < m[k] { l } else { m[k] };
+        q[k] = if v > 0.0 && v < q[k] { v } else { q[k] };
     }
     let mut half = LANES / 2;
     while half > 0 {
