@@ -97,10 +97,10 @@
 //!
 //! Measured on one core of the 2-core reference machine (Xeon with AVX-512), per `predict`,
 //! shift (-0.6, 1.35) cells and sigma 1.5 cells (14 taps per axis), zero boundary, evidence
-//! and renormalisation included: 0.13 / 0.58 / 2.65 ms on 256² / 512² / 1024² grids, 16-17x
-//! faster than `scipy.ndimage.shift` + `gaussian_filter` and 1.2-1.75x a plain C loop built
-//! with `-march=native` in the same run; in 3D (shift (0.4, -0.7, 1.2) cells, same blur)
-//! 0.58 / 3.8 ms on 50³ / 100³, 12-16x faster than scipy. The workspace's
+//! and renormalisation included: 0.13 / 0.56 / 2.53 ms on 256² / 512² / 1024² grids, 20x
+//! faster than `scipy.ndimage.shift` + `gaussian_filter`, and 1.07-1.33x the time of a plain
+//! C loop built with `-march=native`, in the same run; in 3D (shift (0.4, -0.7, 1.2) cells,
+//! same blur) 0.57 / 3.7 ms on 50³ / 100³, 13-18x faster than scipy. The workspace's
 //! `docs/benchmarks.md` has the whole run.
 //!
 //! With the `serde` feature, [`PointMassFilter`] serialises its state (frame, configuration,
