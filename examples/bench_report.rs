@@ -12,8 +12,8 @@
 //! Every time is the median (and minimum) over `--samples` samples of the time per call; a
 //! sample times back-to-back calls for at least `--min-sample-ms` after two warm-up calls. The
 //! JSON lines are `{"task", "size", "threads", "median_s", "min_s"}`; `size` is the grid side
-//! (T1, T2, T5, MLMF) or the number of particles (T3). Tasks with a parallel path (the particle
-//! step) run once per thread count of `--threads`; the others run on one thread.
+//! (grid tasks) or the number of particles (`t3_particle_step`). Tasks with a parallel path
+//! (the particle step) run once per thread count of `--threads`; the others on one thread.
 //!
 //! The workloads:
 //! - `t1_hist_update`: [`HistogramFilter::update_likelihood`] on an n x n grid (256, 512, 1024):
@@ -503,8 +503,8 @@ fn human(s: f64) -> String {
     }
 }
 
-/// Cost against grid size (T1, T2) and against the number of objects (MLMF and the joint
-/// histogram), printed and drawn as two PNG plots in `dir`.
+/// Cost against grid size (the update and the motion) and against the number of objects (MLMF
+/// and the joint histogram), printed and drawn as two PNG plots in `dir`.
 fn scaling(dir: &Path, a: &Args) -> Res {
     std::fs::create_dir_all(dir)?;
     let sides = [64usize, 128, 256, 512, 1024, 2048];
