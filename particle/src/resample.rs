@@ -220,20 +220,7 @@ pub(crate) fn systematic_chunked<T, R>(
     let chunk = chunk.max(1);
     let (scale, top) = (n as f64 / total, n as i64);
     let slot = |cum: f64| ((cum * scale + v) as i64).clamp(0, top) as usize;
-    let sums: Vec<f64> = used.chunks(chunk).map(lane_sum).collect();
-    // Each chunk's cumulative start and its run of output slots; the last run ends at `n`.
-    let mut jobs = Vec::with_capacity(sums.len());
-    let (mut rest, mut start, mut first) = (&mut out[..], 0.0, 0);
-    for (c, (ws, &sum)) in used.chunks(chunk).zip(&sums).enumerate() {
-        let end = if c + 1 == sums.len() {
-            n
-        } else {
-            slot(start + sum).max(first)
-        };
-        let (run, tail) = rest.split_at_mut(end - first);
-        jobs.push((c * chunk, ws, start, first, run));
-        (rest, start, first) = (tail, start + sum, end);
-    }
+    let chunks = used.len().div_ceil(chunk);
     let fill = |(base, ws, start, first, run): (usize, &[f64], f64, usize, &mut [T])| {
         let (mut cum, mut s, mut kept) = (start, 0, 0);
         for (k, &w) in ws.iter().enumerate() {
@@ -261,13 +248,35 @@ pub(crate) fn systematic_chunked<T, R>(
         // run goes to its last particle with weight.
         run[s..].fill(item(base + kept));
     };
+    // Each chunk's cumulative start and its run of output slots; the last run ends at `n`.
+    // Serially each run is filled as soon as it is cut (nothing is allocated); in parallel the
+    // runs are collected first.
     #[cfg(feature = "rayon")]
-    if crate::in_parallel(jobs.len()) {
+    let mut jobs = crate::in_parallel(chunks).then(|| Vec::with_capacity(chunks));
+    let (mut rest, mut start, mut first) = (&mut out[..], 0.0, 0);
+    for (c, ws) in used.chunks(chunk).enumerate() {
+        let sum = lane_sum(ws);
+        let end = if c + 1 == chunks {
+            n
+        } else {
+            slot(start + sum).max(first)
+        };
+        let (run, tail) = std::mem::take(&mut rest).split_at_mut(end - first);
+        let job = (c * chunk, ws, start, first, run);
+        #[cfg(feature = "rayon")]
+        if let Some(jobs) = jobs.as_mut() {
+            jobs.push(job);
+            (rest, start, first) = (tail, start + sum, end);
+            continue;
+        }
+        fill(job);
+        (rest, start, first) = (tail, start + sum, end);
+    }
+    #[cfg(feature = "rayon")]
+    if let Some(jobs) = jobs {
         use rayon::prelude::*;
         jobs.into_par_iter().for_each(fill);
-        return;
     }
-    jobs.into_iter().for_each(fill);
 }
 
 /// `floor(N w_i)` copies of each particle, then multinomial draws on the residuals
