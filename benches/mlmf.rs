@@ -7,6 +7,9 @@
 //!   {10, 100, 1000} steps: `step` is one move and reading plus the agent marginal, `objects`
 //!   all object marginals.
 //! - `mlmf_3d`: the same on a 24x24x24 room, M in {1, 4, 8}.
+//! - `mlmf_grid_size`: one move and reading with 4 objects and the start known to a centred
+//!   16x16 box on grids of 64^2 to 1024^2 cells (a walk that stays within 8 cells of its
+//!   start, after 100 steps): the step's cost follows the live region, not the grid.
 //!
 //! Histories are seeded random walks of a simulated agent with readings drawn from the sensor
 //! model; the agent's start is known to a 24x24 region (the whole room on smaller grids).
@@ -100,5 +103,28 @@ fn mlmf_3d(c: &mut Criterion) {
     scaling(c, "mlmf_3d", grid, &[1, 4, 8]);
 }
 
-criterion_group!(benches, mlmf_vs_joint, mlmf_scaling, mlmf_3d);
+fn mlmf_grid_size(c: &mut Criterion) {
+    let mut g = c.benchmark_group("mlmf_grid_size");
+    g.sample_size(20);
+    let m = 4;
+    for side in [64usize, 256, 1024] {
+        let grid = Grid2::new(side, side).expect("grid");
+        let mut sim = Walk::centred(grid, m, 16, 8, 5).expect("walk");
+        let (agent, objects) = sim.priors().expect("priors");
+        let mut f = MeasurementMemoryFilter::new(agent, objects, sim.sensor).expect("mlmf");
+        sim.drive(&mut f, 100).expect("history");
+        g.bench_function(BenchmarkId::new("step", format!("{side}x{side}")), |b| {
+            b.iter(|| sim.drive(&mut f, 1).expect("step"))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    mlmf_vs_joint,
+    mlmf_scaling,
+    mlmf_3d,
+    mlmf_grid_size
+);
 criterion_main!(benches);

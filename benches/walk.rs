@@ -15,6 +15,10 @@ pub struct Walk<const D: usize> {
     pub sensor: ContactSensor,
     agent: Cell<D>,
     objects: Vec<Cell<D>>,
+    /// The box the start is known to, as its lowest and highest cells.
+    start: (Cell<D>, Cell<D>),
+    /// The box the agent stays in, if any.
+    confined: Option<(Cell<D>, Cell<D>)>,
     rng: ChaCha8Rng,
 }
 
@@ -31,19 +35,50 @@ impl<const D: usize> Walk<D> {
             .map(|_| Cell(std::array::from_fn(|k| rng.random_range(0..dims[k]))))
             .collect();
         let sensor = ContactSensor::new(1, 0.9, 0.02)?;
+        let start = (Cell([0; D]), Cell(dims.map(|n| n.min(24) - 1)));
         Ok(Walk {
             grid,
             sensor,
             agent,
             objects,
+            start,
+            confined: None,
             rng,
         })
     }
 
-    /// The agent's start known to a 24-cell box, the objects anywhere.
+    /// A walk whose start is known to the centred box of `side` cells per axis and that stays
+    /// within `reach` cells of its start, among `m` objects at random cells. The box must lie
+    /// more than `reach` cells from every wall, so that no start cell's trajectory comes near
+    /// one: the walls then tell the start cells nothing, and the live region of an MLMF that
+    /// follows the walk stays the box.
+    pub fn centred(grid: Grid<D>, m: usize, side: usize, reach: usize, seed: u64) -> Res<Self> {
+        let dims = grid.dims();
+        if dims.iter().any(|&n| n < side + 2 * (reach + 1)) {
+            return Err(format!(
+                "a box of {side} cells more than {reach} cells from the walls does not fit inside {dims:?}"
+            )
+            .into());
+        }
+        let mut walk = Self::new(grid, m, seed)?;
+        let lo = Cell(dims.map(|n| (n - side) / 2));
+        let hi = Cell(lo.0.map(|l| l + side - 1));
+        let agent = Cell(std::array::from_fn(|k| {
+            walk.rng.random_range(lo.0[k]..=hi.0[k])
+        }));
+        walk.agent = agent;
+        walk.start = (lo, hi);
+        walk.confined = Some((
+            Cell(agent.0.map(|c| c - reach)),
+            Cell(agent.0.map(|c| c + reach)),
+        ));
+        Ok(walk)
+    }
+
+    /// The agent's start known to its box (the 24-cell corner box of [`Walk::new`]), the objects
+    /// anywhere.
     pub fn priors(&self) -> Res<(GridMarginal<D>, Vec<GridMarginal<D>>)> {
-        let hi = Cell(self.grid.dims().map(|n| n.min(24) - 1));
-        let agent = GridMarginal::uniform_box(self.grid, Cell([0; D]), hi)?;
+        let agent = GridMarginal::uniform_box(self.grid, self.start.0, self.start.1)?;
         Ok((
             agent,
             vec![GridMarginal::uniform(self.grid); self.objects.len()],
@@ -55,7 +90,12 @@ impl<const D: usize> Walk<D> {
     pub fn step(&mut self) -> Res<(GridMove<D>, Reading<D>)> {
         let delta = loop {
             let d: [i64; D] = std::array::from_fn(|_| self.rng.random_range(-1i64..=1));
-            if d != [0; D] && self.grid.offset(self.agent, d).is_some() {
+            let to = self.grid.offset(self.agent, d);
+            let kept = to.is_some_and(|c| {
+                self.confined
+                    .is_none_or(|(lo, hi)| (0..D).all(|k| (lo.0[k]..=hi.0[k]).contains(&c.0[k])))
+            });
+            if d != [0; D] && kept {
                 break d;
             }
         };

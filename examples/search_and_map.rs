@@ -520,7 +520,8 @@ impl Job<'_> {
         );
         for (m, o) in marginals.iter().enumerate() {
             println!(
-                "  object {m}          MAP {} (true {}), p(MAP) {:.3}, entropy {:.3} nats",
+                "  {:<18}MAP {} (true {}), p(MAP) {:.3}, entropy {:.3} nats",
+                format!("object {m}"),
                 o.map_cell(),
                 world.objects[m],
                 o.at(o.map_cell()),

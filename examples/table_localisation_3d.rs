@@ -6,6 +6,12 @@
 //! sensing: the corner / edge / surface / air vector of eq. 3.3 and the likelihood
 //! `1 - JSD(y || y_hat)` (section 3.4).
 //!
+//! The likelihood over the 125,000 cells comes from a [`FeatureField`]: the feature vectors
+//! expected at the cell centres, computed once for the table and the grid, of which only a few
+//! thousand are distinct; a reading then costs one divergence per distinct vector and one
+//! look-up per cell, and gives the same values, bit for bit, as evaluating the reading at
+//! every cell centre (so the same beliefs as `pmf.update_log_likelihood(&sensor.reading(y))`).
+//!
 //! ```text
 //! cargo run --release --example table_localisation_3d              # built-in defaults
 //! cargo run --release --example table_localisation_3d -- --help    # options
@@ -23,8 +29,9 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use haptic::core::argmax;
-use haptic::core::sensing::{AxisBox, BoxWorld, Feature, FeatureSensor, FeatureVector};
+use haptic::core::sensing::{BoxWorld, Feature, FeatureField, FeatureSensor, FeatureVector};
 use haptic::pmf::{PmfConfig, PointMassFilter};
+use haptic::policy::table::{PointMassTableSearch, TableScene};
 use haptic::prelude::*;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
@@ -61,47 +68,9 @@ struct Args {
 }
 
 /// Side of a cell in metres.
-const CELL: f64 = 0.01;
+const CELL: f64 = PointMassTableSearch::CELL;
 /// Steps the hand rests on the corner at the end.
 const HOLD: usize = 5;
-
-/// The scene: the belief's volume, the table in it, and where the hand starts.
-struct Scene {
-    n: usize,
-    frame: GridFrame<3>,
-    table: AxisBox<3>,
-    /// The table top's cell layer.
-    top_layer: usize,
-    start: Point3,
-}
-
-impl Scene {
-    /// A table about 0.74 n by 0.5 n cells whose top, edges and corners lie on cell centres
-    /// (the table reaches far below the volume, so its lower edges are never felt).
-    fn new(n: usize) -> Result<Self, Box<dyn StdError>> {
-        let frame = GridFrame::new(Grid3::new(n, n, n)?, CELL, Point3::origin())?;
-        let centre = |cells: f64| (cells.floor() + 0.5) * CELL;
-        let nf = n as f64;
-        let (x0, y0, top) = (centre(0.13 * nf), centre(0.25 * nf), centre(0.4 * nf));
-        let side = nf * CELL;
-        let table = AxisBox::new(
-            Point3::new(x0, y0, -side),
-            Point3::new(side - x0, side - y0, top),
-        )?;
-        let start = Point3::new(
-            centre(0.4 * nf),
-            centre(0.45 * nf),
-            top + (0.24 * nf).floor() * CELL,
-        );
-        Ok(Scene {
-            n,
-            frame,
-            table,
-            top_layer: (0.4 * nf).floor() as usize,
-            start,
-        })
-    }
-}
 
 /// What the scripted hand is doing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -150,14 +119,14 @@ fn main() -> Result<(), Box<dyn StdError>> {
     if !(args.noise_cm.is_finite() && args.noise_cm >= 0.0) {
         return Err("--noise-cm must be finite and non-negative".into());
     }
-    let scene = Scene::new(args.size as usize)?;
+    let scene = TableScene::new(args.size as usize)?;
     let sensor = FeatureSensor::new(BoxWorld::new(vec![scene.table]), args.beta_per_cm / CELL)?;
     std::fs::create_dir_all(&args.out)?;
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
 
     // The prior: uniform over every cell at or above the table top's height.
     let grid = scene.frame.grid();
-    let n = scene.n;
+    let n = scene.side;
     let prior = GridMarginal::uniform_box(
         grid,
         Cell::at([0, 0, scene.top_layer]),
@@ -169,6 +138,13 @@ fn main() -> Result<(), Box<dyn StdError>> {
         ..PmfConfig::default()
     };
     let mut pmf = PointMassFilter::new(scene.frame, prior, config)?;
+    // The expected feature vectors of every cell centre, once; a buffer for the
+    // log-likelihoods of a reading (the values the reading has at the cell centres, so the
+    // posterior is the same, bit for bit, as `update_log_likelihood(&sensor.reading(y))`).
+    let built = Instant::now();
+    let field = FeatureField::new(&sensor, scene.frame)?;
+    let field_time = built.elapsed();
+    let mut log_likelihood = vec![0.0; field.len()];
 
     let (lo, hi) = (scene.table.min(), scene.table.max());
     println!(
@@ -219,7 +195,8 @@ fn main() -> Result<(), Box<dyn StdError>> {
 
         let t = Instant::now();
         pmf.predict(&measured)?;
-        pmf.update_log_likelihood(&sensor.reading(y))?;
+        field.log_likelihoods_into(&y, &mut log_likelihood)?;
+        pmf.update_log_likelihoods(&log_likelihood)?;
         filter_time += t.elapsed();
         steps = step;
 
@@ -251,6 +228,12 @@ fn main() -> Result<(), Box<dyn StdError>> {
         1e3 * filter_time.as_secs_f64() / steps.max(1) as f64,
         pmf.entropy(),
         err
+    );
+    println!(
+        "feature field: {} distinct expected vectors over {} cells, built once in {:.1} ms",
+        field.distinct(),
+        field.len(),
+        1e3 * field_time.as_secs_f64()
     );
     for p in &pictures {
         println!("wrote {}", p.display());
@@ -304,7 +287,7 @@ struct Panel<'a> {
 /// (z = the hand's layer) and from the side (y = the hand's row), on a log colour scale.
 fn render_step(
     out: &Path,
-    scene: &Scene,
+    scene: &TableScene,
     pmf: &PointMassFilter<3>,
     hand: Point3,
     step: usize,
@@ -312,7 +295,7 @@ fn render_step(
     name: &str,
 ) -> Result<PathBuf, Box<dyn StdError>> {
     let path = out.join(format!("step_{step:03}_{name}.png"));
-    let n = scene.n;
+    let n = scene.side;
     let mass = pmf.mass();
     let peak = mass.iter().copied().fold(0.0, f64::max);
     let grid = scene.frame.grid();

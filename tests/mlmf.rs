@@ -1050,3 +1050,69 @@ fn mlmf_stepwise_1d_rounding_case() {
     let seed = 6_463_903_059_533_237_628;
     check_stepwise(&random_scenario::<1>(&mut rng(seed), g, 0.0), seed, true).unwrap();
 }
+
+/// Cells visited by `steps` steps of a loop around a start known to the box
+/// `[40, 64)^D` (far from every wall), after a warm-up of one loop: each step a unit move, a
+/// contact reading of every object and a wall reading.
+fn loop_work<const D: usize>(side: usize, objects: usize, steps: usize) -> u64 {
+    let grid = Grid::<D>::from_dims([side; D]).unwrap();
+    let agent = GridMarginal::uniform_box(grid, Cell([40; D]), Cell([63; D])).unwrap();
+    let priors = vec![GridMarginal::uniform(grid); objects];
+    let sensor = ContactSensor::new(1, 0.95, 0.05).unwrap();
+    let mut f = MeasurementMemoryFilter::new(agent, priors, sensor).unwrap();
+    // Around a square of side 3 in the first plane, then back.
+    let moves: Vec<[i64; D]> = [(1, 0), (1, 0), (1, 0), (0, 1), (0, 1), (0, 1)]
+        .iter()
+        .chain(&[(-1, 0), (-1, 0), (-1, 0), (0, -1), (0, -1), (0, -1)])
+        .map(|&(x, y)| std::array::from_fn(|k| [x, y, 0][k]))
+        .collect();
+    let mut walls = WallReadings::NONE;
+    for w in Wall::all(D) {
+        walls.set(w, Some(false));
+    }
+    let drive = |f: &mut MeasurementMemoryFilter<D>, t: usize| {
+        let contacts = (0..objects)
+            .map(|m| Some((t * 7 + m).is_multiple_of(5)))
+            .collect();
+        f.predict(&GridMove::by(moves[t % moves.len()])).unwrap();
+        f.update(&Reading { contacts, walls }).unwrap();
+    };
+    for t in 0..moves.len() {
+        drive(&mut f, t);
+    }
+    let before = f.cells_visited();
+    for t in 0..steps {
+        drive(&mut f, t);
+    }
+    f.cells_visited() - before
+}
+
+/// A step's cost follows the live region and the objects, not the grid: the same loop costs
+/// the same on a 192^2, a 256^2 and a 1024^2 grid (and on 64^3 and 100^3), and at most
+/// linearly more with more objects.
+#[test]
+fn step_cost_does_not_grow_with_the_grid() {
+    let steps = 24;
+    let w192 = loop_work::<2>(192, 2, steps);
+    for (side, work) in [
+        (256, loop_work::<2>(256, 2, steps)),
+        (1024, loop_work::<2>(1024, 2, steps)),
+    ] {
+        let ratio = work as f64 / w192 as f64;
+        assert!(
+            ratio <= 2.0,
+            "{side}^2 visits {work} cells, {ratio:.1}x the {w192} of 192^2"
+        );
+    }
+    let w64 = loop_work::<3>(64, 1, steps);
+    let w100 = loop_work::<3>(100, 1, steps);
+    assert!(
+        w100 as f64 <= 2.0 * w64 as f64,
+        "100^3 visits {w100} cells, 64^3 {w64}"
+    );
+    let (one, eight) = (loop_work::<2>(256, 1, steps), loop_work::<2>(256, 8, steps));
+    assert!(
+        eight as f64 <= 8.8 * one as f64,
+        "8 objects visit {eight} cells, 1 object {one}"
+    );
+}

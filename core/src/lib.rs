@@ -39,6 +39,7 @@
 #[cfg(feature = "serde")]
 pub mod checkpoint;
 pub mod error;
+mod field;
 pub mod geometry;
 pub mod grid;
 pub mod logspace;

@@ -9,6 +9,10 @@ use crate::error::{Error, Result};
 
 /// Sizes `factors` for `grid` and sets each axis's entries: entry `c` of axis `k` (of extent
 /// `n`) to `term(k, c, n)`.
+/// Fills each axis's factors with `term(axis, coordinate, extent)`. A wall term depends on a
+/// coordinate only through whether it is the axis's first or last, so `term` is evaluated at
+/// most three times per axis (the first, an interior and the last coordinate) and the interior
+/// value copied: the cost of a reading of the walls does not grow with the grid.
 fn fill_axes<const D: usize>(
     grid: Grid<D>,
     factors: &mut WallFactors<D>,
@@ -18,8 +22,13 @@ fn fill_axes<const D: usize>(
     for k in 0..D {
         let n = grid.extent(k);
         let start = factors.offsets[k];
-        for (c, f) in factors.values[start..start + n].iter_mut().enumerate() {
-            *f = term(k, c, n);
+        let values = &mut factors.values[start..start + n];
+        if n > 2 {
+            values[1..n - 1].fill(term(k, 1, n));
+        }
+        values[0] = term(k, 0, n);
+        if n > 1 {
+            values[n - 1] = term(k, n - 1, n);
         }
     }
 }
@@ -175,11 +184,20 @@ impl ContactSensor {
         self.wall_log_factors(grid, walls, factors);
         let mut log_scale = 0.0;
         for k in 0..D {
+            let n = grid.extent(k);
             let start = factors.offsets[k];
-            let values = &mut factors.values[start..start + grid.extent(k)];
-            let m = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let values = &mut factors.values[start..start + n];
+            // At most three distinct values (see `fill_axes`): the first, an interior and the
+            // last coordinate's.
+            let m = values[0].max(values[n / 2]).max(values[n - 1]);
             let m = if m.is_finite() { m } else { 0.0 };
-            values.iter_mut().for_each(|v| *v = (*v - m).exp());
+            let (first, last) = ((values[0] - m).exp(), (values[n - 1] - m).exp());
+            if n > 2 {
+                let inner = (values[1] - m).exp();
+                values[1..n - 1].fill(inner);
+            }
+            values[0] = first;
+            values[n - 1] = last;
             log_scale += m;
         }
         log_scale
@@ -224,8 +242,10 @@ impl<const D: usize> WallFactors<D> {
             self.offsets[k] = at;
             at += grid.extent(k);
         }
-        self.values.clear();
-        self.values.resize(at, 1.0);
+        if self.values.len() != at {
+            self.values.clear();
+            self.values.resize(at, 1.0);
+        }
     }
 
     /// The factors along `axis`, one per coordinate (none past the grid's dimension).

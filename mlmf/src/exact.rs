@@ -9,8 +9,8 @@ use crate::correlate::Correlator;
 use crate::kernels::{add_scaled, add_scaled_pair};
 use crate::memory::{
     Counts, EntryLikelihood, Offsets, Region, fill_outside, footprint, footprint_len,
-    for_each_line_in, full_region, index_shift, intersect, shifted_box, support_region, translate,
-    zero_outside,
+    for_each_line_in, full_region, index_shift, intersect, shifted_box, support_region,
+    support_region_in, translate, zero_outside,
 };
 
 #[cfg(feature = "serde")]
@@ -143,9 +143,15 @@ fn rho_floor_of(prior: &[f64]) -> f64 {
 }
 
 impl Object {
-    fn new(prior: Vec<f64>, offsets: usize, footprint: usize) -> Result<Self> {
+    fn new<const D: usize>(
+        grid: Grid<D>,
+        prior: Vec<f64>,
+        offsets: usize,
+        footprint: usize,
+    ) -> Result<Self> {
         let n = prior.len();
-        let total: f64 = prior.iter().sum();
+        // Summed as `Z` is recomputed, with the same error bound.
+        let total = nested_sum(grid, &prior);
         let rho_floor = rho_floor_of(&prior);
         let k = offsets;
         let what = "an object's memory";
@@ -180,7 +186,7 @@ impl Object {
             rho_floor,
             log_prior: Vec::new(),
             z: try_filled(n, total, what)?,
-            z_err: try_filled(n, n as f64 * f64::EPSILON * total, what)?,
+            z_err: try_filled(n, nested_sum_error(grid.dims()) * total, what)?,
             z_next: try_zeroed(n, what)?,
             err_next: try_zeroed(n, what)?,
             undo: Undo {
@@ -281,7 +287,9 @@ pub(crate) struct Exact<const D: usize> {
     /// Cumulative displacement `d_t`.
     d: [i64; D],
     /// `v_rel(a)`: feasibility and agent-only likelihoods, scaled by `exp(v_scale)`; in log
-    /// mode `ln v_rel(a)` (`-inf` for impossible start cells).
+    /// mode `ln v_rel(a)` (`-inf` for impossible start cells). In linear mode `v` and `v_next`
+    /// are kept only on the live region and are 0 outside it (the cells there are dead or have
+    /// no prior mass), so that no per-step pass visits the whole grid.
     v: Vec<f64>,
     v_next: Vec<f64>,
     v_scale: f64,
@@ -314,6 +322,14 @@ pub(crate) struct Exact<const D: usize> {
     /// range of `f64` stay exact. Entered (for good) when the linear form would lose a start
     /// cell whose posterior is representable.
     log_mode: bool,
+    /// Cells visited by the per-cell passes of the moves and readings so far: a deterministic
+    /// measure of their cost (see [`cells_of`]).
+    work: u64,
+}
+
+/// The number of cells of a region, as a count of work.
+fn cells_of<const D: usize>(r: &Region<D>) -> u64 {
+    r.iter().map(|x| x.len() as u64).product()
 }
 
 /// The sensor's footprint radii on a grid: `r_k = min(r, n_k - 1)` per axis (an object and the
@@ -354,24 +370,27 @@ impl<const D: usize> Exact<D> {
                 bytes: foot.len() as u128 * std::mem::size_of::<Term<D>>() as u128,
             })?;
         let n = grid.len();
+        let live_box = support_region(grid, agent_prior.mass());
+        let mut v = vec![1.0; n];
+        zero_outside(grid, &mut v, &full_region(grid), &live_box);
         let mut f = Exact {
             grid,
             off,
             sensor,
             agent_prior: agent_prior.mass().to_vec(),
             d: [0; D],
-            v: vec![1.0; n],
+            v,
             v_next: vec![0.0; n],
             v_scale: 0.0,
             v_next_scale: 0.0,
             live: agent_prior.mass().to_vec(),
             feasible: full_region(grid),
-            live_box: support_region(grid, agent_prior.mass()),
+            live_box,
             w_boxes: [full_region(grid), full_region(grid)],
             z_boxes: vec![[full_region(grid), full_region(grid)]; object_priors.len()],
             objects: object_priors
                 .iter()
-                .map(|p| Object::new(p.mass().to_vec(), off.len(), foot.len()))
+                .map(|p| Object::new(grid, p.mass().to_vec(), off.len(), foot.len()))
                 .collect::<Result<_>>()?,
             w: vec![0.0; n],
             w_next: vec![0.0; n],
@@ -383,6 +402,7 @@ impl<const D: usize> Exact<D> {
             terms,
             foot,
             log_mode: false,
+            work: 0,
         };
         let total = match f.combine(false) {
             Some(total) => total,
@@ -428,6 +448,12 @@ impl<const D: usize> Exact<D> {
         let per_object = n * 8 * 5 + k * PER_OFFSET as u128 + foot * UNDO_ENTRY as u128;
         let per_foot = 8 * D as u128 + 8 + std::mem::size_of::<Term<D>>() as u128;
         n * 8 * 6 + foot * per_foot + m as u128 * per_object
+    }
+
+    /// Cells visited by the per-cell passes of the moves and readings since the last call, and
+    /// resets the count.
+    pub fn take_work(&mut self) -> u64 {
+        std::mem::take(&mut self.work)
     }
 
     pub fn memory_bytes(&self) -> usize {
@@ -478,6 +504,7 @@ impl<const D: usize> Exact<D> {
         // `v pi_a` vanishes outside the live region: `w_next` is zero there (and the total
         // the same sum without those zeros).
         let (g, lb) = (self.grid, &self.live_box);
+        self.work += cells_of(lb) * (1 + self.objects.len() as u64);
         zero_outside(g, &mut self.w_next, &self.w_boxes[1], lb);
         self.w_boxes[1] = lb.clone();
         let (mut total, mut lost, mut suspect) = (0.0, false, false);
@@ -528,6 +555,7 @@ impl<const D: usize> Exact<D> {
     /// largest value.
     fn combine_log(&mut self, walls: bool) -> f64 {
         let n = self.grid.len();
+        self.work += n as u64 * (2 + self.objects.len() as u64);
         self.w_boxes[1] = full_region(self.grid);
         let mut max = f64::NEG_INFINITY;
         for a in 0..n {
@@ -566,6 +594,7 @@ impl<const D: usize> Exact<D> {
     /// `f64::MIN_POSITIVE` of it, else `None`.
     fn combine_suspects(&mut self, walls: bool) -> Option<f64> {
         let n = self.grid.len();
+        self.work += n as u64 * (2 + self.objects.len() as u64);
         self.w_boxes[1] = full_region(self.grid);
         let mut suspects: Vec<(usize, f64)> = Vec::new();
         let mut max = f64::NEG_INFINITY;
@@ -620,6 +649,9 @@ impl<const D: usize> Exact<D> {
                 self.live[a] = 0.0;
             }
         }
+        if !walls && !suspects.is_empty() {
+            self.shrink_live_box(self.live_box.clone());
+        }
         Some(self.shift_w_next(max))
     }
 
@@ -628,6 +660,9 @@ impl<const D: usize> Exact<D> {
     /// Leaves `w` stale: the caller combines next.
     fn enter_log_mode(&mut self) {
         self.log_mode = true;
+        let live = self.live.iter().filter(|&&l| l != 0.0).count() as u64;
+        let n = self.grid.len() as u64;
+        self.work += n + self.objects.len() as u64 * (n + live * n);
         self.v.iter_mut().for_each(|v| *v = v.ln());
         for o in &mut self.objects {
             o.scale = 0.0;
@@ -672,6 +707,7 @@ impl<const D: usize> Exact<D> {
         }
         let g = self.grid;
         let inside = shifted_box(g, nd);
+        self.work += cells_of(&self.live_box);
         // `w` is zero outside the live region: the same sum over fewer zeros.
         let mut kept = 0.0;
         g.for_each_run_in(&intersect(&inside, &self.live_box), |r| {
@@ -681,37 +717,74 @@ impl<const D: usize> Exact<D> {
             return Err(zero);
         }
         // Every start cell outside the box becomes impossible; outside the feasible region
-        // they already are.
-        let impossible = if self.log_mode {
-            f64::NEG_INFINITY
+        // they already are (in linear mode, outside the live region too: `v`, `w` and `live`
+        // are zero there).
+        let (impossible, dirty) = if self.log_mode {
+            (f64::NEG_INFINITY, self.feasible.clone())
         } else {
-            0.0
+            (0.0, self.live_box.clone())
         };
-        let feasible = &self.feasible;
-        fill_outside(g, &mut self.v, feasible, &inside, impossible);
-        fill_outside(g, &mut self.w, feasible, &inside, 0.0);
-        fill_outside(g, &mut self.live, feasible, &inside, 0.0);
+        self.work += 3 * cells_of(&dirty);
+        fill_outside(g, &mut self.v, &dirty, &inside, impossible);
+        fill_outside(g, &mut self.w, &dirty, &inside, 0.0);
+        fill_outside(g, &mut self.live, &dirty, &inside, 0.0);
         self.feasible = intersect(&self.feasible, &inside);
         self.w_total = kept;
         if kept < 1.0 / RESCALE {
-            // What is left may be far below the normal range: renormalise.
-            self.w.iter_mut().for_each(|w| *w /= kept);
+            // What is left may be far below the normal range: renormalise (`w` is zero outside
+            // its region).
+            let w = &mut self.w;
+            g.for_each_run_in(&self.w_boxes[0], |r| {
+                w[r].iter_mut().for_each(|w| *w /= kept)
+            });
             self.w_scale += kept.ln();
             self.w_total = 1.0;
         }
-        self.live_box = intersect(&self.live_box, &inside);
+        self.shrink_live_box(intersect(&self.live_box, &inside));
         self.d = nd;
         self.rescale_v();
         Ok(())
     }
 
+    /// The region of the per-cell passes on `v` and `v_next`: the live region in linear mode
+    /// (they are zero outside it), the whole grid in log mode.
+    fn v_region(&self) -> Region<D> {
+        if self.log_mode {
+            full_region(self.grid)
+        } else {
+            self.live_box.clone()
+        }
+    }
+
+    /// Makes the live region the smallest box holding the live start cells inside `within` (a
+    /// region holding all of them). In linear mode `v` and `v_next` are cleared on the cells it
+    /// loses, which are dead or have no prior mass: outside the live region both stay zero.
+    fn shrink_live_box(&mut self, within: Region<D>) {
+        let g = self.grid;
+        self.work += 3 * cells_of(&self.live_box);
+        let new = support_region_in(g, &self.live, &within);
+        if !self.log_mode {
+            zero_outside(g, &mut self.v, &self.live_box, &new);
+            zero_outside(g, &mut self.v_next, &self.live_box, &new);
+        }
+        self.live_box = new;
+    }
+
+    /// Keeps `v` in range by moving a factor into its scale (linear mode; `v` lives in the
+    /// live region).
     fn rescale_v(&mut self) {
         if self.log_mode {
             return;
         }
-        let max = self.v.iter().copied().fold(0.0, f64::max);
+        let (g, region) = (self.grid, self.live_box.clone());
+        self.work += cells_of(&region);
+        let mut max = 0.0f64;
+        g.for_each_run_in(&region, |r| {
+            max = self.v[r].iter().copied().fold(max, f64::max);
+        });
         if max > 0.0 && !(1.0 / RESCALE..=RESCALE).contains(&max) {
-            self.v.iter_mut().for_each(|v| *v /= max);
+            let v = &mut self.v;
+            g.for_each_run_in(&region, |r| v[r].iter_mut().for_each(|v| *v /= max));
             self.v_scale += max.ln();
             // `w` (still `v pi_a prod Z` in the old units) keeps its value.
             self.w_scale -= max.ln();
@@ -736,21 +809,24 @@ impl<const D: usize> Exact<D> {
         let log_scale = self.sensor.scaled_wall_factors(g, walls, &mut self.walls);
         let d = self.d;
         let inside = shifted_box(g, d);
-        let x = inside[0].clone();
-        let w = g.width();
+        // Linear mode: `v` and `v_next` live in the live region (which the shifted box holds).
+        let region = self.live_box.clone();
+        self.work += cells_of(&region);
+        let rx = region[0].clone();
+        let x = intersect(&inside, &region)[0].clone();
         let (v, vn, f, live) = (&self.v, &mut self.v_next, &self.walls, &self.live);
         let fx = f.axis(0);
-        g.for_each_line(|s, outer| {
-            let line = &mut vn[s..s + w];
+        for_each_line_in(g, &region, |s, outer| {
+            let line = &mut vn[s..s + rx.end];
             if x.is_empty() || !(1..D).all(|k| inside[k].contains(&outer[k])) {
-                line.fill(0.0);
+                line[rx.clone()].fill(0.0);
                 return;
             }
             let mut outer_factor = 1.0;
             for k in 1..D {
                 outer_factor *= f.axis(k)[(outer[k] as i64 + d[k]) as usize];
             }
-            line[..x.start].fill(0.0);
+            line[rx.start..x.start].fill(0.0);
             line[x.end..].fill(0.0);
             let tx = (x.start as i64 + d[0]) as usize;
             for (j, ((o, &vv), &fv)) in line[x.clone()]
@@ -782,8 +858,6 @@ impl<const D: usize> Exact<D> {
         let g = self.grid;
         let d = self.d;
         let inside = shifted_box(g, d);
-        let x = inside[0].clone();
-        let w = g.width();
         let log_mode = self.log_mode;
         let mut shift = [0.0; D];
         if !log_mode {
@@ -798,19 +872,23 @@ impl<const D: usize> Exact<D> {
             }
         }
         let zero = if log_mode { f64::NEG_INFINITY } else { 0.0 };
+        let region = self.v_region();
+        self.work += cells_of(&region);
+        let rx = region[0].clone();
+        let x = intersect(&inside, &region)[0].clone();
         let (v, vn, f, live) = (&self.v, &mut self.v_next, &self.walls, &self.live);
         let fx = f.axis(0);
-        g.for_each_line(|s, outer| {
-            let line = &mut vn[s..s + w];
+        for_each_line_in(g, &region, |s, outer| {
+            let line = &mut vn[s..s + rx.end];
             if x.is_empty() || !(1..D).all(|k| inside[k].contains(&outer[k])) {
-                line.fill(zero);
+                line[rx.clone()].fill(zero);
                 return;
             }
             let mut outer_log = 0.0;
             for k in 1..D {
                 outer_log += f.axis(k)[(outer[k] as i64 + d[k]) as usize] - shift[k];
             }
-            line[..x.start].fill(zero);
+            line[rx.start..x.start].fill(zero);
             line[x.end..].fill(zero);
             let tx = (x.start as i64 + d[0]) as usize;
             for (j, ((o, &vv), &fv)) in line[x.clone()]
@@ -840,22 +918,31 @@ impl<const D: usize> Exact<D> {
         if self.log_mode {
             return;
         }
-        let max = self.v_next.iter().copied().fold(0.0, f64::max);
+        // `v_next` lives in the live region.
+        let (g, region) = (self.grid, self.live_box.clone());
+        self.work += cells_of(&region);
+        let mut max = 0.0f64;
+        g.for_each_run_in(&region, |r| {
+            max = self.v_next[r].iter().copied().fold(max, f64::max);
+        });
         if max > 0.0 && !(1.0 / RESCALE..=RESCALE).contains(&max) {
             let ln_max = max.ln();
             let floor = V_FLOOR.ln();
-            self.v_next.iter_mut().for_each(|v| {
-                if *v > 0.0 {
-                    let scaled = *v / max;
-                    *v = if scaled < V_FLOOR {
-                        v.ln() - ln_max
-                    } else {
-                        scaled
-                    };
-                } else if *v < 0.0 {
-                    let l = *v - ln_max;
-                    *v = if l < floor { l } else { l.exp() };
-                }
+            let vn = &mut self.v_next;
+            g.for_each_run_in(&region, |r| {
+                vn[r].iter_mut().for_each(|v| {
+                    if *v > 0.0 {
+                        let scaled = *v / max;
+                        *v = if scaled < V_FLOOR {
+                            v.ln() - ln_max
+                        } else {
+                            scaled
+                        };
+                    } else if *v < 0.0 {
+                        let l = *v - ln_max;
+                        *v = if l < floor { l } else { l.exp() };
+                    }
+                })
             });
             self.v_next_scale += ln_max;
         }
@@ -895,18 +982,21 @@ impl<const D: usize> Exact<D> {
         let dead = if log_mode { f64::NEG_INFINITY } else { 0.0 };
         // v' (a) = v(a) * exp(l(a + d) - max), over the start cells still possible: the
         // log-likelihoods first, line by line over the start cells whose agent cell `a + d` is
-        // on the grid (`-inf` elsewhere), then weighed in place.
+        // on the grid (`-inf` elsewhere), then weighed in place. Only the region of `v` is
+        // visited (in linear mode `v` and `v_next` are zero outside it).
         let inside = shifted_box(g, d);
-        let x = inside[0].clone();
-        let w = g.width();
+        let region = self.v_region();
+        self.work += 3 * cells_of(&region);
+        let rx = region[0].clone();
+        let x = intersect(&inside, &region)[0].clone();
         let (v, vn) = (&self.v, &mut self.v_next);
-        g.for_each_line(|s, outer| {
-            let line = &mut vn[s..s + w];
+        for_each_line_in(g, &region, |s, outer| {
+            let line = &mut vn[s..s + rx.end];
             if x.is_empty() || !(1..D).all(|k| inside[k].contains(&outer[k])) {
-                line.fill(f64::NEG_INFINITY);
+                line[rx.clone()].fill(f64::NEG_INFINITY);
                 return;
             }
-            line[..x.start].fill(f64::NEG_INFINITY);
+            line[rx.start..x.start].fill(f64::NEG_INFINITY);
             line[x.end..].fill(f64::NEG_INFINITY);
             let mut agent = Cell::at(std::array::from_fn(|k| (outer[k] as i64 + d[k]) as usize));
             for (ax, (l, &va)) in x
@@ -922,17 +1012,35 @@ impl<const D: usize> Exact<D> {
             }
         });
         let mass = if log_mode { &self.live } else { &self.v };
-        let max = haptic_core::logspace::max_log_likelihood(mass, &self.v_next).map_err(|e| {
-            match e {
+        let (mut max, mut failed) = (f64::NEG_INFINITY, None);
+        g.for_each_run_in(&region, |r| {
+            if failed.is_some() {
+                return;
+            }
+            let start = r.start;
+            match haptic_core::logspace::max_log_likelihood(&mass[r.clone()], &self.v_next[r]) {
+                Ok(m) => max = max.max(m),
+                // No mass on this run.
+                Err(Error::ZeroEvidence { .. }) => {}
                 // Name the agent's cell, not the start cell: only start cells inside the
                 // shifted box were asked, so `a + d` is on the grid.
-                Error::InvalidLikelihood { index, value } => Error::InvalidLikelihood {
-                    index: (index as isize + index_shift(g.strides(), d)) as usize,
-                    value,
-                },
-                e => e,
+                Err(Error::InvalidLikelihood { index, value }) => {
+                    failed = Some(Error::InvalidLikelihood {
+                        index: ((start + index) as isize + index_shift(g.strides(), d)) as usize,
+                        value,
+                    })
+                }
+                Err(e) => failed = Some(e),
             }
-        })?;
+        });
+        if let Some(e) = failed {
+            return Err(e);
+        }
+        if max == f64::NEG_INFINITY {
+            return Err(Error::ZeroEvidence {
+                during: EvidenceSource::Measurement,
+            });
+        }
         // Log-likelihoods near `f64::MAX` can push the log scale past it: the evidence is then
         // no number, and the marginals would be NaN.
         if !(self.v_scale + max).is_finite() {
@@ -944,28 +1052,32 @@ impl<const D: usize> Exact<D> {
                 ),
             });
         }
+        let (vn, v, live) = (&mut self.v_next, &self.v, &self.live);
         if log_mode {
-            for (l, &va) in self.v_next.iter_mut().zip(&self.v) {
+            for (l, &va) in vn.iter_mut().zip(v) {
                 *l += va;
             }
             self.v_next_scale = self.v_scale;
         } else {
-            for ((l, &va), &live) in self.v_next.iter_mut().zip(&self.v).zip(&self.live) {
-                *l = if va == 0.0 || *l == f64::NEG_INFINITY {
-                    0.0
-                } else {
-                    let e = *l - max;
-                    let p = va * e.exp();
-                    if p >= V_FLOOR {
-                        p
-                    } else if live == 0.0 {
+            g.for_each_run_in(&region, |r| {
+                let (vn, v, live) = (&mut vn[r.clone()], &v[r.clone()], &live[r]);
+                for ((l, &va), &live) in vn.iter_mut().zip(v).zip(live) {
+                    *l = if va == 0.0 || *l == f64::NEG_INFINITY {
                         0.0
                     } else {
-                        // Kept as the product's logarithm (negative): see `V_FLOOR`.
-                        va.ln() + e
-                    }
-                };
-            }
+                        let e = *l - max;
+                        let p = va * e.exp();
+                        if p >= V_FLOOR {
+                            p
+                        } else if live == 0.0 {
+                            0.0
+                        } else {
+                            // Kept as the product's logarithm (negative): see `V_FLOOR`.
+                            va.ln() + e
+                        }
+                    };
+                }
+            });
             self.v_next_scale = self.v_scale + max;
         }
         self.rescale_v_next();
@@ -986,16 +1098,23 @@ impl<const D: usize> Exact<D> {
         std::mem::swap(&mut self.v, &mut self.v_next);
         self.v_scale = self.v_next_scale;
         let log_mode = self.log_mode;
-        for ((l, &v), &p) in self.live.iter_mut().zip(&self.v).zip(&self.agent_prior) {
-            *l = if !log_mode {
-                v * p
-            } else if v == f64::NEG_INFINITY {
-                0.0
-            } else {
-                p
-            };
-        }
-        self.live_box = support_region(self.grid, &self.live);
+        // Outside the live region `live` is zero and stays so.
+        let region = self.live_box.clone();
+        self.work += cells_of(&region);
+        let (live, v, prior) = (&mut self.live, &self.v, &self.agent_prior);
+        self.grid.for_each_run_in(&region, |r| {
+            let (live, v, prior) = (&mut live[r.clone()], &v[r.clone()], &prior[r]);
+            for ((l, &v), &p) in live.iter_mut().zip(v).zip(prior) {
+                *l = if !log_mode {
+                    v * p
+                } else if v == f64::NEG_INFINITY {
+                    0.0
+                } else {
+                    p
+                };
+            }
+        });
+        self.shrink_live_box(region);
     }
 
     /// A reading: walls (agent-only) and one contact entry per object.
@@ -1066,6 +1185,7 @@ impl<const D: usize> Exact<D> {
         let live = &self.live;
         let deltas = &mut self.deltas;
         let terms = &mut self.terms;
+        let work = &mut self.work;
         let o = &mut self.objects[m];
         let c0 = o.counts[di];
         let old = EntryLikelihood::of(c0, pd, pf);
@@ -1145,9 +1265,11 @@ impl<const D: usize> Exact<D> {
         if self.log_mode {
             // From scratch in log space, over the start cells still possible.
             for a in 0..n {
+                *work += 1;
                 let z = if live[a] == 0.0 {
                     f64::NEG_INFINITY
                 } else {
+                    *work += exact_cost(o, foot.len(), n);
                     z_log_exact(o, grid, off, foot, a)
                 };
                 o.z_next[a] = z;
@@ -1160,6 +1282,7 @@ impl<const D: usize> Exact<D> {
         // Dead start cells keep `Z = 0`, so all the per-cell work stays in the live region:
         // clear what the buffers held outside it.
         let lb = &self.live_box;
+        *work += 2 * cells_of(lb) + deltas.len() as u64 * foot.len() as u64;
         zero_outside(grid, &mut o.z_next, &boxes[1], lb);
         zero_outside(grid, &mut o.err_next, &boxes[1], lb);
         boxes[1] = lb.clone();
@@ -1174,6 +1297,7 @@ impl<const D: usize> Exact<D> {
         if became_hard {
             // Only offsets inside this footprint can survive: recompute exactly.
             grid.for_each_run_in(lb, |r| o.z_next[r].fill(0.0));
+            *work += cells_of(lb) * (2 + deltas.len() as u64);
             for &i in deltas.iter() {
                 let rho = o.rho(i);
                 if rho != 0.0 {
@@ -1212,6 +1336,7 @@ impl<const D: usize> Exact<D> {
             // One line of the live region at a time, while it is in cache: each cell gets
             // the changes in the footprint's order, then its refresh check, then the clearing
             // of dead cells.
+            *work += cells_of(lb) * (3 + terms.len() as u64);
             let xs = lb[0].clone();
             for_each_line_in(grid, lb, |line, outer| {
                 let run = line + xs.start..line + xs.end;
@@ -1238,9 +1363,8 @@ impl<const D: usize> Exact<D> {
                     }
                     o.err_next[a] += 2.0 * f64::EPSILON * o.z_next[a].abs();
                     if o.z_next[a] < 0.0 || o.err_next[a] > REFRESH_RELATIVE_ERROR * o.z_next[a] {
-                        let z = z_exact(o, grid, off, foot, a);
-                        o.z_next[a] = z;
-                        o.err_next[a] = grid.len() as f64 * f64::EPSILON * z;
+                        *work += exact_cost(o, foot.len(), n);
+                        (o.z_next[a], o.err_next[a]) = z_exact(o, grid, off, foot, a);
                     }
                 }
                 max = max.max(zero_dead_and_max_run(
@@ -1252,6 +1376,7 @@ impl<const D: usize> Exact<D> {
         }
         // Keep the magnitudes of Z in range by moving a factor into the object's scale.
         if max > 0.0 && !(1.0 / RESCALE..=RESCALE).contains(&max) {
+            *work += cells_of(lb);
             let mut lost = false;
             grid.for_each_run_in(lb, |r| {
                 for z in o.z_next[r.clone()].iter_mut() {
@@ -1271,9 +1396,8 @@ impl<const D: usize> Exact<D> {
                 grid.for_each_run_in(lb, |r| {
                     for a in r {
                         if live[a] != 0.0 {
-                            let z = z_exact(o, grid, off, foot, a);
-                            o.z_next[a] = z;
-                            o.err_next[a] = n as f64 * f64::EPSILON * z;
+                            *work += exact_cost(o, foot.len(), n);
+                            (o.z_next[a], o.err_next[a]) = z_exact(o, grid, off, foot, a);
                         }
                     }
                 });
@@ -1438,31 +1562,48 @@ fn axpy_shifted_in<const D: usize>(
     });
 }
 
-/// `Z_m(a) = sum_o pi_m(o) rho_rel(o - a)`, summed from scratch (all terms non-negative).
+/// `Z_m(a) = sum_o pi_m(o) rho_rel(o - a)`, summed from scratch (all terms non-negative), and a
+/// bound on its rounding error.
+///
+/// The terms are summed in nested runs (each x-line, then each xy-plane, then the whole), so
+/// that the error of the sum of positive terms is below `(n_0 + n_1 + n_2) u` of it (`u` the
+/// unit roundoff, `n_k` the extents of the summed box), not `N u`: a bound that grew with the
+/// number of cells would reach the refresh threshold on large grids, and every refreshed value
+/// would be refreshed again at every step.
 fn z_exact<const D: usize>(
     o: &Object,
     grid: Grid<D>,
     off: Offsets<D>,
     foot: &[[i64; D]],
     a: usize,
-) -> f64 {
+) -> (f64, f64) {
     let c = grid.cell_inside(a);
     if let Some(&first) = o.hard_list.first() {
-        // Every surviving offset lies in the footprint of each hard displacement.
+        let (mut z, mut plane, mut line) = (0.0, 0.0, 0.0);
+        // Every surviving offset lies in the footprint of each hard displacement. The footprint
+        // is a box stored x fastest: its runs along x, then its planes, are summed apart.
         let h = off.offset(first as usize);
-        let mut z = 0.0;
-        for e in foot {
+        let side: [usize; D] = std::array::from_fn(|k| (2 * -foot[0][k] + 1) as usize);
+        let plane_len = side[0] * if D > 1 { side[1] } else { 1 };
+        for (j, e) in foot.iter().enumerate() {
             let d: [i64; D] = std::array::from_fn(|k| h[k] + e[k]);
             if let (Some(i), Some(t)) = (off.index(d), grid.offset(c, d)) {
-                z += o.prior[grid.index_inside(t)] * o.rho(i);
+                line += o.prior[grid.index_inside(t)] * o.rho(i);
+            }
+            if (j + 1) % side[0] == 0 {
+                plane += line;
+                line = 0.0;
+                if (j + 1) % plane_len == 0 {
+                    z += plane;
+                    plane = 0.0;
+                }
             }
         }
-        z
+        (z, nested_sum_error(side) * z)
     } else {
         // Offsets `o - a` of the cells of one x-line are consecutive on the offset grid.
-        let mut z = 0.0;
         let w = grid.width();
-        grid.for_each_line(|s, outer| {
+        let z = sum_lines(grid, |s, outer| {
             let mut first = [0i64; D];
             for k in 1..D {
                 first[k] = outer[k] as i64 - c[k] as i64;
@@ -1471,17 +1612,53 @@ fn z_exact<const D: usize>(
             let i0 = off
                 .index(first)
                 .expect("offsets between cells lie on the offset grid");
-            // A local sum per line keeps the total out of memory inside the closure.
             let mut line = 0.0;
             for (x, &p) in o.prior[s..s + w].iter().enumerate() {
                 if p != 0.0 {
                     line += p * o.rho(i0 + x);
                 }
             }
-            z += line;
+            line
         });
-        z
+        (z, nested_sum_error(grid.dims()) * z)
     }
+}
+
+/// The terms [`z_exact`] (or [`z_log_exact`]) sums: the footprint's under a hard constraint,
+/// every cell's otherwise.
+fn exact_cost(o: &Object, foot: usize, n: usize) -> u64 {
+    (if o.hard_list.is_empty() { n } else { foot }) as u64
+}
+
+/// The relative rounding-error bound of a sum of non-negative terms `p rho` over a box of
+/// extents `side`, summed in nested runs as [`z_exact`] does: `n - 1` additions along each
+/// axis, each within `u = f64::EPSILON / 2` of its exact value, plus the rounding of each
+/// product and of `rho` (an `exp`, within one ulp): below `(sum_k n_k + 2) f64::EPSILON`.
+fn nested_sum_error<const D: usize>(side: [usize; D]) -> f64 {
+    (side.iter().sum::<usize>() + 2) as f64 * f64::EPSILON
+}
+
+/// The sum of a per-cell buffer in the nested runs of [`z_exact`] (lines, then planes), whose
+/// relative error is below [`nested_sum_error`] of the grid.
+fn nested_sum<const D: usize>(grid: Grid<D>, values: &[f64]) -> f64 {
+    let w = grid.width();
+    sum_lines(grid, |s, _| values[s..s + w].iter().sum::<f64>())
+}
+
+/// `sum` of `line(start, outer)` over the grid's x-lines (see [`Grid::for_each_line`]) in
+/// nested runs: each xy-plane's lines, then the planes.
+fn sum_lines<const D: usize>(grid: Grid<D>, mut line: impl FnMut(usize, [usize; D]) -> f64) -> f64 {
+    let (mut total, mut plane) = (0.0, 0.0);
+    let mut layer = usize::MAX;
+    grid.for_each_line(|s, outer| {
+        if D > 2 && outer[2] != layer {
+            total += plane;
+            plane = 0.0;
+            layer = outer[2];
+        }
+        plane += line(s, outer);
+    });
+    total + plane
 }
 
 /// Reverts a staged reading (no-op when none is staged).
@@ -1947,7 +2124,7 @@ mod tests {
                         assert!(within(&boxes[1], a), "step {t}: z_next at {a}");
                     }
                     if f.live[a] != 0.0 {
-                        let z = z_exact(o, g, f.off, &f.foot, a);
+                        let (z, _) = z_exact(o, g, f.off, &f.foot, a);
                         assert!(close(o.z[a], z, 1e-9), "step {t} at {a}: {} vs {z}", o.z[a]);
                     }
                 }

@@ -73,7 +73,10 @@
 //! `rho_m` only on its footprint `d + B`, so `Z_m` changes in `O(N |B|)`. Each incremental
 //! value carries a rounding-error bound and is recomputed from scratch when the bound reaches
 //! `1e-11` of its value, so cancellation never turns an exact zero into a small positive
-//! number. The agent marginal is `w(a) = v pi_a prod_m Z_m` shifted by `d_t`, in `O(M N)`;
+//! number. The recomputation sums its terms in nested runs (lines, planes, the whole), so its
+//! own bound is `(n_0 + n_1 + n_2 + 2) f64::EPSILON` of the value, not `N f64::EPSILON`: it
+//! stays far below the threshold on any grid, and a refreshed value is not refreshed again at
+//! the next step. The agent marginal is `w(a) = v pi_a prod_m Z_m` shifted by `d_t`, in `O(M N)`;
 //! object marginals `pi_m(o) sum_a W_m(a) rho_m(o - a)` use prefix / suffix products for `W_m`
 //! and the cheapest of three correlations ([`Correlation`]): over the weighted start cells,
 //! over the memory's support (the offsets some visited displacement's footprint covers), or by
@@ -138,8 +141,12 @@
 //! [`MlmfConfig::memory_budget`] bounds it before anything is allocated. Only the start cells
 //! still possible carry weight, and `Z_m` is kept at zero elsewhere, so the per-cell work stays
 //! in `L`, the smallest box holding them (at most `N` cells; a start known to a small box, or
-//! moves that rule starts out, keep it small): a step costs `O(M |L| |B|)` (`|B| = (2r + 1)^D`)
-//! plus `O(N)` for the move; the agent marginal `O(M |L| + N)`; object marginals
+//! moves that rule starts out, keep it small): a step costs `O(M |L| |B|)` (`|B| = (2r + 1)^D`),
+//! whatever the grid's size. In linear mode `v` too is kept only on `L`, so no pass of a step
+//! visits the whole grid; a move that rules start cells out also clears them, once each.
+//! [`MeasurementMemoryFilter::cells_visited`] counts the cells a filter's passes visit, a
+//! measure of this cost that does not depend on the machine. Log mode (above) works on the
+//! whole grid. The agent marginal costs `O(M |L| + N)`; object marginals
 //! `O(N |supp W|)` directly, `O(|S| |L|)` over the memory's support `S` (each touched offset
 //! shifts `W`, which lives in `L`), or `O(P log P)` by FFT (`P ~ 2^D N`), plus `O(N)` each to
 //! normalise. Start cells whose posterior weight is below `1e-16 / N` are skipped by the
@@ -148,9 +155,11 @@
 //! Measured on one core of the 2-core reference machine (96x96 grid, 8 objects, radius-1
 //! sensor with `p_detect = 0.9`, `p_false = 0.02`, after a 100-step seeded random walk; the
 //! workspace's `bench_report` example): a step (move, readings, agent marginal) takes about
-//! 0.06 ms and all eight object marginals about 0.5 ms, where the live start cells are 460 of
-//! the 9216. The workspace's `docs/benchmarks.md` has the numbers of one run and the cost
-//! against the number of objects beside the joint histogram, and `benches/mlmf.rs` and
+//! 0.025 ms and all eight object marginals about 0.23 ms, where the live start cells are 460
+//! of the 9216. With the same live region a step costs the same on grids of 64^2 to 1024^2
+//! cells and 32^3 to 100^3 (within 1.65x), and grows at most linearly with the objects. The
+//! workspace's `docs/benchmarks.md` has the numbers of one run, the sweep over grid sizes and
+//! objects, and the cost beside the joint histogram, and `benches/mlmf.rs` and
 //! `benches/complexity.rs` time the filter over grid sizes, objects and history lengths. Per
 //! object the state is about 1.7 MB on a 96x96 grid (dense caches on the offset grid). The hot
 //! loops run on the widest vectors the CPU has (runtime dispatch, the same bits everywhere).
@@ -230,6 +239,8 @@ pub struct MeasurementMemoryFilter<const D: usize = 2> {
     correlator: Correlator<D>,
     branches: Vec<Branch<D>>,
     pruned: f64,
+    /// Cells visited by the branches' per-cell passes (see [`Self::cells_visited`]).
+    work: u64,
 }
 
 impl<const D: usize> MeasurementMemoryFilter<D> {
@@ -265,7 +276,8 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
                 budget: config.memory_budget,
             });
         }
-        let exact = Exact::new(&agent_prior, &object_priors, sensor)?;
+        let mut exact = Exact::new(&agent_prior, &object_priors, sensor)?;
+        let work = exact.take_work();
         let grid = agent_prior.grid();
         Ok(MeasurementMemoryFilter {
             grid,
@@ -276,6 +288,7 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
                 log_prior: 0.0,
             }],
             pruned: 0.0,
+            work,
         })
     }
 
@@ -313,6 +326,15 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
     /// probability (over many prunings it can exceed 1).
     pub fn pruned_mass(&self) -> f64 {
         self.pruned
+    }
+
+    /// Cells visited by the per-cell passes of every move and reading since the filter was made
+    /// or restored, summed over its noise paths (object marginals are not counted): a count of
+    /// the work that does not depend on the machine, for comparing the cost of steps across
+    /// grid sizes, live regions and numbers of objects. Under deterministic motion a step
+    /// visits `O(M |L| |B|)` cells, `|L|` the live region (see the crate docs on costs).
+    pub fn cells_visited(&self) -> u64 {
+        self.work
     }
 
     /// The measured displacement since the start, x first (of the most probable branch).
@@ -401,17 +423,26 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
         mut step: impl FnMut(&mut Exact<D>) -> Result<()>,
     ) -> Result<()> {
         if self.branches.len() == 1 {
-            return step(&mut self.branches[0].exact);
+            let exact = &mut self.branches[0].exact;
+            let r = step(exact);
+            self.work += exact.take_work();
+            return r;
         }
         let before = self.branches.clone();
         let mut first_err = None;
-        self.branches.retain_mut(|b| match step(&mut b.exact) {
-            Ok(()) => true,
-            Err(e) => {
-                first_err.get_or_insert(e);
-                false
+        let mut work = 0;
+        self.branches.retain_mut(|b| {
+            let r = step(&mut b.exact);
+            work += b.exact.take_work();
+            match r {
+                Ok(()) => true,
+                Err(e) => {
+                    first_err.get_or_insert(e);
+                    false
+                }
             }
         });
+        self.work += work;
         if self.branches.is_empty() {
             self.branches = before;
             return Err(first_err.unwrap_or(Error::ZeroEvidence {
@@ -441,12 +472,16 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
         for b in &self.branches {
             // The shift first: paths it carries off the grid are dropped before any noise.
             let mut shifted = b.clone();
-            if shifted.exact.predict(mv.delta).is_err() {
+            let moved = shifted.exact.predict(mv.delta);
+            self.work += shifted.exact.take_work();
+            if moved.is_err() {
                 continue;
             }
             for &(offset, k) in taps {
                 let mut child = shifted.clone();
-                if child.exact.predict(offset).is_ok() {
+                let moved = child.exact.predict(offset);
+                self.work += child.exact.take_work();
+                if moved.is_ok() {
                     child.log_prior += k.ln();
                     children.push(child);
                 }

@@ -174,15 +174,25 @@ pub(crate) fn translate<const D: usize>(grid: Grid<D>, r: &Region<D>, d: [i64; D
 
 /// The smallest region holding every nonzero value of a per-cell buffer.
 pub(crate) fn support_region<const D: usize>(grid: Grid<D>, values: &[f64]) -> Region<D> {
+    support_region_in(grid, values, &full_region(grid))
+}
+
+/// The smallest region holding every nonzero value of a per-cell buffer inside `within` (the
+/// values outside it are not read).
+pub(crate) fn support_region_in<const D: usize>(
+    grid: Grid<D>,
+    values: &[f64],
+    within: &Region<D>,
+) -> Region<D> {
     let mut lo = [usize::MAX; D];
     let mut hi = [0usize; D];
-    let w = grid.width();
-    grid.for_each_line(|s, outer| {
-        let line = &values[s..s + w];
+    let xs = within[0].clone();
+    for_each_line_in(grid, within, |s, outer| {
+        let line = &values[s + xs.start..s + xs.end];
         if let Some(first) = line.iter().position(|&v| v != 0.0) {
             let last = line.iter().rposition(|&v| v != 0.0).unwrap_or(first);
-            lo[0] = lo[0].min(first);
-            hi[0] = hi[0].max(last + 1);
+            lo[0] = lo[0].min(xs.start + first);
+            hi[0] = hi[0].max(xs.start + last + 1);
             for k in 1..D {
                 lo[k] = lo[k].min(outer[k]);
                 hi[k] = hi[k].max(outer[k] + 1);

@@ -432,6 +432,29 @@ impl<const D: usize> PointMassFilter<D> {
         self.prune_and_swap(ln_z);
         Ok(())
     }
+
+    /// Multiplies the belief by `exp(logs[i])` per cell (x fastest) and renormalises: the
+    /// slice form of [`BayesFilter::update_log_likelihood`], for log-likelihoods computed
+    /// ahead (such as those of a
+    /// [`FeatureField`](haptic_core::sensing::FeatureField)). Given the values that
+    /// method evaluates at the cell centres it gives the same posterior and evidence, bit for
+    /// bit; [`PointMassFilter::update_likelihood`] is the faster linear form, equal to
+    /// rounding.
+    ///
+    /// Errors as [`BayesFilter::update_log_likelihood`], and `logs` not one value per cell
+    /// ([`Error::ShapeMismatch`]); the belief is then unchanged.
+    pub fn update_log_likelihoods(&mut self, logs: &[f64]) -> Result<()> {
+        if logs.len() != self.mass.len() {
+            return Err(Error::ShapeMismatch {
+                what: "log-likelihood",
+                expected: self.mass.len(),
+                found: logs.len(),
+            });
+        }
+        self.scratch.copy_from_slice(logs);
+        let (z, max) = haptic_core::logspace::weigh_logs_in_place(&self.mass, &mut self.scratch)?;
+        self.commit(z, max, EvidenceSource::Measurement)
+    }
 }
 
 impl<const D: usize> Belief<D> for PointMassFilter<D> {
@@ -593,6 +616,52 @@ mod tests {
             f.object_marginal(0),
             Err(Error::NoSuchObject { index: 0, count: 0 })
         ));
+    }
+
+    #[test]
+    fn log_likelihoods_by_slice_are_the_per_cell_update() {
+        let grid = Grid3::new(5, 4, 3).unwrap();
+        let frame = GridFrame::new(grid, 0.02, Point3::new(-0.03, 0.01, 0.2)).unwrap();
+        let prior = random_prior(&mut Rng(11), grid);
+        let mut by_point = PointMassFilter::new(frame, prior, PmfConfig::default()).unwrap();
+        by_point
+            .predict(&Vector3::new(0.013, -0.004, 0.02))
+            .unwrap();
+        let mut by_slice = by_point.clone();
+        // Impossible cells, and log-likelihoods far below zero (the shift by the maximum).
+        let model = |p: &Point3| {
+            if p.x < 0.0 {
+                f64::NEG_INFINITY
+            } else {
+                -900.0 - (p - Point3::new(0.02, 0.05, 0.23)).norm_squared() * 1e4
+            }
+        };
+        let logs: Vec<f64> = grid
+            .cells()
+            .map(|c| model(&frame.world_from_cell(c)))
+            .collect();
+        by_point.update_log_likelihood(&model).unwrap();
+        by_slice.update_log_likelihoods(&logs).unwrap();
+        assert_eq!(by_point.mass(), by_slice.mass());
+        assert_eq!(by_point.log_evidence(), by_slice.log_evidence());
+        assert!(by_slice.mass()[0] == 0.0 && by_slice.log_evidence() < -800.0);
+        // Failures leave the belief as it was.
+        let (mass, ev) = (by_slice.mass().to_vec(), by_slice.log_evidence());
+        assert!(matches!(
+            by_slice.update_log_likelihoods(&logs[1..]),
+            Err(Error::ShapeMismatch { .. })
+        ));
+        let mut bad = logs.clone();
+        bad[7] = f64::NAN;
+        assert!(matches!(
+            by_slice.update_log_likelihoods(&bad),
+            Err(Error::InvalidLikelihood { index: 7, .. })
+        ));
+        assert!(matches!(
+            by_slice.update_log_likelihoods(&vec![f64::NEG_INFINITY; grid.len()]),
+            Err(Error::ZeroEvidence { .. })
+        ));
+        assert!(by_slice.mass() == &mass[..] && by_slice.log_evidence() == ev);
     }
 
     #[test]

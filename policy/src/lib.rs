@@ -32,7 +32,7 @@
 //! | [`critic`] | the critic and the actor update (section 4.5): a kd-tree, locally weighted regression (eq. 4.3-4.4), fitted policy evaluation (algorithm 4.1), temporal-difference errors (eq. 4.8), Q-EM (eq. 4.19-4.22), the offline actor-critic iteration |
 //! | [`coastal`], [`dijkstra`] | the information-gain map (eq. 3.9), coastal navigation (eq. 3.8) by Dijkstra on the grid |
 //! | crate root | [`Policy`], [`Greedy`], [`Hybrid`], [`SpeedLaw`], [`Noisy`] (exploration noise) |
-//! | [`table`], [`teacher`] | the blindfolded table search in 3D (sections 3.3-3.4): the world, its contact physics, the regularised SIR belief, the episode loop, the starts of figure 3.13; synthetic teachers that give demonstrations |
+//! | [`table`], [`teacher`] | the blindfolded table search in 3D (sections 3.3-3.4): the world, its contact physics, the regularised SIR belief, the episode loop, the starts of figure 3.13, the closed loop on a point-mass belief ([`table::PointMassTableSearch`]); synthetic teachers that give demonstrations |
 //! | [`socket`] | the power-socket search in 3D (sections 4.3-4.4): wall, socket and binary contact features, the point-mass belief, the episode loop, the starts of section 4.7, the experience the critic and the actor learn from; synthetic teachers in [`socket::teacher`] |
 //! | [`study`] | the statistics of a comparison: summaries, one-way ANOVA (tables 3.3-3.4), Welch's t-test, the risk factor (table 3.1) |
 //! | [`planner`] | the information-seeking planner of the 2D search-and-map job, for any SLAM belief |

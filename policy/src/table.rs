@@ -62,6 +62,18 @@
 //! two differ only where the hand met a face, and there the command through each particle's
 //! own contacts is the exact motion model (a particle that is on the top stays on it while the
 //! hand presses, instead of drifting off it by the noise).
+//!
+//! ## On a point-mass belief
+//! [`PointMassTableSearch`] is the same search in a small cube of 1 cm cells (`side`³, 125,000
+//! cells at 50, the scene of `examples/table_localisation_3d.rs`) with a point-mass belief
+//! updated through a precomputed [`FeatureField`](haptic_core::sensing::FeatureField) and a
+//! fixed GMM policy: one [`PointMassTableSearch::step`] is a predict with the measured
+//! displacement, the feature update, the compression and the policy's velocity (0.8 ms at
+//! 50³, measured on one core).
+
+mod point_mass;
+
+pub use point_mass::{PointMassTableSearch, TableScene, TableSearchStep};
 
 use crate::{BeliefFeatures, Error, Policy, Result};
 use haptic_core::sensing::{AxisBox, BoxWorld, Feature, FeatureSensor, FeatureVector};

@@ -331,6 +331,11 @@ impl<const D: usize> Exact<D> {
         self.live = s.live.into_owned();
         // Regions are caches: the live one from `live`, the `Z` ones the whole grid.
         self.live_box = crate::memory::support_region(self.grid, &self.live);
+        if !s.log_mode {
+            // Linear mode keeps `v` only on the live region, zero elsewhere.
+            let full = crate::memory::full_region(self.grid);
+            crate::memory::zero_outside(self.grid, &mut self.v, &full, &self.live_box);
+        }
         let full = crate::memory::full_region(self.grid);
         self.z_boxes.fill([full.clone(), full.clone()]);
         self.w_boxes = [full.clone(), full.clone()];

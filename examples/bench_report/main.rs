@@ -38,9 +38,13 @@
 //! - `control_loop`: one step of the 3D search loop on a 50^3 point-mass belief (1 cm cells):
 //!   predict with a 1 cm displacement, update with a no-contact likelihood, compress the belief to
 //!   (MAP, entropy) and condition a 10-component Gaussian mixture policy on it for the velocity.
+//! - `table_step_3d`: one step of the 3D table search (`PointMassTableSearch`) on a 50^3
+//!   point-mass belief: predict with the measured displacement, update with the corner / edge /
+//!   surface / air feature sensing and its `1 - JSD` likelihood (from the map's precomputed
+//!   `FeatureField`), compress, and condition the Gaussian mixture policy for the velocity.
 
 use std::error::Error as StdError;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::Parser;
@@ -52,15 +56,17 @@ use haptic::pmf::{PmfConfig, PointMassFilter};
 use haptic::policy::compress::{Compress, Compressor};
 use haptic::policy::control::{ControlConfig, GmmPolicy};
 use haptic::policy::gmm::Gmm;
+use haptic::policy::table::PointMassTableSearch;
 use haptic::policy::{Policy, SpeedLaw};
 use haptic::prelude::*;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+mod scaling;
+#[path = "../support/mod.rs"]
 mod support;
-use support::figure::{Figure, Mark, Panel};
-#[path = "../benches/walk.rs"]
+#[path = "../../benches/walk.rs"]
 mod walk;
 use walk::{Walk, back_and_forth};
 
@@ -146,8 +152,16 @@ fn t1_grids(n: usize, rng: &mut ChaCha8Rng) -> (Vec<f64>, Vec<f64>) {
 fn t1_hist_update(n: usize, a: &Args) -> Res<(f64, f64)> {
     let mut rng = ChaCha8Rng::seed_from_u64(20240601);
     let (prior, lik) = t1_grids(n, &mut rng);
+    hist_update(
+        GridMarginal::from_weights(Grid2::new(n, n)?, prior)?,
+        lik,
+        a,
+    )
+}
+
+/// `update_likelihood` alternating `lik` and its inverse, so the belief stays the same size.
+fn hist_update<const D: usize>(prior: GridMarginal<D>, lik: Vec<f64>, a: &Args) -> Res<(f64, f64)> {
     let inverse: Vec<f64> = lik.iter().map(|l| 1.0 / l).collect();
-    let prior = GridMarginal::from_weights(Grid2::new(n, n)?, prior)?;
     let mut f = HistogramFilter::new(prior, ContactSensor::perfect(0))?;
     let mut flip = false;
     measure(
@@ -188,6 +202,11 @@ fn t2_pmf_motion(n: usize, a: &Args) -> Res<(f64, f64)> {
 }
 
 fn t5_pmf_motion_3d(n: usize, a: &Args) -> Res<(f64, f64)> {
+    pmf_motion(t5_prior(n)?, Vector3::new(0.4, -0.7, 1.2), a)
+}
+
+/// The 3D prior `1e-3 + exp(-20 |p - (0.5, 0.4, 0.6)|^2)` on n^3 (coordinates in the unit cube).
+fn t5_prior(n: usize) -> Res<GridMarginal<3>> {
     let grid = Grid3::new(n, n, n)?;
     let centre = [0.5, 0.4, 0.6];
     let w = (0..grid.len())
@@ -199,11 +218,7 @@ fn t5_pmf_motion_3d(n: usize, a: &Args) -> Res<(f64, f64)> {
             1e-3 + (-20.0 * r2).exp()
         })
         .collect();
-    pmf_motion(
-        GridMarginal::from_weights(grid, w)?,
-        Vector3::new(0.4, -0.7, 1.2),
-        a,
-    )
+    Ok(GridMarginal::from_weights(grid, w)?)
 }
 
 /// `exp(-(beta d)^2) + floor`, `d` the distance to the boundary of [0, 4] x [0, 3].
@@ -329,6 +344,22 @@ fn control_loop(side: usize, a: &Args) -> Res<(f64, f64)> {
     )
 }
 
+/// One step of the 3D table search on a 50^3 point-mass belief: predict with the measured
+/// displacement, update with the corner / edge / surface / air feature sensing, compress, and
+/// condition the policy for the next velocity.
+fn table_step_3d(side: usize, a: &Args) -> Res<(f64, f64)> {
+    let mut task = PointMassTableSearch::new(side)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    measure(
+        || {
+            std::hint::black_box(task.step(&mut rng)?);
+            Ok(())
+        },
+        a.samples,
+        a.min_sample_ms * 1e-3,
+    )
+}
+
 /// A task of the report.
 struct Task {
     name: &'static str,
@@ -388,6 +419,13 @@ const TASKS: &[Task] = &[
         items: cube,
         parallel: false,
         run: control_loop,
+    },
+    Task {
+        name: "table_step_3d",
+        sizes: &[50],
+        items: cube,
+        parallel: false,
+        run: table_step_3d,
     },
 ];
 
@@ -487,7 +525,7 @@ fn main() -> Res {
         }
     }
     if let Some(dir) = &args.scaling {
-        scaling(dir, &args)?;
+        scaling::run(dir, &args)?;
     }
     Ok(())
 }
@@ -501,147 +539,4 @@ fn human(s: f64) -> String {
     } else {
         format!("{s:.3} s")
     }
-}
-
-/// Cost against grid size (the update and the motion) and against the number of objects (MLMF
-/// and the joint histogram), printed and drawn as two PNG plots in `dir`.
-fn scaling(dir: &Path, a: &Args) -> Res {
-    std::fs::create_dir_all(dir)?;
-    let sides = [64usize, 128, 256, 512, 1024, 2048];
-    let bar = ProgressBar::new((2 * sides.len() + 2 * 8) as u64);
-    let mut t1 = Vec::new();
-    let mut t2 = Vec::new();
-    for &n in &sides {
-        let cells = (n * n) as f64;
-        t1.push((cells.log10(), (cells / t1_hist_update(n, a)?.0).log10()));
-        bar.inc(1);
-        t2.push((cells.log10(), (cells / t2_pmf_motion(n, a)?.0).log10()));
-        bar.inc(1);
-    }
-    // Objects: an 8 x 8 room, MLMF step plus all marginals against the joint's.
-    let (mut mlmf_cost, mut joint_cost) = (Vec::new(), Vec::new());
-    for m in 1..=8usize {
-        let mut walk = Walk::new(Grid2::new(8, 8)?, m, 11)?;
-        let (agent, priors) = walk.priors()?;
-        let mut f = MeasurementMemoryFilter::new(agent.clone(), priors.clone(), walk.sensor)?;
-        walk.drive(&mut f, 20)?;
-        let mut sign = 1;
-        let (t, _) = measure(
-            || {
-                back_and_forth(&mut f, &mut sign, m)?;
-                std::hint::black_box((f.agent_marginal(), f.object_marginals()?));
-                Ok(())
-            },
-            a.samples,
-            a.min_sample_ms * 1e-3,
-        )?;
-        mlmf_cost.push((m as f64, t.log10()));
-        bar.inc(1);
-        if JointHistogram::<2>::required_cells(64, m) <= 20_000_000 {
-            let mut walk = Walk::new(Grid2::new(8, 8)?, m, 11)?;
-            let mut j = JointHistogram::new(agent, priors, walk.sensor)?;
-            walk.drive(&mut j, 20)?;
-            let (t, _) = measure(
-                || {
-                    back_and_forth(&mut j, &mut sign, m)?;
-                    std::hint::black_box(j.marginals());
-                    Ok(())
-                },
-                a.samples.min(3),
-                a.min_sample_ms * 1e-3,
-            )?;
-            joint_cost.push((m as f64, t.log10()));
-        }
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
-    println!("\ncells   hist update (cells/s)   PMF motion (cells/s)");
-    for ((c, u), (_, p)) in t1.iter().zip(&t2) {
-        println!(
-            "{:>9.0} {:>12.3e} {:>12.3e}",
-            10f64.powf(*c),
-            10f64.powf(*u),
-            10f64.powf(*p)
-        );
-    }
-    println!("\nobjects   MLMF step + marginals   joint step + marginals (8 x 8 room)");
-    for (i, (m, t)) in mlmf_cost.iter().enumerate() {
-        let j = joint_cost.get(i).map_or_else(
-            || {
-                let bytes = JointHistogram::<2>::required_cells(64, i + 1) as f64 * 8.0;
-                format!("not run ({:.1} GB table)", bytes / 1e9)
-            },
-            |(_, t)| human(10f64.powf(*t)),
-        );
-        println!("{m:>7.0} {:>14} {:>14}", human(10f64.powf(*t)), j);
-    }
-    plot(
-        &dir.join("throughput_vs_grid.png"),
-        "Throughput against grid size (one core)",
-        ("grid cells (log10)", "cells per second (log10)"),
-        &[
-            (
-                Mark::Circle(support::colour(0.55)),
-                "histogram update",
-                &t1[..],
-            ),
-            (
-                Mark::Triangle(support::colour(0.9)),
-                "point-mass motion",
-                &t2,
-            ),
-        ],
-    )?;
-    plot(
-        &dir.join("mlmf_vs_joint.png"),
-        "Cost of a step and all marginals, 8 x 8 room",
-        ("objects", "seconds per step (log10)"),
-        &[
-            (Mark::Circle(support::colour(0.55)), "MLMF", &mlmf_cost[..]),
-            (
-                Mark::Cross(support::colour(0.9)),
-                "joint histogram",
-                &joint_cost,
-            ),
-        ],
-    )?;
-    Ok(())
-}
-
-/// A series of a plot: its marker, its legend label and its points.
-type Series<'a> = (Mark, &'a str, &'a [(f64, f64)]);
-
-/// A scatter-and-line plot of series of points, with a legend.
-fn plot(path: &Path, title: &str, labels: (&str, &str), series: &[Series<'_>]) -> Res {
-    let all = series.iter().flat_map(|s| s.2.iter());
-    let (mut x, mut y) = (
-        (f64::INFINITY, f64::NEG_INFINITY),
-        (f64::INFINITY, f64::NEG_INFINITY),
-    );
-    for &(px, py) in all {
-        x = (x.0.min(px), x.1.max(px));
-        y = (y.0.min(py), y.1.max(py));
-    }
-    let (x, y) = ((x.0.floor(), x.1.ceil()), (y.0.floor(), y.1.ceil()));
-    let fig = Figure::new(path, (900, 640), title, "")?;
-    let panel = Panel {
-        origin: (120, 100),
-        size: (720, 420),
-        x,
-        y,
-    };
-    panel.frame_scaled(&fig, "", labels, 1.0, 1.0)?;
-    for (mark, _, points) in series {
-        let colour = match mark {
-            Mark::Circle(c) | Mark::Triangle(c) | Mark::Cross(c) => *c,
-            _ => support::colour(0.5),
-        };
-        panel.line(&fig, points, colour, 2)?;
-        for &p in points.iter() {
-            panel.mark(&fig, p, *mark, 6)?;
-        }
-    }
-    let entries: Vec<(Mark, &str)> = series.iter().map(|s| (s.0, s.1)).collect();
-    fig.legend((140, 590), &entries)?;
-    fig.finish()
 }
