@@ -1,6 +1,6 @@
 //! Cost against problem size, for choosing a backend and a resolution:
 //!
-//! - `grid_update`: the histogram's measurement update (`update_likelihood`: multiply by a
+//! - `grid_update`: the histogram's measurement update (`update_likelihoods`: multiply by a
 //!   per-cell likelihood, renormalise) over square grids from 64^2 to 2048^2 cells, where the
 //!   belief leaves the caches; throughput is in cells per second.
 //! - `pmf_direct_vs_fft`: one point-mass predict on a 256^2 grid with Gaussian kernels of growing
@@ -42,7 +42,7 @@ fn grid_update(c: &mut Criterion) {
         g.bench_function(BenchmarkId::new("histogram", grid.len()), |b| {
             b.iter(|| {
                 flip = !flip;
-                f.update_likelihood(black_box(if flip { &lik } else { &inverse }))
+                f.update_likelihoods(black_box(if flip { &lik } else { &inverse }))
                     .expect("update")
             })
         });

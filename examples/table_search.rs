@@ -311,7 +311,7 @@ fn main() -> Result<(), Box<dyn StdError>> {
     );
     let budget = args.max_steps as f64 * MAX_STEP;
     let results = Results::new(&runs, &demos, &map, budget)?;
-    results.print(&args, &tuples, &bic, gmm.gmm().len(), threshold);
+    results.print(&args, &tuples, &bic.scores, gmm.gmm().len(), threshold);
     let pictures = [
         draw_trajectories(&args.out, &task, &runs)?,
         draw_field(&args.out, &task, &mut gmm.clone(), &entropies)?,

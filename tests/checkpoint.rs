@@ -191,7 +191,7 @@ fn particle<const D: usize>(s: &Scenario<D>, k: usize, seed: u64) -> Result<(), 
     };
     let make = || {
         let rng = ChaCha8Rng::seed_from_u64(seed);
-        ParticleFilter::from_prior(frame, s.agent_prior(), config, rng).unwrap()
+        ParticleFilter::from_prior(frame, s.agent_prior().clone(), config, rng).unwrap()
     };
     let sensor = s.sensor();
     check_split(make, s.steps(), k, |f, st: &Step<D>| {
@@ -213,7 +213,7 @@ fn poses(s: &Scenario<2>, k: usize, seed: u64) -> Result<(), TestCaseError> {
     };
     let make = || {
         let rng = ChaCha8Rng::seed_from_u64(seed);
-        PoseFilter::from_prior_with_headings(frame, s.agent_prior(), -0.5..0.5, config, rng)
+        PoseFilter::from_prior_with_headings(frame, s.agent_prior().clone(), -0.5..0.5, config, rng)
             .unwrap()
     };
     let sensor = s.sensor();
@@ -389,9 +389,13 @@ fn saved_states() -> Vec<(&'static str, String)> {
         motion_sigma: 0.1,
         ..ParticleConfig::default()
     };
-    let mut q =
-        ParticleFilter::from_prior(frame, s.agent_prior(), config, ChaCha8Rng::seed_from_u64(1))
-            .unwrap();
+    let mut q = ParticleFilter::from_prior(
+        frame,
+        s.agent_prior().clone(),
+        config,
+        ChaCha8Rng::seed_from_u64(1),
+    )
+    .unwrap();
     let mut step = PmfStep::new(s.grid(), s.sensor());
     for (i, st) in s.steps().iter().enumerate() {
         let contact = Reading {
@@ -604,7 +608,7 @@ fn negative_infinite_log_weights_round_trip() {
     let frame = GridFrame::unit(grid);
     let mut q = ParticleFilter::from_prior(
         frame,
-        &GridMarginal::uniform(grid),
+        GridMarginal::uniform(grid),
         ParticleConfig {
             particles: 8,
             ess_fraction: 0.0,

@@ -95,7 +95,7 @@ where
     let rng = ChaCha8Rng::seed_from_u64(seed);
     p.check(
         &format!("particle {grid} (points)"),
-        ParticleFilter::<Point<D>, _, D>::from_prior(frame, &prior, particle_config(), rng)
+        ParticleFilter::<Point<D>, _, D>::from_prior(frame, prior.clone(), particle_config(), rng)
             .unwrap(),
         &Vector::<D>::zeros(),
     );
@@ -108,7 +108,7 @@ fn for_every_backend(p: &mut impl Property) {
         // SE(2) poses: positions drawn from the prior, headings spread over the circle.
         let frame = GridFrame::unit(prior.grid());
         let mut rng = ChaCha8Rng::seed_from_u64(100 + k as u64);
-        let points = ParticleFilter::from_prior(frame, &prior, particle_config(), &mut rng)
+        let points = ParticleFilter::from_prior(frame, prior.clone(), particle_config(), &mut rng)
             .unwrap()
             .particles()
             .to_vec();

@@ -428,7 +428,7 @@ fn check_likelihood_vectors(prior: &GridMarginal<2>, updates: &[Vec<f64>]) {
                 let logs: Vec<f64> = l.iter().map(|v| v.ln()).collect();
                 h.update_log_likelihood(&|c: &Cell| logs[c.0[0]])
             } else {
-                h.update_likelihood(l)
+                h.update_likelihoods(l)
             };
             let failed = r.is_err();
             results.push(r);
@@ -447,7 +447,7 @@ fn check_likelihood_vectors(prior: &GridMarginal<2>, updates: &[Vec<f64>]) {
     let mut p = PointMassFilter::new(frame, prior.clone(), PmfConfig::default()).unwrap();
     let mut results = Vec::new();
     for l in updates {
-        let r = p.update_likelihood(l);
+        let r = p.update_likelihoods(l);
         let failed = r.is_err();
         results.push(r);
         if failed {
@@ -515,7 +515,7 @@ fn a_tiny_mass_times_a_tiny_likelihood_keeps_its_posterior() {
     // And the reference really does cover it (the flushed run agrees).
     let mut h = HistogramFilter::new(prior, ContactSensor::perfect(0)).unwrap();
     for l in &updates {
-        h.update_likelihood(l).unwrap();
+        h.update_likelihoods(l).unwrap();
     }
     let expected = (0.2f64).ln() - 185.3 - 639.9;
     assert!((h.log_evidence() - expected).abs() < 1e-9 * expected.abs());

@@ -54,7 +54,7 @@ fn uniform_likelihood_changes_nothing() {
     )
     .unwrap();
     let before = f.mass().to_vec();
-    f.update_likelihood(&[0.37; 12]).unwrap();
+    f.update_likelihoods(&[0.37; 12]).unwrap();
     for (a, b) in f.mass().iter().zip(&before) {
         assert!((a - b).abs() < 1e-15);
     }

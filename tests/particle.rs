@@ -175,8 +175,13 @@ fn converge(grid: Grid2, prior: GridMarginal, steps: &[StepSpec], seed: u64) -> 
         ..ParticleConfig::default()
     };
     let frame = GridFrame::unit(grid);
-    let mut pf =
-        ParticleFilter::from_prior(frame, &prior, config, ChaCha8Rng::seed_from_u64(seed)).unwrap();
+    let mut pf = ParticleFilter::from_prior(
+        frame,
+        prior.clone(),
+        config,
+        ChaCha8Rng::seed_from_u64(seed),
+    )
+    .unwrap();
     for &((dx, dy), walls) in steps {
         hist.predict(&GridMove::shift(dx, dy)).unwrap();
         hist.update(&Reading::walls(walls)).unwrap();
@@ -248,7 +253,7 @@ fn serial_and_parallel_runs_are_bit_identical() {
             };
             let mut pf = ParticleFilter::from_prior(
                 GridFrame::unit(grid),
-                &GridMarginal::uniform(grid),
+                GridMarginal::uniform(grid),
                 config,
                 ChaCha8Rng::seed_from_u64(3),
             )
@@ -288,7 +293,7 @@ fn regularised_resampling_fights_depletion() {
             ..ParticleConfig::default()
         };
         let mut pf =
-            ParticleFilter::from_prior(frame, &prior, config, ChaCha8Rng::seed_from_u64(9))
+            ParticleFilter::from_prior(frame, prior.clone(), config, ChaCha8Rng::seed_from_u64(9))
                 .unwrap();
         pf.update_log_likelihood(&|p: &Point2| -((p.x - 5.0).powi(2) + (p.y - 5.0).powi(2)))
             .unwrap();
@@ -344,7 +349,8 @@ fn invalid_configurations_are_rejected() {
         },
     ] {
         assert!(
-            ParticleFilter::from_prior(frame, &prior, bad, ChaCha8Rng::seed_from_u64(0)).is_err(),
+            ParticleFilter::from_prior(frame, prior.clone(), bad, ChaCha8Rng::seed_from_u64(0))
+                .is_err(),
             "{bad:?}"
         );
     }
@@ -363,7 +369,8 @@ fn invalid_configurations_are_rejected() {
         ..ParticleConfig::default()
     };
     let mut pf =
-        ParticleFilter::from_prior(frame, &prior, config, ChaCha8Rng::seed_from_u64(0)).unwrap();
+        ParticleFilter::from_prior(frame, prior.clone(), config, ChaCha8Rng::seed_from_u64(0))
+            .unwrap();
     let before = pf.particles().to_vec();
     assert!(matches!(
         pf.predict(&Vector2::new(10.0, 0.0)),
@@ -488,4 +495,38 @@ fn zero_weight_particles_take_any_log_likelihood() {
         );
     }
     assert!((pf.log_evidence() - (0.9f64.ln() - 3.0)).abs() < 1e-12);
+}
+
+/// The particle filter's world-unit mean and covariance are the weighted moments of its
+/// particles' positions, whatever the frame's cells.
+#[test]
+fn mean_and_covariance_are_the_particles_weighted_moments() {
+    let frame = GridFrame::new(Grid2::new(10, 10).unwrap(), 0.5, Point2::new(-1.0, 2.0)).unwrap();
+    let particles = vec![
+        Point2::new(0.0, 3.0),
+        Point2::new(1.0, 3.5),
+        Point2::new(2.0, 5.0),
+    ];
+    let config = ParticleConfig {
+        ess_fraction: 0.0,
+        ..ParticleConfig::default()
+    };
+    let rng = ChaCha8Rng::seed_from_u64(1);
+    let mut pf = ParticleFilter::from_particles(frame, particles.clone(), config, rng).unwrap();
+    // Weights 1 : 2 : 1.
+    pf.update_likelihood(|p: &Point2| if p.x == 1.0 { 2.0 } else { 1.0 })
+        .unwrap();
+    let m = pf.mean_position().unwrap();
+    let w = [0.25, 0.5, 0.25];
+    let mx: f64 = particles.iter().zip(w).map(|(p, w)| w * p.x).sum();
+    let my: f64 = particles.iter().zip(w).map(|(p, w)| w * p.y).sum();
+    assert!((m.x - mx).abs() < 1e-12 && (m.y - my).abs() < 1e-12);
+    let c = pf.position_covariance().unwrap();
+    let cxy: f64 = particles
+        .iter()
+        .zip(w)
+        .map(|(p, w)| w * (p.x - mx) * (p.y - my))
+        .sum();
+    assert!((c[(0, 1)] - cxy).abs() < 1e-12 && (c[(1, 0)] - cxy).abs() < 1e-12);
+    assert!((c[(0, 0)] - 0.5).abs() < 1e-12);
 }

@@ -134,7 +134,7 @@ fn points_in_the_plane_are_value_stable() {
         };
         let frame = GridFrame::new(grid, 1.0, Point2::new(0.0, 0.0)).unwrap();
         let rng = ChaCha8Rng::seed_from_u64(11 + k as u64);
-        let mut pf = ParticleFilter::from_prior(frame, &prior, config, rng).unwrap();
+        let mut pf = ParticleFilter::from_prior(frame, prior.clone(), config, rng).unwrap();
         for s in 0..6 {
             pf.predict(&Vector2::new(0.3, -0.1)).unwrap();
             if s % 2 == 0 {
@@ -279,7 +279,8 @@ fn localise(
     };
     let rng = ChaCha8Rng::seed_from_u64(seed);
     let mut pf =
-        ParticleFilter::from_prior_with_headings(frame, &prior, -PI..PI, config, rng).unwrap();
+        ParticleFilter::from_prior_with_headings(frame, prior.clone(), -PI..PI, config, rng)
+            .unwrap();
     let mut noise = ChaCha8Rng::seed_from_u64(seed + 1000);
     let delta = Isometry2::new(Vector2::new(0.15, 0.0), 0.25);
     let mut truth = Isometry2::new(Vector2::new(1.2, 1.0), 0.3);
@@ -456,13 +457,20 @@ fn se2_input_is_checked_and_bounds_weigh_by_position() {
     let rng = || ChaCha8Rng::seed_from_u64(4);
     for bad in [f64::NAN..0.0, 1.0..0.0, 0.0..f64::INFINITY] {
         assert!(
-            ParticleFilter::from_prior_with_headings(frame, &prior, bad.clone(), config, rng())
-                .is_err(),
+            ParticleFilter::from_prior_with_headings(
+                frame,
+                prior.clone(),
+                bad.clone(),
+                config,
+                rng()
+            )
+            .is_err(),
             "{bad:?}"
         );
     }
     let mut pf =
-        ParticleFilter::from_prior_with_headings(frame, &prior, 0.0..0.0, config, rng()).unwrap();
+        ParticleFilter::from_prior_with_headings(frame, prior.clone(), 0.0..0.0, config, rng())
+            .unwrap();
     assert!(pf.particles().iter().all(|p| heading(p) == 0.0));
     let before = pf.particles().to_vec();
     let bad = Isometry2::new(Vector2::new(f64::NAN, 0.0), 0.0);
@@ -520,7 +528,8 @@ mod threads {
             let rng = ChaCha8Rng::seed_from_u64(3);
             let prior = GridMarginal::uniform(grid);
             let mut pf =
-                ParticleFilter::from_prior(GridFrame::unit(grid), &prior, config, rng).unwrap();
+                ParticleFilter::from_prior(GridFrame::unit(grid), prior.clone(), config, rng)
+                    .unwrap();
             for k in 0..5 {
                 pf.predict(&Vector3::new(0.5, -0.2, 0.1)).unwrap();
                 let c = 3.0 + k as f64;

@@ -292,8 +292,8 @@ fn invalid_parameters_and_inputs_are_rejected() {
         f.predict(&Vector2::new(9.0, 0.0)),
         Err(Error::ZeroEvidence { .. })
     ));
-    assert!(f.update_likelihood(&[1.0; 15]).is_err());
-    assert!(f.update_likelihood(&[-1.0; 16]).is_err());
+    assert!(f.update_likelihoods(&[1.0; 15]).is_err());
+    assert!(f.update_likelihoods(&[-1.0; 16]).is_err());
     assert!(f.update_log_likelihood(&|_: &Point2| f64::NAN).is_err());
     assert_eq!(f.marginal(), GridMarginal::uniform(grid));
 }
@@ -367,4 +367,27 @@ fn pruning_is_optional_and_keeps_the_mass_normalised() {
             .unwrap()
             < 1e-2
     );
+}
+
+/// A grid belief's world-unit mean and covariance come through its frame: a uniform box of
+/// cells has its centre as mean and `(n^2 - 1) h^2 / 12` as variance per axis.
+#[test]
+fn mean_and_covariance_in_world_units() {
+    let grid = Grid2::new(8, 6).unwrap();
+    let frame = GridFrame::new(grid, 0.25, Point2::new(1.0, -1.0)).unwrap();
+    let prior = GridMarginal::uniform_box(grid, Cell::new(2, 1), Cell::new(5, 3)).unwrap();
+    let f = PointMassFilter::new(frame, prior.clone(), PmfConfig::default()).unwrap();
+    let m = f.mean_position().unwrap();
+    // Cells 2..=5 along x (centres 2.5 .. 5.5 cells), 1..=3 along y.
+    assert!((m.x - (1.0 + 4.0 * 0.25)).abs() < 1e-12);
+    assert!((m.y - (-1.0 + 2.5 * 0.25)).abs() < 1e-12);
+    let c = f.position_covariance().unwrap();
+    assert!((c[(0, 0)] - 15.0 / 12.0 * 0.0625).abs() < 1e-12);
+    assert!((c[(1, 1)] - 8.0 / 12.0 * 0.0625).abs() < 1e-12);
+    assert!(c[(0, 1)].abs() < 1e-12);
+    // A grid backend's cells are its unit frame's.
+    let h = HistogramFilter::new(prior, ContactSensor::perfect(0)).unwrap();
+    assert_eq!(h.frame(), GridFrame::unit(grid));
+    let mh = h.mean_position().unwrap();
+    assert!((mh.x - 4.0).abs() < 1e-12 && (mh.y - 2.5).abs() < 1e-12);
 }

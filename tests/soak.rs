@@ -208,7 +208,7 @@ fn soak_pmf_and_particles() {
     };
     let mut pf: ParticleFilter<Point2, ChaCha8Rng> = ParticleFilter::from_prior(
         frame,
-        &GridMarginal::uniform(grid),
+        GridMarginal::uniform(grid),
         particle_config,
         world_rng(),
     )

@@ -265,7 +265,7 @@ where
             };
             let make = || {
                 let rng = ChaCha8Rng::seed_from_u64(args.seed);
-                ParticleFilter::from_prior(frame, &prior, config, rng)
+                ParticleFilter::from_prior(frame, prior.clone(), config, rng)
             };
             let mut factors = WallFactors::new(grid);
             let step = |f: &mut ParticleFilter<Point<D>, ChaCha8Rng, D>, st: &Step<D>| {

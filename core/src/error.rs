@@ -166,6 +166,16 @@ pub enum Error {
         /// What is wrong there.
         message: String,
     },
+    /// An error of a crate built on this one that has no variant here (a policy's data that
+    /// cannot be fitted, a model file that cannot be read), with its crate and message, so
+    /// that `?` carries it into this type (`haptic_policy::Error` converts into it).
+    #[error("{source_crate}: {message}")]
+    Other {
+        /// The crate the error came from (`haptic-policy`, say).
+        source_crate: &'static str,
+        /// Its message.
+        message: String,
+    },
 }
 
 /// Result alias with [`Error`].

@@ -161,7 +161,7 @@ impl<const D: usize> FeatureField<D> {
     /// The likelihood `1 - JSD(y || y_hat)` of the measured vector `y` at every cell centre,
     /// into `out` (one value per cell, the grid's index order; in [0, 1]): the values of
     /// [`FeatureReading::likelihood`](crate::sensing::FeatureReading::likelihood), bit for bit.
-    /// This is the per-cell likelihood a grid filter multiplies by (`update_likelihood`).
+    /// This is the per-cell likelihood a grid filter multiplies by (`update_likelihoods`).
     ///
     /// Errors: `y` with a negative or non-finite entry, or with no mass
     /// ([`FeatureSensor::check`]), or `out` not one value per cell ([`Error::ShapeMismatch`]);

@@ -812,7 +812,7 @@ fn lane_stats(values: &[f64]) -> (f64, f64, f64) {
     let inf = f64::INFINITY;
     let (mut lo, mut hi, mut sum) = (f64x4::splat(inf), f64x4::splat(-inf), f64x4::ZERO);
     for c in chunks {
-        let v = f64x4::new(*c);
+        let v = f64x4::from(*c);
         lo = v.fast_min(lo);
         hi = v.fast_max(hi);
         sum += v;
@@ -835,7 +835,7 @@ fn lane_sum_scaled(values: &[f64], scale: f64) -> f64 {
     let (chunks, tail) = values.as_chunks::<4>();
     let (k, mut sum) = (f64x4::splat(scale), f64x4::ZERO);
     for c in chunks {
-        sum += f64x4::new(*c) * k;
+        sum += f64x4::from(*c) * k;
     }
     let s = sum.to_array();
     tail.iter()
@@ -857,7 +857,7 @@ pub fn argmax(values: &[f64]) -> usize {
     let (chunks, tail) = values.as_chunks::<4>();
     let mut m = f64x4::splat(first);
     for c in chunks {
-        m = f64x4::new(*c).fast_max(m);
+        m = f64x4::from(*c).fast_max(m);
     }
     let max = tail
         .iter()

@@ -44,6 +44,7 @@ pub mod geometry;
 pub mod grid;
 pub mod logspace;
 pub mod motion;
+pub mod random;
 #[cfg(feature = "serde")]
 pub mod scenario;
 pub mod sensing;
@@ -52,7 +53,8 @@ pub mod world;
 
 pub use error::{Error, EvidenceSource, Result, try_filled, try_zeroed};
 pub use geometry::{
-    GridFrame, Isometry2, Point, Point2, Point3, Position, Vector, Vector2, Vector3, ensure_finite,
+    GridFrame, Isometry2, Point, Point2, Point3, Pose2, Position, Vector, Vector2, Vector3,
+    ensure_finite, heading, wrap_angle,
 };
 pub use grid::{Cell, Cell2, Cell3, Grid, Grid1, Grid2, Grid3, GridMarginal, Wall, argmax};
 pub use nalgebra;

@@ -25,7 +25,9 @@
 //! ```
 
 use crate::error::Result;
-use crate::grid::GridMarginal;
+use crate::geometry::{GridFrame, Point};
+use crate::grid::{Grid, GridMarginal};
+use nalgebra::SMatrix;
 
 /// Read-only queries on a belief whose marginals live on a `D`-dimensional grid.
 ///
@@ -71,6 +73,36 @@ pub trait Belief<const D: usize> {
     /// The agent's marginal on the belief's `D`-dimensional grid (particle filters bin their
     /// particles on their frame).
     fn marginal(&self) -> GridMarginal<D>;
+
+    /// The frame the belief's marginals live on: its grid and where the cells are in the
+    /// world. Grid backends, whose states are cells, give the unit frame of their grid (cells of
+    /// side 1, cell `(i, j)` centred at `(i + 0.5, j + 0.5)`, as [`Position`](crate::Position)
+    /// places a cell); the point-mass and particle filters give their own.
+    fn frame(&self) -> GridFrame<D> {
+        GridFrame::unit(self.marginal().grid())
+    }
+
+    /// The grid of the belief's marginals (that of [`Belief::frame`]).
+    fn grid(&self) -> Grid<D> {
+        self.frame().grid()
+    }
+
+    /// The mean position of the agent in world units: the mean of the cell centres of
+    /// [`Belief::marginal`] through [`Belief::frame`] ([`GridFrame::mean_of`]); particle
+    /// filters give the weighted mean of their particles' positions.
+    /// [`Error::GridMismatch`](crate::Error::GridMismatch) if the marginal is not on the
+    /// frame's grid.
+    fn mean_position(&self) -> Result<Point<D>> {
+        self.frame().mean_of(&self.marginal())
+    }
+
+    /// The covariance of the agent's position in world units, that of the cell centres of
+    /// [`Belief::marginal`] ([`GridFrame::covariance_of`]: add `cell_size^2 / 12` per axis for
+    /// the spread inside each cell); particle filters give their particles' weighted
+    /// covariance.
+    fn position_covariance(&self) -> Result<SMatrix<f64, D, D>> {
+        self.frame().covariance_of(&self.marginal())
+    }
 
     /// Belief compression (thesis, sections 3.4 and 4.4.2): the most likely state and the
     /// entropy, the features a search policy is learned on.

@@ -102,6 +102,33 @@ impl ContactSensor {
         }
     }
 
+    /// A reading drawn from the sensor model: `true` (reading 1) with probability
+    /// [`p_detect`](Self::p_detect) in contact and [`p_false`](Self::p_false) out of it, the
+    /// same model [`likelihood`](Self::likelihood) scores.
+    ///
+    /// Draws one `f64` `u`, uniform on `[0, 1)` (53 random bits), and reads 1 when `u < p`:
+    /// a probability of 1 always reads 1 and one of 0 never does. One draw per call, whatever
+    /// the probabilities, so simulations stay aligned on a seeded stream.
+    ///
+    /// ```
+    /// use haptic_core::ContactSensor;
+    /// use rand::SeedableRng;
+    ///
+    /// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    /// let sensor = ContactSensor::new(0, 0.9, 0.05)?;
+    /// let hits = (0..1000).filter(|_| sensor.sample(true, &mut rng)).count();
+    /// assert!((850..950).contains(&hits));
+    /// // A perfect sensor reads the truth.
+    /// let perfect = ContactSensor::perfect(0);
+    /// assert!(perfect.sample(true, &mut rng) && !perfect.sample(false, &mut rng));
+    /// # Ok::<(), haptic_core::Error>(())
+    /// ```
+    pub fn sample<R: rand::Rng + ?Sized>(&self, contact: bool, rng: &mut R) -> bool {
+        use rand::RngExt;
+        let p = if contact { self.p_detect } else { self.p_false };
+        rng.random::<f64>() < p
+    }
+
     /// Whether an agent at `agent` touches an object at `object`: their Chebyshev distance is
     /// at most the radius.
     #[inline]
@@ -547,6 +574,34 @@ impl GridMove<2> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The frequency of 1-readings matches the model: within five binomial standard errors
+    /// `sqrt(p (1 - p) / n)` of `p_detect` in contact and of `p_false` out of it.
+    #[test]
+    fn sampled_readings_follow_the_sensor_model() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let s = ContactSensor::new(0, 0.9, 0.05).unwrap();
+        let n = 100_000;
+        for (contact, p) in [(true, 0.9), (false, 0.05)] {
+            let ones = (0..n).filter(|_| s.sample(contact, &mut rng)).count();
+            let f = ones as f64 / n as f64;
+            let se = (p * (1.0 - p) / n as f64).sqrt();
+            assert!(
+                (f - p).abs() < 5.0 * se,
+                "contact {contact}: {f}, want {p} +- {se}"
+            );
+        }
+        // Certain readings, and one draw per call whatever the probabilities.
+        let sure = ContactSensor::new(0, 1.0, 0.0).unwrap();
+        let mut other = rng.clone();
+        assert!((0..1000).all(|_| sure.sample(true, &mut rng)));
+        assert!((0..1000).all(|_| !sure.sample(false, &mut rng)));
+        for _ in 0..2000 {
+            let _ = s.sample(true, &mut other);
+        }
+        assert_eq!(s.sample(false, &mut rng), s.sample(false, &mut other));
+    }
 
     #[test]
     fn sensor_model_and_validation() {

@@ -16,7 +16,7 @@
 //! (the particle step) run once per thread count of `--threads`; the others on one thread.
 //!
 //! The workloads:
-//! - `t1_hist_update`: [`HistogramFilter::update_likelihood`] on an n x n grid (256, 512, 1024):
+//! - `t1_hist_update`: [`HistogramFilter::update_likelihoods`] on an n x n grid (256, 512, 1024):
 //!   multiply by a per-cell likelihood and renormalise. The prior is a Gaussian blob plus a floor
 //!   of 1e-3; the likelihood is `exp(-(20 d)^2) + 1e-3`, `d` the distance of the cell centre to
 //!   the edge of a rectangle, times a seeded 10% perturbation (coordinates in the unit square).
@@ -159,7 +159,7 @@ fn t1_hist_update(n: usize, a: &Args) -> Res<(f64, f64)> {
     )
 }
 
-/// `update_likelihood` alternating `lik` and its inverse, so the belief stays the same size.
+/// `update_likelihoods` alternating `lik` and its inverse, so the belief stays the same size.
 fn hist_update<const D: usize>(prior: GridMarginal<D>, lik: Vec<f64>, a: &Args) -> Res<(f64, f64)> {
     let inverse: Vec<f64> = lik.iter().map(|l| 1.0 / l).collect();
     let mut f = HistogramFilter::new(prior, ContactSensor::perfect(0))?;
@@ -167,7 +167,7 @@ fn hist_update<const D: usize>(prior: GridMarginal<D>, lik: Vec<f64>, a: &Args) 
     measure(
         || {
             flip = !flip;
-            f.update_likelihood(if flip { &lik } else { &inverse })?;
+            f.update_likelihoods(if flip { &lik } else { &inverse })?;
             Ok(())
         },
         a.samples,
@@ -333,7 +333,7 @@ fn control_loop(side: usize, a: &Args) -> Res<(f64, f64)> {
             flip = !flip;
             let v = Vector3::new(if flip { 0.01 } else { -0.01 }, 0.0, 0.0);
             f.predict(&v)?;
-            f.update_likelihood(&no_contact)?;
+            f.update_likelihoods(&no_contact)?;
             let belief = f.compress_with(&mut compressor)?;
             let u = policy.velocity(&belief, &direction, &mut rng)?;
             direction = u.try_normalize(1e-12).unwrap_or_else(Vector3::zeros);

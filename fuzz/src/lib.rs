@@ -768,14 +768,15 @@ fn api<const D: usize>(b: &mut Bytes<'_>) {
     let config = particle_config(b);
     let seed = b.u64();
     let rng = || ChaCha8Rng::seed_from_u64(seed);
-    let mut pf = ParticleFilter::from_prior(pf_frame, &prior, config, rng()).unwrap_or_else(|_| {
-        let config = ParticleConfig {
-            particles: 32,
-            ..ParticleConfig::default()
-        };
-        ParticleFilter::from_prior(GridFrame::unit(grid), &prior, config, rng())
-            .expect("the default configuration")
-    });
+    let mut pf =
+        ParticleFilter::from_prior(pf_frame, prior.clone(), config, rng()).unwrap_or_else(|_| {
+            let config = ParticleConfig {
+                particles: 32,
+                ..ParticleConfig::default()
+            };
+            ParticleFilter::from_prior(GridFrame::unit(grid), prior.clone(), config, rng())
+                .expect("the default configuration")
+        });
     pf.check("ParticleFilter::from_prior");
 
     let config = mlmf_config(b);
@@ -824,8 +825,8 @@ fn api<const D: usize>(b: &mut Bytes<'_>) {
             }
             (0, 2) => {
                 let v = values(b, n);
-                step(&mut hist, "HistogramFilter::update_likelihood", &v, |f| {
-                    f.update_likelihood(&v)
+                step(&mut hist, "HistogramFilter::update_likelihoods", &v, |f| {
+                    f.update_likelihoods(&v)
                 });
             }
             (0, _) => {
@@ -860,8 +861,8 @@ fn api<const D: usize>(b: &mut Bytes<'_>) {
             }
             (1, 2) => {
                 let v = values(b, n);
-                step(&mut pmf, "PointMassFilter::update_likelihood", &v, |f| {
-                    f.update_likelihood(&v)
+                step(&mut pmf, "PointMassFilter::update_likelihoods", &v, |f| {
+                    f.update_likelihoods(&v)
                 });
             }
             (1, _) => {

@@ -103,11 +103,29 @@ impl<const D: usize> HistogramFilter<D> {
     /// Multiplies the belief by a per-cell likelihood (x fastest, one non-negative finite value
     /// per cell) and renormalises. Any likelihood that is positive somewhere in the belief's
     /// support, however small, gives the exact posterior and log evidence.
-    pub fn update_likelihood(&mut self, likelihood: &[f64]) -> Result<()> {
+    pub fn update_likelihoods(&mut self, likelihood: &[f64]) -> Result<()> {
         let ln_z = haptic_core::logspace::bayes_rule(&self.mass, &mut self.scratch, likelihood)?;
         std::mem::swap(&mut self.mass, &mut self.scratch);
         self.log_evidence += ln_z;
         Ok(())
+    }
+
+    /// Multiplies the belief by `exp(logs[i])` per cell (x fastest) and renormalises: the slice
+    /// form of [`BayesFilter::update_log_likelihood`], for log-likelihoods computed ahead.
+    /// NaN or `+inf` is [`haptic_core::Error::InvalidLikelihood`], `-inf` everywhere in the
+    /// belief's support [`haptic_core::Error::ZeroEvidence`], a slice of the wrong length
+    /// [`haptic_core::Error::ShapeMismatch`]; the belief is then unchanged.
+    pub fn update_log_likelihoods(&mut self, logs: &[f64]) -> Result<()> {
+        if logs.len() != self.mass.len() {
+            return Err(haptic_core::Error::ShapeMismatch {
+                what: "log-likelihood",
+                expected: self.mass.len(),
+                found: logs.len(),
+            });
+        }
+        self.scratch.copy_from_slice(logs);
+        let (z, max) = haptic_core::logspace::weigh_logs_in_place(&self.mass, &mut self.scratch)?;
+        self.commit(z, max, EvidenceSource::Measurement)
     }
 
     /// The wall update in log space, for when the linear products underflow: fills `scratch`
@@ -131,6 +149,10 @@ impl<const D: usize> HistogramFilter<D> {
 
 impl<const D: usize> Belief<D> for HistogramFilter<D> {
     type State = Cell<D>;
+
+    fn frame(&self) -> haptic_core::GridFrame<D> {
+        haptic_core::GridFrame::unit(self.grid())
+    }
 
     fn map_estimate(&self) -> Cell<D> {
         self.grid.cell_inside(haptic_core::argmax(&self.mass))
@@ -257,6 +279,40 @@ mod tests {
     }
 
     #[test]
+    fn log_likelihoods_by_slice_are_the_per_cell_update() {
+        let mut by_cell = corridor(5);
+        by_cell.predict(&GridMove::shift(1, 0)).unwrap();
+        let mut by_slice = by_cell.clone();
+        let model = |c: &Cell| {
+            if c.x() == 2 {
+                f64::NEG_INFINITY
+            } else {
+                -700.0 - 3.0 * c.x() as f64
+            }
+        };
+        let logs: Vec<f64> = (0..5).map(|x| model(&Cell::new(x, 0))).collect();
+        by_cell.update_log_likelihood(&model).unwrap();
+        by_slice.update_log_likelihoods(&logs).unwrap();
+        assert_eq!(by_cell.mass(), by_slice.mass());
+        assert_eq!(by_cell.log_evidence(), by_slice.log_evidence());
+        assert_eq!(by_slice.mass()[2], 0.0);
+        let (mass, ev) = (by_slice.mass().to_vec(), by_slice.log_evidence());
+        assert!(matches!(
+            by_slice.update_log_likelihoods(&logs[1..]),
+            Err(Error::ShapeMismatch { .. })
+        ));
+        assert!(matches!(
+            by_slice.update_log_likelihoods(&[0.0, f64::NAN, 0.0, 0.0, 0.0]),
+            Err(Error::InvalidLikelihood { index: 1, .. })
+        ));
+        assert!(matches!(
+            by_slice.update_log_likelihoods(&[f64::NEG_INFINITY; 5]),
+            Err(Error::ZeroEvidence { .. })
+        ));
+        assert!(by_slice.mass() == &mass[..] && by_slice.log_evidence() == ev);
+    }
+
+    #[test]
     fn failed_updates_leave_the_belief_unchanged() {
         let mut f = corridor(4);
         f.predict(&GridMove::shift(1, 0)).unwrap();
@@ -267,13 +323,13 @@ mod tests {
                 during: EvidenceSource::Motion
             })
         ));
-        assert!(f.update_likelihood(&[0.0, 0.0, 0.0, 0.0]).is_err());
+        assert!(f.update_likelihoods(&[0.0, 0.0, 0.0, 0.0]).is_err());
         assert!(matches!(
-            f.update_likelihood(&[1.0, f64::NAN, 1.0, 1.0]),
+            f.update_likelihoods(&[1.0, f64::NAN, 1.0, 1.0]),
             Err(Error::InvalidLikelihood { index: 1, .. })
         ));
-        assert!(f.update_likelihood(&[1.0, -1.0, 1.0, 1.0]).is_err());
-        assert!(f.update_likelihood(&[1.0; 3]).is_err());
+        assert!(f.update_likelihoods(&[1.0, -1.0, 1.0, 1.0]).is_err());
+        assert!(f.update_likelihoods(&[1.0; 3]).is_err());
         assert!(f.update_log_likelihood(&|_: &Cell| f64::INFINITY).is_err());
         assert!(
             f.update_log_likelihood(&|_: &Cell| f64::NEG_INFINITY)
@@ -335,13 +391,13 @@ mod tests {
     #[test]
     fn tiny_likelihood_vector_gives_the_uniform_posterior() {
         let mut f = faint_corridor(0.5);
-        f.update_likelihood(&[1e-310; 3]).unwrap();
+        f.update_likelihoods(&[1e-310; 3]).unwrap();
         for &m in f.mass() {
             assert!(close(m, 1.0 / 3.0));
         }
         assert!(close(f.log_evidence(), 1e-310f64.ln()));
         assert_eq!(f.marginal().mass(), f.mass());
-        f.update_likelihood(&[1e-310, 2e-310, 0.0]).unwrap();
+        f.update_likelihoods(&[1e-310, 2e-310, 0.0]).unwrap();
         assert!(close(f.mass()[0], 1.0 / 3.0) && close(f.mass()[1], 2.0 / 3.0));
         assert_eq!(f.mass()[2], 0.0);
     }
@@ -365,7 +421,7 @@ mod tests {
             None,
             None
         ]))));
-        assert!(zero(f.update_likelihood(&[1.0, 0.0, 0.0])));
+        assert!(zero(f.update_likelihoods(&[1.0, 0.0, 0.0])));
         assert_eq!(f.mass(), &before[..]);
         assert_eq!(f.log_evidence(), ev);
     }

@@ -443,6 +443,10 @@ fn sum_blocks(table: &[f64], out: &mut [f64]) {
 impl<const D: usize> Belief<D> for JointHistogram<D> {
     type State = Cell<D>;
 
+    fn frame(&self) -> haptic_core::GridFrame<D> {
+        haptic_core::GridFrame::unit(self.grid())
+    }
+
     fn map_estimate(&self) -> Cell<D> {
         self.grid
             .cell_inside(haptic_core::argmax(&self.agent_mass()))

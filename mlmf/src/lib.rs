@@ -513,6 +513,10 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
 impl<const D: usize> Belief<D> for MeasurementMemoryFilter<D> {
     type State = Cell<D>;
 
+    fn frame(&self) -> haptic_core::GridFrame<D> {
+        haptic_core::GridFrame::unit(self.grid)
+    }
+
     fn map_estimate(&self) -> Cell<D> {
         self.marginal().map_cell()
     }

@@ -14,7 +14,7 @@
 //! let prior = GridMarginal::uniform(frame.grid());
 //! let config = ParticleConfig { particles: 5000, motion_sigma: 0.01, ..ParticleConfig::default() };
 //! let rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-//! let mut pf = ParticleFilter::from_prior(frame, &prior, config, rng)?;
+//! let mut pf = ParticleFilter::from_prior(frame, prior, config, rng)?;
 //!
 //! pf.predict(&Vector2::new(0.3, 0.0))?;
 //! // "Nothing on my left for 1 m": the left half is unlikely.
@@ -69,7 +69,7 @@
 //!     ..ParticleConfig::default()
 //! };
 //! let rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-//! let mut pf = ParticleFilter::from_prior_with_headings(frame, &prior, -PI..PI, config, rng)?;
+//! let mut pf = ParticleFilter::from_prior_with_headings(frame, prior, -PI..PI, config, rng)?;
 //! // A compass says "facing about +y"; then half a metre forward in the body frame.
 //! pf.update_log_likelihood(&|p: &Isometry2| -(heading(p) - PI / 2.0).powi(2) / 0.02)?;
 //! pf.predict(&Isometry2::new(Vector2::new(0.5, 0.0), 0.0))?;
@@ -533,11 +533,11 @@ impl<R: Rng, const D: usize> ParticleFilter<Point<D>, R, D> {
     /// uniformly inside it.
     pub fn from_prior(
         frame: GridFrame<D>,
-        prior: &GridMarginal<D>,
+        prior: GridMarginal<D>,
         config: ParticleConfig<D>,
         mut rng: R,
     ) -> Result<Self> {
-        let particles = sample_prior(&frame, prior, &config, &mut rng, |p, _| p)?;
+        let particles = sample_prior(&frame, &prior, &config, &mut rng, |p, _| p)?;
         Self::from_particles(frame, particles, config, rng)
     }
 }
@@ -548,7 +548,7 @@ impl<R: Rng> ParticleFilter<Isometry2, R, 2> {
     /// `headings` (drawn after its position; wrapped to `(-pi, pi]`).
     pub fn from_prior_with_headings(
         frame: GridFrame<2>,
-        prior: &GridMarginal<2>,
+        prior: GridMarginal<2>,
         headings: std::ops::Range<f64>,
         config: ParticleConfig<2>,
         mut rng: R,
@@ -560,7 +560,7 @@ impl<R: Rng> ParticleFilter<Isometry2, R, 2> {
                 reason: format!("{lo} .. {hi} is not an ordered finite range"),
             });
         }
-        let particles = sample_prior(&frame, prior, &config, &mut rng, |p, r| {
+        let particles = sample_prior(&frame, &prior, &config, &mut rng, |p, r| {
             let theta = lo + (hi - lo) * r.random::<f64>();
             Isometry2::new(p.coords, wrap_angle(theta))
         })?;
@@ -894,9 +894,76 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
 impl<S: ParticleState<D>, R: Rng, const D: usize> Belief<D> for ParticleFilter<S, R, D> {
     type State = S;
 
+    fn frame(&self) -> GridFrame<D> {
+        self.frame
+    }
+
+    /// The weighted mean of the particles' positions (exact: not binned on the frame).
+    fn mean_position(&self) -> Result<Point<D>> {
+        let mut m = haptic_core::Vector::<D>::zeros();
+        for (p, &w) in self.particles.iter().zip(&self.w) {
+            m += p.position().coords * w;
+        }
+        Ok(Point::<D>::from(m / self.w_total))
+    }
+
+    /// The weighted covariance of the particles' positions (exact: not binned on the frame).
+    fn position_covariance(&self) -> Result<haptic_core::nalgebra::SMatrix<f64, D, D>> {
+        let m = self.mean_position()?.coords;
+        let mut c = haptic_core::nalgebra::SMatrix::<f64, D, D>::zeros();
+        for (p, &w) in self.particles.iter().zip(&self.w) {
+            let d = p.position().coords - m;
+            c += d * d.transpose() * w;
+        }
+        Ok(c / self.w_total)
+    }
+
     /// The weighted mean ([`ParticleState::moments`]) of the particles in the most probable
     /// cell of the binned belief: for points their mean position, for SE(2) poses their mean
     /// position and circular-mean heading. With no particle on the frame, the mean of all.
+    ///
+    /// # The estimate depends on the frame
+    ///
+    /// Particles have no density of their own to maximise: they are binned by position on
+    /// the filter's [`GridFrame`] (as for [`Belief::marginal`]), the cell holding the most
+    /// weight wins (the lowest index among ties), and only the particles inside it are
+    /// averaged. The same particles on another frame can give another estimate:
+    ///
+    /// - The cell size is a bandwidth. Small cells hold few particles each, so which one wins
+    ///   is decided by sampling noise and the estimate jumps with the seed and the particle
+    ///   count; large cells merge nearby modes or a broad peak, and the estimate is the mean
+    ///   of the winning cell, not the peak of the density. A point estimate lies inside its
+    ///   cell, so it locates the mode no finer than one cell.
+    /// - The origin places the cell boundaries: a peak that straddles a boundary is split
+    ///   between two cells, and moving the origin by part of a cell can change the answer.
+    ///
+    /// Choose the cell size so that the most probable cell holds many particles (hundreds) yet
+    /// is small against the features of the posterior. For an estimate that does not depend
+    /// on the frame use [`ParticleFilter::moments`], the weighted mean of all particles (of a
+    /// unimodal posterior).
+    ///
+    /// ```
+    /// use haptic_core::{Belief, Grid2, GridFrame, Point2};
+    /// use haptic_particle::{ParticleConfig, ParticleFilter};
+    /// use rand::SeedableRng;
+    ///
+    /// // Five equally weighted particles on a line y = 0.5.
+    /// let particles: Vec<Point2> =
+    ///     [0.9, 1.1, 2.2, 2.4, 2.6].iter().map(|&x| Point2::new(x, 0.5)).collect();
+    /// let on = |frame| {
+    ///     let rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    ///     ParticleFilter::from_particles(frame, particles.clone(), ParticleConfig::default(), rng)
+    /// };
+    /// // 1 m cells: [2, 3) holds three particles, their mean is 2.4.
+    /// let coarse = on(GridFrame::new(Grid2::new(4, 1)?, 1.0, Point2::origin())?)?;
+    /// assert!((coarse.map_estimate().x - 2.4).abs() < 1e-12);
+    /// // 0.5 m cells: [2, 2.5) holds two, their mean is 2.3.
+    /// let fine = on(GridFrame::new(Grid2::new(8, 2)?, 0.5, Point2::origin())?)?;
+    /// assert!((fine.map_estimate().x - 2.3).abs() < 1e-12);
+    /// // The mean of all particles is the same on both frames.
+    /// assert_eq!(coarse.moments().0, fine.moments().0);
+    /// # Ok::<(), haptic_core::Error>(())
+    /// ```
     fn map_estimate(&self) -> S {
         let (w, total) = self.binned();
         if total <= 0.0 {

@@ -3,7 +3,7 @@
 //! poses ([`Isometry2`]), and the tangent vectors the noise and the jitter live in
 //! ([`Tangent`]).
 
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::PI;
 use std::fmt::Debug;
 
 use haptic_core::{Error, Isometry2, Point, Position, Result, Vector, Vector2};
@@ -283,36 +283,10 @@ impl<const D: usize> ParticleState<D> for Point<D> {
     }
 }
 
-/// The angle `a` wrapped to `(-pi, pi]`.
-///
-/// ```
-/// use haptic_particle::wrap_angle;
-/// use std::f64::consts::PI;
-/// assert_eq!(wrap_angle(-PI), PI);
-/// assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-15);
-/// assert!(wrap_angle(f64::NAN).is_nan());
-/// ```
-pub fn wrap_angle(a: f64) -> f64 {
-    if a > -PI && a <= PI {
-        return a;
-    }
-    // `rem_euclid` lands in [0, 2 pi); the subtraction is exact there (Sterbenz).
-    let r = a.rem_euclid(TAU);
-    if r > PI { r - TAU } else { r }
-}
-
-/// The heading of an SE(2) pose in `(-pi, pi]`.
-///
-/// ```
-/// use haptic_core::{Isometry2, Vector2};
-/// use haptic_particle::heading;
-/// use std::f64::consts::PI;
-/// assert_eq!(heading(&Isometry2::new(Vector2::zeros(), -PI)), PI);
-/// assert!((heading(&Isometry2::new(Vector2::zeros(), 7.0)) - (7.0 - 2.0 * PI)).abs() < 1e-12);
-/// ```
-pub fn heading(pose: &Isometry2) -> f64 {
-    wrap_angle(pose.rotation.angle())
-}
+// The angle wrapped to `(-pi, pi]` and the heading of an SE(2) pose in that range live in
+// `haptic_core::geometry`, beside `Pose2`, the `(x, y, heading)` view of a pose; the crate
+// re-exports them unchanged.
+pub use haptic_core::geometry::{heading, wrap_angle};
 
 /// The pose at `(x, y)` with heading `theta` wrapped to `(-pi, pi]` (so that [`heading`] of
 /// it is in that range and no rotation drifts off the unit circle: the rotation is recomputed
@@ -430,28 +404,19 @@ fn finite_pose(p: &Isometry2) -> bool {
 mod tests {
     use super::*;
     use haptic_core::{Point2, Point3, Vector3};
+    use std::f64::consts::TAU;
 
     #[test]
-    fn wrap_angle_lands_in_the_half_open_range() {
-        for a in [
-            -10.0,
-            -PI,
-            -PI + 1e-15,
-            -1.0,
-            0.0,
-            1.0,
-            PI,
-            PI + 1e-15,
-            10.0,
-            1e6,
-        ] {
-            let w = wrap_angle(a);
-            assert!(w > -PI && w <= PI, "{a} -> {w}");
-            // Same direction.
-            assert!((w.sin() - a.sin()).abs() < 1e-9 && (w.cos() - a.cos()).abs() < 1e-9);
-        }
+    fn headings_are_core_s_wrapped_angles() {
+        // `wrap_angle` and `heading` are haptic-core's (tested there); the re-export is theirs.
         assert_eq!(wrap_angle(-PI), PI);
-        assert_eq!(wrap_angle(0.5), 0.5);
+        assert_eq!(heading(&Isometry2::new(Vector2::zeros(), -PI)), PI);
+        let p = haptic_core::geometry::Pose2::from(Isometry2::new(Vector2::new(1.0, 2.0), 3.5));
+        assert_eq!(
+            p.heading,
+            heading(&Isometry2::new(Vector2::new(1.0, 2.0), 3.5))
+        );
+        assert!((p.heading - (3.5 - TAU)).abs() < 1e-12);
     }
 
     #[test]

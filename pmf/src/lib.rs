@@ -427,7 +427,7 @@ impl<const D: usize> PointMassFilter<D> {
 
     /// Multiplies the belief by a per-cell likelihood (x fastest, finite, non-negative): the
     /// linear fast path of [`BayesFilter::update_log_likelihood`].
-    pub fn update_likelihood(&mut self, likelihood: &[f64]) -> Result<()> {
+    pub fn update_likelihoods(&mut self, likelihood: &[f64]) -> Result<()> {
         let ln_z = haptic_core::logspace::bayes_rule(&self.mass, &mut self.scratch, likelihood)?;
         self.prune_and_swap(ln_z);
         Ok(())
@@ -438,7 +438,7 @@ impl<const D: usize> PointMassFilter<D> {
     /// ahead (such as those of a
     /// [`FeatureField`](haptic_core::sensing::FeatureField)). Given the values that
     /// method evaluates at the cell centres it gives the same posterior and evidence, bit for
-    /// bit; [`PointMassFilter::update_likelihood`] is the faster linear form, equal to
+    /// bit; [`PointMassFilter::update_likelihoods`] is the faster linear form, equal to
     /// rounding.
     ///
     /// Errors as [`BayesFilter::update_log_likelihood`], and `logs` not one value per cell
@@ -460,6 +460,10 @@ impl<const D: usize> PointMassFilter<D> {
 impl<const D: usize> Belief<D> for PointMassFilter<D> {
     /// A world point: the centre of a cell.
     type State = Point<D>;
+
+    fn frame(&self) -> GridFrame<D> {
+        self.frame
+    }
 
     /// The centre of the most probable cell.
     fn map_estimate(&self) -> Point<D> {
@@ -705,9 +709,9 @@ mod tests {
             f.update_log_likelihood(&|_: &Point3| f64::NEG_INFINITY),
             Err(Error::ZeroEvidence { .. })
         ));
-        assert!(f.update_likelihood(&vec![1.0; grid.len() - 1]).is_err());
-        assert!(f.update_likelihood(&vec![-1.0; grid.len()]).is_err());
-        assert!(f.update_likelihood(&vec![0.0; grid.len()]).is_err());
+        assert!(f.update_likelihoods(&vec![1.0; grid.len() - 1]).is_err());
+        assert!(f.update_likelihoods(&vec![-1.0; grid.len()]).is_err());
+        assert!(f.update_likelihoods(&vec![0.0; grid.len()]).is_err());
         assert!(unchanged(&f));
         let k = NoiseKernel::<3>::from_weights(&[1.0 / 27.0; 27]).unwrap();
         let one = GridMarginal::delta(grid, Cell::at([0, 0, 0])).unwrap();

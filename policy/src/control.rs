@@ -24,9 +24,40 @@
 //!
 //! Randomness comes only from the generator passed to [`Policy::velocity`];
 //! [`Policy::reset`] forgets the tracked mode.
+//!
+//! ## Dimensions
+//! The direction and the believed position need not have the same dimension: a
+//! [`GmmPolicy<D, P>`] holds a mixture over `[direction (D), position (P), U (1)]` and
+//! conditions on the last `P + 1` dimensions; the steps above never mix the two (the
+//! alignment of eq. 3.12 and the expectation of eq. 3.13 are in the `D` dimensions of the
+//! direction, the speed law in the `P` of the position). `P` defaults to `D`, and only then is
+//! the policy a [`Policy<D>`] (whose belief and velocity share one dimension) built by
+//! [`GmmPolicy::new`]; with `P != D`, build it by [`GmmPolicy::with_dimensions`] (or
+//! [`GmmPolicy::fit`]) and call [`GmmPolicy::next_velocity`] (a velocity in `D` dimensions) or
+//! [`GmmPolicy::direction`]: a planar direction, say, steered by a 3D position.
+//!
+//! ```
+//! use haptic_core::{Point3, Vector2};
+//! use haptic_policy::control::{ControlConfig, GmmPolicy};
+//! use haptic_policy::gmm::Gmm;
+//! use haptic_policy::{BeliefFeatures, SpeedLaw};
+//! use nalgebra::{DMatrix, DVector};
+//! use rand::SeedableRng;
+//!
+//! // Go +x in the plane, wherever the hand is in 3D: `[dx, dy, x, y, z, U]`.
+//! let mean = DVector::from_vec(vec![1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+//! let gmm = Gmm::new(vec![1.0], vec![mean], vec![DMatrix::identity(6, 6) * 0.01])?;
+//! let speed = SpeedLaw::new(Point3::new(1.0, 0.0, 0.0), 1.0, 0.01, 0.01)?;
+//! let mut policy = GmmPolicy::<2, 3>::with_dimensions(gmm, speed, ControlConfig::default())?;
+//! let belief = BeliefFeatures { map: Point3::new(0.0, 0.0, 0.5), entropy: 0.0 };
+//! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+//! let v = policy.next_velocity(&belief, &Vector2::zeros(), &mut rng)?;
+//! assert!((v - Vector2::new(0.01, 0.0)).norm() < 1e-12);
+//! # Ok::<(), haptic_policy::Error>(())
+//! ```
 
 use crate::error::{Error, Result};
-use crate::gmm::{Conditioner, EmConfig, Gmm, Samples, select_by_bic};
+use crate::gmm::{BicReport, BicSelection, Conditioner, EmConfig, Gmm, Samples, select_by_bic};
 use crate::{BeliefFeatures, Policy, SpeedLaw};
 use haptic_core::Vector;
 use rand::{Rng, RngExt};
@@ -61,14 +92,15 @@ impl ControlConfig {
     }
 }
 
-/// The GMM policy of section 3.5.3 in `D` dimensions: a [`Gmm`] over
-/// `[direction (D), believed position (D), uncertainty U (1)]`, conditioned on the last `D + 1`
-/// dimensions at every step (module docs), and a speed law.
+/// The GMM policy of section 3.5.3 with a direction in `D` dimensions and a believed position
+/// in `P` (by default `D`): a [`Gmm`] over
+/// `[direction (D), believed position (P), uncertainty U (1)]`, conditioned on the last
+/// `P + 1` dimensions at every step (module docs), and a speed law on the position.
 #[derive(Clone, Debug)]
-pub struct GmmPolicy<const D: usize> {
+pub struct GmmPolicy<const D: usize, const P: usize = D> {
     gmm: Gmm,
     conditioner: Conditioner,
-    speed: SpeedLaw<D>,
+    speed: SpeedLaw<P>,
     config: ControlConfig,
     mode: Option<usize>,
     given: Vec<f64>,
@@ -76,7 +108,7 @@ pub struct GmmPolicy<const D: usize> {
     units: Vec<Vector<D>>,
 }
 
-fn check_belief<const D: usize>(belief: &BeliefFeatures<D>) -> Result<()> {
+fn check_belief<const P: usize>(belief: &BeliefFeatures<P>) -> Result<()> {
     if !(belief.map.iter().all(|v| v.is_finite()) && belief.entropy.is_finite()) {
         return Err(Error::InvalidData {
             what: "GMM policy",
@@ -113,22 +145,43 @@ fn draw(weights: &[f64], rng: &mut dyn Rng) -> usize {
     last
 }
 
-impl<const D: usize> GmmPolicy<D> {
+impl<const D: usize> GmmPolicy<D, D> {
     /// A policy from a mixture of dimension `2 D + 1` (`[direction, position, U]`), a speed
-    /// law and the mode-tracking configuration.
+    /// law and the mode-tracking configuration: the direction and the position of the same
+    /// dimension `D`. [`GmmPolicy::with_dimensions`] for the general case, whose errors it
+    /// has.
     pub fn new(gmm: Gmm, speed: SpeedLaw<D>, config: ControlConfig) -> Result<Self> {
+        Self::with_dimensions(gmm, speed, config)
+    }
+}
+
+impl<const D: usize, const P: usize> GmmPolicy<D, P> {
+    /// A policy with a direction in `D` dimensions and a believed position in `P` (the type's
+    /// parameters, which may differ: `GmmPolicy::<2, 3>::with_dimensions(..)`), from a
+    /// mixture of dimension `D + P + 1` (`[direction, position, U]`), a speed law on the
+    /// position and the mode-tracking configuration. Errors (`InvalidParameter`) on `D = 0`, a
+    /// mixture of another dimension or a bad configuration; `Singular` if a component's
+    /// `[position, U]` block is not positive definite.
+    pub fn with_dimensions(gmm: Gmm, speed: SpeedLaw<P>, config: ControlConfig) -> Result<Self> {
         config.validate()?;
-        if gmm.dim() != 2 * D + 1 {
+        if D == 0 {
+            return Err(Error::InvalidParameter {
+                name: "D",
+                reason: "the direction needs at least one dimension".into(),
+            });
+        }
+        if gmm.dim() != D + P + 1 {
             return Err(Error::InvalidParameter {
                 name: "gmm",
                 reason: format!(
-                    "a policy in {D} dimensions needs a mixture of dimension {}, got {}",
-                    2 * D + 1,
+                    "a policy with a direction in {D} dimensions and a position in {P} needs a \
+                     mixture of dimension {D} + {P} + 1 = {}, got {}",
+                    D + P + 1,
                     gmm.dim()
                 ),
             });
         }
-        let given: Vec<usize> = (D..2 * D + 1).collect();
+        let given: Vec<usize> = (D..D + P + 1).collect();
         let output: Vec<usize> = (0..D).collect();
         let conditioner = Conditioner::with_output(&gmm, &given, &output)?;
         let k = gmm.len();
@@ -138,7 +191,7 @@ impl<const D: usize> GmmPolicy<D> {
             speed,
             config,
             mode: None,
-            given: vec![0.0; D + 1],
+            given: vec![0.0; P + 1],
             alpha: vec![0.0; k],
             units: vec![Vector::<D>::zeros(); k],
         })
@@ -147,17 +200,19 @@ impl<const D: usize> GmmPolicy<D> {
     /// Fits the policy to demonstrations `(direction, belief features)`: the directions are
     /// normalised (a zero or non-finite one is an error), the mixture over
     /// `[direction, x_map, U]` is selected by BIC among `candidates` ([`select_by_bic`], with
-    /// the per-sample `weights`), and the policy built with the default [`ControlConfig`].
-    /// Returns the policy and every `(K, BIC)`.
+    /// the per-sample `weights`; candidates the data cannot support are skipped), and the
+    /// policy built with the default [`ControlConfig`]. Returns the policy and the report of
+    /// the selection: every `(K, BIC)` in [`BicReport::scores`], the candidates skipped, and
+    /// whether the choice is at the edge of the candidates ([`BicReport::at_edge`]).
     pub fn fit(
-        samples: &[(Vector<D>, BeliefFeatures<D>)],
+        samples: &[(Vector<D>, BeliefFeatures<P>)],
         weights: Option<&[f64]>,
         candidates: &[usize],
         config: &EmConfig,
-        speed: SpeedLaw<D>,
+        speed: SpeedLaw<P>,
         rng: &mut dyn Rng,
-    ) -> Result<(Self, Vec<(usize, f64)>)> {
-        let mut data = Vec::with_capacity(samples.len() * (2 * D + 1));
+    ) -> Result<(Self, BicReport)> {
+        let mut data = Vec::with_capacity(samples.len().saturating_mul(D + P + 1));
         for (i, (dir, belief)) in samples.iter().enumerate() {
             let n = dir.norm();
             if !(n > 0.0 && n.is_finite()) {
@@ -171,14 +226,17 @@ impl<const D: usize> GmmPolicy<D> {
             data.extend(belief.map.iter());
             data.push(belief.entropy);
         }
-        let (gmm, scores) = select_by_bic(
-            Samples::new(&data, 2 * D + 1)?,
+        let BicSelection { gmm, report } = select_by_bic(
+            Samples::new(&data, D + P + 1)?,
             weights,
             candidates,
             config,
             rng,
         )?;
-        Ok((Self::new(gmm, speed, ControlConfig::default())?, scores))
+        Ok((
+            Self::with_dimensions(gmm, speed, ControlConfig::default())?,
+            report,
+        ))
     }
 
     /// The same policy with another mode-tracking configuration.
@@ -194,7 +252,7 @@ impl<const D: usize> GmmPolicy<D> {
     }
 
     /// The speed law.
-    pub fn speed(&self) -> SpeedLaw<D> {
+    pub fn speed(&self) -> SpeedLaw<P> {
         self.speed
     }
 
@@ -208,10 +266,16 @@ impl<const D: usize> GmmPolicy<D> {
         self.mode
     }
 
-    fn fill_given(&mut self, belief: &BeliefFeatures<D>) -> Result<()> {
+    /// Forgets the tracked mode: call it before a new run. With `P = D` this is
+    /// [`Policy::reset`].
+    pub fn forget_mode(&mut self) {
+        self.mode = None;
+    }
+
+    fn fill_given(&mut self, belief: &BeliefFeatures<P>) -> Result<()> {
         check_belief(belief)?;
-        self.given[..D].copy_from_slice(belief.map.coords.as_slice());
-        self.given[D] = belief.entropy;
+        self.given[..P].copy_from_slice(belief.map.coords.as_slice());
+        self.given[P] = belief.entropy;
         Ok(())
     }
 
@@ -220,7 +284,7 @@ impl<const D: usize> GmmPolicy<D> {
     /// re-weighted by eq. 3.12), the `count` most likely first.
     pub fn modes(
         &mut self,
-        belief: &BeliefFeatures<D>,
+        belief: &BeliefFeatures<P>,
         count: usize,
     ) -> Result<Vec<(Vector<D>, f64)>> {
         self.fill_given(belief)?;
@@ -242,7 +306,7 @@ impl<const D: usize> GmmPolicy<D> {
     /// mode.
     pub fn direction(
         &mut self,
-        belief: &BeliefFeatures<D>,
+        belief: &BeliefFeatures<P>,
         current: &Vector<D>,
         rng: &mut dyn Rng,
     ) -> Result<Vector<D>> {
@@ -299,21 +363,39 @@ impl<const D: usize> GmmPolicy<D> {
             self.units[top.1]
         })
     }
+
+    /// The velocity of the next step: the unit [`direction`](Self::direction) (in `D`
+    /// dimensions) scaled to the speed of the speed law at the believed position (in `P`),
+    /// as [`SpeedLaw::velocity`] does. With `P = D` this is [`Policy::velocity`].
+    pub fn next_velocity(
+        &mut self,
+        belief: &BeliefFeatures<P>,
+        current: &Vector<D>,
+        rng: &mut dyn Rng,
+    ) -> Result<Vector<D>> {
+        let d = self.direction(belief, current, rng)?;
+        // `SpeedLaw::velocity`, with the direction and the position of their own dimensions.
+        let n = d.norm();
+        Ok(if n > 0.0 && n.is_finite() {
+            d * (self.speed.speed(&belief.map) / n)
+        } else {
+            Vector::<D>::zeros()
+        })
+    }
 }
 
-impl<const D: usize> Policy<D> for GmmPolicy<D> {
+impl<const D: usize> Policy<D> for GmmPolicy<D, D> {
     fn velocity(
         &mut self,
         belief: &BeliefFeatures<D>,
         direction: &Vector<D>,
         rng: &mut dyn Rng,
     ) -> Result<Vector<D>> {
-        let d = self.direction(belief, direction, rng)?;
-        Ok(self.speed.velocity(&d, &belief.map))
+        self.next_velocity(belief, direction, rng)
     }
 
     fn reset(&mut self) {
-        self.mode = None;
+        self.forget_mode()
     }
 }
 
@@ -475,6 +557,110 @@ mod tests {
     }
 
     #[test]
+    fn a_planar_direction_steered_by_a_3d_position() {
+        use haptic_core::Point3;
+        // `[dx, dy, x, y, z, U]`: +x near the floor (z = 0), +y up at z = 5, wherever (x, y).
+        let comp =
+            |dir: [f64; 2], z: f64| DVector::from_vec(vec![dir[0], dir[1], 0.0, 0.0, z, 0.0]);
+        let cov = DMatrix::from_diagonal(&DVector::from_vec(vec![0.01, 0.01, 1.0, 1.0, 1.0, 1.0]));
+        let g = Gmm::new(
+            vec![0.5, 0.5],
+            vec![comp([1.0, 0.0], 0.0), comp([0.0, 1.0], 5.0)],
+            vec![cov; 2],
+        )
+        .unwrap();
+        // The speed law on the 3D position: 0.5 per metre to (0, 0, 0.06), between 0 and 1.
+        let speed = SpeedLaw::new(Point3::new(0.0, 0.0, 0.06), 0.5, 0.0, 1.0).unwrap();
+        let mut p =
+            GmmPolicy::<2, 3>::with_dimensions(g.clone(), speed, ControlConfig::default()).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let at3 = |z: f64| BeliefFeatures {
+            map: Point3::new(0.0, 0.0, z),
+            entropy: 0.0,
+        };
+        let v = p
+            .next_velocity(&at3(0.0), &Vector2::zeros(), &mut rng)
+            .unwrap();
+        assert!((v - Vector2::new(0.03, 0.0)).norm() < 1e-6, "{v:?}"); // 0.5 * 6 cm, along +x
+        p.forget_mode();
+        let d = p.direction(&at3(5.0), &Vector2::zeros(), &mut rng).unwrap();
+        assert!(d.y > 0.999, "{d:?}");
+        let modes = p.modes(&at3(5.0), 2).unwrap();
+        assert!(modes[0].1 > 0.99 && modes[0].0.y > 0.999);
+        assert_eq!(p.speed(), speed);
+        // The mixture must be of dimension 2 + 3 + 1 = 6; a direction needs a dimension.
+        let err = GmmPolicy::<2, 2>::with_dimensions(g.clone(), law(), ControlConfig::default())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("2 + 2 + 1 = 5, got 6"), "{err}");
+        assert!(
+            GmmPolicy::<1, 3>::with_dimensions(g.clone(), speed, ControlConfig::default()).is_err()
+        );
+        assert!(GmmPolicy::<3, 2>::with_dimensions(g, law(), ControlConfig::default()).is_ok());
+        let g1 = Gmm::new(
+            vec![1.0],
+            vec![DVector::zeros(4)],
+            vec![DMatrix::identity(4, 4)],
+        )
+        .unwrap();
+        assert!(GmmPolicy::<0, 3>::with_dimensions(g1, speed, ControlConfig::default()).is_err());
+
+        // Fitted from planar demonstrations in 3D: +x below z = 0.5, +y above.
+        let mut samples = Vec::new();
+        for _ in 0..1200 {
+            let (x, y, z, u): (f64, f64, f64, f64) =
+                (rng.random(), rng.random(), rng.random(), rng.random());
+            let base = if z < 0.5 {
+                0.0
+            } else {
+                std::f64::consts::FRAC_PI_2
+            };
+            let a = base + 0.05 * normal(&mut rng);
+            samples.push((
+                Vector2::new(a.cos(), a.sin()),
+                BeliefFeatures {
+                    map: Point3::new(x, y, z),
+                    entropy: u,
+                },
+            ));
+        }
+        let cfg = EmConfig::new(1, 100, 1e-6, 1e-6).unwrap();
+        let (mut fitted, report) =
+            GmmPolicy::fit(&samples, None, &[1, 2, 4], &cfg, speed, &mut rng).unwrap();
+        assert_eq!(fitted.gmm().dim(), 6);
+        assert!(report.chosen >= 2, "{report:?}");
+        for (z, want) in [
+            (0.15, Vector2::new(1.0, 0.0)),
+            (0.85, Vector2::new(0.0, 1.0)),
+        ] {
+            fitted.forget_mode();
+            let b = BeliefFeatures {
+                map: Point3::new(0.5, 0.5, z),
+                entropy: 0.5,
+            };
+            let d = fitted.direction(&b, &Vector2::zeros(), &mut rng).unwrap();
+            assert!(d.dot(&want) > 0.98, "at z = {z}: {d:?}");
+        }
+    }
+
+    #[test]
+    fn the_same_dimension_policy_is_the_policy_trait() {
+        // `GmmPolicy<D>` is `GmmPolicy<D, D>`: the inherent velocity and the trait's agree bit
+        // for bit on the same stream.
+        let mut a = GmmPolicy::new(opposite(), law(), ControlConfig::default()).unwrap();
+        let mut b: GmmPolicy<2> = a.clone();
+        let (mut ra, mut rb) = (ChaCha8Rng::seed_from_u64(6), ChaCha8Rng::seed_from_u64(6));
+        let (mut da, mut db) = (Vector2::zeros(), Vector2::zeros());
+        for step in 0..20 {
+            let belief = at(0.4 * step as f64, 0.0);
+            let va = a.next_velocity(&belief, &da, &mut ra).unwrap();
+            let vb = Policy::velocity(&mut b, &belief, &db, &mut rb).unwrap();
+            assert_eq!(va, vb);
+            (da, db) = (va / va.norm(), vb / vb.norm());
+        }
+    }
+
+    #[test]
     fn a_fitted_policy_reproduces_a_known_direction_field() {
         // Left half: go +x; right half: go +y, with 3 degrees of angular noise.
         let mut rng = ChaCha8Rng::seed_from_u64(4);
@@ -496,9 +682,10 @@ mod tests {
             ));
         }
         let cfg = EmConfig::new(1, 100, 1e-6, 1e-6).unwrap();
-        let (mut p, scores) =
+        let (mut p, report) =
             GmmPolicy::fit(&samples, None, &[1, 2, 4], &cfg, law(), &mut rng).unwrap();
-        assert!(p.gmm().len() >= 2, "{scores:?}");
+        assert!(p.gmm().len() >= 2, "{report:?}");
+        assert_eq!(report.scores.len(), 3);
         for (x, y, want) in [
             (0.15, 0.3, Vector2::new(1.0, 0.0)),
             (0.2, 0.8, Vector2::new(1.0, 0.0)),

@@ -41,5 +41,61 @@ pub enum Error {
     Format(#[from] serde_json::Error),
 }
 
+/// Policy errors carried into the filters' error type, so that `?` works from every crate into
+/// `haptic_core::Error`: the filters' own errors unwrap to what they were, invalid parameters
+/// keep their variant, and the rest become [`haptic_core::Error::Other`] with their message.
+impl From<Error> for haptic_core::Error {
+    fn from(e: Error) -> Self {
+        match e {
+            Error::Core(e) => e,
+            Error::InvalidParameter { name, reason } => {
+                haptic_core::Error::InvalidParameter { name, reason }
+            }
+            other => haptic_core::Error::Other {
+                source_crate: "haptic-policy",
+                message: other.to_string(),
+            },
+        }
+    }
+}
+
 /// `Result` with the policy crate's [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `?` carries a policy error into the filters' error type, keeping what it says.
+    fn through_core(e: Error) -> haptic_core::Result<()> {
+        Err(e)?
+    }
+
+    #[test]
+    fn policy_errors_convert_into_core_errors() {
+        let zero = haptic_core::Error::ZeroEvidence {
+            during: haptic_core::EvidenceSource::Measurement,
+        };
+        assert_eq!(through_core(Error::Core(zero.clone())), Err(zero));
+        let bad = through_core(Error::InvalidParameter {
+            name: "k",
+            reason: "must be positive".into(),
+        });
+        assert!(matches!(
+            bad,
+            Err(haptic_core::Error::InvalidParameter { name: "k", .. })
+        ));
+        let data = Error::InvalidData {
+            what: "a fit",
+            reason: "no samples".into(),
+        };
+        let message = data.to_string();
+        match through_core(data) {
+            Err(haptic_core::Error::Other {
+                source_crate,
+                message: m,
+            }) => assert!(source_crate == "haptic-policy" && m == message),
+            other => panic!("{other:?}"),
+        }
+    }
+}

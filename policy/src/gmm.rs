@@ -1,5 +1,7 @@
-//! Gaussian mixture models with full covariances: weighted EM, BIC model selection,
-//! conditioning (eq. 3.10) and Gaussian mixture regression (eq. 3.11).
+//! Gaussian mixture models with full covariances: weighted EM, BIC model selection
+//! ([`select_by_bic`], which reports what it skipped and whether its choice is at the edge of
+//! the candidates), sampling ([`Gmm::sample`]), conditioning (eq. 3.10) and Gaussian mixture
+//! regression (eq. 3.11) with its conditional covariance ([`Gmm::regress_with_covariance`]).
 //!
 //! ## Data layout
 //! A data set is a [`Samples`]: a row-major `&[f64]` of `n * dim` values, sample `i` being
@@ -735,8 +737,10 @@ pub struct Gmm {
     weights: Vec<f64>,
     means: Vec<DVector<f64>>,
     covariances: Vec<DMatrix<f64>>,
-    // Cache: flat row-major means, inverse Cholesky factors, log-normalisers, log weights.
+    // Cache: flat row-major means, Cholesky factors (for sampling) and their inverses,
+    // log-normalisers, log weights.
     flat_means: Vec<f64>,
+    chol: Vec<f64>,
     linv: Vec<f64>,
     log_dets: Vec<f64>,
     log_norm: Vec<f64>,
@@ -875,6 +879,7 @@ impl Gmm {
             weights,
             means,
             covariances,
+            chol: vec![0.0; k * d * d],
             linv: vec![0.0; k * d * d],
             log_dets: vec![0.0; k],
             log_norm: vec![0.0; k],
@@ -894,7 +899,12 @@ impl Gmm {
                     flat[i * d + j] = self.covariances[c][(i, j)];
                 }
             }
-            let logdet = factor(&flat, d, &mut self.linv[c * dd..(c + 1) * dd], c)?;
+            // As `factor`, keeping the factor itself for sampling.
+            let chol = &mut self.chol[c * dd..(c + 1) * dd];
+            let logdet = cholesky(&flat, d, chol).ok_or(Error::Singular { component: c })?;
+            let linv = &mut self.linv[c * dd..(c + 1) * dd];
+            linv.copy_from_slice(chol);
+            invert_lower_in_place(linv, d);
             self.log_dets[c] = logdet;
             self.log_norm[c] = -0.5 * (d as f64 * LN_2PI + logdet);
             self.log_weights[c] = self.weights[c].ln();
@@ -1059,6 +1069,87 @@ impl Gmm {
         free_parameters(self.len(), self.dim())
     }
 
+    /// One draw from the mixture: a component `k` with probability `pi_k`, then
+    /// `mu_k + L_k z`, with `L_k` the (cached) Cholesky factor of `Sigma_k` and `z` standard
+    /// normal.
+    ///
+    /// The stream it reads, for value stability: one `f64` uniform for the component (the
+    /// first `k` whose cumulative weight exceeds it; zero-weight components are never drawn),
+    /// then `ceil(d / 2)` Box-Muller pairs (two uniforms each) for `z`. [`Gmm::sample_n`]
+    /// reads the same stream as that many calls. Also available as
+    /// [`Distribution::sample`](rand::distr::Distribution::sample).
+    ///
+    /// ```
+    /// use haptic_policy::gmm::Gmm;
+    /// use nalgebra::{DMatrix, DVector};
+    /// use rand::SeedableRng;
+    ///
+    /// let mean = DVector::from_vec(vec![1.0, 2.0]);
+    /// let g = Gmm::new(vec![1.0], vec![mean], vec![DMatrix::identity(2, 2)])?;
+    /// let x = g.sample(&mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
+    /// assert_eq!(x.len(), 2);
+    /// # Ok::<(), haptic_policy::Error>(())
+    /// ```
+    pub fn sample<R: Rng + ?Sized>(&self, rng: &mut R) -> DVector<f64> {
+        let mut out = DVector::zeros(self.dim());
+        let mut z = vec![0.0; self.dim()];
+        self.sample_into(out.as_mut_slice(), &mut z, rng);
+        out
+    }
+
+    /// `n` draws from the mixture ([`Gmm::sample`], in turn, from one stream), row-major:
+    /// draw `i` is `values[i * dim()..(i + 1) * dim()]`, the layout of [`Samples`]. Errors
+    /// on a size that overflows or cannot be allocated.
+    pub fn sample_n<R: Rng + ?Sized>(&self, n: usize, rng: &mut R) -> Result<Vec<f64>> {
+        let d = self.dim();
+        let len = n.checked_mul(d).ok_or_else(|| {
+            param(
+                "n",
+                format!("{n} draws of dimension {d} overflow the address space"),
+            )
+        })?;
+        let mut out = haptic_core::try_zeroed(len, "mixture samples")?;
+        let mut z = vec![0.0; d];
+        for row in out.chunks_exact_mut(d) {
+            self.sample_into(row, &mut z, rng);
+        }
+        Ok(out)
+    }
+
+    /// One draw into `out` (`dim()` values), with `z` (`dim()` values) as scratch.
+    fn sample_into<R: Rng + ?Sized>(&self, out: &mut [f64], z: &mut [f64], rng: &mut R) {
+        let (d, dd) = (self.dim(), self.dim() * self.dim());
+        let u: f64 = rng.random();
+        let mut acc = 0.0;
+        let mut k = 0;
+        for (c, &w) in self.weights.iter().enumerate() {
+            if w > 0.0 {
+                // The last positive weight takes a `u` that rounding left above the sum.
+                k = c;
+                acc += w;
+                if u < acc {
+                    break;
+                }
+            }
+        }
+        for pair in z.chunks_mut(2) {
+            let (a, b) = crate::table::normal_pair(rng);
+            pair[0] = a;
+            if let Some(second) = pair.get_mut(1) {
+                *second = b;
+            }
+        }
+        let l = &self.chol[k * dd..(k + 1) * dd];
+        for (i, (o, m)) in out
+            .iter_mut()
+            .zip(&self.flat_means[k * d..(k + 1) * d])
+            .enumerate()
+        {
+            let row = &l[i * d..=i * d + i];
+            *o = m + row.iter().zip(&z[..=i]).map(|(a, b)| a * b).sum::<f64>();
+        }
+    }
+
     /// Fits `config.components` components to `data` by EM (module docs: weighted k-means++
     /// seeding from `rng`, Lloyd refinement, then EM). `weights` are per-sample, finite and
     /// non-negative (ones when absent). Errors (`InvalidData`) on a zero total weight, fewer
@@ -1173,6 +1264,34 @@ impl Gmm {
         Ok(c.condition(values)?.expectation())
     }
 
+    /// Gaussian mixture regression with its uncertainty: the expectation `E[y | x_g]`
+    /// (eq. 3.11, as [`Gmm::regress`]) and the covariance `Cov[y | x_g]` of the other
+    /// dimensions `y` (in increasing order) given the values of `given`: the covariance of
+    /// the whole conditional mixture, by the law of total covariance
+    /// ([`Conditional::mixture_covariance`]). Builds a [`Conditioner`]; to regress often on
+    /// one split, keep one.
+    ///
+    /// ```
+    /// use haptic_policy::gmm::Gmm;
+    /// use nalgebra::{DMatrix, DVector};
+    ///
+    /// // One Gaussian: the Schur complement, 2 - 1 * 1 / 1 = 1, whatever the given value.
+    /// let s = DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 2.0]);
+    /// let g = Gmm::new(vec![1.0], vec![DVector::zeros(2)], vec![s])?;
+    /// let (mean, cov) = g.regress_with_covariance(&[0], &[3.0])?;
+    /// assert!((mean[0] - 3.0).abs() < 1e-12 && (cov[(0, 0)] - 1.0).abs() < 1e-12);
+    /// # Ok::<(), haptic_policy::Error>(())
+    /// ```
+    pub fn regress_with_covariance(
+        &self,
+        given: &[usize],
+        values: &[f64],
+    ) -> Result<(DVector<f64>, DMatrix<f64>)> {
+        let mut c = Conditioner::new(self, given)?;
+        let c = c.condition(values)?;
+        Ok((c.expectation(), c.mixture_covariance()))
+    }
+
     /// The mixture as JSON.
     pub fn to_json(&self) -> Result<String> {
         Ok(serde_json::to_string(self)?)
@@ -1192,6 +1311,13 @@ impl Gmm {
     /// Reads a mixture written by [`Gmm::save`], validated.
     pub fn load(path: impl AsRef<Path>) -> Result<Gmm> {
         Gmm::from_json(&std::fs::read_to_string(path)?)
+    }
+}
+
+impl rand::distr::Distribution<DVector<f64>> for Gmm {
+    /// [`Gmm::sample`].
+    fn sample<R: Rng + ?Sized>(&self, rng: &mut R) -> DVector<f64> {
+        Gmm::sample(self, rng)
     }
 }
 
@@ -1237,52 +1363,212 @@ fn run_to_mixture(
 }
 
 /// The free parameters of a mixture of `k >= 1` full-covariance Gaussians in `d` dimensions:
-/// `k - 1` weights, `k d` means and `k d (d + 1) / 2` covariances (the `p` of the BIC).
+/// `k - 1` weights, `k d` means and `k d (d + 1) / 2` covariances (the `p` of the BIC);
+/// `usize::MAX` where that overflows.
 ///
 /// ```
 /// assert_eq!(haptic_policy::gmm::free_parameters(2, 3), 1 + 6 + 12);
 /// ```
 pub fn free_parameters(k: usize, d: usize) -> usize {
-    k.saturating_sub(1) + k * d + k * d * (d + 1) / 2
+    let count = || -> Option<usize> {
+        let per_component = d.checked_add(d.checked_mul(d.checked_add(1)?)? / 2)?;
+        k.checked_mul(per_component)?
+            .checked_add(k.saturating_sub(1))
+    };
+    count().unwrap_or(usize::MAX)
+}
+
+/// The most components of dimension `d` with fewer free parameters than `size` (0 if even one
+/// has too many).
+fn most_supported(size: f64, d: usize) -> usize {
+    // free(k) = k (c + 1) - 1 with c the parameters of one component: an estimate, then exact.
+    let c = free_parameters(1, d) as f64;
+    let mut k = ((size + 1.0) / (c + 1.0)).floor().max(0.0) as usize;
+    while k > 0 && free_parameters(k, d) as f64 >= size {
+        k -= 1;
+    }
+    while k < usize::MAX && (free_parameters(k + 1, d) as f64) < size {
+        k += 1;
+    }
+    k
+}
+
+/// Why [`select_by_bic`] left a candidate out, unfitted.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
+pub enum SkipReason {
+    /// The candidate has at least as many free parameters ([`free_parameters`]) as the data
+    /// has samples: the BIC's `n`, the number of samples, or the total sample weight of
+    /// weighted data.
+    TooManyParameters {
+        /// The candidate's free parameters.
+        parameters: usize,
+        /// The BIC's `n`.
+        sample_size: f64,
+        /// Whether `sample_size` is a total sample weight (weights were passed).
+        weighted: bool,
+    },
+    /// Fewer samples of positive weight than components (possible only with weights).
+    TooFewSamples {
+        /// The samples of positive weight.
+        positive: usize,
+    },
+}
+
+impl std::fmt::Display for SkipReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            SkipReason::TooManyParameters {
+                parameters,
+                sample_size,
+                weighted: false,
+            } => write!(
+                f,
+                "{parameters} free parameters, not fewer than the {sample_size} samples"
+            ),
+            SkipReason::TooManyParameters {
+                parameters,
+                sample_size,
+                weighted: true,
+            } => write!(
+                f,
+                "{parameters} free parameters, not fewer than the total sample weight {sample_size}"
+            ),
+            SkipReason::TooFewSamples { positive } => {
+                write!(f, "only {positive} samples of positive weight")
+            }
+        }
+    }
+}
+
+/// A candidate [`select_by_bic`] did not fit, and why.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SkippedCandidate {
+    /// The candidate number of components.
+    pub components: usize,
+    /// Why it was not fitted.
+    pub reason: SkipReason,
+}
+
+impl std::fmt::Display for SkippedCandidate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "K = {}: {}", self.components, self.reason)
+    }
+}
+
+/// Where the choice of [`select_by_bic`] lies among the candidates it fitted, when that
+/// suggests looking further.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CandidateEdge {
+    /// The largest candidate fitted won: the BIC was still falling (or flat) there, and a
+    /// larger candidate, if the data supports it, may score better.
+    Largest,
+    /// The smallest candidate fitted won, and it is more than one component: a smaller
+    /// candidate may score better.
+    Smallest,
+    /// Only one number of components was fitted: the BIC compared nothing.
+    Only,
+}
+
+/// What [`select_by_bic`] did, besides the mixture it chose.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BicReport {
+    /// The candidate number of components of the chosen fit. The mixture may have fewer:
+    /// components that die during EM are removed ([`Gmm::parameters`] counts what is left).
+    pub chosen: usize,
+    /// `(K, BIC)` of every candidate fitted, in the order of the candidates.
+    pub scores: Vec<(usize, f64)>,
+    /// The candidates not fitted, in the order of the candidates, with the reason.
+    pub skipped: Vec<SkippedCandidate>,
+    /// `Some` when the choice is at the edge of the candidates fitted (the largest, or the
+    /// smallest one if it is above one component), or only one was fitted.
+    pub at_edge: Option<CandidateEdge>,
+}
+
+/// The result of [`select_by_bic`]: the mixture of least BIC and the report of the selection.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BicSelection {
+    /// The mixture of least BIC.
+    pub gmm: Gmm,
+    /// The chosen number of components, the score of every candidate fitted, the candidates
+    /// skipped, and whether the choice is at an edge.
+    pub report: BicReport,
 }
 
 /// Fits one mixture per candidate number of components and keeps the one of least BIC,
 /// `BIC = -2 ln L + p ln n`, with `p` the free parameters of the fitted mixture
 /// ([`Gmm::parameters`], dead components not counted) and `n` the total sample weight (the
 /// number of samples when unweighted, so that integer weights score as the repeated data).
-/// Weights are frequencies here: a total weight no larger than the free parameters of the
-/// largest candidate (normalised weights, say, whose `ln n` is 0 and would take the penalty
-/// away) is an error; scale such weights by the number of samples. Returns the best mixture and every `(K, BIC)`.
+///
+/// Candidates are fitted in their order, from one stream `rng` (each fit continues it; no
+/// candidate is re-seeded), and the first of least BIC wins. A candidate of `K` components
+/// that the data cannot support is skipped, not fitted, and reported in
+/// [`BicReport::skipped`]:
+/// - when its free parameters ([`free_parameters`]`(K, d)`) are not fewer than `n`
+///   ([`SkipReason::TooManyParameters`]). So a fitted candidate has on average more than
+///   `(d + 1)(d + 2) / 2 - 1 >= d + 1` samples per component, enough for a full covariance;
+/// - when fewer than `K` samples have a positive weight ([`SkipReason::TooFewSamples`]).
+///
+/// Weights are frequencies here: normalised weights (a total of 1, whose `ln n` is 0 and
+/// would take the penalty away) leave every candidate skipped; scale them by the number of
+/// samples. Check [`BicReport::at_edge`]: a choice at the largest candidate fitted means the
+/// BIC was still falling there.
+///
+/// Errors: `InvalidParameter` on no candidate, a candidate of zero components or a bad
+/// `config` (its `components` is ignored); `InvalidData` on bad weights, or when every
+/// candidate is skipped (the message lists them and the most components the data supports);
+/// the errors of [`Gmm::fit`] for a candidate fitted.
 pub fn select_by_bic(
     data: Samples<'_>,
     weights: Option<&[f64]>,
     candidates: &[usize],
     config: &EmConfig,
     rng: &mut dyn Rng,
-) -> Result<(Gmm, Vec<(usize, f64)>)> {
+) -> Result<BicSelection> {
     if candidates.is_empty() {
         return Err(param(
             "candidates",
             "no candidate number of components".into(),
         ));
     }
-    let (_, total) = checked_weights(data.len(), weights, "model selection")?;
-    let d = data.dim();
-    let most = candidates.iter().copied().max().unwrap_or(1);
-    let free = free_parameters(most, d);
-    if total <= free as f64 {
-        return Err(Error::InvalidData {
-            what: "model selection",
-            reason: format!(
-                "the weights are frequencies: their total, {total}, must exceed the {free} free \
-                 parameters of {most} components (normalised weights: scale them by the \
-                 number of samples)"
-            ),
-        });
+    if candidates.contains(&0) {
+        return Err(param(
+            "candidates",
+            format!("{candidates:?}: a mixture has at least one component"),
+        ));
     }
-    let mut best: Option<(f64, Gmm)> = None;
+    EmConfig {
+        components: 1,
+        ..*config
+    }
+    .validate()?;
+    let (w, total) = checked_weights(data.len(), weights, "model selection")?;
+    let d = data.dim();
+    let weighted = weights.is_some();
+    let positive = w.iter().filter(|&&v| v > 0.0).count();
+    let mut best: Option<(f64, usize, Gmm)> = None;
     let mut scores = Vec::with_capacity(candidates.len());
+    let mut skipped = Vec::new();
     for &k in candidates {
+        let parameters = free_parameters(k, d);
+        let reason = if total <= parameters as f64 {
+            Some(SkipReason::TooManyParameters {
+                parameters,
+                sample_size: total,
+                weighted,
+            })
+        } else if positive < k {
+            Some(SkipReason::TooFewSamples { positive })
+        } else {
+            None
+        };
+        if let Some(reason) = reason {
+            skipped.push(SkippedCandidate {
+                components: k,
+                reason,
+            });
+            continue;
+        }
         let cfg = EmConfig {
             components: k,
             ..*config
@@ -1295,13 +1581,72 @@ pub fn select_by_bic(
             .unwrap_or(f64::NEG_INFINITY);
         let bic = -2.0 * ll + g.parameters() as f64 * total.ln();
         scores.push((k, bic));
-        if best.as_ref().is_none_or(|(b, _)| bic < *b) {
-            best = Some((bic, g));
+        if best.as_ref().is_none_or(|(b, _, _)| bic < *b) {
+            best = Some((bic, k, g));
         }
     }
-    match best {
-        Some((_, g)) => Ok((g, scores)),
-        None => Err(param("candidates", "no candidate".into())),
+    let Some((_, chosen, gmm)) = best else {
+        return Err(all_skipped(&skipped, total, positive, d, weighted));
+    };
+    let smallest = scores.iter().map(|s| s.0).min().unwrap_or(chosen);
+    let largest = scores.iter().map(|s| s.0).max().unwrap_or(chosen);
+    let at_edge = if smallest == largest {
+        Some(CandidateEdge::Only)
+    } else if chosen == largest {
+        Some(CandidateEdge::Largest)
+    } else if chosen == smallest && chosen > 1 {
+        Some(CandidateEdge::Smallest)
+    } else {
+        None
+    };
+    Ok(BicSelection {
+        gmm,
+        report: BicReport {
+            chosen,
+            scores,
+            skipped,
+            at_edge,
+        },
+    })
+}
+
+/// The error of a selection whose every candidate was skipped.
+fn all_skipped(
+    skipped: &[SkippedCandidate],
+    total: f64,
+    positive: usize,
+    d: usize,
+    weighted: bool,
+) -> Error {
+    let list = skipped
+        .iter()
+        .map(ToString::to_string)
+        .collect::<Vec<_>>()
+        .join("; ");
+    let most = most_supported(total, d).min(positive);
+    let supported = if most == 0 {
+        format!(
+            "not even one component of dimension {d} ({} free parameters)",
+            free_parameters(1, d)
+        )
+    } else {
+        format!("at most {most} components of dimension {d}")
+    };
+    let reason = if weighted {
+        format!(
+            "no candidate can be fitted ({list}); a total sample weight of {total} supports \
+             {supported}. The weights are frequencies here (the BIC's n is their total): \
+             scale normalised weights by the number of samples"
+        )
+    } else {
+        format!(
+            "no candidate can be fitted ({list}); {total} samples support {supported} \
+             (a candidate needs fewer free parameters than samples)"
+        )
+    };
+    Error::InvalidData {
+        what: "model selection",
+        reason,
     }
 }
 
@@ -1554,6 +1899,30 @@ impl<'a> Conditional<'a> {
         out
     }
 
+    /// The covariance of the whole conditional mixture, `Cov[y | x_g]`, by the law of total
+    /// covariance: `sum_k pi_k|g (Sigma_k|g + (mu_k|g - m)(mu_k|g - m)^T)` with `m` the
+    /// [`expectation`](Self::expectation): the components' own spread plus the spread of
+    /// their means. Symmetric; a `dim() x dim()` matrix.
+    pub fn mixture_covariance(&self) -> DMatrix<f64> {
+        let d = self.dim;
+        let mut mean = vec![0.0; d];
+        self.expectation_into(&mut mean);
+        let mut out = DMatrix::zeros(d, d);
+        let mut diff = vec![0.0; d];
+        for (k, &w) in self.weights.iter().enumerate() {
+            for ((t, a), b) in diff.iter_mut().zip(self.mean(k)).zip(&mean) {
+                *t = a - b;
+            }
+            let s = &self.covariances[k];
+            for j in 0..d {
+                for i in 0..d {
+                    out[(i, j)] += w * (s[(i, j)] + diff[i] * diff[j]);
+                }
+            }
+        }
+        out
+    }
+
     /// The conditional as a [`Gmm`].
     pub fn to_gmm(&self) -> Result<Gmm> {
         Gmm::new(
@@ -1695,7 +2064,8 @@ pub(crate) mod tests {
             let mut r = ChaCha8Rng::seed_from_u64(5);
             select_by_bic(Samples::new(d, 2).unwrap(), w, &[1], &cfg1, &mut r)
                 .unwrap()
-                .1[0]
+                .report
+                .scores[0]
                 .1
         };
         let (sa, sb) = (score(&data, Some(&w)), score(&repeated, None));
@@ -1793,18 +2163,8 @@ pub(crate) mod tests {
     #[test]
     fn bic_picks_the_true_number_of_well_separated_clusters() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let truth = Gmm::new(
-            vec![0.3, 0.3, 0.4],
-            vec![
-                DVector::from_vec(vec![0.0, 0.0]),
-                DVector::from_vec(vec![10.0, 0.0]),
-                DVector::from_vec(vec![0.0, 10.0]),
-            ],
-            vec![DMatrix::identity(2, 2); 3],
-        )
-        .unwrap();
-        let data = sample(&truth, 900, &mut rng);
-        let (g, scores) = select_by_bic(
+        let data = three_clusters(&mut rng, 900);
+        let BicSelection { gmm: g, report } = select_by_bic(
             Samples::new(&data, 2).unwrap(),
             None,
             &[1, 2, 3, 4, 5],
@@ -1812,8 +2172,11 @@ pub(crate) mod tests {
             &mut rng,
         )
         .unwrap();
-        assert_eq!(g.len(), 3, "{scores:?}");
-        assert_eq!(scores.len(), 5);
+        assert_eq!(g.len(), 3, "{report:?}");
+        assert_eq!(report.chosen, 3);
+        assert_eq!(report.scores.len(), 5);
+        assert!(report.skipped.is_empty());
+        assert_eq!(report.at_edge, None);
     }
 
     #[test]
@@ -1902,6 +2265,394 @@ pub(crate) mod tests {
         let q = (diff.transpose() * s.clone().try_inverse().unwrap() * &diff)[(0, 0)];
         let expect = -0.5 * (q + d as f64 * (2.0 * PI).ln() + s.determinant().ln());
         assert!((g.log_pdf(x).unwrap() - expect).abs() < 1e-9);
+    }
+
+    /// A 3D mixture with correlated components and a zero-weight one far away (never drawn).
+    fn three_d() -> Gmm {
+        Gmm::new(
+            vec![0.2, 0.5, 0.0, 0.3],
+            vec![
+                DVector::from_vec(vec![0.0, 1.0, -1.0]),
+                DVector::from_vec(vec![3.0, -1.0, 0.5]),
+                DVector::from_vec(vec![1e3, 1e3, 1e3]),
+                DVector::from_vec(vec![-2.0, 2.0, 2.0]),
+            ],
+            vec![
+                DMatrix::from_row_slice(3, 3, &[1.0, 0.4, 0.1, 0.4, 0.8, -0.2, 0.1, -0.2, 0.5]),
+                DMatrix::from_row_slice(3, 3, &[0.3, -0.1, 0.0, -0.1, 0.6, 0.2, 0.0, 0.2, 0.9]),
+                DMatrix::identity(3, 3),
+                DMatrix::from_row_slice(3, 3, &[2.0, 0.5, 0.5, 0.5, 1.0, 0.3, 0.5, 0.3, 0.7]),
+            ],
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn samples_have_the_mixture_mean_and_covariance() {
+        let g = three_d();
+        let d = 3;
+        // Closed form: m = sum_k w_k mu_k, C = sum_k w_k (S_k + (mu_k - m)(mu_k - m)^T).
+        let mut m = DVector::zeros(d);
+        for (w, mu) in g.weights().iter().zip(g.means()) {
+            m += mu * *w;
+        }
+        let mut c = DMatrix::zeros(d, d);
+        for k in 0..g.len() {
+            let diff = &g.means()[k] - &m;
+            c += (&g.covariances()[k] + &diff * diff.transpose()) * g.weights()[k];
+        }
+        let n = 40_000;
+        let x = g.sample_n(n, &mut ChaCha8Rng::seed_from_u64(11)).unwrap();
+        assert_eq!(x.len(), n * d);
+        let nf = n as f64;
+        let mean: Vec<f64> = (0..d)
+            .map(|a| (0..n).map(|i| x[i * d + a]).sum::<f64>() / nf)
+            .collect();
+        for a in 0..d {
+            let se = (c[(a, a)] / nf).sqrt();
+            assert!(
+                (mean[a] - m[a]).abs() < 4.0 * se,
+                "mean {a}: {} vs {}",
+                mean[a],
+                m[a]
+            );
+        }
+        for a in 0..d {
+            for b in 0..d {
+                let prod: Vec<f64> = (0..n)
+                    .map(|i| (x[i * d + a] - mean[a]) * (x[i * d + b] - mean[b]))
+                    .collect();
+                let cab = prod.iter().sum::<f64>() / nf;
+                // The standard error of the sample covariance, from the draws' fourth moments.
+                let var = prod.iter().map(|p| (p - cab) * (p - cab)).sum::<f64>() / nf;
+                let se = (var / nf).sqrt();
+                assert!(
+                    (cab - c[(a, b)]).abs() < 4.0 * se,
+                    "cov ({a}, {b}): {cab} vs {} (se {se})",
+                    c[(a, b)]
+                );
+            }
+        }
+        // The zero-weight component at 1e3 was never drawn.
+        assert!(x.iter().all(|v| v.abs() < 100.0));
+    }
+
+    #[test]
+    fn sample_n_reads_the_stream_of_repeated_samples() {
+        use rand::distr::Distribution;
+        for g in [three_d(), two_blobs()] {
+            let many = g.sample_n(50, &mut ChaCha8Rng::seed_from_u64(12)).unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(12);
+            let one_by_one: Vec<f64> = (0..50)
+                .flat_map(|_| g.sample(&mut rng).as_slice().to_vec())
+                .collect();
+            assert_eq!(many, one_by_one);
+            let mut rng = ChaCha8Rng::seed_from_u64(12);
+            let by_trait: Vec<f64> = (0..50)
+                .flat_map(|_| Distribution::sample(&g, &mut rng).as_slice().to_vec())
+                .collect();
+            assert_eq!(many, by_trait);
+            // Through `dyn Rng` as well.
+            let dynamic: &mut dyn Rng = &mut ChaCha8Rng::seed_from_u64(12);
+            assert_eq!(g.sample(dynamic).as_slice(), &many[..g.dim()]);
+        }
+        let g = two_blobs();
+        assert!(
+            g.sample_n(0, &mut ChaCha8Rng::seed_from_u64(0))
+                .unwrap()
+                .is_empty()
+        );
+        assert!(
+            g.sample_n(usize::MAX, &mut ChaCha8Rng::seed_from_u64(0))
+                .is_err()
+        );
+    }
+
+    /// `Sigma[rows, cols]`.
+    fn block(s: &DMatrix<f64>, rows: &[usize], cols: &[usize]) -> DMatrix<f64> {
+        DMatrix::from_fn(rows.len(), cols.len(), |a, b| s[(rows[a], cols[b])])
+    }
+
+    #[test]
+    fn regression_covariance_of_one_gaussian_is_the_schur_complement() {
+        let s = DMatrix::from_row_slice(3, 3, &[2.0, 0.6, -0.4, 0.6, 1.0, 0.3, -0.4, 0.3, 1.5]);
+        let mu = DVector::from_vec(vec![1.0, -2.0, 0.5]);
+        let g = Gmm::new(vec![1.0], vec![mu.clone()], vec![s.clone()]).unwrap();
+        for (given, output, values) in [
+            (vec![1], vec![0, 2], vec![0.7]),
+            (vec![0, 2], vec![1], vec![-1.0, 3.0]),
+        ] {
+            let sgg_inv = block(&s, &given, &given).try_inverse().unwrap();
+            let sog = block(&s, &output, &given);
+            let xg = DVector::from_vec(values.clone())
+                - DVector::from_fn(given.len(), |a, _| mu[given[a]]);
+            let mean = DVector::from_fn(output.len(), |a, _| mu[output[a]]) + &sog * &sgg_inv * xg;
+            let cov = block(&s, &output, &output) - &sog * &sgg_inv * sog.transpose();
+            let (m, c) = g.regress_with_covariance(&given, &values).unwrap();
+            assert!((&m - &mean).amax() < 1e-12, "{m} vs {mean}");
+            assert!((&c - &cov).amax() < 1e-12, "{c} vs {cov}");
+            assert_eq!(c, c.transpose());
+            assert_eq!(m, g.regress(&given, &values).unwrap());
+        }
+        assert!(g.regress_with_covariance(&[3], &[0.0]).is_err());
+        assert!(g.regress_with_covariance(&[0], &[f64::NAN]).is_err());
+    }
+
+    #[test]
+    fn regression_covariance_of_two_components_by_hand() {
+        // As `conditioning_two_components_matches_hand_derived_values`, on x1 = 1: component
+        // means 0.6 and 4, variances 0.82 and 0.3875, weights from N(1; 0, 0.5), N(1; 1, 0.8).
+        let g = two_blobs();
+        let n =
+            |x: f64, m: f64, v: f64| (-(x - m) * (x - m) / (2.0 * v)).exp() / (2.0 * PI * v).sqrt();
+        let (e0, e1) = (0.3 * n(1.0, 0.0, 0.5), 0.7 * n(1.0, 1.0, 0.8));
+        let (w0, w1) = (e0 / (e0 + e1), e1 / (e0 + e1));
+        let m = w0 * 0.6 + w1 * 4.0;
+        let var = w0 * (0.82 + (0.6 - m) * (0.6 - m)) + w1 * (0.3875 + (4.0 - m) * (4.0 - m));
+        let (mean, cov) = g.regress_with_covariance(&[1], &[1.0]).unwrap();
+        assert!((mean[0] - m).abs() < 1e-12);
+        assert!(
+            (cov[(0, 0)] - var).abs() < 1e-12,
+            "{} vs {var}",
+            cov[(0, 0)]
+        );
+        // Larger than either component's own variance: the means are 3.4 apart.
+        assert!(var > 0.82);
+
+        // Two 3D components, conditioned on dimension 1: a 2 x 2 conditional covariance,
+        // assembled here from each component's Schur complement and its evidence.
+        let h = Gmm::new(
+            vec![0.4, 0.6],
+            vec![
+                DVector::from_vec(vec![0.0, 0.0, 1.0]),
+                DVector::from_vec(vec![2.0, 1.0, -1.0]),
+            ],
+            vec![
+                DMatrix::from_row_slice(3, 3, &[1.0, 0.5, 0.2, 0.5, 1.0, -0.3, 0.2, -0.3, 0.8]),
+                DMatrix::from_row_slice(3, 3, &[0.5, -0.2, 0.1, -0.2, 0.7, 0.25, 0.1, 0.25, 1.2]),
+            ],
+        )
+        .unwrap();
+        let (given, output, x) = ([1usize], [0usize, 2], 0.4);
+        let mut weights = Vec::new();
+        let mut means = Vec::new();
+        let mut covs = Vec::new();
+        for k in 0..2 {
+            let (s, mu) = (&h.covariances()[k], &h.means()[k]);
+            let sgg = s[(1, 1)];
+            let sog = block(s, &output, &given);
+            weights.push(h.weights()[k] * n(x, mu[1], sgg));
+            means.push(DVector::from_vec(vec![mu[0], mu[2]]) + &sog * ((x - mu[1]) / sgg));
+            covs.push(block(s, &output, &output) - &sog * sog.transpose() / sgg);
+        }
+        let total: f64 = weights.iter().sum();
+        let m = (&means[0] * weights[0] + &means[1] * weights[1]) / total;
+        let mut expect = DMatrix::zeros(2, 2);
+        for k in 0..2 {
+            let diff = &means[k] - &m;
+            expect += (&covs[k] + &diff * diff.transpose()) * (weights[k] / total);
+        }
+        let (mean, cov) = h.regress_with_covariance(&given, &[x]).unwrap();
+        assert!((&mean - &m).amax() < 1e-12, "{mean} vs {m}");
+        assert!((&cov - &expect).amax() < 1e-12, "{cov} vs {expect}");
+        assert!(cov[(0, 1)].abs() > 1e-3); // the off-diagonal is exercised
+        let mut c = Conditioner::new(&h, &given).unwrap();
+        assert_eq!(c.condition(&[x]).unwrap().mixture_covariance(), cov);
+    }
+
+    /// `n` samples of well-separated clusters around (0, 0), (10, 0) and (0, 10), weighted
+    /// 0.3, 0.3 and 0.4.
+    fn three_clusters(rng: &mut ChaCha8Rng, n: usize) -> Vec<f64> {
+        let truth = Gmm::new(
+            vec![0.3, 0.3, 0.4],
+            vec![
+                DVector::from_vec(vec![0.0, 0.0]),
+                DVector::from_vec(vec![10.0, 0.0]),
+                DVector::from_vec(vec![0.0, 10.0]),
+            ],
+            vec![DMatrix::identity(2, 2); 3],
+        )
+        .unwrap();
+        sample(&truth, n, rng)
+    }
+
+    #[test]
+    fn bic_is_the_sequence_of_fits_from_one_stream() {
+        // The selection fits the candidates in their order from one stream and keeps the first
+        // of least BIC: the same mixtures, bit for bit, as fitting them by hand.
+        let data = three_clusters(&mut ChaCha8Rng::seed_from_u64(20), 300);
+        let s = Samples::new(&data, 2).unwrap();
+        let w: Vec<f64> = (0..300).map(|i| 1.0 + (i % 4) as f64).collect();
+        for weights in [None, Some(&w[..])] {
+            let candidates = [2, 1, 4, 3, 3];
+            let sel = select_by_bic(
+                s,
+                weights,
+                &candidates,
+                &config(1),
+                &mut ChaCha8Rng::seed_from_u64(21),
+            )
+            .unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(21);
+            let total: f64 = weights.map_or(300.0, |w| w.iter().sum());
+            let mut best: Option<(f64, Gmm)> = None;
+            let mut scores = Vec::new();
+            for k in candidates {
+                let (g, r) = Gmm::fit(s, weights, &config(k), &mut rng).unwrap();
+                let bic =
+                    -2.0 * r.log_likelihood.last().unwrap() + g.parameters() as f64 * total.ln();
+                scores.push((k, bic));
+                if best.as_ref().is_none_or(|(b, _)| bic < *b) {
+                    best = Some((bic, g));
+                }
+            }
+            assert_eq!(sel.gmm, best.unwrap().1);
+            assert_eq!(sel.report.scores, scores);
+            assert_eq!(sel.report.chosen, 3);
+            assert_eq!(sel.report.at_edge, None);
+            assert!(sel.report.skipped.is_empty());
+        }
+    }
+
+    #[test]
+    fn bic_skips_and_reports_candidates_the_data_cannot_support() {
+        // 20 samples in 2D: K components have 6 K - 1 free parameters, so K = 4 (23) and
+        // K = 5 (29) are skipped, and the rest is fitted as if they were not asked for.
+        let data = three_clusters(&mut ChaCha8Rng::seed_from_u64(22), 300);
+        let s = Samples::new(&data[..40], 2).unwrap();
+        let sel = select_by_bic(
+            s,
+            None,
+            &[1, 4, 2, 5, 3],
+            &config(1),
+            &mut ChaCha8Rng::seed_from_u64(23),
+        )
+        .unwrap();
+        let only = select_by_bic(
+            s,
+            None,
+            &[1, 2, 3],
+            &config(1),
+            &mut ChaCha8Rng::seed_from_u64(23),
+        )
+        .unwrap();
+        assert_eq!(sel.gmm, only.gmm);
+        assert_eq!(sel.report.scores, only.report.scores);
+        let skipped: Vec<_> = sel
+            .report
+            .skipped
+            .iter()
+            .map(|c| (c.components, c.reason))
+            .collect();
+        let too_many = |parameters| SkipReason::TooManyParameters {
+            parameters,
+            sample_size: 20.0,
+            weighted: false,
+        };
+        assert_eq!(skipped, [(4, too_many(23)), (5, too_many(29))]);
+        assert_eq!(
+            sel.report.skipped[0].to_string(),
+            "K = 4: 23 free parameters, not fewer than the 20 samples"
+        );
+
+        // Every candidate skipped: an error that speaks of samples, and says what would fit.
+        let err = select_by_bic(
+            s,
+            None,
+            &[4, 5],
+            &config(1),
+            &mut ChaCha8Rng::seed_from_u64(0),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("20 samples support at most 3 components"),
+            "{err}"
+        );
+        assert!(!err.contains("weight"), "{err}");
+        let tiny = Samples::new(&data[..8], 2).unwrap(); // 4 samples: not even K = 1 (5)
+        let err = select_by_bic(
+            tiny,
+            None,
+            &[1],
+            &config(1),
+            &mut ChaCha8Rng::seed_from_u64(0),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("not even one component"), "{err}");
+        assert!(!err.contains("weight"), "{err}");
+
+        // Weighted: fewer samples of positive weight than components is skipped too, and
+        // normalised weights leave nothing to fit, with the hint to scale them.
+        let heavy = [50.0, 50.0, 50.0, 50.0];
+        let sel = select_by_bic(
+            tiny,
+            Some(&heavy),
+            &[1, 5],
+            &config(1),
+            &mut ChaCha8Rng::seed_from_u64(0),
+        )
+        .unwrap();
+        assert_eq!(
+            sel.report.skipped,
+            [SkippedCandidate {
+                components: 5,
+                reason: SkipReason::TooFewSamples { positive: 4 }
+            }]
+        );
+        assert_eq!(sel.report.at_edge, Some(CandidateEdge::Only));
+        let normalised = [0.25; 4];
+        let err = select_by_bic(
+            tiny,
+            Some(&normalised),
+            &[1, 2],
+            &config(1),
+            &mut ChaCha8Rng::seed_from_u64(0),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("total sample weight") && err.contains("scale"),
+            "{err}"
+        );
+
+        // Bad requests are errors before anything is fitted.
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        assert!(select_by_bic(s, None, &[], &config(1), &mut rng).is_err());
+        assert!(select_by_bic(s, None, &[1, 0], &config(1), &mut rng).is_err());
+        let bad = EmConfig {
+            tolerance: f64::NAN,
+            ..config(1)
+        };
+        assert!(select_by_bic(s, None, &[1], &bad, &mut rng).is_err());
+        // A huge candidate is skipped, not an overflow.
+        let sel = select_by_bic(s, None, &[1, usize::MAX], &config(1), &mut rng).unwrap();
+        assert_eq!(sel.report.skipped[0].components, usize::MAX);
+    }
+
+    #[test]
+    fn bic_flags_a_choice_at_the_edge_of_the_candidates() {
+        let data = three_clusters(&mut ChaCha8Rng::seed_from_u64(24), 300);
+        let s = Samples::new(&data, 2).unwrap();
+        let edge = |candidates: &[usize]| {
+            let sel = select_by_bic(
+                s,
+                None,
+                candidates,
+                &config(1),
+                &mut ChaCha8Rng::seed_from_u64(25),
+            )
+            .unwrap();
+            assert_eq!(sel.report.chosen, 3, "{candidates:?}: {:?}", sel.report);
+            sel.report.at_edge
+        };
+        // Still falling at the largest candidate: three clusters, at most three components.
+        assert_eq!(edge(&[1, 2, 3]), Some(CandidateEdge::Largest));
+        assert_eq!(edge(&[5, 4, 3]), Some(CandidateEdge::Smallest));
+        assert_eq!(edge(&[3]), Some(CandidateEdge::Only));
+        assert_eq!(edge(&[3, 3]), Some(CandidateEdge::Only));
+        assert_eq!(edge(&[2, 3, 4]), None);
     }
 
     #[test]

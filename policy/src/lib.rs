@@ -27,8 +27,8 @@
 //! | module | what it holds |
 //! |---|---|
 //! | [`compress`] | belief compression (section 3.4): modes by mean-shift, a mixture fitted by EM at them, the entropy bound eq. 3.5 and the MAP eq. 3.6 for particle sets; the MAP cell and the entropy for grid beliefs; [`compress::Compress`] for every backend |
-//! | [`gmm`] | Gaussian mixture models on nalgebra: weighted EM with k-means++ seeding, BIC selection, conditioning (eq. 3.10), regression (eq. 3.11), validated JSON files |
-//! | [`control`] | the GMM policy (section 3.5.3): the direction-weighted expectation (eq. 3.12-3.13) that keeps the current mode, the speed law (eq. 3.14) |
+//! | [`gmm`] | Gaussian mixture models on nalgebra: weighted EM with k-means++ seeding, BIC selection that reports skipped candidates and a choice at the edge, sampling, conditioning (eq. 3.10), regression (eq. 3.11) with its conditional covariance, validated JSON files |
+//! | [`control`] | the GMM policy (section 3.5.3): the direction-weighted expectation (eq. 3.12-3.13) that keeps the current mode, the speed law (eq. 3.14); a direction and a position of their own dimensions |
 //! | [`critic`] | the critic and the actor update (section 4.5): a kd-tree, locally weighted regression (eq. 4.3-4.4), fitted policy evaluation (algorithm 4.1), temporal-difference errors (eq. 4.8), Q-EM (eq. 4.19-4.22), the offline actor-critic iteration |
 //! | [`coastal`], [`dijkstra`] | the information-gain map (eq. 3.9), coastal navigation (eq. 3.8) by Dijkstra on the grid |
 //! | crate root | [`Policy`], [`Greedy`], [`Hybrid`], [`SpeedLaw`], [`Noisy`] (exploration noise) |

@@ -990,8 +990,8 @@ pub fn run_search(
         let step = match moved {
             Some(v) => pmf
                 .predict(&v)
-                .and_then(|_| pmf.update_likelihood(task.likelihood(touch))),
-            None => pmf.update_likelihood(task.likelihood(touch)),
+                .and_then(|_| pmf.update_likelihoods(task.likelihood(touch))),
+            None => pmf.update_likelihoods(task.likelihood(touch)),
         };
         match step {
             Ok(()) => Ok(()),
@@ -999,7 +999,7 @@ pub fn run_search(
                 // Contradicted everywhere: start again from every place the plug can be.
                 restarts += 1;
                 *pmf = PointMassFilter::new(task.frame, task.lost()?, config.pmf())?;
-                pmf.update_likelihood(task.likelihood(touch))?;
+                pmf.update_likelihoods(task.likelihood(touch))?;
                 Ok(())
             }
             Err(e) => Err(Error::from(e)),

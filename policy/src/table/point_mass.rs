@@ -39,7 +39,7 @@ const NOISE: f64 = PointMassTableSearch::NOISE;
 /// 2. The hand senses the feature vector where it is (eq. 3.3, noise-free, range
 ///    [`PointMassTableSearch::BETA`]), and the filter multiplies by its likelihood `1 - JSD`
 ///    at every cell, from the field ([`FeatureField::likelihoods_into`],
-///    [`PointMassFilter::update_likelihood`]): the posterior of the reading evaluated cell by
+///    [`PointMassFilter::update_likelihoods`]): the posterior of the reading evaluated cell by
 ///    cell, to rounding.
 /// 3. The belief is compressed to its MAP cell and differential entropy
 ///    ([`Compress::compress_with`]).
@@ -263,7 +263,7 @@ impl PointMassTableSearch {
         self.hand = next;
         let sensed = self.field.sensor().expected(next);
         self.field.likelihoods_into(&sensed, &mut self.likelihood)?;
-        self.filter.update_likelihood(&self.likelihood)?;
+        self.filter.update_likelihoods(&self.likelihood)?;
         let belief = self.filter.compress_with(&mut self.compressor)?;
         let norm = moved.norm();
         if norm > ON_FACE {
