@@ -37,13 +37,13 @@ use clap::Parser;
 use haptic::policy::control::GmmPolicy;
 use haptic::policy::critic::{ActorCritic, ActorCriticFit, FittedPolicyEvaluation};
 use haptic::policy::gmm::{EmConfig, free_parameters};
-use haptic::policy::socket::teacher::SocketTeacher;
-use haptic::policy::socket::{
-    Experience, SocketConfig, SocketEpisode, SocketStart, SocketTask, run_socket_episode,
-};
-use haptic::policy::study::{Summary, one_way_anova, welch_t_test};
 use haptic::policy::{Greedy, Noisy, Policy, SpeedLaw};
 use haptic::prelude::*;
+use haptic::sim::socket::teacher::SocketTeacher;
+use haptic::sim::socket::{
+    Experience, SocketConfig, SocketEpisode, SocketStart, SocketTask, run_socket_episode,
+};
+use haptic::sim::study::{Summary, one_way_anova, welch_t_test};
 use plotters::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

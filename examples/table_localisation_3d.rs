@@ -31,8 +31,8 @@ use clap::Parser;
 use haptic::core::argmax;
 use haptic::core::sensing::{BoxWorld, Feature, FeatureField, FeatureSensor, FeatureVector};
 use haptic::pmf::{PmfConfig, PointMassFilter};
-use haptic::policy::table::{PointMassTableSearch, TableScene};
 use haptic::prelude::*;
+use haptic::sim::table::{PointMassTableSearch, TableScene};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use plotters::prelude::*;

@@ -10,6 +10,8 @@ pub use haptic_particle as particle;
 pub use haptic_pmf as pmf;
 #[cfg(feature = "policy")]
 pub use haptic_policy as policy;
+#[cfg(feature = "sim")]
+pub use haptic_sim as sim;
 /// The random number crate whose generators the filters and samplers take (`R: rand::Rng`).
 pub use rand;
 /// The ChaCha generators, seeded and reproducible on every platform (the library's tests and
@@ -18,6 +20,7 @@ pub use rand_chacha;
 
 /// The traits and types most programs need.
 pub mod prelude {
+    pub use haptic_core::replay::ScenarioStep;
     pub use haptic_core::{
         BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, Grid1, Grid2, Grid3,
         GridFrame, GridMarginal, GridMove, Isometry2, LogLikelihood, NoiseKernel, Point, Point2,

@@ -3,12 +3,12 @@
 //! was never interrupted; corrupt, truncated and mismatched states are errors, not panics.
 
 use haptic::core::checkpoint::{from_json, to_json};
+use haptic::core::replay::{ScenarioStep, wall_log_likelihood};
 use haptic::core::scenario::{Scenario, Step};
 use haptic::mlmf::{Correlation, MeasurementMemoryFilter, MlmfConfig};
 use haptic::particle::{ParticleConfig, ParticleFilter, PoseFilter, Scheme};
 use haptic::pmf::{Boundary, PmfConfig, PointMassFilter};
 use haptic::prelude::*;
-use haptic_cli::PmfStep;
 use proptest::prelude::*;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -100,27 +100,12 @@ where
     Ok(())
 }
 
-fn grid_step<const D: usize, F>(f: &mut F, st: &Step<D>) -> Result<(), Error>
-where
-    F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>>,
-{
-    f.predict(&st.motion)?;
-    f.update(&st.reading)
-}
-
-/// The log wall likelihood at a point, from the sensor's log factors (`-inf` off the grid).
-fn log_walls<const D: usize>(
-    frame: GridFrame<D>,
-    sensor: ContactSensor,
-    walls: &WallReadings<D>,
-) -> impl Fn(&Point<D>) -> f64 + Sync {
-    let mut factors = haptic::core::WallFactors::new(frame.grid());
-    sensor.wall_log_factors(frame.grid(), walls, &mut factors);
-    move |p: &Point<D>| {
-        frame.cell_from_world(p).map_or(f64::NEG_INFINITY, |c| {
-            (0..D).map(|k| factors.axis(k)[c.0[k]]).sum()
-        })
-    }
+/// One step of a scenario as every backend takes it, by the scenario's sensor.
+fn scenario_step<const D: usize, F: ScenarioStep<D>>(
+    s: &Scenario<D>,
+) -> impl FnMut(&mut F, &Step<D>) -> Result<(), Error> {
+    let sensor = s.sensor();
+    move |f, st| f.apply_step(st, sensor)
 }
 
 fn joint<const D: usize>(s: &Scenario<D>, k: usize) -> Result<(), TestCaseError> {
@@ -132,12 +117,12 @@ fn joint<const D: usize>(s: &Scenario<D>, k: usize) -> Result<(), TestCaseError>
         )
         .unwrap()
     };
-    check_split(make, s.steps(), k, grid_step)
+    check_split(make, s.steps(), k, scenario_step(s))
 }
 
 fn histogram<const D: usize>(s: &Scenario<D>, k: usize) -> Result<(), TestCaseError> {
     let make = || HistogramFilter::new(s.agent_prior().clone(), s.sensor()).unwrap();
-    check_split(make, s.steps(), k, grid_step)
+    check_split(make, s.steps(), k, scenario_step(s))
 }
 
 fn mlmf<const D: usize>(s: &Scenario<D>, k: usize, choice: u64) -> Result<(), TestCaseError> {
@@ -155,7 +140,7 @@ fn mlmf<const D: usize>(s: &Scenario<D>, k: usize, choice: u64) -> Result<(), Te
         let (a, o) = (s.agent_prior().clone(), s.object_priors().to_vec());
         MeasurementMemoryFilter::with_config(a, o, s.sensor(), config).unwrap()
     };
-    check_split(make, s.steps(), k, grid_step)
+    check_split(make, s.steps(), k, scenario_step(s))
 }
 
 fn pmf<const D: usize>(s: &Scenario<D>, k: usize, choice: u64) -> Result<(), TestCaseError> {
@@ -167,13 +152,11 @@ fn pmf<const D: usize>(s: &Scenario<D>, k: usize, choice: u64) -> Result<(), Tes
     };
     let frame = GridFrame::unit(s.grid());
     let make = || PointMassFilter::new(frame, s.agent_prior().clone(), config).unwrap();
-    let mut step = PmfStep::new(s.grid(), s.sensor());
-    check_split(make, s.steps(), k, |f, st| step.apply(f, st))
+    check_split(make, s.steps(), k, scenario_step(s))
 }
 
 fn particle<const D: usize>(s: &Scenario<D>, k: usize, seed: u64) -> Result<(), TestCaseError> {
     let frame = GridFrame::unit(s.grid());
-    let (lo, hi) = frame.bounds();
     let config = ParticleConfig {
         particles: 200,
         motion_sigma: 0.3,
@@ -185,10 +168,10 @@ fn particle<const D: usize>(s: &Scenario<D>, k: usize, seed: u64) -> Result<(), 
         ][(seed % 4) as usize],
         regularise: seed % 8 >= 4,
         ess_fraction: 0.7,
-        bounds: Some((lo, hi.map(f64::next_down))),
         chunk: 64,
         ..ParticleConfig::default()
-    };
+    }
+    .bounded_by(frame);
     let make = || {
         let rng = ChaCha8Rng::seed_from_u64(seed);
         ParticleFilter::from_prior(frame, s.agent_prior().clone(), config, rng).unwrap()
@@ -196,7 +179,7 @@ fn particle<const D: usize>(s: &Scenario<D>, k: usize, seed: u64) -> Result<(), 
     let sensor = s.sensor();
     check_split(make, s.steps(), k, |f, st: &Step<D>| {
         f.predict(&Vector::<D>::from_fn(|a, _| st.motion.delta[a] as f64))?;
-        f.update_log_likelihood(&log_walls(frame, sensor, &st.reading.walls))
+        f.update_log_likelihood(&wall_log_likelihood(sensor, frame, &st.reading.walls))
     })
 }
 
@@ -224,7 +207,7 @@ fn poses(s: &Scenario<2>, k: usize, seed: u64) -> Result<(), TestCaseError> {
         |f: &mut PoseFilter<ChaCha8Rng>, st: &Step<2>| {
             let d = st.motion.delta;
             f.predict(&Isometry2::new(Vector2::new(d[0] as f64, d[1] as f64), 0.1))?;
-            let walls = log_walls(frame, sensor, &st.reading.walls);
+            let walls = wall_log_likelihood(sensor, frame, &st.reading.walls);
             f.update_log_likelihood(&|p: &Isometry2| walls(&Point2::from(p.translation.vector)))
         },
     )
@@ -258,7 +241,8 @@ fn the_mlmf_saves_and_resumes_in_log_space() {
         let mut f = MeasurementMemoryFilter::new(a, o, s.sensor()).unwrap();
         // The first step after which the saved state is in log space.
         let at = s.steps().iter().position(|st| {
-            grid_step(&mut f, st).is_err() || to_json(&f).unwrap().contains("\"log_mode\":true")
+            f.apply_step(st, s.sensor()).is_err()
+                || to_json(&f).unwrap().contains("\"log_mode\":true")
         });
         if let Some(k) = at
             && to_json(&f).unwrap().contains("\"log_mode\":true")
@@ -396,20 +380,19 @@ fn saved_states() -> Vec<(&'static str, String)> {
         ChaCha8Rng::seed_from_u64(1),
     )
     .unwrap();
-    let mut step = PmfStep::new(s.grid(), s.sensor());
     for (i, st) in s.steps().iter().enumerate() {
         let contact = Reading {
             contacts: vec![Some(i == 1)],
             walls: st.reading.walls,
         };
-        grid_step(&mut h, st).unwrap();
+        h.apply_step(st, s.sensor()).unwrap();
         j.predict(&st.motion)
             .and_then(|_| j.update(&contact))
             .unwrap();
         m.predict(&st.motion)
             .and_then(|_| m.update(&contact))
             .unwrap();
-        step.apply(&mut p, st).unwrap();
+        p.apply_step(st, s.sensor()).unwrap();
         q.predict(&Vector2::new(
             st.motion.delta[0] as f64,
             st.motion.delta[1] as f64,

@@ -1,19 +1,73 @@
-//! The `haptic` tool, driven in-process.
+//! The `haptic` tool, run as a process: what it prints, its exit statuses and messages, and
+//! saved runs.
+//!
+//! Cargo builds a binary for the tests of its own package only, so this file is compiled by the
+//! CLI package's test `cli/tests/cli.rs` (with the helpers of `tests/common`), not by the
+//! integration suite of `tests/main.rs`.
+
+use std::io::Write;
+use std::process::{Command, Stdio};
 
 use haptic::core::scenario::{ReplayOutput, Scenario};
 
 use crate::common::{data, flat, flatten, joint_for, max_diff};
 
-fn run(args: &[&str]) -> Result<String, haptic_cli::Failure> {
-    run_stdin(args, "")
+/// A run of the tool that did not succeed: its exit status, and what it printed on standard
+/// error (without the `haptic: error: ` of input errors, and without the final newline).
+#[derive(Clone, Debug, PartialEq, Eq)]
+struct Failure {
+    status: i32,
+    message: String,
 }
 
-fn run_stdin(args: &[&str], stdin: &str) -> Result<String, haptic_cli::Failure> {
-    let mut argv = vec!["haptic"];
-    argv.extend_from_slice(args);
-    let mut out = Vec::new();
-    haptic_cli::run(argv, &mut stdin.as_bytes(), &mut out)?;
-    Ok(String::from_utf8(out).unwrap())
+fn run(args: &[&str]) -> Result<String, Failure> {
+    run_with(args, None)
+}
+
+fn run_stdin(args: &[&str], stdin: &str) -> Result<String, Failure> {
+    run_with(args, Some(stdin))
+}
+
+/// Runs `haptic args...` with `stdin` on its standard input (none: an empty one). Returns its
+/// standard output on success; checks that a failure prints nothing on standard output, and
+/// that an input error (status 1) is one line on standard error.
+fn run_with(args: &[&str], stdin: Option<&str>) -> Result<String, Failure> {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_haptic"))
+        .args(args)
+        .stdin(if stdin.is_some() {
+            Stdio::piped()
+        } else {
+            Stdio::null()
+        })
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the haptic binary runs");
+    if let (Some(text), Some(mut pipe)) = (stdin, child.stdin.take()) {
+        // The tool may exit before reading its input (a usage error, say): a closed pipe is
+        // not a failure of the test.
+        pipe.write_all(text.as_bytes()).ok();
+    }
+    let out = child.wait_with_output().expect("the haptic binary exits");
+    let stdout = String::from_utf8(out.stdout).expect("the output is UTF-8");
+    let stderr = String::from_utf8(out.stderr).expect("the messages are UTF-8");
+    let status = out.status.code().expect("the tool exits with a status");
+    if status == 0 {
+        assert!(stderr.is_empty(), "a successful run printed {stderr:?}");
+        return Ok(stdout);
+    }
+    assert!(stdout.is_empty(), "a failed run printed {stdout:?}");
+    let message = if status == 1 {
+        let line = stderr
+            .strip_prefix("haptic: error: ")
+            .and_then(|m| m.strip_suffix('\n'))
+            .unwrap_or_else(|| panic!("not one error line: {stderr:?}"));
+        assert!(!line.contains('\n'), "several lines: {stderr:?}");
+        line.to_owned()
+    } else {
+        stderr.trim_end().to_owned()
+    };
+    Err(Failure { status, message })
 }
 
 fn golden(name: &str) -> String {
@@ -131,9 +185,9 @@ fn malformed_files_and_oversized_tables_fail_cleanly() {
 fn usage_errors_use_status_two() {
     let f = run(&["replay", "--backend", "quantum", "x.json"]).unwrap_err();
     assert_eq!(f.status, 2);
-    let f = run(&["--help"]).unwrap_err();
-    assert_eq!(f.status, 0);
-    assert!(f.message.contains("replay"));
+    assert!(f.message.contains("quantum"), "{}", f.message);
+    // Help is printed on standard output, with status 0.
+    assert!(run(&["--help"]).unwrap().contains("replay"));
 }
 
 #[test]

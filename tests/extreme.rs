@@ -16,7 +16,8 @@
 //! matter of the last bit) are skipped.
 
 use haptic::core::logspace::{log_add_exp, log_sum_exp};
-use haptic::core::scenario::{Dim, FormatDim, Scenario, Step};
+use haptic::core::replay::ScenarioStep;
+use haptic::core::scenario::{Scenario, Step};
 use haptic::prelude::*;
 use haptic_particle::{ParticleConfig, ParticleFilter};
 use haptic_pmf::{PmfConfig, PointMassFilter};
@@ -24,7 +25,7 @@ use proptest::prelude::*;
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::common::{Gen, Reference, flat, random_scenario, rng};
+use crate::common::{Gen, Reference, random_scenario, rng};
 
 /// The smallest positive `f64` (a subnormal).
 const TINY: f64 = 5e-324;
@@ -228,42 +229,46 @@ fn run_reference<const D: usize>(s: &Scenario<D>, flush: bool) -> RefRun {
     }
 }
 
-/// Replays `s` through `haptic replay --backend backend`.
-fn run_cli<const D: usize>(s: &Scenario<D>, backend: &str, tag: u64) -> Outcome
-where
-    Dim<D>: FormatDim<D>,
-{
-    let file = std::env::temp_dir().join(format!("haptic-extreme-{backend}-{tag}.json"));
-    std::fs::write(&file, s.to_json()).unwrap();
-    let args = [
-        "haptic",
-        "replay",
-        "--backend",
-        backend,
-        file.to_str().unwrap(),
-    ];
-    let mut out = Vec::new();
-    let r = haptic_cli::run(args, &mut std::io::empty(), &mut out);
-    std::fs::remove_file(&file).ok();
-    match r {
+/// Replays `s` through `backend` built as `haptic replay --backend backend` builds it.
+fn replay_backend<const D: usize>(s: &Scenario<D>, backend: &str) -> Outcome {
+    let (agent, objects, sensor) = (
+        s.agent_prior().clone(),
+        s.object_priors().to_vec(),
+        s.sensor(),
+    );
+    match backend {
+        "joint" => outcome(s, JointHistogram::new(agent, objects, sensor).unwrap()),
+        "mlmf" => outcome(
+            s,
+            MeasurementMemoryFilter::new(agent, objects, sensor).unwrap(),
+        ),
+        "histogram" => outcome(s, HistogramFilter::new(agent, sensor).unwrap()),
+        "pmf" => {
+            let frame = GridFrame::unit(s.grid());
+            outcome(
+                s,
+                PointMassFilter::new(frame, agent, PmfConfig::default()).unwrap(),
+            )
+        }
+        other => panic!("no backend {other}"),
+    }
+}
+
+/// Replays `s` through `f`: the marginals and evidence at the end, or the step that leaves no
+/// hypothesis.
+fn outcome<const D: usize, F: ScenarioStep<D> + SlamBelief<D>>(
+    s: &Scenario<D>,
+    mut f: F,
+) -> Outcome {
+    match s.run(&mut f, |_, _| Ok(())) {
         Ok(()) => {
-            let json: serde_json::Value = serde_json::from_slice(&out).unwrap();
-            let mut marginals = vec![flat(json["agent"].as_array().unwrap())];
-            for o in json["objects"].as_array().unwrap() {
-                marginals.push(flat(o.as_array().unwrap()));
-            }
-            Outcome::Done(marginals, json["log_evidence"].as_f64().unwrap_or(f64::NAN))
+            let mut marginals = vec![f.agent_marginal().mass().to_vec()];
+            let objects = f.object_marginals().unwrap();
+            marginals.extend(objects.iter().map(|o| o.mass().to_vec()));
+            Outcome::Done(marginals, f.log_evidence())
         }
-        Err(f) => {
-            let step = f
-                .message
-                .split("steps[")
-                .nth(1)
-                .and_then(|t| t.split(']').next())
-                .and_then(|t| t.parse().ok())
-                .unwrap_or_else(|| panic!("{backend}: {}", f.message));
-            Outcome::Contradiction(step)
-        }
+        Err(Error::AtStep { step, .. }) => Outcome::Contradiction(step),
+        Err(e) => panic!("{e}"),
     }
 }
 
@@ -303,10 +308,7 @@ fn config(cases: u32) -> ProptestConfig {
 
 /// Checks the grid backends against the flushing reference, and the MLMF against the exact
 /// one on runs that never leave the normal range.
-fn check_backends<const D: usize>(s: &Scenario<D>, backends: &[&str], seed: u64)
-where
-    Dim<D>: FormatDim<D>,
-{
+fn check_backends<const D: usize>(s: &Scenario<D>, backends: &[&str]) {
     let exact = run_reference(s, false);
     let flushed = run_reference(s, true);
     if exact.borderline || flushed.borderline {
@@ -324,7 +326,7 @@ where
         } else {
             &flushed.outcome
         };
-        let got = run_cli(s, backend, seed);
+        let got = replay_backend(s, backend);
         let objects_abs = if *backend == "mlmf" { 1e-15 } else { 0.0 };
         assert!(
             agree_within(&got, expected, objects_abs),
@@ -342,7 +344,7 @@ proptest! {
     fn extreme_sensors_agent_only(seed in any::<u64>()) {
         let g = Gen { max_objects: 0, max_width: 6, max_height: 3, max_steps: 8, ..Gen::default() };
         let s = extreme_scenario::<2>(seed, g);
-        check_backends(&s, &["joint", "histogram", "pmf", "mlmf"], seed);
+        check_backends(&s, &["joint", "histogram", "pmf", "mlmf"]);
     }
 
     /// Scenarios with objects (no motion noise: the MLMF is exact without it).
@@ -350,7 +352,7 @@ proptest! {
     fn extreme_sensors_with_objects(seed in any::<u64>()) {
         let g = Gen { max_objects: 2, max_width: 4, max_height: 3, max_steps: 6, noise: false, ..Gen::default() };
         let s = extreme_scenario::<2>(seed, g);
-        check_backends(&s, &["joint", "mlmf"], seed);
+        check_backends(&s, &["joint", "mlmf"]);
     }
 
     /// 3D agent-only scenarios.
@@ -359,9 +361,9 @@ proptest! {
         let g = Gen { max_objects: 1, max_width: 3, max_height: 3, max_depth: 2, max_steps: 5, noise: false, ..Gen::default() };
         let s = extreme_scenario::<3>(seed, g);
         if s.num_objects() == 0 {
-            check_backends(&s, &["joint", "histogram", "pmf", "mlmf"], seed);
+            check_backends(&s, &["joint", "histogram", "pmf", "mlmf"]);
         } else {
-            check_backends(&s, &["joint", "mlmf"], seed);
+            check_backends(&s, &["joint", "mlmf"]);
         }
     }
 

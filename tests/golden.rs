@@ -1,6 +1,5 @@
 //! The golden scenarios: exact answers computed by an independent implementation
-//! (`tests/data/golden`, copied from the design folder). Agreement to 1e-9 per cell and in log
-//! evidence.
+//! (`tests/data/golden`). Agreement to 1e-9 per cell and in log evidence.
 
 use haptic::core::scenario::{ReplayOutput, Scenario};
 use haptic::prelude::*;
@@ -113,7 +112,6 @@ mod three_d {
     use haptic::mlmf::MeasurementMemoryFilter;
     use haptic::pmf::{PmfConfig, PointMassFilter};
     use haptic::prelude::*;
-    use haptic_cli::PmfStep;
 
     use crate::common::{data, flat, joint_for, max_diff};
 
@@ -163,12 +161,6 @@ mod three_d {
         );
     }
 
-    /// Replays `s` through the point-mass filter `f` as the tool's `pmf` backend does.
-    fn pmf_replay(s: &Scenario<3>, f: &mut PointMassFilter<3>) -> Result<ReplayOutput<3>, Error> {
-        let mut step = PmfStep::new(s.grid(), s.sensor());
-        s.replay_with(f, false, |f, st| step.apply(f, st))
-    }
-
     fn pmf_for(s: &Scenario<3>) -> PointMassFilter<3> {
         PointMassFilter::new(
             GridFrame::unit(s.grid()),
@@ -197,7 +189,7 @@ mod three_d {
             let mut f = HistogramFilter::new(s.agent_prior().clone(), s.sensor()).unwrap();
             agree(name, "histogram", &s.replay(&mut f, false).unwrap());
             let mut f = pmf_for(&s);
-            agree(name, "pmf", &pmf_replay(&s, &mut f).unwrap());
+            agree(name, "pmf", &s.replay(&mut f, false).unwrap());
             backends += 2;
         }
         backends
@@ -303,8 +295,8 @@ mod three_d {
         assert_eq!(m.agent_marginal(), m2.agent_marginal());
         assert_eq!(m.log_evidence(), m2.log_evidence());
         let (mut p, mut p2) = (pmf_for(&s), pmf_for(&s));
-        at_step_2(pmf_replay(&s, &mut p).unwrap_err());
-        pmf_replay(&ok, &mut p2).unwrap();
+        at_step_2(s.replay(&mut p, false).unwrap_err());
+        ok.replay(&mut p2, false).unwrap();
         assert_eq!(p.mass(), p2.mass());
         assert_eq!(p.log_evidence(), p2.log_evidence());
         // The exact backends agree on the state they were left in.

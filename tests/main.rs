@@ -1,9 +1,11 @@
 //! The integration suite of haptic, one crate organised by topic.
+//!
+//! `cli.rs`, the tests of the `haptic` binary, is compiled by the CLI package's tests
+//! (`cli/tests/cli.rs`), the only ones Cargo builds the binary for.
 
 mod common;
 
 mod checkpoint;
-mod cli;
 mod conformance;
 mod extreme;
 mod fuzz_corpus;

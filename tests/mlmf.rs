@@ -1,5 +1,6 @@
 //! The MLMF against the joint histogram and the brute-force reference.
 
+use haptic::core::replay::ScenarioStep;
 use haptic::core::scenario::Scenario;
 use haptic::mlmf::{Correlation, MeasurementMemoryFilter, MlmfConfig};
 use haptic::prelude::*;
@@ -26,10 +27,7 @@ fn mlmf_for<const D: usize>(
     .unwrap()
 }
 
-fn run<const D: usize, F>(s: &Scenario<D>, f: &mut F) -> Result<(), usize>
-where
-    F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>>,
-{
+fn run<const D: usize, F: ScenarioStep<D>>(s: &Scenario<D>, f: &mut F) -> Result<(), usize> {
     s.run(f, |_, _| Ok(())).map_err(|e| match e {
         Error::AtStep { step, .. } => step,
         e => panic!("unexpected error {e}"),

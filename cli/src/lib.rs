@@ -55,16 +55,14 @@ use std::io::{Read, Write};
 
 use clap::{Parser, Subcommand, ValueEnum};
 use haptic_core::checkpoint;
-use haptic_core::scenario::{AnyScenario, Dim, FormatDim, ReplayOutput, Scenario, Snapshot, Step};
-use haptic_core::{
-    BayesFilter, ContactSensor, Error, Grid, GridFrame, GridMove, Point, Reading, SlamBelief,
-    Vector, WallFactors,
-};
+use haptic_core::replay::ScenarioStep;
+use haptic_core::scenario::{AnyScenario, Dim, FormatDim, ReplayOutput, Scenario, Snapshot};
+use haptic_core::{ContactSensor, Error, Grid, GridFrame, SlamBelief};
 use haptic_histogram::{HistogramFilter, JointHistogram};
 use haptic_mlmf::{MeasurementMemoryFilter, MlmfConfig};
 use haptic_particle::{ParticleConfig, ParticleFilter};
 use haptic_pmf::{PmfConfig, PointMassFilter};
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -225,7 +223,7 @@ where
                     args.cell_budget,
                 )
             };
-            drive(scenario, args, resumed, make, grid_step)?
+            drive(scenario, args, resumed, make)?
         }
         Backend::Mlmf => {
             let config = MlmfConfig {
@@ -240,91 +238,33 @@ where
                     config,
                 )
             };
-            drive(scenario, args, resumed, make, grid_step)?
+            drive(scenario, args, resumed, make)?
         }
         Backend::Histogram => {
             let make = || HistogramFilter::new(prior, sensor);
-            drive(scenario, args, resumed, make, grid_step)?
+            drive(scenario, args, resumed, make)?
         }
         Backend::Pmf => {
             let frame = GridFrame::unit(grid);
             let make = || PointMassFilter::new(frame, prior, PmfConfig::default());
-            let mut step = PmfStep::new(grid, sensor);
-            drive(scenario, args, resumed, make, |f, st| step.apply(f, st))?
+            drive(scenario, args, resumed, make)?
         }
         Backend::Particle => {
+            // The grid's unit cells are the room: particles outside them are impossible.
             let frame = GridFrame::unit(grid);
-            // The grid's unit cells are the room, `[0, extent)` along each axis: particles
-            // outside are impossible (the bounds are closed, so the top is the last float
-            // below the extent).
-            let (lo, hi) = frame.bounds();
             let config = ParticleConfig {
                 particles: args.particles,
-                bounds: Some((lo, hi.map(f64::next_down))),
                 ..ParticleConfig::default()
-            };
+            }
+            .bounded_by(frame);
             let make = || {
                 let rng = ChaCha8Rng::seed_from_u64(args.seed);
-                ParticleFilter::from_prior(frame, prior.clone(), config, rng)
+                ParticleFilter::from_prior(frame, prior, config, rng)
             };
-            let mut factors = WallFactors::new(grid);
-            let step = |f: &mut ParticleFilter<Point<D>, ChaCha8Rng, D>, st: &Step<D>| {
-                let d = st.motion.delta.map(|c| c as f64);
-                match &st.motion.noise {
-                    None => f.predict_with(|_, p: Point<D>| {
-                        Point::<D>::from(Vector::<D>::from_fn(|k, _| p[k] + d[k]))
-                    })?,
-                    Some(kernel) => {
-                        // The kernel's displacements with non-zero weight, in its order (x
-                        // fastest), decoded once per step.
-                        let taps: Vec<([f64; D], f64)> = kernel
-                            .taps()
-                            .map(|(off, w)| (off.map(|o| o as f64), w))
-                            .collect();
-                        f.predict_with(|r, p: Point<D>| {
-                            // The shift, then one kernel offset drawn by its weight: one
-                            // uniform draw per particle from the filter's stream, compared
-                            // with the running sum of the weights in the kernel's order
-                            // (zero weights, which `taps` leaves out, never win a draw).
-                            let (u, mut acc) = (r.random::<f64>(), 0.0);
-                            for (off, w) in &taps {
-                                acc += w;
-                                if u < acc {
-                                    return Point::<D>::from(Vector::<D>::from_fn(|k, _| {
-                                        p[k] + d[k] + off[k]
-                                    }));
-                                }
-                            }
-                            // Rounding left u past the last weight: the kernel's centre.
-                            Point::<D>::from(Vector::<D>::from_fn(|k, _| p[k] + d[k]))
-                        })?
-                    }
-                }
-                if !st.reading.walls.is_empty() {
-                    // In log space: a product of tiny wall probabilities must not underflow.
-                    sensor.wall_log_factors(grid, &st.reading.walls, &mut factors);
-                    let factors = &factors;
-                    f.update_log_likelihood(&|p: &Point<D>| {
-                        frame
-                            .cell_from_world(p)
-                            .map_or(f64::NEG_INFINITY, |c| log_wall(factors, c))
-                    })?;
-                }
-                Ok(())
-            };
-            drive(scenario, args, resumed, make, step)?
+            drive(scenario, args, resumed, make)?
         }
     };
     Ok(out)
-}
-
-/// One step of a grid filter: the move, then the reading.
-fn grid_step<const D: usize, F>(filter: &mut F, step: &Step<D>) -> Result<(), Error>
-where
-    F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>>,
-{
-    filter.predict(&step.motion)?;
-    filter.update(&step.reading)
 }
 
 /// Runs the scenario's steps through a new filter (`make`) or the saved one, then saves the run
@@ -334,11 +274,10 @@ fn drive<const D: usize, F>(
     args: &ReplayArgs,
     resumed: Option<Resumed<D>>,
     make: impl FnOnce() -> Result<F, Error>,
-    step: impl FnMut(&mut F, &Step<D>) -> Result<(), Error>,
 ) -> Result<ReplayOutput<D>, Failure>
 where
     Dim<D>: FormatDim<D>,
-    F: SlamBelief<D> + Serialize + DeserializeOwned,
+    F: ScenarioStep<D> + SlamBelief<D> + Serialize + DeserializeOwned,
 {
     let (mut filter, done, mut snapshots) = match resumed {
         Some(r) => {
@@ -360,15 +299,13 @@ where
         None => (make()?, 0, Vec::new()),
     };
     let collect = args.every_step || args.save_state.is_some();
-    let out = scenario
-        .replay_with(&mut filter, collect, step)
-        .map_err(|e| match e {
-            Error::AtStep { step, error } => Error::AtStep {
-                step: step + done,
-                error,
-            },
-            e => e,
-        })?;
+    let out = scenario.replay(&mut filter, collect).map_err(|e| match e {
+        Error::AtStep { step, error } => Error::AtStep {
+            step: step + done,
+            error,
+        },
+        e => e,
+    })?;
     snapshots.extend(out.steps.into_iter().flatten());
     if let Some(path) = &args.save_state {
         let run = SavedRunRef {
@@ -645,12 +582,6 @@ impl Backend {
     }
 }
 
-/// The log wall likelihood at `cell` from factors filled by
-/// [`ContactSensor::wall_log_factors`].
-fn log_wall<const D: usize>(factors: &WallFactors<D>, cell: haptic_core::Cell<D>) -> f64 {
-    (0..D).map(|k| factors.axis(k)[cell.0[k]]).sum()
-}
-
 /// Refuses scenarios with objects for an agent-only backend.
 fn agent_only<const D: usize>(scenario: &Scenario<D>, backend: &str) -> Result<(), Failure> {
     if scenario.num_objects() > 0 {
@@ -660,71 +591,6 @@ fn agent_only<const D: usize>(scenario: &Scenario<D>, backend: &str) -> Result<(
         )));
     }
     Ok(())
-}
-
-/// One step of the `pmf` backend, with its scratch: the point-mass filter on unit cells
-/// ([`GridFrame::unit`]) moves by the step's whole-cell displacement (in metres, one per cell),
-/// applies the step's noise kernel, then weighs every cell by the likelihood of the step's wall
-/// readings (in log space, from [`ContactSensor::wall_log_factors`], so that products of tiny
-/// probabilities do not underflow).
-///
-/// This is what `haptic replay --backend pmf` runs for each step; tests drive a
-/// [`PointMassFilter`] through [`Scenario::replay_with`] with it to get the tool's answer
-/// without the JSON.
-///
-/// ```
-/// use haptic_cli::PmfStep;
-/// use haptic_core::scenario::Scenario;
-/// use haptic_core::GridFrame;
-/// use haptic_pmf::{PmfConfig, PointMassFilter};
-///
-/// let s = Scenario::<2>::from_json(r#"{"grid": {"width": 3, "height": 1}, "agent_prior": "uniform",
-///   "sensor": {"radius": 0, "p_detect": 1.0, "p_false": 0.0},
-///   "steps": [{"move": [1, 0], "walls": [null, true, null, null]}]}"#)?;
-/// let frame = GridFrame::unit(s.grid());
-/// let mut f = PointMassFilter::new(frame, s.agent_prior().clone(), PmfConfig::default())?;
-/// let mut step = PmfStep::new(s.grid(), s.sensor());
-/// let out = s.replay_with(&mut f, false, |f, st| step.apply(f, st))?;
-/// assert_eq!(out.last.agent, vec![vec![0.0, 0.0, 1.0]]);
-/// # Ok::<(), haptic_core::Error>(())
-/// ```
-#[derive(Clone, Debug)]
-pub struct PmfStep<const D: usize> {
-    sensor: ContactSensor,
-    factors: WallFactors<D>,
-}
-
-impl<const D: usize> PmfStep<D> {
-    /// The step for filters on `grid` sensing with `sensor`.
-    pub fn new(grid: Grid<D>, sensor: ContactSensor) -> Self {
-        PmfStep {
-            sensor,
-            factors: WallFactors::new(grid),
-        }
-    }
-
-    /// Applies `step` to `filter` (whose frame must be the unit frame of the grid given to
-    /// [`PmfStep::new`]). Errors are the filter's: a move or a reading that leaves no
-    /// possible cell ([`Error::ZeroEvidence`]), with the filter then unchanged by that update.
-    pub fn apply(&mut self, filter: &mut PointMassFilter<D>, step: &Step<D>) -> Result<(), Error> {
-        let delta = step.motion.delta;
-        filter.predict(&Vector::<D>::from_fn(|k, _| delta[k] as f64))?;
-        if let Some(k) = &step.motion.noise {
-            filter.apply_noise_kernel(k)?;
-        }
-        if !step.reading.walls.is_empty() {
-            let frame = filter.frame();
-            self.sensor
-                .wall_log_factors(frame.grid(), &step.reading.walls, &mut self.factors);
-            let factors = &self.factors;
-            filter.update_log_likelihood(&|p: &Point<D>| {
-                frame
-                    .cell_from_world(p)
-                    .map_or(f64::NEG_INFINITY, |c| log_wall(factors, c))
-            })?;
-        }
-        Ok(())
-    }
 }
 
 /// Runs the tool on `args` (program name first), reading `-` from `stdin` and writing the

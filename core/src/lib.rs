@@ -45,6 +45,7 @@ pub mod grid;
 pub mod logspace;
 pub mod motion;
 pub mod random;
+pub mod replay;
 #[cfg(feature = "serde")]
 pub mod scenario;
 pub mod sensing;

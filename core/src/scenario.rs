@@ -3,8 +3,9 @@
 //!
 //! [`Scenario::from_json`] parses and validates a document once; every rule of the format is
 //! checked at load and reported as [`Error::Scenario`] naming the offending field
-//! (`steps[3].contacts[1]: ...`). A validated [`Scenario`] can be replayed through any filter
-//! and written back with [`Scenario::to_json`].
+//! (`steps[3].contacts[1]: ...`). A validated [`Scenario`] can be replayed through any backend
+//! ([`Scenario::replay`]: each [`Step`] by [`ScenarioStep::apply_step`]) and written back with
+//! [`Scenario::to_json`].
 //!
 //! A grid with a `depth` is 3D: `Scenario::<3>` reads it, `Scenario` (that is `Scenario<2>`)
 //! reads the files without one, and [`AnyScenario::from_json`] reads either, choosing by the
@@ -69,8 +70,11 @@ use serde_json::Value;
 
 use crate::error::{Error, Result};
 use crate::grid::{Grid, GridMarginal, axis_name, nested_json};
-use crate::traits::{BayesFilter, SlamBelief};
+use crate::replay::ScenarioStep;
+use crate::traits::SlamBelief;
 use crate::world::{ContactSensor, GridMove, NoiseKernel, Reading, WallReadings};
+
+pub use crate::replay::Step;
 
 /// The newest format version this module reads: version 1 is 2D, version 2 adds 3D.
 pub const FORMAT_VERSION: u32 = 2;
@@ -370,15 +374,6 @@ pub struct StepSpec {
     /// in 3D.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub noise: Option<Value>,
-}
-
-/// One validated step: a move, then a reading.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Step<const D: usize = 2> {
-    /// The measured move.
-    pub motion: GridMove<D>,
-    /// The measurement taken after it.
-    pub reading: Reading<D>,
 }
 
 /// A validated scenario on a `D`-dimensional grid: every rule of the format holds.
@@ -968,14 +963,15 @@ where
 }
 
 impl<const D: usize> Scenario<D> {
-    /// Drives `filter` through every step (move, then reading), calling `on_step(k, filter)`
-    /// after step `k`. An error is reported as [`Error::AtStep`] with the filter left as it was
-    /// after the last good update.
+    /// Drives `filter` through every step ([`ScenarioStep::apply_step`] with the scenario's
+    /// sensor), calling `on_step(k, filter)` after step `k`. An error is reported as
+    /// [`Error::AtStep`] with the filter left as it was after the last good update.
     pub fn run<F>(&self, filter: &mut F, on_step: impl FnMut(usize, &F) -> Result<()>) -> Result<()>
     where
-        F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>> + ?Sized,
+        F: ScenarioStep<D> + ?Sized,
     {
-        self.drive(filter, grid_step, on_step)
+        let sensor = self.sensor;
+        self.drive(filter, |f, st| f.apply_step(st, sensor), on_step)
     }
 
     /// Applies `step` to every step in turn, then `on_step(k, filter)`; errors of `step` are
@@ -1001,17 +997,20 @@ impl<const D: usize> Scenario<D>
 where
     Dim<D>: FormatDim<D>,
 {
-    /// Replays the scenario through `filter` and collects the format's output.
+    /// Replays the scenario through `filter` (any backend: see [`ScenarioStep`]) and collects
+    /// the format's output: the final snapshot, and with `every_step` one after each step.
+    /// Errors as [`Scenario::run`].
     pub fn replay<F>(&self, filter: &mut F, every_step: bool) -> Result<ReplayOutput<D>>
     where
-        F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>> + SlamBelief<D> + ?Sized,
+        F: ScenarioStep<D> + SlamBelief<D> + ?Sized,
     {
-        self.replay_with(filter, every_step, grid_step)
+        let sensor = self.sensor;
+        self.replay_with(filter, every_step, |f, st| f.apply_step(st, sensor))
     }
 
-    /// [`Scenario::replay`] through a filter of another control or measurement type: `step`
-    /// applies one [`Step`] to it (a continuous-state filter moving by the step's
-    /// displacement, say). Errors are reported as [`Error::AtStep`].
+    /// [`Scenario::replay`] with a step of the caller's own: `step` applies one [`Step`] to
+    /// `filter` (a pose filter moving in its body frame, say, which is not a
+    /// [`ScenarioStep`]). Errors are reported as [`Error::AtStep`].
     pub fn replay_with<F: SlamBelief<D> + ?Sized>(
         &self,
         filter: &mut F,
@@ -1032,22 +1031,13 @@ where
     }
 }
 
-/// One step of a grid filter: the move, then the reading.
-fn grid_step<const D: usize, F>(filter: &mut F, step: &Step<D>) -> Result<()>
-where
-    F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>> + ?Sized,
-{
-    filter.predict(&step.motion)?;
-    filter.update(&step.reading)
-}
-
 /// Replay through a filter written for these tests. The rules of the format itself are tested
 /// once, in the workspace's `tests/scenario_format.rs`.
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::grid::Cell;
-    use crate::traits::Belief;
+    use crate::traits::{BayesFilter, Belief};
     use crate::{EvidenceSource, LogLikelihood, motion};
 
     /// An agent-only histogram filter written for these tests, in any dimension.
@@ -1122,6 +1112,13 @@ mod tests {
                 .map(|(c, m)| m * likelihood.log_likelihood(&c).exp())
                 .collect();
             self.renormalise(q, EvidenceSource::Measurement)
+        }
+    }
+
+    impl<const D: usize> ScenarioStep<D> for Hist<D> {
+        fn apply_step(&mut self, step: &Step<D>, _sensor: ContactSensor) -> Result<()> {
+            self.predict(&step.motion)?;
+            self.update(&step.reading)
         }
     }
 

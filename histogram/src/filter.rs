@@ -1,5 +1,6 @@
 //! The agent-only grid histogram filter.
 
+use haptic_core::replay::{ScenarioStep, Step};
 use haptic_core::{
     BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, GridMarginal, GridMove,
     LogLikelihood, Reading, Result, SlamBelief, WallFactors, WallReadings, motion, try_zeroed,
@@ -261,6 +262,15 @@ impl<const D: usize> BayesFilter<D> for HistogramFilter<D> {
             .for_each_cell(|i, c| logs[i] = likelihood.log_likelihood(&c));
         let (z, max) = haptic_core::logspace::weigh_logs_in_place(&self.mass, &mut self.scratch)?;
         self.commit(z, max, EvidenceSource::Measurement)
+    }
+}
+
+/// A scenario's step is the move, then the reading, by the filter's own sensor (`sensor` is not
+/// used).
+impl<const D: usize> ScenarioStep<D> for HistogramFilter<D> {
+    fn apply_step(&mut self, step: &Step<D>, _sensor: ContactSensor) -> Result<()> {
+        self.predict(&step.motion)?;
+        self.update(&step.reading)
     }
 }
 

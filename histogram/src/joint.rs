@@ -1,6 +1,7 @@
 //! The exact joint histogram over the agent and `M` objects.
 
 use haptic_core::logspace::flush_subnormal;
+use haptic_core::replay::{ScenarioStep, Step};
 use haptic_core::{
     BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, GridMarginal, GridMove,
     LogLikelihood, Reading, Result, SlamBelief, WallFactors, motion, try_zeroed,
@@ -650,6 +651,15 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
         }
         self.log_evidence += z.ln() + shift;
         Ok(())
+    }
+}
+
+/// A scenario's step is the move, then the reading, by the filter's own sensor (`sensor` is not
+/// used).
+impl<const D: usize> ScenarioStep<D> for JointHistogram<D> {
+    fn apply_step(&mut self, step: &Step<D>, _sensor: ContactSensor) -> Result<()> {
+        self.predict(&step.motion)?;
+        self.update(&step.reading)
     }
 }
 

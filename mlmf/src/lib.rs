@@ -597,3 +597,16 @@ impl<const D: usize> BayesFilter<D> for MeasurementMemoryFilter<D> {
         self.apply_to_branches(|e| e.update_agent(likelihood))
     }
 }
+
+/// A scenario's step is the move, then the reading, by the filter's own sensor (`sensor` is not
+/// used).
+impl<const D: usize> haptic_core::replay::ScenarioStep<D> for MeasurementMemoryFilter<D> {
+    fn apply_step(
+        &mut self,
+        step: &haptic_core::replay::Step<D>,
+        _sensor: ContactSensor,
+    ) -> Result<()> {
+        self.predict(&step.motion)?;
+        self.update(&step.reading)
+    }
+}

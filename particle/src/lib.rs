@@ -152,9 +152,10 @@ mod state;
 #[cfg(feature = "serde")]
 mod checkpoint;
 
+use haptic_core::replay::{ScenarioStep, Step, wall_log_likelihood};
 use haptic_core::{
-    BayesFilter, Belief, Error, EvidenceSource, GridFrame, GridMarginal, Isometry2, LogLikelihood,
-    Point, Result, SlamBelief, argmax,
+    BayesFilter, Belief, ContactSensor, Error, EvidenceSource, GridFrame, GridMarginal, Isometry2,
+    LogLikelihood, Point, Result, SlamBelief, Vector, argmax,
 };
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -226,6 +227,29 @@ impl<const D: usize> Default for ParticleConfig<D> {
 }
 
 impl<const D: usize> ParticleConfig<D> {
+    /// The configuration with [`ParticleConfig::bounds`] the box of `frame`'s cells,
+    /// `[origin, origin + extent)` along each axis (the bounds are closed: the top is the last
+    /// float below the far edge), so that a particle outside every cell is impossible, as a
+    /// hypothesis off the grid is for the grid backends.
+    ///
+    /// ```
+    /// use haptic_core::{Grid2, GridFrame, Point2};
+    /// use haptic_particle::ParticleConfig;
+    ///
+    /// let frame = GridFrame::unit(Grid2::new(4, 3)?);
+    /// let (lo, hi) = ParticleConfig::default().bounded_by(frame).bounds.unwrap();
+    /// assert_eq!(lo, Point2::new(0.0, 0.0));
+    /// assert_eq!(hi, Point2::new(4.0f64.next_down(), 3.0f64.next_down()));
+    /// # Ok::<(), haptic_core::Error>(())
+    /// ```
+    pub fn bounded_by(self, frame: GridFrame<D>) -> Self {
+        let (lo, hi) = frame.bounds();
+        ParticleConfig {
+            bounds: Some((lo, hi.map(f64::next_down))),
+            ..self
+        }
+    }
+
     /// Whether `p` is inside the walls (everywhere, without them).
     #[inline]
     fn inside(&self, p: &Point<D>) -> bool {
@@ -1003,8 +1027,7 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> Belief<D> for ParticleFilter<S
 }
 
 /// A localisation filter is a SLAM belief with no objects, so generic SLAM code (such as
-/// `Scenario::replay_with` in `haptic_core::scenario`, behind its `serde` feature) can drive
-/// it.
+/// `Scenario::replay` in `haptic_core::scenario`, behind its `serde` feature) can drive it.
 impl<S: ParticleState<D>, R: Rng, const D: usize> SlamBelief<D> for ParticleFilter<S, R, D> {
     fn num_objects(&self) -> usize {
         0
@@ -1099,6 +1122,79 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> BayesFilter<D> for ParticleFil
     }
 }
 
+/// A scenario's step on the filter's frame: every particle moves by the whole-cell
+/// displacement (`delta * cell_size` metres) and, under the move's noise kernel, by one of the
+/// kernel's offsets drawn by its weight from the filter's streams ([`ParticleFilter::predict_with`];
+/// [`ParticleConfig::motion_sigma`] is not applied: the kernel is the scenario's motion noise).
+/// The wall readings are then weighed in log space by `sensor` ([`wall_log_likelihood`]), so
+/// that products of tiny probabilities do not underflow. The filter tracks no objects: a
+/// reading with contact entries is [`Error::ShapeMismatch`].
+///
+/// On the unit frame of a scenario's grid, bounded by it ([`ParticleConfig::bounded_by`]), this
+/// is `haptic replay --backend particle`:
+///
+/// ```
+/// # #[cfg(feature = "serde")] {
+/// use haptic_core::GridFrame;
+/// use haptic_core::scenario::Scenario;
+/// use haptic_particle::{ParticleConfig, ParticleFilter};
+/// use rand::SeedableRng;
+///
+/// let s = Scenario::<2>::from_json(r#"{"grid": {"width": 3, "height": 1}, "agent_prior": "uniform",
+///   "sensor": {"radius": 0, "p_detect": 1.0, "p_false": 0.0},
+///   "steps": [{"move": [1, 0], "walls": [null, true, null, null]}]}"#)?;
+/// let frame = GridFrame::unit(s.grid());
+/// let config = ParticleConfig { particles: 300, ..ParticleConfig::default() }.bounded_by(frame);
+/// let rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+/// let mut f = ParticleFilter::from_prior(frame, s.agent_prior().clone(), config, rng)?;
+/// let out = s.replay(&mut f, false)?;
+/// assert_eq!(out.last.agent, vec![vec![0.0, 0.0, 1.0]]);
+/// # }
+/// # Ok::<(), haptic_core::Error>(())
+/// ```
+impl<R: Rng, const D: usize> ScenarioStep<D> for ParticleFilter<Point<D>, R, D> {
+    fn apply_step(&mut self, step: &Step<D>, sensor: ContactSensor) -> Result<()> {
+        step.reading.ensure_objects(0)?;
+        let h = self.frame.cell_size();
+        let d = step.motion.delta.map(|c| c as f64 * h);
+        match &step.motion.noise {
+            None => self.predict_with(|_, p: Point<D>| {
+                Point::<D>::from(Vector::<D>::from_fn(|k, _| p[k] + d[k]))
+            })?,
+            Some(kernel) => {
+                // The kernel's displacements with non-zero weight, in its order (x fastest),
+                // decoded once per step.
+                let taps: Vec<([f64; D], f64)> = kernel
+                    .taps()
+                    .map(|(off, w)| (off.map(|o| o as f64 * h), w))
+                    .collect();
+                self.predict_with(|r, p: Point<D>| {
+                    // The shift, then one kernel offset drawn by its weight: one uniform draw
+                    // per particle from the filter's stream, compared with the running sum of
+                    // the weights in the kernel's order (zero weights, which `taps` leaves out,
+                    // never win a draw).
+                    let (u, mut acc) = (r.random::<f64>(), 0.0);
+                    for (off, w) in &taps {
+                        acc += w;
+                        if u < acc {
+                            return Point::<D>::from(Vector::<D>::from_fn(|k, _| {
+                                p[k] + d[k] + off[k]
+                            }));
+                        }
+                    }
+                    // Rounding left u past the last weight: the kernel's centre.
+                    Point::<D>::from(Vector::<D>::from_fn(|k, _| p[k] + d[k]))
+                })?
+            }
+        }
+        if !step.reading.walls.is_empty() {
+            let walls = wall_log_likelihood(sensor, self.frame, &step.reading.walls);
+            self.update_log_likelihood(&walls)?;
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1189,5 +1285,59 @@ mod tests {
         assert!(pf.update_likelihood(|_| 0.0).is_err());
         assert_eq!(pf.weights(), &w[..]);
         assert_eq!(pf.log_evidence(), ev);
+    }
+
+    /// A scenario's step moves every particle by the whole-cell displacement in metres, then by
+    /// one offset of the noise kernel, and weighs the walls in log space.
+    #[test]
+    fn scenario_steps_move_by_cells_and_kernel_offsets() {
+        use haptic_core::{GridMove, NoiseKernel, Reading};
+        // Cells of 0.5 m: one cell right is 0.5 m.
+        let frame = GridFrame::new(Grid2::new(4, 1).unwrap(), 0.5, Point2::new(0.0, 0.0)).unwrap();
+        let particles = vec![Point2::new(0.25, 0.25); 100];
+        let config = ParticleConfig {
+            particles: 100,
+            motion_sigma: 1.0, // not applied: the kernel is the step's noise
+            chunk: 16,
+            ..ParticleConfig::default()
+        }
+        .bounded_by(frame);
+        let rng = ChaCha8Rng::seed_from_u64(3);
+        let mut f = ParticleFilter::from_particles(frame, particles, config, rng).unwrap();
+        let sensor = ContactSensor::perfect(0);
+        let still = Step {
+            motion: GridMove::shift(1, 0),
+            reading: Reading::walls([None; 4]),
+        };
+        f.apply_step(&still, sensor).unwrap();
+        assert!(f.particles().iter().all(|p| *p == Point2::new(0.75, 0.25)));
+        // Half the mass one cell further right, half where the shift leaves it.
+        let mut k = [[0.0; 3]; 3];
+        k[1][1] = 0.5;
+        k[1][2] = 0.5;
+        let noisy = Step {
+            motion: GridMove {
+                delta: [1, 0],
+                noise: Some(NoiseKernel::new(k).unwrap()),
+            },
+            reading: Reading::walls([None; 4]),
+        };
+        f.apply_step(&noisy, sensor).unwrap();
+        let right = f.particles().iter().filter(|p| p.x == 1.75).count();
+        assert!(f.particles().iter().all(|p| p.x == 1.25 || p.x == 1.75));
+        assert!((30..=70).contains(&right), "{right} of 100 moved right");
+        // Touching the right wall keeps the particles in the last cell; a contact is refused.
+        let wall = Step {
+            motion: GridMove::shift(0, 0),
+            reading: Reading::walls([None, Some(true), None, None]),
+        };
+        f.apply_step(&wall, sensor).unwrap();
+        assert_eq!(f.marginal().mass(), &[0.0, 0.0, 0.0, 1.0]);
+        let contact = Step {
+            motion: GridMove::shift(0, 0),
+            reading: Reading::contacts(vec![None]),
+        };
+        let err = f.apply_step(&contact, sensor).unwrap_err();
+        assert!(matches!(err, Error::ShapeMismatch { .. }), "{err}");
     }
 }

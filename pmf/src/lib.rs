@@ -112,9 +112,10 @@ mod kernel;
 #[cfg(feature = "serde")]
 mod checkpoint;
 
+use haptic_core::replay::{ScenarioStep, Step, wall_log_likelihood};
 use haptic_core::{
-    BayesFilter, Belief, Cell, Error, EvidenceSource, GridFrame, GridMarginal, LogLikelihood,
-    NoiseKernel, Point, Result, SlamBelief, Vector, ensure_finite, motion,
+    BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, GridFrame, GridMarginal,
+    LogLikelihood, NoiseKernel, Point, Result, SlamBelief, Vector, ensure_finite, motion,
 };
 
 pub use kernel::{Boundary, Kernel1d};
@@ -269,6 +270,18 @@ impl<const D: usize> PointMassFilter<D> {
 
     /// [`Self::kernels`] into `ks`, reusing their tap buffers.
     fn kernels_into(&self, v: &Vector<D>, ks: &mut [Kernel1d; D]) -> Result<()> {
+        let h = self.frame.cell_size();
+        self.kernels_in_cells(v, |a| v[a] / h, ks)
+    }
+
+    /// The kernels of the displacement `v` in metres, which is `cells(a)` cells along axis `a`,
+    /// into `ks`.
+    fn kernels_in_cells(
+        &self,
+        v: &Vector<D>,
+        cells: impl Fn(usize) -> f64,
+        ks: &mut [Kernel1d; D],
+    ) -> Result<()> {
         ensure_finite(v, "displacement")?;
         let c = self.config;
         let h = self.frame.cell_size();
@@ -277,7 +290,7 @@ impl<const D: usize> PointMassFilter<D> {
         let g = self.frame.grid();
         for (a, k) in ks.iter_mut().enumerate() {
             let reach = g.extent(a) as f64 + c.truncate * sigma + 3.0;
-            let u = (v[a] / h).clamp(-reach, reach);
+            let u = cells(a).clamp(-reach, reach);
             k.set_shift_and_blur_within(u, sigma, c.truncate, g.extent(a), c.boundary)?;
         }
         Ok(())
@@ -394,10 +407,24 @@ impl<const D: usize> PointMassFilter<D> {
         self.commit(z, 0.0, EvidenceSource::Motion)
     }
 
-    /// The motion update of [`BayesFilter::predict`] with the kernels computed into `ks`.
-    fn predict_by(&mut self, v: &Vector<D>, ks: &mut [Kernel1d; D]) -> Result<()> {
-        self.kernels_into(v, ks)?;
-        let ks = &*ks;
+    /// [`BayesFilter::predict`] by a whole-cell move of `delta` cells: the displacement
+    /// `delta * cell_size` in metres, whose shift is exactly `delta` cells on any frame.
+    fn predict_cells(&mut self, delta: [i64; D]) -> Result<()> {
+        let h = self.frame.cell_size();
+        let v = Vector::<D>::from_fn(|a, _| delta[a] as f64 * h);
+        let mut ks = std::mem::replace(
+            &mut self.kernels,
+            std::array::from_fn(|_| Kernel1d::empty()),
+        );
+        let r = self
+            .kernels_in_cells(&v, |a| delta[a] as f64, &mut ks)
+            .and_then(|()| self.move_by(&ks));
+        self.kernels = ks;
+        r
+    }
+
+    /// The motion update by the kernels `ks` (of [`Self::kernels_into`]).
+    fn move_by(&mut self, ks: &[Kernel1d; D]) -> Result<()> {
         if ks.iter().all(|k| k.is_whole_shift() && k.start == 0) {
             return Ok(());
         }
@@ -514,7 +541,9 @@ impl<const D: usize> BayesFilter<D> for PointMassFilter<D> {
             &mut self.kernels,
             std::array::from_fn(|_| Kernel1d::empty()),
         );
-        let r = self.predict_by(v, &mut ks);
+        let r = self
+            .kernels_into(v, &mut ks)
+            .and_then(|()| self.move_by(&ks));
         self.kernels = ks;
         r
     }
@@ -544,6 +573,46 @@ impl<const D: usize> BayesFilter<D> for PointMassFilter<D> {
         });
         let (z, max) = haptic_core::logspace::weigh_logs_in_place(&self.mass, &mut self.scratch)?;
         self.commit(z, max, EvidenceSource::Measurement)
+    }
+}
+
+/// A scenario's step on the filter's frame: the whole-cell move (`delta * cell_size` metres,
+/// an exact shift, blurred as [`BayesFilter::predict`] blurs), the move's noise kernel
+/// ([`PointMassFilter::apply_noise_kernel`]), then the wall readings by `sensor`, weighed in
+/// log space ([`wall_log_likelihood`]) so that products of tiny probabilities do not underflow.
+/// The filter tracks no objects: a reading with contact entries is [`Error::ShapeMismatch`].
+///
+/// With the default configuration (no blur) on the unit frame of a scenario's grid, this is
+/// the exact filter of the scenario format for the agent alone, `haptic replay --backend pmf`:
+///
+/// ```
+/// # #[cfg(feature = "serde")] {
+/// use haptic_core::GridFrame;
+/// use haptic_core::scenario::Scenario;
+/// use haptic_pmf::{PmfConfig, PointMassFilter};
+///
+/// let s = Scenario::<2>::from_json(r#"{"grid": {"width": 3, "height": 1}, "agent_prior": "uniform",
+///   "sensor": {"radius": 0, "p_detect": 1.0, "p_false": 0.0},
+///   "steps": [{"move": [1, 0], "walls": [null, true, null, null]}]}"#)?;
+/// let frame = GridFrame::unit(s.grid());
+/// let mut f = PointMassFilter::new(frame, s.agent_prior().clone(), PmfConfig::default())?;
+/// let out = s.replay(&mut f, false)?;
+/// assert_eq!(out.last.agent, vec![vec![0.0, 0.0, 1.0]]);
+/// # }
+/// # Ok::<(), haptic_core::Error>(())
+/// ```
+impl<const D: usize> ScenarioStep<D> for PointMassFilter<D> {
+    fn apply_step(&mut self, step: &Step<D>, sensor: ContactSensor) -> Result<()> {
+        step.reading.ensure_objects(0)?;
+        self.predict_cells(step.motion.delta)?;
+        if let Some(k) = &step.motion.noise {
+            self.apply_noise_kernel(k)?;
+        }
+        if !step.reading.walls.is_empty() {
+            let walls = wall_log_likelihood(sensor, self.frame, &step.reading.walls);
+            self.update_log_likelihood(&walls)?;
+        }
+        Ok(())
     }
 }
 
@@ -856,5 +925,44 @@ mod tests {
             assert_eq!(f.mass(), prior.mass());
             assert_eq!(f.log_evidence(), 0.0);
         }
+    }
+
+    /// A scenario's step moves by whole cells exactly on any frame: on cells of 0.1 m (where
+    /// `3 * 0.1 / 0.1` is not 3 in `f64`) as on unit cells, bit for bit.
+    #[test]
+    fn scenario_steps_shift_by_whole_cells_on_any_frame() {
+        use haptic_core::{GridMove, Point2, Reading};
+        let grid = Grid2::new(8, 2).unwrap();
+        let prior = GridMarginal::uniform_box(grid, Cell::new(0, 0), Cell::new(2, 1)).unwrap();
+        let sensor = ContactSensor::new(0, 0.9, 0.1).unwrap();
+        let step = Step {
+            motion: GridMove::shift(3, 0),
+            reading: Reading::walls([None, None, Some(true), None]),
+        };
+        let run = |frame| {
+            let mut f = PointMassFilter::new(frame, prior.clone(), PmfConfig::default()).unwrap();
+            f.apply_step(&step, sensor).unwrap();
+            f
+        };
+        let unit = run(GridFrame::unit(grid));
+        let fine = run(GridFrame::new(grid, 0.1, Point2::new(-1.0, 2.0)).unwrap());
+        assert_eq!(fine.mass(), unit.mass());
+        assert_eq!(fine.log_evidence(), unit.log_evidence());
+        // Cells 3..=5 of the bottom row (the y_min wall felt: 0.9 against 0.1).
+        let mut want = [0.0; 16];
+        want[3..6].fill(0.3);
+        want[11..14].fill(0.1 / 3.0);
+        for (m, w) in unit.mass().iter().zip(want) {
+            assert!((m - w).abs() < 1e-15, "{:?}", unit.mass());
+        }
+        // A reading of an object is refused, the filter unchanged.
+        let mut f = unit.clone();
+        let contact = Step {
+            motion: GridMove::shift(0, 0),
+            reading: Reading::contacts(vec![Some(true)]),
+        };
+        let err = f.apply_step(&contact, sensor).unwrap_err();
+        assert!(matches!(err, Error::ShapeMismatch { .. }), "{err}");
+        assert_eq!(f.mass(), unit.mass());
     }
 }

@@ -59,8 +59,10 @@ use crate::gmm::{Em, Gmm};
 use haptic_core::{GridFrame, GridMarginal, Point, Vector};
 use haptic_histogram::{HistogramFilter, JointHistogram};
 use haptic_mlmf::MeasurementMemoryFilter;
+#[cfg(feature = "particle")]
 use haptic_particle::{ParticleFilter, ParticleState};
 use haptic_pmf::PointMassFilter;
+#[cfg(feature = "particle")]
 use rand::Rng;
 use std::f64::consts::{E, PI};
 
@@ -675,8 +677,21 @@ fn grid_features<const D: usize>(mass: &[f64], frame: &GridFrame<D>) -> BeliefFe
 }
 
 /// The differential entropy (nats) of a grid belief placed in the world by `frame`: the
-/// Shannon entropy over cells plus the log of a cell's volume.
-pub(crate) fn grid_entropy<const D: usize>(mass: &[f64], frame: &GridFrame<D>) -> f64 {
+/// Shannon entropy over cells plus the log of a cell's volume, `H = -sum_i p_i ln p_i + D ln h`
+/// for cells of side `h`. `mass` holds normalised masses, one per cell of `frame`'s grid (the
+/// `U` of [`Compressor::grid`], without the check that the grids agree).
+///
+/// ```
+/// use haptic_core::{Grid2, GridFrame, Point2};
+/// use haptic_policy::compress::grid_entropy;
+///
+/// // Uniform over 4 x 4 cells of 0.5 m: the entropy of a uniform density on 2 m x 2 m, ln 4.
+/// let frame = GridFrame::new(Grid2::new(4, 4)?, 0.5, Point2::origin())?;
+/// let h = grid_entropy(&[1.0 / 16.0; 16], &frame);
+/// assert!((h - 4.0_f64.ln()).abs() < 1e-12);
+/// # Ok::<(), haptic_core::Error>(())
+/// ```
+pub fn grid_entropy<const D: usize>(mass: &[f64], frame: &GridFrame<D>) -> f64 {
     haptic_core::logspace::entropy(mass) + D as f64 * frame.cell_size().ln()
 }
 
@@ -687,7 +702,9 @@ pub trait Compress<const D: usize> {
     fn compress_with(&self, c: &mut Compressor<D>) -> Result<BeliefFeatures<D>>;
 }
 
-/// The particles' positions ([`Position`](haptic_core::Position)) and weights, in the world frame.
+/// The particles' positions ([`Position`](haptic_core::Position)) and weights, in the world frame
+/// (feature `particle`).
+#[cfg(feature = "particle")]
 impl<S: ParticleState<D>, R: Rng, const D: usize> Compress<D> for ParticleFilter<S, R, D> {
     fn compress_with(&self, c: &mut Compressor<D>) -> Result<BeliefFeatures<D>> {
         let p = self.particles();
@@ -885,6 +902,7 @@ mod tests {
     }
 
     #[test]
+    #[cfg(feature = "particle")]
     fn every_backend_compresses() {
         use haptic_core::ContactSensor;
         use haptic_particle::ParticleConfig;

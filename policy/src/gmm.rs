@@ -1133,7 +1133,7 @@ impl Gmm {
             }
         }
         for pair in z.chunks_mut(2) {
-            let (a, b) = crate::table::normal_pair(rng);
+            let (a, b) = crate::random::normal_pair(rng);
             pair[0] = a;
             if let Some(second) = pair.get_mut(1) {
                 *second = b;

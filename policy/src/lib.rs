@@ -3,10 +3,11 @@
 //! Search policies driven by beliefs (thesis, chapter 3): belief compression to the most likely
 //! position and the entropy, Gaussian mixture models fitted by weighted EM and selected by BIC,
 //! Gaussian mixture regression, policies learned from demonstrations, greedy, hybrid and
-//! coastal-navigation planners, the table-search task in 3D with its synthetic teachers, and the
-//! information-seeking planner of the search-and-map job; and reinforcement learning in belief
-//! space (chapter 4): a critic learned from demonstrations, the Q-EM actor update and the
-//! power-socket search in 3D.
+//! coastal-navigation planners, and the information-seeking planner of the search-and-map job;
+//! and reinforcement learning in belief space (chapter 4): a critic learned from
+//! demonstrations and the Q-EM actor update. The simulated searches these policies are tried in
+//! (the 3D table and power-socket searches, their synthetic teachers, the study statistics) are
+//! in the `haptic-sim` crate.
 //!
 //! ```
 //! use haptic_core::{Point3, Vector3};
@@ -32,14 +33,13 @@
 //! | [`critic`] | the critic and the actor update (section 4.5): a kd-tree, locally weighted regression (eq. 4.3-4.4), fitted policy evaluation (algorithm 4.1), temporal-difference errors (eq. 4.8), Q-EM (eq. 4.19-4.22), the offline actor-critic iteration |
 //! | [`coastal`], [`dijkstra`] | the information-gain map (eq. 3.9), coastal navigation (eq. 3.8) by Dijkstra on the grid |
 //! | crate root | [`Policy`], [`Greedy`], [`Hybrid`], [`SpeedLaw`], [`Noisy`] (exploration noise) |
-//! | [`table`], [`teacher`] | the blindfolded table search in 3D (sections 3.3-3.4): the world, its contact physics, the regularised SIR belief, the episode loop, the starts of figure 3.13, the closed loop on a point-mass belief ([`table::PointMassTableSearch`]); synthetic teachers that give demonstrations |
-//! | [`socket`] | the power-socket search in 3D (sections 4.3-4.4): wall, socket and binary contact features, the point-mass belief, the episode loop, the starts of section 4.7, the experience the critic and the actor learn from; synthetic teachers in [`socket::teacher`] |
-//! | [`study`] | the statistics of a comparison: summaries, one-way ANOVA (tables 3.3-3.4), Welch's t-test, the risk factor (table 3.1) |
 //! | [`planner`] | the information-seeking planner of the 2D search-and-map job, for any SLAM belief |
+//! | [`random`] | standard normals by Box-Muller in a fixed draw order ([`random::normal_pair`], [`random::gaussian3`]): the noise of [`Noisy`] and the draws of [`gmm::Gmm::sample`] |
 //!
-//! The studies that put them together are `examples/table_search.rs` (chapter 3) and
-//! `examples/socket_search.rs` (chapter 4), `cargo run --release --example table_search` and
-//! `--example socket_search`; their results are in `docs/policies.md`.
+//! The studies that put them together are in `haptic-sim` (the table search and the socket
+//! search, with their teachers and statistics) and run as `examples/table_search.rs`
+//! (chapter 3) and `examples/socket_search.rs` (chapter 4), `cargo run --release --example
+//! table_search` and `--example socket_search`; their results are in `docs/policies.md`.
 //!
 //! ## The policy contract
 //! A [`Policy`] sees the belief only through its compression, [`BeliefFeatures`] (the most
@@ -57,10 +57,7 @@ pub mod dijkstra;
 mod error;
 pub mod gmm;
 pub mod planner;
-pub mod socket;
-pub mod study;
-pub mod table;
-pub mod teacher;
+pub mod random;
 
 pub use coastal::{Coastal, InformationGainMap};
 pub use error::{Error, Result};
@@ -402,7 +399,7 @@ impl<P: Policy<3>> Policy<3> for Noisy<P> {
         if n.is_nan() || n <= 0.0 || self.sd == 0.0 {
             return Ok(v);
         }
-        let turned = v + table::gaussian3(rng, Vector::<3>::repeat(self.sd * n));
+        let turned = v + random::gaussian3(rng, Vector::<3>::repeat(self.sd * n));
         let m = turned.norm();
         Ok(if m > 0.0 { turned * (n / m) } else { v })
     }

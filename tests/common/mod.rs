@@ -13,7 +13,8 @@ pub fn rng(seed: u64) -> ChaCha8Rng {
 }
 
 /// The brute-force reference: a map from full states to mass, updated by enumerating every
-/// state and every transition, exactly as `scenario-format.md` words it, in any dimension.
+/// state and every transition, exactly as the scenario format (`docs/scenario-format.md`) words
+/// it, in any dimension.
 /// State layout: the agent is the slowest digit (unlike `JointHistogram`, which keeps it
 /// fastest); cells are decoded by hand (x fastest), not through `Grid`.
 pub struct Reference<const D: usize> {
@@ -384,11 +385,15 @@ pub fn flat<T: Clone + Into<serde_json::Value>>(nested: &[T]) -> Vec<f64> {
     out
 }
 
-/// The path of a file in `tests/data`.
+/// The path of a file in the workspace's `tests/data`, from the tests of the root package or
+/// of the CLI package (whose tests include these helpers), one directory down.
 pub fn data(name: &str) -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(name)
+    let package = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let root = package
+        .ancestors()
+        .find(|dir| dir.join("tests/data").is_dir())
+        .expect("the workspace's tests/data");
+    root.join("tests/data").join(name)
 }
 
 /// Builds a joint histogram for a scenario.

@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Golden 3D scenarios: a seeded generator of true runs, and an independent brute-force
-enumerator of the joint over (agent, objects) written from `scenario-format.md` (version 2).
+enumerator of the joint over (agent, objects) written from the scenario format,
+`docs/scenario-format.md` (version 2).
 
     python3 brute_force.py            # (re)writes every NAME.json and its expected answer
     python3 brute_force.py FILE.json  # prints the answer for one scenario file

@@ -4,7 +4,7 @@
 //! (table 3.1).
 //!
 //! ```
-//! use haptic_policy::study::{one_way_anova, welch_t_test, Summary};
+//! use haptic_sim::study::{one_way_anova, welch_t_test, Summary};
 //!
 //! let greedy = [1.4, 1.6, 1.5, 1.7];
 //! let gmm = [1.0, 0.9, 1.1, 1.0];
@@ -14,7 +14,7 @@
 //! assert!(a.p < 1e-3 && a.f > 30.0); // clearly different
 //! let w = welch_t_test(&greedy, &gmm)?;
 //! assert!(w.t > 0.0 && w.p < 1e-3); // the greedy runs end farther from the goal
-//! # Ok::<(), haptic_policy::Error>(())
+//! # Ok::<(), haptic_sim::Error>(())
 //! ```
 
 use crate::{Error, Result};

@@ -12,8 +12,8 @@
 //!
 //! ```
 //! use haptic_core::{Point3, Vector3};
-//! use haptic_policy::socket::{SocketConfig, SocketStart, SocketTask, run_socket_episode};
 //! use haptic_policy::{Greedy, SpeedLaw};
+//! use haptic_sim::socket::{SocketConfig, SocketStart, SocketTask, run_socket_episode};
 //! use rand::SeedableRng;
 //!
 //! let task = SocketTask::standard()?;
@@ -32,7 +32,7 @@
 //! assert_eq!(episode.path.len(), episode.steps + 1);
 //! assert_eq!(episode.features.len(), episode.steps + 1);
 //! assert!(episode.distance > 0.3); // it has at least reached the wall
-//! # Ok::<(), haptic_policy::Error>(())
+//! # Ok::<(), haptic_sim::Error>(())
 //! ```
 //!
 //! ## Geometry
@@ -81,12 +81,14 @@
 
 pub mod teacher;
 
-use crate::critic::Transitions;
-use crate::gmm::Samples;
-use crate::{BeliefFeatures, Error, Policy, Result};
+use crate::{Error, Result};
 use haptic_core::sensing::AxisBox;
 use haptic_core::{BayesFilter, Cell, Grid3, GridFrame, GridMarginal, Point3, Vector3};
 use haptic_pmf::{PmfConfig, PointMassFilter};
+use haptic_policy::critic::Transitions;
+use haptic_policy::gmm::Samples;
+use haptic_policy::random::gaussian3;
+use haptic_policy::{BeliefFeatures, Policy};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -598,7 +600,7 @@ impl SocketTask {
         }
         BeliefFeatures {
             map: Point3::from(best.1 - self.goal()),
-            entropy: crate::compress::grid_entropy(mass, &self.frame),
+            entropy: haptic_policy::compress::grid_entropy(mass, &self.frame),
         }
     }
 }
@@ -922,7 +924,7 @@ impl Experience {
         )
     }
 
-    /// The samples as `(direction, belief features)` pairs, for [`GmmPolicy::fit`](crate::control::GmmPolicy::fit).
+    /// The samples as `(direction, belief features)` pairs, for [`GmmPolicy::fit`](haptic_policy::control::GmmPolicy::fit).
     pub fn tuples(&self) -> Vec<(Vector3, BeliefFeatures<3>)> {
         self.samples
             .chunks_exact(7)
@@ -1040,7 +1042,7 @@ pub fn run_search(
         // The displacement as measured: the true one plus the noise the filter's motion
         // model assumes, `N(0, sigma0^2 + k |v|)` per axis.
         let sd = (config.sigma0 * config.sigma0 + config.k * moved.norm()).sqrt();
-        let measured = moved + crate::table::gaussian3(&mut noise, Vector3::repeat(sd));
+        let measured = moved + gaussian3(&mut noise, Vector3::repeat(sd));
         plug = next;
         touch = task.feel(plug);
         observe(&mut pmf, touch, Some(measured))?;
@@ -1083,7 +1085,7 @@ impl SocketTask {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{Greedy, SpeedLaw};
+    use haptic_policy::{Greedy, SpeedLaw};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 

@@ -1,14 +1,16 @@
 //! The table search on a point-mass belief over a cubic volume of 1 cm cells
 //! ([`PointMassTableSearch`]).
 
-use super::{ON_FACE, gaussian3, slide_among};
-use crate::compress::{Compress, CompressConfig, Compressor};
-use crate::control::{ControlConfig, GmmPolicy};
-use crate::gmm::Gmm;
-use crate::{BeliefFeatures, Error, Policy, Result, SpeedLaw};
+use super::{ON_FACE, slide_among};
+use crate::{Error, Result};
 use haptic_core::sensing::{AxisBox, BoxWorld, FeatureField, FeatureSensor, FeatureVector};
 use haptic_core::{BayesFilter, Cell, Grid3, GridFrame, GridMarginal, Point3, Vector3};
 use haptic_pmf::{PmfConfig, PointMassFilter};
+use haptic_policy::compress::{Compress, CompressConfig, Compressor};
+use haptic_policy::control::{ControlConfig, GmmPolicy};
+use haptic_policy::gmm::Gmm;
+use haptic_policy::random::gaussian3;
+use haptic_policy::{BeliefFeatures, Policy, SpeedLaw};
 use nalgebra::{DMatrix, DVector};
 use rand::Rng;
 
@@ -63,7 +65,7 @@ const NOISE: f64 = PointMassTableSearch::NOISE;
 /// and can be stepped for as long as a benchmark needs.
 ///
 /// ```
-/// use haptic_policy::table::PointMassTableSearch;
+/// use haptic_sim::table::PointMassTableSearch;
 /// use rand::SeedableRng;
 ///
 /// let mut search = PointMassTableSearch::new(16)?;
@@ -76,7 +78,7 @@ const NOISE: f64 = PointMassTableSearch::NOISE;
 /// // The belief has shrunk from the volume above the table to a few cells at the corner.
 /// assert!(last.belief.entropy < first.belief.entropy - 4.0);
 /// assert!((last.hand - search.goal()).norm() < 0.015);
-/// # Ok::<(), haptic_policy::Error>(())
+/// # Ok::<(), haptic_sim::Error>(())
 /// ```
 #[derive(Clone, Debug)]
 pub struct PointMassTableSearch {

@@ -10,8 +10,8 @@
 //! ```
 //! use haptic_core::{Point3, Vector3};
 //! use haptic_policy::compress::{Compress, CompressConfig, Compressor};
-//! use haptic_policy::table::{EpisodeConfig, Start, TableTask, run_episode};
 //! use haptic_policy::{Greedy, SpeedLaw};
+//! use haptic_sim::table::{EpisodeConfig, Start, TableTask, run_episode};
 //! use rand::SeedableRng;
 //!
 //! let task = TableTask::standard();
@@ -27,7 +27,7 @@
 //! let episode = run_episode(&task, &start, &mut greedy, &mut |pf| pf.compress_with(&mut compressor), &config, &mut rng)?;
 //! assert_eq!(episode.path.len(), episode.steps + 1);
 //! assert!(episode.distance > 0.0);
-//! # Ok::<(), haptic_policy::Error>(())
+//! # Ok::<(), haptic_sim::Error>(())
 //! ```
 //!
 //! ## Geometry
@@ -75,10 +75,12 @@ mod point_mass;
 
 pub use point_mass::{PointMassTableSearch, TableScene, TableSearchStep};
 
-use crate::{BeliefFeatures, Error, Policy, Result};
+use crate::{Error, Result};
 use haptic_core::sensing::{AxisBox, BoxWorld, Feature, FeatureSensor, FeatureVector};
 use haptic_core::{Belief, Grid3, GridFrame, Point3, Vector3};
 use haptic_particle::{ParticleConfig, ParticleFilter, PointFilter, Resampler, Scheme, Systematic};
+use haptic_policy::random::gaussian3;
+use haptic_policy::{BeliefFeatures, Policy};
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -324,7 +326,7 @@ impl TableTask {
     ///
     /// ```
     /// use haptic_core::{Point3, Vector3};
-    /// use haptic_policy::table::TableTask;
+    /// use haptic_sim::table::TableTask;
     ///
     /// let task = TableTask::standard();
     /// // Down and forwards into the front of the table, below its top: it slides down the front
@@ -538,23 +540,6 @@ pub(crate) fn check_command(v: &Vector3) -> Result<()> {
             reason: format!("must be finite, got {v:?}"),
         })
     }
-}
-
-/// A vector of independent normals with standard deviations `sd` per axis (three standard
-/// normals from two Box-Muller pairs).
-pub(crate) fn gaussian3<R: Rng + ?Sized>(rng: &mut R, sd: Vector3) -> Vector3 {
-    let (a, b) = normal_pair(rng);
-    let (c, _) = normal_pair(rng);
-    Vector3::new(a * sd.x, b * sd.y, c * sd.z)
-}
-
-/// Two independent standard normals (Box-Muller).
-pub(crate) fn normal_pair<R: Rng + ?Sized>(rng: &mut R) -> (f64, f64) {
-    let u1 = 1.0 - rng.random::<f64>(); // (0, 1]
-    let u2 = rng.random::<f64>();
-    let r = (-2.0 * u1.ln()).sqrt();
-    let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-    (r * c, r * s)
 }
 
 /// How an episode starts: the true hand position and the prior of the belief.
@@ -1122,8 +1107,8 @@ fn choose_axis(sizes: [f64; 3], rng: &mut dyn Rng) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::compress::{Compress, CompressConfig, Compressor};
-    use crate::{Greedy, SpeedLaw};
+    use haptic_policy::compress::{Compress, CompressConfig, Compressor};
+    use haptic_policy::{Greedy, SpeedLaw};
 
     fn rng(seed: u64) -> ChaCha8Rng {
         ChaCha8Rng::seed_from_u64(seed)

@@ -24,8 +24,8 @@
 //!
 //! ```
 //! use haptic_policy::compress::{Compress, CompressConfig, Compressor};
-//! use haptic_policy::table::{EpisodeConfig, Start, TableTask};
-//! use haptic_policy::teacher::{Style, Teacher};
+//! use haptic_sim::table::{EpisodeConfig, Start, TableTask};
+//! use haptic_sim::teacher::{Style, Teacher};
 //! use rand::SeedableRng;
 //!
 //! let task = TableTask::standard();
@@ -36,13 +36,15 @@
 //! let start = Start::uniform(&task, &mut rng);
 //! let episode = teacher.demonstrate(&task, &start, &mut |pf| pf.compress_with(&mut compressor), &config, &mut rng)?;
 //! assert!(episode.steps > 0);
-//! # Ok::<(), haptic_policy::Error>(())
+//! # Ok::<(), haptic_sim::Error>(())
 //! ```
 
-use crate::table::{Episode, EpisodeConfig, FeaturesFn, Start, TableTask, gaussian3, run_with};
-use crate::{BeliefFeatures, Error, Result};
+use crate::table::{Episode, EpisodeConfig, FeaturesFn, Start, TableTask, run_with};
+use crate::{Error, Result};
 use haptic_core::sensing::{AxisBox, FeatureVector};
 use haptic_core::{Point3, Vector3};
+use haptic_policy::BeliefFeatures;
+use haptic_policy::random::gaussian3;
 use rand::{Rng, RngExt};
 
 /// How a teacher searches (section 3.6.1: humans are mostly risk-averse).
@@ -617,7 +619,7 @@ pub fn demonstrations(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::compress::{Compress, CompressConfig, Compressor};
+    use haptic_policy::compress::{Compress, CompressConfig, Compressor};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 

@@ -17,8 +17,8 @@
 //! argument that holds it.
 //!
 //! ```
-//! use haptic_policy::socket::teacher::{SocketStyle, SocketTeacher};
-//! use haptic_policy::socket::{SocketConfig, SocketStart, SocketTask};
+//! use haptic_sim::socket::teacher::{SocketStyle, SocketTeacher};
+//! use haptic_sim::socket::{SocketConfig, SocketStart, SocketTask};
 //! use rand::SeedableRng;
 //!
 //! let task = SocketTask::standard()?;
@@ -31,7 +31,7 @@
 //! let episode = teacher.demonstrate(&task, &SocketStart::center(&task), &config, &mut rng)?;
 //! assert!(episode.first_contact.is_some()); // it went forward to the wall
 //! assert_eq!(episode.tuples().count(), episode.steps); // it never stands still
-//! # Ok::<(), haptic_policy::Error>(())
+//! # Ok::<(), haptic_sim::Error>(())
 //! ```
 //!
 //! ## How they search
@@ -108,9 +108,10 @@
 //! `socket_teacher_panel_numbers` prints these numbers.
 
 use super::{SocketConfig, SocketEpisode, SocketStart, SocketTask, Touch, run_search};
-use crate::table::{gaussian3, normal_pair};
-use crate::{BeliefFeatures, Error, Result};
+use crate::{Error, Result};
 use haptic_core::{Vector2, Vector3};
+use haptic_policy::BeliefFeatures;
+use haptic_policy::random::{gaussian3, normal_pair};
 use rand::{Rng, RngExt};
 
 /// How a teacher searches (section 4.3: the humans localise on the wall's top edge and its
