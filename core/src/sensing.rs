@@ -101,7 +101,6 @@ impl<const D: usize> AxisBox<D> {
 
     /// The `2^D` corners; bit `k` of a corner's index says it takes `max[k]` (else `min[k]`) on
     /// axis `k`, so index 0 is [`AxisBox::min`] and the last one is [`AxisBox::max`].
-    #[cfg(test)]
     pub fn corners(&self) -> Vec<Point<D>> {
         (0..1usize << D)
             .map(|bits| {

@@ -748,7 +748,7 @@ impl<const D: usize> Compress<D> for MeasurementMemoryFilter<D> {
 mod tests {
     use super::*;
     use crate::gmm::tests::{normal, sample};
-    use haptic_core::{Cell, Grid2, Grid3, Point2, Point3};
+    use haptic_core::{Cell, Grid2, Point2, Point3};
     use nalgebra::{DMatrix, DVector};
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
@@ -909,7 +909,12 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         // Particles: a Gaussian cloud around (0.3, 0.2, 0.1), sd 1 cm.
         let pts = blobs(2000, 0.01, &[[0.3, 0.2, 0.1]], &mut rng);
-        let frame = GridFrame::new(Grid3::new(10, 10, 10).unwrap(), 0.1, Point3::origin()).unwrap();
+        let frame = GridFrame::new(
+            haptic_core::Grid3::new(10, 10, 10).unwrap(),
+            0.1,
+            Point3::origin(),
+        )
+        .unwrap();
         let config = ParticleConfig {
             particles: pts.len(),
             ..ParticleConfig::default()

@@ -1,7 +1,8 @@
 //! The table search on a point-mass belief over a cubic volume of 1 cm cells
 //! ([`PointMassTableSearch`]).
 
-use super::{ON_FACE, slide_among};
+use super::slide_among;
+use super::world::ON_FACE;
 use crate::{Error, Result};
 use haptic_core::sensing::{AxisBox, BoxWorld, FeatureField, FeatureSensor, FeatureVector};
 use haptic_core::{BayesFilter, Cell, Grid3, GridFrame, GridMarginal, Point3, Vector3};
