@@ -181,22 +181,20 @@ fn render(
         ),
         "the agent's and every object's marginal, on one log colour scale",
     )?;
-    let shade = |p: f64| {
-        if p > 0.0 {
-            (p.log10() + DECADES) / DECADES
-        } else {
-            0.0
-        }
-    };
     let tick = match w.max(h) {
         32.. => 16.0,
         12.. => 4.0,
         _ => 2.0,
     };
     let cell_px = pw / w.max(1) as i32;
-    let r = (cell_px / 2 + 2).clamp(4, 10);
-    let centre = |c: Cell| (c.x() as f64 + 0.5, c.y() as f64 + 0.5);
     let trail: Vec<(f64, f64)> = trail.iter().map(|&c| centre(c)).collect();
+    let marks = Marks {
+        world,
+        trail: &trail,
+        found,
+        r: (cell_px / 2 + 2).clamp(4, 10),
+        tick,
+    };
     for (k, marginal) in std::iter::once(agent).chain(objects).enumerate() {
         let k = k as i32;
         let panel = Panel::new(
@@ -208,42 +206,7 @@ fn render(
             range(w),
             range(h),
         );
-        panel.heat(&f, (w, h), |x, y| {
-            shade(marginal.at(Cell::new(x as usize, y as usize)))
-        })?;
-        panel.line(&f, &trail, PATH_INK, 1)?;
-        if k == 0 {
-            for (m, &o) in world.objects.iter().enumerate() {
-                panel.mark(&f, centre(o), OBJECT, r)?;
-                let (x, y) = panel.px(centre(o).0, centre(o).1);
-                text(
-                    &f.area,
-                    (x + r + 2, y - r - 12),
-                    &m.to_string(),
-                    2,
-                    OBJECT_INK,
-                    false,
-                )?;
-            }
-        } else {
-            panel.mark(&f, centre(world.objects[k as usize - 1]), OBJECT, r)?;
-        }
-        panel.mark(&f, centre(marginal.map_cell()), MAP, r - 1)?;
-        panel.mark(&f, centre(world.agent), AGENT, r)?;
-        let name = match k {
-            0 => format!("agent, H = {:.2} nats", marginal.entropy()),
-            k => format!(
-                "object {}{}, H = {:.2} nats",
-                k - 1,
-                if found[k as usize - 1] {
-                    " (found)"
-                } else {
-                    ""
-                },
-                marginal.entropy()
-            ),
-        };
-        panel.frame_scaled(&f, &name, ("x (cells)", "y (cells)"), tick, 1.0)?;
+        draw_marginal(&f, &panel, k, marginal, &marks)?;
     }
     f.colour_bar(
         (bar_x, top),
@@ -262,6 +225,78 @@ fn render(
         ],
     )?;
     f.finish()
+}
+
+/// The centre of a cell, in cells.
+fn centre(c: Cell) -> (f64, f64) {
+    (c.x() as f64 + 0.5, c.y() as f64 + 0.5)
+}
+
+/// What every panel of a picture marks: the true world, the agent's true path (cell centres),
+/// which objects are found, the marker radius and the tick spacing.
+struct Marks<'a> {
+    world: &'a World,
+    trail: &'a [(f64, f64)],
+    found: &'a [bool],
+    r: i32,
+    tick: f64,
+}
+
+/// Panel `k` (0: the agent, then the objects): the marginal on the shared log colour scale,
+/// the true path, the true objects (numbered on the agent panel), the most likely cell, the
+/// true agent, and the frame titled with the marginal's entropy.
+fn draw_marginal(
+    f: &Figure<'_>,
+    panel: &Panel,
+    k: i32,
+    marginal: &GridMarginal,
+    marks: &Marks<'_>,
+) -> Result<(), Box<dyn StdError>> {
+    let (world, r) = (marks.world, marks.r);
+    let (w, h) = (world.grid.width(), world.grid.height());
+    let shade = |p: f64| {
+        if p > 0.0 {
+            (p.log10() + DECADES) / DECADES
+        } else {
+            0.0
+        }
+    };
+    panel.heat(f, (w, h), |x, y| {
+        shade(marginal.at(Cell::new(x as usize, y as usize)))
+    })?;
+    panel.line(f, marks.trail, PATH_INK, 1)?;
+    if k == 0 {
+        for (m, &o) in world.objects.iter().enumerate() {
+            panel.mark(f, centre(o), OBJECT, r)?;
+            let (x, y) = panel.px(centre(o).0, centre(o).1);
+            text(
+                &f.area,
+                (x + r + 2, y - r - 12),
+                &m.to_string(),
+                2,
+                OBJECT_INK,
+                false,
+            )?;
+        }
+    } else {
+        panel.mark(f, centre(world.objects[k as usize - 1]), OBJECT, r)?;
+    }
+    panel.mark(f, centre(marginal.map_cell()), MAP, r - 1)?;
+    panel.mark(f, centre(world.agent), AGENT, r)?;
+    let name = match k {
+        0 => format!("agent, H = {:.2} nats", marginal.entropy()),
+        k => format!(
+            "object {}{}, H = {:.2} nats",
+            k - 1,
+            if marks.found[k as usize - 1] {
+                " (found)"
+            } else {
+                ""
+            },
+            marginal.entropy()
+        ),
+    };
+    panel.frame_scaled(f, &name, ("x (cells)", "y (cells)"), marks.tick, 1.0)
 }
 
 /// Mass of a marginal within Chebyshev distance 1 of `c`.
@@ -362,130 +397,12 @@ impl Job<'_> {
             object_priors,
         } = self;
         let (grid, sensor) = (world.grid, world.sensor);
-        println!(
-            "search_and_map: {}x{} room, {} objects, sensor radius {} (p_detect {}, p_false {}), {:?} filter ({:.2} MiB)",
-            args.width,
-            args.height,
-            args.objects,
-            args.radius,
-            args.p_detect,
-            args.p_false,
-            args.backend,
-            bytes(&filter) as f64 / (1 << 20) as f64
-        );
-        println!(
-            "true start {}, objects {:?}",
-            world.agent,
-            world
-                .objects
-                .iter()
-                .map(|c| c.to_string())
-                .collect::<Vec<_>>()
-        );
+        print_header(args, &world, bytes(&filter));
 
         let mut planner = InformationSeeking::new(grid, sensor, args.objects, args.reach)?;
-        let mut trail = vec![world.agent];
-        let mut found = vec![false; args.objects];
-        let mut found_at = vec![None; args.objects];
-        let mut recorded = Vec::new();
-        let mut filter_time = Duration::ZERO;
-        let mut marginal_time = Duration::ZERO;
-        let mut plan_time = Duration::ZERO;
         let bar = ProgressBar::new(args.steps as u64);
         bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")?);
-
-        // The first reading is taken where the agent stands.
-        let mut reading = world.sense(rng);
-        let mut mv = GridMove::shift(0, 0);
-        let mut steps_taken = 0;
-        for step in 0..args.steps {
-            let t = Instant::now();
-            filter.predict(&mv)?;
-            filter.update(&reading)?;
-            filter_time += t.elapsed();
-            recorded.push(Step {
-                motion: mv,
-                reading: reading.clone(),
-            });
-            steps_taken = step + 1;
-
-            let t = Instant::now();
-            let agent = filter.agent_marginal();
-            let marginals = filter.object_marginals()?;
-            marginal_time += t.elapsed();
-            // An absolute position is only known once the agent knows where it is itself.
-            let localised = mass_near(&agent, agent.map_cell()) >= args.found_mass;
-            // Found is re-judged every step: later evidence may overturn an early, wrong belief.
-            for (m, o) in marginals.iter().enumerate() {
-                let c = o.map_cell();
-                let now = localised && mass_near(o, c) >= args.found_mass;
-                if now && found_at[m] != Some(c) {
-                    say(
-                        &bar,
-                        format!(
-                            "step {step:4}: object {m} found at {c} (true {}, p = {:.3} within one cell)",
-                            world.objects[m],
-                            mass_near(o, c)
-                        ),
-                    );
-                } else if !now && found[m] {
-                    say(
-                        &bar,
-                        format!("step {step:4}: object {m} no longer located, searching again"),
-                    );
-                }
-                found[m] = now;
-                found_at[m] = now.then_some(c);
-            }
-            let n_found = found.iter().filter(|&&f| f).count();
-            bar.set_message(format!(
-                "agent MAP {} (true {}) H_agent {:.2} nats, found {n_found}/{}",
-                agent.map_cell(),
-                world.agent,
-                agent.entropy(),
-                args.objects
-            ));
-            bar.inc(1);
-            if step % 100 == 0 {
-                say(
-                    &bar,
-                    format!(
-                        "step {step:4}: agent MAP {} (true {}), H_agent {:.3}, H_objects [{}], found {n_found}/{}",
-                        agent.map_cell(),
-                        world.agent,
-                        agent.entropy(),
-                        marginals
-                            .iter()
-                            .map(|m| format!("{:.2}", m.entropy()))
-                            .collect::<Vec<_>>()
-                            .join(", "),
-                        args.objects
-                    ),
-                );
-            }
-            if args.frame_every > 0 && step % args.frame_every == 0 {
-                render(
-                    &args.out.join(format!("frame_{step:04}.png")),
-                    &world,
-                    &agent,
-                    &marginals,
-                    &trail,
-                    step,
-                    &found,
-                )?;
-            }
-            if n_found == args.objects {
-                break;
-            }
-            let t = Instant::now();
-            let planned = planner.choose_from_marginals(&agent, &marginals, &found, rng)?;
-            plan_time += t.elapsed();
-            mv = world.step(planned.dx(), planned.dy());
-            if trail.last() != Some(&world.agent) {
-                trail.push(world.agent);
-            }
-            reading = world.sense(rng);
-        }
+        let mut progress = search(&mut filter, &mut world, &mut planner, args, &bar, rng)?;
         bar.finish_and_clear();
 
         let agent = filter.agent_marginal();
@@ -495,59 +412,268 @@ impl Job<'_> {
             &world,
             &agent,
             &marginals,
-            &trail,
-            steps_taken,
-            &found,
+            &progress.trail,
+            progress.steps_taken,
+            &progress.found,
         )?;
+        let recorded = std::mem::take(&mut progress.recorded);
         let scenario = Scenario::new(grid, agent_prior, object_priors, sensor, recorded)?;
         std::fs::write(args.out.join("scenario.json"), scenario.to_json())?;
 
-        let n_found = found.iter().filter(|&&f| f).count();
-        let correct = (0..args.objects)
-            .filter(|&m| found_at[m].is_some_and(|c: Cell| c.chebyshev(world.objects[m]) <= 1))
-            .count();
-        println!("summary:");
-        println!("  steps             {steps_taken}");
-        println!(
-            "  objects found     {n_found}/{} ({correct} within one cell of the truth)",
-            args.objects
-        );
-        println!(
-            "  agent             MAP {} (true {}), entropy {:.3} nats",
-            agent.map_cell(),
-            world.agent,
-            agent.entropy()
-        );
-        for (m, o) in marginals.iter().enumerate() {
-            println!(
-                "  {:<18}MAP {} (true {}), p(MAP) {:.3}, entropy {:.3} nats",
-                format!("object {m}"),
-                o.map_cell(),
-                world.objects[m],
-                o.at(o.map_cell()),
-                o.entropy()
-            );
-        }
-        println!("  log evidence      {:.3}", filter.log_evidence());
-        println!(
-            "  filter memory     {:.2} MiB",
-            bytes(&filter) as f64 / (1 << 20) as f64
-        );
-        let per = |d: Duration| d.as_secs_f64() * 1e3 / steps_taken.max(1) as f64;
-        println!(
-            "  time per step     filter {:.3} ms (move + readings), marginals {:.3} ms (agent + objects), planner {:.3} ms",
-            per(filter_time),
-            per(marginal_time),
-            per(plan_time)
-        );
-        println!(
-            "  pictures          {}",
-            args.out.join("final.png").display()
-        );
-        println!(
-            "  recorded run      {} (replay with `haptic replay`)",
-            args.out.join("scenario.json").display()
-        );
+        let end = End {
+            agent: &agent,
+            marginals: &marginals,
+            log_evidence: filter.log_evidence(),
+            bytes: bytes(&filter),
+        };
+        print_summary(args, &world, &progress, &end);
         Ok(())
     }
+}
+
+/// Prints the job's settings and the true world.
+fn print_header(args: &Args, world: &World, bytes: usize) {
+    println!(
+        "search_and_map: {}x{} room, {} objects, sensor radius {} (p_detect {}, p_false {}), {:?} filter ({:.2} MiB)",
+        args.width,
+        args.height,
+        args.objects,
+        args.radius,
+        args.p_detect,
+        args.p_false,
+        args.backend,
+        bytes as f64 / (1 << 20) as f64
+    );
+    println!(
+        "true start {}, objects {:?}",
+        world.agent,
+        world
+            .objects
+            .iter()
+            .map(|c| c.to_string())
+            .collect::<Vec<_>>()
+    );
+}
+
+/// What a search gathers: the agent's true path, which objects are found and where, the
+/// recorded steps, the time spent in the filter, the marginals and the planner, and the steps
+/// taken.
+struct Progress {
+    trail: Vec<Cell>,
+    found: Vec<bool>,
+    found_at: Vec<Option<Cell>>,
+    recorded: Vec<Step>,
+    filter_time: Duration,
+    marginal_time: Duration,
+    plan_time: Duration,
+    steps_taken: usize,
+}
+
+impl Progress {
+    /// Nothing found yet, the agent at `start`, `objects` objects to find.
+    fn new(start: Cell, objects: usize) -> Self {
+        Progress {
+            trail: vec![start],
+            found: vec![false; objects],
+            found_at: vec![None; objects],
+            recorded: Vec::new(),
+            filter_time: Duration::ZERO,
+            marginal_time: Duration::ZERO,
+            plan_time: Duration::ZERO,
+            steps_taken: 0,
+        }
+    }
+
+    /// Judges afresh which objects are found at `step` (later evidence may overturn an early,
+    /// wrong belief), announces the changes, and returns how many are found.
+    fn judge(
+        &mut self,
+        step: usize,
+        agent: &GridMarginal,
+        marginals: &[GridMarginal],
+        world: &World,
+        args: &Args,
+        bar: &ProgressBar,
+    ) -> usize {
+        // An absolute position is only known once the agent knows where it is itself.
+        let localised = mass_near(agent, agent.map_cell()) >= args.found_mass;
+        for (m, o) in marginals.iter().enumerate() {
+            let c = o.map_cell();
+            let now = localised && mass_near(o, c) >= args.found_mass;
+            if now && self.found_at[m] != Some(c) {
+                say(
+                    bar,
+                    format!(
+                        "step {step:4}: object {m} found at {c} (true {}, p = {:.3} within one cell)",
+                        world.objects[m],
+                        mass_near(o, c)
+                    ),
+                );
+            } else if !now && self.found[m] {
+                say(
+                    bar,
+                    format!("step {step:4}: object {m} no longer located, searching again"),
+                );
+            }
+            self.found[m] = now;
+            self.found_at[m] = now.then_some(c);
+        }
+        self.found.iter().filter(|&&f| f).count()
+    }
+}
+
+/// The search loop: filter the last move and reading, judge what is found, report, draw a
+/// frame now and then, and (until everything is found) plan, move and sense.
+fn search<F>(
+    filter: &mut F,
+    world: &mut World,
+    planner: &mut InformationSeeking,
+    args: &Args,
+    bar: &ProgressBar,
+    rng: &mut ChaCha8Rng,
+) -> Result<Progress, Box<dyn StdError>>
+where
+    F: BayesFilter<2, State = Cell, Control = GridMove, Measurement = Reading> + SlamBelief<2>,
+{
+    let mut progress = Progress::new(world.agent, args.objects);
+    // The first reading is taken where the agent stands.
+    let mut reading = world.sense(rng);
+    let mut mv = GridMove::shift(0, 0);
+    for step in 0..args.steps {
+        let t = Instant::now();
+        filter.predict(&mv)?;
+        filter.update(&reading)?;
+        progress.filter_time += t.elapsed();
+        progress.recorded.push(Step {
+            motion: mv,
+            reading: reading.clone(),
+        });
+        progress.steps_taken = step + 1;
+
+        let t = Instant::now();
+        let agent = filter.agent_marginal();
+        let marginals = filter.object_marginals()?;
+        progress.marginal_time += t.elapsed();
+        let n_found = progress.judge(step, &agent, &marginals, world, args, bar);
+        report(bar, step, &agent, &marginals, world, n_found, args);
+        if args.frame_every > 0 && step % args.frame_every == 0 {
+            render(
+                &args.out.join(format!("frame_{step:04}.png")),
+                world,
+                &agent,
+                &marginals,
+                &progress.trail,
+                step,
+                &progress.found,
+            )?;
+        }
+        if n_found == args.objects {
+            break;
+        }
+        let t = Instant::now();
+        let planned = planner.choose_from_marginals(&agent, &marginals, &progress.found, rng)?;
+        progress.plan_time += t.elapsed();
+        mv = world.step(planned.dx(), planned.dy());
+        if progress.trail.last() != Some(&world.agent) {
+            progress.trail.push(world.agent);
+        }
+        reading = world.sense(rng);
+    }
+    Ok(progress)
+}
+
+/// The progress bar's message, and every 100 steps a progress line.
+fn report(
+    bar: &ProgressBar,
+    step: usize,
+    agent: &GridMarginal,
+    marginals: &[GridMarginal],
+    world: &World,
+    n_found: usize,
+    args: &Args,
+) {
+    bar.set_message(format!(
+        "agent MAP {} (true {}) H_agent {:.2} nats, found {n_found}/{}",
+        agent.map_cell(),
+        world.agent,
+        agent.entropy(),
+        args.objects
+    ));
+    bar.inc(1);
+    if step.is_multiple_of(100) {
+        say(
+            bar,
+            format!(
+                "step {step:4}: agent MAP {} (true {}), H_agent {:.3}, H_objects [{}], found {n_found}/{}",
+                agent.map_cell(),
+                world.agent,
+                agent.entropy(),
+                marginals
+                    .iter()
+                    .map(|m| format!("{:.2}", m.entropy()))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                args.objects
+            ),
+        );
+    }
+}
+
+/// The filter's state at the end: the marginals, the log evidence and the memory (bytes).
+struct End<'a> {
+    agent: &'a GridMarginal,
+    marginals: &'a [GridMarginal],
+    log_evidence: f64,
+    bytes: usize,
+}
+
+/// Prints the summary of a finished search.
+fn print_summary(args: &Args, world: &World, progress: &Progress, end: &End<'_>) {
+    let (agent, steps_taken) = (end.agent, progress.steps_taken);
+    let n_found = progress.found.iter().filter(|&&f| f).count();
+    let correct = (0..args.objects)
+        .filter(|&m| progress.found_at[m].is_some_and(|c: Cell| c.chebyshev(world.objects[m]) <= 1))
+        .count();
+    println!("summary:");
+    println!("  steps             {steps_taken}");
+    println!(
+        "  objects found     {n_found}/{} ({correct} within one cell of the truth)",
+        args.objects
+    );
+    println!(
+        "  agent             MAP {} (true {}), entropy {:.3} nats",
+        agent.map_cell(),
+        world.agent,
+        agent.entropy()
+    );
+    for (m, o) in end.marginals.iter().enumerate() {
+        println!(
+            "  {:<18}MAP {} (true {}), p(MAP) {:.3}, entropy {:.3} nats",
+            format!("object {m}"),
+            o.map_cell(),
+            world.objects[m],
+            o.at(o.map_cell()),
+            o.entropy()
+        );
+    }
+    println!("  log evidence      {:.3}", end.log_evidence);
+    println!(
+        "  filter memory     {:.2} MiB",
+        end.bytes as f64 / (1 << 20) as f64
+    );
+    let per = |d: Duration| d.as_secs_f64() * 1e3 / steps_taken.max(1) as f64;
+    println!(
+        "  time per step     filter {:.3} ms (move + readings), marginals {:.3} ms (agent + objects), planner {:.3} ms",
+        per(progress.filter_time),
+        per(progress.marginal_time),
+        per(progress.plan_time)
+    );
+    println!(
+        "  pictures          {}",
+        args.out.join("final.png").display()
+    );
+    println!(
+        "  recorded run      {} (replay with `haptic replay`)",
+        args.out.join("scenario.json").display()
+    );
 }

@@ -31,7 +31,7 @@
 
 use std::error::Error as StdError;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use clap::Parser;
 use haptic::policy::control::GmmPolicy;
@@ -44,6 +44,7 @@ use haptic::sim::socket::{
     Experience, SocketConfig, SocketEpisode, SocketStart, SocketTask, run_socket_episode,
 };
 use haptic::sim::study::{Summary, one_way_anova, welch_t_test};
+use indicatif::ProgressBar;
 use plotters::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -209,7 +210,22 @@ fn score(e: &SocketEpisode, budget: f64) -> f64 {
     if e.reached { e.distance } else { budget }
 }
 
-fn main() -> Result<(), Box<dyn StdError>> {
+/// What every phase of the study uses: the arguments, the tasks and the episode settings.
+struct Setup {
+    args: Args,
+    task: SocketTask,
+    /// The task with the socket moved (the generalisation test).
+    moved: SocketTask,
+    config: SocketConfig,
+    /// The censored distance of a search that did not find the socket.
+    budget: f64,
+    speed: SpeedLaw<3>,
+    /// The start grid of experiment 3.
+    grid_starts: Vec<SocketStart>,
+}
+
+/// The arguments (shrunk by `--quick`), the output folder, the tasks and the settings.
+fn setup() -> Result<Setup, Box<dyn StdError>> {
     let mut args = Args::parse();
     let mut grid = GRID;
     if args.quick {
@@ -223,7 +239,6 @@ fn main() -> Result<(), Box<dyn StdError>> {
         return Err("--runs, --demos and --explore must be at least 2".into());
     }
     std::fs::create_dir_all(&args.out)?;
-    let started = Instant::now();
     let task = SocketTask::standard()?;
     let moved = task.with_socket_at(MOVED_SOCKET.0, MOVED_SOCKET.1)?;
     let config = SocketConfig {
@@ -235,47 +250,63 @@ fn main() -> Result<(), Box<dyn StdError>> {
     // The goal is the origin of the socket's frame, in which the belief features are given.
     let speed = SpeedLaw::new(Point3::origin(), GAIN, MIN_STEP, MAX_STEP)?;
     let grid_starts = SocketStart::grid(&task, grid.0, grid.1, grid.2);
+    Ok(Setup {
+        args,
+        task,
+        moved,
+        config,
+        budget,
+        speed,
+        grid_starts,
+    })
+}
 
-    // Demonstrations: the teachers' searches from the start grid (teacher i takes starts
-    // i, i + 10, ...), and the noisy greedy explorer's from uniform starts.
-    let teachers = SocketTeacher::panel(&mut ChaCha8Rng::seed_from_u64(seed_of(args.seed, &[1])));
+/// A demonstration: the teacher's index, the start and the search.
+type Demo = (usize, SocketStart, SocketEpisode);
+
+/// The teachers' searches from the start grid (teacher i takes starts i, i + 10, ...).
+fn demonstrate(
+    s: &Setup,
+    teachers: &[SocketTeacher],
+    bar: &ProgressBar,
+) -> Result<Vec<Demo>, Box<dyn StdError>> {
     let nt = teachers.len();
     let demo_jobs: Vec<(usize, usize)> = (0..nt)
-        .flat_map(|i| (0..args.demos).map(move |j| (i, j)))
+        .flat_map(|i| (0..s.args.demos).map(move |j| (i, j)))
         .collect();
-    let n_eval = eval_count(&args, grid_starts.len());
-    let bar = progress((demo_jobs.len() + args.explore + n_eval) as u64)?;
-    bar.set_message("demonstrations");
-    let t = Instant::now();
-    let demos: Vec<(usize, SocketStart, SocketEpisode)> = demo_jobs
+    let demos = demo_jobs
         .par_iter()
-        .map(
-            |&(i, j)| -> Result<(usize, SocketStart, SocketEpisode), haptic::policy::Error> {
-                let start = grid_starts[(i + nt * j) % grid_starts.len()];
-                let mut rng =
-                    ChaCha8Rng::seed_from_u64(seed_of(args.seed, &[2, i as u64, j as u64]));
-                let episode = teachers[i]
-                    .clone()
-                    .demonstrate(&task, &start, &config, &mut rng)?;
-                bar.inc(1);
-                Ok((i, start, episode))
-            },
-        )
+        .map(|&(i, j)| -> Result<Demo, haptic::policy::Error> {
+            let start = s.grid_starts[(i + nt * j) % s.grid_starts.len()];
+            let mut rng = ChaCha8Rng::seed_from_u64(seed_of(s.args.seed, &[2, i as u64, j as u64]));
+            let episode = teachers[i]
+                .clone()
+                .demonstrate(&s.task, &start, &s.config, &mut rng)?;
+            bar.inc(1);
+            Ok((i, start, episode))
+        })
         .collect::<Result<_, _>>()?;
-    let explored: Vec<SocketEpisode> = (0..args.explore)
+    Ok(demos)
+}
+
+/// The noisy greedy explorer's searches from uniform starts.
+fn explore(s: &Setup, bar: &ProgressBar) -> Result<Vec<SocketEpisode>, Box<dyn StdError>> {
+    let explored = (0..s.args.explore)
         .into_par_iter()
         .map(|j| -> Result<SocketEpisode, haptic::policy::Error> {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed_of(args.seed, &[3, j as u64]));
-            let start = SocketStart::uniform(&task, &mut rng);
-            let mut explorer = Noisy::new(Greedy::new(speed), EXPLORE_SD)?;
-            let e = run_socket_episode(&task, &start, &mut explorer, &config, &mut rng)?;
+            let mut rng = ChaCha8Rng::seed_from_u64(seed_of(s.args.seed, &[3, j as u64]));
+            let start = SocketStart::uniform(&s.task, &mut rng);
+            let mut explorer = Noisy::new(Greedy::new(s.speed), EXPLORE_SD)?;
+            let e = run_socket_episode(&s.task, &start, &mut explorer, &s.config, &mut rng)?;
             bar.inc(1);
             Ok(e)
         })
         .collect::<Result<_, _>>()?;
-    let demo_time = t.elapsed();
+    Ok(explored)
+}
 
-    // The teachers ranked by their mean (censored) distance: the two worst learn alone.
+/// Each teacher's (censored) distances, and the two worst teachers by their mean.
+fn rank_teachers(demos: &[Demo], nt: usize, budget: f64) -> (Vec<Vec<f64>>, [usize; 2]) {
     let teacher_scores: Vec<Vec<f64>> = (0..nt)
         .map(|i| {
             demos
@@ -289,73 +320,93 @@ fn main() -> Result<(), Box<dyn StdError>> {
     let mut ranked: Vec<usize> = (0..nt).collect();
     ranked.sort_by(|&a, &b| mean(&teacher_scores[b]).total_cmp(&mean(&teacher_scores[a])));
     let worst = [ranked[0], ranked[1]];
+    (teacher_scores, worst)
+}
 
-    // Learning: the GMM and Q-EM policies from all demonstrations, from each of the two
-    // worst teachers alone, and from the explorer's searches (Q-Greedy).
-    bar.set_message("learning");
-    let t = Instant::now();
-    let experience_of = |episodes: &mut dyn Iterator<Item = &SocketEpisode>| {
-        let mut x = Experience::new();
-        episodes.for_each(|e| x.add(e));
-        x
-    };
-    let all = experience_of(&mut demos.iter().map(|d| &d.2));
-    let main = learn(&all, speed, args.rounds, seed_of(args.seed, &[4]))?;
+/// The experience of some searches.
+fn experience_of(episodes: &mut dyn Iterator<Item = &SocketEpisode>) -> Experience {
+    let mut x = Experience::new();
+    episodes.for_each(|e| x.add(e));
+    x
+}
+
+/// The policies learned from each of the two worst teachers alone.
+fn learn_worst(
+    s: &Setup,
+    demos: &[Demo],
+    worst: [usize; 2],
+) -> Result<Vec<Learned>, Box<dyn StdError>> {
     let mut learned_worst = Vec::new();
     for (k, &w) in worst.iter().enumerate() {
         let x = experience_of(&mut demos.iter().filter(|d| d.0 == w).map(|d| &d.2));
         learned_worst.push(learn(
             &x,
-            speed,
-            args.rounds,
-            seed_of(args.seed, &[5, k as u64]),
+            s.speed,
+            s.args.rounds,
+            seed_of(s.args.seed, &[5, k as u64]),
         )?);
     }
-    let greedy_experience = experience_of(&mut explored.iter());
-    let q_greedy = learn(
-        &greedy_experience,
-        speed,
-        args.rounds,
-        seed_of(args.seed, &[6]),
-    )?;
-    let learn_time = t.elapsed();
-    main.gmm.gmm().save(args.out.join("gmm_policy.json"))?;
-    main.qem.gmm().save(args.out.join("qem_policy.json"))?;
+    Ok(learned_worst)
+}
 
-    let mut policies = Policies {
-        speed,
-        mixtures: Vec::new(),
-    };
-    let gmm_id = policies.add(main.gmm.clone());
-    let qem_id = policies.add(main.qem.clone());
-    let worst_ids: Vec<(usize, usize)> = learned_worst
-        .iter()
-        .map(|l| (policies.add(l.gmm.clone()), policies.add(l.qem.clone())))
-        .collect();
-    let q_greedy_id = policies.add(q_greedy.qem.clone());
-    let ids = [0, gmm_id, qem_id];
+/// The policies of the comparison, and their indices.
+struct Compared {
+    policies: Policies,
+    /// Greedy, the GMM and Q-EM policies learned from all demonstrations.
+    ids: [usize; 3],
+    /// The GMM and Q-EM policies of each worst teacher.
+    worst_ids: Vec<(usize, usize)>,
+    q_greedy_id: usize,
+}
 
-    // The comparison.
-    bar.set_message("policy searches");
-    let t = Instant::now();
-    let mut jobs: Vec<(&'static str, bool, SocketStart, usize, usize)> = Vec::new();
-    let named = |t: &SocketTask| {
-        [
-            ("center", SocketStart::center(t)),
-            ("left", SocketStart::left(t)),
-            ("right", SocketStart::right(t)),
-            ("case1", SocketStart::case1(t)),
-            ("case2", SocketStart::case2(t)),
-            ("fixed", SocketStart::fixed(t)),
-        ]
-    };
-    for (name, start) in named(&task).into_iter().take(5) {
-        for r in 0..args.runs {
-            for &p in &ids {
+impl Compared {
+    fn new(speed: SpeedLaw<3>, main: &Learned, worst: &[Learned], q_greedy: &Learned) -> Self {
+        let mut policies = Policies {
+            speed,
+            mixtures: Vec::new(),
+        };
+        let gmm_id = policies.add(main.gmm.clone());
+        let qem_id = policies.add(main.qem.clone());
+        let worst_ids: Vec<(usize, usize)> = worst
+            .iter()
+            .map(|l| (policies.add(l.gmm.clone()), policies.add(l.qem.clone())))
+            .collect();
+        let q_greedy_id = policies.add(q_greedy.qem.clone());
+        Compared {
+            policies,
+            ids: [0, gmm_id, qem_id],
+            worst_ids,
+            q_greedy_id,
+        }
+    }
+}
+
+/// The named starts of a task.
+fn named_starts(t: &SocketTask) -> [(&'static str, SocketStart); 6] {
+    [
+        ("center", SocketStart::center(t)),
+        ("left", SocketStart::left(t)),
+        ("right", SocketStart::right(t)),
+        ("case1", SocketStart::case1(t)),
+        ("case2", SocketStart::case2(t)),
+        ("fixed", SocketStart::fixed(t)),
+    ]
+}
+
+/// A search of the comparison: group, on the moved socket, start, policy, run index.
+type Job = (&'static str, bool, SocketStart, usize, usize);
+
+/// The searches of the comparison, in order.
+fn comparison_jobs(s: &Setup, c: &Compared) -> Vec<Job> {
+    let (ids, worst_ids, q_greedy_id) = (&c.ids, &c.worst_ids, c.q_greedy_id);
+    let mut jobs: Vec<Job> = Vec::new();
+    for (name, start) in named_starts(&s.task).into_iter().take(5) {
+        for r in 0..s.args.runs {
+            for &p in ids {
                 jobs.push((name, false, start, p, r));
             }
             if name != "case1" && name != "case2" {
-                for &(g, q) in &worst_ids {
+                for &(g, q) in worst_ids {
                     jobs.push((name, false, start, g, r));
                     jobs.push((name, false, start, q, r));
                 }
@@ -363,33 +414,42 @@ fn main() -> Result<(), Box<dyn StdError>> {
             }
         }
     }
-    for (r, start) in grid_starts.iter().enumerate() {
+    for (r, start) in s.grid_starts.iter().enumerate() {
         for &p in ids.iter().chain([&q_greedy_id]) {
             jobs.push(("grid", false, *start, p, r));
         }
     }
-    for (name, start) in named(&moved) {
+    for (name, start) in named_starts(&s.moved) {
         if matches!(name, "case1" | "case2") {
             continue;
         }
-        for r in 0..args.runs {
-            for &p in &ids {
+        for r in 0..s.args.runs {
+            for &p in ids {
                 jobs.push((name, true, start, p, r));
             }
         }
     }
-    debug_assert_eq!(jobs.len(), n_eval);
-    let runs: Vec<Run> = jobs
+    jobs
+}
+
+/// The comparison's searches.
+fn compare(
+    s: &Setup,
+    jobs: &[Job],
+    policies: &Policies,
+    bar: &ProgressBar,
+) -> Result<Vec<Run>, Box<dyn StdError>> {
+    let runs = jobs
         .par_iter()
         .map(
             |&(group, on_moved, start, p, r)| -> Result<Run, haptic::policy::Error> {
                 let mut rng = ChaCha8Rng::seed_from_u64(seed_of(
-                    args.seed,
+                    s.args.seed,
                     &[7, u64::from(on_moved), group_id(group), p as u64, r as u64],
                 ));
                 let mut policy = policies.make(p);
-                let t = if on_moved { &moved } else { &task };
-                let episode = run_socket_episode(t, &start, &mut policy, &config, &mut rng)?;
+                let t = if on_moved { &s.moved } else { &s.task };
+                let episode = run_socket_episode(t, &start, &mut policy, &s.config, &mut rng)?;
                 bar.inc(1);
                 Ok(Run {
                     group,
@@ -401,13 +461,75 @@ fn main() -> Result<(), Box<dyn StdError>> {
             },
         )
         .collect::<Result<_, _>>()?;
+    Ok(runs)
+}
+
+/// The line of the times: of the demonstrations and explorer searches, the learning and the
+/// comparison (`counts`: demonstrations, explorer searches, policy searches), and in all.
+fn print_times(counts: [usize; 3], times: [Duration; 3], started: Instant) {
+    println!(
+        "\ntimes: {} demonstrations and {} explorer searches {:.1} s, learning (4 GMM fits and \
+         actor-critics) {:.1} s, {} policy searches {:.1} s, total {:.1} s",
+        counts[0],
+        counts[1],
+        times[0].as_secs_f64(),
+        times[1].as_secs_f64(),
+        counts[2],
+        times[2].as_secs_f64(),
+        started.elapsed().as_secs_f64()
+    );
+}
+
+fn main() -> Result<(), Box<dyn StdError>> {
+    let started = Instant::now();
+    let s = setup()?;
+    let (args, speed) = (&s.args, s.speed);
+
+    // Demonstrations: the teachers' searches from the start grid, and the noisy greedy
+    // explorer's from uniform starts.
+    let teachers = SocketTeacher::panel(&mut ChaCha8Rng::seed_from_u64(seed_of(args.seed, &[1])));
+    let n_eval = eval_count(args, s.grid_starts.len());
+    let bar = progress((teachers.len() * args.demos + args.explore + n_eval) as u64)?;
+    bar.set_message("demonstrations");
+    let t = Instant::now();
+    let demos = demonstrate(&s, &teachers, &bar)?;
+    let explored = explore(&s, &bar)?;
+    let demo_time = t.elapsed();
+    // The teachers ranked by their mean (censored) distance: the two worst learn alone.
+    let (teacher_scores, worst) = rank_teachers(&demos, teachers.len(), s.budget);
+
+    // Learning: the GMM and Q-EM policies from all demonstrations, from each of the two
+    // worst teachers alone, and from the explorer's searches (Q-Greedy).
+    bar.set_message("learning");
+    let t = Instant::now();
+    let all = experience_of(&mut demos.iter().map(|d| &d.2));
+    let main = learn(&all, speed, args.rounds, seed_of(args.seed, &[4]))?;
+    let learned_worst = learn_worst(&s, &demos, worst)?;
+    let greedy_experience = experience_of(&mut explored.iter());
+    let q_greedy = learn(
+        &greedy_experience,
+        speed,
+        args.rounds,
+        seed_of(args.seed, &[6]),
+    )?;
+    let learn_time = t.elapsed();
+    main.gmm.gmm().save(args.out.join("gmm_policy.json"))?;
+    main.qem.gmm().save(args.out.join("qem_policy.json"))?;
+    let compared = Compared::new(speed, &main, &learned_worst, &q_greedy);
+
+    // The comparison.
+    bar.set_message("policy searches");
+    let t = Instant::now();
+    let jobs = comparison_jobs(&s, &compared);
+    debug_assert_eq!(jobs.len(), n_eval);
+    let runs = compare(&s, &jobs, &compared.policies, &bar)?;
     let run_time = t.elapsed();
     bar.finish_and_clear();
 
-    let teachers_grid: Vec<f64> = demos.iter().map(|d| score(&d.2, budget)).collect();
+    let teachers_grid: Vec<f64> = demos.iter().map(|d| score(&d.2, s.budget)).collect();
     let study = Study {
         runs: &runs,
-        budget,
+        budget: s.budget,
     };
     let results = study.print(&Context {
         teachers: &teachers,
@@ -415,8 +537,8 @@ fn main() -> Result<(), Box<dyn StdError>> {
         teacher_scores: &teacher_scores,
         teachers_grid: &teachers_grid,
         worst,
-        worst_ids: &worst_ids,
-        q_greedy_id,
+        worst_ids: &compared.worst_ids,
+        q_greedy_id: compared.q_greedy_id,
         explored: &explored,
         main: &main,
         learned_worst: &learned_worst,
@@ -424,20 +546,11 @@ fn main() -> Result<(), Box<dyn StdError>> {
     })?;
     let pictures = [
         draw_value(&args.out, &all, &main.fit)?,
-        draw_trajectories(&args.out, &task, &runs)?,
-        draw_first_contact(&args.out, &task, &runs)?,
+        draw_trajectories(&args.out, &s.task, &runs)?,
+        draw_first_contact(&args.out, &s.task, &runs)?,
     ];
-    println!(
-        "\ntimes: {} demonstrations and {} explorer searches {:.1} s, learning (4 GMM fits and \
-         actor-critics) {:.1} s, {} policy searches {:.1} s, total {:.1} s",
-        demos.len(),
-        explored.len(),
-        demo_time.as_secs_f64(),
-        learn_time.as_secs_f64(),
-        runs.len(),
-        run_time.as_secs_f64(),
-        started.elapsed().as_secs_f64()
-    );
+    let counts = [demos.len(), explored.len(), runs.len()];
+    print_times(counts, [demo_time, learn_time, run_time], started);
     for p in &pictures {
         println!("wrote {}", p.display());
     }
@@ -475,6 +588,81 @@ struct Context<'a> {
     learned_worst: &'a [Learned],
     q_greedy: &'a Learned,
 }
+
+/// The line on the demonstrations and each teacher's mean distance.
+fn print_teachers(c: &Context<'_>) {
+    let found = c.demos.iter().filter(|d| d.2.reached).count();
+    let steps: usize = c.demos.iter().map(|d| d.2.steps).sum();
+    println!(
+        "demonstrations: {} searches by {} synthetic teachers from the start grid, {} found \
+             the socket; {} steps learned from (all searches); teacher styles: {}",
+        c.demos.len(),
+        c.teachers.len(),
+        found,
+        steps,
+        c.teachers
+            .iter()
+            .map(|t| format!("{:?}", t.style()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    println!("\nteachers (mean censored distance over their searches, found):");
+    for (i, s) in c.teacher_scores.iter().enumerate() {
+        let reached = c.demos.iter().filter(|d| d.0 == i && d.2.reached).count();
+        println!(
+            "  #{:<2} {:<10} {:>6.2} m  {}/{}{}",
+            i + 1,
+            format!("{:?}", c.teachers[i].style()),
+            s.iter().sum::<f64>() / s.len().max(1) as f64,
+            reached,
+            s.len(),
+            if c.worst.contains(&i) {
+                "  (a worst teacher)"
+            } else {
+                ""
+            }
+        );
+    }
+}
+
+/// A line per learned policy pair: its experience, its size and its critic's rounds.
+fn print_learned(c: &Context<'_>) {
+    for (name, l) in [("all demonstrations", c.main)]
+        .into_iter()
+        .chain(
+            c.learned_worst
+                .iter()
+                .enumerate()
+                .map(|(k, l)| (["worst teacher 1", "worst teacher 2"][k], l)),
+        )
+        .chain([("greedy explorer", c.q_greedy)])
+    {
+        let rounds: Vec<String> = l
+            .fit
+            .rounds
+            .iter()
+            .map(|r| {
+                format!(
+                    "{} sweeps{}, TD [{:.2}, {:.2}], ESS {:.0}",
+                    r.sweeps,
+                    if r.converged { "" } else { " (not converged)" },
+                    r.td_min,
+                    r.td_max,
+                    r.effective_sample_size
+                )
+            })
+            .collect();
+        println!(
+            "learned from {name}: {} steps, K = {}; critic rounds: {}",
+            l.steps,
+            l.gmm.gmm().len(),
+            rounds.join("; ")
+        );
+    }
+}
+
+/// The starts of experiment 1.
+const EXPERIMENT_1: [&str; 3] = ["center", "left", "right"];
 
 /// The study's numbers.
 struct Study<'a> {
@@ -551,70 +739,25 @@ impl Study<'_> {
     }
 
     fn print(&self, c: &Context<'_>) -> Result<serde_json::Value, Box<dyn StdError>> {
-        let found = c.demos.iter().filter(|d| d.2.reached).count();
-        let steps: usize = c.demos.iter().map(|d| d.2.steps).sum();
-        println!(
-            "demonstrations: {} searches by {} synthetic teachers from the start grid, {} found \
-             the socket; {} steps learned from (all searches); teacher styles: {}",
-            c.demos.len(),
-            c.teachers.len(),
-            found,
-            steps,
-            c.teachers
-                .iter()
-                .map(|t| format!("{:?}", t.style()))
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-        println!("\nteachers (mean censored distance over their searches, found):");
-        for (i, s) in c.teacher_scores.iter().enumerate() {
-            let reached = c.demos.iter().filter(|d| d.0 == i && d.2.reached).count();
-            println!(
-                "  #{:<2} {:<10} {:>6.2} m  {}/{}{}",
-                i + 1,
-                format!("{:?}", c.teachers[i].style()),
-                s.iter().sum::<f64>() / s.len().max(1) as f64,
-                reached,
-                s.len(),
-                if c.worst.contains(&i) {
-                    "  (a worst teacher)"
-                } else {
-                    ""
-                }
-            );
-        }
-        for (name, l) in [("all demonstrations", c.main)]
-            .into_iter()
-            .chain(
-                c.learned_worst
-                    .iter()
-                    .enumerate()
-                    .map(|(k, l)| (["worst teacher 1", "worst teacher 2"][k], l)),
-            )
-            .chain([("greedy explorer", c.q_greedy)])
-        {
-            let rounds: Vec<String> = l
-                .fit
-                .rounds
-                .iter()
-                .map(|r| {
-                    format!(
-                        "{} sweeps{}, TD [{:.2}, {:.2}], ESS {:.0}",
-                        r.sweeps,
-                        if r.converged { "" } else { " (not converged)" },
-                        r.td_min,
-                        r.td_max,
-                        r.effective_sample_size
-                    )
-                })
-                .collect();
-            println!(
-                "learned from {name}: {} steps, K = {}; critic rounds: {}",
-                l.steps,
-                l.gmm.gmm().len(),
-                rounds.join("; ")
-            );
-        }
+        print_teachers(c);
+        print_learned(c);
+        let experiments = self.experiments(c)?;
+        let worst_json = self.worst_teachers(c)?;
+        let qg_json = self.q_greedy(c)?;
+        let gen_json = self.generalisation()?;
+        Ok(serde_json::json!({
+            "experiments": experiments,
+            "worst_teachers": worst_json,
+            "q_greedy": qg_json,
+            "generalisation": gen_json,
+        }))
+    }
+
+    /// Experiments 1 to 3: a table and the tests per start group; returns their JSON.
+    fn experiments(
+        &self,
+        c: &Context<'_>,
+    ) -> Result<serde_json::Map<String, serde_json::Value>, Box<dyn StdError>> {
         let mut experiments = serde_json::Map::new();
         let exp = |g: &str, title: &str, with_teachers: bool| -> Result<_, Box<dyn StdError>> {
             let mut rows: Vec<(String, Vec<f64>, usize)> = [0, 1, 2]
@@ -656,15 +799,21 @@ impl Study<'_> {
             )?
             .into(),
         );
+        Ok(experiments)
+    }
 
-        // The two worst teachers, pooled over both and the three starts of experiment 1.
-        let exp1 = ["center", "left", "right"];
+    /// The two worst teachers, pooled over both and the three starts of experiment 1; returns
+    /// the table's JSON.
+    fn worst_teachers(
+        &self,
+        c: &Context<'_>,
+    ) -> Result<serde_json::Map<String, serde_json::Value>, Box<dyn StdError>> {
         let (mut gw, mut qw) = ((Vec::new(), 0), (Vec::new(), 0));
         for &(g, q) in c.worst_ids {
-            let a = self.pooled(&exp1, false, g);
+            let a = self.pooled(&EXPERIMENT_1, false, g);
             gw.0.extend(a.0);
             gw.1 += a.1;
-            let b = self.pooled(&exp1, false, q);
+            let b = self.pooled(&EXPERIMENT_1, false, q);
             qw.0.extend(b.0);
             qw.1 += b.1;
         }
@@ -686,8 +835,8 @@ impl Study<'_> {
             Self::welch(&worst_rows[1].1, &worst_rows[0].1)
         );
         for (k, &(g, q)) in c.worst_ids.iter().enumerate() {
-            let (a, ka) = self.pooled(&exp1, false, g);
-            let (b, kb) = self.pooled(&exp1, false, q);
+            let (a, ka) = self.pooled(&EXPERIMENT_1, false, g);
+            let (b, kb) = self.pooled(&EXPERIMENT_1, false, q);
             println!(
                 "  teacher #{}: gmm {:.2} m ({ka} found), qem {:.2} m ({kb} found), Welch {}",
                 c.worst[k] + 1,
@@ -696,8 +845,14 @@ impl Study<'_> {
                 Self::welch(&b, &a)
             );
         }
+        Ok(worst_json)
+    }
 
-        // Q-Greedy against Greedy, on the grid (and experiment 1).
+    /// Q-Greedy against Greedy, on the grid (and experiment 1); returns the table's JSON.
+    fn q_greedy(
+        &self,
+        c: &Context<'_>,
+    ) -> Result<serde_json::Map<String, serde_json::Value>, Box<dyn StdError>> {
         let qg_rows = vec![
             {
                 let (v, k) = self.scores("grid", false, 0);
@@ -722,16 +877,23 @@ impl Study<'_> {
             "  Welch, q_greedy vs greedy: {}",
             Self::welch(&qg_rows[1].1, &qg_rows[0].1)
         );
-        let (a, _) = self.pooled(&exp1, false, 0);
-        let (b, _) = self.pooled(&exp1, false, c.q_greedy_id);
+        let (a, _) = self.pooled(&EXPERIMENT_1, false, 0);
+        let (b, _) = self.pooled(&EXPERIMENT_1, false, c.q_greedy_id);
         println!(
             "  experiment 1's starts pooled: greedy {:.2} m, q_greedy {:.2} m, Welch {}",
             a.iter().sum::<f64>() / a.len() as f64,
             b.iter().sum::<f64>() / b.len() as f64,
             Self::welch(&b, &a)
         );
+        Ok(qg_json)
+    }
 
-        // Generalisation: the socket moved to the upper right.
+    /// Generalisation: a table per start on the moved socket, then pooled; returns the pooled
+    /// table's JSON.
+    fn generalisation(
+        &self,
+    ) -> Result<serde_json::Map<String, serde_json::Value>, Box<dyn StdError>> {
+        // The socket moved to the upper right.
         let gen_groups = ["fixed", "center", "left", "right"];
         for g in gen_groups {
             let rows: Vec<(String, Vec<f64>, usize)> = [0, 1, 2]
@@ -759,12 +921,7 @@ impl Study<'_> {
             .collect();
         let gen_json = self.table("generalisation, the four starts pooled", &gen_rows)?;
         self.tests(&gen_rows);
-        Ok(serde_json::json!({
-            "experiments": experiments,
-            "worst_teachers": worst_json,
-            "q_greedy": qg_json,
-            "generalisation": gen_json,
-        }))
+        Ok(gen_json)
     }
 
     /// Prints Welch's t-tests of Q-EM against the others and the ANOVA over the three

@@ -124,7 +124,43 @@ fn main() -> Result<(), Box<dyn StdError>> {
     std::fs::create_dir_all(&args.out)?;
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
 
-    // The prior: uniform over every cell at or above the table top's height.
+    let sigma = args.noise_cm * CELL;
+    let mut pmf = prior_filter(&scene, sigma)?;
+    // The expected feature vectors of every cell centre, once (the log-likelihoods of a
+    // reading are then the values the reading has at the cell centres, so the posterior is
+    // the same, bit for bit, as `update_log_likelihood(&sensor.reading(y))`).
+    let built = Instant::now();
+    let field = FeatureField::new(&sensor, scene.frame)?;
+    let field_time = built.elapsed();
+
+    print_header(&args, &scene);
+    let run = search(&args, &scene, &sensor, &field, &mut pmf, &mut rng, sigma)?;
+
+    let steps = run.steps;
+    let err = (pmf.map_estimate() - run.hand).norm() / CELL;
+    println!(
+        "done: {steps} steps in {:.2} s ({:.1} ms per predict + update), final entropy {:.3} nats, \
+         MAP {:.1} cm from the true hand",
+        run.total.as_secs_f64(),
+        1e3 * run.filter_time.as_secs_f64() / steps.max(1) as f64,
+        pmf.entropy(),
+        err
+    );
+    println!(
+        "feature field: {} distinct expected vectors over {} cells, built once in {:.1} ms",
+        field.distinct(),
+        field.len(),
+        1e3 * field_time.as_secs_f64()
+    );
+    for p in &run.pictures {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+/// The filter at the start: uniform over every cell at or above the table top's height, with
+/// motion noise `sigma` (metres).
+fn prior_filter(scene: &TableScene, sigma: f64) -> Result<PointMassFilter<3>, Box<dyn StdError>> {
     let grid = scene.frame.grid();
     let n = scene.side;
     let prior = GridMarginal::uniform_box(
@@ -132,25 +168,21 @@ fn main() -> Result<(), Box<dyn StdError>> {
         Cell::at([0, 0, scene.top_layer]),
         Cell::at([n - 1; 3]),
     )?;
-    let sigma = args.noise_cm * CELL;
     let config = PmfConfig {
         sigma0: sigma,
         ..PmfConfig::default()
     };
-    let mut pmf = PointMassFilter::new(scene.frame, prior, config)?;
-    // The expected feature vectors of every cell centre, once; a buffer for the
-    // log-likelihoods of a reading (the values the reading has at the cell centres, so the
-    // posterior is the same, bit for bit, as `update_log_likelihood(&sensor.reading(y))`).
-    let built = Instant::now();
-    let field = FeatureField::new(&sensor, scene.frame)?;
-    let field_time = built.elapsed();
-    let mut log_likelihood = vec![0.0; field.len()];
+    Ok(PointMassFilter::new(scene.frame, prior, config)?)
+}
 
+/// Prints the run's settings and the header of the step lines.
+fn print_header(args: &Args, scene: &TableScene) {
+    let n = scene.side;
     let (lo, hi) = (scene.table.min(), scene.table.max());
     println!(
         "table_localisation_3d: {n}^3 cells of 1 cm ({} states), table top {:.0} x {:.0} cm at \
          height {:.1} cm, beta = {} / cm, motion noise {} cm, seed {}",
-        grid.len(),
+        scene.frame.grid().len(),
         (hi.x - lo.x) / CELL,
         (hi.y - lo.y) / CELL,
         hi.z / CELL,
@@ -161,15 +193,37 @@ fn main() -> Result<(), Box<dyn StdError>> {
     println!(
         "step  phase    felt     [corner   edge    surface  air   ]  entropy (nats)  MAP error (cm)"
     );
+}
 
+/// What a scripted search leaves: the true hand at the end, the steps taken, the pictures
+/// written, and the time spent in the filter and in all.
+struct Run {
+    hand: Point3,
+    steps: usize,
+    pictures: Vec<PathBuf>,
+    filter_time: Duration,
+    total: Duration,
+}
+
+/// Runs the scripted search: each step the true hand moves, the filter predicts with the
+/// measured displacement (noise `sigma`) and updates with the feature felt; a picture at the
+/// start, whenever a feature is first felt, and at the end.
+fn search(
+    args: &Args,
+    scene: &TableScene,
+    sensor: &FeatureSensor<3>,
+    field: &FeatureField<3>,
+    pmf: &mut PointMassFilter<3>,
+    rng: &mut ChaCha8Rng,
+    sigma: f64,
+) -> Result<Run, Box<dyn StdError>> {
+    let mut log_likelihood = vec![0.0; field.len()];
     let mut hand = scene.start;
     let mut phase = Phase::Descend;
     let mut felt = Feature::strongest(&sensor.expected(hand));
-    let mut pictures = vec![render_step(
-        &args.out, &scene, &pmf, hand, 0, felt, "prior",
-    )?];
+    let mut pictures = vec![render_step(&args.out, scene, pmf, hand, 0, felt, "prior")?];
     let mut first_felt = vec![felt];
-    report(0, phase, felt, &sensor.expected(hand), &pmf, hand);
+    report(0, phase, felt, &sensor.expected(hand), pmf, hand);
 
     let bar = ProgressBar::with_draw_target(Some(args.steps as u64), ProgressDrawTarget::hidden());
     bar.set_style(ProgressStyle::with_template(
@@ -188,7 +242,7 @@ fn main() -> Result<(), Box<dyn StdError>> {
         }
         // The true hand moves (stopped by the table); the filter gets the measured displacement.
         let next = sensor.world().guarded_move(hand, phase.command())?;
-        let measured = (next - hand) + Vector3::from_fn(|_, _| sigma * normal(&mut rng));
+        let measured = (next - hand) + Vector3::from_fn(|_, _| sigma * normal(rng));
         hand = next;
         let y = sensor.expected(hand);
         felt = Feature::strongest(&y);
@@ -200,13 +254,11 @@ fn main() -> Result<(), Box<dyn StdError>> {
         filter_time += t.elapsed();
         steps = step;
 
-        bar.suspend(|| report(step, phase, felt, &y, &pmf, hand));
+        bar.suspend(|| report(step, phase, felt, &y, pmf, hand));
         if !first_felt.contains(&felt) {
             first_felt.push(felt);
             let name = felt.name();
-            pictures.push(render_step(
-                &args.out, &scene, &pmf, hand, step, felt, name,
-            )?);
+            pictures.push(render_step(&args.out, scene, pmf, hand, step, felt, name)?);
         }
         phase = phase.next(felt);
         bar.inc(1);
@@ -216,29 +268,15 @@ fn main() -> Result<(), Box<dyn StdError>> {
     }
     bar.finish_and_clear();
     pictures.push(render_step(
-        &args.out, &scene, &pmf, hand, steps, felt, "final",
+        &args.out, scene, pmf, hand, steps, felt, "final",
     )?);
-
-    let total = started.elapsed();
-    let err = (pmf.map_estimate() - hand).norm() / CELL;
-    println!(
-        "done: {steps} steps in {:.2} s ({:.1} ms per predict + update), final entropy {:.3} nats, \
-         MAP {:.1} cm from the true hand",
-        total.as_secs_f64(),
-        1e3 * filter_time.as_secs_f64() / steps.max(1) as f64,
-        pmf.entropy(),
-        err
-    );
-    println!(
-        "feature field: {} distinct expected vectors over {} cells, built once in {:.1} ms",
-        field.distinct(),
-        field.len(),
-        1e3 * field_time.as_secs_f64()
-    );
-    for p in &pictures {
-        println!("wrote {}", p.display());
-    }
-    Ok(())
+    Ok(Run {
+        hand,
+        steps,
+        pictures,
+        filter_time,
+        total: started.elapsed(),
+    })
 }
 
 /// Prints one step's line.
@@ -333,20 +371,90 @@ fn render_step(
         },
     ];
 
-    let cell_px = (440 / n as i32).max(3);
-    let marker = (cell_px * 3 / 2).clamp(6, 14);
-    let tick = if n >= 30 { 10 } else { 5 };
-    let side = n as i32 * cell_px;
-    let (left, top, gap) = (80, 110, 110);
-    let bar_x = left + 2 * side + gap + 30;
-    let width = (bar_x + 140) as u32;
-    let height = (top + side + 130) as u32;
-    let root = BitMapBackend::new(&path, (width, height)).into_drawing_area();
+    let layout = Layout::new(n);
+    let root = BitMapBackend::new(&path, (layout.width, layout.height)).into_drawing_area();
     root.fill(&PAPER)?;
+    draw_titles(&root, &layout, pmf, hand, step, felt)?;
+    for (k, panel) in panels.iter().enumerate() {
+        draw_panel(&root, &layout, k, panel, peak)?;
+    }
+    draw_key(root, &layout)?;
+    Ok(path)
+}
 
+/// The drawing area of a picture.
+type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+
+/// Where the parts of a picture go, for a volume of `n` cells a side (pixels).
+struct Layout {
+    n: usize,
+    cell_px: i32,
+    marker: i32,
+    tick: usize,
+    /// Side of a panel.
+    side: i32,
+    left: i32,
+    top: i32,
+    gap: i32,
+    bar_x: i32,
+    width: u32,
+    height: u32,
+}
+
+impl Layout {
+    fn new(n: usize) -> Self {
+        let cell_px = (440 / n as i32).max(3);
+        let marker = (cell_px * 3 / 2).clamp(6, 14);
+        let tick = if n >= 30 { 10 } else { 5 };
+        let side = n as i32 * cell_px;
+        let (left, top, gap) = (80, 110, 110);
+        let bar_x = left + 2 * side + gap + 30;
+        let width = (bar_x + 140) as u32;
+        let height = (top + side + 130) as u32;
+        Layout {
+            n,
+            cell_px,
+            marker,
+            tick,
+            side,
+            left,
+            top,
+            gap,
+            bar_x,
+            width,
+            height,
+        }
+    }
+
+    /// The top-left corner of panel `k`.
+    fn origin(&self, k: usize) -> (i32, i32) {
+        (self.left + k as i32 * (self.side + self.gap), self.top)
+    }
+
+    /// (cm, cm) in panel `k` -> pixel.
+    fn px(&self, k: usize, x: f64, y: f64) -> (i32, i32) {
+        let (ox, oy) = self.origin(k);
+        (
+            ox + (x * self.cell_px as f64).round() as i32,
+            oy + self.side - (y * self.cell_px as f64).round() as i32,
+        )
+    }
+}
+
+/// The picture's title and subtitle.
+fn draw_titles(
+    root: &Area<'_>,
+    layout: &Layout,
+    pmf: &PointMassFilter<3>,
+    hand: Point3,
+    step: usize,
+    felt: Feature,
+) -> Result<(), Box<dyn StdError>> {
+    let n = layout.n;
+    let width = layout.width;
     let title = format!("3D table localisation by touch: step {step}, felt {felt}",);
     text(
-        &root,
+        root,
         ((width as i32 - text_width(&title, 3)) / 2, 14),
         &title,
         3,
@@ -359,134 +467,149 @@ fn render_step(
         (pmf.map_estimate() - hand).norm() / CELL
     );
     text(
-        &root,
+        root,
         ((width as i32 - text_width(&sub, 2)) / 2, 48),
         &sub,
         2,
         INK,
         false,
-    )?;
+    )
+}
 
-    for (k, panel) in panels.iter().enumerate() {
-        let ox = left + k as i32 * (side + gap);
-        let oy = top;
-        // (cm, cm) -> pixel.
-        let px = |x: f64, y: f64| {
-            (
-                ox + (x * cell_px as f64).round() as i32,
-                oy + side - (y * cell_px as f64).round() as i32,
-            )
-        };
-        for j in 0..n {
-            for i in 0..n {
-                let p = (panel.value)(i, j);
-                let t = if p > 0.0 && peak > 0.0 {
-                    1.0 + (p / peak).log10() / DECADES
-                } else {
-                    0.0
-                };
-                let (x0, y1) = px(i as f64, j as f64);
-                let (x1, y0) = px(i as f64 + 1.0, j as f64 + 1.0);
-                root.draw(&Rectangle::new([(x0, y0), (x1, y1)], colour(t).filled()))?;
-            }
+/// Panel `k`: the slice's cells on the log colour scale (relative to `peak`), the table, the
+/// MAP estimate, the true hand, the frame and the labels.
+fn draw_panel(
+    root: &Area<'_>,
+    layout: &Layout,
+    k: usize,
+    panel: &Panel<'_>,
+    peak: f64,
+) -> Result<(), Box<dyn StdError>> {
+    let n = layout.n;
+    let px = |x: f64, y: f64| layout.px(k, x, y);
+    for j in 0..n {
+        for i in 0..n {
+            let p = (panel.value)(i, j);
+            let t = if p > 0.0 && peak > 0.0 {
+                1.0 + (p / peak).log10() / DECADES
+            } else {
+                0.0
+            };
+            let (x0, y1) = px(i as f64, j as f64);
+            let (x1, y0) = px(i as f64 + 1.0, j as f64 + 1.0);
+            root.draw(&Rectangle::new([(x0, y0), (x1, y1)], colour(t).filled()))?;
         }
-        if let Some((x0, y0, x1, y1)) = panel.table {
-            root.draw(&Rectangle::new(
-                [px(x0, y1), px(x1, y0)],
-                TABLE_INK.stroke_width(1),
-            ))?;
-        }
-        if let Some((x, y)) = panel.map {
-            let (x, y) = px(x, y);
-            let r = marker;
-            root.draw(&PathElement::new(
-                vec![(x - r, y - r), (x + r, y + r)],
-                MAP_INK.stroke_width(3),
-            ))?;
-            root.draw(&PathElement::new(
-                vec![(x - r, y + r), (x + r, y - r)],
-                MAP_INK.stroke_width(3),
-            ))?;
-        }
-        let (hx, hy) = px(panel.hand.0, panel.hand.1);
-        root.draw(&Circle::new((hx, hy), marker, WHITE.stroke_width(3)))?;
-        // Frame, ticks every 10 (small volumes: 5) cm, labels.
+    }
+    if let Some((x0, y0, x1, y1)) = panel.table {
         root.draw(&Rectangle::new(
-            [(ox, oy), (ox + side, oy + side)],
-            INK.stroke_width(1),
+            [px(x0, y1), px(x1, y0)],
+            TABLE_INK.stroke_width(1),
         ))?;
-        for v in (0..=n).step_by(tick) {
-            let (tx, ty) = px(v as f64, 0.0);
-            root.draw(&PathElement::new(vec![(tx, ty), (tx, ty + 6)], INK))?;
-            let s = v.to_string();
-            text(
-                &root,
-                (tx - text_width(&s, 2) / 2, ty + 10),
-                &s,
-                2,
-                INK,
-                false,
-            )?;
-            let (lx, ly) = px(0.0, v as f64);
-            root.draw(&PathElement::new(vec![(lx - 6, ly), (lx, ly)], INK))?;
-            text(
-                &root,
-                (lx - 10 - text_width(&s, 2), ly - 7),
-                &s,
-                2,
-                INK,
-                false,
-            )?;
-        }
+    }
+    if let Some((x, y)) = panel.map {
+        let (x, y) = px(x, y);
+        let r = layout.marker;
+        root.draw(&PathElement::new(
+            vec![(x - r, y - r), (x + r, y + r)],
+            MAP_INK.stroke_width(3),
+        ))?;
+        root.draw(&PathElement::new(
+            vec![(x - r, y + r), (x + r, y - r)],
+            MAP_INK.stroke_width(3),
+        ))?;
+    }
+    let (hx, hy) = px(panel.hand.0, panel.hand.1);
+    root.draw(&Circle::new((hx, hy), layout.marker, WHITE.stroke_width(3)))?;
+    draw_frame(root, layout, k, panel)
+}
+
+/// Panel `k`'s frame, ticks every 10 (small volumes: 5) cm, labels and title.
+fn draw_frame(
+    root: &Area<'_>,
+    layout: &Layout,
+    k: usize,
+    panel: &Panel<'_>,
+) -> Result<(), Box<dyn StdError>> {
+    let (ox, oy) = layout.origin(k);
+    let side = layout.side;
+    let px = |x: f64, y: f64| layout.px(k, x, y);
+    root.draw(&Rectangle::new(
+        [(ox, oy), (ox + side, oy + side)],
+        INK.stroke_width(1),
+    ))?;
+    for v in (0..=layout.n).step_by(layout.tick) {
+        let (tx, ty) = px(v as f64, 0.0);
+        root.draw(&PathElement::new(vec![(tx, ty), (tx, ty + 6)], INK))?;
+        let s = v.to_string();
         text(
-            &root,
-            (
-                ox + (side - text_width(panel.x_label, 2)) / 2,
-                oy + side + 34,
-            ),
-            panel.x_label,
+            root,
+            (tx - text_width(&s, 2) / 2, ty + 10),
+            &s,
             2,
             INK,
             false,
         )?;
+        let (lx, ly) = px(0.0, v as f64);
+        root.draw(&PathElement::new(vec![(lx - 6, ly), (lx, ly)], INK))?;
         text(
-            &root,
-            (ox - 62, oy + (side + text_width(panel.y_label, 2)) / 2),
-            panel.y_label,
-            2,
-            INK,
-            true,
-        )?;
-        text(
-            &root,
-            (ox + (side - text_width(&panel.title, 2)) / 2, oy - 26),
-            &panel.title,
+            root,
+            (lx - 10 - text_width(&s, 2), ly - 7),
+            &s,
             2,
             INK,
             false,
         )?;
     }
+    text(
+        root,
+        (
+            ox + (side - text_width(panel.x_label, 2)) / 2,
+            oy + side + 34,
+        ),
+        panel.x_label,
+        2,
+        INK,
+        false,
+    )?;
+    text(
+        root,
+        (ox - 62, oy + (side + text_width(panel.y_label, 2)) / 2),
+        panel.y_label,
+        2,
+        INK,
+        true,
+    )?;
+    text(
+        root,
+        (ox + (side - text_width(&panel.title, 2)) / 2, oy - 26),
+        &panel.title,
+        2,
+        INK,
+        false,
+    )
+}
 
-    // Colour bar: log10 of the cell probability relative to the belief's peak.
-    let figure = Figure::on(root, (width as i32, height as i32));
+/// The colour bar (log10 of the cell probability relative to the belief's peak) and the
+/// legend; finishes the picture.
+fn draw_key(root: Area<'_>, layout: &Layout) -> Result<(), Box<dyn StdError>> {
+    let (top, side) = (layout.top, layout.side);
+    let figure = Figure::on(root, (layout.width as i32, layout.height as i32));
     figure.colour_bar(
-        (bar_x, top),
+        (layout.bar_x, top),
         side,
         (-DECADES, 0.0),
         DECADES as usize + 1,
         "log10 p / p max",
     )?;
-    // Legend.
     let map_label = "MAP estimate (in this slice)";
     let table_label = "table (top outline, side section)";
     figure.legend(
-        (left, top + side + 80),
+        (layout.left, top + side + 80),
         &[
             (Mark::Circle(WHITE), "true hand"),
             (Mark::Cross(MAP_INK), map_label),
             (Mark::Outline(TABLE_INK), table_label),
         ],
     )?;
-    figure.finish()?;
-    Ok(path)
+    figure.finish()
 }

@@ -31,12 +31,13 @@ use clap::Parser;
 use haptic::policy::coastal::{Coastal, InformationGainMap};
 use haptic::policy::compress::{Compress, CompressConfig, Compressor};
 use haptic::policy::control::GmmPolicy;
-use haptic::policy::gmm::{EmConfig, free_parameters};
+use haptic::policy::gmm::{BicReport, EmConfig, free_parameters};
 use haptic::policy::{BeliefFeatures, Greedy, Hybrid, Policy, SpeedLaw};
 use haptic::prelude::*;
 use haptic::sim::study::{self, Anova, Summary, mean_path_gain, risk_factors};
 use haptic::sim::table::{Episode, EpisodeConfig, Start, TableFilter, TableTask, run_episode};
 use haptic::sim::teacher::{Demonstration, Teacher};
+use indicatif::ProgressBar;
 use plotters::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -116,7 +117,17 @@ fn features(
     move |f| f.compress_with(c)
 }
 
-fn main() -> Result<(), Box<dyn StdError>> {
+/// What every phase of the study uses: the arguments, the task, and the episode settings.
+struct Setup {
+    args: Args,
+    task: TableTask,
+    config: EpisodeConfig,
+    compress: CompressConfig,
+    speed: SpeedLaw<3>,
+}
+
+/// The arguments, shrunk by `--quick`, and checked.
+fn parse_args() -> Result<Args, Box<dyn StdError>> {
     let mut args = Args::parse();
     if args.quick {
         args.uniform_runs = args.uniform_runs.min(6);
@@ -128,8 +139,13 @@ fn main() -> Result<(), Box<dyn StdError>> {
     if args.uniform_runs < 2 || args.runs < 2 {
         return Err("--uniform-runs and --runs must be at least 2 (for the variances)".into());
     }
+    Ok(args)
+}
+
+/// The arguments, the output folder, the task and the episode settings.
+fn setup() -> Result<Setup, Box<dyn StdError>> {
+    let args = parse_args()?;
     std::fs::create_dir_all(&args.out)?;
-    let started = Instant::now();
     let task = TableTask::standard();
     let config = EpisodeConfig {
         particles: args.particles,
@@ -139,42 +155,47 @@ fn main() -> Result<(), Box<dyn StdError>> {
     config.validate()?;
     let compress = CompressConfig::default();
     let speed = SpeedLaw::new(task.goal(), GAIN, MIN_STEP, MAX_STEP)?;
+    Ok(Setup {
+        args,
+        task,
+        config,
+        compress,
+        speed,
+    })
+}
 
-    // The information-gain map (eq. 3.9) over the room at 1 cm: the coastal planner's cost
-    // and the risk factor's measure.
-    let t = Instant::now();
+/// The information-gain map (eq. 3.9) over the room at 1 cm: the coastal planner's cost
+/// and the risk factor's measure.
+fn gain_map(task: &TableTask) -> Result<InformationGainMap<3>, Box<dyn StdError>> {
     // Cells are centred on whole centimetres, so that the table's and the block's faces, edges
     // and corners run through cell centres, where a touch senses them fully.
     let half = Vector3::repeat(0.005);
     let room = task.room();
     let cells = haptic::core::sensing::AxisBox::new(room.min() - half, room.max() + half)?;
-    let map = InformationGainMap::new(task.sensor(), cells, 0.01)?;
-    let map_time = t.elapsed();
+    Ok(InformationGainMap::new(task.sensor(), cells, 0.01)?)
+}
 
-    // Demonstrations: 15 synthetic teachers, `demos` searches each, from uniform starts.
-    let teachers = Teacher::panel(
-        &task,
-        &mut ChaCha8Rng::seed_from_u64(seed_of(args.seed, &[1])),
-    );
-    let n_runs = POLICIES.len() * (args.uniform_runs + 4 * args.runs);
-    let bar = progress((teachers.len() * args.demos + n_runs) as u64)?;
-    bar.set_message("demonstrations");
-    let t = Instant::now();
+/// Demonstrations: every teacher searches `demos` times, from uniform starts.
+fn demonstrate(
+    s: &Setup,
+    teachers: &[Teacher],
+    bar: &ProgressBar,
+) -> Result<Vec<Demonstration>, Box<dyn StdError>> {
     let jobs: Vec<(usize, usize)> = (0..teachers.len())
-        .flat_map(|i| (0..args.demos).map(move |j| (i, j)))
+        .flat_map(|i| (0..s.args.demos).map(move |j| (i, j)))
         .collect();
-    let demos: Vec<Demonstration> = jobs
+    let demos = jobs
         .par_iter()
         .map(|&(i, j)| -> Result<Demonstration, haptic::policy::Error> {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed_of(args.seed, &[2, i as u64, j as u64]));
-            let start = Start::uniform(&task, &mut rng);
-            let mut compressor = Compressor::new(compress)?;
+            let mut rng = ChaCha8Rng::seed_from_u64(seed_of(s.args.seed, &[2, i as u64, j as u64]));
+            let start = Start::uniform(&s.task, &mut rng);
+            let mut compressor = Compressor::new(s.compress)?;
             let mut teacher = teachers[i].clone();
             let episode = teacher.demonstrate(
-                &task,
+                &s.task,
                 &start,
                 &mut features(&mut compressor),
-                &config,
+                &s.config,
                 &mut rng,
             )?;
             bar.inc(1);
@@ -186,7 +207,11 @@ fn main() -> Result<(), Box<dyn StdError>> {
             })
         })
         .collect::<Result<_, _>>()?;
-    let demo_time = t.elapsed();
+    Ok(demos)
+}
+
+/// The tuples learned from, with how many were recorded and the stride that kept them.
+fn learning_tuples(demos: &[Demonstration]) -> (usize, usize, Vec<(Vector3, BeliefFeatures<3>)>) {
     // A demonstration is a search that found the block (as every one of the thesis's 150
     // human searches did); the teachers' searches that ran out of time are not learned from.
     let recorded: Vec<(Vector3, BeliefFeatures<3>)> = demos
@@ -196,12 +221,15 @@ fn main() -> Result<(), Box<dyn StdError>> {
         .collect();
     // Every k-th tuple, for about as many as the thesis's 20,000 (section 3.5.1).
     let stride = recorded.len().div_ceil(TUPLES).max(1);
-    let tuples: Vec<(Vector3, BeliefFeatures<3>)> =
-        recorded.iter().step_by(stride).copied().collect();
+    let tuples = recorded.iter().step_by(stride).copied().collect();
+    (recorded.len(), stride, tuples)
+}
 
-    // The GMM policy (eq. 3.7), its size chosen by BIC.
-    bar.set_message("fitting the GMM");
-    let t = Instant::now();
+/// The GMM policy (eq. 3.7), its size chosen by BIC.
+fn fit_gmm(
+    s: &Setup,
+    tuples: &[(Vector3, BeliefFeatures<3>)],
+) -> Result<(GmmPolicy<3>, BicReport), Box<dyn StdError>> {
     let em = EmConfig {
         max_iterations: 200,
         tolerance: 1e-5,
@@ -223,16 +251,127 @@ fn main() -> Result<(), Box<dyn StdError>> {
         candidates = vec![most.div_ceil(2), most];
         candidates.dedup();
     }
-    let (gmm, bic) = GmmPolicy::fit(
-        &tuples,
+    Ok(GmmPolicy::fit(
+        tuples,
         None,
         &candidates,
         &em,
-        speed,
-        &mut ChaCha8Rng::seed_from_u64(seed_of(args.seed, &[3])),
-    )?;
+        s.speed,
+        &mut ChaCha8Rng::seed_from_u64(seed_of(s.args.seed, &[3])),
+    )?)
+}
+
+/// The comparison: every policy from the same starts (uniform, then #1-#4), each built fresh
+/// for its run by `make`.
+fn compare<F>(
+    s: &Setup,
+    n_runs: usize,
+    make: &F,
+    bar: &ProgressBar,
+) -> Result<Vec<Run>, Box<dyn StdError>>
+where
+    F: Fn(usize) -> Result<Box<dyn Policy<3>>, haptic::policy::Error> + Sync,
+{
+    let mut jobs = Vec::with_capacity(n_runs);
+    for (e, _) in EXPERIMENTS.iter().enumerate() {
+        let n = if e == 0 {
+            s.args.uniform_runs
+        } else {
+            s.args.runs
+        };
+        for r in 0..n {
+            for p in 0..POLICIES.len() {
+                jobs.push((e, r, p));
+            }
+        }
+    }
+    let runs = jobs
+        .par_iter()
+        .map(|&(e, r, p)| -> Result<Run, haptic::policy::Error> {
+            let start = if e == 0 {
+                Start::uniform(
+                    &s.task,
+                    &mut ChaCha8Rng::seed_from_u64(seed_of(s.args.seed, &[4, r as u64])),
+                )
+            } else {
+                Start::experiment(&s.task, e)?
+            };
+            let mut rng =
+                ChaCha8Rng::seed_from_u64(seed_of(s.args.seed, &[5, e as u64, r as u64, p as u64]));
+            let mut policy = make(p)?;
+            let mut compressor = Compressor::new(s.compress)?;
+            let episode = run_episode(
+                &s.task,
+                &start,
+                &mut policy,
+                &mut features(&mut compressor),
+                &s.config,
+                &mut rng,
+            )?;
+            bar.inc(1);
+            Ok(Run {
+                experiment: e,
+                policy: p,
+                index: r,
+                start,
+                episode,
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    Ok(runs)
+}
+
+/// The line on the demonstrations and the tuples kept of them.
+fn print_demonstrations(
+    demos: &[Demonstration],
+    teachers: usize,
+    recorded: usize,
+    stride: usize,
+    tuples: usize,
+) {
+    let found: Vec<&Episode> = demos
+        .iter()
+        .map(|d| &d.episode)
+        .filter(|e| e.reached)
+        .collect();
+    println!(
+        "demonstrations: {} searches by {} synthetic teachers, {} reached the block (a mean \
+         path of {:.2} m); {} tuples recorded in those, every {stride} kept: {}",
+        demos.len(),
+        teachers,
+        found.len(),
+        found.iter().map(|e| e.distance).sum::<f64>() / found.len().max(1) as f64,
+        recorded,
+        tuples
+    );
+}
+
+fn main() -> Result<(), Box<dyn StdError>> {
+    let started = Instant::now();
+    let s = setup()?;
+    let t = Instant::now();
+    let map = gain_map(&s.task)?;
+    let map_time = t.elapsed();
+    let speed = s.speed;
+
+    // Demonstrations: 15 synthetic teachers, `demos` searches each, from uniform starts.
+    let teachers = Teacher::panel(
+        &s.task,
+        &mut ChaCha8Rng::seed_from_u64(seed_of(s.args.seed, &[1])),
+    );
+    let n_runs = POLICIES.len() * (s.args.uniform_runs + 4 * s.args.runs);
+    let bar = progress((teachers.len() * s.args.demos + n_runs) as u64)?;
+    bar.set_message("demonstrations");
+    let t = Instant::now();
+    let demos = demonstrate(&s, &teachers, &bar)?;
+    let demo_time = t.elapsed();
+    let (recorded, stride, tuples) = learning_tuples(&demos);
+
+    bar.set_message("fitting the GMM");
+    let t = Instant::now();
+    let (gmm, bic) = fit_gmm(&s, &tuples)?;
     let fit_time = t.elapsed();
-    gmm.gmm().save(args.out.join("gmm_policy.json"))?;
+    gmm.gmm().save(s.args.out.join("gmm_policy.json"))?;
     let entropies: Vec<f64> = tuples.iter().map(|t| t.1.entropy).collect();
     let threshold = quantile(&entropies, 0.25);
     let coastal = Coastal::new(&map, speed, LAMBDA.0, LAMBDA.1)?;
@@ -246,76 +385,21 @@ fn main() -> Result<(), Box<dyn StdError>> {
         })
     };
 
-    // The comparison: every policy from the same starts (uniform, then #1-#4).
     bar.set_message("policy searches");
     let t = Instant::now();
-    let mut jobs = Vec::with_capacity(n_runs);
-    for (e, _) in EXPERIMENTS.iter().enumerate() {
-        let n = if e == 0 { args.uniform_runs } else { args.runs };
-        for r in 0..n {
-            for p in 0..POLICIES.len() {
-                jobs.push((e, r, p));
-            }
-        }
-    }
-    let runs: Vec<Run> = jobs
-        .par_iter()
-        .map(|&(e, r, p)| -> Result<Run, haptic::policy::Error> {
-            let start = if e == 0 {
-                Start::uniform(
-                    &task,
-                    &mut ChaCha8Rng::seed_from_u64(seed_of(args.seed, &[4, r as u64])),
-                )
-            } else {
-                Start::experiment(&task, e)?
-            };
-            let mut rng =
-                ChaCha8Rng::seed_from_u64(seed_of(args.seed, &[5, e as u64, r as u64, p as u64]));
-            let mut policy = make(p)?;
-            let mut compressor = Compressor::new(compress)?;
-            let episode = run_episode(
-                &task,
-                &start,
-                &mut policy,
-                &mut features(&mut compressor),
-                &config,
-                &mut rng,
-            )?;
-            bar.inc(1);
-            Ok(Run {
-                experiment: e,
-                policy: p,
-                index: r,
-                start,
-                episode,
-            })
-        })
-        .collect::<Result<_, _>>()?;
+    let runs = compare(&s, n_runs, &make, &bar)?;
     let run_time = t.elapsed();
     bar.finish_and_clear();
 
-    let found: Vec<&Episode> = demos
-        .iter()
-        .map(|d| &d.episode)
-        .filter(|e| e.reached)
-        .collect();
-    println!(
-        "demonstrations: {} searches by {} synthetic teachers, {} reached the block (a mean \
-         path of {:.2} m); {} tuples recorded in those, every {stride} kept: {}",
-        demos.len(),
-        teachers.len(),
-        found.len(),
-        found.iter().map(|e| e.distance).sum::<f64>() / found.len().max(1) as f64,
-        recorded.len(),
-        tuples.len()
-    );
+    print_demonstrations(&demos, teachers.len(), recorded, stride, tuples.len());
+    let (args, task) = (&s.args, &s.task);
     let budget = args.max_steps as f64 * MAX_STEP;
     let results = Results::new(&runs, &demos, &map, budget)?;
-    results.print(&args, &tuples, &bic.scores, gmm.gmm().len(), threshold);
+    results.print(args, &tuples, &bic.scores, gmm.gmm().len(), threshold);
     let pictures = [
-        draw_trajectories(&args.out, &task, &runs)?,
-        draw_field(&args.out, &task, &mut gmm.clone(), &entropies)?,
-        draw_gain(&args.out, &task, &map)?,
+        draw_trajectories(&args.out, task, &runs)?,
+        draw_field(&args.out, task, &mut gmm.clone(), &entropies)?,
+        draw_gain(&args.out, task, &map)?,
     ];
     println!(
         "\ntimes: information-gain map {:.1} s, {} demonstrations {:.1} s, GMM fit {:.1} s, \
@@ -672,36 +756,10 @@ fn draw_field(
         "The learned GMM policy on the table top (believed position at the surface)",
         "arrows: the three most likely directions of the conditional mixture, coloured by weight",
     )?;
-    let step = 0.1;
     for (k, (name, u)) in levels.iter().enumerate() {
         let panel = Panel::new((left + k as i32 * (w + gap), top), w, xr, yr);
         draw_table(&f, &panel, task)?;
-        let nx = ((xr.1 - xr.0) / step) as usize;
-        let ny = ((yr.1 - yr.0) / step) as usize;
-        for j in 0..=ny {
-            for i in 0..=nx {
-                let (x, y) = (xr.0 + i as f64 * step, yr.0 + j as f64 * step);
-                let on = t.min().x <= x && x <= t.max().x && t.min().y <= y && y <= t.max().y;
-                let z = if on {
-                    t.max().z + 0.005
-                } else {
-                    t.max().z + 0.1
-                };
-                let belief = BeliefFeatures {
-                    map: Point3::new(x, y, z),
-                    entropy: *u,
-                };
-                for (dir, weight) in gmm.modes(&belief, 3)? {
-                    panel.arrow(
-                        &f,
-                        (x, y),
-                        (dir.x, dir.y),
-                        8.0 + 24.0 * weight.sqrt() * (dir.x.hypot(dir.y) / dir.norm().max(1e-12)),
-                        support::colour(weight),
-                    )?;
-                }
-            }
-        }
+        draw_field_arrows(&f, &panel, task, gmm, *u, (xr, yr))?;
         panel.frame(
             &f,
             &format!("{name} uncertainty: U = {u:.1} nats"),
@@ -724,6 +782,47 @@ fn draw_field(
     )?;
     f.finish()?;
     Ok(path)
+}
+
+/// The arrows of `draw_field` on one panel: the policy's three most likely directions at
+/// entropy `u`, every 10 cm over `(xr, yr)`, at the table top where over it.
+fn draw_field_arrows(
+    f: &Figure<'_>,
+    panel: &Panel,
+    task: &TableTask,
+    gmm: &mut GmmPolicy<3>,
+    u: f64,
+    (xr, yr): ((f64, f64), (f64, f64)),
+) -> Result<(), Box<dyn StdError>> {
+    let t = task.table();
+    let step = 0.1;
+    let nx = ((xr.1 - xr.0) / step) as usize;
+    let ny = ((yr.1 - yr.0) / step) as usize;
+    for j in 0..=ny {
+        for i in 0..=nx {
+            let (x, y) = (xr.0 + i as f64 * step, yr.0 + j as f64 * step);
+            let on = t.min().x <= x && x <= t.max().x && t.min().y <= y && y <= t.max().y;
+            let z = if on {
+                t.max().z + 0.005
+            } else {
+                t.max().z + 0.1
+            };
+            let belief = BeliefFeatures {
+                map: Point3::new(x, y, z),
+                entropy: u,
+            };
+            for (dir, weight) in gmm.modes(&belief, 3)? {
+                panel.arrow(
+                    f,
+                    (x, y),
+                    (dir.x, dir.y),
+                    8.0 + 24.0 * weight.sqrt() * (dir.x.hypot(dir.y) / dir.norm().max(1e-12)),
+                    support::colour(weight),
+                )?;
+            }
+        }
+    }
+    Ok(())
 }
 
 /// `information_gain.png`: the information-gain map of eq. 3.9 (figure 3.6), from above (the

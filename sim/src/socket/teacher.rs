@@ -647,221 +647,281 @@ impl SocketTeacher {
         touch: &Touch,
         rng: &mut dyn Rng,
     ) -> Option<Move> {
-        let map = belief.map;
-        let h = self.today;
-        let phase = self.memory.phase;
-        let s = self.memory.side;
-        // The side edge of this search's corner, and the other one.
-        let (near, far) = if s > 0.0 {
+        match self.memory.phase {
+            Phase::Approach => self.approach(lay, belief, touch, rng),
+            Phase::Climb => self.climb(touch),
+            Phase::Column => self.column(belief, touch),
+            Phase::ToCorner => self.towards_corner(touch),
+            Phase::FeelCorner => self.feel_corner(belief, touch, rng),
+            Phase::ToSocket => self.towards_socket(belief),
+            Phase::Sweep => self.sweep(belief, touch),
+            Phase::Spiral => self.spiral(),
+            Phase::Recover => self.recover(),
+            Phase::Detour => self.detour(),
+            Phase::Wander => self.wander(),
+        }
+    }
+
+    /// The side edge of this search's corner, and the other one: whether each is felt.
+    fn near_far(&self, touch: &Touch) -> (bool, bool) {
+        if self.memory.side > 0.0 {
             (touch.right, touch.left)
         } else {
             (touch.left, touch.right)
-        };
-        // Along the top edge in `y` direction `t`, keeping the edge felt.
-        let along_top = |t: f64| {
-            let dz = if touch.up { -0.15 } else { 0.6 };
-            Move::Wall(Vector2::new(t, dz), 1.0)
-        };
-        match phase {
-            Phase::Approach => {
-                if touch.contact {
-                    let mut next = self.memory.resume.take().unwrap_or(self.on_contact());
-                    let m = &mut self.memory;
-                    if m.steps > 1 && m.total > m.steps && rng.random::<f64>() < h.distrust {
-                        // Back on the wall after losing it: not trusting the belief any more,
-                        // localise again at a top corner.
-                        m.corners = 0;
-                        next = Phase::ToCorner;
-                    }
-                    if next == Phase::ToCorner && m.corners == 0 && map.y.abs() > 0.05 {
-                        // The nearer top corner by the belief, when it tells.
-                        m.side = map.y.signum();
-                    }
-                    m.enter(next);
-                    return None;
-                }
-                // Where the belief is beside or above the wall, first get in front of it.
-                let m = 0.03;
-                let target = Vector2::new(
-                    map.y.clamp(lay.y.0 + m, lay.y.1 - m),
-                    map.z.clamp(lay.z.0 + m, lay.z.1 - m),
-                );
-                let aside = target - map.coords.yz();
-                if aside.norm() > 0.005 {
-                    let back = if map.x > lay.face - 0.012 { -1.0 } else { 0.0 };
-                    let a = unit2(aside);
-                    return Some(Move::Air(Vector3::new(back, a.x, a.y)));
-                }
-                Some(Move::Air(Vector3::x()))
-            }
-            Phase::Climb => {
-                let m = &mut self.memory;
-                if touch.up {
-                    let next = match m.plan {
-                        Plan::TopColumn => Phase::Column,
-                        _ => Phase::ToCorner,
-                    };
-                    m.enter(next);
-                    return None;
-                }
-                if touch.left || touch.right {
-                    // At a side edge: its top corner is the nearer one.
-                    m.side = if touch.right { 1.0 } else { -1.0 };
-                    m.enter(Phase::ToCorner);
-                    return None;
-                }
-                if m.steps > 80 {
-                    m.enter(Phase::ToSocket);
-                    return None;
-                }
-                Some(Move::Wall(Vector2::new(0.0, 1.0), 1.0))
-            }
-            Phase::Column => {
-                let m = &mut self.memory;
-                if map.y.abs() <= 0.03 || m.steps > 40 {
-                    m.enter(Phase::ToSocket);
-                    return None;
-                }
-                Some(along_top(-map.y.signum()))
-            }
-            Phase::ToCorner => {
-                let m = &mut self.memory;
-                if far && !near {
-                    // The other side's edge: its corner is nearer.
-                    m.side = -s;
-                    return None;
-                }
-                if touch.up && near {
-                    m.corners += 1;
-                    m.enter(Phase::FeelCorner);
-                    return None;
-                }
-                if m.steps > 150 {
-                    // Lost along the edges: turn round.
-                    m.side = -s;
-                    m.steps = 0;
-                }
-                let s = m.side;
-                Some(if touch.up {
-                    along_top(s)
-                } else if near {
-                    Move::Wall(Vector2::new(-0.15 * s, 1.0), 1.0)
-                } else {
-                    Move::Wall(Vector2::new(h.lean * s, 1.0), 1.0)
-                })
-            }
-            Phase::FeelCorner => {
-                if self.certain(belief.entropy) || self.memory.steps > h.patience {
-                    let m = &mut self.memory;
-                    if m.corners == 1 && !m.checked && rng.random::<f64>() < h.second_corner {
-                        // Not yet trusting it: the other top corner too.
-                        m.checked = true;
-                        m.side = -s;
-                        m.enter(Phase::ToCorner);
-                    } else {
-                        m.enter(Phase::ToSocket);
-                    }
-                    return None;
-                }
-                let dy = if near { -s } else { s };
-                let dz = if touch.up { -1.0 } else { 1.0 };
-                Some(Move::Wall(Vector2::new(dy, dz), 0.4))
-            }
-            Phase::ToSocket => {
-                let m = &mut self.memory;
-                // Knowing the height from the top edge but not the side, only the height is
-                // trusted.
-                let known_y = m.side_known || m.corners > 0;
-                let known_z = m.top_known || m.corners > 0;
-                let dy = if known_y || !known_z { -map.y } else { 0.0 };
-                let d = Vector2::new(dy, -map.z);
-                if d.norm() < ARRIVE || m.steps > 150 {
-                    let next = if m.top_known && !known_y {
-                        Phase::Sweep
-                    } else {
-                        Phase::Spiral
-                    };
-                    m.enter(next);
-                    return None;
-                }
-                Some(Move::Wall(d, 1.0))
-            }
-            Phase::Sweep => {
-                let m = &mut self.memory;
-                let len = if m.leg == 0 { h.sweep } else { 2.0 * h.sweep };
-                let edge = if m.sweep_dir > 0.0 {
-                    touch.right
-                } else {
-                    touch.left
-                };
-                if m.odo >= len || edge {
-                    m.leg += 1;
-                    m.odo = 0.0;
-                    m.sweep_dir = -m.sweep_dir;
-                    if m.leg >= 2 {
-                        if m.corners == 0 {
-                            self.relocalise();
-                        } else {
-                            m.enter(Phase::Spiral);
-                        }
-                        return None;
-                    }
-                }
-                let dz = (-map.z / 0.04).clamp(-1.0, 1.0) * 0.5;
-                Some(Move::Wall(Vector2::new(m.sweep_dir, dz), 1.0))
-            }
-            Phase::Spiral => {
-                let m = &mut self.memory;
-                let reach = h.spiral_reach * (1.0 + m.misses.saturating_sub(3) as f64);
-                let mut len = h.spiral_step * (m.leg / 2 + 1) as f64;
-                if m.odo >= len {
-                    m.leg += 1;
-                    m.odo = 0.0;
-                    len = h.spiral_step * (m.leg / 2 + 1) as f64;
-                }
-                if len > 2.0 * reach {
-                    self.relocalise();
-                    return None;
-                }
-                let d = match m.leg % 4 {
-                    0 => Vector2::new(1.0, 0.0),
-                    1 => Vector2::new(0.0, m.hand),
-                    2 => Vector2::new(-1.0, 0.0),
-                    _ => Vector2::new(0.0, -m.hand),
-                };
-                Some(Move::Wall(d, 1.0))
-            }
-            Phase::Recover => {
-                let m = &mut self.memory;
-                if m.steps <= BACK_STEPS {
-                    return Some(Move::Air(m.heading));
-                }
-                m.careful = CAREFUL_STEPS;
-                m.enter(Phase::Approach);
-                None
-            }
-            Phase::Detour => {
-                let m = &mut self.memory;
-                if m.steps <= 2 {
-                    return Some(Move::Air(-Vector3::x()));
-                }
-                if m.steps > m.length {
-                    m.enter(Phase::Approach);
-                    return None;
-                }
-                Some(Move::Air(m.heading))
-            }
-            Phase::Wander => {
-                let m = &mut self.memory;
-                if m.steps > m.length {
-                    let next = m.resume.take().unwrap_or(Phase::ToSocket);
-                    m.enter(next);
-                    return None;
-                }
-                Some(Move::Wall(m.heading.yz(), 1.0))
-            }
         }
     }
+
+    /// Approach: through the air to the wall, in front of it; on contact, the route's first
+    /// phase on the wall.
+    fn approach(
+        &mut self,
+        lay: &Layout,
+        belief: &BeliefFeatures<3>,
+        touch: &Touch,
+        rng: &mut dyn Rng,
+    ) -> Option<Move> {
+        let map = belief.map;
+        let h = self.today;
+        if touch.contact {
+            let mut next = self.memory.resume.take().unwrap_or(self.on_contact());
+            let m = &mut self.memory;
+            if m.steps > 1 && m.total > m.steps && rng.random::<f64>() < h.distrust {
+                // Back on the wall after losing it: not trusting the belief any more,
+                // localise again at a top corner.
+                m.corners = 0;
+                next = Phase::ToCorner;
+            }
+            if next == Phase::ToCorner && m.corners == 0 && map.y.abs() > 0.05 {
+                // The nearer top corner by the belief, when it tells.
+                m.side = map.y.signum();
+            }
+            m.enter(next);
+            return None;
+        }
+        // Where the belief is beside or above the wall, first get in front of it.
+        let m = 0.03;
+        let target = Vector2::new(
+            map.y.clamp(lay.y.0 + m, lay.y.1 - m),
+            map.z.clamp(lay.z.0 + m, lay.z.1 - m),
+        );
+        let aside = target - map.coords.yz();
+        if aside.norm() > 0.005 {
+            let back = if map.x > lay.face - 0.012 { -1.0 } else { 0.0 };
+            let a = unit2(aside);
+            return Some(Move::Air(Vector3::new(back, a.x, a.y)));
+        }
+        Some(Move::Air(Vector3::x()))
+    }
+
+    /// Climb: up the wall until the top edge (or a side edge) is felt.
+    fn climb(&mut self, touch: &Touch) -> Option<Move> {
+        let m = &mut self.memory;
+        if touch.up {
+            let next = match m.plan {
+                Plan::TopColumn => Phase::Column,
+                _ => Phase::ToCorner,
+            };
+            m.enter(next);
+            return None;
+        }
+        if touch.left || touch.right {
+            // At a side edge: its top corner is the nearer one.
+            m.side = if touch.right { 1.0 } else { -1.0 };
+            m.enter(Phase::ToCorner);
+            return None;
+        }
+        if m.steps > 80 {
+            m.enter(Phase::ToSocket);
+            return None;
+        }
+        Some(Move::Wall(Vector2::new(0.0, 1.0), 1.0))
+    }
+
+    /// Column: along the top edge to the believed socket's column.
+    fn column(&mut self, belief: &BeliefFeatures<3>, touch: &Touch) -> Option<Move> {
+        let map = belief.map;
+        let m = &mut self.memory;
+        if map.y.abs() <= 0.03 || m.steps > 40 {
+            m.enter(Phase::ToSocket);
+            return None;
+        }
+        Some(along_top(touch, -map.y.signum()))
+    }
+
+    /// To corner: to this search's top corner, along the top or the side edge once felt.
+    fn towards_corner(&mut self, touch: &Touch) -> Option<Move> {
+        let h = self.today;
+        let s = self.memory.side;
+        let (near, far) = self.near_far(touch);
+        let m = &mut self.memory;
+        if far && !near {
+            // The other side's edge: its corner is nearer.
+            m.side = -s;
+            return None;
+        }
+        if touch.up && near {
+            m.corners += 1;
+            m.enter(Phase::FeelCorner);
+            return None;
+        }
+        if m.steps > 150 {
+            // Lost along the edges: turn round.
+            m.side = -s;
+            m.steps = 0;
+        }
+        let s = m.side;
+        Some(if touch.up {
+            along_top(touch, s)
+        } else if near {
+            Move::Wall(Vector2::new(-0.15 * s, 1.0), 1.0)
+        } else {
+            Move::Wall(Vector2::new(h.lean * s, 1.0), 1.0)
+        })
+    }
+
+    /// Feel corner: small moves into the corner until certain (or out of patience); then to
+    /// the socket, or (poor teachers, sometimes) to the other top corner first.
+    fn feel_corner(
+        &mut self,
+        belief: &BeliefFeatures<3>,
+        touch: &Touch,
+        rng: &mut dyn Rng,
+    ) -> Option<Move> {
+        let h = self.today;
+        let s = self.memory.side;
+        let (near, _) = self.near_far(touch);
+        if self.certain(belief.entropy) || self.memory.steps > h.patience {
+            let m = &mut self.memory;
+            if m.corners == 1 && !m.checked && rng.random::<f64>() < h.second_corner {
+                // Not yet trusting it: the other top corner too.
+                m.checked = true;
+                m.side = -s;
+                m.enter(Phase::ToCorner);
+            } else {
+                m.enter(Phase::ToSocket);
+            }
+            return None;
+        }
+        let dy = if near { -s } else { s };
+        let dz = if touch.up { -1.0 } else { 1.0 };
+        Some(Move::Wall(Vector2::new(dy, dz), 0.4))
+    }
+
+    /// To socket: along the wall to the believed socket, trusting only what has been felt;
+    /// on arrival without finding it, a sweep or a spiral.
+    fn towards_socket(&mut self, belief: &BeliefFeatures<3>) -> Option<Move> {
+        let map = belief.map;
+        let m = &mut self.memory;
+        // Knowing the height from the top edge but not the side, only the height is
+        // trusted.
+        let known_y = m.side_known || m.corners > 0;
+        let known_z = m.top_known || m.corners > 0;
+        let dy = if known_y || !known_z { -map.y } else { 0.0 };
+        let d = Vector2::new(dy, -map.z);
+        if d.norm() < ARRIVE || m.steps > 150 {
+            let next = if m.top_known && !known_y {
+                Phase::Sweep
+            } else {
+                Phase::Spiral
+            };
+            m.enter(next);
+            return None;
+        }
+        Some(Move::Wall(d, 1.0))
+    }
+
+    /// Sweep: to and fro along the socket's height; after two legs, localise again or spiral.
+    fn sweep(&mut self, belief: &BeliefFeatures<3>, touch: &Touch) -> Option<Move> {
+        let map = belief.map;
+        let h = self.today;
+        let m = &mut self.memory;
+        let len = if m.leg == 0 { h.sweep } else { 2.0 * h.sweep };
+        let edge = if m.sweep_dir > 0.0 {
+            touch.right
+        } else {
+            touch.left
+        };
+        if m.odo >= len || edge {
+            m.leg += 1;
+            m.odo = 0.0;
+            m.sweep_dir = -m.sweep_dir;
+            if m.leg >= 2 {
+                if m.corners == 0 {
+                    self.relocalise();
+                } else {
+                    m.enter(Phase::Spiral);
+                }
+                return None;
+            }
+        }
+        let dz = (-map.z / 0.04).clamp(-1.0, 1.0) * 0.5;
+        Some(Move::Wall(Vector2::new(m.sweep_dir, dz), 1.0))
+    }
+
+    /// Spiral: a square spiral on the wall; once wider than its reach, localise again.
+    fn spiral(&mut self) -> Option<Move> {
+        let h = self.today;
+        let m = &mut self.memory;
+        let reach = h.spiral_reach * (1.0 + m.misses.saturating_sub(3) as f64);
+        let mut len = h.spiral_step * (m.leg / 2 + 1) as f64;
+        if m.odo >= len {
+            m.leg += 1;
+            m.odo = 0.0;
+            len = h.spiral_step * (m.leg / 2 + 1) as f64;
+        }
+        if len > 2.0 * reach {
+            self.relocalise();
+            return None;
+        }
+        let d = match m.leg % 4 {
+            0 => Vector2::new(1.0, 0.0),
+            1 => Vector2::new(0.0, m.hand),
+            2 => Vector2::new(-1.0, 0.0),
+            _ => Vector2::new(0.0, -m.hand),
+        };
+        Some(Move::Wall(d, 1.0))
+    }
+
+    /// Recover: back off the wall for a few steps, then approach it again, carefully.
+    fn recover(&mut self) -> Option<Move> {
+        let m = &mut self.memory;
+        if m.steps <= BACK_STEPS {
+            return Some(Move::Air(m.heading));
+        }
+        m.careful = CAREFUL_STEPS;
+        m.enter(Phase::Approach);
+        None
+    }
+
+    /// Detour: off the wall, along the committed heading, then approach again.
+    fn detour(&mut self) -> Option<Move> {
+        let m = &mut self.memory;
+        if m.steps <= 2 {
+            return Some(Move::Air(-Vector3::x()));
+        }
+        if m.steps > m.length {
+            m.enter(Phase::Approach);
+            return None;
+        }
+        Some(Move::Air(m.heading))
+    }
+
+    /// Wander: on the wall along the committed heading, then back to the phase it left.
+    fn wander(&mut self) -> Option<Move> {
+        let m = &mut self.memory;
+        if m.steps > m.length {
+            let next = m.resume.take().unwrap_or(Phase::ToSocket);
+            m.enter(next);
+            return None;
+        }
+        Some(Move::Wall(m.heading.yz(), 1.0))
+    }
+}
+
+/// Along the top edge in `y` direction `t`, keeping the edge felt.
+fn along_top(touch: &Touch, t: f64) -> Move {
+    let dz = if touch.up { -0.15 } else { 0.6 };
+    Move::Wall(Vector2::new(t, dz), 1.0)
 }
 
 #[cfg(test)]
