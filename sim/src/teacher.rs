@@ -407,13 +407,16 @@ impl Teacher {
         sensed: &FeatureVector,
         rng: &mut dyn Rng,
     ) -> Option<Vector3> {
-        let map = belief.map;
-        let top = self.table.max().z;
-        let contact = sensed[3] < 0.5;
-        let edge_felt = sensed[1] > 0.3;
-        let corner_felt = sensed[0] > 0.3;
-        let down = Vector3::new(0.0, 0.0, -self.press);
-        let centre = Point3::from((self.table.min().coords + self.table.max().coords) * 0.5);
+        let f = Felt {
+            map: belief.map,
+            top: self.table.max().z,
+            contact: sensed[3] < 0.5,
+            edge: sensed[1] > 0.3,
+            corner: sensed[0] > 0.3,
+            down: Vector3::new(0.0, 0.0, -self.press),
+            centre: Point3::from((self.table.min().coords + self.table.max().coords) * 0.5),
+        };
+        let (map, top, contact) = (f.map, f.top, f.contact);
         if contact
             && map.z < top - 0.005
             && !self.over_table(&map, 0.0)
@@ -424,164 +427,220 @@ impl Teacher {
             return None;
         }
         match self.memory.phase {
-            Phase::Approach => {
-                if contact {
-                    if map.z < top - 0.005 && !self.over_table(&map, 0.0) {
-                        // Against a side: up it, pressing towards the table.
-                        let inward = unit(Vector3::new(centre.x - map.x, centre.y - map.y, 0.0));
-                        return Some(inward * 0.5 + Vector3::z());
-                    }
-                    // The nearest edge, or now and then its neighbour.
-                    let nearest = self.nearest_edge(&map);
-                    self.memory.edge = match rng.random::<f64>() {
-                        u if u < 0.7 => nearest,
-                        u if u < 0.85 => (nearest + 1) % 4,
-                        _ => (nearest + 3) % 4,
-                    };
-                    self.enter(match self.style {
-                        Style::RiskProne => Phase::ToGoal,
-                        _ => Phase::SeekEdge,
-                    });
-                    return None;
-                }
-                if self.memory.air > 40 && self.style != Style::RiskProne {
-                    // Lost: long in the air without touching the table. Up, towards where the
-                    // table should be, then come down again.
-                    let inward = unit(Vector3::new(centre.x - map.x, centre.y - map.y, 0.0));
-                    self.memory.wander = inward * 0.3 + Vector3::z();
-                    self.memory.wander_left = 15;
-                    self.memory.resume = Phase::Approach;
-                    self.enter(Phase::Wander);
-                    return None;
-                }
-                if self.memory.steps == 1 || self.memory.steps.is_multiple_of(20) {
-                    // A blind searcher commits to a heading instead of chasing every change of
-                    // its belief: towards the table top (or the goal), coming down.
-                    let target = match self.style {
-                        Style::RiskProne => self.goal,
-                        _ => {
-                            let (lo, hi) = (self.table.min(), self.table.max());
-                            let inset = 0.1;
-                            Point3::new(
-                                map.x.clamp(lo.x + inset, hi.x - inset),
-                                map.y.clamp(lo.y + inset, hi.y - inset),
-                                top,
-                            )
-                        }
-                    };
-                    self.memory.wander = unit(target - map);
-                }
-                let mut d = self.memory.wander;
-                let flat = d.xy().norm();
-                if !self.over_table(&map, 0.0) && map.z < top - 0.005 {
-                    // Below the top's height beside the table: rise while closing in.
-                    d.z = 0.5 * flat.max(0.1);
-                } else {
-                    // Forwards and down: the table is in front and below.
-                    d.z = d.z.min(-0.5 * flat).min(-0.2);
-                }
-                Some(d)
-            }
-            Phase::SeekEdge => {
-                if self.memory.air > 3 {
-                    self.enter(Phase::Approach);
-                    return None;
-                }
-                if edge_felt || corner_felt {
-                    self.memory.edge = self.nearest_edge(&map);
-                    self.memory.since_corner = 0;
-                    self.enter(Phase::FollowEdge);
-                    return None;
-                }
-                if self.memory.steps > 80 {
-                    self.memory.edge = (self.memory.edge + 1) % 4;
-                    self.memory.steps = 0;
-                }
-                let (_, n) = self.edge_frame(self.memory.edge);
-                Some(if contact {
-                    n + down
-                } else {
-                    -n * 0.7 + Vector3::z() * 0.1
-                })
-            }
-            Phase::FollowEdge => {
-                if self.memory.air > 6 {
-                    self.enter(Phase::Approach);
-                    return None;
-                }
-                let edge = self.memory.edge;
-                let turn = (corner_felt && self.memory.since_corner > 5)
-                    || self.past_end(edge, &map) > 0.03
-                    || self.memory.steps > 250;
-                if turn {
-                    // A corner felt, or the end of the edge passed (by the belief): a corner.
-                    if corner_felt || self.past_end(edge, &map) > 0.03 {
-                        self.memory.corners += 1;
-                        self.memory.since_corner = 0;
-                    }
-                    self.memory.edge = self.next_edge(edge);
-                    self.memory.steps = 0;
-                }
-                if self.done_localising(belief.entropy) {
-                    let (t, _) = self.edge_frame(self.memory.edge);
-                    let to_goal = self.goal - map;
-                    let ahead = to_goal.x * t.x + to_goal.y * t.y;
-                    if !self.edge_route || ahead < 0.05 {
-                        self.enter(Phase::ToGoal);
-                        return None;
-                    }
-                }
-                let (t, n) = self.edge_frame(self.memory.edge);
-                // Feel along the edge: drift out over it while it is felt, back onto the top
-                // (at the top's height, without pressing) when the hand is just past it.
-                // Back towards the top's height when just past the edge.
-                let level = if map.z > top + 0.001 { -0.05 } else { 0.1 };
-                Some(if !contact {
-                    t * 0.3 - n * 0.7 + Vector3::z() * level
-                } else if edge_felt || corner_felt {
-                    t + n * 0.15
-                } else {
-                    t * 0.5 + n * 0.5 + down
-                })
-            }
-            Phase::ToGoal => {
-                let d = self.goal - map;
-                let flat = Vector3::new(d.x, d.y, 0.0);
-                if flat.norm() < 0.02 || self.memory.steps > 250 {
-                    // The block is not where the belief puts it: localise again, on a corner.
-                    self.memory.misses += 1;
-                    self.memory.corners = 0;
-                    self.memory.edge = self.nearest_edge(&map);
-                    self.enter(Phase::SeekEdge);
-                    return None;
-                }
-                if self.style != Style::RiskProne
-                    && self.memory.air > 4
-                    && self.over_table(&map, 0.0)
-                {
-                    self.enter(Phase::Approach);
-                    return None;
-                }
-                if contact || map.z <= top + 0.01 {
-                    Some(unit(flat) + down)
-                } else {
-                    // Still in the air: towards the goal, coming down on the way.
-                    let mut h = d;
-                    h.z = h.z.min(-0.5 * flat.norm());
-                    Some(h)
-                }
-            }
-            Phase::Wander => {
-                if self.memory.wander_left == 0 {
-                    let resume = self.memory.resume;
-                    self.enter(resume);
-                    return None;
-                }
-                self.memory.wander_left -= 1;
-                Some(self.memory.wander + down)
-            }
+            Phase::Approach => self.approach(&f, rng),
+            Phase::SeekEdge => self.seek_edge(&f),
+            Phase::FollowEdge => self.follow_edge(&f, belief.entropy),
+            Phase::ToGoal => self.head_for_goal(&f),
+            Phase::Wander => self.wander(&f),
         }
     }
+
+    /// Coming down onto the table, or up a side of it.
+    fn approach(&mut self, f: &Felt, rng: &mut dyn Rng) -> Option<Vector3> {
+        let Felt {
+            map,
+            top,
+            contact,
+            centre,
+            ..
+        } = *f;
+        if contact {
+            if map.z < top - 0.005 && !self.over_table(&map, 0.0) {
+                // Against a side: up it, pressing towards the table.
+                let inward = unit(Vector3::new(centre.x - map.x, centre.y - map.y, 0.0));
+                return Some(inward * 0.5 + Vector3::z());
+            }
+            // The nearest edge, or now and then its neighbour.
+            let nearest = self.nearest_edge(&map);
+            self.memory.edge = match rng.random::<f64>() {
+                u if u < 0.7 => nearest,
+                u if u < 0.85 => (nearest + 1) % 4,
+                _ => (nearest + 3) % 4,
+            };
+            self.enter(match self.style {
+                Style::RiskProne => Phase::ToGoal,
+                _ => Phase::SeekEdge,
+            });
+            return None;
+        }
+        if self.memory.air > 40 && self.style != Style::RiskProne {
+            // Lost: long in the air without touching the table. Up, towards where the
+            // table should be, then come down again.
+            let inward = unit(Vector3::new(centre.x - map.x, centre.y - map.y, 0.0));
+            self.memory.wander = inward * 0.3 + Vector3::z();
+            self.memory.wander_left = 15;
+            self.memory.resume = Phase::Approach;
+            self.enter(Phase::Wander);
+            return None;
+        }
+        if self.memory.steps == 1 || self.memory.steps.is_multiple_of(20) {
+            // A blind searcher commits to a heading instead of chasing every change of
+            // its belief: towards the table top (or the goal), coming down.
+            let target = match self.style {
+                Style::RiskProne => self.goal,
+                _ => {
+                    let (lo, hi) = (self.table.min(), self.table.max());
+                    let inset = 0.1;
+                    Point3::new(
+                        map.x.clamp(lo.x + inset, hi.x - inset),
+                        map.y.clamp(lo.y + inset, hi.y - inset),
+                        top,
+                    )
+                }
+            };
+            self.memory.wander = unit(target - map);
+        }
+        let mut d = self.memory.wander;
+        let flat = d.xy().norm();
+        if !self.over_table(&map, 0.0) && map.z < top - 0.005 {
+            // Below the top's height beside the table: rise while closing in.
+            d.z = 0.5 * flat.max(0.1);
+        } else {
+            // Forwards and down: the table is in front and below.
+            d.z = d.z.min(-0.5 * flat).min(-0.2);
+        }
+        Some(d)
+    }
+
+    /// Sliding on the top towards an edge.
+    fn seek_edge(&mut self, f: &Felt) -> Option<Vector3> {
+        let Felt {
+            map,
+            contact,
+            edge: edge_felt,
+            corner: corner_felt,
+            down,
+            ..
+        } = *f;
+        if self.memory.air > 3 {
+            self.enter(Phase::Approach);
+            return None;
+        }
+        if edge_felt || corner_felt {
+            self.memory.edge = self.nearest_edge(&map);
+            self.memory.since_corner = 0;
+            self.enter(Phase::FollowEdge);
+            return None;
+        }
+        if self.memory.steps > 80 {
+            self.memory.edge = (self.memory.edge + 1) % 4;
+            self.memory.steps = 0;
+        }
+        let (_, n) = self.edge_frame(self.memory.edge);
+        Some(if contact {
+            n + down
+        } else {
+            -n * 0.7 + Vector3::z() * 0.1
+        })
+    }
+
+    /// Feeling along an edge, turning at its corners.
+    fn follow_edge(&mut self, f: &Felt, entropy: f64) -> Option<Vector3> {
+        let Felt {
+            map,
+            top,
+            contact,
+            edge: edge_felt,
+            corner: corner_felt,
+            down,
+            ..
+        } = *f;
+        if self.memory.air > 6 {
+            self.enter(Phase::Approach);
+            return None;
+        }
+        let edge = self.memory.edge;
+        let turn = (corner_felt && self.memory.since_corner > 5)
+            || self.past_end(edge, &map) > 0.03
+            || self.memory.steps > 250;
+        if turn {
+            // A corner felt, or the end of the edge passed (by the belief): a corner.
+            if corner_felt || self.past_end(edge, &map) > 0.03 {
+                self.memory.corners += 1;
+                self.memory.since_corner = 0;
+            }
+            self.memory.edge = self.next_edge(edge);
+            self.memory.steps = 0;
+        }
+        if self.done_localising(entropy) {
+            let (t, _) = self.edge_frame(self.memory.edge);
+            let to_goal = self.goal - map;
+            let ahead = to_goal.x * t.x + to_goal.y * t.y;
+            if !self.edge_route || ahead < 0.05 {
+                self.enter(Phase::ToGoal);
+                return None;
+            }
+        }
+        let (t, n) = self.edge_frame(self.memory.edge);
+        // Feel along the edge: drift out over it while it is felt, back onto the top
+        // (at the top's height, without pressing) when the hand is just past it.
+        // Back towards the top's height when just past the edge.
+        let level = if map.z > top + 0.001 { -0.05 } else { 0.1 };
+        Some(if !contact {
+            t * 0.3 - n * 0.7 + Vector3::z() * level
+        } else if edge_felt || corner_felt {
+            t + n * 0.15
+        } else {
+            t * 0.5 + n * 0.5 + down
+        })
+    }
+
+    /// Heading for the goal once localised.
+    fn head_for_goal(&mut self, f: &Felt) -> Option<Vector3> {
+        let Felt {
+            map,
+            top,
+            contact,
+            down,
+            ..
+        } = *f;
+        let d = self.goal - map;
+        let flat = Vector3::new(d.x, d.y, 0.0);
+        if flat.norm() < 0.02 || self.memory.steps > 250 {
+            // The block is not where the belief puts it: localise again, on a corner.
+            self.memory.misses += 1;
+            self.memory.corners = 0;
+            self.memory.edge = self.nearest_edge(&map);
+            self.enter(Phase::SeekEdge);
+            return None;
+        }
+        if self.style != Style::RiskProne && self.memory.air > 4 && self.over_table(&map, 0.0) {
+            self.enter(Phase::Approach);
+            return None;
+        }
+        if contact || map.z <= top + 0.01 {
+            Some(unit(flat) + down)
+        } else {
+            // Still in the air: towards the goal, coming down on the way.
+            let mut h = d;
+            h.z = h.z.min(-0.5 * flat.norm());
+            Some(h)
+        }
+    }
+
+    /// Wandering off after being lost.
+    fn wander(&mut self, f: &Felt) -> Option<Vector3> {
+        let Felt { down, .. } = *f;
+        if self.memory.wander_left == 0 {
+            let resume = self.memory.resume;
+            self.enter(resume);
+            return None;
+        }
+        self.memory.wander_left -= 1;
+        Some(self.memory.wander + down)
+    }
+}
+
+/// What the hand feels and believes at a step, for the phases of `Teacher::heading`.
+#[derive(Clone, Copy)]
+struct Felt {
+    map: Point3,
+    top: f64,
+    contact: bool,
+    edge: bool,
+    corner: bool,
+    down: Vector3,
+    centre: Point3,
 }
 
 /// Records `per_teacher` searches by each teacher, each from a uniform start
