@@ -6,18 +6,10 @@ use super::qem::{q_em, rescale_unit, td_errors};
 use super::{invalid, param};
 use crate::error::{Error, Result};
 use crate::gmm::{Conditioner, EmConfig, Gmm, Samples};
+use haptic_core::logspace::log_sum_exp;
 
 /// `ln(2 pi)`.
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
-
-/// `ln sum_k exp(v_k)` (`-inf` for no value or all `-inf`).
-fn log_sum_exp(v: &[f64]) -> f64 {
-    let m = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    if !m.is_finite() {
-        return m;
-    }
-    m + v.iter().map(|x| (x - m).exp()).sum::<f64>().ln()
-}
 
 /// The conditional density of the action given the belief of a mixture over `(u, b)`
 /// (eq. 3.10): `ln pi(u | b) = ln sum_k pi_k|b N(u; mu_k|b, Sigma_k|b)`, from a

@@ -2,6 +2,8 @@
 //! Mahalanobis distances (shared with the critic), and log-sum-exp.
 
 use crate::error::{Error, Result};
+/// The library's one log-sum-exp, for the mixture's densities.
+pub(super) use haptic_core::logspace::log_sum_exp;
 
 /// The inverse Cholesky factor of component `c`'s covariance (row-major `d x d`) into `linv`,
 /// and its log-determinant; a covariance that is not positive definite is
@@ -68,13 +70,4 @@ pub(crate) fn mahalanobis(linv: &[f64], d: usize, v: &[f64]) -> f64 {
         s += y * y;
     }
     s
-}
-
-/// Natural log of the sum of the exponentials, `-inf` for none (or all `-inf`).
-pub(super) fn log_sum_exp(v: &[f64]) -> f64 {
-    let m = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    if !m.is_finite() {
-        return m;
-    }
-    m + v.iter().map(|x| (x - m).exp()).sum::<f64>().ln()
 }
