@@ -137,6 +137,20 @@ pub fn max_log_likelihood(mass: &[f64], logs: &[f64]) -> crate::Result<f64> {
     Ok(max)
 }
 
+/// Bayes' rule with a log-likelihood per cell computed ahead: copies `logs` into `scratch` and
+/// weighs `mass` by them as [`weigh_logs_in_place`] does (the slice form of a filter's
+/// `update_log_likelihood`). `logs` not as long as `mass` is `ShapeMismatch`, with `scratch`
+/// untouched.
+pub fn weigh_log_slice(
+    mass: &[f64],
+    logs: &[f64],
+    scratch: &mut [f64],
+) -> crate::Result<(f64, f64)> {
+    check_len("log-likelihood", mass.len(), logs.len())?;
+    scratch.copy_from_slice(logs);
+    weigh_logs_in_place(mass, scratch)
+}
+
 /// Whether the product `v = p * l` of a mass `p` and a likelihood `l` (both non-negative) lost
 /// precision: it is positive in exact arithmetic but below the normal range of `f64`.
 #[inline(always)]

@@ -235,6 +235,15 @@ pub(crate) fn for_each_line_in<const D: usize>(
     }
 }
 
+/// The largest value of a per-cell buffer inside `region` (0 if none is positive).
+pub(crate) fn max_in<const D: usize>(grid: Grid<D>, region: &Region<D>, values: &[f64]) -> f64 {
+    let mut max = 0.0f64;
+    grid.for_each_run_in(region, |r| {
+        max = values[r].iter().copied().fold(max, f64::max);
+    });
+    max
+}
+
 /// Zeroes the cells of `dirty` outside `keep` in a per-cell buffer.
 pub(crate) fn zero_outside<const D: usize>(
     grid: Grid<D>,

@@ -471,15 +471,7 @@ impl<const D: usize> PointMassFilter<D> {
     /// Errors as [`BayesFilter::update_log_likelihood`], and `logs` not one value per cell
     /// ([`Error::ShapeMismatch`]); the belief is then unchanged.
     pub fn update_log_likelihoods(&mut self, logs: &[f64]) -> Result<()> {
-        if logs.len() != self.mass.len() {
-            return Err(Error::ShapeMismatch {
-                what: "log-likelihood",
-                expected: self.mass.len(),
-                found: logs.len(),
-            });
-        }
-        self.scratch.copy_from_slice(logs);
-        let (z, max) = haptic_core::logspace::weigh_logs_in_place(&self.mass, &mut self.scratch)?;
+        let (z, max) = haptic_core::logspace::weigh_log_slice(&self.mass, logs, &mut self.scratch)?;
         self.commit(z, max, EvidenceSource::Measurement)
     }
 }

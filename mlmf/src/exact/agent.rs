@@ -5,7 +5,9 @@
 use haptic_core::{Cell, Error, EvidenceSource, LogLikelihood, Result, WallReadings};
 
 use super::{Exact, RESCALE, V_FLOOR, cells_of};
-use crate::memory::{Region, for_each_line_in, full_region, index_shift, intersect, shifted_box};
+use crate::memory::{
+    Region, for_each_line_in, full_region, index_shift, intersect, max_in, shifted_box,
+};
 
 /// Per-axis wall factors below this (relative to the axis's largest) are multiplied in log
 /// space: a product of two of them could otherwise underflow.
@@ -152,10 +154,7 @@ impl<const D: usize> Exact<D> {
         // `v_next` lives in the live region.
         let (g, region) = (self.grid, self.live_box.clone());
         self.work += cells_of(&region);
-        let mut max = 0.0f64;
-        g.for_each_run_in(&region, |r| {
-            max = self.v_next[r].iter().copied().fold(max, f64::max);
-        });
+        let max = max_in(g, &region, &self.v_next);
         if max > 0.0 && !(1.0 / RESCALE..=RESCALE).contains(&max) {
             let ln_max = max.ln();
             let floor = V_FLOOR.ln();

@@ -5,7 +5,7 @@ use haptic_core::{Error, EvidenceSource, Result};
 
 use super::{Exact, RESCALE, cells_of};
 use crate::memory::{
-    Region, fill_outside, intersect, shifted_box, support_region_in, zero_outside,
+    Region, fill_outside, intersect, max_in, shifted_box, support_region_in, zero_outside,
 };
 
 impl<const D: usize> Exact<D> {
@@ -87,10 +87,7 @@ impl<const D: usize> Exact<D> {
         }
         let (g, region) = (self.grid, self.live_box.clone());
         self.work += cells_of(&region);
-        let mut max = 0.0f64;
-        g.for_each_run_in(&region, |r| {
-            max = self.v[r].iter().copied().fold(max, f64::max);
-        });
+        let max = max_in(g, &region, &self.v);
         if max > 0.0 && !(1.0 / RESCALE..=RESCALE).contains(&max) {
             let v = &mut self.v;
             g.for_each_run_in(&region, |r| v[r].iter_mut().for_each(|v| *v /= max));
