@@ -11,23 +11,23 @@
 //!   16x16 box on grids of 64^2 to 1024^2 cells (a walk that stays within 8 cells of its
 //!   start, after 100 steps): the step's cost follows the live region, not the grid.
 //!
-//! Histories are seeded random walks of a simulated agent with readings drawn from the sensor
-//! model; the agent's start is known to a 24x24 region (the whole room on smaller grids).
+//! Histories are seeded random walks of a simulated agent (`haptic::sim::grid_world`'s
+//! `RandomWalk`) with readings drawn from the sensor model; the agent's start is known to a
+//! 24x24 region (the whole room on smaller grids).
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use haptic::mlmf::MeasurementMemoryFilter;
 use haptic::prelude::*;
 use std::hint::black_box;
 
-mod walk;
-use walk::Walk;
+use haptic::sim::grid_world::{self, RandomWalk};
 
-/// [`walk::back_and_forth`], which the benches expect to succeed.
+/// [`grid_world::back_and_forth`], which the benches expect to succeed.
 fn back_and_forth<const D: usize, F>(f: &mut F, sign: &mut i64, m: usize)
 where
     F: BayesFilter<D, Control = GridMove<D>, Measurement = Reading<D>>,
 {
-    walk::back_and_forth(f, sign, m).expect("step");
+    grid_world::back_and_forth(f, sign, m).expect("step");
 }
 
 fn mlmf_vs_joint(c: &mut Criterion) {
@@ -37,10 +37,11 @@ fn mlmf_vs_joint(c: &mut Criterion) {
         let grid = Grid2::new(side, side).expect("grid");
         for m in 1..=3 {
             let id = format!("N{}_M{m}", grid.len());
-            let mut sim = Walk::new(grid, m, 11).expect("walk");
+            let mut sim = RandomWalk::new(grid, m, 11).expect("walk");
             let (agent, objects) = sim.priors().expect("priors");
-            let mut mlmf = MeasurementMemoryFilter::new(agent.clone(), objects.clone(), sim.sensor)
-                .expect("mlmf");
+            let mut mlmf =
+                MeasurementMemoryFilter::new(agent.clone(), objects.clone(), sim.sensor())
+                    .expect("mlmf");
             sim.drive(&mut mlmf, 20).expect("history");
             let mut sign = 1;
             g.bench_function(BenchmarkId::new("mlmf", &id), |b| {
@@ -53,8 +54,8 @@ fn mlmf_vs_joint(c: &mut Criterion) {
                 })
             });
             if JointHistogram::<2>::required_cells(grid.len(), m) <= 20_000_000 {
-                let mut sim = Walk::new(grid, m, 11).expect("walk");
-                let mut joint = JointHistogram::new(agent, objects, sim.sensor).expect("joint");
+                let mut sim = RandomWalk::new(grid, m, 11).expect("walk");
+                let mut joint = JointHistogram::new(agent, objects, sim.sensor()).expect("joint");
                 sim.drive(&mut joint, 20).expect("history");
                 g.bench_function(BenchmarkId::new("joint", &id), |b| {
                     b.iter(|| {
@@ -73,9 +74,9 @@ fn scaling<const D: usize>(c: &mut Criterion, name: &str, grid: Grid<D>, ms: &[u
     g.sample_size(20);
     for &m in ms {
         for history in [10usize, 100, 1000] {
-            let mut sim = Walk::new(grid, m, 5).expect("walk");
+            let mut sim = RandomWalk::new(grid, m, 5).expect("walk");
             let (agent, objects) = sim.priors().expect("priors");
-            let mut f = MeasurementMemoryFilter::new(agent, objects, sim.sensor).expect("mlmf");
+            let mut f = MeasurementMemoryFilter::new(agent, objects, sim.sensor()).expect("mlmf");
             sim.drive(&mut f, history).expect("history");
             let id = format!("M{m}_K{history}");
             let mut sign = 1;
@@ -109,9 +110,9 @@ fn mlmf_grid_size(c: &mut Criterion) {
     let m = 4;
     for side in [64usize, 256, 1024] {
         let grid = Grid2::new(side, side).expect("grid");
-        let mut sim = Walk::centred(grid, m, 16, 8, 5).expect("walk");
+        let mut sim = RandomWalk::centred(grid, m, 16, 8, 5).expect("walk");
         let (agent, objects) = sim.priors().expect("priors");
-        let mut f = MeasurementMemoryFilter::new(agent, objects, sim.sensor).expect("mlmf");
+        let mut f = MeasurementMemoryFilter::new(agent, objects, sim.sensor()).expect("mlmf");
         sim.drive(&mut f, 100).expect("history");
         g.bench_function(BenchmarkId::new("step", format!("{side}x{side}")), |b| {
             b.iter(|| sim.drive(&mut f, 1).expect("step"))

@@ -5,8 +5,8 @@
 //! have 3072^5 cells), the information-seeking planner of `haptic::policy`
 //! ([`InformationSeeking`]) picks the moves, and the run prints its progress, a summary
 //! (objects found, steps, entropies, time per filter step), and PNG pictures of the beliefs.
-//! The example only wires the parts together: the simulated world, the filter, the planner
-//! and the pictures.
+//! The example only wires the parts together: the simulated world (`haptic::sim`'s
+//! [`GridWorld`]), the filter, the planner and the pictures.
 //!
 //! ```text
 //! cargo run --release --example search_and_map              # built-in defaults
@@ -29,9 +29,10 @@ use haptic::core::scenario::{Scenario, Step};
 use haptic::mlmf::MeasurementMemoryFilter;
 use haptic::policy::InformationSeeking;
 use haptic::prelude::*;
+use haptic::sim::grid_world::GridWorld;
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
-use rand::{Rng, RngExt, SeedableRng};
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 mod support;
@@ -93,49 +94,6 @@ enum Backend {
     Joint,
 }
 
-/// The true world the simulated agent lives in.
-struct World {
-    grid: Grid2,
-    sensor: ContactSensor,
-    agent: Cell,
-    objects: Vec<Cell>,
-}
-
-impl World {
-    /// Moves the agent by `(dx, dy)`; at a wall it stays put. Returns the measured move.
-    fn step(&mut self, dx: i64, dy: i64) -> GridMove {
-        match self.grid.offset(self.agent, [dx, dy]) {
-            Some(c) => {
-                self.agent = c;
-                GridMove::shift(dx, dy)
-            }
-            None => GridMove::shift(0, 0),
-        }
-    }
-
-    /// Samples one reading of every object and of the four walls.
-    fn sense(&self, rng: &mut impl Rng) -> Reading {
-        let mut read = |touching: bool| {
-            let p = if touching {
-                self.sensor.p_detect()
-            } else {
-                self.sensor.p_false()
-            };
-            Some(rng.random_bool(p))
-        };
-        let contacts = self
-            .objects
-            .iter()
-            .map(|&o| read(self.sensor.in_contact(self.agent, o)))
-            .collect();
-        let mut walls = WallReadings::NONE;
-        for w in Wall::all(2) {
-            walls.set(w, read(self.grid.touches(self.agent, w)));
-        }
-        Reading { contacts, walls }
-    }
-}
-
 /// Decades of probability the shared colour scale spans: `p <= 10^-DECADES` is darkest.
 const DECADES: f64 = 4.0;
 /// Markers, each with one meaning in every panel: the true agent, its path, true objects,
@@ -150,14 +108,14 @@ const MAP: Mark = Mark::Cross(RGBColor(255, 60, 60));
 /// scale, with the true positions, the most likely cells and the agent's true path so far.
 fn render(
     path: &Path,
-    world: &World,
+    world: &GridWorld<2>,
     agent: &GridMarginal,
     objects: &[GridMarginal],
     trail: &[Cell],
     step: usize,
     found: &[bool],
 ) -> Result<(), Box<dyn StdError>> {
-    let grid = world.grid;
+    let grid = world.grid();
     let (w, h) = (grid.width(), grid.height());
     let range = |n: usize| (0.0, n as f64);
     let pw = (12 * w.max(h)).clamp(200, 420) as i32;
@@ -235,7 +193,7 @@ fn centre(c: Cell) -> (f64, f64) {
 /// What every panel of a picture marks: the true world, the agent's true path (cell centres),
 /// which objects are found, the marker radius and the tick spacing.
 struct Marks<'a> {
-    world: &'a World,
+    world: &'a GridWorld<2>,
     trail: &'a [(f64, f64)],
     found: &'a [bool],
     r: i32,
@@ -253,7 +211,7 @@ fn draw_marginal(
     marks: &Marks<'_>,
 ) -> Result<(), Box<dyn StdError>> {
     let (world, r) = (marks.world, marks.r);
-    let (w, h) = (world.grid.width(), world.grid.height());
+    let (w, h) = (world.grid().width(), world.grid().height());
     let shade = |p: f64| {
         if p > 0.0 {
             (p.log10() + DECADES) / DECADES
@@ -266,7 +224,7 @@ fn draw_marginal(
     })?;
     panel.line(f, marks.trail, PATH_INK, 1)?;
     if k == 0 {
-        for (m, &o) in world.objects.iter().enumerate() {
+        for (m, &o) in world.objects().iter().enumerate() {
             panel.mark(f, centre(o), OBJECT, r)?;
             let (x, y) = panel.px(centre(o).0, centre(o).1);
             text(
@@ -279,10 +237,10 @@ fn draw_marginal(
             )?;
         }
     } else {
-        panel.mark(f, centre(world.objects[k as usize - 1]), OBJECT, r)?;
+        panel.mark(f, centre(world.objects()[k as usize - 1]), OBJECT, r)?;
     }
     panel.mark(f, centre(marginal.map_cell()), MAP, r - 1)?;
-    panel.mark(f, centre(world.agent), AGENT, r)?;
+    panel.mark(f, centre(world.agent()), AGENT, r)?;
     let name = match k {
         0 => format!("agent, H = {:.2} nats", marginal.entropy()),
         k => format!(
@@ -340,12 +298,7 @@ fn main() -> Result<(), Box<dyn StdError>> {
         })
         .collect();
     let object_priors = vec![GridMarginal::uniform(grid); args.objects];
-    let world = World {
-        grid,
-        sensor,
-        agent: start,
-        objects,
-    };
+    let world = GridWorld::new(grid, sensor, start, objects)?;
 
     let job = Job {
         args: &args,
@@ -373,7 +326,7 @@ fn main() -> Result<(), Box<dyn StdError>> {
 /// The job's world and priors, run with any SLAM filter over grid moves and readings.
 struct Job<'a> {
     args: &'a Args,
-    world: World,
+    world: GridWorld<2>,
     agent_prior: GridMarginal,
     object_priors: Vec<GridMarginal>,
 }
@@ -396,7 +349,7 @@ impl Job<'_> {
             agent_prior,
             object_priors,
         } = self;
-        let (grid, sensor) = (world.grid, world.sensor);
+        let (grid, sensor) = (world.grid(), world.sensor());
         print_header(args, &world, bytes(&filter));
 
         let mut planner = InformationSeeking::new(grid, sensor, args.objects, args.reach)?;
@@ -432,7 +385,7 @@ impl Job<'_> {
 }
 
 /// Prints the job's settings and the true world.
-fn print_header(args: &Args, world: &World, bytes: usize) {
+fn print_header(args: &Args, world: &GridWorld<2>, bytes: usize) {
     println!(
         "search_and_map: {}x{} room, {} objects, sensor radius {} (p_detect {}, p_false {}), {:?} filter ({:.2} MiB)",
         args.width,
@@ -446,9 +399,9 @@ fn print_header(args: &Args, world: &World, bytes: usize) {
     );
     println!(
         "true start {}, objects {:?}",
-        world.agent,
+        world.agent(),
         world
-            .objects
+            .objects()
             .iter()
             .map(|c| c.to_string())
             .collect::<Vec<_>>()
@@ -491,7 +444,7 @@ impl Progress {
         step: usize,
         agent: &GridMarginal,
         marginals: &[GridMarginal],
-        world: &World,
+        world: &GridWorld<2>,
         args: &Args,
         bar: &ProgressBar,
     ) -> usize {
@@ -505,7 +458,7 @@ impl Progress {
                     bar,
                     format!(
                         "step {step:4}: object {m} found at {c} (true {}, p = {:.3} within one cell)",
-                        world.objects[m],
+                        world.objects()[m],
                         mass_near(o, c)
                     ),
                 );
@@ -526,7 +479,7 @@ impl Progress {
 /// frame now and then, and (until everything is found) plan, move and sense.
 fn search<F>(
     filter: &mut F,
-    world: &mut World,
+    world: &mut GridWorld<2>,
     planner: &mut InformationSeeking,
     args: &Args,
     bar: &ProgressBar,
@@ -535,7 +488,7 @@ fn search<F>(
 where
     F: BayesFilter<2, State = Cell, Control = GridMove, Measurement = Reading> + SlamBelief<2>,
 {
-    let mut progress = Progress::new(world.agent, args.objects);
+    let mut progress = Progress::new(world.agent(), args.objects);
     // The first reading is taken where the agent stands.
     let mut reading = world.sense(rng);
     let mut mv = GridMove::shift(0, 0);
@@ -573,9 +526,9 @@ where
         let t = Instant::now();
         let planned = planner.choose_from_marginals(&agent, &marginals, &progress.found, rng)?;
         progress.plan_time += t.elapsed();
-        mv = world.step(planned.dx(), planned.dy());
-        if progress.trail.last() != Some(&world.agent) {
-            progress.trail.push(world.agent);
+        mv = world.try_move([planned.dx(), planned.dy()]);
+        if progress.trail.last() != Some(&world.agent()) {
+            progress.trail.push(world.agent());
         }
         reading = world.sense(rng);
     }
@@ -588,14 +541,14 @@ fn report(
     step: usize,
     agent: &GridMarginal,
     marginals: &[GridMarginal],
-    world: &World,
+    world: &GridWorld<2>,
     n_found: usize,
     args: &Args,
 ) {
     bar.set_message(format!(
         "agent MAP {} (true {}) H_agent {:.2} nats, found {n_found}/{}",
         agent.map_cell(),
-        world.agent,
+        world.agent(),
         agent.entropy(),
         args.objects
     ));
@@ -606,7 +559,7 @@ fn report(
             format!(
                 "step {step:4}: agent MAP {} (true {}), H_agent {:.3}, H_objects [{}], found {n_found}/{}",
                 agent.map_cell(),
-                world.agent,
+                world.agent(),
                 agent.entropy(),
                 marginals
                     .iter()
@@ -628,11 +581,13 @@ struct End<'a> {
 }
 
 /// Prints the summary of a finished search.
-fn print_summary(args: &Args, world: &World, progress: &Progress, end: &End<'_>) {
+fn print_summary(args: &Args, world: &GridWorld<2>, progress: &Progress, end: &End<'_>) {
     let (agent, steps_taken) = (end.agent, progress.steps_taken);
     let n_found = progress.found.iter().filter(|&&f| f).count();
     let correct = (0..args.objects)
-        .filter(|&m| progress.found_at[m].is_some_and(|c: Cell| c.chebyshev(world.objects[m]) <= 1))
+        .filter(|&m| {
+            progress.found_at[m].is_some_and(|c: Cell| c.chebyshev(world.objects()[m]) <= 1)
+        })
         .count();
     println!("summary:");
     println!("  steps             {steps_taken}");
@@ -643,7 +598,7 @@ fn print_summary(args: &Args, world: &World, progress: &Progress, end: &End<'_>)
     println!(
         "  agent             MAP {} (true {}), entropy {:.3} nats",
         agent.map_cell(),
-        world.agent,
+        world.agent(),
         agent.entropy()
     );
     for (m, o) in end.marginals.iter().enumerate() {
@@ -651,7 +606,7 @@ fn print_summary(args: &Args, world: &World, progress: &Progress, end: &End<'_>)
             "  {:<18}MAP {} (true {}), p(MAP) {:.3}, entropy {:.3} nats",
             format!("object {m}"),
             o.map_cell(),
-            world.objects[m],
+            world.objects()[m],
             o.at(o.map_cell()),
             o.entropy()
         );

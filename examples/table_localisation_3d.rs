@@ -36,7 +36,7 @@ use haptic::sim::table::{PointMassTableSearch, TableScene};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use plotters::prelude::*;
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 mod support;
@@ -107,11 +107,9 @@ impl Phase {
     }
 }
 
-/// One standard normal draw (Box-Muller).
+/// One standard normal draw: the first of a Box-Muller pair (the library's draw order).
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
-    let u: f64 = 1.0 - rng.random::<f64>();
-    let v: f64 = rng.random::<f64>();
-    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    haptic::policy::random::normal_pair(rng).0
 }
 
 fn main() -> Result<(), Box<dyn StdError>> {

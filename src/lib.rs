@@ -23,9 +23,9 @@ pub mod prelude {
     pub use haptic_core::replay::ScenarioStep;
     pub use haptic_core::{
         BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, Grid1, Grid2, Grid3,
-        GridFrame, GridMarginal, GridMove, Isometry2, LogLikelihood, NoiseKernel, Point, Point2,
-        Point3, Pose2, Position, Reading, SlamBelief, Vector, Vector2, Vector3, Wall, WallReadings,
-        heading, wrap_angle,
+        GridFrame, GridMap, GridMarginal, GridMove, Isometry2, LogLikelihood, MotionModel,
+        NoiseKernel, Point, Point2, Point3, Pose2, Position, Reading, SlamBelief, Vector, Vector2,
+        Vector3, Wall, WallReadings, heading, wrap_angle,
     };
     pub use haptic_histogram::{HistogramFilter, JointHistogram};
     pub use haptic_mlmf::{Correlation, MeasurementMemoryFilter, MlmfConfig};

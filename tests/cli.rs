@@ -805,3 +805,116 @@ fn a_failed_resumed_run_names_the_step_of_the_whole_run() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+// Version 3: known maps and commanded motion.
+
+fn golden_v3(name: &str) -> String {
+    data(&format!("golden-v3/{name}.json"))
+        .to_str()
+        .unwrap()
+        .to_owned()
+}
+
+/// The golden version-3 files through the binary, on the backends that take the file's map:
+/// the brute force's answers to 1e-9.
+#[test]
+fn replay_golden_v3_files() {
+    for (name, backends) in [
+        ("m01-spec", &["joint", "histogram", "mlmf", "pmf"][..]),
+        ("m02-corridor", &["joint", "histogram", "mlmf", "pmf"][..]),
+        ("m03-measured-object", &["joint"][..]),
+        ("m04-3d-commanded", &["joint"][..]),
+    ] {
+        let want: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(data(&format!("golden-v3/{name}.expected.json"))).unwrap(),
+        )
+        .unwrap();
+        for backend in backends {
+            let out = run(&["replay", "--backend", backend, &golden_v3(name)]).unwrap();
+            let got: serde_json::Value = serde_json::from_str(&out).unwrap();
+            for key in ["agent", "objects"] {
+                let d = max_diff(&flat(&[got[key].clone()]), &flat(&[want[key].clone()]));
+                assert!(d < 1e-9, "{name} {backend} {key}: {d}");
+            }
+            let e = got["log_evidence"].as_f64().unwrap() - want["log_evidence"].as_f64().unwrap();
+            assert!(e.abs() < 1e-9, "{name} {backend}: {e}");
+        }
+    }
+    for backend in ["joint", "histogram", "mlmf", "pmf"] {
+        let f = run(&[
+            "replay",
+            "--backend",
+            backend,
+            &golden_v3("m05-contradiction"),
+        ])
+        .unwrap_err();
+        assert_eq!(f.status, 1);
+        assert!(
+            f.message
+                .starts_with("steps[2]: the evidence leaves no possible hypothesis"),
+            "{backend}: {}",
+            f.message
+        );
+    }
+}
+
+/// Hostile version-3 files: one line on standard error naming the field, status 1, nothing on
+/// standard output (checked by `run_with`).
+#[test]
+fn hostile_v3_files_fail_with_one_line_naming_the_field() {
+    use serde_json::json;
+    let base: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(golden_v3("m01-spec")).unwrap()).unwrap();
+    let base_3d: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(golden_v3("m04-3d-commanded")).unwrap())
+            .unwrap();
+    type Edit = fn(&mut serde_json::Value);
+    let cases: [(&serde_json::Value, Edit, &str); 9] = [
+        (
+            &base,
+            |v| v["map"]["boxes"][0] = json!([4, 1, 6, 2]),
+            "map.boxes[0]: ",
+        ),
+        (
+            &base_3d,
+            |v| v["map"]["boxes"][1] = json!([2, 0, 2, 0]),
+            "map.boxes[1]: ",
+        ),
+        (
+            &base,
+            |v| v["map"]["boxes"][0] = json!([2, 1, 0, 3, 2, 0]),
+            "map.boxes[0]: ",
+        ),
+        (
+            &base,
+            |v| v["map"]["boxes"][0] = json!([3, 1, 2, 2]),
+            "map.boxes[0]: ",
+        ),
+        (
+            &base,
+            |v| v["agent_prior"] = json!({"box": [2, 1, 3, 2]}),
+            "agent_prior: ",
+        ),
+        (&base, |v| v["motion"] = json!("teleport"), "motion"),
+        (&base, |v| v["version"] = json!(2), "map: "),
+        (&base, |v| v["map"] = json!({"boxs": [[2, 1, 3, 2]]}), "map"),
+        (
+            &base_3d,
+            |v| v["objects"][0] = json!({"box": [1, 1, 0, 1, 1, 1]}),
+            "objects[0]: ",
+        ),
+    ];
+    for (i, (doc, edit, prefix)) in cases.into_iter().enumerate() {
+        let mut v = doc.clone();
+        edit(&mut v);
+        for backend in ["joint", "histogram", "mlmf"] {
+            let f = run_stdin(&["replay", "--backend", backend, "-"], &v.to_string()).unwrap_err();
+            assert_eq!(f.status, 1, "case {i} {backend}");
+            assert!(
+                f.message.starts_with(prefix),
+                "case {i} {backend}: {}",
+                f.message
+            );
+        }
+    }
+}

@@ -2,7 +2,7 @@
 //! streams, 3D points against a Gaussian closed form, SE(2) localisation in a known room, the
 //! per-dimension bandwidth, and bit-identical runs for any thread count.
 
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::PI;
 
 use haptic::core::{
     BayesFilter, Belief, Cell, Error, Grid2, Grid3, GridFrame, GridMarginal, Isometry2, Point2,
@@ -11,7 +11,7 @@ use haptic::core::{
 use haptic::particle::{
     ParticleConfig, ParticleFilter, PoseFilter, Scheme, heading, silverman_bandwidth, wrap_angle,
 };
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn fnv(h: &mut u64, x: u64) {
@@ -21,10 +21,9 @@ fn fnv(h: &mut u64, x: u64) {
     }
 }
 
-/// A standard normal (Box-Muller), for test data only.
+/// A standard normal (the first of a Box-Muller pair), for test data only.
 fn gauss(r: &mut ChaCha8Rng) -> f64 {
-    let (u, v) = (1.0 - r.random::<f64>(), r.random::<f64>());
-    (-2.0 * u.ln()).sqrt() * (TAU * v).cos()
+    haptic::policy::random::normal_pair(r).0
 }
 
 /// (scheme, bounded, hash of particles and weights, log evidence, entropy, MAP x, MAP y,

@@ -1,4 +1,4 @@
-//! Every rule of the scenario format (versions 1 and 2) has a test that checks the error, field
+//! Every rule of the scenario format (versions 1 to 3) has a test that checks the error, field
 //! and message.
 
 use haptic::core::scenario::{AnyScenario, Scenario};
@@ -98,16 +98,17 @@ fn missing_and_unknown_fields() {
 }
 
 #[test]
-fn version_is_one_or_two() {
-    for version in [1, 2] {
+fn version_is_one_two_or_three() {
+    for version in [1, 2, 3] {
         let mut v = value();
         v["version"] = serde_json::json!(version);
         let s = Scenario::<2>::from_json(&v.to_string()).unwrap();
-        // A 2D scenario means the same under either version and is written as version 1.
+        // A 2D scenario means the same under any version and is written as version 1 (it has
+        // no map and measured moves).
         assert_eq!(s, Scenario::<2>::from_json(GOOD).unwrap());
         assert!(s.to_json().starts_with(r#"{"version":1,"#));
     }
-    for version in [0, 3] {
+    for version in [0, 4] {
         let (path, msg) = reject(|v| v["version"] = serde_json::json!(version));
         assert_eq!(path, "version");
         assert!(
@@ -384,7 +385,7 @@ fn version_1_is_2d_only() {
     let (path, msg) = reject_3d(|v| v["version"] = serde_json::json!(1));
     assert_eq!(path, "version");
     assert!(msg.contains("2D only") && msg.contains("depth"), "{msg}");
-    for bad in [0, 3, 7] {
+    for bad in [0, 4, 7] {
         let (path, msg) = reject_3d(|v| v["version"] = serde_json::json!(bad));
         assert_eq!(path, "version");
         assert!(
@@ -719,4 +720,135 @@ fn grid_extents_in_3d() {
     });
     assert_eq!(path, "grid");
     assert!(msg.contains("more than"), "{msg}");
+}
+
+// Version 3: known maps and commanded motion.
+
+const MAP_2D: &str = r#"{
+  "version": 3,
+  "grid": {"width": 6, "height": 4},
+  "map": {"boxes": [[2, 1, 3, 2]]},
+  "motion": "commanded",
+  "agent_prior": "uniform",
+  "objects": [],
+  "sensor": {"radius": 0, "p_detect": 0.95, "p_false": 0.02},
+  "steps": [
+    {"move": [2, 0], "walls": [false, true, null, null]},
+    {"move": [0, -3], "walls": [null, null, true, false]}
+  ]
+}"#;
+
+const MAP_3D: &str = r#"{
+  "grid": {"width": 4, "height": 3, "depth": 2},
+  "map": {"boxes": [[1, 1, 0, 2, 1, 1]]},
+  "agent_prior": "uniform",
+  "objects": ["uniform"],
+  "sensor": {"radius": 0, "p_detect": 0.9, "p_false": 0.1},
+  "steps": [{"move": [1, 0, 0], "contacts": [0]}]
+}"#;
+
+/// Parses an edited version-3 document (2D or 3D); returns the error's path and message.
+fn reject_v3(base: &str, edit: impl FnOnce(&mut serde_json::Value)) -> (String, String) {
+    let mut v: serde_json::Value = serde_json::from_str(base).unwrap();
+    edit(&mut v);
+    match AnyScenario::from_json(&v.to_string()) {
+        Err(Error::Scenario { path, message }) => (path, message),
+        Err(other) => panic!("wrong error kind: {other}"),
+        Ok(_) => panic!("accepted an invalid scenario: {v}"),
+    }
+}
+
+#[test]
+fn the_version_3_example_parses_with_its_meaning() {
+    let s = Scenario::<2>::from_json(MAP_2D).unwrap();
+    assert_eq!(s.motion_model(), MotionModel::Commanded);
+    assert_eq!(s.map().occupied_count(), 4);
+    assert!(s.map().is_occupied(Cell::new(3, 2)) && !s.map().is_occupied(Cell::new(4, 2)));
+    // The uniform prior lives on the 20 free cells.
+    assert!((s.agent_prior().at(Cell::new(0, 0)) - 0.05).abs() < 1e-15);
+    assert_eq!(s.agent_prior().at(Cell::new(2, 1)), 0.0);
+    let s = Scenario::<3>::from_json(MAP_3D).unwrap();
+    assert_eq!(s.motion_model(), MotionModel::Measured);
+    assert_eq!(s.map().occupied_count(), 4);
+    assert!((s.object_priors()[0].at(Cell::at([0, 0, 0])) - 1.0 / 20.0).abs() < 1e-15);
+    // A file without a map or a motion means what it meant: an empty map, measured moves.
+    let s = Scenario::<2>::from_json(GOOD).unwrap();
+    assert!(s.map().is_empty());
+    assert_eq!(s.motion_model(), MotionModel::Measured);
+}
+
+#[test]
+fn version_3_files_roundtrip_through_the_writer() {
+    for text in [MAP_2D, MAP_3D] {
+        match AnyScenario::from_json(text).unwrap() {
+            AnyScenario::Two(s) => {
+                let again = Scenario::<2>::from_json(&s.to_json()).unwrap();
+                assert_eq!(again.map(), s.map());
+                assert_eq!(again.steps(), s.steps());
+                assert!(s.to_json().contains("\"version\":3"));
+            }
+            AnyScenario::Three(s) => {
+                let again = Scenario::<3>::from_json(&s.to_json()).unwrap();
+                assert_eq!(again.map(), s.map());
+                assert_eq!(again.steps(), s.steps());
+            }
+        }
+    }
+}
+
+#[test]
+fn hostile_maps_name_the_field() {
+    use serde_json::json;
+    // A box partly outside the grid.
+    let (p, m) = reject_v3(MAP_2D, |v| v["map"]["boxes"][0] = json!([4, 1, 6, 2]));
+    assert_eq!(p, "map.boxes[0]", "{m}");
+    assert!(m.contains("inside"), "{m}");
+    let (p, _) = reject_v3(MAP_2D, |v| {
+        v["map"]["boxes"] = json!([[0, 0, 0, 0], [-1, 0, 0, 0]]);
+    });
+    assert_eq!(p, "map.boxes[1]");
+    // Boxes of the wrong dimension: 4 numbers in 3D, 6 in 2D.
+    let (p, m) = reject_v3(MAP_3D, |v| v["map"]["boxes"][0] = json!([1, 1, 2, 1]));
+    assert_eq!(p, "map.boxes[0]", "{m}");
+    assert!(m.contains("invalid length 4"), "{m}");
+    let (p, m) = reject_v3(MAP_2D, |v| v["map"]["boxes"][0] = json!([2, 1, 0, 3, 2, 0]));
+    assert_eq!(p, "map.boxes[0]", "{m}");
+    assert!(m.contains("invalid length 6"), "{m}");
+    // An unordered box.
+    let (p, m) = reject_v3(MAP_2D, |v| v["map"]["boxes"][0] = json!([3, 1, 2, 2]));
+    assert_eq!(p, "map.boxes[0]");
+    assert!(m.contains("ordered"), "{m}");
+    // A prior only on occupied cells.
+    let (p, m) = reject_v3(MAP_2D, |v| v["agent_prior"] = json!({"box": [2, 1, 3, 2]}));
+    assert_eq!(p, "agent_prior", "{m}");
+    assert!(m.contains("free cell"), "{m}");
+    let (p, _) = reject_v3(MAP_3D, |v| {
+        v["objects"][0] = json!({"box": [1, 1, 0, 2, 1, 1]})
+    });
+    assert_eq!(p, "objects[0]");
+    // An unknown motion model.
+    let (p, m) = reject_v3(MAP_2D, |v| v["motion"] = json!("teleport"));
+    assert_eq!(p, "motion", "{m}");
+    assert!(m.contains("teleport"), "{m}");
+    // A map in a file that says version 2 (or 1), or a motion model.
+    let (p, m) = reject_v3(MAP_2D, |v| v["version"] = json!(2));
+    assert_eq!(p, "map", "{m}");
+    assert!(m.contains("version 3"), "{m}");
+    let (p, _) = reject_v3(MAP_2D, |v| {
+        v["version"] = json!(1);
+        v.as_object_mut().unwrap().remove("map");
+    });
+    assert_eq!(p, "motion");
+    // Misspelt map fields.
+    let (p, m) = reject_v3(MAP_2D, |v| v["map"] = json!({"box": [[2, 1, 3, 2]]}));
+    assert!(p.starts_with("map"), "{p}: {m}");
+    assert!(m.contains("box"), "{m}");
+    let (p, m) = reject_v3(MAP_2D, |v| {
+        let map = v.as_object_mut().unwrap().remove("map").unwrap();
+        v["maps"] = map;
+    });
+    assert!(m.contains("maps"), "{p}: {m}");
+    // Version 4 does not exist.
+    let (p, _) = reject_v3(MAP_2D, |v| v["version"] = json!(4));
+    assert_eq!(p, "version");
 }

@@ -13,10 +13,11 @@
 //! and sum to 1 within 1e-12, and the MLMF's memory must not grow after the first loop.
 
 use haptic::prelude::*;
+use haptic::sim::grid_world::GridWorld;
 use haptic_mlmf::MeasurementMemoryFilter;
 use haptic_particle::{ParticleConfig, ParticleFilter};
 use haptic_pmf::{PmfConfig, PointMassFilter};
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 /// How often the whole belief is checked.
@@ -39,57 +40,23 @@ fn loop_move(t: usize, side: usize) -> [i64; 2] {
     }
 }
 
-/// The true run: the agent's cell, and a reading of every wall and object at each step.
-struct World {
-    grid: Grid2,
-    sensor: ContactSensor,
-    agent: Cell,
-    objects: Vec<Cell>,
-    side: usize,
-    rng: ChaCha8Rng,
+/// The soak's true world: the agent at (1, 1) among `objects`, read by a radius-0 sensor
+/// (detection 0.9, false alarm 0.05), and the generator of its readings.
+fn soak_world(grid: Grid2, objects: Vec<Cell>) -> (GridWorld<2>, ChaCha8Rng) {
+    let sensor = ContactSensor::new(0, 0.9, 0.05).unwrap();
+    let world = GridWorld::new(grid, sensor, Cell::new(1, 1), objects).unwrap();
+    (world, ChaCha8Rng::seed_from_u64(7))
 }
 
-impl World {
-    fn new(grid: Grid2, objects: Vec<Cell>, side: usize) -> Self {
-        World {
-            grid,
-            sensor: ContactSensor::new(0, 0.9, 0.05).unwrap(),
-            agent: Cell::new(1, 1),
-            objects,
-            side,
-            rng: ChaCha8Rng::seed_from_u64(7),
-        }
-    }
-
-    fn read(&mut self, truth: bool) -> Option<bool> {
-        let p = if truth {
-            self.sensor.p_detect()
-        } else {
-            self.sensor.p_false()
-        };
-        Some(self.rng.random_bool(p))
-    }
-
-    /// The next step's move and reading.
-    fn step(&mut self, t: usize) -> (GridMove<2>, Reading<2>) {
-        let delta = loop_move(t, self.side);
-        self.agent = self.grid.offset(self.agent, delta).unwrap();
-        let mut walls = WallReadings::<2>::NONE;
-        for wall in Wall::all(2) {
-            let touching = self.grid.touches(self.agent, wall);
-            let r = self.read(touching);
-            walls.set(wall, r);
-        }
-        let objects = self.objects.clone();
-        let contacts = objects
-            .iter()
-            .map(|&o| {
-                let c = self.sensor.in_contact(self.agent, o);
-                self.read(c)
-            })
-            .collect();
-        (GridMove::by(delta), Reading { contacts, walls })
-    }
+/// Step `t` of the loop: the measured move, and a reading of every object and wall after it.
+fn step(
+    world: &mut GridWorld<2>,
+    rng: &mut ChaCha8Rng,
+    t: usize,
+    side: usize,
+) -> (GridMove<2>, Reading<2>) {
+    let mv = world.try_move(loop_move(t, side));
+    (mv, world.sense(rng))
 }
 
 /// Asserts a probability vector is finite, non-negative and sums to 1 within 1e-12.
@@ -119,13 +86,13 @@ fn setup() -> (Grid2, usize) {
 fn soak_histogram_and_joint() {
     let (grid, side) = setup();
     let u = GridMarginal::uniform(grid);
-    let mut world = World::new(grid, vec![Cell::new(9, 8)], side);
-    let sensor = world.sensor;
+    let (mut world, mut rng) = soak_world(grid, vec![Cell::new(9, 8)]);
+    let sensor = world.sensor();
     let noise = NoiseKernel::new([[0.0, 0.02, 0.0], [0.02, 0.92, 0.02], [0.0, 0.02, 0.0]]).unwrap();
     let mut h = HistogramFilter::new(u.clone(), sensor).unwrap();
     let mut j = JointHistogram::new(u.clone(), vec![u], sensor).unwrap();
     for t in 0..steps() {
-        let (mut mv, reading) = world.step(t);
+        let (mut mv, reading) = step(&mut world, &mut rng, t, side);
         mv.noise = Some(noise);
         h.predict(&mv).unwrap();
         h.update(&Reading::of_walls(reading.walls)).unwrap();
@@ -154,14 +121,14 @@ fn soak_mlmf() {
     let (grid, side) = setup();
     let u = GridMarginal::uniform(grid);
     let objects = vec![Cell::new(9, 8), Cell::new(4, 5), Cell::new(10, 1)];
-    let mut world = World::new(grid, objects, side);
+    let (mut world, mut rng) = soak_world(grid, objects);
     let mut f =
-        MeasurementMemoryFilter::new(u.clone(), vec![u.clone(), u.clone(), u], world.sensor)
+        MeasurementMemoryFilter::new(u.clone(), vec![u.clone(), u.clone(), u], world.sensor())
             .unwrap();
     let one_loop = 4 * side;
     let mut memory_after_first_loop = None;
     for t in 0..steps() {
-        let (mv, reading) = world.step(t);
+        let (mv, reading) = step(&mut world, &mut rng, t, side);
         f.predict(&mv).unwrap();
         f.update(&reading).unwrap();
         assert_evidence("mlmf", t, f.log_evidence());
@@ -192,8 +159,8 @@ fn soak_pmf_and_particles() {
     let (grid, side) = setup();
     let u = GridMarginal::uniform(grid);
     let frame = GridFrame::unit(grid);
-    let mut world = World::new(grid, Vec::new(), side);
-    let sensor = world.sensor;
+    let (mut world, mut rng) = soak_world(grid, Vec::new());
+    let sensor = world.sensor();
     let config = PmfConfig {
         sigma0: 0.0,
         k: 0.1,
@@ -214,7 +181,7 @@ fn soak_pmf_and_particles() {
     )
     .unwrap();
     for t in 0..steps() {
-        let (mv, reading) = world.step(t);
+        let (mv, reading) = step(&mut world, &mut rng, t, side);
         let v = Vector2::new(mv.delta[0] as f64, mv.delta[1] as f64);
         let walls = reading.walls;
         let log_wall = |q: &Point2| {
@@ -258,11 +225,17 @@ fn world_rng() -> ChaCha8Rng {
 #[test]
 fn the_soak_loop_closes_on_the_grid() {
     let (grid, side) = setup();
-    let mut world = World::new(grid, vec![Cell::new(9, 8)], side);
+    let (mut world, mut rng) = soak_world(grid, vec![Cell::new(9, 8)]);
     for t in 0..8 * side {
-        world.step(t); // `step` fails if the agent would leave the grid
+        let (mv, _) = step(&mut world, &mut rng, t, side);
+        // A move off the grid would leave the agent where it is, measured as the zero move.
+        assert_eq!(
+            mv,
+            GridMove::by(loop_move(t, side)),
+            "step {t} left the grid"
+        );
         if (t + 1) % (4 * side) == 0 {
-            assert_eq!(world.agent, Cell::new(1, 1), "step {t}");
+            assert_eq!(world.agent(), Cell::new(1, 1), "step {t}");
         }
     }
 }

@@ -221,7 +221,8 @@ where
                     scenario.object_priors().to_vec(),
                     sensor,
                     args.cell_budget,
-                )
+                )?
+                .with_map(scenario.map().clone())
             };
             drive(scenario, args, resumed, make)?
         }
@@ -236,17 +237,21 @@ where
                     scenario.object_priors().to_vec(),
                     sensor,
                     config,
-                )
+                )?
+                .with_map(scenario.map().clone())
             };
             drive(scenario, args, resumed, make)?
         }
         Backend::Histogram => {
-            let make = || HistogramFilter::new(prior, sensor);
+            let make = || HistogramFilter::new(prior, sensor)?.with_map(scenario.map().clone());
             drive(scenario, args, resumed, make)?
         }
         Backend::Pmf => {
             let frame = GridFrame::unit(grid);
-            let make = || PointMassFilter::new(frame, prior, PmfConfig::default());
+            let make = || {
+                PointMassFilter::new(frame, prior, PmfConfig::default())?
+                    .with_map(scenario.map().clone())
+            };
             drive(scenario, args, resumed, make)?
         }
         Backend::Particle => {
@@ -259,7 +264,12 @@ where
             .bounded_by(frame);
             let make = || {
                 let rng = ChaCha8Rng::seed_from_u64(args.seed);
-                ParticleFilter::from_prior(frame, prior, config, rng)
+                if scenario.map().is_empty() {
+                    ParticleFilter::from_prior(frame, prior, config, rng)
+                } else {
+                    let map = scenario.map().clone();
+                    ParticleFilter::from_prior_on_map(frame, prior, map, config, rng)
+                }
             };
             drive(scenario, args, resumed, make)?
         }

@@ -43,6 +43,7 @@ mod field;
 pub mod geometry;
 pub mod grid;
 pub mod logspace;
+pub mod map;
 pub mod motion;
 pub mod random;
 pub mod replay;
@@ -51,6 +52,7 @@ pub mod scenario;
 pub mod sensing;
 pub mod traits;
 pub mod world;
+pub mod world_map;
 
 pub use error::{Error, EvidenceSource, Result, try_filled, try_zeroed};
 pub use geometry::{
@@ -58,6 +60,7 @@ pub use geometry::{
     ensure_finite, heading, wrap_angle,
 };
 pub use grid::{Cell, Cell2, Cell3, Grid, Grid1, Grid2, Grid3, GridMarginal, Wall, argmax};
+pub use map::{GridMap, MotionModel};
 pub use nalgebra;
 pub use traits::{BayesFilter, Belief, Compressed, LogLikelihood, SlamBelief};
 pub use world::{ContactSensor, GridMove, NoiseKernel, Reading, WallFactors, WallReadings};

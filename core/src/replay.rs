@@ -30,6 +30,7 @@
 
 use crate::error::Result;
 use crate::geometry::{GridFrame, Point};
+use crate::map::GridMap;
 use crate::world::{ContactSensor, GridMove, Reading, WallFactors, WallReadings};
 
 /// One validated step of a scenario: a move, then a reading.
@@ -131,6 +132,41 @@ pub fn wall_log_likelihood<const D: usize>(
                 })
                 .sum()
         })
+    }
+}
+
+/// [`wall_log_likelihood`] on a known map: the log-likelihood of `walls` at the cell of `frame`
+/// that contains the point, read against the map's obstacles as well as the room's edges
+/// ([`ContactSensor::wall_log_likelihood_on`]); `-inf` off the grid and on occupied cells.
+///
+/// Cells away from every obstacle take the separable form of [`wall_log_likelihood`]; the
+/// cells next to one are looked up in a table built here, once per reading.
+pub fn wall_log_likelihood_on<const D: usize>(
+    sensor: ContactSensor,
+    frame: GridFrame<D>,
+    map: &GridMap<D>,
+    walls: &WallReadings<D>,
+) -> impl Fn(&Point<D>) -> f64 + Clone + Send + Sync + use<D> {
+    let bare = wall_log_likelihood(sensor, frame, walls);
+    let grid = frame.grid();
+    let mut occupied = vec![false; if map.is_empty() { 0 } else { grid.len() }];
+    for r in map.occupied_runs() {
+        occupied[r.clone()].fill(true);
+    }
+    let border: std::collections::HashMap<usize, f64> = map
+        .border_cells()
+        .iter()
+        .map(|b| (b.index, sensor.wall_log_likelihood_on(map, walls, b.cell)))
+        .collect();
+    move |p: &Point<D>| {
+        let Some(c) = frame.cell_from_world(p) else {
+            return f64::NEG_INFINITY;
+        };
+        let i = grid.index_inside(c);
+        if occupied.get(i).copied().unwrap_or(false) {
+            return f64::NEG_INFINITY;
+        }
+        border.get(&i).copied().unwrap_or_else(|| bare(p))
     }
 }
 

@@ -1,5 +1,5 @@
-//! The JSON scenario format, versions 1 (2D) and 2 (3D): a grid, priors, a sensor and the steps
-//! an agent took.
+//! The JSON scenario format, versions 1 (2D), 2 (3D) and 3 (known maps and commanded motion): a
+//! grid, priors, a sensor and the steps an agent took.
 //!
 //! [`Scenario::from_json`] parses and validates a document once; every rule of the format is
 //! checked at load and reported as [`Error::Scenario`] naming the offending field
@@ -16,10 +16,14 @@
 //! - `"version": 1`: the version-1 format, 2D only; a `depth` is an error naming `version`.
 //! - `"version": 2`: 2D or 3D (version 2 is version 1 plus the third axis; a 2D file means
 //!   the same under either number).
+//! - `"version": 3`: version 2 plus a known map (`"map": {"boxes": [...]}`, occupied cells) and
+//!   a motion model (`"motion": "measured" | "commanded"`). A file with either key needs no
+//!   `version` (it is version 3); one that says version 1 or 2 and has either key is an error.
 //! - Any other number is an error naming `version`.
 //!
 //! [`Scenario::to_json`] writes 2D scenarios as version 1 (exactly as a version-1 writer does)
-//! and 3D scenarios as version 2.
+//! and 3D scenarios as version 2, unless they have a map with obstacles or commanded moves:
+//! those are version 3.
 //!
 //! ```
 //! use haptic_core::scenario::{AnyScenario, Scenario};
@@ -70,14 +74,16 @@ use serde_json::Value;
 
 use crate::error::{Error, Result};
 use crate::grid::{Grid, GridMarginal, axis_name, nested_json};
+use crate::map::{GridMap, MotionModel};
 use crate::replay::ScenarioStep;
 use crate::traits::SlamBelief;
 use crate::world::{ContactSensor, GridMove, NoiseKernel, Reading, WallReadings};
 
 pub use crate::replay::Step;
 
-/// The newest format version this module reads: version 1 is 2D, version 2 adds 3D.
-pub const FORMAT_VERSION: u32 = 2;
+/// The newest format version this module reads: version 1 is 2D, version 2 adds 3D, version 3
+/// known maps and commanded motion.
+pub const FORMAT_VERSION: u32 = 3;
 
 fn scenario_error(path: impl Into<String>, message: impl Into<String>) -> Error {
     Error::Scenario {
@@ -147,8 +153,24 @@ pub struct ScenarioFile {
     pub objects: Vec<PriorSpec>,
     /// The contact sensor.
     pub sensor: SensorSpec,
+    /// The known map (version 3): boxes of occupied cells.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub map: Option<MapSpec>,
+    /// How every step's `move` is read (version 3): measured (the default) or commanded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motion: Option<MotionModel>,
     /// The steps, each a move then a measurement.
     pub steps: Vec<StepSpec>,
+}
+
+/// `{"boxes": [[x0, y0, x1, y1], ...]}` (2D) or `[[x0, y0, z0, x1, y1, z1], ...]` (3D):
+/// inclusive boxes of occupied cells.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapSpec {
+    /// The boxes, each its low corner's coordinates then its high corner's.
+    #[serde(default)]
+    pub boxes: Vec<Vec<i64>>,
 }
 
 impl ScenarioFile {
@@ -184,8 +206,26 @@ impl ScenarioFile {
         if self.grid.depth.is_some() { 3 } else { 2 }
     }
 
-    /// Checks the `version` field against the grid: 1 (2D only), 2, or absent.
+    /// Checks the `version` field against the grid and the version-3 keys: 1 (2D only), 2, 3,
+    /// or absent.
     fn check_version(&self) -> Result<()> {
+        let v3 = if self.map.is_some() {
+            Some("map")
+        } else if self.motion.is_some() {
+            Some("motion")
+        } else {
+            None
+        };
+        match (self.version, v3) {
+            (Some(v @ (1 | 2)), Some(key)) => {
+                return Err(scenario_error(
+                    key,
+                    format!("`{key}` is a version 3 field, but the file says version {v}"),
+                ));
+            }
+            (Some(3), _) => return Ok(()),
+            _ => {}
+        }
         match self.version {
             None | Some(2) => Ok(()),
             Some(1) if self.grid.depth.is_some() => Err(scenario_error(
@@ -195,7 +235,7 @@ impl ScenarioFile {
             Some(1) => Ok(()),
             Some(v) => Err(scenario_error(
                 "version",
-                format!("unsupported format version {v}, this reader supports 1 and 2"),
+                format!("unsupported format version {v}, this reader supports 1, 2 and 3"),
             )),
         }
     }
@@ -385,6 +425,7 @@ pub struct Scenario<const D: usize = 2> {
     agent_prior: GridMarginal<D>,
     object_priors: Vec<GridMarginal<D>>,
     sensor: ContactSensor,
+    map: GridMap<D>,
     steps: Vec<Step<D>>,
 }
 
@@ -541,6 +582,46 @@ const KERNEL_LEVELS: [&str; 3] = ["weights per kernel row", "kernel rows", "kern
 
 const KERNEL_INDICES: [&str; 3] = ["i", "j", "l"];
 
+/// The inclusive box of cells written as `corners` (the low corner's coordinates, then the
+/// high corner's): `2 D` of them, ordered, inside the grid; errors name `path`.
+fn box_cells<const D: usize>(
+    grid: Grid<D>,
+    corners: &[i64],
+    path: &str,
+) -> Result<(crate::Cell<D>, crate::Cell<D>)> {
+    if corners.len() != 2 * D {
+        return Err(scenario_error(
+            path,
+            format!(
+                "invalid length {}, expected {} corner coordinates {} for a {D}D grid",
+                corners.len(),
+                2 * D,
+                box_names(D)
+            ),
+        ));
+    }
+    let written = bracketed(corners.iter().map(i64::to_string));
+    let lo: [i64; D] = std::array::from_fn(|k| corners[k]);
+    let hi: [i64; D] = std::array::from_fn(|k| corners[D + k]);
+    match (grid.checked_cell(lo), grid.checked_cell(hi)) {
+        (Some(l), Some(h)) if (0..D).all(|k| l[k] <= h[k]) => Ok((l, h)),
+        (Some(_), Some(_)) => {
+            let order = (0..D)
+                .map(|k| format!("{0}0 <= {0}1", axis_name(k)))
+                .collect::<Vec<_>>()
+                .join(", ");
+            Err(scenario_error(
+                path,
+                format!("corners must be ordered ({order}), got {written}"),
+            ))
+        }
+        _ => Err(scenario_error(
+            path,
+            format!("corners {written} must lie inside the {grid}"),
+        )),
+    }
+}
+
 fn prior_from_spec<const D: usize>(
     grid: Grid<D>,
     spec: &PriorSpec,
@@ -549,40 +630,8 @@ fn prior_from_spec<const D: usize>(
     match spec {
         PriorSpec::Uniform => Ok(GridMarginal::uniform(grid)),
         PriorSpec::Box(corners) => {
-            let path = format!("{path}.box");
-            if corners.len() != 2 * D {
-                return Err(scenario_error(
-                    path,
-                    format!(
-                        "invalid length {}, expected {} corner coordinates {} for a {D}D grid",
-                        corners.len(),
-                        2 * D,
-                        box_names(D)
-                    ),
-                ));
-            }
-            let written = bracketed(corners.iter().map(i64::to_string));
-            let lo: [i64; D] = std::array::from_fn(|k| corners[k]);
-            let hi: [i64; D] = std::array::from_fn(|k| corners[D + k]);
-            match (grid.checked_cell(lo), grid.checked_cell(hi)) {
-                (Some(l), Some(h)) if (0..D).all(|k| l[k] <= h[k]) => {
-                    GridMarginal::uniform_box(grid, l, h)
-                }
-                (Some(_), Some(_)) => {
-                    let order = (0..D)
-                        .map(|k| format!("{0}0 <= {0}1", axis_name(k)))
-                        .collect::<Vec<_>>()
-                        .join(", ");
-                    Err(scenario_error(
-                        path,
-                        format!("corners must be ordered ({order}), got {written}"),
-                    ))
-                }
-                _ => Err(scenario_error(
-                    path,
-                    format!("corners {written} must lie inside the {grid}"),
-                )),
-            }
+            let (l, h) = box_cells(grid, corners, &format!("{path}.box"))?;
+            GridMarginal::uniform_box(grid, l, h)
         }
         PriorSpec::Weights(v) => {
             let levels: Vec<(usize, &str)> = (0..D)
@@ -617,6 +666,44 @@ fn prior_from_spec<const D: usize>(
             GridMarginal::from_weights(grid, w)
         }
     }
+}
+
+/// The map of a file: every box of the right length, its corners ordered and inside the grid.
+fn map_from_spec<const D: usize>(grid: Grid<D>, spec: &MapSpec) -> Result<GridMap<D>> {
+    let boxes = spec
+        .boxes
+        .iter()
+        .enumerate()
+        .map(|(i, corners)| box_cells(grid, corners, &format!("map.boxes[{i}]")))
+        .collect::<Result<Vec<_>>>()?;
+    GridMap::from_boxes(grid, &boxes)
+}
+
+/// A map as the format writes it: its boxes, or (when they do not hold every occupied cell, as
+/// for a map built from an occupancy array) one box per occupied cell.
+fn map_spec<const D: usize>(map: &GridMap<D>) -> MapSpec {
+    let corners = |lo: crate::Cell<D>, hi: crate::Cell<D>| {
+        lo.0.iter().chain(&hi.0).map(|&c| c as i64).collect()
+    };
+    let boxes_say_all = GridMap::from_boxes(map.grid(), map.boxes())
+        .is_ok_and(|b| b.occupied_runs() == map.occupied_runs());
+    let boxes = if !boxes_say_all {
+        let grid = map.grid();
+        map.occupied_runs()
+            .iter()
+            .flat_map(|r| r.clone())
+            .map(|i| {
+                let c = grid.cell_inside(i);
+                corners(c, c)
+            })
+            .collect()
+    } else {
+        map.boxes()
+            .iter()
+            .map(|&(lo, hi)| corners(lo, hi))
+            .collect()
+    };
+    MapSpec { boxes }
 }
 
 fn kernel_from_spec<const D: usize>(v: &Value, path: &str) -> Result<NoiseKernel<D>> {
@@ -680,12 +767,28 @@ where
             Error::InvalidParameter { reason, .. } => scenario_error("grid", reason),
             other => other,
         })?;
-        let agent_prior = prior_from_spec(grid, &file.agent_prior, "agent_prior")?;
+        let map = match &file.map {
+            Some(spec) => map_from_spec(grid, spec)?,
+            None => GridMap::empty(grid),
+        };
+        let model = file.motion.unwrap_or_default();
+        let on_map = |p: GridMarginal<D>, path: &str| {
+            map.restrict(&p).map_err(|_| {
+                scenario_error(path, "the prior has no mass on a free cell of the map")
+            })
+        };
+        let agent_prior = on_map(
+            prior_from_spec(grid, &file.agent_prior, "agent_prior")?,
+            "agent_prior",
+        )?;
         let object_priors = file
             .objects
             .iter()
             .enumerate()
-            .map(|(i, p)| prior_from_spec(grid, p, &format!("objects[{i}]")))
+            .map(|(i, p)| {
+                let path = format!("objects[{i}]");
+                on_map(prior_from_spec(grid, p, &path)?, &path)
+            })
             .collect::<Result<Vec<_>>>()?;
         let s = &file.sensor;
         let sensor = ContactSensor::new(s.radius, s.p_detect, s.p_false).map_err(|e| match e {
@@ -738,7 +841,11 @@ where
                 )
             })?;
             steps.push(Step {
-                motion: GridMove { delta, noise },
+                motion: GridMove {
+                    delta,
+                    noise,
+                    model,
+                },
                 reading: Reading { contacts, walls },
             });
         }
@@ -747,17 +854,27 @@ where
             agent_prior,
             object_priors,
             sensor,
+            map,
             steps,
         })
     }
 
-    /// The raw document for this scenario (priors written as nested weights), version 1 in 2D
-    /// and 2 in 3D.
+    /// The raw document for this scenario (priors written as nested weights): version 1 in 2D
+    /// and 2 in 3D, or 3 with a map that has obstacles or commanded moves (the map written as
+    /// its boxes, or one box per occupied cell for a map built from an occupancy array).
     pub fn to_file(&self) -> ScenarioFile {
         let weights = |m: &GridMarginal<D>| PriorSpec::Weights(m.to_json());
         let rv = |v: &Option<bool>| ReadingValue(*v);
+        let commanded = self.motion_model() == MotionModel::Commanded;
+        let v3 = commanded || !self.map.is_empty();
         ScenarioFile {
-            version: Some(<Dim<D> as FormatDim<D>>::VERSION),
+            version: Some(if v3 {
+                3
+            } else {
+                <Dim<D> as FormatDim<D>>::VERSION
+            }),
+            map: (!self.map.is_empty()).then(|| map_spec(&self.map)),
+            motion: commanded.then_some(MotionModel::Commanded),
             grid: GridSpec {
                 width: self.grid.width(),
                 height: self.grid.height(),
@@ -792,8 +909,34 @@ where
 }
 
 impl<const D: usize> Scenario<D> {
-    /// Builds a scenario from parts, checking that the priors lie on `grid` and that every
-    /// step has one contact entry per object.
+    /// The same scenario in a known map (version 3): the priors restricted to the map's free
+    /// cells and renormalised. A map of another grid is [`Error::GridMismatch`]; a prior with
+    /// no mass on a free cell is [`Error::InvalidParameter`].
+    pub fn with_map(mut self, map: GridMap<D>) -> Result<Self> {
+        self.grid.ensure_same(&map.grid())?;
+        self.agent_prior = map.restrict(&self.agent_prior)?;
+        for p in &mut self.object_priors {
+            *p = map.restrict(p)?;
+        }
+        self.map = map;
+        Ok(self)
+    }
+
+    /// The known map (empty for a version 1 or 2 file).
+    pub fn map(&self) -> &GridMap<D> {
+        &self.map
+    }
+
+    /// The motion model of the steps (measured for a scenario without steps).
+    pub fn motion_model(&self) -> MotionModel {
+        self.steps
+            .first()
+            .map_or(MotionModel::Measured, |s| s.motion.model)
+    }
+
+    /// Builds a scenario from parts, checking that the priors lie on `grid`, that every
+    /// step has one contact entry per object, and that the steps share one motion model (the
+    /// format has one per file).
     pub fn new(
         grid: Grid<D>,
         agent_prior: GridMarginal<D>,
@@ -808,11 +951,20 @@ impl<const D: usize> Scenario<D> {
         for s in &steps {
             s.reading.ensure_objects(object_priors.len())?;
         }
+        if let Some(first) = steps.first()
+            && steps.iter().any(|s| s.motion.model != first.motion.model)
+        {
+            return Err(Error::InvalidParameter {
+                name: "steps",
+                reason: "the steps of a scenario share one motion model".into(),
+            });
+        }
         Ok(Scenario {
             grid,
             agent_prior,
             object_priors,
             sensor,
+            map: GridMap::empty(grid),
             steps,
         })
     }

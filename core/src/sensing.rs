@@ -13,11 +13,9 @@
 //!   distinct expected vector and one look-up per cell (the same values, bit for bit, as
 //!   [`FeatureReading`] at each cell centre; at 50³ cells of 1 cm around a table, 0.15 ms
 //!   instead of 16-21 ms).
-//! - [`ContactDirectionSensor`]: the chapter-4 feature vector (section 4.4.1): whether a contact
-//!   is present, and on which sides (the four cardinal sides left, right, down, up in 2D; the
-//!   six faces of a cube in 3D), each entry read with an error probability `epsilon`.
 //! - Binary contact with detection and false-alarm probabilities is
-//!   [`crate::ContactSensor`].
+//!   [`crate::ContactSensor`] on grids, and a bumper that feels which sides touch the room or a
+//!   box is [`crate::world_map::Bumper`] on continuous states.
 //!
 //! ## Features of a box
 //! A box's features are the sets of its points where at least `k` coordinates sit on the box's
@@ -61,7 +59,6 @@ pub use crate::field::FeatureField;
 
 use crate::error::{Error, Result};
 use crate::geometry::{Point, Vector};
-use crate::grid::Wall;
 use crate::traits::LogLikelihood;
 
 /// An axis-aligned box `[min[0], max[0]] x ... x [min[D-1], max[D-1]]` (a table, a wall, a
@@ -118,6 +115,16 @@ impl<const D: usize> AxisBox<D> {
     /// Whether a point lies in the closed box.
     pub fn contains(&self, p: Point<D>) -> bool {
         (0..D).all(|k| (self.min[k]..=self.max[k]).contains(&p[k]))
+    }
+
+    /// Whether `inner` lies inside this closed box (its faces may touch this box's).
+    pub fn contains_box(&self, inner: &AxisBox<D>) -> bool {
+        self.contains(inner.min) && self.contains(inner.max)
+    }
+
+    /// Whether the two boxes share interior points (boxes that only touch do not).
+    pub fn interiors_overlap(&self, other: &AxisBox<D>) -> bool {
+        (0..D).all(|k| self.min[k] < other.max[k] && other.min[k] < self.max[k])
     }
 
     /// Whether a point lies in the open box (inside the solid, not on its boundary).
@@ -193,7 +200,7 @@ impl<const D: usize> AxisBox<D> {
     /// The segment parameter `t` in `[0, 1]` at which `from + t * delta` first enters the open
     /// box, and the axis of the face it enters through; `None` if it never does or if `from` is
     /// already inside.
-    fn entry(&self, from: Point<D>, delta: Vector<D>) -> Option<(f64, usize)> {
+    pub(crate) fn entry(&self, from: Point<D>, delta: Vector<D>) -> Option<(f64, usize)> {
         let (mut enter, mut exit, mut axis) = (f64::NEG_INFINITY, f64::INFINITY, 0);
         for k in 0..D {
             let (lo, hi, x, d) = (self.min[k], self.max[k], from[k], delta[k]);
@@ -509,164 +516,6 @@ impl<const D: usize> LogLikelihood<Point<D>> for FeatureReading<'_, D> {
     }
 }
 
-/// The chapter-4 contact feature: a contact is present, and on which sides. In 2D the four
-/// cardinal sides are read; in 3D also the two sides along z.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
-pub struct ContactDirections {
-    /// Any contact.
-    pub contact: bool,
-    /// An obstacle touches on the left (-x).
-    pub left: bool,
-    /// On the right (+x).
-    pub right: bool,
-    /// Below (-y).
-    pub down: bool,
-    /// Above (+y).
-    pub up: bool,
-    /// On the -z side (3D only; not read in 2D).
-    pub z_min: bool,
-    /// On the +z side (3D only; not read in 2D).
-    pub z_max: bool,
-}
-
-impl ContactDirections {
-    /// Whether an obstacle touches on the side of `wall` (`Wall::X_MIN` is `left`, ...,
-    /// `Wall::Z_MAX` is `z_max`); `false` for an axis beyond z.
-    pub fn side(&self, wall: Wall) -> bool {
-        match (wall.axis, wall.max) {
-            (0, false) => self.left,
-            (0, true) => self.right,
-            (1, false) => self.down,
-            (1, true) => self.up,
-            (2, false) => self.z_min,
-            (2, true) => self.z_max,
-            _ => false,
-        }
-    }
-
-    /// Sets the side of `wall` (an axis beyond z is ignored).
-    pub fn set_side(&mut self, wall: Wall, touching: bool) {
-        let side = match (wall.axis, wall.max) {
-            (0, false) => &mut self.left,
-            (0, true) => &mut self.right,
-            (1, false) => &mut self.down,
-            (1, true) => &mut self.up,
-            (2, false) => &mut self.z_min,
-            (2, true) => &mut self.z_max,
-            _ => return,
-        };
-        *side = touching;
-    }
-
-    /// The `1 + 2 D` entries read in `D` dimensions: contact, then the sides in
-    /// [`Wall::all`] order.
-    fn entries(&self, dims: usize) -> impl Iterator<Item = bool> + '_ {
-        std::iter::once(self.contact).chain(Wall::all(dims).map(|w| self.side(w)))
-    }
-}
-
-/// Senses which sides of the agent touch a box or the room's walls (within `reach`), each of
-/// the `1 + 2 D` entries (contact, and one per side) read wrongly with probability `epsilon`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ContactDirectionSensor<const D: usize = 2> {
-    world: BoxWorld<D>,
-    room: AxisBox<D>,
-    reach: f64,
-    epsilon: f64,
-}
-
-impl<const D: usize> ContactDirectionSensor<D> {
-    /// A sensor in a room (its walls are obstacles too); `reach >= 0`, `epsilon` in `(0, 0.5)`,
-    /// `D` in 1..=3.
-    pub fn new(world: BoxWorld<D>, room: AxisBox<D>, reach: f64, epsilon: f64) -> Result<Self> {
-        if !(1..=3).contains(&D) {
-            return Err(Error::InvalidParameter {
-                name: "dimension",
-                reason: format!("contact directions are defined in 1 to 3 dimensions, not {D}"),
-            });
-        }
-        if !(reach.is_finite() && reach >= 0.0) {
-            return Err(Error::InvalidParameter {
-                name: "reach",
-                reason: format!("must be finite and non-negative, got {reach}"),
-            });
-        }
-        if !(epsilon > 0.0 && epsilon < 0.5) {
-            return Err(Error::InvalidProbability {
-                name: "epsilon",
-                value: epsilon,
-            });
-        }
-        Ok(ContactDirectionSensor {
-            world,
-            room,
-            reach,
-            epsilon,
-        })
-    }
-
-    /// The feature expected at a point: a room wall within `reach` of the point, or a box face
-    /// within `reach` that the point faces (the point lies in the box's extent on every other
-    /// axis), touches on that side.
-    pub fn expected(&self, p: Point<D>) -> ContactDirections {
-        let r = self.reach;
-        let (lo, hi) = (self.room.min(), self.room.max());
-        let mut d = ContactDirections::default();
-        for k in 0..D {
-            let mut below = p[k] - lo[k] <= r;
-            let mut above = hi[k] - p[k] <= r;
-            for b in self.world.boxes() {
-                let (bl, bh) = (b.min(), b.max());
-                let facing = (0..D).all(|i| i == k || (bl[i]..=bh[i]).contains(&p[i]));
-                below |= facing && p[k] >= bh[k] && p[k] - bh[k] <= r;
-                above |= facing && p[k] <= bl[k] && bl[k] - p[k] <= r;
-            }
-            d.set_side(
-                Wall {
-                    axis: k,
-                    max: false,
-                },
-                below,
-            );
-            d.set_side(Wall { axis: k, max: true }, above);
-        }
-        d.contact = Wall::all(D).any(|w| d.side(w));
-        d
-    }
-
-    /// A measured feature, as a measurement model.
-    pub fn reading(&self, y: ContactDirections) -> ContactDirectionReading<'_, D> {
-        ContactDirectionReading { sensor: self, y }
-    }
-}
-
-/// A measured contact feature bound to its sensor: `prod_i (y_i == f_i(x) ? 1 - eps : eps)`
-/// over the `1 + 2 D` entries.
-#[derive(Clone, Copy, Debug)]
-pub struct ContactDirectionReading<'a, const D: usize = 2> {
-    sensor: &'a ContactDirectionSensor<D>,
-    y: ContactDirections,
-}
-
-impl<const D: usize> ContactDirectionReading<'_, D> {
-    /// The likelihood.
-    pub fn likelihood(&self, p: Point<D>) -> f64 {
-        let e = self.sensor.epsilon;
-        let f = self.sensor.expected(p);
-        self.y
-            .entries(D)
-            .zip(f.entries(D))
-            .map(|(a, b)| if a == b { 1.0 - e } else { e })
-            .product()
-    }
-}
-
-impl<const D: usize> LogLikelihood<Point<D>> for ContactDirectionReading<'_, D> {
-    fn log_likelihood(&self, p: &Point<D>) -> f64 {
-        self.likelihood(*p).ln()
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -792,26 +641,6 @@ mod tests {
         assert!(on_edge > r.likelihood(Point2::new(1.0, -1.0)));
         assert!(FeatureSensor::check(&[0.0; 4]).is_err());
         assert!(FeatureSensor::new(BoxWorld::<2>::default(), -1.0).is_err());
-    }
-
-    #[test]
-    fn contact_directions() {
-        let room = AxisBox::new(Point2::new(0.0, 0.0), Point2::new(10.0, 5.0)).unwrap();
-        let socket = AxisBox::new(Point2::new(4.0, 2.0), Point2::new(6.0, 3.0)).unwrap();
-        let s = ContactDirectionSensor::new(BoxWorld::new(vec![socket]), room, 0.1, 0.01).unwrap();
-        let free = s.expected(Point2::new(2.0, 2.5));
-        assert!(!free.contact);
-        let left_of_socket = s.expected(Point2::new(3.95, 2.5));
-        assert!(left_of_socket.contact && left_of_socket.right && !left_of_socket.left);
-        let corner = s.expected(Point2::new(0.05, 4.95));
-        assert!(corner.left && corner.up && !corner.right && !corner.down);
-        let r = s.reading(left_of_socket);
-        assert!((r.likelihood(Point2::new(3.95, 2.5)) - 0.99f64.powi(5)).abs() < 1e-15);
-        // Free space reads "contact, right" wrong on two entries.
-        assert!(
-            (r.likelihood(Point2::new(2.0, 2.5)) - 0.99f64.powi(3) * 0.01f64.powi(2)).abs() < 1e-15
-        );
-        assert!(ContactDirectionSensor::new(BoxWorld::default(), room, 0.1, 0.7).is_err());
     }
 
     /// A 2 m x 1 m table whose top is 0.75 m high.
@@ -995,42 +824,5 @@ mod tests {
                 .guarded_move(p, Vector3::new(f64::NAN, 0.0, 0.0))
                 .is_err()
         );
-    }
-
-    #[test]
-    fn contact_directions_in_3d() {
-        let room = AxisBox::new(Point3::new(0.0, 0.0, 0.0), Point3::new(4.0, 3.0, 2.0)).unwrap();
-        let s =
-            ContactDirectionSensor::new(BoxWorld::new(vec![table_3d()]), room, 0.01, 0.01).unwrap();
-        // On the table top: touched from below (-z) only.
-        let top = s.expected(Point3::new(1.0, 0.5, 0.755));
-        let want = ContactDirections {
-            contact: true,
-            z_min: true,
-            ..Default::default()
-        };
-        assert_eq!(top, want);
-        assert!(top.side(Wall::Z_MIN) && !top.side(Wall::Z_MAX));
-        // Against the table's +x side, on the floor: -x and -z.
-        let side = s.expected(Point3::new(2.005, 0.5, 0.0));
-        assert!(side.left && side.z_min && !side.right && !side.up && !side.down && !side.z_max);
-        // In the air: nothing.
-        assert_eq!(
-            s.expected(Point3::new(1.0, 0.5, 1.0)),
-            ContactDirections::default()
-        );
-        // Seven entries: the top reading at the top, and in the air (wrong on contact, z_min).
-        let r = s.reading(top);
-        assert!((r.likelihood(Point3::new(1.0, 0.5, 0.755)) - 0.99f64.powi(7)).abs() < 1e-15);
-        let l = r.likelihood(Point3::new(1.0, 0.5, 1.0));
-        assert!((l - 0.99f64.powi(5) * 0.01f64.powi(2)).abs() < 1e-15);
-        // In 2D the z entries are not read.
-        let room2 = AxisBox::new(Point2::new(0.0, 0.0), Point2::new(10.0, 5.0)).unwrap();
-        let s2 = ContactDirectionSensor::new(BoxWorld::default(), room2, 0.1, 0.01).unwrap();
-        let mut y = s2.expected(Point2::new(5.0, 2.5));
-        y.z_min = true;
-        assert!((s2.reading(y).likelihood(Point2::new(5.0, 2.5)) - 0.99f64.powi(5)).abs() < 1e-15);
-        let room4 = AxisBox::<4>::new(Point::origin(), Point::from([1.0; 4])).unwrap();
-        assert!(ContactDirectionSensor::new(BoxWorld::default(), room4, 0.1, 0.01).is_err());
     }
 }

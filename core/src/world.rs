@@ -6,6 +6,7 @@
 //! their Chebyshev distance is at most the sensor radius.
 
 use crate::error::{Error, Result};
+use crate::map::{GridMap, MotionModel};
 
 /// Sizes `factors` for `grid` and sets each axis's entries: entry `c` of axis `k` (of extent
 /// `n`) to `term(k, c, n)`.
@@ -228,6 +229,43 @@ impl ContactSensor {
             log_scale += m;
         }
         log_scale
+    }
+
+    /// The likelihood of each read wall of `walls` for an agent at `cell` of a known map.
+    fn wall_terms_on<'a, const D: usize>(
+        &'a self,
+        map: &'a GridMap<D>,
+        walls: &'a WallReadings<D>,
+        cell: Cell<D>,
+    ) -> impl Iterator<Item = f64> + 'a {
+        Wall::all(D).filter_map(move |w| {
+            walls
+                .get(w)
+                .map(|r| self.likelihood(r, map.touches(cell, w)))
+        })
+    }
+
+    /// The likelihood of `walls` for an agent at `cell` of a known map: each direction is
+    /// touched when the neighbour that way is outside the grid or occupied
+    /// ([`GridMap::touches`]); with an empty map this is [`ContactSensor::wall_likelihood`].
+    pub fn wall_likelihood_on<const D: usize>(
+        &self,
+        map: &GridMap<D>,
+        walls: &WallReadings<D>,
+        cell: Cell<D>,
+    ) -> f64 {
+        self.wall_terms_on(map, walls, cell).product()
+    }
+
+    /// The natural log of [`ContactSensor::wall_likelihood_on`], as a sum of logs (no
+    /// underflow for tiny probabilities; `-inf` for an impossible reading).
+    pub fn wall_log_likelihood_on<const D: usize>(
+        &self,
+        map: &GridMap<D>,
+        walls: &WallReadings<D>,
+        cell: Cell<D>,
+    ) -> f64 {
+        self.wall_terms_on(map, walls, cell).map(f64::ln).sum()
     }
 
     /// The likelihood of `walls` for an agent at `cell`.
@@ -509,30 +547,55 @@ impl NoiseKernel<3> {
     }
 }
 
-/// A measured move on a grid: a whole-cell displacement, optionally followed by noise.
+/// A move on a grid: a whole-cell displacement, optionally followed by noise, read under a
+/// [`MotionModel`].
 ///
-/// Hypotheses that the displacement (or the noise) would carry off the grid are impossible and
-/// dropped: the mass they held is lost, which is evidence about where the agent was.
+/// Measured (the default): hypotheses that the displacement (or the noise) would carry off the
+/// grid or onto an occupied cell of a map are impossible and dropped, and the mass they held is
+/// evidence about where the agent was. Commanded: the agent tried the displacement and was
+/// stopped by what it met ([`GridMap::commanded_destination`](crate::map::GridMap::commanded_destination)),
+/// so nothing is dropped.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GridMove<const D: usize = 2> {
     /// Displacement in cells, x first.
     pub delta: [i64; D],
     /// Optional noise applied after the shift.
     pub noise: Option<NoiseKernel<D>>,
+    /// How the displacement is read.
+    pub model: MotionModel,
 }
 
 impl<const D: usize> GridMove<D> {
-    /// A deterministic move by `delta` cells.
+    /// A deterministic measured move by `delta` cells.
     pub const fn by(delta: [i64; D]) -> Self {
-        GridMove { delta, noise: None }
+        GridMove {
+            delta,
+            noise: None,
+            model: MotionModel::Measured,
+        }
+    }
+
+    /// A deterministic commanded move by `delta` cells.
+    pub const fn commanded_by(delta: [i64; D]) -> Self {
+        GridMove::by(delta).commanded()
     }
 
     /// The move that changes nothing.
     pub const fn stay() -> Self {
+        GridMove::by([0; D])
+    }
+
+    /// The same move, commanded.
+    pub const fn commanded(self) -> Self {
         GridMove {
-            delta: [0; D],
-            noise: None,
+            model: MotionModel::Commanded,
+            ..self
         }
+    }
+
+    /// The same move under `model`.
+    pub const fn with_model(self, model: MotionModel) -> Self {
+        GridMove { model, ..self }
     }
 
     /// The same move with noise after the shift.

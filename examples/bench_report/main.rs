@@ -42,6 +42,9 @@
 //!   point-mass belief: predict with the measured displacement, update with the corner / edge /
 //!   surface / air feature sensing and its `1 - JSD` likelihood (from the map's precomputed
 //!   `FeatureField`), compress, and condition the Gaussian mixture policy for the velocity.
+//! - `map_walls_*`, `map_measured_*`, `map_commanded_*`: the histogram filter's wall update,
+//!   measured move and commanded move (with noise) on n x n (256, 1024), without a map
+//!   (`_nomap`) and in a room with three boxes (`_map`); see `maps.rs`.
 
 use std::error::Error as StdError;
 use std::path::PathBuf;
@@ -58,17 +61,16 @@ use haptic::policy::control::{ControlConfig, GmmPolicy};
 use haptic::policy::gmm::Gmm;
 use haptic::policy::{Policy, SpeedLaw};
 use haptic::prelude::*;
+use haptic::sim::grid_world::{RandomWalk, back_and_forth};
 use haptic::sim::table::PointMassTableSearch;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+mod maps;
 mod scaling;
 #[path = "../support/mod.rs"]
 mod support;
-#[path = "../../benches/walk.rs"]
-mod walk;
-use walk::{Walk, back_and_forth};
 
 type Res<T = ()> = Result<T, Box<dyn StdError>>;
 
@@ -256,9 +258,9 @@ fn t3_particle_step(m: usize, a: &Args) -> Res<(f64, f64)> {
 }
 
 fn mlmf(side: usize, objects: usize, steps: usize) -> Res<MeasurementMemoryFilter<2>> {
-    let mut walk = Walk::new(Grid2::new(side, side)?, objects, 5)?;
+    let mut walk = RandomWalk::new(Grid2::new(side, side)?, objects, 5)?;
     let (agent, priors) = walk.priors()?;
-    let mut f = MeasurementMemoryFilter::new(agent, priors, walk.sensor)?;
+    let mut f = MeasurementMemoryFilter::new(agent, priors, walk.sensor())?;
     walk.drive(&mut f, steps)?;
     Ok(f)
 }
@@ -426,6 +428,48 @@ const TASKS: &[Task] = &[
         items: cube,
         parallel: false,
         run: table_step_3d,
+    },
+    Task {
+        name: "map_walls_nomap",
+        sizes: &[256, 1024],
+        items: square,
+        parallel: false,
+        run: maps::walls_nomap,
+    },
+    Task {
+        name: "map_walls_map",
+        sizes: &[256, 1024],
+        items: square,
+        parallel: false,
+        run: maps::walls_map,
+    },
+    Task {
+        name: "map_measured_nomap",
+        sizes: &[256, 1024],
+        items: square,
+        parallel: false,
+        run: maps::measured_nomap,
+    },
+    Task {
+        name: "map_measured_map",
+        sizes: &[256, 1024],
+        items: square,
+        parallel: false,
+        run: maps::measured_map,
+    },
+    Task {
+        name: "map_commanded_nomap",
+        sizes: &[256, 1024],
+        items: square,
+        parallel: false,
+        run: maps::commanded_nomap,
+    },
+    Task {
+        name: "map_commanded_map",
+        sizes: &[256, 1024],
+        items: square,
+        parallel: false,
+        run: maps::commanded_map,
     },
 ];
 

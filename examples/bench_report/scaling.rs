@@ -24,12 +24,12 @@ use std::path::Path;
 use haptic::core::{Error as CoreError, Point};
 use haptic::mlmf::MeasurementMemoryFilter;
 use haptic::prelude::*;
+use haptic::sim::grid_world::{RandomWalk, back_and_forth};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::support::figure::{Figure, Mark, Panel};
-use super::walk::{Walk, back_and_forth};
 use super::{Args, Res, hist_update, human, measure, t1_hist_update, t2_pmf_motion, t5_prior};
 
 /// The 2D grid sides of the sweep.
@@ -184,9 +184,9 @@ fn mlmf_case<const D: usize>(side: usize, objects: usize, live: usize, a: &Args)
     };
     let grid = Grid::<D>::from_dims([side; D])?;
     let reach = if D == 2 { REACH_2D } else { REACH_3D };
-    let mut walk = Walk::centred(grid, objects, live, reach, 5)?;
+    let mut walk = RandomWalk::centred(grid, objects, live, reach, 5)?;
     let (agent, priors) = walk.priors()?;
-    let mut f = match MeasurementMemoryFilter::new(agent, priors, walk.sensor) {
+    let mut f = match MeasurementMemoryFilter::new(agent, priors, walk.sensor()) {
         Ok(f) => f,
         Err(CoreError::MemoryBudget { .. }) => return Ok(row),
         Err(e) => return Err(e.into()),
@@ -194,7 +194,7 @@ fn mlmf_case<const D: usize>(side: usize, objects: usize, live: usize, a: &Args)
     walk.drive(&mut f, WARM_UP)?;
     let (median, min) = measure(
         || {
-            let (mv, reading) = walk.step()?;
+            let (mv, reading) = walk.step();
             f.predict(&mv)?;
             f.update(&reading)?;
             Ok(())
@@ -226,9 +226,9 @@ type Points = Vec<(f64, f64)>;
 fn against_joint(a: &Args, bar: &ProgressBar) -> Res<(Points, Points)> {
     let (mut mlmf_cost, mut joint_cost) = (Vec::new(), Vec::new());
     for m in 1..=8usize {
-        let mut walk = Walk::new(Grid2::new(8, 8)?, m, 11)?;
+        let mut walk = RandomWalk::new(Grid2::new(8, 8)?, m, 11)?;
         let (agent, priors) = walk.priors()?;
-        let mut f = MeasurementMemoryFilter::new(agent.clone(), priors.clone(), walk.sensor)?;
+        let mut f = MeasurementMemoryFilter::new(agent.clone(), priors.clone(), walk.sensor())?;
         walk.drive(&mut f, 20)?;
         let mut sign = 1;
         let (t, _) = measure(
@@ -242,8 +242,8 @@ fn against_joint(a: &Args, bar: &ProgressBar) -> Res<(Points, Points)> {
         )?;
         mlmf_cost.push((m as f64, t.log10()));
         if JointHistogram::<2>::required_cells(64, m) <= 20_000_000 {
-            let mut walk = Walk::new(Grid2::new(8, 8)?, m, 11)?;
-            let mut j = JointHistogram::new(agent, priors, walk.sensor)?;
+            let mut walk = RandomWalk::new(Grid2::new(8, 8)?, m, 11)?;
+            let mut j = JointHistogram::new(agent, priors, walk.sensor())?;
             walk.drive(&mut j, 20)?;
             let (t, _) = measure(
                 || {

@@ -2,8 +2,8 @@
 //! API.
 
 use haptic_core::{
-    BayesFilter, Belief, ContactSensor, Grid, GridFrame, GridMarginal, GridMove, NoiseKernel,
-    Point, Reading, Result, SlamBelief, Vector, WallReadings,
+    BayesFilter, Belief, Cell, ContactSensor, Grid, GridFrame, GridMap, GridMarginal, GridMove,
+    NoiseKernel, Point, Reading, Result, SlamBelief, Vector, WallReadings,
 };
 use haptic_histogram::{HistogramFilter, JointHistogram};
 use haptic_mlmf::{Correlation, MeasurementMemoryFilter, MlmfConfig};
@@ -158,6 +158,7 @@ impl<const D: usize> Probe for HistogramFilter<D> {
     fn check(&self, what: &str) {
         check_mass(self.mass(), what);
         check_belief(self, what);
+        off_obstacles(self, self.map(), what);
     }
 }
 
@@ -225,6 +226,7 @@ impl<const D: usize> Probe for JointHistogram<D> {
     fn check(&self, what: &str) {
         check_mass(self.table(), &format!("{what}: table"));
         check_belief(self, what);
+        off_obstacles(self, self.map(), what);
     }
 }
 
@@ -312,6 +314,62 @@ fn grid_move<const D: usize>(b: &mut Bytes<'_>) -> GridMove<D> {
     GridMove {
         delta,
         noise: kernel(b),
+        model: haptic_core::MotionModel::Measured,
+    }
+}
+
+/// Up to three boxes of occupied cells, corners from arbitrary bytes (some outside the grid or
+/// unordered: the map is then refused).
+fn map<const D: usize>(b: &mut Bytes<'_>, grid: Grid<D>) -> Result<GridMap<D>> {
+    let dims = grid.dims();
+    let boxes: Vec<(Cell<D>, Cell<D>)> = (0..b.byte() % 4)
+        .map(|_| {
+            let mut corner =
+                || Cell::at(std::array::from_fn(|k| b.byte() as usize % (dims[k] + 1)));
+            (corner(), corner())
+        })
+        .collect();
+    GridMap::from_boxes(grid, &boxes)
+}
+
+/// Whether a belief's marginals hold nothing on the map's occupied cells.
+fn off_obstacles<const D: usize, B: SlamBelief<D> + ?Sized>(f: &B, map: &GridMap<D>, what: &str) {
+    let grid = map.grid();
+    let mut marginals = vec![f.agent_marginal()];
+    marginals.extend(f.object_marginals().expect("object marginals"));
+    for m in &marginals {
+        for (i, &p) in m.mass().iter().enumerate() {
+            let c = grid.cell(i).expect("a cell");
+            assert!(
+                p == 0.0 || !map.is_occupied(c),
+                "{what}: mass {p} on the occupied {c}"
+            );
+        }
+    }
+}
+
+/// A commanded move through `step`: on success nothing was dropped (the log evidence moved by
+/// rounding only) and nothing landed on an obstacle.
+fn commanded<const D: usize, F: Probe + BayesFilter<D, Control = GridMove<D>> + SlamBelief<D>>(
+    f: &mut F,
+    map: &GridMap<D>,
+    what: &str,
+    mv: &GridMove<D>,
+) {
+    let before = f.log_evidence();
+    let mut ok = false;
+    step(f, what, mv, |f| {
+        let r = f.predict(mv);
+        ok = r.is_ok();
+        r
+    });
+    if ok {
+        let moved = f.log_evidence() - before;
+        assert!(
+            moved.is_nan() || moved.abs() < 1e-9 || !before.is_finite(),
+            "{what}: a commanded move changed the log evidence by {moved}"
+        );
+        off_obstacles(f, map, what);
     }
 }
 
@@ -507,6 +565,11 @@ fn api<const D: usize>(b: &mut Bytes<'_>) {
                     f.update_likelihoods(&v)
                 });
             }
+            (0, 4) => {
+                let mv = grid_move(b).commanded();
+                let map = hist.map().clone();
+                commanded(&mut hist, &map, "HistogramFilter::predict (commanded)", &mv);
+            }
             (0, _) => {
                 let v = values(b, n);
                 let outside = b.number();
@@ -618,6 +681,37 @@ fn api<const D: usize>(b: &mut Bytes<'_>) {
                         })
                     },
                 );
+            }
+            (4, 3) => {
+                // A known map for the histogram and joint filters: the mass on its obstacles
+                // is removed and renormalised, without evidence; a refused map changes nothing.
+                let Ok(m) = map(b, grid) else { continue };
+                if tracing() {
+                    eprintln!("with_map({:?})", m.boxes());
+                }
+                let ev = hist.log_evidence();
+                if let Ok(h) = hist.clone().with_map(m.clone()) {
+                    hist = h;
+                    hist.check("HistogramFilter::with_map");
+                    off_obstacles(&hist, &m, "HistogramFilter::with_map");
+                    assert_eq!(hist.log_evidence().to_bits(), ev.to_bits());
+                    assert_eq!(hist.map(), &m);
+                }
+                if let Some(j) = joint.as_mut() {
+                    let ev = j.log_evidence();
+                    if let Ok(k) = j.clone().with_map(m.clone()) {
+                        *j = k;
+                        j.check("JointHistogram::with_map");
+                        off_obstacles(j, &m, "JointHistogram::with_map");
+                        assert_eq!(j.log_evidence().to_bits(), ev.to_bits());
+                    }
+                }
+            }
+            (4, 4) => {
+                let Some(j) = joint.as_mut() else { continue };
+                let mv = grid_move(b).commanded();
+                let map = j.map().clone();
+                commanded(j, &map, "JointHistogram::predict (commanded)", &mv);
             }
             (_, k) => {
                 let Some(j) = joint.as_mut() else { continue };

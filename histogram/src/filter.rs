@@ -2,8 +2,9 @@
 
 use haptic_core::replay::{ScenarioStep, Step};
 use haptic_core::{
-    BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, GridMarginal, GridMove,
-    LogLikelihood, Reading, Result, SlamBelief, WallFactors, WallReadings, motion, try_zeroed,
+    BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, GridMap, GridMarginal,
+    GridMove, LogLikelihood, Reading, Result, SlamBelief, WallFactors, WallReadings, motion,
+    try_zeroed,
 };
 
 use crate::check_normaliser;
@@ -56,6 +57,7 @@ pub struct HistogramFilter<const D: usize = 2> {
     scratch: Vec<f64>,
     scratch2: Vec<f64>,
     walls: WallFactors<D>,
+    map: GridMap<D>,
     log_evidence: f64,
 }
 
@@ -73,8 +75,50 @@ impl<const D: usize> HistogramFilter<D> {
             scratch,
             scratch2,
             walls: WallFactors::new(grid),
+            map: GridMap::empty(grid),
             log_evidence: 0.0,
         })
+    }
+
+    /// The same filter in a known map: the belief restricted to the map's free cells and
+    /// renormalised (the map is prior knowledge, not evidence), moves that stop at or are ruled
+    /// out by its obstacles ([`GridMove::model`]), and walls felt at them. Meant right after
+    /// [`HistogramFilter::new`]. A map of another grid is [`Error::GridMismatch`]; a belief
+    /// with no mass on a free cell is [`Error::InvalidParameter`]. With an empty map the filter
+    /// is unchanged.
+    ///
+    /// ```
+    /// use haptic_core::{BayesFilter, Belief, Cell, ContactSensor, Grid2, GridMap, GridMarginal, GridMove, Reading};
+    /// use haptic_histogram::HistogramFilter;
+    ///
+    /// // A 6 x 1 corridor with an obstacle at x = 4.
+    /// let grid = Grid2::new(6, 1)?;
+    /// let map = GridMap::from_boxes(grid, &[(Cell::new(4, 0), Cell::new(4, 0))])?;
+    /// let mut f = HistogramFilter::new(GridMarginal::uniform(grid), ContactSensor::perfect(0))?
+    ///     .with_map(map)?;
+    /// // Pushed ten cells left, the agent is at the left wall whatever its start...
+    /// f.predict(&GridMove::commanded_by([-10, 0]))?;
+    /// // ...unless it started right of the obstacle, where it is stopped at x = 5.
+    /// f.update(&Reading::walls([Some(true), None, None, None]))?; // it feels the left: x = 0 or 5
+    /// assert!((f.marginal().at(Cell::new(0, 0)) - 0.8).abs() < 1e-12);
+    /// assert!((f.marginal().at(Cell::new(5, 0)) - 0.2).abs() < 1e-12);
+    /// // Nothing was dropped: the move kept all the mass, the reading was certain.
+    /// assert!(f.log_evidence().abs() < 1e-12);
+    /// # Ok::<(), haptic_core::Error>(())
+    /// ```
+    pub fn with_map(mut self, map: GridMap<D>) -> Result<Self> {
+        self.grid.ensure_same(&map.grid())?;
+        if !map.is_empty() {
+            let restricted = map.restrict(&self.marginal())?;
+            self.mass = restricted.into_mass();
+        }
+        self.map = map;
+        Ok(self)
+    }
+
+    /// The known map (empty unless set by [`HistogramFilter::with_map`]).
+    pub fn map(&self) -> &GridMap<D> {
+        &self.map
     }
 
     /// The grid.
@@ -136,6 +180,11 @@ impl<const D: usize> HistogramFilter<D> {
                 *l = fx + l_outer;
             }
         });
+        for b in self.map.border_cells() {
+            logs[b.index] = self
+                .sensor
+                .wall_log_likelihood_on(&self.map, readings, b.cell);
+        }
         haptic_core::logspace::weigh_logs_in_place(&self.mass, &mut self.scratch)
     }
 }
@@ -186,8 +235,8 @@ impl<const D: usize> BayesFilter<D> for HistogramFilter<D> {
         if mv.is_identity() {
             return Ok(());
         }
-        motion::apply_move(
-            self.grid,
+        motion::apply_move_on(
+            &self.map,
             mv,
             &self.mass,
             &mut self.scratch,
@@ -215,6 +264,10 @@ impl<const D: usize> BayesFilter<D> for HistogramFilter<D> {
         let (mass, scratch) = (&self.mass, &mut self.scratch);
         let fx = walls.axis(0);
         let (mut z, mut lost) = (0.0, false);
+        // The cells next to an obstacle, whose reading is not the room's: per line, after its
+        // separable products.
+        let (map, sensor) = (&self.map, self.sensor);
+        let mut border = map.border_cells().iter().peekable();
         self.grid.for_each_line(|start, outer| {
             let f_outer: f64 = (1..D).map(|k| walls.axis(k)[outer[k]]).product();
             // Whether the outer factors are positive (exact, as every factor is: their product
@@ -228,6 +281,17 @@ impl<const D: usize> BayesFilter<D> for HistogramFilter<D> {
                 *s = p * fx * f_outer;
                 line_lost |= (*s < f64::MIN_POSITIVE) & (p > 0.0) & (fx > 0.0) & outer_positive;
                 line += *s;
+            }
+            let mut fixed = false;
+            while let Some(b) = border.next_if(|b| b.index < start + w) {
+                let l = sensor.wall_likelihood_on(map, &reading.walls, b.cell);
+                let p = mass[b.index];
+                scratch[b.index] = p * l;
+                line_lost |= (scratch[b.index] < f64::MIN_POSITIVE) & (p > 0.0) & (l > 0.0);
+                fixed = true;
+            }
+            if fixed {
+                line = scratch[start..start + w].iter().sum();
             }
             z += line;
             lost |= line_lost;

@@ -3,8 +3,8 @@
 use haptic_core::logspace::flush_subnormal;
 use haptic_core::replay::{ScenarioStep, Step};
 use haptic_core::{
-    BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, GridMarginal, GridMove,
-    LogLikelihood, Reading, Result, SlamBelief, WallFactors, motion, try_zeroed,
+    BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, GridMap, GridMarginal,
+    GridMove, LogLikelihood, Reading, Result, SlamBelief, WallFactors, motion, try_zeroed,
 };
 
 use crate::check_normaliser;
@@ -53,6 +53,7 @@ pub struct JointHistogram<const D: usize = 2> {
     /// objects).
     footprint_runs: Vec<std::ops::Range<usize>>,
     footprint_at: Vec<usize>,
+    map: GridMap<D>,
     log_evidence: f64,
 }
 
@@ -149,8 +150,52 @@ impl<const D: usize> JointHistogram<D> {
             walls: WallFactors::new(grid),
             footprint_runs,
             footprint_at,
+            map: GridMap::empty(grid),
             log_evidence: 0.0,
         })
+    }
+
+    /// The same filter in a known map: every state with the agent or an object on an
+    /// occupied cell removed and the table renormalised (the map is prior knowledge, not
+    /// evidence); moves stop at or are ruled out by its obstacles ([`GridMove::model`]) and
+    /// walls are felt at them. Objects do not block the agent. Meant right after construction.
+    /// A map of another grid is [`Error::GridMismatch`]; a table with no mass left is
+    /// [`Error::InvalidParameter`]. With an empty map the filter is unchanged.
+    pub fn with_map(mut self, map: GridMap<D>) -> Result<Self> {
+        self.grid.ensure_same(&map.grid())?;
+        if !map.is_empty() {
+            let n = self.grid.len();
+            let mut table = self.table.clone();
+            for (b, block) in table.chunks_exact_mut(n).enumerate() {
+                let mut rest = b;
+                let blocked = (0..self.num_objects).any(|_| {
+                    let o = rest % n;
+                    rest /= n;
+                    map.is_occupied_index(o)
+                });
+                if blocked {
+                    block.fill(0.0);
+                } else {
+                    map.clear_occupied(block);
+                }
+            }
+            let z: f64 = table.iter().sum();
+            if z.is_nan() || z <= 0.0 {
+                return Err(Error::InvalidParameter {
+                    name: "prior",
+                    reason: "it has no mass with the agent and every object on free cells".into(),
+                });
+            }
+            table.iter_mut().for_each(|t| *t /= z);
+            self.table = table;
+        }
+        self.map = map;
+        Ok(self)
+    }
+
+    /// The known map (empty unless set by [`JointHistogram::with_map`]).
+    pub fn map(&self) -> &GridMap<D> {
+        &self.map
     }
 
     /// The grid.
@@ -273,6 +318,12 @@ impl<const D: usize> JointHistogram<D> {
                 lost |= !log & (*f < f64::MIN_POSITIVE) & (l > f64::NEG_INFINITY);
             }
         });
+        if !self.map.is_empty() && !reading.walls.is_empty() {
+            let (l, extra) =
+                border_wall_factors(&self.map, self.sensor, reading, log_scale, top, log);
+            log_scale += extra;
+            lost |= l;
+        }
         for &r in reading.contacts.iter().flatten() {
             log_scale += scaled_contact(self.sensor, r).2;
         }
@@ -494,6 +545,39 @@ impl<const D: usize> SlamBelief<D> for JointHistogram<D> {
     }
 }
 
+/// Sets the agent's wall factors (`top`, scaled by `exp(-log_scale)`, logs if `log`) at the
+/// cells next to an obstacle, where the reading is not the room's. A factor that would exceed 1
+/// (a cell that touches two opposite sides) moves the scale: returns whether a factor fell below
+/// the normal range, and what was added to the log scale.
+fn border_wall_factors<const D: usize>(
+    map: &GridMap<D>,
+    sensor: ContactSensor,
+    reading: &Reading<D>,
+    log_scale: f64,
+    top: &mut [f64],
+    log: bool,
+) -> (bool, f64) {
+    let border = map.border_cells();
+    let high = border
+        .iter()
+        .map(|b| sensor.wall_log_likelihood_on(map, &reading.walls, b.cell) - log_scale)
+        .fold(0.0, f64::max);
+    if high > 0.0 {
+        // Rescale every factor so that the largest is 1 again.
+        for f in top.iter_mut() {
+            *f = if log { *f - high } else { *f * (-high).exp() };
+        }
+    }
+    let mut lost = false;
+    for b in border {
+        let l = sensor.wall_log_likelihood_on(map, &reading.walls, b.cell) - log_scale - high;
+        let f = if log { l } else { l.exp() };
+        lost |= !log & (f < f64::MIN_POSITIVE) & (l > f64::NEG_INFINITY);
+        top[b.index] = f;
+    }
+    (lost, high)
+}
+
 impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
     type Control = GridMove<D>;
     type Measurement = Reading<D>;
@@ -506,8 +590,8 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
         }
         let grid = self.grid;
         sum_blocks(&self.table, &mut self.agent_buf);
-        motion::apply_move(
-            grid,
+        motion::apply_move_on(
+            &self.map,
             mv,
             &self.agent_buf,
             &mut self.block_a,
@@ -521,7 +605,7 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
                 continue;
             }
             // Cannot fail: the buffers are as long as in the call above, which succeeded.
-            motion::apply_move(grid, mv, block, &mut self.block_a, &mut self.block_b)?;
+            motion::apply_move_on(&self.map, mv, block, &mut self.block_a, &mut self.block_b)?;
             if inv.is_finite() {
                 for (t, &s) in block.iter_mut().zip(&self.block_a) {
                     *t = flush_subnormal(s * inv);

@@ -5,6 +5,8 @@
 //! `w = v pi_a prod Z`. Its parts:
 //! - `object`: one object's memory, its caches and its linear `Z_m`;
 //! - `motion`: the measured move;
+//! - `commanded`: known maps and commanded moves (the split of the start cells by the
+//!   displacement a move realises);
 //! - `agent`: agent-only likelihoods on `v` (walls, known-map features);
 //! - `update`: readings, staged then committed or undone;
 //! - `logmode`: the log-space forms and the move to log mode;
@@ -22,6 +24,7 @@ use crate::memory::{
 mod agent;
 #[cfg(feature = "serde")]
 mod checkpoint;
+mod commanded;
 mod logmode;
 mod marginals;
 mod motion;
@@ -30,6 +33,7 @@ mod object;
 mod tests;
 mod update;
 
+pub(crate) use commanded::{Split, TapSplit};
 pub use marginals::{Correlation, FFT_MAX_RANGE};
 
 use object::{Object, PER_OFFSET, UNDO_ENTRY, staged_z};
@@ -194,6 +198,21 @@ impl<const D: usize> Exact<D> {
 
     pub fn num_objects(&self) -> usize {
         self.objects.len()
+    }
+
+    /// The sensor.
+    pub fn sensor(&self) -> ContactSensor {
+        self.sensor
+    }
+
+    /// The agent's prior over its start cell, as given (normalised).
+    pub fn agent_prior(&self) -> &[f64] {
+        &self.agent_prior
+    }
+
+    /// Object `m`'s prior, as given (normalised).
+    pub fn object_prior(&self, m: usize) -> &[f64] {
+        &self.objects[m].prior
     }
 
     pub fn displacement(&self) -> [i64; D] {

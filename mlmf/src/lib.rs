@@ -54,6 +54,61 @@
 //! # Ok::<(), haptic_core::Error>(())
 //! ```
 //!
+//! ## Known maps and commanded moves
+//! [`MeasurementMemoryFilter::with_map`] puts the filter on a known [`GridMap`]: occupied
+//! cells hold neither the agent nor an object (the priors lose their mass there, which is not
+//! evidence), a measured move rules out the start cells it would take onto an occupied cell (as
+//! those it takes off the grid: that mass is evidence against them), and a wall reading is
+//! felt at the obstacles' faces as at the room's edges ([`GridMap::touches`]). Wall readings
+//! keep the separable form away from the obstacles and take the per-cell rule on the map's
+//! border cells only; without a map (or with an empty one) the filter is the bare room's, bit
+//! for bit.
+//!
+//! A commanded move ([`MotionModel::Commanded`], on a map or in the bare room) is tried in unit
+//! steps, x first, and stops where it is blocked ([`GridMap::commanded_destination`]). The
+//! agent's cell is then still a function of its start cell, but no longer `A_0 + d_t` for one
+//! `d_t`: each trajectory splits into one per displacement the move realises, each keeping
+//! the start cells that realise it (ruled out in the others, which is no evidence). The
+//! mixture of the trajectories is the joint posterior, exactly; a move that realises the same
+//! displacement from every live start cell (every move that meets no wall) splits nothing,
+//! and is then the measured move bit for bit. Under noise each tap is applied as a commanded
+//! unit move from the post-shift cell, and every offset the taps realise is a noise path of
+//! its own, weighed per start cell by the taps that realise it there; only the noise paths
+//! count against [`MlmfConfig::max_branches`], never the trajectories a deterministic move
+//! splits a path into.
+//!
+//! The cost of a split: a move that presses the live start cells against a wall makes up to
+//! `(|dx| + 1) (|dy| + 1) (|dz| + 1)` trajectories of each one, and every trajectory is an exact
+//! memory of its own (`O(M N)` bytes, see Costs); trajectories are never merged (two with the
+//! same future would need the same displacement history). The number of trajectories is at
+//! most the number of live start cells, and each one's per-cell work stays in its own live
+//! region, so the work of a step grows far less than the memory.
+//! [`MlmfConfig::memory_budget`] bounds each noise path's trajectories before a split is made
+//! ([`Error::MemoryBudget`], the filter unchanged). Finding each live start cell's realised
+//! displacement costs `O(|L| |delta|_1)` on a map with obstacles, `O(|L|)` in the bare room.
+//!
+//! ```
+//! use haptic_core::{BayesFilter, Belief, Cell, ContactSensor, Grid2, GridMap, GridMarginal, GridMove, Reading, Wall, WallReadings};
+//! use haptic_mlmf::MeasurementMemoryFilter;
+//!
+//! // A 6 x 4 room with a 2 x 2 box; the agent anywhere on row y = 1, left of the box.
+//! let grid = Grid2::new(6, 4)?;
+//! let map = GridMap::from_boxes(grid, &[(Cell::new(2, 1), Cell::new(3, 2))])?;
+//! let row = GridMarginal::uniform_box(grid, Cell::new(0, 1), Cell::new(1, 1))?;
+//! let sensor = ContactSensor::new(0, 0.9, 0.05)?;
+//! let mut f = MeasurementMemoryFilter::new(row, vec![], sensor)?.with_map(map)?;
+//! // Commanded three cells right: wherever it started, it stops against the box.
+//! f.predict(&GridMove::commanded_by([3, 0]))?;
+//! assert_eq!(f.num_branches(), 2); // one trajectory per realised displacement
+//! assert!((f.marginal().at(Cell::new(1, 1)) - 1.0).abs() < 1e-12);
+//! // It feels the box on its right.
+//! let mut walls = WallReadings::NONE;
+//! walls.set(Wall::RIGHT, Some(true));
+//! f.update(&Reading::of_walls(walls))?;
+//! assert!((f.log_evidence() - 0.9f64.ln()).abs() < 1e-12);
+//! # Ok::<(), haptic_core::Error>(())
+//! ```
+//!
 //! ## How it works
 //! Given the start cell `A_0`, every past agent cell is `A_0 + d_t` (the measured
 //! displacements, `d_t` in `Z^D`), so the objects are independent given `A_0`, and each
@@ -116,9 +171,10 @@
 //!   direct sum of positive terms replaces it.
 //!
 //! ## Exactness
-//! - **Deterministic motion** (the scenario format's measured moves, no noise): exact. The
-//!   marginals and the log evidence equal the joint histogram's up to rounding; the test suite
-//!   checks every cell to 1e-9 on random scenarios in 1D, 2D and 3D against brute-force joints.
+//! - **Deterministic motion** (measured or commanded moves without noise, on a map or not):
+//!   exact. The marginals and the log evidence equal the joint histogram's up to rounding; the
+//!   test suite checks every cell to 1e-9 on random scenarios in 1D, 2D and 3D against
+//!   brute-force joints, and on random 2D and 3D maps under both motion models.
 //! - **Motion noise** (a 3^D kernel): not exact in the memory form, since the trajectory is no
 //!   longer a function of `A_0`. The filter then keeps a mixture of exact memories, one per
 //!   noise path (a Rao-Blackwellised beam): each noisy move branches every path into one child
@@ -172,16 +228,20 @@ mod correlate;
 mod exact;
 mod kernels;
 mod memory;
+mod onmap;
 
+#[cfg(doc)]
+use haptic_core::GridMap;
 use haptic_core::{
     BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, Grid, GridMarginal, GridMove,
-    LogLikelihood, Reading, Result, SlamBelief,
+    LogLikelihood, MotionModel, Reading, Result, SlamBelief,
 };
 
 pub use exact::{Correlation, FFT_MAX_RANGE};
 
 use correlate::Correlator;
 use exact::Exact;
+use onmap::MapIndex;
 
 /// The most taps of a noise kernel, `3^D` for the largest `D`.
 const MAX_TAPS: usize = 3usize.pow(haptic_core::grid::MAX_DIM as u32);
@@ -194,7 +254,8 @@ pub struct MlmfConfig {
     /// Most noise paths kept under motion noise (at least 1; default 256).
     pub max_branches: usize,
     /// Largest memory one noise path may use, in bytes (default 8 GiB), checked before
-    /// allocating.
+    /// allocating: at construction, and before a commanded move splits a path into more
+    /// trajectories (each an exact memory of its own).
     pub memory_budget: u64,
 }
 
@@ -213,6 +274,9 @@ struct Branch<const D: usize> {
     exact: Exact<D>,
     /// `ln P(noise path)`.
     log_prior: f64,
+    /// The noise path the branch belongs to: the branches a deterministic commanded move
+    /// splits one into share it, and pruning keeps or drops them together.
+    path: u64,
 }
 
 impl<const D: usize> Branch<D> {
@@ -241,6 +305,12 @@ pub struct MeasurementMemoryFilter<const D: usize = 2> {
     pruned: f64,
     /// Cells visited by the branches' per-cell passes (see [`Self::cells_visited`]).
     work: u64,
+    /// The known map (empty: the bare room).
+    map: std::sync::Arc<MapIndex<D>>,
+    /// Whether no step has been taken yet (a map may still be given).
+    fresh: bool,
+    /// The next unused noise path number.
+    next_path: u64,
 }
 
 impl<const D: usize> MeasurementMemoryFilter<D> {
@@ -286,9 +356,13 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
             branches: vec![Branch {
                 exact,
                 log_prior: 0.0,
+                path: 0,
             }],
             pruned: 0.0,
             work,
+            map: std::sync::Arc::new(MapIndex::new(haptic_core::GridMap::empty(grid))),
+            fresh: true,
+            next_path: 1,
         })
     }
 
@@ -308,6 +382,7 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
             .iter()
             .map(|b| b.exact.memory_bytes())
             .sum::<usize>()
+            + self.map.bytes()
             + std::mem::size_of::<Self>()
     }
 
@@ -316,9 +391,21 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
         self.best().exact.memory_entries()
     }
 
-    /// Noise paths currently kept (1 under deterministic motion).
+    /// Exact trajectories currently kept, each an exact memory of its own: 1 under
+    /// deterministic measured motion; a commanded move splits a trajectory into one per
+    /// displacement it realises (see [`MeasurementMemoryFilter::num_paths`]).
     pub fn num_branches(&self) -> usize {
         self.branches.len()
+    }
+
+    /// Noise paths currently kept (1 under deterministic motion, at most
+    /// [`MlmfConfig::max_branches`]): the trajectories a deterministic commanded move splits
+    /// a path into stay in that path.
+    pub fn num_paths(&self) -> usize {
+        let mut paths: Vec<u64> = self.branches.iter().map(|b| b.path).collect();
+        paths.sort_unstable();
+        paths.dedup();
+        paths.len()
     }
 
     /// The share of the posterior each pruning of noise paths dropped, summed over every
@@ -417,9 +504,12 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
     }
 
     /// Runs a transactional step on every branch; branches it makes impossible are dropped,
-    /// and if it makes every branch impossible the filter is left as it was.
+    /// and if it makes every branch impossible the filter is left as it was. `zero_only`: the
+    /// step fails only with [`Error::ZeroEvidence`] (moves and readings), so that no copy of
+    /// the branches is needed to undo it.
     fn apply_to_branches(
         &mut self,
+        zero_only: bool,
         mut step: impl FnMut(&mut Exact<D>) -> Result<()>,
     ) -> Result<()> {
         if self.branches.len() == 1 {
@@ -427,6 +517,9 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
             let r = step(exact);
             self.work += exact.take_work();
             return r;
+        }
+        if zero_only {
+            return self.apply_to_branches_in_place(step);
         }
         let before = self.branches.clone();
         let mut first_err = None;
@@ -458,6 +551,34 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
         }
     }
 
+    /// [`Self::apply_to_branches`] for a step that fails only with [`Error::ZeroEvidence`],
+    /// leaving the branch unchanged: the branches it fails on are dropped once it is known to
+    /// succeed on one.
+    fn apply_to_branches_in_place(
+        &mut self,
+        mut step: impl FnMut(&mut Exact<D>) -> Result<()>,
+    ) -> Result<()> {
+        let mut ok = Vec::with_capacity(self.branches.len());
+        let mut first_err = None;
+        for b in &mut self.branches {
+            let r = step(&mut b.exact);
+            self.work += b.exact.take_work();
+            debug_assert!(r.as_ref().is_ok() || matches!(r, Err(Error::ZeroEvidence { .. })));
+            ok.push(r.is_ok());
+            if let Err(e) = r {
+                first_err.get_or_insert(e);
+            }
+        }
+        if !ok.contains(&true) {
+            return Err(first_err.unwrap_or(Error::ZeroEvidence {
+                during: EvidenceSource::Measurement,
+            }));
+        }
+        let mut kept = ok.into_iter();
+        self.branches.retain(|_| kept.next().unwrap_or(false));
+        Ok(())
+    }
+
     fn noisy_predict(&mut self, mv: &GridMove<D>) -> Result<()> {
         let kernel = mv.noise.as_ref().expect("called with noise");
         // The taps once, on the stack: at most 3^D of them.
@@ -469,24 +590,37 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
         }
         let taps = &buf[..count];
         let mut children = Vec::with_capacity(self.branches.len() * taps.len());
+        let map = std::sync::Arc::clone(&self.map);
+        let obstacles = map.obstacles();
+        let mut paths = std::collections::HashMap::new();
         for b in &self.branches {
             // The shift first: paths it carries off the grid are dropped before any noise.
             let mut shifted = b.clone();
-            let moved = shifted.exact.predict(mv.delta);
+            let moved = shifted.exact.predict_on(mv.delta, obstacles);
             self.work += shifted.exact.take_work();
             if moved.is_err() {
                 continue;
             }
-            for &(offset, k) in taps {
+            for (t, &(offset, k)) in taps.iter().enumerate() {
                 let mut child = shifted.clone();
-                let moved = child.exact.predict(offset);
+                let moved = child.exact.predict_on(offset, obstacles);
                 self.work += child.exact.take_work();
                 if moved.is_ok() {
                     child.log_prior += k.ln();
+                    child.path = *paths.entry((b.path, t)).or_insert_with(|| {
+                        self.next_path += 1;
+                        self.next_path - 1
+                    });
                     children.push(child);
                 }
             }
         }
+        self.adopt(children)
+    }
+
+    /// Makes the branches of a move the filter's, pruned; none left is [`Error::ZeroEvidence`]
+    /// (the filter keeps the branches it had).
+    fn adopt(&mut self, children: Vec<Branch<D>>) -> Result<()> {
         if children.is_empty() {
             return Err(Error::ZeroEvidence {
                 during: EvidenceSource::Motion,
@@ -497,16 +631,45 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
         Ok(())
     }
 
-    /// Keeps the `max_branches` paths of highest posterior weight.
+    /// Keeps the `max_branches` noise paths of highest posterior weight (each with all its
+    /// trajectories).
     fn prune(&mut self) {
         if self.branches.len() <= self.config.max_branches {
             return;
+        }
+        let paths = self.num_paths();
+        if paths <= self.config.max_branches {
+            return;
+        }
+        if paths < self.branches.len() {
+            return self.prune_paths();
         }
         self.branches
             .sort_by(|a, b| b.log_posterior().total_cmp(&a.log_posterior()));
         let w = self.weights();
         self.pruned += w[self.config.max_branches..].iter().sum::<f64>();
         self.branches.truncate(self.config.max_branches);
+    }
+
+    /// [`Self::prune`] when some noise path holds several trajectories: the paths are ranked
+    /// by their summed posterior weight.
+    fn prune_paths(&mut self) {
+        let w = self.weights();
+        let mut by_path: std::collections::HashMap<u64, f64> = std::collections::HashMap::new();
+        for (b, &w) in self.branches.iter().zip(&w) {
+            *by_path.entry(b.path).or_insert(0.0) += w;
+        }
+        let mut ranked: Vec<(u64, f64)> = by_path.into_iter().collect();
+        ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        self.pruned += ranked[self.config.max_branches..]
+            .iter()
+            .map(|p| p.1)
+            .sum::<f64>();
+        let kept: std::collections::HashSet<u64> = ranked[..self.config.max_branches]
+            .iter()
+            .map(|p| p.0)
+            .collect();
+        self.branches.retain(|b| kept.contains(&b.path));
     }
 }
 
@@ -562,15 +725,22 @@ impl<const D: usize> BayesFilter<D> for MeasurementMemoryFilter<D> {
     type Control = GridMove<D>;
     type Measurement = Reading<D>;
 
-    /// A measured move: the displacement, then the noise kernel if any (see the crate docs on
-    /// noise paths). Errors with [`Error::ZeroEvidence`] when every hypothesis would leave the
-    /// grid, the filter unchanged.
+    /// A move under its [`MotionModel`]: the displacement, then the noise kernel if any (see
+    /// the crate docs on noise paths, known maps and commanded moves). A measured move errors
+    /// with [`Error::ZeroEvidence`] when every hypothesis would leave the grid or land on an
+    /// occupied cell, a commanded one with [`Error::MemoryBudget`] when its trajectories would
+    /// not fit the budget; in each case the filter is unchanged.
     fn predict(&mut self, mv: &GridMove<D>) -> Result<()> {
         if mv.is_identity() {
             return Ok(());
         }
+        self.fresh = false;
+        if mv.model == MotionModel::Commanded {
+            return self.commanded_predict(mv);
+        }
         if mv.is_deterministic() {
-            return self.apply_to_branches(|e| e.predict(mv.delta));
+            let map = std::sync::Arc::clone(&self.map);
+            return self.apply_to_branches(true, |e| e.predict_on(mv.delta, map.obstacles()));
         }
         self.noisy_predict(mv)
     }
@@ -580,7 +750,9 @@ impl<const D: usize> BayesFilter<D> for MeasurementMemoryFilter<D> {
     /// [`Error::ZeroEvidence`] when the reading is impossible, the filter unchanged.
     fn update(&mut self, reading: &Reading<D>) -> Result<()> {
         reading.ensure_objects(self.num_objects())?;
-        self.apply_to_branches(|e| e.update(reading))?;
+        self.fresh = false;
+        let map = std::sync::Arc::clone(&self.map);
+        self.apply_to_branches(true, |e| e.update_on(reading, map.walls()))?;
         self.prune();
         Ok(())
     }
@@ -594,12 +766,13 @@ impl<const D: usize> BayesFilter<D> for MeasurementMemoryFilter<D> {
     where
         L: LogLikelihood<Cell<D>> + Sync + ?Sized,
     {
-        self.apply_to_branches(|e| e.update_agent(likelihood))
+        self.fresh = false;
+        self.apply_to_branches(false, |e| e.update_agent(likelihood))
     }
 }
 
-/// A scenario's step is the move, then the reading, by the filter's own sensor (`sensor` is not
-/// used).
+/// A scenario's step is the move (under its motion model, on the filter's map), then the
+/// reading, by the filter's own sensor (`sensor` is not used).
 impl<const D: usize> haptic_core::replay::ScenarioStep<D> for MeasurementMemoryFilter<D> {
     fn apply_step(
         &mut self,

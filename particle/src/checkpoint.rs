@@ -9,6 +9,7 @@ use haptic_core::checkpoint::{
     self, Float, check_finite, check_header, check_non_negative, check_positive, float, floats,
     invalid,
 };
+use haptic_core::map::GridMap;
 use haptic_core::{GridFrame, Point, Result, Vector};
 use rand::Rng;
 use serde::de::DeserializeOwned;
@@ -36,6 +37,12 @@ struct State<'a, S: Clone, G, const D: usize> {
     #[serde(with = "float")]
     log_evidence: f64,
     resamplings: usize,
+    #[serde(default = "none", skip_serializing_if = "Option::is_none")]
+    map: Option<GridMap<D>>,
+}
+
+fn none<T>() -> Option<T> {
+    None
 }
 
 #[derive(Serialize, Deserialize)]
@@ -158,6 +165,10 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
         f.w_sq = s.weight_squares;
         f.log_evidence = s.log_evidence;
         f.resamplings = s.resamplings;
+        if let Some(map) = s.map {
+            s.frame.grid().ensure_same(&map.grid())?;
+            f.map = map;
+        }
         Ok(f)
     }
 }
@@ -166,7 +177,9 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
 /// [`ParticleConfig`] fields, `scheme` in snake case, `bounds` as two coordinate lists),
 /// `particles` (each state as serde writes `S`), `weights` (unnormalised linear weights),
 /// `weight_total` and `weight_squares` (their running total and sum of squares), `rng` (as serde
-/// writes `R`), `log_evidence` and `resamplings`.
+/// writes `R`), `log_evidence`, `resamplings` and, on a map, `map` (as a `GridMap`
+/// serialises: its `grid`, `boxes` and `occupied` cell indices; absent for the empty map, and
+/// read as the empty map when absent).
 impl<S, R, const D: usize> Serialize for ParticleFilter<S, R, D>
 where
     S: ParticleState<D> + Serialize,
@@ -185,6 +198,7 @@ where
             rng: &self.rng,
             log_evidence: self.log_evidence,
             resamplings: self.resamplings,
+            map: (!self.map.is_empty()).then(|| self.map.clone()),
         }
         .serialize(s)
     }

@@ -139,23 +139,24 @@
 //! the most probable cell.
 //!
 //! With the `serde` feature, [`ParticleFilter`] serialises its state (frame, configuration,
-//! particles, weights, the generator's state, log evidence, resamplings) when its state type and
+//! particles, weights, the generator's state, log evidence, resamplings, map) when its state type and
 //! generator do (`Point2`, `Point3`, `Isometry2`, and `ChaCha8Rng`, whose `serde` feature this
 //! feature enables), and restores it bit for bit through `haptic_core::checkpoint`: a restored
 //! filter draws the same random numbers the original would have. The spare buffers are rebuilt
 //! on load.
 
 mod normal;
+mod on_map;
 mod resample;
+mod scenario;
 mod state;
 
 #[cfg(feature = "serde")]
 mod checkpoint;
 
-use haptic_core::replay::{ScenarioStep, Step, wall_log_likelihood};
 use haptic_core::{
-    BayesFilter, Belief, ContactSensor, Error, EvidenceSource, GridFrame, GridMarginal, Isometry2,
-    LogLikelihood, Point, Result, SlamBelief, Vector, argmax,
+    BayesFilter, Belief, Error, EvidenceSource, GridFrame, GridMarginal, Isometry2, LogLikelihood,
+    Point, Result, SlamBelief, argmax, map::GridMap,
 };
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -332,6 +333,8 @@ pub struct ParticleFilter<S, R, const D: usize = 2> {
     rng: R,
     log_evidence: f64,
     resamplings: usize,
+    /// The known map of the scenario steps (empty: the bare room).
+    map: GridMap<D>,
 }
 
 /// Per-chunk results of a weighting pass.
@@ -628,6 +631,7 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
             rng,
             log_evidence: 0.0,
             resamplings: 0,
+            map: GridMap::empty(frame.grid()),
         })
     }
 
@@ -1119,79 +1123,6 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> BayesFilter<D> for ParticleFil
         }
         self.log_scratch = logs;
         self.commit_weights(t.sum, t.squares, max, EvidenceSource::Measurement, true)
-    }
-}
-
-/// A scenario's step on the filter's frame: every particle moves by the whole-cell
-/// displacement (`delta * cell_size` metres) and, under the move's noise kernel, by one of the
-/// kernel's offsets drawn by its weight from the filter's streams ([`ParticleFilter::predict_with`];
-/// [`ParticleConfig::motion_sigma`] is not applied: the kernel is the scenario's motion noise).
-/// The wall readings are then weighed in log space by `sensor` ([`wall_log_likelihood`]), so
-/// that products of tiny probabilities do not underflow. The filter tracks no objects: a
-/// reading with contact entries is [`Error::ShapeMismatch`].
-///
-/// On the unit frame of a scenario's grid, bounded by it ([`ParticleConfig::bounded_by`]), this
-/// is `haptic replay --backend particle`:
-///
-/// ```
-/// # #[cfg(feature = "serde")] {
-/// use haptic_core::GridFrame;
-/// use haptic_core::scenario::Scenario;
-/// use haptic_particle::{ParticleConfig, ParticleFilter};
-/// use rand::SeedableRng;
-///
-/// let s = Scenario::<2>::from_json(r#"{"grid": {"width": 3, "height": 1}, "agent_prior": "uniform",
-///   "sensor": {"radius": 0, "p_detect": 1.0, "p_false": 0.0},
-///   "steps": [{"move": [1, 0], "walls": [null, true, null, null]}]}"#)?;
-/// let frame = GridFrame::unit(s.grid());
-/// let config = ParticleConfig { particles: 300, ..ParticleConfig::default() }.bounded_by(frame);
-/// let rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-/// let mut f = ParticleFilter::from_prior(frame, s.agent_prior().clone(), config, rng)?;
-/// let out = s.replay(&mut f, false)?;
-/// assert_eq!(out.last.agent, vec![vec![0.0, 0.0, 1.0]]);
-/// # }
-/// # Ok::<(), haptic_core::Error>(())
-/// ```
-impl<R: Rng, const D: usize> ScenarioStep<D> for ParticleFilter<Point<D>, R, D> {
-    fn apply_step(&mut self, step: &Step<D>, sensor: ContactSensor) -> Result<()> {
-        step.reading.ensure_objects(0)?;
-        let h = self.frame.cell_size();
-        let d = step.motion.delta.map(|c| c as f64 * h);
-        match &step.motion.noise {
-            None => self.predict_with(|_, p: Point<D>| {
-                Point::<D>::from(Vector::<D>::from_fn(|k, _| p[k] + d[k]))
-            })?,
-            Some(kernel) => {
-                // The kernel's displacements with non-zero weight, in its order (x fastest),
-                // decoded once per step.
-                let taps: Vec<([f64; D], f64)> = kernel
-                    .taps()
-                    .map(|(off, w)| (off.map(|o| o as f64 * h), w))
-                    .collect();
-                self.predict_with(|r, p: Point<D>| {
-                    // The shift, then one kernel offset drawn by its weight: one uniform draw
-                    // per particle from the filter's stream, compared with the running sum of
-                    // the weights in the kernel's order (zero weights, which `taps` leaves out,
-                    // never win a draw).
-                    let (u, mut acc) = (r.random::<f64>(), 0.0);
-                    for (off, w) in &taps {
-                        acc += w;
-                        if u < acc {
-                            return Point::<D>::from(Vector::<D>::from_fn(|k, _| {
-                                p[k] + d[k] + off[k]
-                            }));
-                        }
-                    }
-                    // Rounding left u past the last weight: the kernel's centre.
-                    Point::<D>::from(Vector::<D>::from_fn(|k, _| p[k] + d[k]))
-                })?
-            }
-        }
-        if !step.reading.walls.is_empty() {
-            let walls = wall_log_likelihood(sensor, self.frame, &step.reading.walls);
-            self.update_log_likelihood(&walls)?;
-        }
-        Ok(())
     }
 }
 

@@ -1,4 +1,6 @@
 use super::*;
+use haptic_core::ContactSensor;
+use haptic_core::replay::{ScenarioStep, Step};
 use haptic_core::{Grid2, Point2};
 use rand::SeedableRng;
 
@@ -119,6 +121,7 @@ fn scenario_steps_move_by_cells_and_kernel_offsets() {
         motion: GridMove {
             delta: [1, 0],
             noise: Some(NoiseKernel::new(k).unwrap()),
+            model: haptic_core::MotionModel::Measured,
         },
         reading: Reading::walls([None; 4]),
     };

@@ -1,9 +1,10 @@
-//! Saving and restoring a [`PointMassFilter`]: its frame, configuration, mass and log
-//! evidence. The scratch buffers, FFT plans and kernel buffers are rebuilt on load.
+//! Saving and restoring a [`PointMassFilter`]: its frame, configuration, mass, log evidence
+//! and map (a checkpoint without a map loads with the empty map). The scratch buffers, FFT plans and kernel buffers are rebuilt on load.
 
 use std::borrow::Cow;
 
 use haptic_core::checkpoint::{self, check_finite, check_header, check_mass, float, floats};
+use haptic_core::map::GridMap;
 use haptic_core::{GridFrame, GridMarginal, Result};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
@@ -22,6 +23,8 @@ struct State<'a, const D: usize> {
     mass: Cow<'a, [f64]>,
     #[serde(with = "float")]
     log_evidence: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    map: Option<GridMap<D>>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -87,13 +90,29 @@ impl<const D: usize> PointMassFilter<D> {
         let mut f = PointMassFilter::new(s.frame, GridMarginal::uniform(grid), s.config.into())?;
         f.mass.copy_from_slice(&s.mass);
         f.log_evidence = s.log_evidence;
+        if let Some(map) = s.map {
+            grid.ensure_same(&map.grid())?;
+            if f.mass
+                .iter()
+                .zip(0..)
+                .any(|(&p, i)| p > 0.0 && map.is_occupied_index(i))
+            {
+                return Err(checkpoint::invalid(
+                    "mass",
+                    "the map has mass on an occupied cell",
+                ));
+            }
+            f.map = map;
+        }
         Ok(f)
     }
 }
 
 /// The filter's state: `kind` (`"point_mass"`), `version`, `frame` (`grid`, `cell_size`,
 /// `origin`), `config` (the [`PmfConfig`] fields, `boundary` as `"drop"` or `"clamp"`), `mass`
-/// (one value per cell, x fastest) and `log_evidence`.
+/// (one value per cell, x fastest), `log_evidence` and, on a map, `map` (as a
+/// [`GridMap`] serialises: its `grid`, `boxes` and `occupied` cell indices; absent for the
+/// empty map, and read as the empty map when absent).
 impl<const D: usize> Serialize for PointMassFilter<D> {
     fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
         State {
@@ -103,6 +122,7 @@ impl<const D: usize> Serialize for PointMassFilter<D> {
             config: self.config.into(),
             mass: Cow::Borrowed(&self.mass),
             log_evidence: self.log_evidence,
+            map: (!self.map.is_empty()).then(|| self.map.clone()),
         }
         .serialize(s)
     }

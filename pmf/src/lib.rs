@@ -104,15 +104,17 @@
 //! `docs/benchmarks.md` has the whole run.
 //!
 //! With the `serde` feature, [`PointMassFilter`] serialises its state (frame, configuration,
-//! mass, log evidence) and restores it bit for bit through `haptic_core::checkpoint`; the
+//! mass, log evidence, map) and restores it bit for bit through `haptic_core::checkpoint`; the
 //! scratch buffers and FFT plans are rebuilt on load.
 
 mod kernel;
+mod on_map;
 
 #[cfg(feature = "serde")]
 mod checkpoint;
 
-use haptic_core::replay::{ScenarioStep, Step, wall_log_likelihood};
+use haptic_core::map::{GridMap, MotionModel};
+use haptic_core::replay::{ScenarioStep, Step, wall_log_likelihood, wall_log_likelihood_on};
 use haptic_core::{
     BayesFilter, Belief, Cell, ContactSensor, Error, EvidenceSource, GridFrame, GridMarginal,
     LogLikelihood, NoiseKernel, Point, Result, SlamBelief, Vector, ensure_finite, motion,
@@ -206,6 +208,8 @@ pub struct PointMassFilter<const D: usize = 2> {
     kernels: [Kernel1d; D],
     /// The kernel that moves nothing, for the single-axis passes.
     identity: Kernel1d,
+    /// The known map (empty: the bare room).
+    map: GridMap<D>,
     log_evidence: f64,
 }
 
@@ -233,6 +237,7 @@ impl<const D: usize> PointMassFilter<D> {
             lines: LineScratch::default(),
             kernels: std::array::from_fn(|_| Kernel1d::empty()),
             identity: Kernel1d::identity(),
+            map: GridMap::empty(g),
             log_evidence: 0.0,
         })
     }
@@ -282,6 +287,17 @@ impl<const D: usize> PointMassFilter<D> {
         cells: impl Fn(usize) -> f64,
         ks: &mut [Kernel1d; D],
     ) -> Result<()> {
+        self.kernels_in_cells_with(v, cells, self.config.boundary, ks)
+    }
+
+    /// [`Self::kernels_in_cells`], clipped to the grid under `boundary`.
+    fn kernels_in_cells_with(
+        &self,
+        v: &Vector<D>,
+        cells: impl Fn(usize) -> f64,
+        boundary: Boundary,
+        ks: &mut [Kernel1d; D],
+    ) -> Result<()> {
         ensure_finite(v, "displacement")?;
         let c = self.config;
         let h = self.frame.cell_size();
@@ -291,7 +307,7 @@ impl<const D: usize> PointMassFilter<D> {
         for (a, k) in ks.iter_mut().enumerate() {
             let reach = g.extent(a) as f64 + c.truncate * sigma + 3.0;
             let u = cells(a).clamp(-reach, reach);
-            k.set_shift_and_blur_within(u, sigma, c.truncate, g.extent(a), c.boundary)?;
+            k.set_shift_and_blur_within(u, sigma, c.truncate, g.extent(a), boundary)?;
         }
         Ok(())
     }
@@ -397,12 +413,17 @@ impl<const D: usize> PointMassFilter<D> {
     }
 
     /// Applies the scenario format's 3^D noise kernel (after a whole-cell move); mass it would
-    /// carry off the grid is dropped, whatever the [`Boundary`].
+    /// carry off the grid, or onto an occupied cell of the map, is dropped, whatever the
+    /// [`Boundary`] (the measured rule; a scenario step's commanded noise is applied by
+    /// [`ScenarioStep::apply_step`]).
     pub fn apply_noise_kernel(&mut self, kernel: &NoiseKernel<D>) -> Result<()> {
         if kernel.is_identity() {
             return Ok(());
         }
         motion::noise_into(self.frame.grid(), kernel, &self.mass, &mut self.scratch)?;
+        if self.has_obstacles() {
+            self.map.clear_occupied(&mut self.scratch);
+        }
         let z = self.scratch.iter().sum();
         self.commit(z, 0.0, EvidenceSource::Motion)
     }
@@ -439,7 +460,7 @@ impl<const D: usize> PointMassFilter<D> {
             } else {
                 None
             };
-        let z = match direct {
+        let mut z = match direct {
             Some(z) => z,
             None => {
                 self.scratch.copy_from_slice(&self.mass);
@@ -449,6 +470,11 @@ impl<const D: usize> PointMassFilter<D> {
                 self.scratch.iter().sum()
             }
         };
+        if self.has_obstacles() {
+            // Measured motion on a map: mass landing on an obstacle is impossible.
+            self.map.clear_occupied(&mut self.scratch);
+            z = self.scratch.iter().sum();
+        }
         self.commit(z, 0.0, EvidenceSource::Motion)
     }
 
@@ -524,9 +550,13 @@ impl<const D: usize> BayesFilter<D> for PointMassFilter<D> {
     /// Any measurement model over world points, evaluated at the cell centres.
     type Measurement = dyn LogLikelihood<Point<D>> + Sync;
 
-    /// Shifts the belief by `v` and blurs it (see the crate docs). Errors: a displacement that
-    /// is not finite or noise too wide ([`PointMassFilter::kernels`]), or a move that carries
-    /// every hypothesis off the grid ([`Error::ZeroEvidence`]); the belief is then unchanged.
+    /// Shifts the belief by `v` and blurs it (see the crate docs). On a map
+    /// ([`PointMassFilter::with_map`]) the mass that lands on an occupied cell is dropped, like
+    /// the mass carried off the grid (a measured displacement: the robot did move by `v`, so
+    /// those hypotheses are impossible; [`PointMassFilter::predict_commanded`] is the commanded
+    /// form). Errors: a displacement that is not finite or noise too wide
+    /// ([`PointMassFilter::kernels`]), or a move that carries every hypothesis off the grid or
+    /// into obstacles ([`Error::ZeroEvidence`]); the belief is then unchanged.
     fn predict(&mut self, v: &Vector<D>) -> Result<()> {
         // The kernels' tap buffers are kept across updates: taken out for this one.
         let mut ks = std::mem::replace(
@@ -574,6 +604,17 @@ impl<const D: usize> BayesFilter<D> for PointMassFilter<D> {
 /// log space ([`wall_log_likelihood`]) so that products of tiny probabilities do not underflow.
 /// The filter tracks no objects: a reading with contact entries is [`Error::ShapeMismatch`].
 ///
+/// On a map ([`PointMassFilter::with_map`]), or for a commanded move, the step follows the
+/// map's rules under the move's [`MotionModel`], as the grid backends do
+/// ([`motion::apply_move_on`]): measured, a hypothesis whose destination (after the shift,
+/// and after each noise offset) is outside the grid or occupied is dropped; commanded, unit
+/// steps x first, then y, then z, a blocked step not taken, nothing dropped. The walls are read
+/// against the obstacles too ([`wall_log_likelihood_on`]). With the default configuration (no
+/// blur) this is the grid backends' step exactly; a configuration that blurs blurs the shift
+/// first ([`BayesFilter::predict`] or [`PointMassFilter::predict_commanded`]), then applies
+/// the kernel under the move's model. A measured step on an empty map is the step above, bit
+/// for bit.
+///
 /// With the default configuration (no blur) on the unit frame of a scenario's grid, this is
 /// the exact filter of the scenario format for the agent alone, `haptic replay --backend pmf`:
 ///
@@ -596,6 +637,21 @@ impl<const D: usize> BayesFilter<D> for PointMassFilter<D> {
 impl<const D: usize> ScenarioStep<D> for PointMassFilter<D> {
     fn apply_step(&mut self, step: &Step<D>, sensor: ContactSensor) -> Result<()> {
         step.reading.ensure_objects(0)?;
+        let mv = &step.motion;
+        if self.has_obstacles() || mv.model == MotionModel::Commanded {
+            let c = self.config;
+            if c.sigma0 == 0.0 && c.k == 0.0 {
+                self.apply_grid_move(mv)?;
+            } else {
+                self.apply_blurred_grid_move(mv)?;
+            }
+            if !step.reading.walls.is_empty() {
+                let walls =
+                    wall_log_likelihood_on(sensor, self.frame, &self.map, &step.reading.walls);
+                self.update_log_likelihood(&walls)?;
+            }
+            return Ok(());
+        }
         self.predict_cells(step.motion.delta)?;
         if let Some(k) = &step.motion.noise {
             self.apply_noise_kernel(k)?;
@@ -614,18 +670,23 @@ mod tests {
     use haptic_core::{Cell, Grid, Grid1, Grid2, Grid3, Point3, Vector3};
 
     /// A small deterministic generator (xorshift64*), uniform in `[0, 1)`.
-    struct Rng(u64);
+    pub(crate) struct Rng(pub(crate) u64);
 
     impl Rng {
-        fn next(&mut self) -> f64 {
+        pub(crate) fn next(&mut self) -> f64 {
             self.0 ^= self.0 >> 12;
             self.0 ^= self.0 << 25;
             self.0 ^= self.0 >> 27;
             (self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 / (1u64 << 53) as f64
         }
+
+        /// Uniform in `0..n`.
+        pub(crate) fn below(&mut self, n: usize) -> usize {
+            ((self.next() * n as f64) as usize).min(n - 1)
+        }
     }
 
-    fn random_prior<const D: usize>(r: &mut Rng, grid: Grid<D>) -> GridMarginal<D> {
+    pub(crate) fn random_prior<const D: usize>(r: &mut Rng, grid: Grid<D>) -> GridMarginal<D> {
         let w = (0..grid.len()).map(|_| r.next() + 0.01).collect();
         GridMarginal::from_weights(grid, w).unwrap()
     }

@@ -17,35 +17,135 @@ pub fn rng(seed: u64) -> ChaCha8Rng {
 /// it, in any dimension.
 /// State layout: the agent is the slowest digit (unlike `JointHistogram`, which keeps it
 /// fastest); cells are decoded by hand (x fastest), not through `Grid`.
+///
+/// Version 3 (known maps, commanded motion) is written from the format's text as well: the
+/// occupied cells come from the map's boxes (filled in here, cell by cell), and the motion and
+/// wall rules below are this file's own, not the library's per-cell rules.
 pub struct Reference<const D: usize> {
     dims: [usize; D],
     sensor: ContactSensor,
     m: usize,
+    /// One flag per cell (x fastest); all false without a map.
+    occupied: Vec<bool>,
     p: Vec<f64>,
     pub log_evidence: f64,
 }
 
 impl<const D: usize> Reference<D> {
     pub fn new(s: &Scenario<D>) -> Self {
-        let dims = s.grid().dims();
+        let boxes = box_corners(s.map().boxes());
+        Self::from_parts(
+            s.grid().dims(),
+            s.agent_prior().mass(),
+            &s.object_priors()
+                .iter()
+                .map(|p| p.mass().to_vec())
+                .collect::<Vec<_>>(),
+            s.sensor(),
+            &boxes,
+        )
+        .expect("the scenario's priors have mass on free cells")
+    }
+
+    /// The reference from raw parts: per-cell prior weights (not necessarily normalised, nor
+    /// restricted to the free cells), the sensor, and the map's inclusive boxes `(lo, hi)`.
+    /// The priors lose their mass on occupied cells and the joint is renormalised, which is
+    /// not evidence; `None` when no joint state is left.
+    pub fn from_parts(
+        dims: [usize; D],
+        agent: &[f64],
+        objects: &[Vec<f64>],
+        sensor: ContactSensor,
+        boxes: &[([i64; D], [i64; D])],
+    ) -> Option<Self> {
         let n: usize = dims.iter().product();
-        let m = s.num_objects();
+        let m = objects.len();
+        let mut occupied = vec![false; n];
+        let mut r = Reference {
+            dims,
+            sensor,
+            m,
+            occupied: Vec::new(),
+            p: Vec::new(),
+            log_evidence: 0.0,
+        };
+        for (lo, hi) in boxes {
+            for (i, o) in occupied.iter_mut().enumerate() {
+                let c = r.coords(i);
+                if (0..D).all(|k| lo[k] <= c[k] && c[k] <= hi[k]) {
+                    *o = true;
+                }
+            }
+        }
         let total = n.pow(m as u32 + 1);
         let mut p = vec![0.0; total];
         for (idx, v) in p.iter_mut().enumerate() {
             let st = Self::decode(n, m, idx);
-            let mut w = s.agent_prior().mass()[st[0]];
+            if st.iter().any(|&c| occupied[c]) {
+                continue;
+            }
+            let mut w = agent[st[0]];
             for k in 0..m {
-                w *= s.object_priors()[k].mass()[st[k + 1]];
+                w *= objects[k][st[k + 1]];
             }
             *v = w;
         }
-        Reference {
-            dims,
-            sensor: s.sensor(),
-            m,
-            p,
-            log_evidence: 0.0,
+        if occupied.iter().any(|&o| o) {
+            // The map is prior knowledge: renormalise without evidence.
+            let z: f64 = p.iter().sum();
+            if z <= 0.0 {
+                return None;
+            }
+            p.iter_mut().for_each(|v| *v /= z);
+        } else if !p.iter().any(|&v| v > 0.0) {
+            return None;
+        }
+        r.occupied = occupied;
+        r.p = p;
+        Some(r)
+    }
+
+    /// Whether coordinates are on the grid and free.
+    pub fn is_free(&self, c: [i64; D]) -> bool {
+        self.index(c).is_some_and(|i| !self.occupied[i])
+    }
+
+    /// Whether the agent at `c` touches the direction `max` along `axis`: the neighbour that
+    /// way is outside the grid or occupied.
+    pub fn touches(&self, c: [i64; D], axis: usize, max: bool) -> bool {
+        let mut n = c;
+        n[axis] += if max { 1 } else { -1 };
+        !self.is_free(n)
+    }
+
+    /// Where a displacement takes an agent at `c` under `model`: measured, `c + delta` if that
+    /// is free (else `None`); commanded, unit steps along x, then y, then z, a blocked unit
+    /// step not taken and ending that axis's steps.
+    pub fn destination(
+        &self,
+        c: [i64; D],
+        delta: [i64; D],
+        model: MotionModel,
+    ) -> Option<[i64; D]> {
+        match model {
+            MotionModel::Measured => {
+                let t: [i64; D] = std::array::from_fn(|k| c[k] + delta[k]);
+                self.is_free(t).then_some(t)
+            }
+            MotionModel::Commanded => {
+                let mut at = c;
+                for k in 0..D {
+                    for _ in 0..delta[k].unsigned_abs() {
+                        let mut next = at;
+                        next[k] += delta[k].signum();
+                        if !self.is_free(next) {
+                            break;
+                        }
+                        at = next;
+                    }
+                }
+                Some(at)
+            }
         }
     }
 
@@ -103,20 +203,19 @@ impl<const D: usize> Reference<D> {
     }
 
     /// Every transition of state `idx` under the move `mv`: `f(target, weight)`, with the
-    /// weight of each noise tap that lands on the grid (none if the whole-cell move leaves it).
+    /// weight of each noise tap whose destination is possible (none if the whole-cell move is
+    /// not); each tap's offset follows the move's model from the shifted cell.
     pub fn for_each_transition(&self, idx: usize, mv: &GridMove<D>, mut f: impl FnMut(usize, f64)) {
         let n: usize = self.dims.iter().product();
         let mut st = Self::decode(n, self.m, idx);
         let a = self.coords(st[0]);
-        let shifted: [i64; D] = std::array::from_fn(|k| a[k] + mv.delta[k]);
-        if self.index(shifted).is_none() {
+        let Some(shifted) = self.destination(a, mv.delta, mv.model) else {
             return;
-        }
+        };
         for (off, k) in Self::kernel(mv) {
-            let t: [i64; D] = std::array::from_fn(|d| shifted[d] + off[d]);
-            match self.index(t) {
-                Some(ti) if k != 0.0 => {
-                    st[0] = ti;
+            match self.destination(shifted, off, mv.model) {
+                Some(t) if k != 0.0 => {
+                    st[0] = self.index(t).expect("a destination on the grid");
                     f(Self::encode(n, &st), k);
                 }
                 _ => {}
@@ -130,8 +229,8 @@ impl<const D: usize> Reference<D> {
         let n: usize = self.dims.iter().product();
         let st = Self::decode(n, self.m, idx);
         let a = self.coords(st[0]);
-        for ((&ak, &n), walls) in a.iter().zip(&self.dims).zip(&r.walls.0) {
-            let touching = [ak == 0, ak == n as i64 - 1];
+        for (axis, walls) in r.walls.0.iter().enumerate().take(D) {
+            let touching = [self.touches(a, axis, false), self.touches(a, axis, true)];
             for (reading, t) in walls.iter().zip(touching) {
                 if let Some(y) = reading {
                     f(self.sensor.likelihood(*y, t));
@@ -345,7 +444,11 @@ pub fn random_scenario<const D: usize>(rng: &mut impl Rng, g: Gen, flip: f64) ->
                 WallReadings::NONE
             };
             Step {
-                motion: GridMove { delta, noise },
+                motion: GridMove {
+                    delta,
+                    noise,
+                    model: haptic::core::MotionModel::Measured,
+                },
                 reading: Reading { contacts, walls },
             }
         })
@@ -404,4 +507,247 @@ pub fn joint_for<const D: usize>(s: &Scenario<D>) -> JointHistogram<D> {
         s.sensor(),
     )
     .unwrap()
+}
+
+/// The inclusive boxes of a map as coordinate pairs.
+pub fn box_corners<const D: usize>(boxes: &[(Cell<D>, Cell<D>)]) -> Vec<([i64; D], [i64; D])> {
+    boxes
+        .iter()
+        .map(|(lo, hi)| (lo.0.map(|c| c as i64), hi.0.map(|c| c as i64)))
+        .collect()
+}
+
+/// Options for [`random_scenario_v3`].
+#[derive(Clone, Copy, Debug)]
+pub struct Gen3 {
+    /// The largest extent of each axis (the first `D` are used).
+    pub max_dims: [usize; 3],
+    pub max_objects: usize,
+    pub max_steps: usize,
+    /// The largest joint table (cells to the power of one plus the objects) to generate.
+    pub max_states: usize,
+    pub noise: bool,
+    pub model: MotionModel,
+    /// The chance of flipping each reading after it was simulated (0: always consistent).
+    pub flip: f64,
+}
+
+impl Gen3 {
+    /// Small grids, both readings kinds, noise on a third of the steps.
+    pub fn new(model: MotionModel) -> Self {
+        Gen3 {
+            max_dims: [6, 5, 3],
+            max_objects: 2,
+            max_steps: 8,
+            max_states: 30_000,
+            noise: true,
+            model,
+            flip: 0.0,
+        }
+    }
+}
+
+/// A random version-3 scenario and what it was made from: the priors before the map
+/// restricted them, and the map's boxes.
+pub struct Case3<const D: usize> {
+    pub scenario: Scenario<D>,
+    pub agent_weights: Vec<f64>,
+    pub object_weights: Vec<Vec<f64>>,
+    pub boxes: Vec<([i64; D], [i64; D])>,
+}
+
+impl<const D: usize> Case3<D> {
+    /// The brute force from the unrestricted priors and the boxes (not the scenario's
+    /// restricted priors nor its `GridMap`).
+    pub fn reference(&self) -> Reference<D> {
+        Reference::from_parts(
+            self.scenario.grid().dims(),
+            &self.agent_weights,
+            &self.object_weights,
+            self.scenario.sensor(),
+            &self.boxes,
+        )
+        .expect("a generated case has mass on free cells")
+    }
+
+    /// Runs the brute force over every step; `Err(k)` if step `k` leaves no hypothesis.
+    pub fn run_reference(&self) -> Result<Reference<D>, usize> {
+        let mut r = self.reference();
+        for (k, st) in self.scenario.steps().iter().enumerate() {
+            r.step(st).map_err(|_| k)?;
+        }
+        Ok(r)
+    }
+}
+
+/// A random noise kernel over all `3^D` offsets (diagonals too), some of them zero.
+fn random_full_kernel<const D: usize>(rng: &mut impl Rng) -> NoiseKernel<D> {
+    let len = 3usize.pow(D as u32);
+    let mut w: Vec<f64> = (0..len)
+        .map(|_| {
+            if rng.random_bool(0.4) {
+                0.0
+            } else {
+                rng.random_range(0.0..0.1)
+            }
+        })
+        .collect();
+    w[(len - 1) / 2] = 0.0;
+    let rest: f64 = w.iter().sum();
+    w.iter_mut().for_each(|v| *v /= (2.0 * rest).max(1.0));
+    let rest: f64 = w.iter().sum();
+    w[(len - 1) / 2] = 1.0 - rest;
+    NoiseKernel::from_weights(&w).unwrap()
+}
+
+/// A random version-3 scenario (a map of 1 to 3 boxes, the motion model of `g`) whose
+/// readings are simulated from a true run on the map (walls felt at obstacles too), using the
+/// brute force's own motion and wall rules. Its own stream: [`random_scenario`] is untouched.
+pub fn random_scenario_v3<const D: usize>(rng: &mut impl Rng, g: Gen3) -> Case3<D> {
+    loop {
+        if let Some(c) = try_scenario_v3(rng, g) {
+            return c;
+        }
+    }
+}
+
+fn try_scenario_v3<const D: usize>(rng: &mut impl Rng, g: Gen3) -> Option<Case3<D>> {
+    let dims: [usize; D] = std::array::from_fn(|k| rng.random_range(1..=g.max_dims[k]));
+    let grid = Grid::from_dims(dims).unwrap();
+    let n = grid.len();
+    let mut m = rng.random_range(0..=g.max_objects);
+    while m > 0 && n.pow(m as u32 + 1) > g.max_states {
+        m -= 1;
+    }
+    let boxes: Vec<([i64; D], [i64; D])> = (0..rng.random_range(1..=3))
+        .map(|_| {
+            let lo: [i64; D] = std::array::from_fn(|k| rng.random_range(0..dims[k]) as i64);
+            let hi: [i64; D] =
+                std::array::from_fn(|k| (lo[k] + rng.random_range(0..=2)).min(dims[k] as i64 - 1));
+            (lo, hi)
+        })
+        .collect();
+    let sensor = if rng.random_bool(0.25) {
+        ContactSensor::perfect(rng.random_range(0..=1))
+    } else {
+        let pd = [0.95, 0.9, 0.8, 0.6][rng.random_range(0..4)];
+        let pf = [0.0, 0.02, 0.1, 0.3][rng.random_range(0..4)];
+        ContactSensor::new(rng.random_range(0..=1), pd, pf).unwrap()
+    };
+    let agent_prior = random_prior(rng, grid);
+    let object_priors: Vec<_> = (0..m).map(|_| random_prior(rng, grid)).collect();
+    // The rules of the world: the brute force's, on the agent alone.
+    let world = Reference::from_parts(dims, &vec![1.0; n], &[], sensor, &boxes)?;
+    let restricted = |p: &GridMarginal<D>| -> Option<Vec<f64>> {
+        let w: Vec<f64> = (0..n)
+            .map(|i| if world.occupied[i] { 0.0 } else { p.mass()[i] })
+            .collect();
+        let z: f64 = w.iter().sum();
+        (z > 0.0).then(|| w.iter().map(|v| v / z).collect())
+    };
+    let agent_free = restricted(&agent_prior)?;
+    let objects_free = object_priors
+        .iter()
+        .map(restricted)
+        .collect::<Option<Vec<_>>>()?;
+    let mut agent = world.coords(sample(rng, &agent_free));
+    let objects: Vec<[i64; D]> = objects_free
+        .iter()
+        .map(|p| world.coords(sample(rng, p)))
+        .collect();
+    let flip = g.flip;
+    let read = |rng: &mut dyn rand::Rng, truth: bool| -> Option<bool> {
+        if rng.random_bool(0.25) {
+            return None;
+        }
+        let p1 = if truth {
+            sensor.p_detect()
+        } else {
+            sensor.p_false()
+        };
+        let y = rng.random_bool(p1);
+        Some(if rng.random_bool(flip) { !y } else { y })
+    };
+    let model = g.model;
+    let steps = (0..rng.random_range(1..=g.max_steps))
+        .map(|_| {
+            let mut delta: [i64; D] = match model {
+                MotionModel::Measured => std::array::from_fn(|_| rng.random_range(-1i64..=1)),
+                MotionModel::Commanded => std::array::from_fn(|_| rng.random_range(-3i64..=3)),
+            };
+            if rng.random_bool(0.1) {
+                delta.iter_mut().for_each(|d| *d *= 2);
+            }
+            // A measured move is what happened: the true agent ends on a free cell.
+            if world.destination(agent, delta, model).is_none() {
+                delta = [0; D];
+            }
+            agent = world.destination(agent, delta, model).unwrap();
+            let noise = (g.noise && rng.random_bool(0.3)).then(|| {
+                if rng.random_bool(0.5) {
+                    random_kernel::<D>(rng)
+                } else {
+                    random_full_kernel::<D>(rng)
+                }
+            });
+            if let Some(k) = &noise {
+                let taps: Vec<([i64; D], f64)> = k
+                    .taps()
+                    .filter_map(|(o, w)| world.destination(agent, o, model).map(|t| (t, w)))
+                    .collect();
+                let total: f64 = taps.iter().map(|t| t.1).sum();
+                let ws: Vec<f64> = taps.iter().map(|t| t.1 / total).collect();
+                agent = taps[sample(rng, &ws)].0;
+            }
+            let contacts = objects
+                .iter()
+                .map(|o| {
+                    let dist = (0..D).map(|k| agent[k].abs_diff(o[k])).max().unwrap_or(0);
+                    read(rng, dist <= sensor.radius() as u64)
+                })
+                .collect();
+            let walls = if rng.random_bool(0.6) {
+                let mut w = WallReadings::<D>::NONE;
+                for wall in Wall::all(D) {
+                    w.set(wall, read(rng, world.touches(agent, wall.axis, wall.max)));
+                }
+                w
+            } else {
+                WallReadings::NONE
+            };
+            Step {
+                motion: GridMove {
+                    delta,
+                    noise,
+                    model,
+                },
+                reading: Reading { contacts, walls },
+            }
+        })
+        .collect();
+    let cell = |c: [i64; D]| Cell::at(c.map(|v| v as usize));
+    let map = GridMap::from_boxes(
+        grid,
+        &boxes
+            .iter()
+            .map(|&(lo, hi)| (cell(lo), cell(hi)))
+            .collect::<Vec<_>>(),
+    )
+    .unwrap();
+    let scenario = Scenario::new(
+        grid,
+        agent_prior.clone(),
+        object_priors.clone(),
+        sensor,
+        steps,
+    )
+    .unwrap()
+    .with_map(map)
+    .unwrap();
+    Some(Case3 {
+        scenario,
+        agent_weights: agent_prior.mass().to_vec(),
+        object_weights: object_priors.iter().map(|p| p.mass().to_vec()).collect(),
+        boxes,
+    })
 }

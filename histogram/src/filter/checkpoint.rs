@@ -1,10 +1,10 @@
-//! Saving and restoring a [`HistogramFilter`]: its grid, sensor, mass and log evidence. The
+//! Saving and restoring a [`HistogramFilter`]: its grid, sensor, mass, log evidence and map. The
 //! scratch buffers and wall factors are rebuilt on load.
 
 use std::borrow::Cow;
 
 use haptic_core::checkpoint::{self, check_finite, check_header, check_mass, float, floats};
-use haptic_core::{ContactSensor, Grid, GridMarginal, Result};
+use haptic_core::{ContactSensor, Grid, GridMap, GridMarginal, Result};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use super::HistogramFilter;
@@ -22,6 +22,9 @@ struct State<'a, const D: usize> {
     mass: Cow<'a, [f64]>,
     #[serde(with = "float")]
     log_evidence: f64,
+    /// The known map, when it has obstacles.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    map: Option<GridMap<D>>,
 }
 
 impl<const D: usize> HistogramFilter<D> {
@@ -30,6 +33,10 @@ impl<const D: usize> HistogramFilter<D> {
         check_mass("mass", &s.mass, s.grid.len())?;
         check_finite("log_evidence", s.log_evidence)?;
         let mut f = HistogramFilter::new(GridMarginal::uniform(s.grid), s.sensor)?;
+        if let Some(map) = s.map {
+            s.grid.ensure_same(&map.grid())?;
+            f.map = map;
+        }
         f.mass = s.mass.into_owned();
         f.log_evidence = s.log_evidence;
         Ok(f)
@@ -47,6 +54,7 @@ impl<const D: usize> Serialize for HistogramFilter<D> {
             sensor: self.sensor,
             mass: Cow::Borrowed(&self.mass),
             log_evidence: self.log_evidence,
+            map: (!self.map.is_empty()).then(|| self.map.clone()),
         }
         .serialize(s)
     }

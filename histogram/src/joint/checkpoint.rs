@@ -28,6 +28,9 @@ struct State<'a, const D: usize> {
     table: Cow<'a, [f64]>,
     #[serde(with = "float")]
     log_evidence: f64,
+    /// The known map, when it has obstacles.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    map: Option<haptic_core::GridMap<D>>,
 }
 
 impl<const D: usize> JointHistogram<D> {
@@ -68,6 +71,10 @@ impl<const D: usize> JointHistogram<D> {
         let u = GridMarginal::uniform(s.grid);
         let objects = haptic_core::try_filled(s.objects, u.clone(), "the object priors")?;
         let mut f = Self::with_cell_budget(u, objects, s.sensor, cells as u64)?;
+        if let Some(map) = s.map {
+            s.grid.ensure_same(&map.grid())?;
+            f.map = map;
+        }
         f.table = s.table.into_owned();
         f.log_evidence = s.log_evidence;
         Ok(f)
@@ -86,6 +93,7 @@ impl<const D: usize> Serialize for JointHistogram<D> {
             objects: self.num_objects,
             table: Cow::Borrowed(&self.table),
             log_evidence: self.log_evidence,
+            map: (!self.map.is_empty()).then(|| self.map.clone()),
         }
         .serialize(s)
     }

@@ -2,12 +2,13 @@
 //! cell `a + d_t` of every start cell `a`, in linear space while it holds the factors and as
 //! logarithms below [`V_FLOOR`].
 
-use haptic_core::{Cell, Error, EvidenceSource, LogLikelihood, Result, WallReadings};
+use haptic_core::{Cell, Error, EvidenceSource, LogLikelihood, Result, WallFactors, WallReadings};
 
 use super::{Exact, RESCALE, V_FLOOR, cells_of};
 use crate::memory::{
     Region, for_each_line_in, full_region, index_shift, intersect, max_in, shifted_box,
 };
+use crate::onmap::MapIndex;
 
 /// Per-axis wall factors below this (relative to the axis's largest) are multiplied in log
 /// space: a product of two of them could otherwise underflow.
@@ -82,6 +83,35 @@ impl<const D: usize> Exact<D> {
         });
         self.v_next_scale = self.v_scale + log_scale;
         self.rescale_v_next();
+    }
+
+    /// [`Exact::stage_walls`] on a known map: `v_next = v(a) * walls(a + d)`, where the
+    /// likelihood of the agent's cell is the separable one away from the map's obstacles and
+    /// the per-cell rule ([`ContactSensor::wall_log_likelihood_on`]) on its border cells.
+    /// Staged as an agent-only log-likelihood; errors when no live start cell can give the
+    /// reading (nothing changed but the scratch `v_next`).
+    ///
+    /// [`ContactSensor::wall_log_likelihood_on`]: haptic_core::ContactSensor::wall_log_likelihood_on
+    pub(super) fn stage_walls_on(
+        &mut self,
+        walls: &WallReadings<D>,
+        map: &MapIndex<D>,
+    ) -> Result<()> {
+        let g = self.grid;
+        let mut factors = WallFactors::new(g);
+        self.sensor.wall_log_factors(g, walls, &mut factors);
+        let border = map.border_log_likelihoods(self.sensor, walls);
+        let model = |c: &Cell<D>| match map.border_slot(g.index_inside(*c)) {
+            Some(s) => border[s],
+            None => (0..D).map(|k| factors.axis(k)[c.0[k]]).sum(),
+        };
+        let region = self.v_region();
+        self.work += 3 * cells_of(&region) + border.len() as u64;
+        self.fill_log_likelihoods(&model, &region);
+        let max = self.max_log_likelihood(&region)?;
+        self.weigh_v_next(max, &region);
+        self.rescale_v_next();
+        Ok(())
     }
 
     /// [`Exact::stage_walls`] from the log factors in `self.walls`: in log mode `v_next` is

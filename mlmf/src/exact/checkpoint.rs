@@ -2,7 +2,10 @@
 //! pruned mass, and per branch its log prior and exact filter (the agent's prior, cumulative
 //! displacement, feasibility `v`, live start cells, weights `w` with their scales and total,
 //! and per object its prior, memory entries, hard displacements, touched offsets with their
-//! accumulated log-ratios and hard counts, constant, scale, `Z_m` and its error bound).
+//! accumulated log-ratios and hard counts, constant, scale, `Z_m` and its error bound), the
+//! known map (its occupied runs and boxes; absent for the bare room, so that older checkpoints
+//! load as the bare room) and, when some noise path holds several trajectories, each branch's
+//! noise path.
 //!
 //! Rebuilt on load: each memory entry's log-ratio and hard flag (a function of its counts and
 //! the sensor, computed exactly as an update computes it), the dense per-offset arrays (from
@@ -15,10 +18,11 @@ use haptic_core::checkpoint::{
     self, check_finite, check_header, check_len, check_non_negative, check_positive, float, floats,
     invalid,
 };
-use haptic_core::{ContactSensor, Grid, GridMarginal, Result};
+use haptic_core::{Cell, ContactSensor, Grid, GridMap, GridMarginal, Result};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use super::{Counts, EntryLikelihood, Exact, Object};
+use crate::onmap::MapIndex;
 use crate::{Branch, Correlation, MeasurementMemoryFilter, MlmfConfig};
 
 const KIND: &str = "mlmf";
@@ -35,6 +39,69 @@ struct State<'a, const D: usize> {
     branches: Vec<BranchState<'a>>,
     #[serde(with = "float")]
     pruned: f64,
+    /// The known map's occupied cells (absent: the bare room, as in older checkpoints).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    map: Option<MapState>,
+    /// The noise path of each branch (absent: each branch is a path of its own, as in older
+    /// checkpoints).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    paths: Option<Vec<u64>>,
+}
+
+/// A known map: its occupied cells as runs of indices `[start, end)` along x, and the boxes it
+/// was built from (each `[lo, hi]`, inclusive, as coordinates).
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MapState {
+    occupied: Vec<[usize; 2]>,
+    #[serde(default)]
+    boxes: Vec<[Vec<usize>; 2]>,
+}
+
+impl MapState {
+    fn of<const D: usize>(map: &GridMap<D>) -> Option<Self> {
+        (!map.is_empty()).then(|| MapState {
+            occupied: map
+                .occupied_runs()
+                .iter()
+                .map(|r| [r.start, r.end])
+                .collect(),
+            boxes: map
+                .boxes()
+                .iter()
+                .map(|(lo, hi)| [lo.0.to_vec(), hi.0.to_vec()])
+                .collect(),
+        })
+    }
+
+    fn restore<const D: usize>(self, grid: Grid<D>) -> Result<GridMap<D>> {
+        let n = grid.len();
+        let mut occupied = vec![false; n];
+        for [a, b] in self.occupied {
+            if a >= b || b > n {
+                return Err(invalid(
+                    "map",
+                    format!("the run {a}..{b} of occupied cells is not on the grid"),
+                ));
+            }
+            occupied[a..b].fill(true);
+        }
+        let mut map = GridMap::from_occupancy(grid, &occupied)?;
+        for [lo, hi] in self.boxes {
+            let cell = |c: Vec<usize>| -> Result<Cell<D>> {
+                let c: [usize; D] = c
+                    .try_into()
+                    .map_err(|_| invalid("map", format!("a box corner without {D} coordinates")))?;
+                Ok(Cell::at(c))
+            };
+            let (lo, hi) = (cell(lo)?, cell(hi)?);
+            map = map.with_box(lo, hi)?;
+        }
+        if map.occupied_count() != occupied.iter().filter(|&&o| o).count() {
+            return Err(invalid("map", "its boxes cover cells not marked occupied"));
+        }
+        Ok(map)
+    }
 }
 
 #[derive(Serialize, Deserialize)]
@@ -355,12 +422,23 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
     fn from_state(s: State<'_, D>) -> Result<Self> {
         check_header(KIND, &s.kind, s.version)?;
         let config: MlmfConfig = s.config.into();
-        if s.branches.is_empty() || s.branches.len() > config.max_branches {
+        let paths: Vec<u64> = match s.paths {
+            Some(p) => {
+                check_len("paths", s.branches.len(), p.len())?;
+                p
+            }
+            None => (0..s.branches.len() as u64).collect(),
+        };
+        let mut distinct = paths.clone();
+        distinct.sort_unstable();
+        distinct.dedup();
+        if s.branches.is_empty() || distinct.len() > config.max_branches {
             return Err(invalid(
                 "branches",
                 format!(
-                    "{} branches, where 1 to max_branches = {} are allowed",
+                    "{} branches in {} noise paths, where 1 to max_branches = {} paths are allowed",
                     s.branches.len(),
+                    distinct.len(),
                     config.max_branches
                 ),
             ));
@@ -387,13 +465,22 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
         let mut f = Self::with_config(u, objects, s.sensor, config)?;
         let template = f.branches[0].exact.clone();
         let mut branches = Vec::with_capacity(s.branches.len());
-        for b in s.branches {
+        for (b, path) in s.branches.into_iter().zip(paths) {
             check_finite("log_prior", b.log_prior)?;
             let log_prior = b.log_prior;
             let mut exact = template.clone();
             exact.restore(b)?;
-            branches.push(Branch { exact, log_prior });
+            branches.push(Branch {
+                exact,
+                log_prior,
+                path,
+            });
         }
+        if let Some(m) = s.map {
+            f.map = std::sync::Arc::new(MapIndex::new(m.restore(s.grid)?));
+        }
+        f.next_path = distinct.last().map_or(0, |p| p.saturating_add(1));
+        f.fresh = false;
         f.branches = branches;
         f.pruned = s.pruned;
         Ok(f)
@@ -401,8 +488,10 @@ impl<const D: usize> MeasurementMemoryFilter<D> {
 }
 
 /// The filter's state: `kind` (`"mlmf"`), `version`, `grid`, `sensor`, `objects` (how many),
-/// `config` (the [`MlmfConfig`] fields, `correlation` in snake case), `branches` (one per noise
-/// path kept, each with its `log_prior` and its exact filter's state) and `pruned`.
+/// `config` (the [`MlmfConfig`] fields, `correlation` in snake case), `branches` (one per
+/// trajectory kept, each with its `log_prior` and its exact filter's state), `pruned`, and
+/// when needed `map` (the known map's occupied runs `[start, end)` and boxes) and `paths` (the
+/// noise path of each branch).
 impl<const D: usize> Serialize for MeasurementMemoryFilter<D> {
     fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
         let first = &self.branches[0].exact;
@@ -419,6 +508,10 @@ impl<const D: usize> Serialize for MeasurementMemoryFilter<D> {
                 .map(|b| b.exact.state(b.log_prior))
                 .collect(),
             pruned: self.pruned,
+            map: MapState::of(self.map()),
+            // Only when some path holds several branches (older readers then refuse it).
+            paths: (self.num_paths() < self.branches.len())
+                .then(|| self.branches.iter().map(|b| b.path).collect()),
         }
         .serialize(s)
     }

@@ -1,5 +1,6 @@
 //! The measured move: the cumulative displacement advances, and the start cells whose
-//! trajectory leaves the grid are ruled out.
+//! trajectory leaves the grid are ruled out (and, on a known map, those a caller's predicate
+//! rules out: an occupied destination, or another branch's share of a commanded move).
 
 use haptic_core::{Error, EvidenceSource, Result};
 
@@ -11,6 +12,17 @@ use crate::memory::{
 impl<const D: usize> Exact<D> {
     /// The measured move: `d <- d + delta`; start cells whose trajectory leaves the grid drop.
     pub fn predict(&mut self, delta: [i64; D]) -> Result<()> {
+        self.predict_where(delta, None::<fn(usize) -> bool>)
+    }
+
+    /// [`Exact::predict`], keeping only the start cells `a` (by index) for which `keep(a)`
+    /// holds as well: the others are ruled out like those that leave the grid. Without `keep`
+    /// this is [`Exact::predict`] bit for bit. Transactional: on error nothing changes.
+    pub fn predict_where(
+        &mut self,
+        delta: [i64; D],
+        keep: Option<impl Fn(usize) -> bool>,
+    ) -> Result<()> {
         let zero = Error::ZeroEvidence {
             during: EvidenceSource::Motion,
         };
@@ -29,9 +41,19 @@ impl<const D: usize> Exact<D> {
         self.work += cells_of(&self.live_box);
         // `w` is zero outside the live region: the same sum over fewer zeros.
         let mut kept = 0.0;
-        g.for_each_run_in(&intersect(&inside, &self.live_box), |r| {
-            kept += self.w[r].iter().sum::<f64>();
-        });
+        let kept_region = intersect(&inside, &self.live_box);
+        match &keep {
+            None => g.for_each_run_in(&kept_region, |r| {
+                kept += self.w[r].iter().sum::<f64>();
+            }),
+            Some(keep) => g.for_each_run_in(&kept_region, |r| {
+                for a in r {
+                    if keep(a) {
+                        kept += self.w[a];
+                    }
+                }
+            }),
+        }
         if kept.is_nan() || kept <= 0.0 {
             return Err(zero);
         }
@@ -47,6 +69,18 @@ impl<const D: usize> Exact<D> {
         fill_outside(g, &mut self.v, &dirty, &inside, impossible);
         fill_outside(g, &mut self.w, &dirty, &inside, 0.0);
         fill_outside(g, &mut self.live, &dirty, &inside, 0.0);
+        if let Some(keep) = &keep {
+            // Inside the box only the live region can hold live start cells.
+            self.work += cells_of(&kept_region);
+            let (v, w, live) = (&mut self.v, &mut self.w, &mut self.live);
+            g.for_each_run_in(&kept_region, |r| {
+                for a in r {
+                    if !keep(a) {
+                        (v[a], w[a], live[a]) = (impossible, 0.0, 0.0);
+                    }
+                }
+            });
+        }
         self.feasible = intersect(&self.feasible, &inside);
         self.w_total = kept;
         if kept < 1.0 / RESCALE {

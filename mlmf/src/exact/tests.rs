@@ -355,3 +355,41 @@ fn a_long_negative_history_stays_linear_and_exact() {
         f.log_evidence()
     );
 }
+
+/// A commanded press in log mode: the two start cells of a corridor realise different
+/// displacements, and each class keeps exactly its share of the evidence.
+#[test]
+fn a_commanded_split_in_log_mode_keeps_each_share() {
+    let g = corridor(2);
+    let (pd, pf) = (1.6840942122573299e-12, 3.9475811236998625e-177);
+    let sensor = ContactSensor::new(0, pd, pf).unwrap();
+    let objects = [mass(g, vec![0.0, 1.0]), mass(g, vec![1.0, 0.0])];
+    let mut f = Exact::new(&GridMarginal::uniform(g), &objects, sensor).unwrap();
+    f.update(&Reading::contacts(vec![Some(true), None]))
+        .unwrap();
+    f.update(&Reading::contacts(vec![Some(true), Some(true)]))
+        .unwrap();
+    assert!(f.log_mode);
+    let ratio = pf / pd;
+    let parent = f.log_evidence();
+    // Pressed left: start 0 (at cell 0) stays, start 1 moves one cell.
+    let Split::Many { moves, class } = f.split_by(|c| [-(c.0[0] as i64), 0]) else {
+        panic!("a split");
+    };
+    assert_eq!(moves, vec![[0, 0], [-1, 0]]);
+    let shares = [ratio / (1.0 + ratio), 1.0 / (1.0 + ratio)];
+    for (k, &e) in moves.iter().enumerate() {
+        let mut child = f.clone();
+        child
+            .predict_where(e, Some(|a: usize| class[a] == k as u32))
+            .unwrap();
+        assert!(child.log_mode);
+        let expected = parent + shares[k].ln();
+        assert!(close(child.log_evidence(), expected, 1e-12), "class {k}");
+        assert_eq!(child.agent_mass(), vec![1.0, 0.0], "class {k}");
+    }
+    // A class with no mass is refused, the filter unchanged.
+    let before = f.log_evidence();
+    assert!(f.predict_where([0, 0], Some(|_: usize| false)).is_err());
+    assert_eq!(f.log_evidence(), before);
+}

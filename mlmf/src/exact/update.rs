@@ -12,29 +12,40 @@ use crate::kernels::add_scaled_pair;
 use crate::memory::{
     Region, for_each_line_in, full_region, index_shift, intersect, shifted_box, zero_outside,
 };
+use crate::onmap::MapIndex;
 
 /// Relative error bound past which an incrementally updated `Z_m(a)` is recomputed exactly.
 const REFRESH_RELATIVE_ERROR: f64 = 1e-11;
 
 impl<const D: usize> Exact<D> {
     /// A reading: walls (agent-only) and one contact entry per object.
+    #[cfg(test)]
     pub fn update(&mut self, reading: &Reading<D>) -> Result<()> {
+        self.update_on(reading, None)
+    }
+
+    /// A reading on a known map (`None`: the bare room): walls (agent-only, felt at the
+    /// map's obstacles too) and one contact entry per object.
+    pub fn update_on(&mut self, reading: &Reading<D>, map: Option<&MapIndex<D>>) -> Result<()> {
         reading.ensure_objects(self.objects.len())?;
         if reading.is_empty() {
             return Ok(());
         }
-        if self.try_update(reading)? {
+        if self.try_update(reading, map)? {
             return Ok(());
         }
-        self.retry_in_log_mode(|f| f.try_update(reading).map(|_| ()))
+        self.retry_in_log_mode(|f| f.try_update(reading, map).map(|_| ()))
     }
 
-    /// [`Exact::update`] in the current mode: `Ok(false)` (nothing changed) when linear mode
-    /// cannot hold the result.
-    fn try_update(&mut self, reading: &Reading<D>) -> Result<bool> {
+    /// [`Exact::update_on`] in the current mode: `Ok(false)` (nothing changed) when linear
+    /// mode cannot hold the result.
+    fn try_update(&mut self, reading: &Reading<D>, map: Option<&MapIndex<D>>) -> Result<bool> {
         let walls = !reading.walls.is_empty();
         if walls {
-            self.stage_walls(&reading.walls);
+            match map {
+                None => self.stage_walls(&reading.walls),
+                Some(map) => self.stage_walls_on(&reading.walls, map)?,
+            }
         }
         let di = self
             .off

@@ -4,11 +4,9 @@ use rand::SeedableRng;
 use rand::{Rng, RngExt};
 use rand_chacha::ChaCha8Rng;
 
-/// A standard normal by Box-Muller.
+/// A standard normal: the first of a Box-Muller pair.
 pub(crate) fn normal(rng: &mut dyn Rng) -> f64 {
-    let u: f64 = 1.0 - rng.random::<f64>();
-    let v: f64 = rng.random::<f64>();
-    (-2.0 * u.ln()).sqrt() * (2.0 * PI * v).cos()
+    crate::random::normal_pair(rng).0
 }
 
 /// `n` draws from a mixture, row-major.

@@ -105,14 +105,6 @@ fn boxed(a: [f64; 3], b: [f64; 3]) -> AxisBox<3> {
     AxisBox::new(Point3::from(a), Point3::from(b)).expect("an ordered box")
 }
 
-fn within(inner: &AxisBox<3>, outer: &AxisBox<3>) -> bool {
-    outer.contains(inner.min()) && outer.contains(inner.max())
-}
-
-fn overlap(a: &AxisBox<3>, b: &AxisBox<3>) -> bool {
-    (0..3).all(|k| a.min()[k] < b.max()[k] && b.min()[k] < a.max()[k])
-}
-
 impl SocketGeometry {
     /// The geometry of [`SocketTask::standard`], with the socket's centre at `(y, z)` on the
     /// wall's face.
@@ -131,13 +123,13 @@ impl SocketGeometry {
 
     fn validate(&self) -> Result<()> {
         let (room, wall, socket, start) = (&self.room, &self.wall, &self.socket, &self.start);
-        if !within(wall, room) {
+        if !room.contains_box(wall) {
             return Err(param("wall", "must lie inside the room".into()));
         }
         let socket_ok = socket.max().x == wall.min().x
             && socket.min().x < socket.max().x
             && (1..3).all(|k| wall.min()[k] < socket.min()[k] && socket.max()[k] < wall.max()[k])
-            && within(socket, room);
+            && room.contains_box(socket);
         if !socket_ok {
             return Err(param(
                 "socket",
@@ -158,7 +150,7 @@ impl SocketGeometry {
         let volume: f64 = (0..3).map(|k| start.max()[k] - start.min()[k]).product();
         if volume.is_nan()
             || volume <= 0.0
-            || !within(start, room)
+            || !room.contains_box(start)
             || start.max().x > socket.min().x
         {
             return Err(param(
@@ -166,7 +158,7 @@ impl SocketGeometry {
                 "must be a box of positive volume in the room, in front of the socket".into(),
             ));
         }
-        if overlap(start, wall) || overlap(start, socket) {
+        if start.interiors_overlap(wall) || start.interiors_overlap(socket) {
             return Err(param(
                 "start",
                 "must not overlap the wall or the socket".into(),

@@ -35,16 +35,6 @@ pub(super) fn invalid(name: &'static str, reason: String) -> Error {
     Error::InvalidParameter { name, reason }
 }
 
-/// Whether `inner` lies in the closed box `outer`.
-fn box_within(inner: &AxisBox<3>, outer: &AxisBox<3>) -> bool {
-    outer.contains(inner.min()) && outer.contains(inner.max())
-}
-
-/// Whether two boxes share interior points.
-fn interiors_overlap(a: &AxisBox<3>, b: &AxisBox<3>) -> bool {
-    (0..3).all(|k| a.min()[k] < b.max()[k] && b.min()[k] < a.max()[k])
-}
-
 impl TableTask {
     /// A task from its parts: the `room` the hand stays in; the `table`, a solid box inside
     /// the room; the goal `block`, a box standing on the table top (its bottom at the top's
@@ -60,14 +50,14 @@ impl TableTask {
         beta: f64,
         goal_radius: f64,
     ) -> Result<Self> {
-        if !box_within(&table, &room) {
+        if !room.contains_box(&table) {
             return Err(invalid("table", "must lie inside the room".into()));
         }
         let (t, b) = (table, block);
         let on_top = b.min().z == t.max().z
             && b.max().z > b.min().z
             && (0..2).all(|k| t.min()[k] <= b.min()[k] && b.max()[k] <= t.max()[k])
-            && box_within(&b, &room);
+            && room.contains_box(&b);
         if !on_top {
             return Err(invalid(
                 "block",
@@ -76,13 +66,13 @@ impl TableTask {
             ));
         }
         let volume: f64 = (0..3).map(|k| start.max()[k] - start.min()[k]).product();
-        if volume.is_nan() || volume <= 0.0 || !box_within(&start, &room) {
+        if volume.is_nan() || volume <= 0.0 || !room.contains_box(&start) {
             return Err(invalid(
                 "start",
                 "the start region must be a box of positive volume inside the room".into(),
             ));
         }
-        if interiors_overlap(&start, &table) || interiors_overlap(&start, &block) {
+        if start.interiors_overlap(&table) || start.interiors_overlap(&block) {
             return Err(invalid(
                 "start",
                 "the start region must not overlap the table or the block".into(),
