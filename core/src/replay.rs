@@ -36,7 +36,7 @@ use crate::world::{ContactSensor, GridMove, Reading, WallFactors, WallReadings};
 /// One validated step of a scenario: a move, then a reading.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Step<const D: usize = 2> {
-    /// The measured move.
+    /// The move (measured or commanded, as [`GridMove::model`] says).
     pub motion: GridMove<D>,
     /// The measurement taken after it.
     pub reading: Reading<D>,

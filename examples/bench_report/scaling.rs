@@ -326,99 +326,132 @@ fn report(
     mlmf: &[(f64, f64)],
     joint: &[(f64, f64)],
 ) {
-    let lives = |dims| if dims == 2 { LIVE_2D } else { LIVE_3D };
     if a.json {
-        for r in grids {
-            println!(
-                "{}",
-                serde_json::json!({
-                    "task": "scaling_grid", "what": r.what, "dims": r.dims, "side": r.side,
-                    "median_s": r.median_s, "min_s": r.min_s,
-                })
-            );
-        }
-        for r in rows {
-            println!(
-                "{}",
-                serde_json::json!({
-                    "task": "scaling_mlmf", "dims": r.dims, "side": r.side,
-                    "objects": r.objects, "live_side": r.live,
-                    "step_median_s": r.step.map(|s| s.0), "step_min_s": r.step.map(|s| s.1),
-                    "cells_visited_per_step": r.step.map(|s| s.2),
-                    "marginals_median_s": r.marginals.map(|m| m.0),
-                    "marginals_min_s": r.marginals.map(|m| m.1),
-                })
-            );
-        }
-        for (i, &(m, t)) in mlmf.iter().enumerate() {
-            println!(
-                "{}",
-                serde_json::json!({
-                    "task": "scaling_joint", "objects": m, "mlmf_median_s": 10f64.powf(t),
-                    "joint_median_s": joint.get(i).map(|j| 10f64.powf(j.1)),
-                })
-            );
-        }
+        report_json(grids, rows, mlmf, joint);
     } else {
-        println!("\ngrid updates: seconds per call");
-        println!(
-            "{:<20} {:>4} {:>6} {:>12} {:>12}",
-            "filter", "dims", "side", "median", "min"
-        );
-        for r in grids {
-            println!(
-                "{:<20} {:>4} {:>6} {:>12} {:>12}",
-                r.what,
-                r.dims,
-                r.side,
-                human(r.median_s),
-                human(r.min_s)
-            );
-        }
-        println!(
-            "\nMLMF: a step (move + readings) and every object marginal, start known to a centred box"
-        );
-        println!(
-            "{:>4} {:>6} {:>8} {:>5} {:>12} {:>14} {:>12}",
-            "dims", "side", "objects", "live", "step", "cells/step", "marginals"
-        );
-        for r in rows {
-            let (step, visits) = r.step.map_or(("over budget".into(), "-".into()), |s| {
-                (human(s.0), format!("{:.0}", s.2))
-            });
-            let marg = r.marginals.map_or("-".into(), |m| human(m.0));
-            println!(
-                "{:>4} {:>6} {:>8} {:>5} {:>12} {:>14} {:>12}",
-                r.dims, r.side, r.objects, r.live, step, visits, marg
-            );
-        }
-        println!("\nobjects   MLMF step + marginals   joint step + marginals (8 x 8 room)");
-        for (i, (m, t)) in mlmf.iter().enumerate() {
-            let j = joint.get(i).map_or_else(
-                || {
-                    let bytes = JointHistogram::<2>::required_cells(64, i + 1) as f64 * 8.0;
-                    format!("not run ({:.1} GB table)", bytes / 1e9)
-                },
-                |(_, t)| human(10f64.powf(*t)),
-            );
-            println!("{m:>7.0} {:>14} {:>14}", human(10f64.powf(*t)), j);
-        }
+        grid_table(grids);
+        mlmf_table(rows);
+        joint_table(mlmf, joint);
         println!("\nslopes (log10 seconds against log10 cells or objects)");
     }
-    let slope_line = |what: &str, series: String, s: f64| {
-        if a.json {
-            println!(
-                "{}",
-                serde_json::json!({"task": "scaling_slope", "what": what, "series": series, "slope": s})
-            );
-        } else {
-            println!("{what:<28} {series:<32} {s:>6.2}");
-        }
-    };
+    report_slopes(a.json, grids, rows);
+}
+
+/// The sweep's measurements as JSON lines: the grid updates, the MLMF cases and the MLMF
+/// against the joint histogram.
+fn report_json(grids: &[GridRow], rows: &[MlmfRow], mlmf: &[(f64, f64)], joint: &[(f64, f64)]) {
+    for r in grids {
+        println!(
+            "{}",
+            serde_json::json!({
+                "task": "scaling_grid", "what": r.what, "dims": r.dims, "side": r.side,
+                "median_s": r.median_s, "min_s": r.min_s,
+            })
+        );
+    }
+    for r in rows {
+        println!(
+            "{}",
+            serde_json::json!({
+                "task": "scaling_mlmf", "dims": r.dims, "side": r.side,
+                "objects": r.objects, "live_side": r.live,
+                "step_median_s": r.step.map(|s| s.0), "step_min_s": r.step.map(|s| s.1),
+                "cells_visited_per_step": r.step.map(|s| s.2),
+                "marginals_median_s": r.marginals.map(|m| m.0),
+                "marginals_min_s": r.marginals.map(|m| m.1),
+            })
+        );
+    }
+    for (i, &(m, t)) in mlmf.iter().enumerate() {
+        println!(
+            "{}",
+            serde_json::json!({
+                "task": "scaling_joint", "objects": m, "mlmf_median_s": 10f64.powf(t),
+                "joint_median_s": joint.get(i).map(|j| 10f64.powf(j.1)),
+            })
+        );
+    }
+}
+
+/// The table of the grid updates.
+fn grid_table(grids: &[GridRow]) {
+    println!("\ngrid updates: seconds per call");
+    println!(
+        "{:<20} {:>4} {:>6} {:>12} {:>12}",
+        "filter", "dims", "side", "median", "min"
+    );
+    for r in grids {
+        println!(
+            "{:<20} {:>4} {:>6} {:>12} {:>12}",
+            r.what,
+            r.dims,
+            r.side,
+            human(r.median_s),
+            human(r.min_s)
+        );
+    }
+}
+
+/// The table of the MLMF cases: a step, its visited cells and every object marginal.
+fn mlmf_table(rows: &[MlmfRow]) {
+    println!(
+        "\nMLMF: a step (move + readings) and every object marginal, start known to a centred box"
+    );
+    println!(
+        "{:>4} {:>6} {:>8} {:>5} {:>12} {:>14} {:>12}",
+        "dims", "side", "objects", "live", "step", "cells/step", "marginals"
+    );
+    for r in rows {
+        let (step, visits) = r.step.map_or(("over budget".into(), "-".into()), |s| {
+            (human(s.0), format!("{:.0}", s.2))
+        });
+        let marg = r.marginals.map_or("-".into(), |m| human(m.0));
+        println!(
+            "{:>4} {:>6} {:>8} {:>5} {:>12} {:>14} {:>12}",
+            r.dims, r.side, r.objects, r.live, step, visits, marg
+        );
+    }
+}
+
+/// The table of the MLMF against the joint histogram, with the size of the tables not run.
+fn joint_table(mlmf: &[(f64, f64)], joint: &[(f64, f64)]) {
+    println!("\nobjects   MLMF step + marginals   joint step + marginals (8 x 8 room)");
+    for (i, (m, t)) in mlmf.iter().enumerate() {
+        let j = joint.get(i).map_or_else(
+            || {
+                let bytes = JointHistogram::<2>::required_cells(64, i + 1) as f64 * 8.0;
+                format!("not run ({:.1} GB table)", bytes / 1e9)
+            },
+            |(_, t)| human(10f64.powf(*t)),
+        );
+        println!("{m:>7.0} {:>14} {:>14}", human(10f64.powf(*t)), j);
+    }
+}
+
+/// The live region sides of a dimension.
+fn lives(dims: usize) -> [usize; 2] {
+    if dims == 2 { LIVE_2D } else { LIVE_3D }
+}
+
+/// One fitted slope: a table line, or a JSON line with `json`.
+fn slope_line(json: bool, what: &str, series: String, s: f64) {
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"task": "scaling_slope", "what": what, "series": series, "slope": s})
+        );
+    } else {
+        println!("{what:<28} {series:<32} {s:>6.2}");
+    }
+}
+
+/// Every fitted slope: the grid updates and the MLMF against cells, then the MLMF step against
+/// objects.
+fn report_slopes(json: bool, grids: &[GridRow], rows: &[MlmfRow]) {
     for what in ["histogram update", "point-mass motion"] {
         for dims in [2, 3] {
             let s = slope(&grid_series(grids, what, dims));
-            slope_line(&format!("{what} vs cells"), format!("{dims}D"), s);
+            slope_line(json, &format!("{what} vs cells"), format!("{dims}D"), s);
         }
     }
     for dims in [2, 3] {
@@ -426,9 +459,9 @@ fn report(
             for m in OBJECTS {
                 let series = format!("{dims}D, {m} objects, live {live}^{dims}");
                 let s = slope(&mlmf_series(rows, dims, m, live, step_time));
-                slope_line("MLMF step vs cells", series.clone(), s);
+                slope_line(json, "MLMF step vs cells", series.clone(), s);
                 let s = slope(&mlmf_series(rows, dims, m, live, marginals_time));
-                slope_line("MLMF marginals vs cells", series, s);
+                slope_line(json, "MLMF marginals vs cells", series, s);
             }
         }
     }
@@ -438,7 +471,7 @@ fn report(
             for live in lives(dims) {
                 let s = slope(&objects_series(rows, dims, side, live));
                 let series = format!("{side}^{dims}, live {live}^{dims}");
-                slope_line("MLMF step vs objects", series, s);
+                slope_line(json, "MLMF step vs objects", series, s);
             }
         }
     }
@@ -478,6 +511,11 @@ fn live_colour(large: bool) -> plotters::style::RGBColor {
     super::support::colour(if large { 0.85 } else { 0.45 })
 }
 
+/// The colour of a dimension, in the plots against grid size or objects of both dimensions.
+fn dims_colour(d: usize) -> plotters::style::RGBColor {
+    super::support::colour(if d == 2 { 0.45 } else { 0.85 })
+}
+
 /// Draws the sweep's plots.
 fn draw(
     dir: &Path,
@@ -486,7 +524,16 @@ fn draw(
     mlmf: &[(f64, f64)],
     joint: &[(f64, f64)],
 ) -> Res {
-    let dims_colour = |d: usize| super::support::colour(if d == 2 { 0.45 } else { 0.85 });
+    draw_grid_updates(dir, grids)?;
+    for dims in [2usize, 3] {
+        draw_mlmf_vs_cells(dir, rows, dims)?;
+    }
+    draw_vs_objects(dir, rows)?;
+    draw_vs_joint(dir, mlmf, joint)
+}
+
+/// The grid filters' update against the number of cells, both dimensions.
+fn draw_grid_updates(dir: &Path, grids: &[GridRow]) -> Res {
     let mut series = Vec::new();
     for dims in [2, 3] {
         series.push(Series::fitted(
@@ -506,48 +553,54 @@ fn draw(
         ("grid cells (log10)", "seconds per update (log10)"),
         &series,
         2,
-    )?;
-    for dims in [2usize, 3] {
-        let lives = if dims == 2 { LIVE_2D } else { LIVE_3D };
-        for (file, title, value, y) in [
-            (
-                format!("mlmf_step_{dims}d.png"),
-                format!("MLMF step (move + readings) against grid size, {dims}D"),
-                step_time as fn(&MlmfRow) -> Option<f64>,
-                "seconds per step (log10)",
-            ),
-            (
-                format!("mlmf_marginals_{dims}d.png"),
-                format!("MLMF: every object marginal against grid size, {dims}D"),
-                marginals_time,
-                "seconds for all marginals (log10)",
-            ),
-        ] {
-            let mut series = Vec::new();
-            for (k, &live) in lives.iter().enumerate() {
-                for m in OBJECTS {
-                    let points = mlmf_series(rows, dims, m, live, value);
-                    if points.is_empty() {
-                        continue;
-                    }
-                    series.push(Series::fitted(
-                        object_mark(m, live_colour(k == 1)),
-                        &format!("{m} obj., start in {live}^{dims}:"),
-                        points,
-                    ));
+    )
+}
+
+/// The MLMF's step and its object marginals against the number of cells, in one dimension:
+/// one series per live region and number of objects.
+fn draw_mlmf_vs_cells(dir: &Path, rows: &[MlmfRow], dims: usize) -> Res {
+    for (file, title, value, y) in [
+        (
+            format!("mlmf_step_{dims}d.png"),
+            format!("MLMF step (move + readings) against grid size, {dims}D"),
+            step_time as fn(&MlmfRow) -> Option<f64>,
+            "seconds per step (log10)",
+        ),
+        (
+            format!("mlmf_marginals_{dims}d.png"),
+            format!("MLMF: every object marginal against grid size, {dims}D"),
+            marginals_time,
+            "seconds for all marginals (log10)",
+        ),
+    ] {
+        let mut series = Vec::new();
+        for (k, &live) in lives(dims).iter().enumerate() {
+            for m in OBJECTS {
+                let points = mlmf_series(rows, dims, m, live, value);
+                if points.is_empty() {
+                    continue;
                 }
+                series.push(Series::fitted(
+                    object_mark(m, live_colour(k == 1)),
+                    &format!("{m} obj., start in {live}^{dims}:"),
+                    points,
+                ));
             }
-            plot(
-                &dir.join(file),
-                &title,
-                ("grid cells (log10)", y),
-                &series,
-                2,
-            )?;
         }
+        plot(
+            &dir.join(file),
+            &title,
+            ("grid cells (log10)", y),
+            &series,
+            2,
+        )?;
     }
-    // Against the number of objects: the large live region on the smallest, a middle and the
-    // largest grid of each dimension.
+    Ok(())
+}
+
+/// The MLMF step against the number of objects: the large live region on the smallest, a
+/// middle and the largest grid of each dimension.
+fn draw_vs_objects(dir: &Path, rows: &[MlmfRow]) -> Res {
     let mut series = Vec::new();
     let shapes = [Mark::Circle, Mark::Triangle, Mark::Frame];
     for (dims, sides, live) in [
@@ -569,7 +622,11 @@ fn draw(
         ("objects (log10)", "seconds per step (log10)"),
         &series,
         2,
-    )?;
+    )
+}
+
+/// The MLMF against the joint histogram on the 8 x 8 room: a step and every marginal.
+fn draw_vs_joint(dir: &Path, mlmf: &[(f64, f64)], joint: &[(f64, f64)]) -> Res {
     plot(
         &dir.join("mlmf_vs_joint.png"),
         "Cost of a step and all marginals, 8 x 8 room",
@@ -587,8 +644,7 @@ fn draw(
             },
         ],
         2,
-    )?;
-    Ok(())
+    )
 }
 
 /// A scatter-and-line plot of series of points on log10 axes, with a legend of `columns`

@@ -28,6 +28,10 @@ const JOINT_CELL_BUDGET: u64 = 100_000;
 /// Noise paths the MLMF keeps.
 const MLMF_BRANCHES: usize = 16;
 
+/// The MLMF's memory budget: commanded moves that press on walls split its trajectories, each
+/// an exact memory of its own; past this the replay is refused with an error.
+const MLMF_MEMORY: u64 = 256 << 20;
+
 /// Particles of the particle filter, and the seed of its generator.
 const PARTICLES: usize = 200;
 const PARTICLE_SEED: u64 = 7;
@@ -116,23 +120,30 @@ where
         s.sensor(),
     );
     let frame = GridFrame::unit(s.grid());
+    let map = s.map().clone();
     match backend {
         "joint" => {
             let mut f =
-                JointHistogram::with_cell_budget(prior, objects, sensor, JOINT_CELL_BUDGET)?;
+                JointHistogram::with_cell_budget(prior, objects, sensor, JOINT_CELL_BUDGET)?
+                    .with_map(map)?;
             s.replay(&mut f, true)
         }
         "mlmf" => {
             let config = MlmfConfig {
                 max_branches: MLMF_BRANCHES,
+                memory_budget: MLMF_MEMORY,
                 ..MlmfConfig::default()
             };
-            let mut f = MeasurementMemoryFilter::with_config(prior, objects, sensor, config)?;
+            let mut f = MeasurementMemoryFilter::with_config(prior, objects, sensor, config)?
+                .with_map(map)?;
             s.replay(&mut f, true)
         }
-        "histogram" => s.replay(&mut HistogramFilter::new(prior, sensor)?, true),
+        "histogram" => s.replay(
+            &mut HistogramFilter::new(prior, sensor)?.with_map(map)?,
+            true,
+        ),
         "pmf" => s.replay(
-            &mut PointMassFilter::new(frame, prior, PmfConfig::default())?,
+            &mut PointMassFilter::new(frame, prior, PmfConfig::default())?.with_map(map)?,
             true,
         ),
         "particle" => {
@@ -143,7 +154,7 @@ where
             .bounded_by(frame);
             let rng = ChaCha8Rng::seed_from_u64(PARTICLE_SEED);
             s.replay(
-                &mut ParticleFilter::from_prior(frame, prior, config, rng)?,
+                &mut ParticleFilter::from_prior_on_map(frame, prior, map, config, rng)?,
                 true,
             )
         }

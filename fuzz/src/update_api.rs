@@ -479,32 +479,66 @@ fn on_frame<'a, const D: usize>(
     }
 }
 
-fn api<const D: usize>(b: &mut Bytes<'_>) {
-    let dims: [usize; D] = std::array::from_fn(|_| 1 + b.byte() as usize % 5);
-    let grid = Grid::<D>::from_dims(dims).expect("a small grid");
-    let n = grid.len();
-    let prior = marginal(b, grid);
-    let sensor = ContactSensor::new(b.byte() as usize % 3, b.probability(), b.probability())
-        .unwrap_or(ContactSensor::perfect(0));
-    let objects: Vec<GridMarginal<D>> = (0..b.byte() % 3).map(|_| marginal(b, grid)).collect();
-    let m = objects.len();
+/// A per-cell table as a log-likelihood over cells of `grid` (`outside` past the table's end).
+fn on_cells<'a, const D: usize>(
+    grid: Grid<D>,
+    table: &'a [f64],
+    outside: f64,
+) -> impl Fn(&Cell<D>) -> f64 + Sync + 'a {
+    move |c: &Cell<D>| table.get(grid.index_inside(*c)).copied().unwrap_or(outside)
+}
 
-    let mut hist = HistogramFilter::new(prior.clone(), sensor).expect("a histogram filter");
-    hist.check("HistogramFilter::new");
+/// The filters under test, decoded from the first bytes, and what their operations read.
+struct Filters<const D: usize> {
+    /// The grid of every filter.
+    grid: Grid<D>,
+    /// The number of cells of the grid.
+    n: usize,
+    /// The number of objects.
+    m: usize,
+    /// The world frame of the point-mass filter.
+    pmf_frame: GridFrame<D>,
+    /// The histogram filter, without objects.
+    hist: HistogramFilter<D>,
+    /// The point-mass filter.
+    pmf: PointMassFilter<D>,
+    /// The particle filter.
+    pf: Particles<D>,
+    /// The MLMF, with the decoded objects.
+    mlmf: MeasurementMemoryFilter<D>,
+    /// The joint histogram, when its table fits the decoded cell budget.
+    joint: Option<JointHistogram<D>>,
+}
 
+/// A point-mass filter from a decoded frame and configuration (the default configuration when
+/// it is refused), with its frame.
+fn pmf_filter<const D: usize>(
+    b: &mut Bytes<'_>,
+    grid: Grid<D>,
+    prior: &GridMarginal<D>,
+) -> (GridFrame<D>, PointMassFilter<D>) {
     let pmf_frame = frame(b, grid);
     let config = pmf_config(b);
-    let mut pmf = PointMassFilter::new(pmf_frame, prior.clone(), config).unwrap_or_else(|_| {
+    let pmf = PointMassFilter::new(pmf_frame, prior.clone(), config).unwrap_or_else(|_| {
         PointMassFilter::new(pmf_frame, prior.clone(), PmfConfig::default())
             .expect("the default configuration")
     });
     pmf.check("PointMassFilter::new");
+    (pmf_frame, pmf)
+}
 
+/// A particle filter from a decoded frame, configuration and seed (32 particles of the default
+/// configuration on the unit frame when they are refused).
+fn particle_filter<const D: usize>(
+    b: &mut Bytes<'_>,
+    grid: Grid<D>,
+    prior: &GridMarginal<D>,
+) -> Particles<D> {
     let pf_frame = frame(b, grid);
     let config = particle_config(b);
     let seed = b.u64();
     let rng = || ChaCha8Rng::seed_from_u64(seed);
-    let mut pf =
+    let pf =
         ParticleFilter::from_prior(pf_frame, prior.clone(), config, rng()).unwrap_or_else(|_| {
             let config = ParticleConfig {
                 particles: 32,
@@ -514,232 +548,308 @@ fn api<const D: usize>(b: &mut Bytes<'_>) {
                 .expect("the default configuration")
         });
     pf.check("ParticleFilter::from_prior");
+    pf
+}
 
-    let config = mlmf_config(b);
-    let mut mlmf =
-        MeasurementMemoryFilter::with_config(prior.clone(), objects.clone(), sensor, config)
-            .unwrap_or_else(|_| {
-                MeasurementMemoryFilter::new(prior.clone(), objects.clone(), sensor)
-                    .expect("the default configuration")
-            });
-    mlmf.check("MeasurementMemoryFilter::with_config");
+impl<const D: usize> Filters<D> {
+    /// Decodes the grid, the priors, the sensor and every filter, checking each as built.
+    fn decode(b: &mut Bytes<'_>) -> Self {
+        let dims: [usize; D] = std::array::from_fn(|_| 1 + b.byte() as usize % 5);
+        let grid = Grid::<D>::from_dims(dims).expect("a small grid");
+        let prior = marginal(b, grid);
+        let sensor = ContactSensor::new(b.byte() as usize % 3, b.probability(), b.probability())
+            .unwrap_or(ContactSensor::perfect(0));
+        let objects: Vec<GridMarginal<D>> = (0..b.byte() % 3).map(|_| marginal(b, grid)).collect();
 
-    let budget = if b.flag() {
-        u64::from(b.byte()) * 100
-    } else {
-        20_000
-    };
-    if tracing() {
-        eprintln!(
-            "grid {grid}, prior {:?}, objects {objects:?}, {sensor:?}",
-            prior.mass()
-        );
-        eprintln!("PMF {:?} {:?}", pmf_frame, pmf.config());
-        eprintln!("particles {:?} {:?}", pf.frame(), pf.config());
-        eprintln!("MLMF {:?}, joint budget {budget}", mlmf.config());
-    }
-    let mut joint = JointHistogram::with_cell_budget(prior, objects, sensor, budget).ok();
-    if let Some(j) = &joint {
-        j.check("JointHistogram::with_cell_budget");
-    }
+        let hist = HistogramFilter::new(prior.clone(), sensor).expect("a histogram filter");
+        hist.check("HistogramFilter::new");
+        let (pmf_frame, pmf) = pmf_filter(b, grid, &prior);
+        let pf = particle_filter(b, grid, &prior);
 
-    for _ in 0..64 {
-        if b.is_empty() {
-            break;
-        }
-        let op = b.byte();
-        match (op % 5, op / 5 % 5) {
-            (0, 0) => {
-                let mv = grid_move(b);
-                step(&mut hist, "HistogramFilter::predict", &mv, |f| {
-                    f.predict(&mv)
+        let config = mlmf_config(b);
+        let mlmf =
+            MeasurementMemoryFilter::with_config(prior.clone(), objects.clone(), sensor, config)
+                .unwrap_or_else(|_| {
+                    MeasurementMemoryFilter::new(prior.clone(), objects.clone(), sensor)
+                        .expect("the default configuration")
                 });
+        mlmf.check("MeasurementMemoryFilter::with_config");
+
+        let budget = if b.flag() {
+            u64::from(b.byte()) * 100
+        } else {
+            20_000
+        };
+        if tracing() {
+            eprintln!(
+                "grid {grid}, prior {:?}, objects {objects:?}, {sensor:?}",
+                prior.mass()
+            );
+            eprintln!("PMF {:?} {:?}", pmf_frame, pmf.config());
+            eprintln!("particles {:?} {:?}", pf.frame(), pf.config());
+            eprintln!("MLMF {:?}, joint budget {budget}", mlmf.config());
+        }
+        let m = objects.len();
+        let joint = JointHistogram::with_cell_budget(prior, objects, sensor, budget).ok();
+        if let Some(j) = &joint {
+            j.check("JointHistogram::with_cell_budget");
+        }
+        Filters {
+            grid,
+            n: grid.len(),
+            m,
+            pmf_frame,
+            hist,
+            pmf,
+            pf,
+            mlmf,
+            joint,
+        }
+    }
+
+    /// Decodes and runs the operation `op`: its residue modulo 5 picks the filter (the
+    /// histogram, point-mass, particle, MLMF or joint filter, or the known map), the next
+    /// digit in base 5 the call.
+    fn apply(&mut self, b: &mut Bytes<'_>, op: u8) {
+        match (op % 5, op / 5 % 5) {
+            (0, k) => self.histogram_op(b, k),
+            (1, k) => self.pmf_op(b, k),
+            (2, k) => self.particle_op(b, k),
+            (3, k) => self.mlmf_op(b, k),
+            (4, 3) => self.map_op(b),
+            (_, k) => self.joint_op(b, k),
+        }
+    }
+
+    /// A call of the histogram filter: a move, a reading, likelihoods, a commanded move or a
+    /// log-likelihood.
+    fn histogram_op(&mut self, b: &mut Bytes<'_>, k: u8) {
+        let (grid, n) = (self.grid, self.n);
+        let hist = &mut self.hist;
+        match k {
+            0 => {
+                let mv = grid_move(b);
+                step(hist, "HistogramFilter::predict", &mv, |f| f.predict(&mv));
             }
-            (0, 1) => {
+            1 => {
                 let r = reading(b, 0);
-                step(&mut hist, "HistogramFilter::update", &r, |f| f.update(&r));
+                step(hist, "HistogramFilter::update", &r, |f| f.update(&r));
             }
-            (0, 2) => {
+            2 => {
                 let v = values(b, n);
-                step(&mut hist, "HistogramFilter::update_likelihoods", &v, |f| {
+                step(hist, "HistogramFilter::update_likelihoods", &v, |f| {
                     f.update_likelihoods(&v)
                 });
             }
-            (0, 4) => {
+            4 => {
                 let mv = grid_move(b).commanded();
                 let map = hist.map().clone();
-                commanded(&mut hist, &map, "HistogramFilter::predict (commanded)", &mv);
+                commanded(hist, &map, "HistogramFilter::predict (commanded)", &mv);
             }
-            (0, _) => {
+            _ => {
                 let v = values(b, n);
                 let outside = b.number();
+                let like = on_cells(grid, &v, outside);
                 step(
-                    &mut hist,
+                    hist,
                     "HistogramFilter::update_log_likelihood",
                     &(&v, outside),
-                    |f| {
-                        f.update_log_likelihood(&|c: &haptic_core::Cell<D>| {
-                            v.get(grid.index_inside(*c)).copied().unwrap_or(outside)
-                        })
-                    },
+                    |f| f.update_log_likelihood(&like),
                 );
             }
-            (1, 0) => {
+        }
+    }
+
+    /// A call of the point-mass filter: a move (and its kernels), a noise kernel, likelihoods
+    /// or a log-likelihood over its frame.
+    fn pmf_op(&mut self, b: &mut Bytes<'_>, k: u8) {
+        let n = self.n;
+        let pmf = &mut self.pmf;
+        match k {
+            0 => {
                 let v = vector(b);
                 if let Ok(ks) = pmf.kernels(&v) {
                     for k in &ks {
                         assert!(k.taps.iter().all(|t| t.is_finite() && *t >= 0.0));
                     }
                 }
-                step(&mut pmf, "PointMassFilter::predict", &v, |f| f.predict(&v));
+                step(pmf, "PointMassFilter::predict", &v, |f| f.predict(&v));
             }
-            (1, 1) => {
+            1 => {
                 if let Some(k) = kernel(b) {
-                    step(&mut pmf, "PointMassFilter::apply_noise_kernel", &k, |f| {
+                    step(pmf, "PointMassFilter::apply_noise_kernel", &k, |f| {
                         f.apply_noise_kernel(&k)
                     });
                 }
             }
-            (1, 2) => {
+            2 => {
                 let v = values(b, n);
-                step(&mut pmf, "PointMassFilter::update_likelihoods", &v, |f| {
+                step(pmf, "PointMassFilter::update_likelihoods", &v, |f| {
                     f.update_likelihoods(&v)
                 });
             }
-            (1, _) => {
+            _ => {
                 let v = values(b, n);
                 let outside = b.number();
-                let like = on_frame(pmf_frame, &v, outside);
+                let like = on_frame(self.pmf_frame, &v, outside);
                 step(
-                    &mut pmf,
+                    pmf,
                     "PointMassFilter::update_log_likelihood",
                     &(&v, outside),
                     |f| f.update_log_likelihood(&like),
                 );
             }
-            (2, 0) => {
+        }
+    }
+
+    /// A call of the particle filter: a move, a move by a function, a likelihood or a
+    /// log-likelihood over its frame, or a resampling.
+    fn particle_op(&mut self, b: &mut Bytes<'_>, k: u8) {
+        let n = self.n;
+        let pf = &mut self.pf;
+        match k {
+            0 => {
                 let v = vector(b);
-                step(&mut pf, "ParticleFilter::predict", &v, |f| f.predict(&v));
+                step(pf, "ParticleFilter::predict", &v, |f| f.predict(&v));
             }
-            (2, 1) => {
+            1 => {
                 let v = vector::<D>(b);
-                step(&mut pf, "ParticleFilter::predict_with", &v, |f| {
+                step(pf, "ParticleFilter::predict_with", &v, |f| {
                     f.predict_with(|_, p| p + v)
                 });
             }
-            (2, 2) => {
+            2 => {
                 let v = values(b, n);
                 let outside = b.number();
                 let like = on_frame(pf.frame(), &v, outside);
                 step(
-                    &mut pf,
+                    pf,
                     "ParticleFilter::update_likelihood",
                     &(&v, outside),
                     |f| f.update_likelihood(&like),
                 );
             }
-            (2, 3) => {
+            3 => {
                 let v = values(b, n);
                 let outside = b.number();
                 let like = on_frame(pf.frame(), &v, outside);
                 step(
-                    &mut pf,
+                    pf,
                     "ParticleFilter::update_log_likelihood",
                     &(&v, outside),
                     |f| f.update_log_likelihood(&like),
                 );
             }
-            (2, _) => {
+            _ => {
                 pf.resample();
                 if tracing() {
                     eprintln!("ParticleFilter::resample()");
                 }
                 pf.check("ParticleFilter::resample");
             }
-            (3, 0) | (3, 3) => {
+        }
+    }
+
+    /// A call of the MLMF: a move, a reading or a log-likelihood.
+    fn mlmf_op(&mut self, b: &mut Bytes<'_>, k: u8) {
+        let (grid, n, m) = (self.grid, self.n, self.m);
+        let mlmf = &mut self.mlmf;
+        match k {
+            0 | 3 => {
                 let mv = grid_move(b);
-                step(&mut mlmf, "MeasurementMemoryFilter::predict", &mv, |f| {
+                step(mlmf, "MeasurementMemoryFilter::predict", &mv, |f| {
                     f.predict(&mv)
                 });
             }
-            (3, 1) | (3, 4) => {
+            1 | 4 => {
                 let r = reading(b, m);
-                step(&mut mlmf, "MeasurementMemoryFilter::update", &r, |f| {
+                step(mlmf, "MeasurementMemoryFilter::update", &r, |f| {
                     f.update(&r)
                 });
             }
-            (3, _) => {
+            _ => {
                 let v = values(b, n);
                 let outside = b.number();
+                let like = on_cells(grid, &v, outside);
                 step(
-                    &mut mlmf,
+                    mlmf,
                     "MeasurementMemoryFilter::update_log_likelihood",
                     &(&v, outside),
-                    |f| {
-                        f.update_log_likelihood(&|c: &haptic_core::Cell<D>| {
-                            v.get(grid.index_inside(*c)).copied().unwrap_or(outside)
-                        })
-                    },
+                    |f| f.update_log_likelihood(&like),
                 );
             }
-            (4, 3) => {
-                // A known map for the histogram and joint filters: the mass on its obstacles
-                // is removed and renormalised, without evidence; a refused map changes nothing.
-                let Ok(m) = map(b, grid) else { continue };
-                if tracing() {
-                    eprintln!("with_map({:?})", m.boxes());
-                }
-                let ev = hist.log_evidence();
-                if let Ok(h) = hist.clone().with_map(m.clone()) {
-                    hist = h;
-                    hist.check("HistogramFilter::with_map");
-                    off_obstacles(&hist, &m, "HistogramFilter::with_map");
-                    assert_eq!(hist.log_evidence().to_bits(), ev.to_bits());
-                    assert_eq!(hist.map(), &m);
-                }
-                if let Some(j) = joint.as_mut() {
-                    let ev = j.log_evidence();
-                    if let Ok(k) = j.clone().with_map(m.clone()) {
-                        *j = k;
-                        j.check("JointHistogram::with_map");
-                        off_obstacles(j, &m, "JointHistogram::with_map");
-                        assert_eq!(j.log_evidence().to_bits(), ev.to_bits());
-                    }
-                }
-            }
-            (4, 4) => {
-                let Some(j) = joint.as_mut() else { continue };
-                let mv = grid_move(b).commanded();
-                let map = j.map().clone();
-                commanded(j, &map, "JointHistogram::predict (commanded)", &mv);
-            }
-            (_, k) => {
-                let Some(j) = joint.as_mut() else { continue };
-                match k % 3 {
-                    0 => {
-                        let mv = grid_move(b);
-                        step(j, "JointHistogram::predict", &mv, |f| f.predict(&mv));
-                    }
-                    1 => {
-                        let r = reading(b, m);
-                        step(j, "JointHistogram::update", &r, |f| f.update(&r));
-                    }
-                    _ => {
-                        let v = values(b, n);
-                        let outside = b.number();
-                        step(
-                            j,
-                            "JointHistogram::update_log_likelihood",
-                            &(&v, outside),
-                            |f| {
-                                f.update_log_likelihood(&|c: &haptic_core::Cell<D>| {
-                                    v.get(grid.index_inside(*c)).copied().unwrap_or(outside)
-                                })
-                            },
-                        );
-                    }
-                }
+        }
+    }
+
+    /// A known map for the histogram and joint filters: the mass on its obstacles is removed
+    /// and renormalised, without evidence; a refused map changes nothing.
+    fn map_op(&mut self, b: &mut Bytes<'_>) {
+        let Ok(m) = map(b, self.grid) else { return };
+        if tracing() {
+            eprintln!("with_map({:?})", m.boxes());
+        }
+        let ev = self.hist.log_evidence();
+        if let Ok(h) = self.hist.clone().with_map(m.clone()) {
+            self.hist = h;
+            self.hist.check("HistogramFilter::with_map");
+            off_obstacles(&self.hist, &m, "HistogramFilter::with_map");
+            assert_eq!(self.hist.log_evidence().to_bits(), ev.to_bits());
+            assert_eq!(self.hist.map(), &m);
+        }
+        if let Some(j) = self.joint.as_mut() {
+            let ev = j.log_evidence();
+            if let Ok(k) = j.clone().with_map(m.clone()) {
+                *j = k;
+                j.check("JointHistogram::with_map");
+                off_obstacles(j, &m, "JointHistogram::with_map");
+                assert_eq!(j.log_evidence().to_bits(), ev.to_bits());
             }
         }
+    }
+
+    /// A call of the joint histogram, when there is one: a commanded move (`k` = 4), else a
+    /// move, a reading or a log-likelihood.
+    fn joint_op(&mut self, b: &mut Bytes<'_>, k: u8) {
+        let (grid, n, m) = (self.grid, self.n, self.m);
+        let Some(j) = self.joint.as_mut() else { return };
+        if k == 4 {
+            let mv = grid_move(b).commanded();
+            let map = j.map().clone();
+            commanded(j, &map, "JointHistogram::predict (commanded)", &mv);
+            return;
+        }
+        match k % 3 {
+            0 => {
+                let mv = grid_move(b);
+                step(j, "JointHistogram::predict", &mv, |f| f.predict(&mv));
+            }
+            1 => {
+                let r = reading(b, m);
+                step(j, "JointHistogram::update", &r, |f| f.update(&r));
+            }
+            _ => {
+                let v = values(b, n);
+                let outside = b.number();
+                let like = on_cells(grid, &v, outside);
+                step(
+                    j,
+                    "JointHistogram::update_log_likelihood",
+                    &(&v, outside),
+                    |f| f.update_log_likelihood(&like),
+                );
+            }
+        }
+    }
+}
+
+/// Decodes the filters, then runs up to 64 operations while bytes remain.
+fn api<const D: usize>(b: &mut Bytes<'_>) {
+    let mut filters = Filters::<D>::decode(b);
+    for _ in 0..64 {
+        if b.is_empty() {
+            break;
+        }
+        let op = b.byte();
+        filters.apply(b, op);
     }
 }
