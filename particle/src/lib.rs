@@ -79,6 +79,42 @@
 //! # Ok::<(), haptic_core::Error>(())
 //! ```
 //!
+//! ### A robot with a bumper in a known room
+//! With [`haptic_core::world_map`], the room and its boxes in metres stop every particle's
+//! commanded move where its footprint meets them, and the bumper's readings weigh the poses.
+//! A disc robot of radius 0.2 m in a 4 m x 3 m room with a box, not knowing where it starts:
+//!
+//! ```
+//! use haptic_core::sensing::AxisBox;
+//! use haptic_core::world_map::{Bumper, WorldMap};
+//! use haptic_core::{BayesFilter, Belief, Grid2, GridFrame, GridMarginal, Isometry2, Point2, Vector2};
+//! use haptic_particle::{ParticleConfig, ParticleFilter};
+//! use rand::SeedableRng;
+//! use std::f64::consts::{FRAC_PI_2, PI};
+//!
+//! let room = AxisBox::new(Point2::new(0.0, 0.0), Point2::new(4.0, 3.0))?;
+//! let world = WorldMap::new(room, vec![AxisBox::new(Point2::new(1.5, 1.0), Point2::new(2.5, 2.0))?])?;
+//! let (radius, bumper) = (0.2, Bumper::new(0.05, 0.95, 0.05)?);
+//! let frame = GridFrame::new(Grid2::new(40, 30)?, 0.1, Point2::origin())?;
+//! let config = ParticleConfig { particles: 2000, ..ParticleConfig::default() };
+//! let (prior, rng) = (GridMarginal::uniform(frame.grid()), rand_chacha::ChaCha8Rng::seed_from_u64(3));
+//! let mut pf = ParticleFilter::from_prior_with_headings(frame, prior, -PI..PI, config, rng)?;
+//! let fits = |p: &Isometry2| world.is_free_disc(Point2::from(p.translation.vector), radius);
+//! pf.update_log_likelihood(&|p: &Isometry2| if fits(p) { 0.0 } else { f64::NEG_INFINITY })?;
+//!
+//! let mut truth = Isometry2::new(Vector2::new(0.5, 1.5), 0.0);
+//! let (ahead, turn) = (Isometry2::new(Vector2::new(3.0, 0.0), 0.0), Isometry2::new(Vector2::zeros(), FRAC_PI_2));
+//! for step in [ahead, turn, ahead, turn, ahead, turn, ahead, turn, ahead] {
+//!     truth = world.move_pose_until_blocked(&truth, &step, radius)?; // it stops at what it meets
+//!     pf.predict_with(|_, p| world.move_pose_until_blocked(&p, &step, radius).unwrap_or(p))?;
+//!     let felt = world.pose_bumper_expected(&truth, radius, bumper.reach()).map(Some);
+//!     pf.update_log_likelihood(&world.pose_bumper_log_likelihood(radius, bumper, felt))?;
+//! }
+//! let found = pf.map_estimate().translation.vector - truth.translation.vector;
+//! assert!(found.norm() < 0.3, "{found:?}");
+//! # Ok::<(), haptic_core::Error>(())
+//! ```
+//!
 //! ## The filter
 //! Particles carry normalised weights. `predict` moves every particle by the state's motion
 //! plus Gaussian noise on its tangent space ([`ParticleState::noise_sd`]); particles whose
