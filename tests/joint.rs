@@ -369,3 +369,26 @@ fn agent_likelihood_reweighs_every_object_configuration() {
     );
     assert_eq!(j.table(), &table[..]);
 }
+
+/// A move that keeps only subnormal mass: each moved entry of the table rounds by up to half
+/// the smallest subnormal, so the table is normalised by its own moved sum, not the agent
+/// marginal's (the input a fuzzing run of the update API found).
+#[test]
+fn a_move_that_keeps_only_subnormal_mass_stays_normalised() {
+    let g = Grid1::new(5).unwrap();
+    let agent = GridMarginal::from_weights(g, vec![3.1e-322, 0.0, 5.06e-321, 5e-324, 1.0]).unwrap();
+    let one = GridMarginal::delta(g, Cell::at([3])).unwrap();
+    let sensor = ContactSensor::perfect(0);
+    let mut j = JointHistogram::new(agent, vec![one, GridMarginal::uniform(g)], sensor).unwrap();
+    let mut k = [[[0.0; 3]; 3]; 3];
+    k[0][0] = [1.0 / 3.0; 3];
+    let noise = NoiseKernel::<1>::from_weights(&k.as_flattened().as_flattened()[..3]).unwrap();
+    j.predict(&GridMove::by([2]).with_noise(noise)).unwrap();
+    let total: f64 = j.table().iter().sum();
+    assert!((total - 1.0).abs() < 1e-12, "the table sums to {total}");
+    // Only the subnormal starts at x = 0 and x = 2 stay on the grid, with 5e-321 of the mass:
+    // the log evidence is that of the kept mass.
+    assert!(j.log_evidence() < -730.0 && j.log_evidence().is_finite());
+    let m = j.agent_marginal();
+    assert!((m.mass().iter().sum::<f64>() - 1.0).abs() < 1e-12);
+}

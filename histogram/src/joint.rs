@@ -578,6 +578,10 @@ fn border_wall_factors<const D: usize>(
     (lost, high)
 }
 
+/// Below this fraction of mass kept by a move, the joint table normalises by its own moved sum
+/// (see [`JointHistogram::predict`]).
+const TINY_KEPT: f64 = 1e-280;
+
 impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
     type Control = GridMove<D>;
     type Measurement = Reading<D>;
@@ -597,9 +601,29 @@ impl<const D: usize> BayesFilter<D> for JointHistogram<D> {
             &mut self.block_a,
             &mut self.block_b,
         )?;
-        let kept = check_normaliser(self.block_a.iter().sum(), EvidenceSource::Motion)?;
-        let inv = 1.0 / kept;
+        let mut kept = check_normaliser(self.block_a.iter().sum(), EvidenceSource::Motion)?;
         let n = grid.len();
+        if kept < TINY_KEPT {
+            // So little is kept that the moved entries are far below the normal range, where
+            // each product rounds by up to half the smallest subnormal: the agent marginal's
+            // sum is then not the table's. Normalise by the table's own moved sum, formed in a
+            // read-only pass so that a sum rounded to zero leaves the table as it was.
+            let mut total = 0.0;
+            for block in self.table.chunks_exact(n) {
+                if block.iter().any(|&p| p != 0.0) {
+                    motion::apply_move_on(
+                        &self.map,
+                        mv,
+                        block,
+                        &mut self.block_a,
+                        &mut self.block_b,
+                    )?;
+                    total += self.block_a.iter().sum::<f64>();
+                }
+            }
+            kept = check_normaliser(total, EvidenceSource::Motion)?;
+        }
+        let inv = 1.0 / kept;
         for block in self.table.chunks_exact_mut(n) {
             if block.iter().all(|&p| p == 0.0) {
                 continue;
