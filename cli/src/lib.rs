@@ -2,8 +2,8 @@
 //!
 //! ```text
 //! haptic replay [--backend joint|mlmf|histogram|pmf|particle] [--every-step] [--cell-budget N]
-//!               [--particles N] [--seed S] [--max-branches N] [--threads N]
-//!               [--save-state STATE] [--resume STATE] FILE
+//!               [--particles N] [--seed S] [--proposal motion|manifold] [--max-branches N]
+//!               [--threads N] [--save-state STATE] [--resume STATE] FILE
 //! ```
 //!
 //! `replay` prints the scenario format's JSON output (agent and object marginals, log
@@ -15,13 +15,18 @@
 //! `--threads N` sets the worker threads of the particle backend's parallel passes (default 0:
 //! one per core); the output is the same bit for bit at any count.
 //!
+//! `--proposal manifold` makes the particle backend draw part of its particles from the wall
+//! readings under a reported contact (the manifold particle filter of `haptic_particle::dual`,
+//! with its default dual fraction and Silverman's bandwidth); `--proposal motion`, the default,
+//! proposes from the motion alone.
+//!
 //! `--save-state STATE` writes the run after the file's last step to `STATE` (a temporary file
 //! in the same directory, then a rename, so that `STATE` is never half-written): the backend,
 //! its options, the grid, sensor and number of objects, the number of steps so far, the
 //! snapshot after each of them, and the filter's own state (see `haptic_core::checkpoint`).
 //! `--resume STATE` continues a saved run with `FILE`'s steps: `FILE` must repeat the saved
 //! grid, sensor and number of objects (its priors are not used), and the backend and its options
-//! (`--particles` and `--seed` for `particle`, `--max-branches` for `mlmf`) must be the saved
+//! (`--particles`, `--seed` and `--proposal` for `particle`, `--max-branches` for `mlmf`) must be the saved
 //! run's; the joint table must fit `--cell-budget`. The output, with `--every-step` or without,
 //! and the step numbers of errors (`steps[i]`, counted over the whole run) are exactly those of
 //! one replay of the saved steps followed by `FILE`'s. Both flags may be combined. A corrupt,
@@ -60,7 +65,7 @@ use haptic_core::scenario::{AnyScenario, Dim, FormatDim, ReplayOutput, Scenario,
 use haptic_core::{ContactSensor, Error, Grid, GridFrame, SlamBelief};
 use haptic_histogram::{HistogramFilter, JointHistogram};
 use haptic_mlmf::{MeasurementMemoryFilter, MlmfConfig};
-use haptic_particle::{ParticleConfig, ParticleFilter};
+use haptic_particle::{ParticleConfig, ParticleFilter, Proposal};
 use haptic_pmf::{PmfConfig, PointMassFilter};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -99,6 +104,9 @@ struct ReplayArgs {
     /// Seed of the particle backend's random numbers.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// How the particle backend proposes particles under a wall contact.
+    #[arg(long, value_enum, default_value_t = ProposalArg::Motion)]
+    proposal: ProposalArg,
     /// Noise paths the MLMF keeps under motion noise.
     #[arg(long, default_value_t = MlmfConfig::default().max_branches)]
     max_branches: usize,
@@ -133,6 +141,25 @@ enum Backend {
     /// The Measurement Likelihood Memory Filter: exact SLAM marginals in linear space (an
     /// approximation, with a reported error, under motion noise).
     Mlmf,
+}
+
+/// The particle backend's proposal.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum ProposalArg {
+    /// From the motion alone.
+    Motion,
+    /// The manifold mixture: part of the particles drawn from a reported wall contact.
+    Manifold,
+}
+
+impl ProposalArg {
+    fn proposal(self) -> Proposal {
+        match self {
+            ProposalArg::Motion => Proposal::Motion,
+            ProposalArg::Manifold => Proposal::manifold(),
+        }
+    }
 }
 
 /// A failure of the tool: what to print on stderr, and the exit status.
@@ -259,6 +286,7 @@ where
             let frame = GridFrame::unit(grid);
             let config = ParticleConfig {
                 particles: args.particles,
+                proposal: args.proposal.proposal(),
                 ..ParticleConfig::default()
             }
             .bounded_by(frame);
@@ -351,6 +379,10 @@ struct Options {
     particles: Option<usize>,
     seed: Option<u64>,
     max_branches: Option<usize>,
+    /// The particle backend's proposal, absent for the motion proposal (as in the runs saved
+    /// before there was a choice).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    proposal: Option<ProposalArg>,
 }
 
 impl Options {
@@ -360,6 +392,7 @@ impl Options {
             particles: particle.then_some(args.particles),
             seed: particle.then_some(args.seed),
             max_branches: (args.backend == Backend::Mlmf).then_some(args.max_branches),
+            proposal: (particle && args.proposal != ProposalArg::Motion).then_some(args.proposal),
         }
     }
 
@@ -373,6 +406,9 @@ impl Options {
         }
         if let Some(b) = self.max_branches {
             parts.push(format!("--max-branches {b}"));
+        }
+        if let Some(ProposalArg::Manifold) = self.proposal {
+            parts.push("--proposal manifold".into());
         }
         parts.join(" ")
     }
@@ -674,6 +710,67 @@ mod tests {
             assert_eq!(replay(backend, "0"), one, "{backend}");
         }
         std::fs::remove_file(&file).ok();
+    }
+
+    #[test]
+    fn the_manifold_proposal_is_reproducible_and_resumable() {
+        let dir = std::env::temp_dir();
+        let (whole, head, tail, state) = (
+            dir.join("haptic-cli-manifold-whole.json"),
+            dir.join("haptic-cli-manifold-head.json"),
+            dir.join("haptic-cli-manifold-tail.json"),
+            dir.join("haptic-cli-manifold-state.json"),
+        );
+        let file = |steps: &str| {
+            format!(
+                r#"{{"grid": {{"width": 8, "height": 5}}, "agent_prior": "uniform", "objects": [],
+                  "sensor": {{"radius": 0, "p_detect": 1.0, "p_false": 0.0}}, "steps": [{steps}]}}"#
+            )
+        };
+        let (a, b) = (
+            r#"{"move": [-1, 0], "walls": [true, false, false, false]},
+               {"move": [0, 1], "walls": [true, false, false, false]}"#,
+            r#"{"move": [0, -1], "walls": [true, false, false, false]}"#,
+        );
+        std::fs::write(&whole, file(&format!("{a}, {b}"))).unwrap();
+        std::fs::write(&head, file(a)).unwrap();
+        std::fs::write(&tail, file(b)).unwrap();
+        let run = |extra: &[&str], path: &std::path::Path| {
+            let mut args = vec![
+                "haptic",
+                "replay",
+                "--backend",
+                "particle",
+                "--particles",
+                "5000",
+            ];
+            args.extend_from_slice(extra);
+            args.push(path.to_str().unwrap());
+            let mut out = Vec::new();
+            crate::run(args, &mut std::io::empty(), &mut out).map(|_| out)
+        };
+        let m = ["--proposal", "manifold"];
+        let one = run(&[&m[..], &["--threads", "1"]].concat(), &whole).unwrap();
+        assert_eq!(
+            run(&[&m[..], &["--threads", "3"]].concat(), &whole).unwrap(),
+            one
+        );
+        assert_ne!(
+            run(&[], &whole).unwrap(),
+            one,
+            "the proposal changes the run"
+        );
+        let st = state.to_str().unwrap();
+        run(&[&m[..], &["--save-state", st]].concat(), &head).unwrap();
+        assert_eq!(
+            run(&[&m[..], &["--resume", st]].concat(), &tail).unwrap(),
+            one
+        );
+        // The proposal is one of the saved options.
+        assert!(run(&["--resume", st], &tail).is_err());
+        for f in [whole, head, tail, state] {
+            std::fs::remove_file(f).ok();
+        }
     }
 
     #[test]

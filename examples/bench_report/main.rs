@@ -67,6 +67,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+mod manifold;
 mod maps;
 mod scaling;
 #[path = "../support/mod.rs"]
@@ -393,6 +394,13 @@ const TASKS: &[Task] = &[
         items: itself,
         parallel: true,
         run: t3_particle_step,
+    },
+    Task {
+        name: "t3_particle_step_manifold",
+        sizes: &[10_000, 100_000, 1_000_000],
+        items: itself,
+        parallel: true,
+        run: manifold::t3_particle_step_manifold,
     },
     Task {
         name: "t5_pmf_motion_3d",

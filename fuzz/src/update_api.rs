@@ -446,6 +446,8 @@ fn particle_config<const D: usize>(b: &mut Bytes<'_>) -> ParticleConfig<D> {
         bandwidth: b.flag().then(|| b.number()),
         bounds: b.flag().then(|| (point(b), point(b))),
         chunk: b.byte() as usize % 8,
+        // The proposal stays the motion model's: the byte stream is the same as before.
+        ..ParticleConfig::default()
     }
 }
 

@@ -15,7 +15,7 @@ use rand::Rng;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-use crate::{ParticleConfig, ParticleFilter, ParticleState, Scheme};
+use crate::{ParticleConfig, ParticleFilter, ParticleState, Proposal, Scheme};
 
 const KIND: &str = "particle";
 
@@ -60,6 +60,27 @@ struct ConfigState {
     bandwidth: Option<Float>,
     bounds: Option<(Vec<Float>, Vec<Float>)>,
     chunk: usize,
+    /// Absent for the motion proposal (the states written before there was a choice).
+    #[serde(default, skip_serializing_if = "ProposalState::is_motion")]
+    proposal: ProposalState,
+}
+
+#[derive(Serialize, Deserialize, Default, PartialEq)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+enum ProposalState {
+    #[default]
+    Motion,
+    Manifold {
+        #[serde(with = "float")]
+        dual_fraction: f64,
+        bandwidth: Option<Float>,
+    },
+}
+
+impl ProposalState {
+    fn is_motion(&self) -> bool {
+        *self == ProposalState::Motion
+    }
 }
 
 #[derive(Serialize, Deserialize)]
@@ -104,6 +125,16 @@ impl<const D: usize> From<&ParticleConfig<D>> for ConfigState {
                 .bounds
                 .map(|(lo, hi)| (point_state(&lo), point_state(&hi))),
             chunk: c.chunk,
+            proposal: match c.proposal {
+                Proposal::Motion => ProposalState::Motion,
+                Proposal::Manifold {
+                    dual_fraction,
+                    bandwidth,
+                } => ProposalState::Manifold {
+                    dual_fraction,
+                    bandwidth: bandwidth.map(Float),
+                },
+            },
         }
     }
 }
@@ -132,6 +163,16 @@ impl ConfigState {
             bandwidth: self.bandwidth.map(|h| h.0),
             bounds,
             chunk: self.chunk,
+            proposal: match &self.proposal {
+                ProposalState::Motion => Proposal::Motion,
+                ProposalState::Manifold {
+                    dual_fraction,
+                    bandwidth,
+                } => Proposal::Manifold {
+                    dual_fraction: *dual_fraction,
+                    bandwidth: bandwidth.map(|h| h.0),
+                },
+            },
         })
     }
 }

@@ -181,6 +181,7 @@
 //! filter draws the same random numbers the original would have. The spare buffers are rebuilt
 //! on load.
 
+pub mod dual;
 mod normal;
 mod on_map;
 mod resample;
@@ -197,6 +198,7 @@ use haptic_core::{
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+pub use dual::{DualProposal, Proposal, WallContact};
 pub use resample::{Multinomial, Resampler, Residual, Scheme, Stratified, Systematic};
 pub use state::{ParticleState, Tangent, heading, wrap_angle};
 
@@ -245,6 +247,9 @@ pub struct ParticleConfig<const D: usize = 2> {
     pub bounds: Option<(Point<D>, Point<D>)>,
     /// Particles per random stream (fixed, so results do not depend on the thread count).
     pub chunk: usize,
+    /// How the scenario steps of point filters propose particles under a wall contact
+    /// ([`Proposal::Motion`], the default: from the motion alone; see [`dual`]).
+    pub proposal: Proposal,
 }
 
 impl<const D: usize> Default for ParticleConfig<D> {
@@ -259,6 +264,7 @@ impl<const D: usize> Default for ParticleConfig<D> {
             bandwidth: None,
             bounds: None,
             chunk: 4096,
+            proposal: Proposal::Motion,
         }
     }
 }
@@ -343,7 +349,7 @@ impl<const D: usize> ParticleConfig<D> {
         if self.chunk == 0 {
             return bad("chunk", "must be at least 1".into());
         }
-        Ok(())
+        self.proposal.validate()
     }
 }
 

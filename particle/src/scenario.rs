@@ -8,7 +8,7 @@ use rand::{Rng, RngExt};
 
 #[cfg(doc)]
 use crate::ParticleConfig;
-use crate::ParticleFilter;
+use crate::{ParticleFilter, Proposal, WallContact};
 #[cfg(doc)]
 use haptic_core::Error;
 
@@ -29,6 +29,11 @@ use haptic_core::Error;
 /// for the shift and then for its noise offset. The walls are read against the obstacles too
 /// ([`wall_log_likelihood_on`]: `-inf` off the grid and on occupied cells). A measured step
 /// on an empty map is the step above, bit for bit.
+///
+/// With [`ParticleConfig::proposal`] the manifold mixture ([`Proposal::Manifold`]), the wall
+/// readings are weighed by [`ParticleFilter::update_with_proposal`] with a [`WallContact`]
+/// (on the map, if any): under a reported contact part of the particles are drawn on the
+/// cells the reading allows (see [`crate::dual`]).
 ///
 /// On the unit frame of a scenario's grid, bounded by it ([`ParticleConfig::bounded_by`]), this
 /// is `haptic replay --backend particle`:
@@ -91,6 +96,10 @@ impl<R: Rng, const D: usize> ScenarioStep<D> for ParticleFilter<Point<D>, R, D> 
             }
         }
         if !step.reading.walls.is_empty() {
+            if let proposal @ Proposal::Manifold { .. } = self.config.proposal {
+                let felt = WallContact::new(sensor, self.frame, &step.reading.walls);
+                return self.update_with_proposal(&felt, proposal);
+            }
             let walls = wall_log_likelihood(sensor, self.frame, &step.reading.walls);
             self.update_log_likelihood(&walls)?;
         }
@@ -154,6 +163,10 @@ impl<R: Rng, const D: usize> ParticleFilter<Point<D>, R, D> {
             }
         }
         if !step.reading.walls.is_empty() {
+            if let proposal @ Proposal::Manifold { .. } = self.config.proposal {
+                let felt = WallContact::on_map(sensor, frame, map, &step.reading.walls)?;
+                return self.update_with_proposal(&felt, proposal);
+            }
             let walls = wall_log_likelihood_on(sensor, frame, map, &step.reading.walls);
             self.update_log_likelihood(&walls)?;
         }

@@ -187,6 +187,34 @@ pub trait ParticleState<const D: usize>: Position<D> + Copy + Send + Sync + Debu
     /// Whether every coordinate is finite.
     fn is_finite(&self) -> bool;
 
+    /// The tangent vector from this state to `other`, in the coordinates of
+    /// [`jittered`](Self::jittered) (so that `self.jittered(&self.tangent_to(other))` is
+    /// `other`, up to rounding): the distance the kernel density of the manifold proposal
+    /// measures ([`crate::dual`]). By default the difference of the positions on the first
+    /// `min(D, d)` tangent axes and zero on the others: override it for a state with more than
+    /// a position. Points give `other - self`, SE(2) poses the world-frame translation and the
+    /// heading difference wrapped to `(-pi, pi]`.
+    ///
+    /// ```
+    /// use haptic_core::{Isometry2, Point2, Vector2};
+    /// use haptic_particle::ParticleState;
+    /// use std::f64::consts::PI;
+    ///
+    /// assert_eq!(Point2::new(1.0, 2.0).tangent_to(&Point2::new(0.5, 3.0)), [-0.5, 1.0]);
+    /// let a = Isometry2::new(Vector2::new(0.0, 0.0), PI - 0.1);
+    /// let b = Isometry2::new(Vector2::new(1.0, 0.0), -PI + 0.1);
+    /// let t = a.tangent_to(&b);
+    /// assert!((t[0] - 1.0).abs() < 1e-12 && (t[2] - 0.2).abs() < 1e-12); // across the wrap
+    /// ```
+    fn tangent_to(&self, other: &Self) -> Self::Tangent {
+        let (a, b) = (self.position(), other.position());
+        let mut t = Self::Tangent::zero();
+        for (k, v) in t.as_mut_slice().iter_mut().enumerate().take(D) {
+            *v = b[k] - a[k];
+        }
+        t
+    }
+
     /// A finiteness probe that sums cheaply over many states: `0.0` for a finite state and NaN
     /// otherwise (a sum of probes is `0.0` exactly when every state is finite). The motion
     /// passes add one per particle and compare once per chunk. By default from
@@ -363,6 +391,14 @@ impl ParticleState<2> for Isometry2 {
 
     fn is_finite(&self) -> bool {
         finite_pose(self)
+    }
+
+    fn tangent_to(&self, other: &Self) -> [f64; 3] {
+        [
+            other.translation.x - self.translation.x,
+            other.translation.y - self.translation.y,
+            wrap_angle(other.rotation.angle() - self.rotation.angle()),
+        ]
     }
 
     fn moments<'a>(

@@ -1,0 +1,199 @@
+//! The dual proposal of wall readings on a grid frame: states drawn from the readings'
+//! likelihood, piecewise constant per cell.
+
+use haptic_core::map::GridMap;
+use haptic_core::replay::{wall_log_likelihood, wall_log_likelihood_on};
+use haptic_core::{Cell, ContactSensor, GridFrame, Point, Result, WallFactors, WallReadings};
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+
+use super::DualProposal;
+
+/// The wall readings of one step by a [`ContactSensor`] on a [`GridFrame`] in 1 to 3
+/// dimensions, as a [`DualProposal`] over points: `q(x | z)` is proportional to `p(z | x)`,
+/// which is constant on each cell (a cell is drawn by its likelihood, then a point uniformly
+/// inside it).
+///
+/// In the bare room ([`WallContact::new`]) the likelihood is a product of one factor per axis
+/// ([`ContactSensor::wall_log_factors`]), and so is `q`: one coordinate is drawn per axis, from
+/// a table of that axis's factors (building it costs the sum of the extents). On a known map
+/// ([`WallContact::on_map`]) the obstacles are walls too and `q` is a table over the cells
+/// (building it costs one likelihood per cell). The log-likelihood is
+/// [`wall_log_likelihood`] or [`wall_log_likelihood_on`], value for value.
+///
+/// The reading reports a contact when some wall reads `true`; its
+/// [contact probability](DualProposal::contact_probability) is then the probability that a
+/// reading 1 comes from a contact rather than a false alarm, `p_detect / (p_detect + p_false)`
+/// (1 for a perfect sensor), and 0 otherwise.
+///
+/// ```
+/// use haptic_core::{ContactSensor, Grid2, GridFrame, Point2, WallReadings};
+/// use haptic_particle::{DualProposal, WallContact};
+/// use rand::SeedableRng;
+///
+/// let frame = GridFrame::unit(Grid2::new(5, 4)?);
+/// // The left wall felt by a perfect sensor: every draw is in the first column.
+/// let walls = WallReadings::new([Some(true), None, None, None]);
+/// let q = WallContact::new(ContactSensor::perfect(0), frame, &walls);
+/// assert_eq!(q.contact_probability(), 1.0);
+/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+/// let (p, log_q) = q.sample(&mut rng).unwrap();
+/// assert!(p.x < 1.0 && q.log_likelihood(&p) == 0.0);
+/// assert!((log_q - (0.25f64).ln()).abs() < 1e-12); // uniform on a 1 x 4 strip
+/// assert_eq!(q.log_likelihood(&Point2::new(2.5, 1.5)), f64::NEG_INFINITY);
+/// # Ok::<(), haptic_core::Error>(())
+/// ```
+pub struct WallContact<const D: usize> {
+    log_l: Box<dyn Fn(&Point<D>) -> f64 + Send + Sync>,
+    frame: GridFrame<D>,
+    table: Table<D>,
+    contact: f64,
+}
+
+impl<const D: usize> std::fmt::Debug for WallContact<D> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WallContact")
+            .field("frame", &self.frame)
+            .field("contact", &self.contact)
+            .finish_non_exhaustive()
+    }
+}
+
+/// A categorical distribution: cumulative probabilities and log-probabilities.
+#[derive(Clone, Debug)]
+struct Categorical {
+    cum: Vec<f64>,
+    log_p: Vec<f64>,
+    last: usize,
+}
+
+impl Categorical {
+    /// From log-weights; `None` if none is positive and finite.
+    fn from_logs(logs: &[f64]) -> Option<Self> {
+        let max = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if !max.is_finite() {
+            return None;
+        }
+        let mut acc = 0.0;
+        let mut cum: Vec<f64> = logs
+            .iter()
+            .map(|&l| {
+                acc += (l - max).exp();
+                acc
+            })
+            .collect();
+        let ln_total = acc.ln();
+        cum.iter_mut().for_each(|c| *c /= acc);
+        let last = logs.iter().rposition(|&l| l > f64::NEG_INFINITY)?;
+        let log_p = logs.iter().map(|&l| l - max - ln_total).collect();
+        Some(Categorical { cum, log_p, last })
+    }
+
+    /// An index drawn by one uniform from `rng`, and its log-probability.
+    fn draw(&self, rng: &mut ChaCha8Rng) -> (usize, f64) {
+        let u = rng.random::<f64>();
+        let i = self.cum.partition_point(|&c| c <= u).min(self.last);
+        (i, self.log_p[i])
+    }
+}
+
+#[derive(Clone, Debug)]
+enum Table<const D: usize> {
+    /// One table per axis (the bare room).
+    Axes(Vec<Categorical>),
+    /// One table over the cells (a known map).
+    Cells(Categorical),
+    /// Nothing to draw from: the reading is impossible everywhere.
+    Empty,
+}
+
+/// The contact probability of `walls` read by `sensor` (see [`WallContact`]).
+fn contact_of<const D: usize>(sensor: ContactSensor, walls: &WallReadings<D>) -> f64 {
+    let touched = walls.0.iter().flatten().any(|r| *r == Some(true));
+    let (d, f) = (sensor.p_detect(), sensor.p_false());
+    if touched && d + f > 0.0 {
+        d / (d + f)
+    } else {
+        0.0
+    }
+}
+
+impl<const D: usize> WallContact<D> {
+    /// The readings `walls` of `sensor` in the bare room of `frame`'s grid.
+    pub fn new(sensor: ContactSensor, frame: GridFrame<D>, walls: &WallReadings<D>) -> Self {
+        let grid = frame.grid();
+        let mut factors = WallFactors::new(grid);
+        sensor.wall_log_factors(grid, walls, &mut factors);
+        let axes: Option<Vec<Categorical>> = (0..D)
+            .map(|k| Categorical::from_logs(factors.axis(k)))
+            .collect();
+        WallContact {
+            log_l: Box::new(wall_log_likelihood(sensor, frame, walls)),
+            frame,
+            table: axes.map_or(Table::Empty, Table::Axes),
+            contact: contact_of(sensor, walls),
+        }
+    }
+
+    /// The readings `walls` of `sensor` on a known map of `frame`'s grid (its obstacles are
+    /// walls; occupied cells are impossible). Errors: a map on another grid
+    /// ([`haptic_core::Error::GridMismatch`]).
+    pub fn on_map(
+        sensor: ContactSensor,
+        frame: GridFrame<D>,
+        map: &GridMap<D>,
+        walls: &WallReadings<D>,
+    ) -> Result<Self> {
+        let grid = frame.grid();
+        grid.ensure_same(&map.grid())?;
+        let log_l = wall_log_likelihood_on(sensor, frame, map, walls);
+        let logs: Vec<f64> = (0..grid.len())
+            .map(|i| log_l(&frame.world_from_cell(grid.cell_inside(i))))
+            .collect();
+        Ok(WallContact {
+            log_l: Box::new(log_l),
+            frame,
+            table: Categorical::from_logs(&logs).map_or(Table::Empty, Table::Cells),
+            contact: contact_of(sensor, walls),
+        })
+    }
+}
+
+impl<const D: usize> DualProposal<Point<D>> for WallContact<D> {
+    fn log_likelihood(&self, state: &Point<D>) -> f64 {
+        (self.log_l)(state)
+    }
+
+    fn contact_probability(&self) -> f64 {
+        self.contact
+    }
+
+    /// A cell by its likelihood (one uniform per axis in the bare room, one on a map), then a
+    /// point uniformly inside it (one uniform per axis, in axis order).
+    fn sample(&self, rng: &mut ChaCha8Rng) -> Option<(Point<D>, f64)> {
+        let h = self.frame.cell_size();
+        let grid = self.frame.grid();
+        let (cell, log_p) = match &self.table {
+            Table::Empty => return None,
+            Table::Axes(axes) => {
+                let mut c = [0; D];
+                let mut log_p = 0.0;
+                for (k, a) in axes.iter().enumerate() {
+                    let (i, l) = a.draw(rng);
+                    c[k] = i;
+                    log_p += l;
+                }
+                (Cell(c), log_p)
+            }
+            Table::Cells(t) => {
+                let (i, l) = t.draw(rng);
+                (grid.cell_inside(i), l)
+            }
+        };
+        let mut p = self.frame.world_from_cell(cell);
+        for k in 0..D {
+            p[k] += h * (rng.random::<f64>() - 0.5);
+        }
+        Some((p, log_p - D as f64 * h.ln()))
+    }
+}

@@ -1,0 +1,226 @@
+//! The manifold particle filter on SE(2): a disc robot with a bumper in a walled room with
+//! boxes, turning to and fro in place with its left side against a wall. Particles proposed by
+//! the motion alone rarely land in the thin band where the side touches (1 cm across) and the
+//! filter starves; particles drawn on the contact manifold ([`BumperProposal`], near the
+//! predicted particles, nine in ten of the particles under a certain contact) keep it
+//! populated. Both are judged against a run of 100,000 particles with the motion proposal.
+//! The commanded turns go through `WorldMap::move_pose_until_blocked` with noise on the
+//! translation and the heading, so a particle pushed into the wall stays clear of it.
+
+use std::f64::consts::PI;
+
+use haptic::core::sensing::AxisBox;
+use haptic::core::world_map::{Bumper, WorldMap};
+use haptic::core::{BayesFilter, Grid2, GridFrame, Isometry2, Point2, Vector2};
+use haptic::particle::dual::se2::BumperProposal;
+use haptic::particle::{ParticleConfig, ParticleFilter, Proposal, heading, wrap_angle};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const RADIUS: f64 = 0.2;
+
+/// The share of the particles drawn on the manifold under a certain contact.
+const DUAL: f64 = 0.9;
+
+/// A 4 m x 3 m room with a box in the middle and one in the bottom right corner.
+fn world() -> WorldMap<2> {
+    let room = AxisBox::new(Point2::new(0.0, 0.0), Point2::new(4.0, 3.0)).unwrap();
+    let boxes = vec![
+        AxisBox::new(Point2::new(1.5, 1.0), Point2::new(2.5, 2.0)).unwrap(),
+        AxisBox::new(Point2::new(3.2, 0.0), Point2::new(4.0, 0.6)).unwrap(),
+    ];
+    WorldMap::new(room, boxes).unwrap()
+}
+
+/// A bumper feeling 1 cm beyond the disc, with rare false alarms: a sharp likelihood.
+fn bumper() -> Bumper {
+    Bumper::new(0.01, 0.98, 0.001).unwrap()
+}
+
+/// The truth's start: half a centimetre clear of the left wall, facing up (its left side
+/// towards the wall).
+fn start() -> Isometry2 {
+    Isometry2::new(Vector2::new(0.205, 0.8), PI / 2.0)
+}
+
+/// A standard normal (Box-Muller), for the motion noise and the prior.
+fn gauss(rng: &mut ChaCha8Rng) -> f64 {
+    let (u, v) = (rng.random::<f64>(), rng.random::<f64>());
+    (-2.0 * (1.0 - u).ln()).sqrt() * (2.0 * PI * v).cos()
+}
+
+/// The commanded steps: turns in place by 0.1 rad to and fro.
+fn steps() -> Vec<Isometry2> {
+    [0.1, -0.1, -0.1]
+        .map(|a| Isometry2::new(Vector2::zeros(), a))
+        .to_vec()
+}
+
+/// The commanded step with noise: 3 mm along and across, 0.02 rad of heading.
+fn noisy(step: &Isometry2, rng: &mut ChaCha8Rng) -> Isometry2 {
+    let t = step.translation.vector + Vector2::new(0.003 * gauss(rng), 0.003 * gauss(rng));
+    Isometry2::new(t, step.rotation.angle() + 0.02 * gauss(rng))
+}
+
+/// The box of the positions of the particles of positive weight.
+fn spread(pf: &ParticleFilter<Isometry2, ChaCha8Rng>) -> (Point2, Point2) {
+    let (mut lo, mut hi) = (
+        Point2::new(f64::INFINITY, f64::INFINITY),
+        Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+    );
+    for (p, &w) in pf.particles().iter().zip(pf.weights()) {
+        if w > 0.0 {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p.translation.vector[k]);
+                hi[k] = hi[k].max(p.translation.vector[k]);
+            }
+        }
+    }
+    (lo, hi)
+}
+
+/// What a run ends with: the weighted mean pose, the smallest effective sample size after an
+/// update (and its resampling), and the number of distinct poses of positive weight right
+/// after the first update (resampled copies are the same pose: the ancestors that survive).
+#[derive(Clone, Copy, Debug)]
+struct Run {
+    mean: Isometry2,
+    min_ess: f64,
+    distinct: usize,
+}
+
+/// The number of distinct poses of positive weight.
+fn distinct(pf: &ParticleFilter<Isometry2, ChaCha8Rng>) -> usize {
+    pf.particles()
+        .iter()
+        .zip(pf.weights())
+        .filter(|&(_, &w)| w > 0.0)
+        .map(|(p, _)| {
+            (
+                p.translation.x.to_bits(),
+                p.translation.y.to_bits(),
+                p.rotation.im.to_bits(),
+            )
+        })
+        .collect::<std::collections::HashSet<_>>()
+        .len()
+}
+
+/// A filter of `n` particles from the prior about the start, through the steps and the
+/// readings of the truth, with the motion proposal or the manifold one.
+fn run(n: usize, manifold: bool, seed: u64) -> Run {
+    let w = world();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let start = start();
+    // The prior: 30 cm and 0.15 rad about the start, the disc free.
+    let mut particles = Vec::with_capacity(n);
+    while particles.len() < n {
+        let p = Isometry2::new(
+            start.translation.vector + Vector2::new(0.3 * gauss(&mut rng), 0.3 * gauss(&mut rng)),
+            wrap_angle(heading(&start) + 0.15 * gauss(&mut rng)),
+        );
+        if w.is_free_disc(Point2::from(p.translation.vector), RADIUS) {
+            particles.push(p);
+        }
+    }
+    let frame = GridFrame::new(Grid2::new(40, 30).unwrap(), 0.1, Point2::origin()).unwrap();
+    let config = ParticleConfig {
+        particles: n,
+        bounds: Some((Point2::origin(), Point2::new(4.0, 3.0))),
+        ..ParticleConfig::default()
+    };
+    let mut pf = ParticleFilter::from_particles(frame, particles, config, rng).unwrap();
+    let (b, mut truth) = (bumper(), start);
+    let (mut min_ess, mut first) = (f64::INFINITY, None);
+    for step in steps() {
+        truth = w.move_pose_until_blocked(&truth, &step, RADIUS).unwrap();
+        pf.predict_with(|r, p| {
+            w.move_pose_until_blocked(&p, &noisy(&step, r), RADIUS)
+                .unwrap_or(p)
+        })
+        .unwrap();
+        let felt = w.pose_bumper_expected(&truth, RADIUS, b.reach()).map(Some);
+        if manifold {
+            let (lo, hi) = spread(&pf);
+            let reading = BumperProposal::new(&w, RADIUS, b, felt)
+                .unwrap()
+                .with_window(lo, hi)
+                .unwrap();
+            let proposal = Proposal::Manifold {
+                dual_fraction: DUAL,
+                bandwidth: None,
+            };
+            pf.update_with_proposal(&reading, proposal).unwrap();
+        } else {
+            pf.update_log_likelihood(&w.pose_bumper_log_likelihood(RADIUS, b, felt))
+                .unwrap();
+        }
+        min_ess = min_ess.min(pf.effective_sample_size());
+        first = first.or(Some(distinct(&pf)));
+    }
+    Run {
+        mean: pf.moments().0,
+        min_ess,
+        distinct: first.unwrap_or(0),
+    }
+}
+
+/// Position and heading distance between two poses.
+fn errors(a: &Isometry2, b: &Isometry2) -> (f64, f64) {
+    let d = (a.translation.vector - b.translation.vector).norm();
+    (d, wrap_angle(heading(a) - heading(b)).abs())
+}
+
+#[test]
+fn the_manifold_proposal_localises_where_the_motion_proposal_starves() {
+    let w = world();
+    // The truth turns in place, its left side feeling the wall all along.
+    let mut truth = start();
+    for step in steps() {
+        truth = w.move_pose_until_blocked(&truth, &step, RADIUS).unwrap();
+        let felt = w.pose_bumper_expected(&truth, RADIUS, bumper().reach());
+        assert_eq!(felt, [false, true, false, false], "{truth:?}");
+    }
+    let reference = run(100_000, false, 1);
+    let (rd, rh) = errors(&reference.mean, &truth);
+    println!(
+        "reference (100000 particles, motion): position error {rd:.4} m, heading error {rh:.4} rad, min ESS {:.0}",
+        reference.min_ess
+    );
+    // Root mean square errors against the reference, and the least number of surviving
+    // ancestors, over eight runs of 1,000 particles per proposal.
+    let seeds = 2..10u64;
+    let mut sums = [[0.0f64; 2]; 2];
+    let mut fewest = [usize::MAX; 2];
+    for seed in seeds.clone() {
+        for (m, manifold) in [false, true].into_iter().enumerate() {
+            let r = run(1000, manifold, seed);
+            let (d, h) = errors(&r.mean, &reference.mean);
+            let (td, th) = errors(&r.mean, &truth);
+            println!(
+                "seed {seed} {}: against the reference {d:.4} m {h:.4} rad, against the truth {td:.4} m {th:.4} rad, {} distinct after the first reading",
+                if manifold { "manifold" } else { "motion  " },
+                r.distinct
+            );
+            sums[m][0] += d * d;
+            sums[m][1] += h * h;
+            fewest[m] = fewest[m].min(r.distinct);
+        }
+    }
+    let runs = seeds.count() as f64;
+    let rms = sums.map(|s| s.map(|v| (v / runs).sqrt()));
+    println!(
+        "RMS against the reference: motion {:.4} m {:.4} rad, manifold {:.4} m {:.4} rad; fewest distinct: motion {}, manifold {}",
+        rms[0][0], rms[0][1], rms[1][0], rms[1][1], fewest[0], fewest[1]
+    );
+    // The motion proposal starves: few ancestors survive the first reading. The manifold
+    // proposal keeps hundreds of distinct poses on the band.
+    assert!(fewest[1] > 300 && fewest[1] > 5 * fewest[0], "{fewest:?}");
+    // With 1,000 particles it agrees with 100,000 motion particles, better than the motion
+    // proposal of 1,000 does.
+    assert!(rms[1][0] < 0.05 && rms[1][1] < 0.02, "{rms:?}");
+    assert!(
+        rms[1][0] < 0.75 * rms[0][0] && rms[1][1] < rms[0][1],
+        "{rms:?}"
+    );
+}
