@@ -28,7 +28,7 @@
 //! the mixing set by their own evidence), and the mean of the unnormalised weights over the set
 //! is an honest estimate of the evidence, added to [`Belief::log_evidence`](haptic_core::Belief::log_evidence).
 //! With `M = 0` (no contact reported, or a dual fraction of 0) the step is
-//! [`BayesFilter::update_log_likelihood`](haptic_core::BayesFilter::update_log_likelihood)
+//! [`BayesFilter::update_log_likelihood`]
 //! by the reading's likelihood, bit for bit. The usual resampling threshold then applies.
 //!
 //! # The kernel density
