@@ -54,7 +54,7 @@ use clap::Parser;
 use haptic::core::nalgebra::{DMatrix, DVector};
 use haptic::core::{GridFrame, GridMarginal, Point, Point2, Vector, Vector2, Vector3};
 use haptic::mlmf::MeasurementMemoryFilter;
-use haptic::particle::{ParticleConfig, ParticleFilter, Scheme};
+use haptic::particle::{ParticleConfig, ParticleFilter, Proposal, Scheme};
 use haptic::pmf::{PmfConfig, PointMassFilter};
 use haptic::policy::compress::{Compress, Compressor};
 use haptic::policy::control::{ControlConfig, GmmPolicy};
@@ -232,7 +232,9 @@ fn box_edge(p: &Point2) -> f64 {
     (-(5.0 * sdf).powi(2)).exp() + 1e-3
 }
 
-fn t3_particle_step(m: usize, a: &Args) -> Res<(f64, f64)> {
+/// The particle step's filter: `m` particles uniform on [-1, 5] x [-1, 4] on a frame of 0.1 m
+/// cells, 0.02 m of motion noise, resampling after every update, under `proposal`.
+fn t3_filter(m: usize, proposal: Proposal) -> Res<ParticleFilter<Point2, ChaCha8Rng, 2>> {
     let frame = GridFrame::new(Grid2::new(60, 50)?, 0.1, Point2::new(-1.0, -1.0))?;
     let mut rng = ChaCha8Rng::seed_from_u64(20240601);
     let particles: Vec<Point2> = (0..m)
@@ -242,9 +244,16 @@ fn t3_particle_step(m: usize, a: &Args) -> Res<(f64, f64)> {
         motion_sigma: 0.02,
         ess_fraction: 1.0,
         scheme: Scheme::Systematic,
+        proposal,
         ..ParticleConfig::default()
     };
-    let mut f = ParticleFilter::from_particles(frame, particles, config, rng)?;
+    Ok(ParticleFilter::from_particles(
+        frame, particles, config, rng,
+    )?)
+}
+
+fn t3_particle_step(m: usize, a: &Args) -> Res<(f64, f64)> {
+    let mut f = t3_filter(m, Proposal::Motion)?;
     let v = Vector2::new(0.01, 0.005);
     measure(
         || {

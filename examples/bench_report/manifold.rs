@@ -7,28 +7,15 @@
 //!   a quarter of the particles drawn on the felt wall's column and weighed by the binned kernel
 //!   density of the moved particles. The reading is built in every call.
 
-use haptic::core::{ContactSensor, GridFrame, Point2, Vector2, WallReadings};
-use haptic::particle::{ParticleConfig, ParticleFilter, Proposal, Scheme, WallContact};
+use haptic::core::{ContactSensor, Vector2, WallReadings};
+use haptic::particle::{Proposal, WallContact};
 use haptic::prelude::*;
-use rand::{RngExt, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
-use super::{Args, Res, measure};
+use super::{Args, Res, measure, t3_filter};
 
 pub(crate) fn t3_particle_step_manifold(m: usize, a: &Args) -> Res<(f64, f64)> {
-    let frame = GridFrame::new(Grid2::new(60, 50)?, 0.1, Point2::new(-1.0, -1.0))?;
-    let mut rng = ChaCha8Rng::seed_from_u64(20240601);
-    let particles: Vec<Point2> = (0..m)
-        .map(|_| Point2::new(rng.random_range(-1.0..5.0), rng.random_range(-1.0..4.0)))
-        .collect();
-    let config = ParticleConfig {
-        motion_sigma: 0.02,
-        ess_fraction: 1.0,
-        scheme: Scheme::Systematic,
-        proposal: Proposal::manifold(),
-        ..ParticleConfig::default()
-    };
-    let mut f = ParticleFilter::from_particles(frame, particles, config, rng)?;
+    let mut f = t3_filter(m, Proposal::manifold())?;
+    let frame = f.frame();
     let v = Vector2::new(0.01, 0.005);
     let sensor = ContactSensor::new(0, 0.9, 0.05)?;
     let walls = WallReadings::new([Some(true), Some(false), None, None]);
