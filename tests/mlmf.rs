@@ -1114,3 +1114,29 @@ fn step_cost_does_not_grow_with_the_grid() {
         "8 objects visit {eight} cells, 1 object {one}"
     );
 }
+
+/// A prior whose only surviving start cell holds a subnormal mass: the object marginals are
+/// formed in log space and stay normalised (an input a fuzzing run of the update API found).
+#[test]
+fn object_marginals_survive_a_subnormal_agent_prior() {
+    let g = Grid1::new(5).unwrap();
+    let agent = GridMarginal::from_weights(g, vec![1.265e-321, 0.0, 1.0, 0.0, 6.27e-322]).unwrap();
+    let sensor = ContactSensor::new(0, 0.0, 7.632782110530178e-304).unwrap();
+    let config = MlmfConfig {
+        correlation: Correlation::Direct,
+        max_branches: 1,
+        ..MlmfConfig::default()
+    };
+    let objects = vec![GridMarginal::uniform(g)];
+    let mut f = MeasurementMemoryFilter::with_config(agent, objects, sensor, config).unwrap();
+    let far = -1.7976931348623157e308;
+    let logs = [-5.8125, 0.75, far, far, far];
+    f.update_log_likelihood(&|c: &Cell<1>| logs[c.0[0]])
+        .unwrap();
+    // Only the start cell x = 0 is left, and no reading touched the object.
+    assert_eq!(f.marginal().mass(), &[1.0, 0.0, 0.0, 0.0, 0.0]);
+    let o = f.object_marginal(0).unwrap();
+    for &p in o.mass() {
+        assert!((p - 0.2).abs() < 1e-12, "{:?}", o.mass());
+    }
+}

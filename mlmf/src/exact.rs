@@ -70,7 +70,9 @@ pub(crate) struct Exact<const D: usize> {
     v_next: Vec<f64>,
     v_scale: f64,
     v_next_scale: f64,
-    /// `v(a) * pi_a(a)`: nonzero exactly for the start cells still possible.
+    /// `v(a) * pi_a(a)`: nonzero exactly for the start cells still possible (in log mode
+    /// `pi_a(a)`; in linear mode at least the smallest positive `f64`, see
+    /// `agent::live_mass`).
     live: Vec<f64>,
     /// A region outside which every start cell is impossible (`v` impossible, `w` and `live`
     /// zero): the intersection of the boxes the moves so far kept.
@@ -299,18 +301,27 @@ impl<const D: usize> Exact<D> {
         zero_outside(g, &mut self.w_next, &self.w_boxes[1], lb);
         self.w_boxes[1] = lb.clone();
         let (mut total, mut lost, mut suspect) = (0.0, false, false);
+        // Whether a partial product of a live start cell's factors fell below the normal
+        // range before its last factor (a subnormal prior mass, say): its digits are then gone,
+        // and only log space holds its weight.
+        let mut early = false;
         let (w_next, prior, objects) = (&mut self.w_next, &self.agent_prior, &self.objects);
         g.for_each_run_in(lb, |r| {
             for a in r {
-                let va = v[a];
-                let mut p = va * prior[a];
-                if p != 0.0 {
+                let (va, pa) = (v[a], prior[a]);
+                let mut p = va * pa;
+                if p != 0.0 || (va != 0.0 && pa != 0.0) {
                     suspect |= va < 0.0;
+                    // (A factor of exactly 0 makes the weight exactly 0: nothing is lost.)
+                    let (mut tiny, mut zero) = (false, false);
                     for o in objects {
                         let z = staged_z(o, a);
                         suspect |= !(o.floor() <= z && z < f64::INFINITY);
+                        tiny |= p < f64::MIN_POSITIVE;
+                        zero |= z == 0.0;
                         p *= z;
                     }
+                    early |= tiny && !zero;
                     lost |= p < f64::MIN_POSITIVE;
                 }
                 w_next[a] = p;
@@ -320,7 +331,7 @@ impl<const D: usize> Exact<D> {
         if suspect {
             return self.combine_suspects(walls);
         }
-        if total.is_finite() && (!lost || total >= 1.0) {
+        if total.is_finite() && !early && (!lost || total >= 1.0) {
             return Some(total);
         }
         Some(self.combine_log(walls))

@@ -383,7 +383,7 @@ impl<const D: usize> Exact<D> {
             let (live, v, prior) = (&mut live[r.clone()], &v[r.clone()], &prior[r]);
             for ((l, &v), &p) in live.iter_mut().zip(v).zip(prior) {
                 *l = if !log_mode {
-                    v * p
+                    live_mass(v, p)
                 } else if v == f64::NEG_INFINITY {
                     0.0
                 } else {
@@ -392,5 +392,18 @@ impl<const D: usize> Exact<D> {
             }
         });
         self.shrink_live_box(region);
+    }
+}
+
+/// `live` of a start cell in linear mode: `v pi_a`, or the smallest positive `f64` where that
+/// product underflows although both factors are positive (a subnormal prior mass, say): the
+/// cell stays possible, and `combine` forms its weight in log space.
+#[inline]
+pub(super) fn live_mass(v: f64, prior: f64) -> f64 {
+    let l = v * prior;
+    if l == 0.0 && v > 0.0 && prior > 0.0 {
+        f64::from_bits(1)
+    } else {
+        l
     }
 }

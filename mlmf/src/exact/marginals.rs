@@ -78,6 +78,9 @@ impl<const D: usize> Exact<D> {
         let mut log_mode = false;
         for (j, &a) in cells.iter().enumerate() {
             let base = self.v[a] * self.agent_prior[a];
+            // `v pi_a` below the normal range for a start cell with weight (a subnormal prior
+            // mass, say): its digits are gone, only log space holds it.
+            log_mode |= base < f64::MIN_POSITIVE && self.w[a] != 0.0;
             if base == 0.0 {
                 continue;
             }
@@ -134,7 +137,7 @@ impl<const D: usize> Exact<D> {
             for (k, wk) in out.iter_mut().enumerate().filter(|(k, _)| wanted(*k)) {
                 let mut max = f64::NEG_INFINITY;
                 for (w, &a) in wk.iter_mut().zip(cells) {
-                    let mut lp = (self.v[a] * self.agent_prior[a]).ln();
+                    let mut lp = log_base(self.v[a], self.agent_prior[a]);
                     for (j, o) in self.objects.iter().enumerate() {
                         if j != k {
                             lp += o.z[a].ln();
@@ -403,6 +406,17 @@ impl<const D: usize> Exact<D> {
         } else {
             Correlation::Fft
         }
+    }
+}
+
+/// `ln (v pi_a)` of a start cell in linear mode, from the factors' logarithms where their
+/// product is below the normal range.
+fn log_base(v: f64, prior: f64) -> f64 {
+    let base = v * prior;
+    if base < f64::MIN_POSITIVE && v > 0.0 && prior > 0.0 {
+        v.ln() + prior.ln()
+    } else {
+        base.ln()
     }
 }
 

@@ -393,3 +393,52 @@ fn a_commanded_split_in_log_mode_keeps_each_share() {
     assert!(f.predict_where([0, 0], Some(|_: usize| false)).is_err());
     assert_eq!(f.log_evidence(), before);
 }
+
+/// A start cell whose `v pi_a` underflows (a prior mass of `1e-300` weighed by `e^-100`) while
+/// its posterior is the whole mass: it stays live, and the readings and the move after it
+/// form its weight in log space instead of losing it (a contact reading would otherwise see
+/// zero evidence).
+#[test]
+fn a_start_cell_whose_v_pi_underflows_stays_live_through_readings_and_moves() {
+    let g = corridor(3);
+    let agent = mass(g, vec![1e-300, 0.0, 1.0]);
+    let sensor = ContactSensor::new(0, 0.9, 0.1).unwrap();
+    let mut f = Exact::new(&agent, &[GridMarginal::uniform(g)], sensor).unwrap();
+    f.update_agent(&|c: &Cell<2>| match c.x() {
+        0 => -100.0,
+        1 => 0.0,
+        _ => -f64::MAX,
+    })
+    .unwrap();
+    assert!(f.v[0] > 0.0 && f.live[0] > 0.0 && f.v[0] * f.agent_prior[0] == 0.0);
+    assert_eq!(f.agent_mass(), vec![1.0, 0.0, 0.0]);
+    f.update(&Reading::contacts(vec![Some(false)])).unwrap();
+    assert_eq!(f.agent_mass(), vec![1.0, 0.0, 0.0]);
+    // No contact at cell 0: `(1 - 0.9) / 3` there, `(1 - 0.1) / 3` at each other cell.
+    let p_none: f64 = (0.1 + 2.0 * 0.9) / 3.0;
+    let evidence = (1e-300f64 / (1.0 + 1e-300)).ln() - 100.0 + p_none.ln();
+    assert!(
+        close(f.log_evidence(), evidence, 1e-13),
+        "{} vs {evidence}",
+        f.log_evidence()
+    );
+    let corr = Correlator::new(g);
+    let o = f
+        .object_masses(Correlation::Direct, &corr, None)
+        .swap_remove(0);
+    let expected = [0.1 / 3.0 / p_none, 0.9 / 3.0 / p_none, 0.9 / 3.0 / p_none];
+    for (p, e) in o.iter().zip(expected) {
+        assert!(close(*p, e, 1e-12), "{o:?}");
+    }
+    f.predict([1, 0]).unwrap();
+    assert_eq!(f.agent_mass(), vec![0.0, 1.0, 0.0]);
+    let mut walls = WallReadings::NONE;
+    walls.set(haptic_core::Wall::X_MAX, Some(false));
+    f.update(&Reading {
+        contacts: vec![None],
+        walls,
+    })
+    .unwrap();
+    assert_eq!(f.agent_mass(), vec![0.0, 1.0, 0.0]);
+    assert!(f.log_evidence().is_finite());
+}
