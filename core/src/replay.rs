@@ -140,7 +140,9 @@ pub fn wall_log_likelihood<const D: usize>(
 /// ([`ContactSensor::wall_log_likelihood_on`]); `-inf` off the grid and on occupied cells.
 ///
 /// Cells away from every obstacle take the separable form of [`wall_log_likelihood`]; the
-/// cells next to one are looked up in a table built here, once per reading.
+/// cells next to one are looked up in a table of the map's border cells built here, once per
+/// reading. Building it costs the border cells and the runs of occupied cells, not the grid;
+/// a look-up is a binary search in each.
 pub fn wall_log_likelihood_on<const D: usize>(
     sensor: ContactSensor,
     frame: GridFrame<D>,
@@ -149,11 +151,9 @@ pub fn wall_log_likelihood_on<const D: usize>(
 ) -> impl Fn(&Point<D>) -> f64 + Clone + Send + Sync + use<D> {
     let bare = wall_log_likelihood(sensor, frame, walls);
     let grid = frame.grid();
-    let mut occupied = vec![false; if map.is_empty() { 0 } else { grid.len() }];
-    for r in map.occupied_runs() {
-        occupied[r.clone()].fill(true);
-    }
-    let border: std::collections::HashMap<usize, f64> = map
+    let occupied: Vec<std::ops::Range<usize>> = map.occupied_runs().to_vec();
+    // In index order, as the map lists its border cells.
+    let border: Vec<(usize, f64)> = map
         .border_cells()
         .iter()
         .map(|b| (b.index, sensor.wall_log_likelihood_on(map, walls, b.cell)))
@@ -163,10 +163,15 @@ pub fn wall_log_likelihood_on<const D: usize>(
             return f64::NEG_INFINITY;
         };
         let i = grid.index_inside(c);
-        if occupied.get(i).copied().unwrap_or(false) {
+        // The last run starting at or before `i`, if it holds `i`.
+        let runs_before = occupied.partition_point(|r| r.start <= i);
+        if runs_before > 0 && occupied[runs_before - 1].contains(&i) {
             return f64::NEG_INFINITY;
         }
-        border.get(&i).copied().unwrap_or_else(|| bare(p))
+        match border.binary_search_by_key(&i, |&(j, _)| j) {
+            Ok(k) => border[k].1,
+            Err(_) => bare(p),
+        }
     }
 }
 
@@ -198,5 +203,47 @@ mod tests {
         // Off the frame (below its origin, past its far edge): impossible.
         assert_eq!(at(0.9, 0.1, 0.1), f64::NEG_INFINITY);
         assert_eq!(at(1.1, 0.1, 1.0), f64::NEG_INFINITY);
+    }
+
+    /// On a map, every cell centre takes the per-cell rule of the sensor, and occupied cells
+    /// and points off the grid are impossible.
+    #[test]
+    fn map_walls_follow_the_per_cell_rule() {
+        use crate::grid::{Cell, Grid2, Wall};
+        let grid = Grid2::new(7, 5).unwrap();
+        let map = GridMap::from_boxes(
+            grid,
+            &[
+                (Cell::new(2, 1), Cell::new(3, 2)),
+                (Cell::new(6, 4), Cell::new(6, 4)),
+                (Cell::new(0, 4), Cell::new(1, 4)),
+            ],
+        )
+        .unwrap();
+        let frame = GridFrame::new(grid, 0.5, crate::geometry::Point2::new(-1.0, 2.0)).unwrap();
+        let sensor = ContactSensor::new(0, 0.9, 0.05).unwrap();
+        let mut walls = WallReadings::NONE;
+        walls.set(Wall::X_MIN, Some(false));
+        walls.set(Wall::X_MAX, Some(true));
+        walls.set(Wall::Y_MAX, Some(true));
+        let log_l = wall_log_likelihood_on(sensor, frame, &map, &walls);
+        let mut touched_an_obstacle = 0;
+        for c in grid.cells() {
+            let got = log_l(&frame.world_from_cell(c));
+            if map.is_occupied(c) {
+                assert_eq!(got, f64::NEG_INFINITY, "{c}");
+                continue;
+            }
+            let want = sensor.wall_log_likelihood_on(&map, &walls, c);
+            assert_eq!(got, want, "{c}");
+            touched_an_obstacle += usize::from(
+                want != sensor.wall_log_likelihood_on(&GridMap::empty(grid), &walls, c),
+            );
+        }
+        assert!(touched_an_obstacle >= 4);
+        assert_eq!(
+            log_l(&crate::geometry::Point2::new(-1.1, 2.1)),
+            f64::NEG_INFINITY
+        );
     }
 }

@@ -491,8 +491,10 @@ fn checkpoints_keep_the_map_and_the_trajectories() {
 }
 
 /// The cost of a step on a 256 x 256 room, without a map and with one (32 boxes), under both
-/// motion models: cells visited and time per step, printed (run with `--ignored --nocapture`,
-/// in release).
+/// motion models: the cells visited per step (machine-independent) are asserted, a map
+/// costing at most 1.5x the bare room under measured moves and a commanded move that meets
+/// no box no more than a measured one; the time per step and the memory are printed (run
+/// with `--ignored --nocapture`, in release: the commanded case holds about 2 GB).
 #[test]
 #[ignore]
 fn cost_on_a_large_map() {
@@ -513,6 +515,7 @@ fn cost_on_a_large_map() {
     // A start along the left wall: commanded moves left press it there.
     let wall = GridMarginal::uniform_box(g, Cell::new(0, 100), Cell::new(3, 130)).unwrap();
     let sensor = ContactSensor::new(1, 0.9, 0.02).unwrap();
+    let mut visited = Vec::new();
     for (name, prior, with_map, commanded) in [
         ("no map, measured", &start, false, false),
         ("map, measured", &start, true, false),
@@ -553,10 +556,8 @@ fn cost_on_a_large_map() {
                 }
                 GridMove::by(d)
             };
-            if let Err(e) = f.predict(&mv) {
-                println!("{name}: step {t}: {e}");
-                break;
-            }
+            f.predict(&mv)
+                .unwrap_or_else(|e| panic!("{name}: step {t}: {e}"));
             let mut walls = WallReadings::NONE;
             for w in Wall::all(2) {
                 walls.set(w, Some(map.touches(truth, w)));
@@ -569,13 +570,16 @@ fn cost_on_a_large_map() {
             let _ = f.marginal();
         }
         let dt = t0.elapsed().as_secs_f64() * 1e3 / steps as f64;
+        let per_step = (f.cells_visited() - w0) / steps as u64;
         println!(
-            "{name}: {dt:.3} ms/step, {} cells visited/step, {} branches, {} MB",
-            (f.cells_visited() - w0) / steps as u64,
+            "{name}: {dt:.3} ms/step, {per_step} cells visited/step, {} branches, {} MB",
             f.num_branches(),
             f.memory_bytes() >> 20
         );
+        visited.push(per_step as f64);
     }
+    assert!(visited[1] <= 1.5 * visited[0], "{visited:?}");
+    assert!(visited[3] <= visited[0], "{visited:?}");
 }
 
 /// Pruning counts noise paths, not the trajectories of a path: a path is kept or dropped with
