@@ -19,9 +19,6 @@ use rand_chacha::ChaCha8Rng;
 
 const RADIUS: f64 = 0.2;
 
-/// The share of the particles drawn on the manifold under a certain contact.
-const DUAL: f64 = 0.9;
-
 /// A 4 m x 3 m room with a box in the middle and one in the bottom right corner.
 fn world() -> WorldMap<2> {
     let room = AxisBox::new(Point2::new(0.0, 0.0), Point2::new(4.0, 3.0)).unwrap();
@@ -146,11 +143,8 @@ fn run(n: usize, manifold: bool, seed: u64) -> Run {
                 .unwrap()
                 .with_window(lo, hi)
                 .unwrap();
-            let proposal = Proposal::Manifold {
-                dual_fraction: DUAL,
-                bandwidth: None,
-            };
-            pf.update_with_proposal(&reading, proposal).unwrap();
+            pf.update_with_proposal(&reading, Proposal::manifold())
+                .unwrap();
         } else {
             pf.update_log_likelihood(&w.pose_bumper_log_likelihood(RADIUS, b, felt))
                 .unwrap();
@@ -215,7 +209,7 @@ fn the_manifold_proposal_localises_where_the_motion_proposal_starves() {
     );
     // The motion proposal starves: few ancestors survive the first reading. The manifold
     // proposal keeps hundreds of distinct poses on the band.
-    assert!(fewest[1] > 300 && fewest[1] > 5 * fewest[0], "{fewest:?}");
+    assert!(fewest[1] > 250 && fewest[1] > 4 * fewest[0], "{fewest:?}");
     // With 1,000 particles it agrees with 100,000 motion particles, better than the motion
     // proposal of 1,000 does.
     assert!(rms[1][0] < 0.05 && rms[1][1] < 0.02, "{rms:?}");

@@ -16,9 +16,9 @@
 //! one per core); the output is the same bit for bit at any count.
 //!
 //! `--proposal manifold` makes the particle backend draw part of its particles from the wall
-//! readings under a reported contact (the manifold particle filter of `haptic_particle::dual`,
-//! with its default dual fraction and Silverman's bandwidth); `--proposal motion`, the default,
-//! proposes from the motion alone.
+//! readings under a reported contact that starves the motion proposal (the manifold particle
+//! filter of `haptic_particle::dual`, with its defaults: `Proposal::manifold()`);
+//! `--proposal motion`, the default, proposes from the motion alone.
 //!
 //! `--save-state STATE` writes the run after the file's last step to `STATE` (a temporary file
 //! in the same directory, then a rename, so that `STATE` is never half-written): the backend,
@@ -741,8 +741,10 @@ mod tests {
                 "replay",
                 "--backend",
                 "particle",
+                // Few enough that the first touch starves the motion proposal (about 37
+                // particles on the left column), so the manifold draws dual particles.
                 "--particles",
-                "5000",
+                "300",
             ];
             args.extend_from_slice(extra);
             args.push(path.to_str().unwrap());

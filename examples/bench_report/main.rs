@@ -405,11 +405,25 @@ const TASKS: &[Task] = &[
         run: t3_particle_step,
     },
     Task {
+        name: "t3_particle_step_walls",
+        sizes: &[10_000, 100_000, 1_000_000],
+        items: itself,
+        parallel: true,
+        run: manifold::t3_particle_step_walls,
+    },
+    Task {
         name: "t3_particle_step_manifold",
         sizes: &[10_000, 100_000, 1_000_000],
         items: itself,
         parallel: true,
         run: manifold::t3_particle_step_manifold,
+    },
+    Task {
+        name: "t3_particle_step_dual",
+        sizes: &[10_000, 100_000, 1_000_000],
+        items: itself,
+        parallel: true,
+        run: manifold::t3_particle_step_dual,
     },
     Task {
         name: "t5_pmf_motion_3d",

@@ -74,7 +74,16 @@ enum ProposalState {
         #[serde(with = "float")]
         dual_fraction: f64,
         bandwidth: Option<Float>,
+        /// Absent in files written before the starvation threshold: the full share at every
+        /// contact, as those runs drew.
+        #[serde(with = "float", default = "always_dual")]
+        min_ess: f64,
     },
+}
+
+/// The starvation threshold of a saved manifold proposal that has none.
+fn always_dual() -> f64 {
+    f64::INFINITY
 }
 
 impl ProposalState {
@@ -130,9 +139,11 @@ impl<const D: usize> From<&ParticleConfig<D>> for ConfigState {
                 Proposal::Manifold {
                     dual_fraction,
                     bandwidth,
+                    min_ess,
                 } => ProposalState::Manifold {
                     dual_fraction,
                     bandwidth: bandwidth.map(Float),
+                    min_ess,
                 },
             },
         }
@@ -168,9 +179,11 @@ impl ConfigState {
                 ProposalState::Manifold {
                     dual_fraction,
                     bandwidth,
+                    min_ess,
                 } => Proposal::Manifold {
                     dual_fraction: *dual_fraction,
                     bandwidth: bandwidth.map(|h| h.0),
+                    min_ess: *min_ess,
                 },
             },
         })

@@ -571,8 +571,9 @@ impl<const D: usize, S: ParticleState<D>> GaussianMove<D, S> {
     }
 }
 
-/// `config.particles` points drawn from a grid prior: a cell by its mass, then a point
-/// uniformly inside it (one uniform per axis, in axis order), each made a state by `make`.
+/// `config.particles` points drawn from a grid prior: the cells by a systematic sample of their
+/// masses, then a point uniformly inside each (one uniform per axis, in axis order), each made
+/// a state by `make`.
 fn sample_prior<S, R: Rng, const D: usize>(
     frame: &GridFrame<D>,
     prior: &GridMarginal<D>,
@@ -583,7 +584,7 @@ fn sample_prior<S, R: Rng, const D: usize>(
     config.validate()?;
     frame.grid().ensure_same(&prior.grid())?;
     let mut cells = Vec::new();
-    Multinomial.resample(prior.mass(), config.particles, rng, &mut cells);
+    crate::resample::Systematic.resample(prior.mass(), config.particles, rng, &mut cells);
     let h = frame.cell_size();
     Ok(cells
         .iter()
@@ -598,8 +599,11 @@ fn sample_prior<S, R: Rng, const D: usize>(
 }
 
 impl<R: Rng, const D: usize> ParticleFilter<Point<D>, R, D> {
-    /// `config.particles` points drawn from a grid prior: a cell by its mass, then a point
-    /// uniformly inside it.
+    /// `config.particles` points drawn from a grid prior: the cells by a systematic sample of
+    /// their masses (cell `c` gets `N p_c` particles rounded up or down, one uniform for the
+    /// whole set), then each point uniformly inside its cell. The cells' counts are as even
+    /// as `N` particles allow, where independent draws would scatter them by about
+    /// `sqrt(N p_c)`.
     pub fn from_prior(
         frame: GridFrame<D>,
         prior: GridMarginal<D>,
@@ -1118,6 +1122,14 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> BayesFilter<D> for ParticleFil
                 *l = model.log_likelihood(&particles[c * chunk + k]);
             }
         });
+        self.weigh_by_logs(logs)
+    }
+}
+
+impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
+    /// The second half of [`BayesFilter::update_log_likelihood`]: weighs the particles by the
+    /// log-likelihoods `logs` (one per particle, computed ahead; the buffer is kept as scratch).
+    fn weigh_by_logs(&mut self, mut logs: Vec<f64>) -> Result<()> {
         let max = match haptic_core::logspace::max_log_likelihood(&self.w, &logs) {
             Ok(max) => max,
             Err(e) => {

@@ -225,14 +225,14 @@ impl<const D: usize> DualProposal<Point<D>> for FeatureProposal<'_, D> {
         (m / (m + self.y[3])).clamp(0.0, 1.0)
     }
 
-    /// A point near the felt feature: a piece by measure, a point on it, the pinned
+    /// A point near the felt feature: a piece by measure (by `u`), a point on it, the pinned
     /// coordinates offset by the falloff; `ln q` as [`FeatureProposal::log_density`]. `None`
     /// for a reading of air or a world without the feature.
-    fn sample(&self, rng: &mut ChaCha8Rng) -> Option<(Point<D>, f64)> {
+    fn sample(&self, u: f64, rng: &mut ChaCha8Rng) -> Option<(Point<D>, f64)> {
         if self.pieces.is_empty() || self.total <= 0.0 {
             return None;
         }
-        let mut u = self.total * rng.random::<f64>();
+        let mut u = self.total * u;
         let mut chosen = &self.pieces[self.pieces.len() - 1];
         for piece in &self.pieces {
             if u < piece.measure {
@@ -326,7 +326,7 @@ mod tests {
         let n = 100_000;
         let mut near_edges = 0;
         for _ in 0..n {
-            let (p, lq) = q.sample(&mut rng).unwrap();
+            let (p, lq) = q.sample(rng.random(), &mut rng).unwrap();
             assert!(q.log_likelihood(&p) > f64::NEG_INFINITY);
             assert!((lq - q.log_density(&p)).abs() < 1e-9);
             assert!(!s3.world().in_solid(p), "{p:?}");
@@ -337,7 +337,7 @@ mod tests {
         // The share of draws with x < 0.2 against the integral of q there.
         let mut below = 0.0;
         for _ in 0..n {
-            if q.sample(&mut rng).unwrap().0.x < 0.2 {
+            if q.sample(rng.random(), &mut rng).unwrap().0.x < 0.2 {
                 below += 1.0;
             }
         }
@@ -348,7 +348,7 @@ mod tests {
         let s2 = sensor_2d();
         let q = FeatureProposal::new(&s2, [1.0, 0.9, 0.9, 0.0]).unwrap();
         for _ in 0..10_000 {
-            let (p, _) = q.sample(&mut rng).unwrap();
+            let (p, _) = q.sample(rng.random(), &mut rng).unwrap();
             assert!(q.log_likelihood(&p) > f64::NEG_INFINITY);
             assert!(s2.world().nearest(|b| b.corner_distance(p)) < 6.0 * q.sigma);
         }
@@ -360,7 +360,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let air = FeatureProposal::new(&s2, [0.0, 0.0, 0.0, 1.0]).unwrap();
         assert_eq!(air.contact_probability(), 0.0);
-        assert!(air.sample(&mut rng).is_none() && air.feature().is_none());
+        assert!(air.sample(rng.random(), &mut rng).is_none() && air.feature().is_none());
         let q = FeatureProposal::new(&s2, [0.1, 0.3, 0.2, 0.7]).unwrap();
         assert_eq!(q.feature(), Some(Feature::Edge));
         assert!((q.contact_probability() - 0.3).abs() < 1e-12);
@@ -374,6 +374,6 @@ mod tests {
         assert!(FeatureProposal::new(&s2, [f64::NAN, 0.0, 0.0, 1.0]).is_err());
         let empty = FeatureSensor::new(BoxWorld::<2>::default(), 5.0).unwrap();
         let q = FeatureProposal::new(&empty, [1.0, 0.0, 0.0, 0.0]).unwrap();
-        assert!(q.sample(&mut rng).is_none() && q.contact_probability() == 0.0);
+        assert!(q.sample(rng.random(), &mut rng).is_none() && q.contact_probability() == 0.0);
     }
 }

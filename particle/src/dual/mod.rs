@@ -10,26 +10,35 @@
 //!
 //! # The step
 //! [`ParticleFilter::update_with_proposal`] takes the filter after its motion step: its
-//! particles `x_i` with weights `w_i` (normalised) are the previous particles pushed through the
-//! motion, a weighted sample of the predicted density `p(x)`. With `phi = dual_fraction *
-//! contact_probability` ([`Proposal::Manifold`], [`DualProposal::contact_probability`]: 0 when
-//! the reading reports no contact) it draws `M = round(phi N)` dual particles and keeps
-//! `N - M` motion particles:
+//! particles `x_i` with weights `w_i` are the previous particles pushed through the motion, a
+//! weighted sample of the predicted density `p(x)`.
 //!
-//! - motion particles: `N - M` ancestors resampled (systematically) from the `w_i`, already
-//!   moved, each with the unnormalised weight `u = p(z | x)`;
-//! - dual particles: `x ~ q(x | z)`, with `u = p(z | x) p̂(x) / q(x | z)`, where `p̂` is a
-//!   kernel density estimate of the predicted density over the moved particles.
+//! - **How many dual particles.** The dual proposal pays for its reach with the kernel's
+//!   smoothing, so it is used where the motion proposal starves: when the effective sample
+//!   size `E` of the motion weights `w_i p(z | x_i)` falls below `min_ess`
+//!   ([`Proposal::Manifold`]). The share of dual particles is then
+//!   `phi = dual_fraction * c * (1 - E / min_ess)`, with `c` the reading's
+//!   [contact probability](DualProposal::contact_probability) (0 when it reports no contact),
+//!   and `M = round(phi N)` of the `N` particles are dual.
+//! - **Motion particles**: `N - M` ancestors resampled (systematically) from the `w_i`, already
+//!   moved, each with the unnormalised weight `u = p(z | x)`.
+//! - **Dual particles**: a stratified sample `x ~ q(x | z)`
+//!   ([`DualProposal::sample`]), with `u = p(z | x) p̂(x) / q(x | z)`, where `p̂` is a kernel
+//!   density estimate of the predicted density over the moved particles.
 //!
-//! Both subsets estimate the same thing: for motion particles `E[u] = ∫ p(z|x) p(x) dx = p(z)`,
-//! and for dual particles `E[u] = ∫ p(z|x) p̂(x) dx`, which is `p(z)` up to the kernel's
-//! smoothing. So the `N` weights normalised as one set are a self-normalised importance sampler
-//! of the posterior `p(x | z) ∝ p(z | x) p(x)` (a mixture of two consistent estimators, with
-//! the mixing set by their own evidence), and the mean of the unnormalised weights over the set
-//! is an honest estimate of the evidence, added to [`Belief::log_evidence`](haptic_core::Belief::log_evidence).
-//! With `M = 0` (no contact reported, or a dual fraction of 0) the step is
-//! [`BayesFilter::update_log_likelihood`]
-//! by the reading's likelihood, bit for bit. The usual resampling threshold then applies.
+//! Both subsets estimate the same posterior: for motion particles `E[u] = ∫ p(z|x) p(x) dx =
+//! p(z)`, and for dual particles `E[u] = ∫ p(z|x) p̂(x) dx`, which is `p(z)` up to the
+//! kernel's smoothing, so each subset, its weights normalised, is a self-normalised importance
+//! sampler of `p(x | z) ∝ p(z | x) p(x)`. The two are mixed by their effective sample sizes
+//! (the usual stand-in for weighing two consistent estimators by their inverse variances): a
+//! subset whose weights fall on a few particles gets a small share, so a badly matched dual
+//! proposal cannot drown a good motion sample nor the reverse. The evidence estimate added to
+//! [`Belief::log_evidence`](haptic_core::Belief::log_evidence) is the subsets' mean
+//! unnormalised weights mixed by the same shares (each mean is an unbiased estimate; the
+//! shares depend on the weights, so the mixture is consistent rather than unbiased). With
+//! `M = 0` (no contact reported, a dual fraction of 0, or a motion proposal that does not
+//! starve) the step is [`BayesFilter::update_log_likelihood`] by the reading's likelihood, bit
+//! for bit. The usual resampling threshold then applies.
 //!
 //! # The kernel density
 //! A product Gaussian on the tangent coordinates ([`ParticleState::tangent_to`]) about the
@@ -53,7 +62,8 @@
 //! let rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
 //! let mut pf = ParticleFilter::from_prior(frame, GridMarginal::uniform(frame.grid()), config, rng)?;
 //! pf.predict(&Vector2::new(-1.0, 0.0))?;
-//! // The left wall is felt: a quarter of the particles are drawn on the first column.
+//! // The left wall is felt: about one particle in 30 of the motion proposal survives, far
+//! // below the starvation threshold, so most particles are drawn on the first column.
 //! let walls = WallReadings::new([Some(true), Some(false), None, None]);
 //! let felt = WallContact::new(ContactSensor::perfect(0), frame, &walls);
 //! pf.update_with_proposal(&felt, Proposal::manifold())?;
@@ -72,7 +82,7 @@ pub mod se2;
 mod walls;
 
 use haptic_core::{BayesFilter, Error, EvidenceSource, Result};
-use rand::Rng;
+use rand::{Rng, RngExt};
 
 #[cfg(doc)]
 use crate::ParticleConfig;
@@ -81,6 +91,9 @@ use crate::{
 };
 
 pub use walls::WallContact;
+
+/// The largest `f64` below 1.
+const ONE_BELOW: f64 = 1.0f64.next_down();
 
 /// A measurement model that can also draw states consistent with its reading: the dual
 /// proposal of a manifold particle filter.
@@ -92,7 +105,15 @@ pub trait DualProposal<S> {
     /// A draw from `q(state | z)`, and `ln q(state | z)` (a density on the same base measure as
     /// the kernel density of the predicted particles: Lebesgue on positions, and on the heading
     /// in radians for SE(2)); `None` if the reading leaves nothing to draw from.
-    fn sample(&self, rng: &mut rand_chacha::ChaCha8Rng) -> Option<(S, f64)>;
+    ///
+    /// `u`, uniform on `[0, 1)`, is the draw's first uniform: the one that picks where on the
+    /// manifold the state lies (a cell, a face, a piece), by inverting a cumulative
+    /// distribution, so that evenly spread `u`s give evenly spread states; `rng` gives the
+    /// rest. The filter passes stratified `u`s (for its `M` dual draws, draw `j` uniform on
+    /// `[j / M, (j + 1) / M)`), so the set is a stratified sample of `q`: its weighted averages
+    /// are unbiased as for independent draws, and it spreads over the manifold as evenly as
+    /// the strata allow.
+    fn sample(&self, u: f64, rng: &mut rand_chacha::ChaCha8Rng) -> Option<(S, f64)>;
 }
 
 /// How a filter proposes its particles at a measurement (see the [module docs](self)).
@@ -101,32 +122,43 @@ pub enum Proposal {
     /// From the motion alone: the particles are moved, then weighed (the default).
     #[default]
     Motion,
-    /// The manifold mixture: under a reported contact, a fraction `dual_fraction *
-    /// contact_probability` of the particles drawn from the reading, weighed by a kernel
-    /// density of the predicted particles of bandwidth `bandwidth` (a multiple of the weighted
-    /// standard deviation per tangent axis; `None`: Silverman's rule).
+    /// The manifold mixture: under a reported contact that starves the motion proposal, a
+    /// share of the particles drawn from the reading, weighed by a kernel density of the
+    /// predicted particles.
     Manifold {
-        /// The fraction of dual particles under a certain contact, in `[0, 1]`.
+        /// The largest share of dual particles, in `[0, 1]`: the share under a certain contact
+        /// on which no predicted particle is possible.
         dual_fraction: f64,
-        /// The kernel bandwidth (finite, positive), or `None`.
+        /// The kernel bandwidth (finite, positive), a multiple of the weighted standard
+        /// deviation per tangent axis, or `None`: Silverman's rule.
         bandwidth: Option<f64>,
+        /// The effective sample size of the motion proposal on the reading (in particles) at
+        /// and above which no dual particle is drawn: below it the share of dual particles
+        /// grows linearly to `dual_fraction` at an effective sample size of 0. Not NaN, not
+        /// negative; `f64::INFINITY` draws the full share at every contact.
+        min_ess: f64,
     },
 }
 
 impl Proposal {
     /// The dual fraction of [`Proposal::manifold`].
-    pub const DEFAULT_DUAL_FRACTION: f64 = 0.25;
+    pub const DEFAULT_DUAL_FRACTION: f64 = 0.9;
+    /// The effective sample size below which [`Proposal::manifold`] draws dual particles.
+    pub const DEFAULT_MIN_ESS: f64 = 100.0;
 
-    /// The manifold mixture with the default dual fraction and Silverman's bandwidth.
+    /// The manifold mixture with the default dual fraction and starvation threshold and
+    /// Silverman's bandwidth.
     ///
     /// ```
     /// use haptic_particle::Proposal;
-    /// assert_eq!(Proposal::manifold(), Proposal::Manifold { dual_fraction: 0.25, bandwidth: None });
+    /// let p = Proposal::Manifold { dual_fraction: 0.9, bandwidth: None, min_ess: 100.0 };
+    /// assert_eq!(Proposal::manifold(), p);
     /// ```
     pub fn manifold() -> Self {
         Proposal::Manifold {
             dual_fraction: Self::DEFAULT_DUAL_FRACTION,
             bandwidth: None,
+            min_ess: Self::DEFAULT_MIN_ESS,
         }
     }
 
@@ -135,6 +167,7 @@ impl Proposal {
         if let Proposal::Manifold {
             dual_fraction,
             bandwidth,
+            min_ess,
         } = *self
         {
             if !(0.0..=1.0).contains(&dual_fraction) {
@@ -151,8 +184,36 @@ impl Proposal {
                     reason: format!("must be finite and positive, got {h}"),
                 });
             }
+            if min_ess.is_nan() || min_ess < 0.0 {
+                return Err(Error::InvalidParameter {
+                    name: "min_ess",
+                    reason: format!("must be zero or more, got {min_ess}"),
+                });
+            }
         }
         Ok(())
+    }
+
+    /// The share of dual particles for a reading of contact probability `contact` on which
+    /// the motion proposal's effective sample size is `ess`.
+    fn dual_share(&self, contact: f64, ess: f64) -> f64 {
+        match *self {
+            Proposal::Motion => 0.0,
+            Proposal::Manifold {
+                dual_fraction,
+                min_ess,
+                ..
+            } => {
+                let starving = if ess >= min_ess {
+                    0.0
+                } else if min_ess == f64::INFINITY {
+                    1.0
+                } else {
+                    1.0 - ess / min_ess
+                };
+                dual_fraction * contact * starving
+            }
+        }
     }
 }
 
@@ -171,22 +232,48 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
         P: DualProposal<S> + Sync + ?Sized,
     {
         proposal.validate()?;
-        let n = self.particles.len();
-        let dual = match proposal {
-            Proposal::Motion => 0,
-            Proposal::Manifold { dual_fraction, .. } => {
-                let c = reading.contact_probability();
-                let c = if c.is_nan() { 0.0 } else { c.clamp(0.0, 1.0) };
-                ((dual_fraction * c * n as f64).round() as usize).min(n)
-            }
+        let c = reading.contact_probability();
+        let c = if c.is_nan() { 0.0 } else { c.clamp(0.0, 1.0) };
+        let Proposal::Manifold {
+            bandwidth, min_ess, ..
+        } = proposal
+        else {
+            return self.update_log_likelihood(&|s: &S| reading.log_likelihood(s));
         };
-        let bandwidth = match proposal {
-            Proposal::Manifold { bandwidth, .. } => bandwidth,
-            Proposal::Motion => None,
-        };
-        if dual == 0 {
+        if proposal.dual_share(c, 0.0) == 0.0 {
             return self.update_log_likelihood(&|s: &S| reading.log_likelihood(s));
         }
+        let n = self.particles.len();
+        if min_ess == f64::INFINITY {
+            // The full share whatever the motion weights.
+            let dual = ((proposal.dual_share(c, 0.0) * n as f64).round() as usize).min(n);
+            return match dual {
+                0 => self.update_log_likelihood(&|s: &S| reading.log_likelihood(s)),
+                _ => self.mixture_update(reading, dual, bandwidth),
+            };
+        }
+        // The reading's log-likelihoods, as the update by them computes them; kept for it if
+        // the motion proposal does not starve.
+        let mut logs = std::mem::take(&mut self.log_scratch);
+        logs.resize(n, 0.0);
+        let (ps, chunk) = (&self.particles, self.config.chunk);
+        for_chunks(&mut logs, chunk, |c, ls| {
+            for (k, l) in ls.iter_mut().enumerate() {
+                *l = reading.log_likelihood(&ps[c * chunk + k]);
+            }
+        });
+        let ess = match motion_ess(&self.w, &logs) {
+            Ok(ess) => ess,
+            Err(e) => {
+                self.log_scratch = logs;
+                return Err(e);
+            }
+        };
+        let dual = ((proposal.dual_share(c, ess) * n as f64).round() as usize).min(n);
+        if dual == 0 {
+            return self.weigh_by_logs(logs);
+        }
+        self.log_scratch = logs;
         self.mixture_update(reading, dual, bandwidth)
     }
 
@@ -238,10 +325,13 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
         // The dual particles, with their log weights, chunk by chunk from their own streams.
         let seed = self.rng.next_u64();
         let mut drawn: Vec<Option<(S, f64)>> = vec![None; dual];
+        let inv_m = 1.0 / dual as f64;
         for_chunks(&mut drawn, chunk, |c, out| {
             let mut r = chunk_stream(seed, c);
-            for slot in out.iter_mut() {
-                *slot = reading.sample(&mut r).map(|(x, log_q)| {
+            for (k, slot) in out.iter_mut().enumerate() {
+                // Draw j's first uniform on [j / M, (j + 1) / M).
+                let u = (((c * chunk + k) as f64 + r.random::<f64>()) * inv_m).min(ONE_BELOW);
+                *slot = reading.sample(u, &mut r).map(|(x, log_q)| {
                     let p = kde.density(mean.tangent_to(&x).as_slice());
                     (x, reading.log_likelihood(&x) + p.ln() - log_q)
                 });
@@ -267,14 +357,15 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
                 }
             }
         }
-        let r = self.commit_mixture(&logs);
+        let r = self.commit_mixture(&logs, motion);
         self.log_scratch = logs;
         r
     }
 
-    /// Makes the states in `next` the particles, with the unnormalised log weights `logs`
-    /// (each particle `1 / N` of the set), or leaves the filter as it was.
-    fn commit_mixture(&mut self, logs: &[f64]) -> Result<()> {
+    /// Makes the states in `next` the particles, with the unnormalised log weights `logs` (the
+    /// first `motion` of the motion particles, the rest of the dual ones), the two subsets
+    /// mixed by their effective sample sizes; or leaves the filter as it was.
+    fn commit_mixture(&mut self, logs: &[f64], motion: usize) -> Result<()> {
         if let Some(index) = logs.iter().position(|l| l.is_nan() || *l == f64::INFINITY) {
             return Err(Error::InvalidLikelihood {
                 index,
@@ -287,16 +378,54 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
                 during: EvidenceSource::Measurement,
             });
         }
-        let inv_n = 1.0 / logs.len() as f64;
+        // Per subset: the sum and the sum of squares of the weights relative to `max`.
+        let mut totals = [(0.0, 0.0); 2];
+        for (i, (w, &l)) in self.next_w.iter_mut().zip(logs).enumerate() {
+            *w = (l - max).exp();
+            let t = &mut totals[usize::from(i >= motion)];
+            (t.0, t.1) = (t.0 + *w, t.1 + *w * *w);
+        }
+        let ess = totals.map(|(s, q)| if q > 0.0 { s * s / q } else { 0.0 });
+        let counts = [motion, logs.len() - motion].map(|c| c.max(1) as f64);
+        let share = [0, 1].map(|k| ess[k] / (ess[0] + ess[1]));
+        // The evidence: the subsets' mean weights mixed by the same shares.
+        let z: f64 = (0..2).map(|k| share[k] * totals[k].0 / counts[k]).sum();
+        let scale = [0, 1].map(|k| {
+            if totals[k].0 > 0.0 {
+                share[k] * z / totals[k].0
+            } else {
+                0.0
+            }
+        });
         let (mut sum, mut sq) = (0.0, 0.0);
-        for (w, &l) in self.next_w.iter_mut().zip(logs) {
-            *w = (l - max).exp() * inv_n;
+        for (i, w) in self.next_w.iter_mut().enumerate() {
+            *w *= scale[usize::from(i >= motion)];
             sum += *w;
             sq += *w * *w;
         }
         std::mem::swap(&mut self.particles, &mut self.next);
-        self.commit_weights(sum, sq, max, EvidenceSource::Measurement, true)
+        let r = self.commit_weights(sum, sq, max, EvidenceSource::Measurement, true);
+        if r.is_err() {
+            std::mem::swap(&mut self.particles, &mut self.next);
+        }
+        r
     }
+}
+
+/// The effective sample size, in particles, of the motion proposal's weights `w_i l_i` on a
+/// reading of log-likelihoods `logs`: `(sum w_i l_i)^2 / sum (w_i l_i)^2`, 0 if every product
+/// is zero. Errors: a NaN or `+inf` log-likelihood.
+fn motion_ess(w: &[f64], logs: &[f64]) -> Result<f64> {
+    let max = match haptic_core::logspace::max_log_likelihood(w, logs) {
+        Ok(max) => max,
+        Err(Error::ZeroEvidence { .. }) => return Ok(0.0),
+        Err(e) => return Err(e),
+    };
+    let (s, q) = w.iter().zip(logs).fold((0.0, 0.0), |(s, q), (&w, &l)| {
+        let v = w * (l - max).exp();
+        (s + v, q + v * v)
+    });
+    Ok(if q > 0.0 { s * s / q } else { 0.0 })
 }
 
 #[cfg(test)]

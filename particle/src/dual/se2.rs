@@ -458,14 +458,14 @@ impl DualProposal<Isometry2> for BumperProposal<'_> {
         (1.0 - none).clamp(0.0, 1.0)
     }
 
-    /// A pose on the contact manifold: a component by measure, then uniform on its set; `ln q`
+    /// A pose on the contact manifold: a component by measure (by `u`), then uniform on its set; `ln q`
     /// as [`BumperProposal::log_density`]. `None` when no side reads a touch or no face has a
     /// band the disc fits in.
-    fn sample(&self, rng: &mut ChaCha8Rng) -> Option<(Isometry2, f64)> {
+    fn sample(&self, u: f64, rng: &mut ChaCha8Rng) -> Option<(Isometry2, f64)> {
         if self.components.is_empty() || self.total <= 0.0 {
             return None;
         }
-        let mut u = self.total * rng.random::<f64>();
+        let mut u = self.total * u;
         let mut k = self.components.len() - 1;
         for (i, c) in self.components.iter().enumerate() {
             if u < c.measure {
@@ -546,7 +546,7 @@ mod tests {
         let log_l = w.pose_bumper_log_likelihood(r, b, [Some(true), None, None, Some(true)]);
         let mut own = 0;
         for _ in 0..20_000 {
-            let (p, lq) = q.sample(&mut rng).unwrap();
+            let (p, lq) = q.sample(rng.random(), &mut rng).unwrap();
             assert!(log_l(&p) > f64::NEG_INFINITY, "{p:?}");
             assert!(w.is_free_disc(centre(&p), r - 1e-9));
             let felt = w.pose_bumper_expected(&p, r, b.reach());
@@ -570,7 +570,7 @@ mod tests {
         let left = |p: &Isometry2| p.translation.x < 1.7 && p.translation.y < 1.2;
         let mut by_draws = 0.0;
         for _ in 0..n {
-            let (p, lq) = q.sample(&mut rng).unwrap();
+            let (p, lq) = q.sample(rng.random(), &mut rng).unwrap();
             if left(&p) {
                 by_draws += (-lq).exp();
             }
@@ -645,7 +645,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(8);
         let reach = b.reach();
         for _ in 0..20_000 {
-            let (p, lq) = q.sample(&mut rng).unwrap();
+            let (p, lq) = q.sample(rng.random(), &mut rng).unwrap();
             let c = centre(&p);
             assert!(
                 (0..2).all(|k| lo[k] - reach <= c[k] && c[k] <= hi[k] + reach),
@@ -689,11 +689,11 @@ mod tests {
         let none = BumperProposal::new(&w, 0.2, noisy, [Some(false); 4]).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         assert_eq!(none.contact_probability(), 0.0);
-        assert!(none.sample(&mut rng).is_none());
+        assert!(none.sample(rng.random(), &mut rng).is_none());
         // No reach: the manifold has no volume to draw from.
         let flat = Bumper::new(0.0, 0.9, 0.1).unwrap();
         let q = BumperProposal::new(&w, 0.2, flat, [Some(true); 4]).unwrap();
-        assert!(q.sample(&mut rng).is_none() && q.contact_probability() == 0.0);
+        assert!(q.sample(rng.random(), &mut rng).is_none() && q.contact_probability() == 0.0);
         assert!(BumperProposal::new(&w, -1.0, noisy, [None; 4]).is_err());
         assert!(BumperProposal::new(&w, f64::NAN, noisy, [None; 4]).is_err());
         assert!(q.with_touch_prior(1.5).is_err());

@@ -115,6 +115,7 @@ fn a_dual_fraction_of_zero_is_the_motion_filter_bit_for_bit() {
         let zero = Proposal::Manifold {
             dual_fraction: 0.0,
             bandwidth: None,
+            min_ess: f64::INFINITY,
         };
         let mut b = filter(&r, 500, zero, 9);
         for s in &r.steps {
@@ -143,7 +144,7 @@ fn wall_draws_follow_the_likelihood() {
         for _ in 0..20 {
             // q is proportional to the likelihood, constant on the cell: its density is the
             // likelihood over its integral (cells of 0.25 m^2).
-            let (p, log_q) = q.sample(&mut rng).unwrap();
+            let (p, log_q) = q.sample(rng.random(), &mut rng).unwrap();
             let z: f64 = frame
                 .grid()
                 .cells()
@@ -157,7 +158,7 @@ fn wall_draws_follow_the_likelihood() {
             .map(|c| q.log_likelihood(&frame.world_from_cell(c)).exp())
             .sum();
         for _ in 0..n {
-            let (p, _) = q.sample(&mut rng).unwrap();
+            let (p, _) = q.sample(rng.random(), &mut rng).unwrap();
             counts[frame
                 .grid()
                 .index_inside(frame.cell_from_world(&p).unwrap())] += 1;
@@ -177,7 +178,7 @@ fn wall_draws_follow_the_likelihood() {
     assert_eq!(none.contact_probability(), 0.0);
     let both = WallReadings::new([Some(true), Some(true), None, None]);
     let q = WallContact::new(ContactSensor::perfect(0), frame, &both);
-    assert!(q.sample(&mut ChaCha8Rng::seed_from_u64(1)).is_none());
+    assert!(q.sample(0.5, &mut ChaCha8Rng::seed_from_u64(1)).is_none());
 }
 
 #[test]
@@ -188,14 +189,27 @@ fn the_proposal_is_validated() {
         Proposal::Manifold {
             dual_fraction: 1.5,
             bandwidth: None,
+            min_ess: 1.0,
         },
         Proposal::Manifold {
             dual_fraction: 0.5,
             bandwidth: Some(0.0),
+            min_ess: 1.0,
         },
         Proposal::Manifold {
             dual_fraction: f64::NAN,
             bandwidth: None,
+            min_ess: 1.0,
+        },
+        Proposal::Manifold {
+            dual_fraction: 0.5,
+            bandwidth: None,
+            min_ess: f64::NAN,
+        },
+        Proposal::Manifold {
+            dual_fraction: 0.5,
+            bandwidth: None,
+            min_ess: -1.0,
         },
     ] {
         let config = ParticleConfig {
@@ -210,9 +224,11 @@ fn the_proposal_is_validated() {
     }
 }
 
-/// The mean total variation over `rooms` rooms, and the number of failed runs.
+/// The mean total variation over `rooms` rooms (filter seed `seeds + room`), and the number
+/// of failed runs.
 fn mean_tv(
     rooms: std::ops::Range<u64>,
+    seeds: u64,
     sensor: ContactSensor,
     n: usize,
     p: Proposal,
@@ -220,7 +236,7 @@ fn mean_tv(
     let (mut sum, mut failed, mut count) = (0.0, 0, 0);
     for seed in rooms {
         let r = room(seed, sensor);
-        match tv(&r, sensor, n, p, 1000 + seed) {
+        match tv(&r, sensor, n, p, seeds + seed) {
             Some(t) => {
                 sum += t;
                 count += 1;
@@ -231,15 +247,52 @@ fn mean_tv(
     (sum / count.max(1) as f64, failed)
 }
 
+/// The mean total variation over `rooms` of `n` states drawn from the exact marginal itself,
+/// independently and systematically: what no sampler of `n` particles beats.
+fn sampling_floor(rooms: std::ops::Range<u64>, sensor: ContactSensor, n: usize) -> [f64; 2] {
+    use crate::resample::{Multinomial, Resampler, Systematic};
+    let mut floor = [0.0; 2];
+    let count = rooms.end - rooms.start;
+    for seed in rooms {
+        let exact = exact(&room(seed, sensor), sensor);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        for (k, f) in floor.iter_mut().enumerate() {
+            let mut cells = Vec::new();
+            match k {
+                0 => Multinomial.resample(&exact, n, &mut rng, &mut cells),
+                _ => Systematic.resample(&exact, n, &mut rng, &mut cells),
+            }
+            let mut m = vec![0.0; exact.len()];
+            cells.iter().for_each(|&i| m[i] += 1.0 / n as f64);
+            *f += 0.5
+                * m.iter()
+                    .zip(&exact)
+                    .map(|(a, b)| (a - b).abs())
+                    .sum::<f64>();
+        }
+    }
+    floor.map(|f| f / count as f64)
+}
+
 #[test]
 fn the_manifold_marginal_converges_to_the_exact_one() {
     // Hard contact: the error falls about as the Monte Carlo rate 1/sqrt(N) says (16 times the
     // particles, a quarter of the error, with room for the kernel's bias) and no run fails.
     let sensor = ContactSensor::perfect(0);
-    let (small, f1) = mean_tv(0..6, sensor, 500, Proposal::manifold());
-    let (large, f2) = mean_tv(0..6, sensor, 8000, Proposal::manifold());
+    let (small, f1) = mean_tv(0..6, 1000, sensor, 500, Proposal::manifold());
+    let (large, f2) = mean_tv(0..6, 1000, sensor, 8000, Proposal::manifold());
     assert_eq!((f1, f2), (0, 0));
     assert!(large < small / 2.5, "{small} -> {large}");
+}
+
+#[test]
+fn on_hard_contact_rooms_the_manifold_proposal_keeps_within_five_percent() {
+    // Thirty rooms the proposal's defaults were not chosen on, 3,000 particles: no run fails
+    // and the mean total variation to the exact marginal is at most 0.05.
+    let sensor = ContactSensor::perfect(0);
+    let (t, failed) = mean_tv(200..230, 7000, sensor, 3000, Proposal::manifold());
+    assert_eq!(failed, 0);
+    assert!(t <= 0.05, "mean TV {t}");
 }
 
 #[test]
@@ -247,14 +300,44 @@ fn the_manifold_marginal_converges_to_the_exact_one() {
 fn manifold_against_motion_on_thirty_rooms() {
     let hard = ContactSensor::perfect(0);
     let noisy = ContactSensor::new(0, 0.95, 0.02).unwrap();
-    for (name, sensor) in [("hard", hard), ("noisy", noisy)] {
-        for n in [300, 3000] {
-            for (pname, p) in [
-                ("motion", Proposal::Motion),
-                ("manifold", Proposal::manifold()),
-            ] {
-                let (t, failed) = mean_tv(100..130, sensor, n, p);
-                println!("{name} {n} {pname}: mean TV {t:.4}, failed {failed}");
+    // Rooms 100-129 are the ones the defaults were chosen on; 200-229 are held out.
+    for (rooms, seeds) in [(100..130, 1000), (200..230, 7000)] {
+        for (name, sensor) in [("hard", hard), ("noisy", noisy)] {
+            for n in [300, 1000, 3000, 10_000] {
+                let [iid, sys] = sampling_floor(rooms.clone(), sensor, n);
+                println!(
+                    "rooms {rooms:?} {name} {n}: floor {iid:.4} independent, {sys:.4} systematic"
+                );
+                for (pname, p) in [
+                    ("motion", Proposal::Motion),
+                    ("manifold", Proposal::manifold()),
+                ] {
+                    let (t, failed) = mean_tv(rooms.clone(), seeds, sensor, n, p);
+                    println!("rooms {rooms:?} {name} {n} {pname}: mean TV {t:.4}, failed {failed}");
+                    // Apart: the rooms where the agent touches a wall, and those where it never
+                    // does (there no proposal acts: every reading is "no contact").
+                    let touched = |s: u64| {
+                        room(s, sensor)
+                            .steps
+                            .iter()
+                            .any(|s| s.reading.walls.0.iter().flatten().any(|r| *r == Some(true)))
+                    };
+                    for (part, keep) in [("touched", true), ("untouched", false)] {
+                        let (mut sum, mut floor, mut count) = (0.0, 0.0, 0);
+                        for s in rooms.clone().filter(|&s| touched(s) == keep) {
+                            let one = s..s + 1;
+                            sum += mean_tv(one.clone(), seeds, sensor, n, p).0;
+                            floor += sampling_floor(one, sensor, n)[1];
+                            count += 1;
+                        }
+                        let c = count.max(1) as f64;
+                        println!(
+                            "    {part} rooms {count}: mean TV {:.4} (systematic floor {:.4})",
+                            sum / c,
+                            floor / c
+                        );
+                    }
+                }
             }
         }
     }

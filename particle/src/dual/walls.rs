@@ -29,7 +29,7 @@ use super::DualProposal;
 /// ```
 /// use haptic_core::{ContactSensor, Grid2, GridFrame, Point2, WallReadings};
 /// use haptic_particle::{DualProposal, WallContact};
-/// use rand::SeedableRng;
+/// use rand::{RngExt, SeedableRng};
 ///
 /// let frame = GridFrame::unit(Grid2::new(5, 4)?);
 /// // The left wall felt by a perfect sensor: every draw is in the first column.
@@ -37,7 +37,7 @@ use super::DualProposal;
 /// let q = WallContact::new(ContactSensor::perfect(0), frame, &walls);
 /// assert_eq!(q.contact_probability(), 1.0);
 /// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-/// let (p, log_q) = q.sample(&mut rng).unwrap();
+/// let (p, log_q) = q.sample(rng.random(), &mut rng).unwrap();
 /// assert!(p.x < 1.0 && q.log_likelihood(&p) == 0.0);
 /// assert!((log_q - (0.25f64).ln()).abs() < 1e-12); // uniform on a 1 x 4 strip
 /// assert_eq!(q.log_likelihood(&Point2::new(2.5, 1.5)), f64::NEG_INFINITY);
@@ -59,11 +59,14 @@ impl<const D: usize> std::fmt::Debug for WallContact<D> {
     }
 }
 
-/// A categorical distribution: cumulative probabilities and log-probabilities.
+/// A categorical distribution: cumulative probabilities and log-probabilities, with a guide
+/// table (Chen and Asau's): `guide[k]` is the first index whose cumulative probability passes
+/// `k / K`, so an inversion starts next to its answer and walks a step or two.
 #[derive(Clone, Debug)]
 struct Categorical {
     cum: Vec<f64>,
     log_p: Vec<f64>,
+    guide: Vec<usize>,
     last: usize,
 }
 
@@ -86,14 +89,41 @@ impl Categorical {
         cum.iter_mut().for_each(|c| *c /= acc);
         let last = logs.iter().rposition(|&l| l > f64::NEG_INFINITY)?;
         let log_p = logs.iter().map(|&l| l - max - ln_total).collect();
-        Some(Categorical { cum, log_p, last })
+        let k = cum.len();
+        let mut guide = Vec::with_capacity(k);
+        let mut i = 0;
+        for j in 0..k {
+            let at = j as f64 / k as f64;
+            while i < last && cum[i] <= at {
+                i += 1;
+            }
+            guide.push(i);
+        }
+        Some(Categorical {
+            cum,
+            log_p,
+            guide,
+            last,
+        })
     }
 
-    /// An index drawn by one uniform from `rng`, and its log-probability.
-    fn draw(&self, rng: &mut ChaCha8Rng) -> (usize, f64) {
-        let u = rng.random::<f64>();
-        let i = self.cum.partition_point(|&c| c <= u).min(self.last);
-        (i, self.log_p[i])
+    /// The index that the uniform `u` in `[0, 1)` falls on (the inverse of the cumulative
+    /// distribution), its log-probability, and where `u` fell inside its interval (a uniform
+    /// in `[0, 1)` again, for the next axis of a product).
+    fn draw(&self, u: f64) -> (usize, f64, f64) {
+        let k = ((u * self.guide.len() as f64) as usize).min(self.guide.len() - 1);
+        let mut i = self.guide[k];
+        while i < self.last && self.cum[i] <= u {
+            i += 1;
+        }
+        let below = if i == 0 { 0.0 } else { self.cum[i - 1] };
+        let width = self.cum[i] - below;
+        let rest = if width > 0.0 {
+            ((u - below) / width).clamp(0.0, 1.0f64.next_down())
+        } else {
+            0.0
+        };
+        (i, self.log_p[i], rest)
     }
 }
 
@@ -168,25 +198,28 @@ impl<const D: usize> DualProposal<Point<D>> for WallContact<D> {
         self.contact
     }
 
-    /// A cell by its likelihood (one uniform per axis in the bare room, one on a map), then a
-    /// point uniformly inside it (one uniform per axis, in axis order).
-    fn sample(&self, rng: &mut ChaCha8Rng) -> Option<(Point<D>, f64)> {
+    /// A cell by its likelihood, by inverting the cumulative distribution over the cells at
+    /// `u` (in the bare room the cells are ordered with the first axis slowest, and `u` is
+    /// inverted axis by axis: where it fell inside the first axis's interval picks the second
+    /// axis's index, and so on), then a point uniformly inside it (one uniform from `rng` per
+    /// axis, in axis order).
+    fn sample(&self, u: f64, rng: &mut ChaCha8Rng) -> Option<(Point<D>, f64)> {
         let h = self.frame.cell_size();
         let grid = self.frame.grid();
         let (cell, log_p) = match &self.table {
             Table::Empty => return None,
             Table::Axes(axes) => {
                 let mut c = [0; D];
-                let mut log_p = 0.0;
+                let (mut log_p, mut u) = (0.0, u);
                 for (k, a) in axes.iter().enumerate() {
-                    let (i, l) = a.draw(rng);
-                    c[k] = i;
+                    let (i, l, rest) = a.draw(u);
+                    (c[k], u) = (i, rest);
                     log_p += l;
                 }
                 (Cell(c), log_p)
             }
             Table::Cells(t) => {
-                let (i, l) = t.draw(rng);
+                let (i, l, _) = t.draw(u);
                 (grid.cell_inside(i), l)
             }
         };
