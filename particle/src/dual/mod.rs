@@ -422,7 +422,8 @@ fn motion_ess(w: &[f64], logs: &[f64]) -> Result<f64> {
         Err(e) => return Err(e),
     };
     let (s, q) = w.iter().zip(logs).fold((0.0, 0.0), |(s, q), (&w, &l)| {
-        let v = w * (l - max).exp();
+        // A particle of weight zero may have any log-likelihood: it must not make `0 * inf`.
+        let v = if w > 0.0 { w * (l - max).exp() } else { 0.0 };
         (s + v, q + v * v)
     });
     Ok(if q > 0.0 { s * s / q } else { 0.0 })
