@@ -745,11 +745,15 @@ impl Study<'_> {
         let worst_json = self.worst_teachers(c)?;
         let qg_json = self.q_greedy(c)?;
         let gen_json = self.generalisation()?;
+        let found = c.demos.iter().filter(|d| d.2.reached).count();
+        let runs = c.teachers_grid.len();
+        let mean = c.teachers_grid.iter().sum::<f64>() / runs.max(1) as f64;
         Ok(serde_json::json!({
             "experiments": experiments,
             "worst_teachers": worst_json,
             "q_greedy": qg_json,
             "generalisation": gen_json,
+            "teachers": {"found": found, "runs": runs, "mean_m": mean},
         }))
     }
 

@@ -451,6 +451,11 @@ struct Results {
     /// Fraction of risk-prone trajectories per policy (uniform starts), then the teachers.
     risk_prone: Vec<f64>,
     teachers_risk_prone: f64,
+    /// The teachers' searches: how many found the block, how many there were, their mean
+    /// distance (censored at the budget, as the policies'), and the share of their readings
+    /// after which the truth lay in the belief's 95 % highest-probability region.
+    teachers: (usize, usize, f64),
+    calibration: f64,
 }
 
 impl Results {
@@ -507,6 +512,15 @@ impl Results {
             prone[o].0 += usize::from(*r > study::RISK_THRESHOLD);
         }
         let frac = |(k, n): (usize, usize)| k as f64 / n.max(1) as f64;
+        let episodes: Vec<&Episode> = demos.iter().map(|d| &d.episode).collect();
+        let censored = |e: &Episode| if e.reached { e.distance } else { budget };
+        let teachers = (
+            episodes.iter().filter(|e| e.reached).count(),
+            episodes.len(),
+            episodes.iter().map(|e| censored(e)).sum::<f64>() / episodes.len().max(1) as f64,
+        );
+        let readings: usize = episodes.iter().map(|e| e.steps + 1).sum();
+        let inside: usize = episodes.iter().map(|e| e.calibrated).sum();
         Ok(Results {
             distances,
             reached,
@@ -514,6 +528,8 @@ impl Results {
             pairs,
             risk_prone: prone[..POLICIES.len()].iter().map(|&p| frac(p)).collect(),
             teachers_risk_prone: frac(prone[POLICIES.len()]),
+            teachers,
+            calibration: frac((inside, readings)),
         })
     }
 
@@ -604,6 +620,13 @@ impl Results {
             "teachers",
             100.0 * self.teachers_risk_prone
         );
+        let (found, runs, mean) = self.teachers;
+        println!(
+            "\nTeachers: {found} of {runs} searches found the block, {mean:.2} m on average (a \
+             failure counts at the budget); the truth was inside the belief's 95 % region after \
+             {:.1} % of their readings",
+            100.0 * self.calibration
+        );
     }
 
     /// The results as one JSON object.
@@ -634,7 +657,10 @@ impl Results {
             risk.insert(policy.to_string(), self.risk_prone[p].into());
         }
         risk.insert("teachers".into(), self.teachers_risk_prone.into());
-        serde_json::json!({"experiments": experiments, "anova": anova, "risk_prone": risk})
+        let (found, runs, mean) = self.teachers;
+        serde_json::json!({"experiments": experiments, "anova": anova, "risk_prone": risk,
+            "teachers": {"found": found, "runs": runs, "mean_m": mean},
+            "calibration": self.calibration})
     }
 }
 

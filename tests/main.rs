@@ -12,6 +12,7 @@ mod fuzz_corpus;
 mod golden;
 mod histogram;
 mod joint;
+mod manifold_rooms;
 mod manifold_se2;
 mod maps;
 mod mlmf;

@@ -5,76 +5,16 @@
 //! predicted particles, nine in ten of the particles under a certain contact) keep it
 //! populated. Both are judged against a run of 100,000 particles with the motion proposal.
 //! The commanded turns go through `WorldMap::move_pose_until_blocked` with noise on the
-//! translation and the heading, so a particle pushed into the wall stays clear of it.
+//! translation and the heading, so a particle pushed into the wall stays clear of it. The
+//! scene (the room, the bumper, the start, the turns, their noise and the prior) is
+//! [`BumperScene::standard`], shared with the bench report's `--manifold-sweep`.
 
-use std::f64::consts::PI;
-
-use haptic::core::sensing::AxisBox;
-use haptic::core::world_map::{Bumper, WorldMap};
-use haptic::core::{BayesFilter, Grid2, GridFrame, Isometry2, Point2, Vector2};
+use haptic::core::{BayesFilter, Grid2, GridFrame, Isometry2, Point2};
 use haptic::particle::dual::se2::BumperProposal;
 use haptic::particle::{ParticleConfig, ParticleFilter, Proposal, heading, wrap_angle};
-use rand::{RngExt, SeedableRng};
+use haptic::sim::rooms::BumperScene;
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-
-const RADIUS: f64 = 0.2;
-
-/// A 4 m x 3 m room with a box in the middle and one in the bottom right corner.
-fn world() -> WorldMap<2> {
-    let room = AxisBox::new(Point2::new(0.0, 0.0), Point2::new(4.0, 3.0)).unwrap();
-    let boxes = vec![
-        AxisBox::new(Point2::new(1.5, 1.0), Point2::new(2.5, 2.0)).unwrap(),
-        AxisBox::new(Point2::new(3.2, 0.0), Point2::new(4.0, 0.6)).unwrap(),
-    ];
-    WorldMap::new(room, boxes).unwrap()
-}
-
-/// A bumper feeling 1 cm beyond the disc, with rare false alarms: a sharp likelihood.
-fn bumper() -> Bumper {
-    Bumper::new(0.01, 0.98, 0.001).unwrap()
-}
-
-/// The truth's start: half a centimetre clear of the left wall, facing up (its left side
-/// towards the wall).
-fn start() -> Isometry2 {
-    Isometry2::new(Vector2::new(0.205, 0.8), PI / 2.0)
-}
-
-/// A standard normal (Box-Muller), for the motion noise and the prior.
-fn gauss(rng: &mut ChaCha8Rng) -> f64 {
-    let (u, v) = (rng.random::<f64>(), rng.random::<f64>());
-    (-2.0 * (1.0 - u).ln()).sqrt() * (2.0 * PI * v).cos()
-}
-
-/// The commanded steps: turns in place by 0.1 rad to and fro.
-fn steps() -> Vec<Isometry2> {
-    [0.1, -0.1, -0.1]
-        .map(|a| Isometry2::new(Vector2::zeros(), a))
-        .to_vec()
-}
-
-/// The commanded step with noise: 3 mm along and across, 0.02 rad of heading.
-fn noisy(step: &Isometry2, rng: &mut ChaCha8Rng) -> Isometry2 {
-    let t = step.translation.vector + Vector2::new(0.003 * gauss(rng), 0.003 * gauss(rng));
-    Isometry2::new(t, step.rotation.angle() + 0.02 * gauss(rng))
-}
-
-/// The box of the positions of the particles of positive weight.
-fn spread(pf: &ParticleFilter<Isometry2, ChaCha8Rng>) -> (Point2, Point2) {
-    let (mut lo, mut hi) = (
-        Point2::new(f64::INFINITY, f64::INFINITY),
-        Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
-    );
-    for (p, &w) in pf.particles().iter().zip(pf.weights()) {
-        if w > 0.0 {
-            for k in 0..2 {
-                lo[k] = lo[k].min(p.translation.vector[k]);
-                hi[k] = hi[k].max(p.translation.vector[k]);
-            }
-        }
-    }
-    (lo, hi)
-}
 
 /// What a run ends with: the weighted mean pose, the smallest effective sample size after an
 /// update (and its resampling), and the number of distinct poses of positive weight right
@@ -106,47 +46,38 @@ fn distinct(pf: &ParticleFilter<Isometry2, ChaCha8Rng>) -> usize {
 /// A filter of `n` particles from the prior about the start, through the steps and the
 /// readings of the truth, with the motion proposal or the manifold one.
 fn run(n: usize, manifold: bool, seed: u64) -> Run {
-    let w = world();
+    let scene = BumperScene::standard();
+    let w = &scene.world;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let start = start();
     // The prior: 30 cm and 0.15 rad about the start, the disc free.
-    let mut particles = Vec::with_capacity(n);
-    while particles.len() < n {
-        let p = Isometry2::new(
-            start.translation.vector + Vector2::new(0.3 * gauss(&mut rng), 0.3 * gauss(&mut rng)),
-            wrap_angle(heading(&start) + 0.15 * gauss(&mut rng)),
-        );
-        if w.is_free_disc(Point2::from(p.translation.vector), RADIUS) {
-            particles.push(p);
-        }
-    }
+    let particles = scene.prior(n, &mut rng);
     let frame = GridFrame::new(Grid2::new(40, 30).unwrap(), 0.1, Point2::origin()).unwrap();
     let config = ParticleConfig {
         particles: n,
-        bounds: Some((Point2::origin(), Point2::new(4.0, 3.0))),
+        bounds: Some(scene.bounds()),
         ..ParticleConfig::default()
     };
     let mut pf = ParticleFilter::from_particles(frame, particles, config, rng).unwrap();
-    let (b, mut truth) = (bumper(), start);
+    let (b, radius, mut truth) = (scene.bumper, scene.radius, scene.start);
     let (mut min_ess, mut first) = (f64::INFINITY, None);
-    for step in steps() {
-        truth = w.move_pose_until_blocked(&truth, &step, RADIUS).unwrap();
+    for &step in &scene.steps {
+        truth = w.move_pose_until_blocked(&truth, &step, radius).unwrap();
         pf.predict_with(|r, p| {
-            w.move_pose_until_blocked(&p, &noisy(&step, r), RADIUS)
+            w.move_pose_until_blocked(&p, &scene.noisy(&step, r), radius)
                 .unwrap_or(p)
         })
         .unwrap();
-        let felt = w.pose_bumper_expected(&truth, RADIUS, b.reach()).map(Some);
+        let felt = w.pose_bumper_expected(&truth, radius, b.reach()).map(Some);
         if manifold {
-            let (lo, hi) = spread(&pf);
-            let reading = BumperProposal::new(&w, RADIUS, b, felt)
+            let (lo, hi) = pf.position_box().unwrap();
+            let reading = BumperProposal::new(w, radius, b, felt)
                 .unwrap()
                 .with_window(lo, hi)
                 .unwrap();
             pf.update_with_proposal(&reading, Proposal::manifold())
                 .unwrap();
         } else {
-            pf.update_log_likelihood(&w.pose_bumper_log_likelihood(RADIUS, b, felt))
+            pf.update_log_likelihood(&w.pose_bumper_log_likelihood(radius, b, felt))
                 .unwrap();
         }
         min_ess = min_ess.min(pf.effective_sample_size());
@@ -167,12 +98,15 @@ fn errors(a: &Isometry2, b: &Isometry2) -> (f64, f64) {
 
 #[test]
 fn the_manifold_proposal_localises_where_the_motion_proposal_starves() {
-    let w = world();
+    let scene = BumperScene::standard();
+    let w = &scene.world;
     // The truth turns in place, its left side feeling the wall all along.
-    let mut truth = start();
-    for step in steps() {
-        truth = w.move_pose_until_blocked(&truth, &step, RADIUS).unwrap();
-        let felt = w.pose_bumper_expected(&truth, RADIUS, bumper().reach());
+    let mut truth = scene.start;
+    for step in &scene.steps {
+        truth = w
+            .move_pose_until_blocked(&truth, step, scene.radius)
+            .unwrap();
+        let felt = w.pose_bumper_expected(&truth, scene.radius, scene.bumper.reach());
         assert_eq!(felt, [false, true, false, false], "{truth:?}");
     }
     let reference = run(100_000, false, 1);

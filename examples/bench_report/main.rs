@@ -7,6 +7,7 @@
 //! cargo run --release --example bench_report -- --json    # one JSON object per line
 //! cargo run --release --example bench_report -- --tasks t1_hist_update,mlmf_step --threads 1
 //! cargo run --release --example bench_report -- --scaling out/bench   # the scaling plots
+//! cargo run --release --example bench_report -- --manifold-sweep out/bench  # particle TV vs exact
 //! ```
 //!
 //! Every time is the median (and minimum) over `--samples` samples of the time per call; a
@@ -68,6 +69,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 mod manifold;
+mod manifold_sweep;
 mod maps;
 mod scaling;
 #[path = "../support/mod.rs"]
@@ -100,6 +102,11 @@ struct Args {
     /// plots into this folder.
     #[arg(long)]
     scaling: Option<PathBuf>,
+    /// Also measure the particle filter's error against the exact histogram by number of
+    /// particles, motion against manifold proposal (and the SE(2) bumper case), and write the
+    /// table and the plots into this folder.
+    #[arg(long)]
+    manifold_sweep: Option<PathBuf>,
 }
 
 /// One measurement.
@@ -601,6 +608,9 @@ fn main() -> Res {
     }
     if let Some(dir) = &args.scaling {
         scaling::run(dir, &args)?;
+    }
+    if let Some(dir) = &args.manifold_sweep {
+        manifold_sweep::run(dir)?;
     }
     Ok(())
 }

@@ -478,10 +478,10 @@ fn report_slopes(json: bool, grids: &[GridRow], rows: &[MlmfRow]) {
 }
 
 /// A series of a plot: its marker, its legend label and its points.
-struct Series {
-    mark: Mark,
-    label: String,
-    points: Points,
+pub(crate) struct Series {
+    pub(crate) mark: Mark,
+    pub(crate) label: String,
+    pub(crate) points: Points,
 }
 
 impl Series {
@@ -649,7 +649,13 @@ fn draw_vs_joint(dir: &Path, mlmf: &[(f64, f64)], joint: &[(f64, f64)]) -> Res {
 
 /// A scatter-and-line plot of series of points on log10 axes, with a legend of `columns`
 /// entries per row under it.
-fn plot(path: &Path, title: &str, labels: (&str, &str), series: &[Series], columns: usize) -> Res {
+pub(crate) fn plot(
+    path: &Path,
+    title: &str,
+    labels: (&str, &str),
+    series: &[Series],
+    columns: usize,
+) -> Res {
     let all = series.iter().flat_map(|s| s.points.iter());
     let (mut x, mut y) = (
         (f64::INFINITY, f64::NEG_INFINITY),

@@ -40,6 +40,7 @@
 //! | [`table`], [`teacher`] | the blindfolded table search in 3D (sections 3.3-3.4): the world, its contact physics, the regularised SIR belief, the episode loop, the starts of figure 3.13, the closed loop on a point-mass belief ([`table::PointMassTableSearch`]); synthetic teachers that give demonstrations |
 //! | [`socket`] | the power-socket search in 3D (sections 4.3-4.4): wall, socket and binary contact features, the point-mass belief, the episode loop, the starts of section 4.7, the experience the critic and the actor learn from; synthetic teachers in [`socket::teacher`] |
 //! | [`grid_world`] | the contact world on a grid in one to three dimensions: the true agent and objects behind a grid filter's readings ([`grid_world::GridWorld`]), and the seeded random walk through it that the filters are timed on ([`grid_world::RandomWalk`]) |
+//! | [`rooms`] | the workloads of the manifold-proposal studies: seeded agent-only rooms with their walls read by contact after every move ([`rooms::HardContactRoom`]), and the SE(2) disc robot with a bumper against a wall ([`rooms::BumperScene`]) |
 //! | [`study`] | the statistics of a comparison: summaries, one-way ANOVA (tables 3.3-3.4), Welch's t-test, the risk factor (table 3.1) |
 //!
 //! The studies that put them together are `examples/table_search.rs` (chapter 3) and
@@ -52,6 +53,7 @@
 //! and their fallible functions return its [`Error`], re-exported here.
 
 pub mod grid_world;
+pub mod rooms;
 pub mod socket;
 pub mod study;
 pub mod table;

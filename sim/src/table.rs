@@ -77,7 +77,10 @@ mod point_mass;
 mod tests;
 mod world;
 
-pub use episode::{Episode, EpisodeConfig, FeaturesFn, Prior, Start, TableFilter, run_episode};
+pub use episode::{
+    CALIBRATION_LEVEL, Episode, EpisodeConfig, FeaturesFn, Prior, Start, TableFilter,
+    in_highest_region, run_episode,
+};
 pub(crate) use episode::{check_command, run_with, uniform_in};
 pub use point_mass::{PointMassTableSearch, TableScene, TableSearchStep};
 pub(crate) use world::slide_among;

@@ -81,7 +81,7 @@ mod kde;
 pub mod se2;
 mod walls;
 
-use haptic_core::{BayesFilter, Error, EvidenceSource, Result};
+use haptic_core::{BayesFilter, Error, EvidenceSource, Point, Result};
 use rand::{Rng, RngExt};
 
 #[cfg(doc)]
@@ -275,6 +275,25 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
         }
         self.log_scratch = logs;
         self.mixture_update(reading, dual, bandwidth)
+    }
+
+    /// The box of the positions of the particles of positive weight, `(min, max)` per axis
+    /// (`None` if no particle has weight): the window a dual proposal can be restricted to,
+    /// such as [`BumperProposal::with_window`](se2::BumperProposal::with_window).
+    pub fn position_box(&self) -> Option<(Point<D>, Point<D>)> {
+        let mut live = self
+            .particles
+            .iter()
+            .zip(&self.w)
+            .filter(|(_, w)| **w > 0.0);
+        let first = live.next()?.0.position();
+        Some(live.fold((first, first), |(mut lo, mut hi), (p, _)| {
+            let p = p.position();
+            for k in 0..D {
+                (lo[k], hi[k]) = (lo[k].min(p[k]), hi[k].max(p[k]));
+            }
+            (lo, hi)
+        }))
     }
 
     /// The kernel density of the particles as they are (see the [module docs](self)), and the

@@ -1,11 +1,14 @@
-//! The episode loop of the table search: priors, starts, the configuration, the regularised
-//! SIR belief and its recovery.
+//! The episode loop of the table search: priors, starts, the configuration, the belief (a
+//! regularised particle filter with the manifold proposal) and its optional recovery.
 
 use super::world::{ON_FACE, PRESS, TableTask, invalid};
 use crate::{Error, Result};
 use haptic_core::sensing::{AxisBox, Feature, FeatureVector};
 use haptic_core::{Belief, Point3, Vector3};
-use haptic_particle::{ParticleConfig, ParticleFilter, PointFilter, Resampler, Scheme, Systematic};
+use haptic_particle::dual::features::FeatureProposal;
+use haptic_particle::{
+    ParticleConfig, ParticleFilter, PointFilter, Proposal, Resampler, Scheme, Systematic,
+};
 use haptic_policy::random::gaussian3;
 use haptic_policy::{BeliefFeatures, Policy};
 use rand::{Rng, RngExt, SeedableRng};
@@ -232,10 +235,11 @@ pub struct EpisodeConfig {
     /// is a few millimetres) spreading along it, so that a particle is still near the truth
     /// when a corner is felt. Zero is allowed.
     pub motion_sigma: f64,
-    /// The smallest likelihood a particle is given, in `[0, 1)` (default 0.01): the weight
-    /// factor is
-    /// `floor + (1 - floor) * (1 - JSD)`, so a reading that contradicts every particle leaves
-    /// the belief unchanged instead of emptying it.
+    /// The smallest likelihood a particle is given, in `[0, 1)` (default 0: none): the weight
+    /// factor is `floor + (1 - floor) * (1 - JSD)`. Not the thesis's likelihood, and only with
+    /// [`Proposal::Motion`] (the manifold proposal draws near the felt feature, which a floor
+    /// would make possible everywhere). A reading that contradicts every particle leaves the
+    /// belief as it was whatever the floor ([`Episode::contradicted`] counts them).
     pub likelihood_floor: f64,
     /// Resample when the effective sample size falls below this fraction of the particles.
     pub ess_fraction: f64,
@@ -252,14 +256,17 @@ pub struct EpisodeConfig {
     /// than `hold_slope` times its horizontal part presses down by [`PRESS`] instead (0:
     /// never).
     pub hold_slope: f64,
-    /// Sensor resetting, in `[0, 1)` (0: never): when a reading's evidence under the belief
-    /// (the mean likelihood `1 - JSD` over the weighted particles) falls below this, the
-    /// belief has all but lost the truth, and a quarter of its particles are redrawn around
-    /// the others (the belief's spread per axis, at least 5 cm) before the reading is
-    /// applied. Not part of the thesis's filter: without it a belief whose every particle has
-    /// been ruled out stays wrong for the rest of the episode, as the sensor's range is a
-    /// few millimetres.
+    /// Sensor resetting, in `[0, 1)` (default 0: never): when a reading's evidence under the
+    /// belief (the mean likelihood over the weighted particles) falls below this, the belief
+    /// has all but lost the truth: the belief as it was before the reading is resampled and a
+    /// quarter of its particles redrawn around the others (the belief's spread per axis, at
+    /// least 5 cm; on the felt feature after a contact), then the reading is applied to that,
+    /// once. Not part of the thesis's filter.
     pub reset_below: f64,
+    /// How the belief proposes its particles at a reading (default
+    /// [`Proposal::manifold`]: near the felt feature when a contact starves the motion
+    /// proposal, so that a narrow belief does not lose the truth along an edge).
+    pub proposal: Proposal,
 }
 
 impl Default for EpisodeConfig {
@@ -268,11 +275,12 @@ impl Default for EpisodeConfig {
             particles: 2000,
             max_steps: 600,
             motion_sigma: 0.003,
-            likelihood_floor: 0.01,
+            likelihood_floor: 0.0,
             ess_fraction: 0.5,
             bandwidth: Some(0.01),
             hold_slope: 0.5,
-            reset_below: 0.02,
+            reset_below: 0.0,
+            proposal: Proposal::manifold(),
         }
     }
 }
@@ -299,6 +307,14 @@ impl EpisodeConfig {
             return Err(invalid(
                 "likelihood_floor",
                 format!("must be in [0, 1), got {}", self.likelihood_floor),
+            ));
+        }
+        if self.likelihood_floor > 0.0 && self.proposal != Proposal::Motion {
+            return Err(invalid(
+                "likelihood_floor",
+                "a floor needs the motion proposal (the manifold proposal weighs by the \
+                 sensor's own likelihood)"
+                    .into(),
             ));
         }
         if !(0.0..=1.0).contains(&self.ess_fraction) {
@@ -351,6 +367,64 @@ pub struct Episode {
     pub reached: bool,
     /// The number of control steps taken.
     pub steps: usize,
+    /// The readings that no particle of the belief could explain (zero evidence, after the
+    /// recovery if it is on): the belief was kept as it was before each.
+    pub contradicted: usize,
+    /// The readings (of the `steps + 1`) after which the true hand lay inside the belief's
+    /// [`CALIBRATION_LEVEL`] highest-probability region: the smallest set of the belief's
+    /// frame cells (5 cm) that holds that share of its mass, its most probable cells first
+    /// ([`in_highest_region`]).
+    pub calibrated: usize,
+}
+
+/// The share of the belief's mass in the region [`Episode::calibrated`] checks.
+pub const CALIBRATION_LEVEL: f64 = 0.95;
+
+/// Whether `truth` lies in the `level` highest-probability region of the belief binned on its
+/// frame's cells: the truth's cell is in it when the cells more probable than it hold less than
+/// `level` of the mass (the region takes the cells in decreasing order of mass until it holds
+/// `level`; cells of equal mass are taken together). `bins` is scratch. A truth off the frame,
+/// or in a cell without mass, is outside.
+pub fn in_highest_region(
+    pf: &TableFilter,
+    truth: Point3,
+    level: f64,
+    bins: &mut Vec<(usize, f64)>,
+) -> bool {
+    let frame = pf.frame();
+    let grid = frame.grid();
+    let Some(at) = frame.cell_from_world(&truth).map(|c| grid.index_inside(c)) else {
+        return false;
+    };
+    bins.clear();
+    for (p, &w) in pf.particles().iter().zip(pf.weights()) {
+        if let Some(c) = frame.cell_from_world(p)
+            && w > 0.0
+        {
+            bins.push((grid.index_inside(c), w));
+        }
+    }
+    bins.sort_unstable_by_key(|b| b.0);
+    // One entry per cell, in place.
+    let mut cells = 0;
+    for i in 0..bins.len() {
+        if cells > 0 && bins[cells - 1].0 == bins[i].0 {
+            bins[cells - 1].1 += bins[i].1;
+        } else {
+            bins[cells] = bins[i];
+            cells += 1;
+        }
+    }
+    bins.truncate(cells);
+    let own = bins
+        .binary_search_by_key(&at, |b| b.0)
+        .map_or(0.0, |k| bins[k].1);
+    if own <= 0.0 {
+        return false;
+    }
+    let total: f64 = bins.iter().map(|b| b.1).sum();
+    let above: f64 = bins.iter().filter(|b| b.1 > own).map(|b| b.1).sum();
+    above < level * total
 }
 
 impl Episode {
@@ -424,6 +498,7 @@ pub(crate) fn run_with(
         regularise: true,
         bandwidth: config.bandwidth,
         bounds: Some((task.room.min(), task.room.max())),
+        proposal: config.proposal,
         ..ParticleConfig::default()
     };
     let frame = task.frame(0.05)?;
@@ -433,24 +508,11 @@ pub(crate) fn run_with(
         pconfig,
         ChaCha8Rng::seed_from_u64(rng.next_u64()),
     )?;
-    let floor = config.likelihood_floor;
-    let reset = config.reset_below;
-    let update = |pf: &mut TableFilter, y: FeatureVector, rng: &mut dyn Rng| -> Result<()> {
-        let reading = task.sensor.reading(y);
-        let reading = |p: &Point3| reading.likelihood(*p);
-        let before = pf.log_evidence();
-        pf.update_likelihood(|p| floor + (1.0 - floor) * reading(p))?;
-        // The evidence of this reading, `sum w (floor + (1 - floor) l)`.
-        let evidence = (pf.log_evidence() - before).exp();
-        if reset > 0.0 && evidence < floor + (1.0 - floor) * reset {
-            *pf = recover(task, pf, &y, rng)?;
-            pf.update_likelihood(|p| floor + (1.0 - floor) * reading(p))?;
-        }
-        Ok(())
-    };
     let mut hand = start.truth;
     let mut sensed = task.sense(hand);
-    update(&mut pf, sensed, rng)?;
+    let mut contradicted = usize::from(!absorb(task, &mut pf, sensed, config, rng)?);
+    let mut bins = Vec::with_capacity(config.particles);
+    let mut calibrated = usize::from(in_highest_region(&pf, hand, CALIBRATION_LEVEL, &mut bins));
     let cap = config.max_steps.min(4096);
     let mut ep = Episode {
         path: Vec::with_capacity(cap + 1),
@@ -461,6 +523,8 @@ pub(crate) fn run_with(
         distance: 0.0,
         reached: task.reached(hand),
         steps: 0,
+        contradicted: 0,
+        calibrated: 0,
     };
     ep.path.push(hand);
     ep.sensed.push(sensed);
@@ -491,7 +555,8 @@ pub(crate) fn run_with(
         }
         hand = next;
         sensed = task.sense(hand);
-        update(&mut pf, sensed, rng)?;
+        contradicted += usize::from(!absorb(task, &mut pf, sensed, config, rng)?);
+        calibrated += usize::from(in_highest_region(&pf, hand, CALIBRATION_LEVEL, &mut bins));
         let norm = moved.norm();
         let unit = if norm > ON_FACE {
             moved / norm
@@ -510,7 +575,65 @@ pub(crate) fn run_with(
         ep.steps += 1;
         ep.reached = task.reached(hand);
     }
+    (ep.contradicted, ep.calibrated) = (contradicted, calibrated);
     Ok(ep)
+}
+
+/// Weighs the belief by the reading `y` (see [`EpisodeConfig`]: the proposal, the floor, the
+/// recovery). `false` when no particle can explain the reading: the belief is then as it was.
+pub(crate) fn absorb(
+    task: &TableTask,
+    pf: &mut TableFilter,
+    y: FeatureVector,
+    config: &EpisodeConfig,
+    rng: &mut dyn Rng,
+) -> Result<bool> {
+    let before = (config.reset_below > 0.0).then(|| pf.clone());
+    let (log_before, applied) = (pf.log_evidence(), weigh(task, pf, y, config)?);
+    let Some(before) = before else {
+        return Ok(applied);
+    };
+    let floor = config.likelihood_floor;
+    let evidence = if applied {
+        (pf.log_evidence() - log_before).exp()
+    } else {
+        0.0
+    };
+    if evidence >= floor + (1.0 - floor) * config.reset_below {
+        return Ok(applied);
+    }
+    // The belief before the reading, refreshed, then the reading once.
+    let mut fresh = recover(task, &before, &y, rng)?;
+    if weigh(task, &mut fresh, y, config)? {
+        *pf = fresh;
+        return Ok(true);
+    }
+    Ok(applied)
+}
+
+/// One update of the belief by the reading `y`; `false`, the belief untouched, when every
+/// weight would be zero.
+pub(super) fn weigh(
+    task: &TableTask,
+    pf: &mut TableFilter,
+    y: FeatureVector,
+    config: &EpisodeConfig,
+) -> Result<bool> {
+    let r = match config.proposal {
+        Proposal::Motion => {
+            let (reading, floor) = (task.sensor.reading(y), config.likelihood_floor);
+            pf.update_likelihood(|p| floor + (1.0 - floor) * reading.likelihood(*p))
+        }
+        proposal => {
+            let reading = FeatureProposal::new(&task.sensor, y)?;
+            pf.update_with_proposal(&reading, proposal)
+        }
+    };
+    match r {
+        Ok(()) => Ok(true),
+        Err(haptic_core::Error::ZeroEvidence { .. }) => Ok(false),
+        Err(e) => Err(e.into()),
+    }
 }
 
 /// The share of the particles [`recover`] redraws.
@@ -527,7 +650,7 @@ const RECOVER_SPREAD: f64 = 0.05;
 /// resetting localization for poorly modelled mobile robots", ICRA 2000). After a contact
 /// the displaced quarter is drawn instead on the felt feature of the known world (a corner,
 /// an edge or a surface), near the belief: the places the reading says the hand can be.
-fn recover(
+pub(super) fn recover(
     task: &TableTask,
     pf: &TableFilter,
     sensed: &FeatureVector,
