@@ -36,7 +36,7 @@ use std::time::{Duration, Instant};
 use clap::Parser;
 use haptic::policy::control::GmmPolicy;
 use haptic::policy::critic::{ActorCritic, ActorCriticFit, FittedPolicyEvaluation};
-use haptic::policy::gmm::{EmConfig, free_parameters};
+use haptic::policy::gmm::{BicReport, CandidateEdge, EmConfig, free_parameters};
 use haptic::policy::{Greedy, Noisy, Policy, SpeedLaw};
 use haptic::prelude::*;
 use haptic::sim::socket::teacher::SocketTeacher;
@@ -72,7 +72,7 @@ struct Args {
     #[arg(long, default_value_t = 150)]
     explore: usize,
     /// Evaluation-improvement rounds of the actor-critic (1: the thesis's single update).
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 1)]
     rounds: usize,
     /// Largest number of control steps of a search (one that has not found the socket by then
     /// counts at the longest path it could have taken).
@@ -95,7 +95,10 @@ const MAX_STEP: f64 = 0.02;
 const MIN_STEP: f64 = 0.005;
 /// Proportional gain of the speed law (eq. 4.13), per step.
 const GAIN: f64 = 0.1;
-/// Mixture sizes tried by BIC.
+/// The seedings of each mixture size BIC compares (the fit of the best likelihood is kept).
+const BIC_RESTARTS: usize = 3;
+
+/// Mixture sizes BIC starts from (widened until its choice is interior).
 const CANDIDATE_K: [usize; 5] = [8, 16, 24, 32, 48];
 /// The critic's discount.
 const GAMMA: f64 = 0.99;
@@ -152,6 +155,8 @@ impl Policies {
 /// A GMM policy and its Q-EM improvement learned from one body of experience.
 struct Learned {
     gmm: GmmPolicy<3>,
+    /// BIC's report: the candidates fitted and the size chosen.
+    bic: BicReport,
     qem: GmmPolicy<3>,
     fit: ActorCriticFit,
     steps: usize,
@@ -184,11 +189,12 @@ fn learn(
         candidates = vec![most.div_ceil(2), most];
         candidates.dedup();
     }
-    let (gmm, _) = GmmPolicy::fit(
+    let (gmm, bic) = GmmPolicy::fit_bracketed(
         &experience.tuples(),
         None,
         &candidates,
         &em,
+        BIC_RESTARTS,
         speed,
         &mut ChaCha8Rng::seed_from_u64(seed),
     )?;
@@ -198,6 +204,7 @@ fn learn(
     let qem = GmmPolicy::new(fit.policy.clone(), speed, gmm.config())?;
     Ok(Learned {
         gmm,
+        bic,
         qem,
         fit,
         steps: n,
@@ -652,12 +659,26 @@ fn print_learned(c: &Context<'_>) {
                 )
             })
             .collect();
+        let tried: Vec<usize> = l.bic.scores.iter().map(|s| s.0).collect();
         println!(
-            "learned from {name}: {} steps, K = {}; critic rounds: {}",
+            "learned from {name}: {} steps, BIC over K = {tried:?} chose {}{} ({} components \
+             left); critic rounds: {}",
             l.steps,
+            l.bic.chosen,
+            edge(l.bic.at_edge),
             l.gmm.gmm().len(),
             rounds.join("; ")
         );
+    }
+}
+
+/// A note on a BIC choice at the edge of its candidates (empty when it is interior).
+fn edge(at: Option<CandidateEdge>) -> &'static str {
+    match at {
+        None => "",
+        Some(CandidateEdge::Largest) => ", the largest the data supports",
+        Some(CandidateEdge::Smallest) => ", the smallest",
+        Some(_) => ", the only candidate",
     }
 }
 

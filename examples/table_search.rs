@@ -31,7 +31,7 @@ use clap::Parser;
 use haptic::policy::coastal::{Coastal, InformationGainMap};
 use haptic::policy::compress::{Compress, CompressConfig, Compressor};
 use haptic::policy::control::GmmPolicy;
-use haptic::policy::gmm::{BicReport, EmConfig, free_parameters};
+use haptic::policy::gmm::{BicReport, CandidateEdge, EmConfig, free_parameters};
 use haptic::policy::{BeliefFeatures, Greedy, Hybrid, Policy, SpeedLaw};
 use haptic::prelude::*;
 use haptic::sim::study::{self, Anova, Summary, mean_path_gain, risk_factors};
@@ -98,7 +98,9 @@ const GAIN: f64 = 0.1;
 const LAMBDA: (f64, f64) = (1.0, 4.0);
 /// How many demonstration tuples the GMM is fitted on, at most (section 3.5.1).
 const TUPLES: usize = 20_000;
-/// Mixture sizes tried by BIC.
+/// The seedings of each mixture size BIC compares (the fit of the best likelihood is kept).
+const BIC_RESTARTS: usize = 3;
+/// Mixture sizes BIC starts from (widened until its choice is interior).
 const CANDIDATE_K: [usize; 5] = [16, 32, 48, 64, 80];
 
 /// One run of a policy.
@@ -251,11 +253,12 @@ fn fit_gmm(
         candidates = vec![most.div_ceil(2), most];
         candidates.dedup();
     }
-    Ok(GmmPolicy::fit(
+    Ok(GmmPolicy::fit_bracketed(
         tuples,
         None,
         &candidates,
         &em,
+        BIC_RESTARTS,
         s.speed,
         &mut ChaCha8Rng::seed_from_u64(seed_of(s.args.seed, &[3])),
     )?)
@@ -395,7 +398,7 @@ fn main() -> Result<(), Box<dyn StdError>> {
     let (args, task) = (&s.args, &s.task);
     let budget = args.max_steps as f64 * MAX_STEP;
     let results = Results::new(&runs, &demos, &map, budget)?;
-    results.print(args, &tuples, &bic.scores, gmm.gmm().len(), threshold);
+    results.print(args, &tuples, &bic, gmm.gmm().len(), threshold);
     let pictures = [
         draw_trajectories(&args.out, task, &runs)?,
         draw_field(&args.out, task, &mut gmm.clone(), &entropies)?,
@@ -545,17 +548,24 @@ impl Results {
         &self,
         args: &Args,
         tuples: &[(Vector3, BeliefFeatures<3>)],
-        bic: &[(usize, f64)],
+        bic: &BicReport,
         k: usize,
         threshold: f64,
     ) {
+        let edge = match bic.at_edge {
+            None => "",
+            Some(CandidateEdge::Largest) => ", the largest the data supports",
+            Some(CandidateEdge::Smallest) => ", the smallest",
+            Some(_) => ", the only candidate",
+        };
         println!(
             "table_search: seed {}, {} particles, {} demonstration tuples; BIC over K = {:?} \
-             chose {k} components; hybrid switches below {threshold:.2} nats",
+             chose {}{edge} ({k} components left); hybrid switches below {threshold:.2} nats",
             args.seed,
             args.particles,
             tuples.len(),
-            bic.iter().map(|b| b.0).collect::<Vec<_>>(),
+            bic.scores.iter().map(|b| b.0).collect::<Vec<_>>(),
+            bic.chosen,
         );
         println!(
             "\nTable 3.2: mean distance to the goal in metres (variance), [runs that reached it]; \

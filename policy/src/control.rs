@@ -57,7 +57,10 @@
 //! ```
 
 use crate::error::{Error, Result};
-use crate::gmm::{BicReport, BicSelection, Conditioner, EmConfig, Gmm, Samples, select_by_bic};
+use crate::gmm::{
+    BicReport, BicSelection, Conditioner, EmConfig, Gmm, Samples, select_by_bic,
+    select_by_bic_bracketed,
+};
 use crate::{BeliefFeatures, Policy, SpeedLaw};
 use haptic_core::Vector;
 use rand::{Rng, RngExt};
@@ -212,6 +215,46 @@ impl<const D: usize, const P: usize> GmmPolicy<D, P> {
         speed: SpeedLaw<P>,
         rng: &mut dyn Rng,
     ) -> Result<(Self, BicReport)> {
+        let data = Self::fit_data(samples)?;
+        let samples = Samples::new(&data, D + P + 1)?;
+        Self::selected(
+            select_by_bic(samples, weights, candidates, config, rng)?,
+            speed,
+        )
+    }
+
+    /// [`GmmPolicy::fit`] with [`select_by_bic_bracketed`]: the candidates widened until BIC's
+    /// choice is interior, each fitted from its own stream and the best of `restarts`
+    /// seedings.
+    pub fn fit_bracketed(
+        samples: &[(Vector<D>, BeliefFeatures<P>)],
+        weights: Option<&[f64]>,
+        candidates: &[usize],
+        config: &EmConfig,
+        restarts: usize,
+        speed: SpeedLaw<P>,
+        rng: &mut dyn Rng,
+    ) -> Result<(Self, BicReport)> {
+        let data = Self::fit_data(samples)?;
+        let samples = Samples::new(&data, D + P + 1)?;
+        Self::selected(
+            select_by_bic_bracketed(samples, weights, candidates, config, restarts, rng)?,
+            speed,
+        )
+    }
+
+    /// The policy of a selected mixture, with the default [`ControlConfig`], and the report.
+    fn selected(selection: BicSelection, speed: SpeedLaw<P>) -> Result<(Self, BicReport)> {
+        let BicSelection { gmm, report } = selection;
+        Ok((
+            Self::with_dimensions(gmm, speed, ControlConfig::default())?,
+            report,
+        ))
+    }
+
+    /// The rows `[direction / |direction|, x_map, U]` of the fits; a zero or non-finite
+    /// direction, or a bad belief, is an error.
+    fn fit_data(samples: &[(Vector<D>, BeliefFeatures<P>)]) -> Result<Vec<f64>> {
         let mut data = Vec::with_capacity(samples.len().saturating_mul(D + P + 1));
         for (i, (dir, belief)) in samples.iter().enumerate() {
             let n = dir.norm();
@@ -226,17 +269,7 @@ impl<const D: usize, const P: usize> GmmPolicy<D, P> {
             data.extend(belief.map.iter());
             data.push(belief.entropy);
         }
-        let BicSelection { gmm, report } = select_by_bic(
-            Samples::new(&data, D + P + 1)?,
-            weights,
-            candidates,
-            config,
-            rng,
-        )?;
-        Ok((
-            Self::with_dimensions(gmm, speed, ControlConfig::default())?,
-            report,
-        ))
+        Ok(data)
     }
 
     /// The same policy with another mode-tracking configuration.

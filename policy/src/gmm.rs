@@ -48,7 +48,7 @@ pub(crate) use linalg::{cholesky, invert_lower_in_place, mahalanobis};
 pub use mixture::Gmm;
 pub use select::{
     BicReport, BicSelection, CandidateEdge, SkipReason, SkippedCandidate, free_parameters,
-    select_by_bic,
+    select_by_bic, select_by_bic_bracketed,
 };
 
 use crate::error::{Error, Result};

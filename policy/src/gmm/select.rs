@@ -2,7 +2,8 @@
 
 use super::{EmConfig, Gmm, Samples, checked_weights, param};
 use crate::error::{Error, Result};
-use rand::Rng;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 /// The free parameters of a mixture of `k >= 1` full-covariance Gaussians in `d` dimensions:
 /// `k - 1` weights, `k d` means and `k d (d + 1) / 2` covariances (the `p` of the BIC);
@@ -167,6 +168,26 @@ pub fn select_by_bic(
     config: &EmConfig,
     rng: &mut dyn Rng,
 ) -> Result<BicSelection> {
+    fit_candidates(data, weights, candidates, config, |_, cfg| {
+        let (g, report) = Gmm::fit(data, weights, cfg, rng)?;
+        let ll = report
+            .log_likelihood
+            .last()
+            .copied()
+            .unwrap_or(f64::NEG_INFINITY);
+        Ok((g, ll))
+    })
+}
+
+/// The selection among `candidates` (see [`select_by_bic`]), each fitted by `fit(K, config
+/// with K components)`, which returns the mixture and its final log-likelihood.
+fn fit_candidates(
+    data: Samples<'_>,
+    weights: Option<&[f64]>,
+    candidates: &[usize],
+    config: &EmConfig,
+    mut fit: impl FnMut(usize, &EmConfig) -> Result<(Gmm, f64)>,
+) -> Result<BicSelection> {
     if candidates.is_empty() {
         return Err(param(
             "candidates",
@@ -215,12 +236,7 @@ pub fn select_by_bic(
             components: k,
             ..*config
         };
-        let (g, report) = Gmm::fit(data, weights, &cfg, rng)?;
-        let ll = report
-            .log_likelihood
-            .last()
-            .copied()
-            .unwrap_or(f64::NEG_INFINITY);
+        let (g, ll) = fit(k, &cfg)?;
         let bic = -2.0 * ll + g.parameters() as f64 * total.ln();
         scores.push((k, bic));
         if best.as_ref().is_none_or(|(b, _, _)| bic < *b) {
@@ -290,4 +306,120 @@ fn all_skipped(
         what: "model selection",
         reason,
     }
+}
+
+/// [`select_by_bic`] with the candidates widened until the choice is interior, each
+/// candidate fitted from its own stream and from several seedings.
+///
+/// - **Own streams**: one draw of `rng` seeds the search; candidate `K` is fitted from a
+///   stream of its own, seeded by that draw and `K`, so that adding or removing a candidate
+///   changes no other candidate's fit.
+/// - **Seedings**: each candidate is fitted `restarts` times (at least 1) from its stream, and
+///   the fit of the largest final log-likelihood is kept.
+/// - **Bracketing**: the candidates are sorted; while the least BIC is at the largest
+///   candidate fitted, a larger one is added (half as large again, at least one more, up to
+///   the most the data supports), and while it is at the smallest one above a single
+///   component, a smaller one (two thirds of it); a single candidate fitted gets a larger one,
+///   or a smaller one if the data supports no larger. The search stops when the choice is
+///   interior or the candidates cannot grow the way it points. [`BicReport::at_edge`] says where it stopped;
+///   [`BicReport::scores`] lists every candidate fitted, in increasing `K`.
+///
+/// Errors: as [`select_by_bic`]; `InvalidParameter` on `restarts` of 0.
+///
+/// ```
+/// use haptic_policy::gmm::{EmConfig, Samples, select_by_bic_bracketed};
+/// use rand::{RngExt, SeedableRng};
+///
+/// // Three well separated blobs in 2D, offered one and two components only.
+/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+/// let mut x = Vec::new();
+/// for c in [[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]] {
+///     for _ in 0..200 {
+///         x.extend([c[0] + rng.random::<f64>() - 0.5, c[1] + rng.random::<f64>() - 0.5]);
+///     }
+/// }
+/// let data = Samples::new(&x, 2)?;
+/// let sel = select_by_bic_bracketed(data, None, &[1, 2], &EmConfig::default(), 3, &mut rng)?;
+/// assert_eq!(sel.report.chosen, 3);
+/// assert_eq!(sel.report.at_edge, None); // 4 was tried and lost
+/// # Ok::<(), haptic_policy::Error>(())
+/// ```
+pub fn select_by_bic_bracketed(
+    data: Samples<'_>,
+    weights: Option<&[f64]>,
+    candidates: &[usize],
+    config: &EmConfig,
+    restarts: usize,
+    rng: &mut dyn Rng,
+) -> Result<BicSelection> {
+    if restarts == 0 {
+        return Err(param("restarts", "must be at least 1".into()));
+    }
+    let (w, total) = checked_weights(data.len(), weights, "model selection")?;
+    let positive = w.iter().filter(|&&v| v > 0.0).count();
+    let base = rng.next_u64();
+    let mut ks: Vec<usize> = candidates.to_vec();
+    ks.sort_unstable();
+    ks.dedup();
+    let most = most_supported(total, data.dim()).min(positive);
+    // The fits so far: a widened search refits nothing.
+    let mut fitted: Vec<(usize, Gmm, f64)> = Vec::new();
+    loop {
+        let sel = fit_candidates(data, weights, &ks, config, |k, cfg| {
+            if let Some((_, g, ll)) = fitted.iter().find(|f| f.0 == k) {
+                return Ok((g.clone(), *ll));
+            }
+            let (g, ll) = best_of(data, weights, cfg, restarts, candidate_stream(base, k))?;
+            fitted.push((k, g.clone(), ll));
+            Ok((g, ll))
+        })?;
+        let (lo, hi) = (ks[0], ks[ks.len() - 1]);
+        let (larger, smaller) = (
+            (hi < most).then(|| (hi + 1).max(hi * 3 / 2).min(most)),
+            (lo > 1).then(|| (lo * 2 / 3).clamp(1, lo - 1)),
+        );
+        let next = match sel.report.at_edge {
+            Some(CandidateEdge::Largest) => larger,
+            Some(CandidateEdge::Smallest) => smaller,
+            Some(CandidateEdge::Only) => larger.or(smaller),
+            None => None,
+        };
+        match next {
+            Some(k) if !ks.contains(&k) => {
+                ks.push(k);
+                ks.sort_unstable();
+            }
+            _ => return Ok(sel),
+        }
+    }
+}
+
+/// The stream of candidate `k` of a bracketed search seeded with `base`.
+fn candidate_stream(base: u64, k: usize) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(base);
+    r.set_stream(k as u64);
+    r
+}
+
+/// The best of `restarts` fits from `rng` by final log-likelihood (the first of the largest).
+fn best_of(
+    data: Samples<'_>,
+    weights: Option<&[f64]>,
+    config: &EmConfig,
+    restarts: usize,
+    mut rng: ChaCha8Rng,
+) -> Result<(Gmm, f64)> {
+    let mut best: Option<(Gmm, f64)> = None;
+    for _ in 0..restarts {
+        let (g, report) = Gmm::fit(data, weights, config, &mut rng)?;
+        let ll = report
+            .log_likelihood
+            .last()
+            .copied()
+            .unwrap_or(f64::NEG_INFINITY);
+        if best.as_ref().is_none_or(|(_, b)| ll > *b) {
+            best = Some((g, ll));
+        }
+    }
+    best.ok_or_else(|| param("restarts", "must be at least 1".into()))
 }

@@ -720,3 +720,61 @@ fn fits_are_reproducible_from_the_seed() {
     let b = Gmm::fit(s, None, &config(3), &mut ChaCha8Rng::seed_from_u64(9)).unwrap();
     assert_eq!(a, b);
 }
+
+#[test]
+fn a_bracketed_search_widens_until_interior_and_fits_each_candidate_on_its_own() {
+    // Four separated Gaussian blobs offered 1 and 2 components: the search adds larger
+    // candidates and stops with 4 interior.
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut x = Vec::new();
+    for c in [[0.0, 0.0], [6.0, 0.0], [0.0, 6.0], [6.0, 6.0]] {
+        for _ in 0..150 {
+            let (a, b) = crate::random::normal_pair(&mut rng);
+            x.extend([c[0] + 0.4 * a, c[1] + 0.4 * b]);
+        }
+    }
+    let data = Samples::new(&x, 2).unwrap();
+    let cfg = EmConfig::default();
+    let sel = select_by_bic_bracketed(
+        data,
+        None,
+        &[1, 2],
+        &cfg,
+        3,
+        &mut ChaCha8Rng::seed_from_u64(7),
+    )
+    .unwrap();
+    assert_eq!(sel.report.chosen, 4);
+    assert_eq!(sel.report.at_edge, None);
+    let ks: Vec<usize> = sel.report.scores.iter().map(|s| s.0).collect();
+    assert!(
+        ks.windows(2).all(|w| w[0] < w[1]) && *ks.last().unwrap() > 4,
+        "{ks:?}"
+    );
+    // Another list fits each shared candidate the same, bit for bit.
+    let other = select_by_bic_bracketed(
+        data,
+        None,
+        &[2, 4, 9],
+        &cfg,
+        3,
+        &mut ChaCha8Rng::seed_from_u64(7),
+    )
+    .unwrap();
+    for (k, bic) in &sel.report.scores {
+        if let Some((_, b)) = other.report.scores.iter().find(|s| s.0 == *k) {
+            assert_eq!(bic.to_bits(), b.to_bits(), "K = {k}");
+        }
+    }
+    // More seedings never end with a worse fit.
+    let one = select_by_bic_bracketed(data, None, &[4], &cfg, 1, &mut ChaCha8Rng::seed_from_u64(7))
+        .unwrap();
+    let five =
+        select_by_bic_bracketed(data, None, &[4], &cfg, 5, &mut ChaCha8Rng::seed_from_u64(7))
+            .unwrap();
+    assert!(five.report.scores[0].1 <= one.report.scores[0].1);
+    assert!(
+        select_by_bic_bracketed(data, None, &[4], &cfg, 0, &mut ChaCha8Rng::seed_from_u64(7))
+            .is_err()
+    );
+}

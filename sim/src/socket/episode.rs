@@ -387,6 +387,8 @@ pub fn run_search(
     // The measurement noise has its own stream, so that the searcher's draws from `rng` do
     // not depend on how many steps the world has taken.
     let mut noise = ChaCha8Rng::seed_from_u64(rng.next_u64());
+    // So do the ties of the belief's most likely cell.
+    let mut ties = ChaCha8Rng::seed_from_u64(rng.next_u64());
     let mut restarts = 0;
     let mut observe = |pmf: &mut PointMassFilter<3>, touch: Touch, moved: Option<Vector3>| {
         let step = match moved {
@@ -424,7 +426,7 @@ pub fn run_search(
     };
     ep.path.push(plug);
     ep.touches.push(touch);
-    ep.features.push(task.compress(&pmf));
+    ep.features.push(task.compress(&pmf, &mut ties));
     let mut direction = Vector3::zeros();
     while !ep.reached && ep.steps < config.max_steps {
         let f = *ep
@@ -457,7 +459,7 @@ pub fn run_search(
         ep.commands.push(v);
         ep.path.push(plug);
         ep.touches.push(touch);
-        ep.features.push(task.compress(&pmf));
+        ep.features.push(task.compress(&pmf, &mut ties));
         ep.distance += moved.norm();
         ep.steps += 1;
         ep.reached = task.reached(plug);

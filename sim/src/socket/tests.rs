@@ -133,27 +133,46 @@ fn socket_likelihoods_are_distributions_over_readings() {
 }
 
 #[test]
-fn socket_uniform_belief_compresses_to_the_start_region_centre() {
+fn a_uniform_belief_compresses_to_a_random_cell_of_the_start_region() {
     let t = task();
     let start = SocketStart::center(&t);
     let pmf =
         PointMassFilter::new(t.frame(), t.prior(&start).unwrap(), PmfConfig::default()).unwrap();
-    let f = t.compress(&pmf);
+    // The start region's centre, and its half extent, in the socket's frame.
     let centre = Point3::new(-0.45, 0.0, 0.1) - t.goal();
-    assert!((f.map - Point3::from(centre)).norm() <= 0.5 * 0.02 * 3f64.sqrt() + 1e-12);
-    // Uniform over the 5 x 26 x 10 cells whose centres lie in the (closed) start region,
-    // of 8e-6 m³ each.
-    assert!(
-        (f.entropy - (1300.0 * 8e-6f64).ln()).abs() < 1e-9,
-        "{}",
-        f.entropy
-    );
-    // A set belief puts the most likely position at the believed start.
+    let half = Vector3::new(0.05, 0.25, 0.1);
+    let mut g = ChaCha8Rng::seed_from_u64(5);
+    let n = 4000;
+    let (mut sum, mut seen) = (Vector3::zeros(), std::collections::HashSet::new());
+    for _ in 0..n {
+        let f = t.compress(&pmf, &mut g);
+        let d = f.map.coords - centre;
+        // A cell of the region (its centre lies in the closed region), never a favoured one.
+        assert!((0..3).all(|k| d[k].abs() <= half[k] + 1e-9), "{d:?}");
+        sum += d;
+        seen.insert(f.map.coords.map(|v| (v * 1000.0).round() as i64));
+        // Uniform over the 5 x 26 x 10 cells whose centres lie in the (closed) start region,
+        // of 8e-6 m³ each.
+        assert!(
+            (f.entropy - (1300.0 * 8e-6f64).ln()).abs() < 1e-9,
+            "{}",
+            f.entropy
+        );
+    }
+    // Uniform over the 1,300 tied cells: the picks' mean is the centre within four standard
+    // errors per axis, and they spread over most of the cells.
+    let mean = sum / n as f64;
+    for k in 0..3 {
+        let se = half[k] / 3f64.sqrt() / (n as f64).sqrt();
+        assert!(mean[k].abs() < 4.0 * se + 1e-3, "axis {k}: {}", mean[k]);
+    }
+    assert!(seen.len() > 1000, "{}", seen.len());
+    // A set belief puts the most likely position at the believed start, whatever the draw.
     let case = SocketStart::case1(&t);
     let pmf =
         PointMassFilter::new(t.frame(), t.prior(&case).unwrap(), PmfConfig::default()).unwrap();
     let b = case.believed.unwrap() - t.goal();
-    assert!((t.compress(&pmf).map - Point3::from(b)).norm() < 0.02);
+    assert!((t.compress(&pmf, &mut g).map - Point3::from(b)).norm() < 0.02);
 }
 
 #[test]

@@ -7,6 +7,7 @@ use haptic_core::sensing::AxisBox;
 use haptic_core::{Cell, Grid3, GridFrame, GridMarginal, Point3, Vector3};
 use haptic_pmf::PointMassFilter;
 use haptic_policy::BeliefFeatures;
+use rand::{Rng, RngExt};
 
 /// The number of distinct readings: five binary features.
 pub const READINGS: usize = 32;
@@ -17,8 +18,8 @@ const TOUCH: f64 = 1e-3;
 /// How far the socket's collision box reaches into the wall (metres).
 const SOCKET_FOOT: f64 = 1e-3;
 
-/// Ties of the most likely cell within this relative margin of the largest mass are broken
-/// toward the centre of the tied cells.
+/// Cells within this relative margin of the largest mass are tied for the most likely one,
+/// and the tie is broken at random.
 const TIE: f64 = 1e-9;
 
 /// The five binary contact features of the socket task (section 4.4.1).
@@ -480,34 +481,30 @@ impl SocketTask {
     }
 
     /// The belief compressed to `[x_map, U]` (section 4.4.2): the most likely cell's centre in
-    /// the socket's frame (relative to [`SocketTask::goal`]; ties within a relative `1e-9` of
-    /// the largest mass go to the tied cell nearest the tied cells' mean, so that a uniform
-    /// belief's most likely position is its centre) and the differential entropy in nats.
-    pub fn compress(&self, pmf: &PointMassFilter<3>) -> BeliefFeatures<3> {
+    /// the socket's frame (relative to [`SocketTask::goal`]) and the differential entropy in
+    /// nats. Cells within a relative `1e-9` of the largest mass are tied, and `rng` picks one
+    /// of them uniformly (one draw), so that a flat belief favours no place: a searcher acting
+    /// on `x_map` of a uniform belief heads for a random one of its cells.
+    pub fn compress(&self, pmf: &PointMassFilter<3>, rng: &mut dyn Rng) -> BeliefFeatures<3> {
         let mass = pmf.mass();
         let grid = self.frame.grid();
         let top = mass.iter().copied().fold(0.0, f64::max);
         let cut = top * (1.0 - TIE);
-        let (mut sum, mut count) = (Vector3::zeros(), 0usize);
-        for (i, &m) in mass.iter().enumerate() {
-            if m >= cut {
-                sum += self.frame.world_from_cell(grid.cell_inside(i)).coords;
-                count += 1;
-            }
-        }
-        let mean = Point3::from(sum / count.max(1) as f64);
-        let mut best = (f64::INFINITY, Point3::origin());
-        for (i, &m) in mass.iter().enumerate() {
-            if m >= cut {
-                let c = self.frame.world_from_cell(grid.cell_inside(i));
-                let d = (c - mean).norm_squared();
-                if d < best.0 {
-                    best = (d, c);
-                }
-            }
-        }
+        let tied = mass.iter().filter(|&&m| m >= cut).count();
+        let pick = if tied > 1 {
+            rng.random_range(0..tied)
+        } else {
+            0
+        };
+        let at = mass
+            .iter()
+            .enumerate()
+            .filter(|(_, m)| **m >= cut)
+            .nth(pick)
+            .map_or(0, |(i, _)| i);
+        let best = self.frame.world_from_cell(grid.cell_inside(at));
         BeliefFeatures {
-            map: Point3::from(best.1 - self.goal()),
+            map: Point3::from(best - self.goal()),
             entropy: haptic_policy::compress::grid_entropy(mass, &self.frame),
         }
     }

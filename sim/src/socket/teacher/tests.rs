@@ -174,6 +174,7 @@ fn socket_teacher_commands_do_not_depend_on_the_truth() {
     let mut r = ChaCha8Rng::seed_from_u64(12);
     t.begin(task, &mut r);
     r.next_u64(); // the episode's seed of its measurement noise
+    r.next_u64(); // and of the ties of its most likely cell
     for ((belief, touch, direction), v) in b.1.iter().zip(&b.2) {
         assert_eq!(t.act(belief, touch, direction, &mut r).unwrap(), *v);
     }
