@@ -3,16 +3,17 @@
 //! and with the manifold proposal (`Proposal::manifold()`), printed as a table, written as JSON
 //! lines to `DIR/manifold.jsonl` and drawn in `DIR/manifold_tv.png` and `DIR/manifold_se2.png`.
 //!
-//! - **Hard-contact rooms**: the held-out rooms 200 to 229 of the integration tests' table (`tests/manifold_rooms.rs`)
-//!   ([`HardContactRoom`]: 20-40 x 15-30 cells, a walk of 20-60 one-cell moves, the four walls
-//!   read after every move), read by a perfect sensor (`hard`) and by one of detection 0.95 and
-//!   false alarms 0.02 (`noisy`). Each filter starts uniform with 100 to 10,000 particles
-//!   (seed 7000 + room), takes the steps by `apply_step` and is scored by the total variation
-//!   of its marginal from the exact histogram's (`HistogramFilter` on the same steps from the
-//!   uniform prior), averaged over the rooms; a run that fails (no particle left, an error) is
-//!   counted and left out of the mean. The floors are the total variation of `N` cells drawn
-//!   from the exact marginal itself, independently (multinomial) and systematically, from one
-//!   generator seeded by the room: the error of `N` equally weighted samples of the answer.
+//! - **Hard-contact rooms**: the held-out rooms 200 to 229 of the integration tests' table
+//!   (`tests/manifold_rooms.rs`; [`HardContactRoom`]: 20-40 x 15-30 cells, a walk of 20-60
+//!   one-cell moves, the four walls read after every move), read by a perfect sensor (`hard`)
+//!   and by one of detection 0.95 and false alarms 0.02 (`noisy`). Each filter starts uniform
+//!   with 100 to 10,000 particles (seed 7000 + room), takes the steps by `apply_step` and is
+//!   scored by the total variation of its marginal from the exact histogram's
+//!   (`HistogramFilter` on the same steps from the uniform prior), averaged over the rooms; a
+//!   run that fails (no particle left, an error) is counted and left out of the mean. The
+//!   floors are the total variation of `N` cells drawn from the exact marginal itself,
+//!   independently (multinomial) and systematically, from one generator seeded by the room:
+//!   the error of `N` equally weighted samples of the answer.
 //! - **SE(2) bumper**: [`BumperScene::standard`], the disc robot turning against a wall; the
 //!   root mean square error of the weighted mean pose (position and heading) against a run of
 //!   100,000 particles with the motion proposal, over seeds 2 to 9, with 300 to 3,000

@@ -5,8 +5,9 @@
 //! particles. While in contact, the manifold particle filter (Koval, Pollard and Srinivasa,
 //! "Pose estimation for planar contact manipulation with manifold particle filters", IJRR
 //! 2015; the same idea as Thrun, Fox and Burgard's Mixture Monte Carlo, "Robust Monte Carlo
-//! localization for mobile robots", AIJ 2001) draws a part of the particles from the measurement itself, restricted to the
-//! manifold (the *dual* proposal, [`DualProposal`]), and the rest from the motion.
+//! localization for mobile robots", AIJ 2001) draws a part of the particles from the
+//! measurement itself, restricted to the manifold (the *dual* proposal, [`DualProposal`]), and
+//! the rest from the motion.
 //!
 //! # The step
 //! [`ParticleFilter::update_with_proposal`] takes the filter after its motion step: its
@@ -53,14 +54,17 @@
 //! states in contact with it.
 //!
 //! ```
-//! use haptic_core::{BayesFilter, Belief, ContactSensor, Grid2, GridFrame, GridMarginal, Vector2, WallReadings};
+//! use haptic_core::{
+//!     BayesFilter, Belief, ContactSensor, Grid2, GridFrame, GridMarginal, Vector2, WallReadings,
+//! };
 //! use haptic_particle::{ParticleConfig, ParticleFilter, Proposal, WallContact};
 //! use rand::SeedableRng;
 //!
 //! let frame = GridFrame::unit(Grid2::new(30, 20)?);
 //! let config = ParticleConfig { particles: 300, ..ParticleConfig::default() }.bounded_by(frame);
 //! let rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-//! let mut pf = ParticleFilter::from_prior(frame, GridMarginal::uniform(frame.grid()), config, rng)?;
+//! let prior = GridMarginal::uniform(frame.grid());
+//! let mut pf = ParticleFilter::from_prior(frame, prior, config, rng)?;
 //! pf.predict(&Vector2::new(-1.0, 0.0))?;
 //! // The left wall is felt: about one particle in 30 of the motion proposal survives, far
 //! // below the starvation threshold, so most particles are drawn on the first column.

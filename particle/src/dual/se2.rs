@@ -458,9 +458,9 @@ impl DualProposal<Isometry2> for BumperProposal<'_> {
         (1.0 - none).clamp(0.0, 1.0)
     }
 
-    /// A pose on the contact manifold: a component by measure (by `u`), then uniform on its set; `ln q`
-    /// as [`BumperProposal::log_density`]. `None` when no side reads a touch or no face has a
-    /// band the disc fits in.
+    /// A pose on the contact manifold: a component by measure (by `u`), then uniform on its
+    /// set; `ln q` as [`BumperProposal::log_density`]. `None` when no side reads a touch or no
+    /// face has a band the disc fits in.
     fn sample(&self, u: f64, rng: &mut ChaCha8Rng) -> Option<(Isometry2, f64)> {
         if self.components.is_empty() || self.total <= 0.0 {
             return None;

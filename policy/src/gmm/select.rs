@@ -321,8 +321,8 @@ fn all_skipped(
 ///   the most the data supports), and while it is at the smallest one above a single
 ///   component, a smaller one (two thirds of it); a single candidate fitted gets a larger one,
 ///   or a smaller one if the data supports no larger. The search stops when the choice is
-///   interior or the candidates cannot grow the way it points. [`BicReport::at_edge`] says where it stopped;
-///   [`BicReport::scores`] lists every candidate fitted, in increasing `K`.
+///   interior or the candidates cannot grow the way it points. [`BicReport::at_edge`] says
+///   where it stopped; [`BicReport::scores`] lists every candidate fitted, in increasing `K`.
 ///
 /// Errors: as [`select_by_bic`]; `InvalidParameter` on `restarts` of 0.
 ///
