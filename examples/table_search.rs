@@ -621,6 +621,11 @@ impl Results {
             }
             println!();
         }
+        self.print_risk_and_teachers();
+    }
+
+    /// Table 3.1, and the teachers' searches with the belief's calibration over them.
+    fn print_risk_and_teachers(&self) {
         println!("\nTable 3.1: risk-prone searches (risk factor above 0.5), uniform starts");
         for (p, name) in POLICIES.iter().enumerate() {
             println!("{name:<10}{:>6.0} %", 100.0 * self.risk_prone[p]);
