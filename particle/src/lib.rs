@@ -1130,53 +1130,44 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
     /// The second half of [`BayesFilter::update_log_likelihood`]: weighs the particles by the
     /// log-likelihoods `logs` (one per particle, computed ahead; the buffer is kept as scratch).
     fn weigh_by_logs(&mut self, mut logs: Vec<f64>) -> Result<()> {
-        let max = match haptic_core::logspace::max_log_likelihood(&self.w, &logs) {
-            Ok(max) => max,
-            Err(e) => {
-                self.log_scratch = logs;
-                return Err(e);
-            }
-        };
+        let r = self.weigh_logs_into_next(&mut logs);
+        self.log_scratch = logs;
+        let (sum, squares, shift) = r?;
+        self.commit_weights(sum, squares, shift, EvidenceSource::Measurement, true)
+    }
+
+    /// The weighing of [`Self::weigh_by_logs`] without its commit: `next_w` holds the weights
+    /// times the likelihoods relative to `exp(shift)`; returns their sum, their sum of squares
+    /// and `shift` (the effective sample size of the update is `sum^2 / squares`). `logs` may
+    /// be overwritten. Errors: a NaN or `+inf` log-likelihood, every product zero.
+    pub(crate) fn weigh_logs_into_next(&mut self, logs: &mut Vec<f64>) -> Result<(f64, f64, f64)> {
+        let max = haptic_core::logspace::max_log_likelihood(&self.w, logs)?;
         // `min(0)` only matters for particles of weight zero, whose log-likelihood may exceed
         // the shift by any amount: their factor must not overflow into `0 * inf`. A factor
         // that underflows is kept at the smallest subnormal, so that the pass sees its product
         // as lost rather than as a zero likelihood.
-        let r = self.reweigh(|i, _| {
-            let f = (logs[i] - max).min(0.0).exp();
-            if logs[i] > f64::NEG_INFINITY {
-                f.max(f64::from_bits(1))
-            } else {
-                f
-            }
-        });
-        let t = match r {
-            Ok(t) => t,
-            Err(index) => {
-                self.log_scratch = logs;
-                return Err(Error::InvalidLikelihood {
-                    index,
-                    value: f64::NAN,
-                });
-            }
-        };
-        if t.lost {
-            // Rare: tiny products. Redo the pass serially, shifted by the largest product
-            // (the same for any thread count).
-            let r = haptic_core::logspace::weigh_logs_in_place(&self.w, &mut logs);
-            let (sum, shift) = match r {
-                Ok(v) => v,
-                Err(e) => {
-                    self.log_scratch = logs;
-                    return Err(e);
+        let t = self
+            .reweigh(|i, _| {
+                let f = (logs[i] - max).min(0.0).exp();
+                if logs[i] > f64::NEG_INFINITY {
+                    f.max(f64::from_bits(1))
+                } else {
+                    f
                 }
-            };
-            let sq = logs.iter().map(|w| w * w).sum();
-            std::mem::swap(&mut self.next_w, &mut logs);
-            self.log_scratch = logs;
-            return self.commit_weights(sum, sq, shift, EvidenceSource::Measurement, true);
+            })
+            .map_err(|index| Error::InvalidLikelihood {
+                index,
+                value: f64::NAN,
+            })?;
+        if !t.lost {
+            return Ok((t.sum, t.squares, max));
         }
-        self.log_scratch = logs;
-        self.commit_weights(t.sum, t.squares, max, EvidenceSource::Measurement, true)
+        // Rare: tiny products. Redo the pass serially, shifted by the largest product (the
+        // same for any thread count).
+        let (sum, shift) = haptic_core::logspace::weigh_logs_in_place(&self.w, logs)?;
+        let squares = logs.iter().map(|w| w * w).sum();
+        std::mem::swap(&mut self.next_w, logs);
+        Ok((sum, squares, shift))
     }
 }
 

@@ -256,8 +256,8 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
                 _ => self.mixture_update(reading, dual, bandwidth),
             };
         }
-        // The reading's log-likelihoods, as the update by them computes them; kept for it if
-        // the motion proposal does not starve.
+        // The motion update by the reading, weighed but not committed: its effective sample
+        // size decides the dual share, and it is committed as it stands if nothing is drawn.
         let mut logs = std::mem::take(&mut self.log_scratch);
         logs.resize(n, 0.0);
         let (ps, chunk) = (&self.particles, self.config.chunk);
@@ -266,19 +266,29 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
                 *l = reading.log_likelihood(&ps[c * chunk + k]);
             }
         });
-        let ess = match motion_ess(&self.w, &logs) {
-            Ok(ess) => ess,
+        let weighed = match self.weigh_logs_into_next(&mut logs) {
+            Ok(w) => Some(w),
+            Err(Error::ZeroEvidence { .. }) => None,
             Err(e) => {
                 self.log_scratch = logs;
                 return Err(e);
             }
         };
-        let dual = ((proposal.dual_share(c, ess) * n as f64).round() as usize).min(n);
-        if dual == 0 {
-            return self.weigh_by_logs(logs);
-        }
         self.log_scratch = logs;
-        self.mixture_update(reading, dual, bandwidth)
+        let ess = weighed.map_or(
+            0.0,
+            |(sum, sq, _)| if sq > 0.0 { sum * sum / sq } else { 0.0 },
+        );
+        let dual = ((proposal.dual_share(c, ess) * n as f64).round() as usize).min(n);
+        match (dual, weighed) {
+            (0, Some((sum, sq, shift))) => {
+                self.commit_weights(sum, sq, shift, EvidenceSource::Measurement, true)
+            }
+            (0, None) => Err(Error::ZeroEvidence {
+                during: EvidenceSource::Measurement,
+            }),
+            _ => self.mixture_update(reading, dual, bandwidth),
+        }
     }
 
     /// The box of the positions of the particles of positive weight, `(min, max)` per axis
@@ -433,23 +443,6 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
         }
         r
     }
-}
-
-/// The effective sample size, in particles, of the motion proposal's weights `w_i l_i` on a
-/// reading of log-likelihoods `logs`: `(sum w_i l_i)^2 / sum (w_i l_i)^2`, 0 if every product
-/// is zero. Errors: a NaN or `+inf` log-likelihood.
-fn motion_ess(w: &[f64], logs: &[f64]) -> Result<f64> {
-    let max = match haptic_core::logspace::max_log_likelihood(w, logs) {
-        Ok(max) => max,
-        Err(Error::ZeroEvidence { .. }) => return Ok(0.0),
-        Err(e) => return Err(e),
-    };
-    let (s, q) = w.iter().zip(logs).fold((0.0, 0.0), |(s, q), (&w, &l)| {
-        // A particle of weight zero may have any log-likelihood: it must not make `0 * inf`.
-        let v = if w > 0.0 { w * (l - max).exp() } else { 0.0 };
-        (s + v, q + v * v)
-    });
-    Ok(if q > 0.0 { s * s / q } else { 0.0 })
 }
 
 #[cfg(test)]
