@@ -1129,8 +1129,8 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> BayesFilter<D> for ParticleFil
 impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
     /// The second half of [`BayesFilter::update_log_likelihood`]: weighs the particles by the
     /// log-likelihoods `logs` (one per particle, computed ahead; the buffer is kept as scratch).
-    fn weigh_by_logs(&mut self, mut logs: Vec<f64>) -> Result<()> {
-        let r = self.weigh_logs_into_next(&mut logs);
+    fn weigh_by_logs(&mut self, logs: Vec<f64>) -> Result<()> {
+        let r = self.weigh_logs_into_next(&logs);
         self.log_scratch = logs;
         let (sum, squares, shift) = r?;
         self.commit_weights(sum, squares, shift, EvidenceSource::Measurement, true)
@@ -1138,9 +1138,9 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
 
     /// The weighing of [`Self::weigh_by_logs`] without its commit: `next_w` holds the weights
     /// times the likelihoods relative to `exp(shift)`; returns their sum, their sum of squares
-    /// and `shift` (the effective sample size of the update is `sum^2 / squares`). `logs` may
-    /// be overwritten. Errors: a NaN or `+inf` log-likelihood, every product zero.
-    pub(crate) fn weigh_logs_into_next(&mut self, logs: &mut Vec<f64>) -> Result<(f64, f64, f64)> {
+    /// and `shift` (the effective sample size of the update is `sum^2 / squares`). Errors: a
+    /// NaN or `+inf` log-likelihood, every product zero.
+    pub(crate) fn weigh_logs_into_next(&mut self, logs: &[f64]) -> Result<(f64, f64, f64)> {
         let max = haptic_core::logspace::max_log_likelihood(&self.w, logs)?;
         // `min(0)` only matters for particles of weight zero, whose log-likelihood may exceed
         // the shift by any amount: their factor must not overflow into `0 * inf`. A factor
@@ -1164,9 +1164,9 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
         }
         // Rare: tiny products. Redo the pass serially, shifted by the largest product (the
         // same for any thread count).
-        let (sum, shift) = haptic_core::logspace::weigh_logs_in_place(&self.w, logs)?;
-        let squares = logs.iter().map(|w| w * w).sum();
-        std::mem::swap(&mut self.next_w, logs);
+        self.next_w.copy_from_slice(logs);
+        let (sum, shift) = haptic_core::logspace::weigh_logs_in_place(&self.w, &mut self.next_w)?;
+        let squares = self.next_w.iter().map(|w| w * w).sum();
         Ok((sum, squares, shift))
     }
 }

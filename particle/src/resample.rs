@@ -209,8 +209,27 @@ pub(crate) fn systematic_chunked<T, R>(
     T: Copy + Send,
     R: Rng + ?Sized,
 {
-    // The same single draw as `Systematic::fill`.
-    let v = ((rng.next_u64() >> 12) as f64 + 0.5) * f64::EPSILON;
+    systematic_chunked_at(systematic_offset(rng), weights, total, chunk, out, item);
+}
+
+/// The one draw of a systematic resampling from `rng`: the offset in `(0, 1)` of its evenly
+/// spaced points (the same as `Systematic::fill` draws).
+pub(crate) fn systematic_offset<R: Rng + ?Sized>(rng: &mut R) -> f64 {
+    ((rng.next_u64() >> 12) as f64 + 0.5) * f64::EPSILON
+}
+
+/// [`systematic_chunked`] at the offset `v` ([`systematic_offset`]): the same `v` picks the
+/// same ancestors, so two calls can fill two outputs (states, and a value per ancestor).
+pub(crate) fn systematic_chunked_at<T>(
+    v: f64,
+    weights: &[f64],
+    total: f64,
+    chunk: usize,
+    out: &mut [T],
+    item: impl Fn(usize) -> T + Sync,
+) where
+    T: Copy + Send,
+{
     let n = out.len();
     let Some(last) = weights.iter().rposition(|&w| w > 0.0) else {
         out.fill(item(0));

@@ -253,7 +253,7 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
             let dual = ((proposal.dual_share(c, 0.0) * n as f64).round() as usize).min(n);
             return match dual {
                 0 => self.update_log_likelihood(&|s: &S| reading.log_likelihood(s)),
-                _ => self.mixture_update(reading, dual, bandwidth),
+                _ => self.mixture_update(reading, dual, bandwidth, false),
             };
         }
         // The motion update by the reading, weighed but not committed: its effective sample
@@ -266,7 +266,7 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
                 *l = reading.log_likelihood(&ps[c * chunk + k]);
             }
         });
-        let weighed = match self.weigh_logs_into_next(&mut logs) {
+        let weighed = match self.weigh_logs_into_next(&logs) {
             Ok(w) => Some(w),
             Err(Error::ZeroEvidence { .. }) => None,
             Err(e) => {
@@ -287,7 +287,8 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
             (0, None) => Err(Error::ZeroEvidence {
                 during: EvidenceSource::Measurement,
             }),
-            _ => self.mixture_update(reading, dual, bandwidth),
+            // The log-likelihoods stay in the scratch for the motion particles' ancestors.
+            _ => self.mixture_update(reading, dual, bandwidth, true),
         }
     }
 
@@ -337,8 +338,16 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
         (kde, mean)
     }
 
-    /// The mixture step with `dual` dual particles (at least one).
-    fn mixture_update<P>(&mut self, reading: &P, dual: usize, bandwidth: Option<f64>) -> Result<()>
+    /// The mixture step with `dual` dual particles (at least one). With `known`, the scratch
+    /// holds the reading's log-likelihood of every predicted particle, and the motion
+    /// particles take their ancestors' instead of evaluating the reading again.
+    fn mixture_update<P>(
+        &mut self,
+        reading: &P,
+        dual: usize,
+        bandwidth: Option<f64>,
+        known: bool,
+    ) -> Result<()>
     where
         P: DualProposal<S> + Sync + ?Sized,
     {
@@ -346,13 +355,17 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
         let motion = n - dual;
         let (kde, mean) = self.predicted_density(bandwidth);
         let chunk = self.config.chunk;
-        // The motion particles: ancestors by the weights, into the spare buffer's front.
-        {
-            let from = &self.particles;
-            let (w, total, rng) = (&self.w, self.w_total, &mut self.rng);
+        // The motion particles: ancestors by the weights, into the spare buffer's front (and,
+        // with `known`, their log-likelihoods into the spare weights' front).
+        if motion > 0 {
+            let v = crate::resample::systematic_offset(&mut self.rng);
+            let (from, w, total) = (&self.particles, &self.w, self.w_total);
             let out = &mut self.next[..motion];
-            if !out.is_empty() {
-                crate::resample::systematic_chunked(w, total, rng, chunk, out, |i| from[i]);
+            crate::resample::systematic_chunked_at(v, w, total, chunk, out, |i| from[i]);
+            if known {
+                let logs = &self.log_scratch;
+                let out = &mut self.next_w[..motion];
+                crate::resample::systematic_chunked_at(v, w, total, chunk, out, |i| logs[i]);
             }
         }
         // The dual particles, with their log weights, chunk by chunk from their own streams.
@@ -379,11 +392,15 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
         {
             let next = &self.next;
             let (head, tail) = logs.split_at_mut(motion);
-            for_chunks(head, chunk, |c, ls| {
-                for (k, l) in ls.iter_mut().enumerate() {
-                    *l = reading.log_likelihood(&next[c * chunk + k]);
-                }
-            });
+            if known {
+                head.copy_from_slice(&self.next_w[..motion]);
+            } else {
+                for_chunks(head, chunk, |c, ls| {
+                    for (k, l) in ls.iter_mut().enumerate() {
+                        *l = reading.log_likelihood(&next[c * chunk + k]);
+                    }
+                });
+            }
             for ((l, slot), d) in tail.iter_mut().zip(&drawn).zip(&mut self.next[motion..]) {
                 if let Some((x, lw)) = *slot {
                     (*l, *d) = (lw, x);
