@@ -174,6 +174,42 @@ fn the_manifold_marginal_converges_to_the_exact_one() {
 }
 
 #[test]
+fn under_false_alarms_the_manifold_marginal_converges_to_the_exact_one() {
+    // A reading of contact is possible off the walls (a false alarm), where the dual particles
+    // never land: the motion particles alone weigh the posterior there. Mixing the dual draws
+    // into the whole posterior instead would pile mass on the walls at every count (that
+    // error falls by less than 2 from 2,000 to 32,000 particles; here it falls by about 3, the
+    // Monte Carlo rate's 4 less the kernel's bias). Half the particles are dual at every
+    // reading of contact, starving or not.
+    let sensor = ContactSensor::new(0, 0.95, 0.02).unwrap();
+    let always = Proposal::Manifold {
+        dual_fraction: 0.5,
+        bandwidth: None,
+        min_ess: f64::INFINITY,
+    };
+    let (small, f1) = mean_tv(0..6, 1000, sensor, 2000, always);
+    let (large, f2) = mean_tv(0..6, 1000, sensor, 32_000, always);
+    assert_eq!((f1, f2), (0, 0));
+    assert!(large < small / 2.5, "{small} -> {large}");
+}
+
+#[test]
+fn under_false_alarms_the_manifold_proposal_is_no_worse_than_the_motion_one() {
+    // The held-out rooms under detection 0.95 and false alarms 0.02, at the counts where the
+    // motion proposal starves now and then (at 3,000 and more neither draws a dual particle).
+    let sensor = ContactSensor::new(0, 0.95, 0.02).unwrap();
+    for n in [300, 1000] {
+        let (motion, f1) = mean_tv(200..230, 7000, sensor, n, Proposal::Motion);
+        let (manifold, f2) = mean_tv(200..230, 7000, sensor, n, Proposal::manifold());
+        assert_eq!((f1, f2), (0, 0));
+        assert!(
+            manifold <= motion,
+            "{n} particles: {manifold} against {motion}"
+        );
+    }
+}
+
+#[test]
 fn on_hard_contact_rooms_the_manifold_proposal_keeps_within_five_percent() {
     // Thirty rooms the proposal's defaults were not chosen on, 3,000 particles: no run fails
     // and the mean total variation to the exact marginal is at most 0.05.

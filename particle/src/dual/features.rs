@@ -153,38 +153,6 @@ impl<'a, const D: usize> FeatureProposal<'a, D> {
                 .all(|i| (p[i] - piece.lo[i]) * piece.inward[i] > 0.0)
     }
 
-    /// `ln q(p | y)` at any point (module docs); `-inf` where no piece reaches or the reading
-    /// leaves nothing to draw from.
-    pub fn log_density(&self, p: &Point<D>) -> f64 {
-        if self.total <= 0.0 {
-            return f64::NEG_INFINITY;
-        }
-        let s2 = self.sigma * self.sigma;
-        let norm = (self.sigma * (2.0 * PI).sqrt()).ln();
-        let terms: Vec<f64> = self
-            .pieces
-            .iter()
-            .filter(|piece| {
-                (0..D).all(|i| {
-                    piece.pinned >> i & 1 == 1 || (piece.lo[i]..=piece.hi[i]).contains(&p[i])
-                }) && !self.in_solid(piece, p)
-            })
-            .map(|piece| {
-                let k = piece.pinned.count_ones() as i32;
-                let mut t = 0.0;
-                for i in (0..D).filter(|i| piece.pinned >> i & 1 == 1) {
-                    let d = p[i] - piece.lo[i];
-                    t -= d * d / (2.0 * s2) + norm;
-                }
-                if self.solids && k > 0 {
-                    t -= (1.0 - 0.5f64.powi(k)).ln();
-                }
-                t
-            })
-            .collect();
-        haptic_core::logspace::log_sum_exp(&terms) - self.total.ln()
-    }
-
     /// A draw from `piece`, `None` after [`TRIES`] rejections.
     fn draw(&self, piece: &Piece<D>, rng: &mut ChaCha8Rng) -> Option<Point<D>> {
         for _ in 0..TRIES {
@@ -212,6 +180,44 @@ impl<const D: usize> DualProposal<Point<D>> for FeatureProposal<'_, D> {
     /// The sensor's `ln(1 - JSD(y || y_hat(p)))`.
     fn log_likelihood(&self, state: &Point<D>) -> f64 {
         self.sensor.reading(self.y).log_likelihood(state)
+    }
+
+    /// `ln q(p | y)` at any point (module docs); `-inf` where no piece reaches or the reading
+    /// leaves nothing to draw from.
+    fn log_density(&self, p: &Point<D>) -> f64 {
+        if self.total <= 0.0 {
+            return f64::NEG_INFINITY;
+        }
+        let s2 = self.sigma * self.sigma;
+        let norm = (self.sigma * (2.0 * PI).sqrt()).ln();
+        let terms = || {
+            self.pieces
+                .iter()
+                .filter(|piece| {
+                    (0..D).all(|i| {
+                        piece.pinned >> i & 1 == 1 || (piece.lo[i]..=piece.hi[i]).contains(&p[i])
+                    }) && !self.in_solid(piece, p)
+                })
+                .map(|piece| {
+                    let k = piece.pinned.count_ones() as i32;
+                    let mut t = 0.0;
+                    for i in (0..D).filter(|i| piece.pinned >> i & 1 == 1) {
+                        let d = p[i] - piece.lo[i];
+                        t -= d * d / (2.0 * s2) + norm;
+                    }
+                    if self.solids && k > 0 {
+                        t -= (1.0 - 0.5f64.powi(k)).ln();
+                    }
+                    t
+                })
+        };
+        // The log-sum-exp of the pieces' terms, in two passes (no allocation).
+        let max = terms().fold(f64::NEG_INFINITY, f64::max);
+        if max == f64::NEG_INFINITY {
+            return f64::NEG_INFINITY;
+        }
+        let sum: f64 = terms().map(|t| (t - max).exp()).sum();
+        max + sum.ln() - self.total.ln()
     }
 
     /// The reading's share of contact: `m / (m + y_air)`, `m` the largest contact entry (for a

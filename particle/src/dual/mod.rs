@@ -27,19 +27,30 @@
 //!   ([`DualProposal::sample`]), with `u = p(z | x) p̂(x) / q(x | z)`, where `p̂` is a kernel
 //!   density estimate of the predicted density over the moved particles.
 //!
-//! Both subsets estimate the same posterior: for motion particles `E[u] = ∫ p(z|x) p(x) dx =
-//! p(z)`, and for dual particles `E[u] = ∫ p(z|x) p̂(x) dx`, which is `p(z)` up to the
-//! kernel's smoothing, so each subset, its weights normalised, is a self-normalised importance
-//! sampler of `p(x | z) ∝ p(z | x) p(x)`. The two are mixed by their effective sample sizes
-//! (the usual stand-in for weighing two consistent estimators by their inverse variances): a
-//! subset whose weights fall on a few particles gets a small share, so a badly matched dual
-//! proposal cannot drown a good motion sample nor the reverse. The evidence estimate added to
-//! [`Belief::log_evidence`](haptic_core::Belief::log_evidence) is the subsets' mean
-//! unnormalised weights mixed by the same shares (each mean is an unbiased estimate; the
-//! shares depend on the weights, so the mixture is consistent rather than unbiased). With
-//! `M = 0` (no contact reported, a dual fraction of 0, or a motion proposal that does not
-//! starve) the step is [`BayesFilter::update_log_likelihood`] by the reading's likelihood, bit
-//! for bit. The usual resampling threshold then applies.
+//! The dual draws land only on the manifold `C` where `q(x | z) > 0`
+//! ([`DualProposal::log_density`] finite), while the posterior may have mass off it (a
+//! reading of contact off the walls is a false alarm, possible under a noisy sensor). The
+//! posterior is split there: `p(x | z) ∝ p(z | x) p(x)` on `C` and off it.
+//!
+//! - **On `C`** both subsets estimate the same thing: for motion particles on `C`,
+//!   `E[u 1_C] = ∫_C p(z|x) p(x) dx = Z_C`, and for dual particles `E[u] = ∫_C p(z|x) p̂(x) dx`,
+//!   which is `Z_C` up to the kernel's smoothing; each, its weights normalised, is a
+//!   self-normalised importance sampler of the posterior on `C`. The two are mixed by their
+//!   effective sample sizes on `C` (the usual stand-in for weighing two consistent estimators
+//!   by their inverse variances): a subset whose weights fall on a few particles gets a small
+//!   share, so a badly matched dual proposal cannot drown a good motion sample nor the
+//!   reverse. `Z_C` is estimated by the subsets' mean unnormalised weights there, mixed by
+//!   the same shares.
+//! - **Off `C`** only the motion particles reach: they keep their weights `u` (over the
+//!   `N - M` motion particles), and estimate the mass `Z_off` there.
+//!
+//! The two parts get the masses `Z_C` and `Z_off`, and their sum is the evidence estimate
+//! added to [`Belief::log_evidence`](haptic_core::Belief::log_evidence) (each mean is an
+//! unbiased estimate; the shares depend on the weights, so the mixture is consistent rather
+//! than unbiased). Under hard wall contact every possible state is on `C` and the off part is
+//! empty. With `M = 0` (no contact reported, a dual fraction of 0, or a motion proposal that
+//! does not starve) the step is [`BayesFilter::update_log_likelihood`] by the reading's
+//! likelihood, bit for bit. The usual resampling threshold then applies.
 //!
 //! # The kernel density
 //! A product Gaussian on the tangent coordinates ([`ParticleState::tangent_to`]) about the
@@ -118,6 +129,12 @@ pub trait DualProposal<S> {
     /// are unbiased as for independent draws, and it spreads over the manifold as evenly as
     /// the strata allow.
     fn sample(&self, u: f64, rng: &mut rand_chacha::ChaCha8Rng) -> Option<(S, f64)>;
+    /// `ln q(state | z)` at any state, as [`DualProposal::sample`] returns it for its draws;
+    /// `-inf` where no draw lands. Where it is finite is the manifold the dual particles
+    /// cover: there the filter mixes them with its motion particles, and elsewhere it weighs
+    /// the posterior by the motion particles alone (a reading of contact off the manifold, a
+    /// false alarm, is still possible there).
+    fn log_density(&self, state: &S) -> f64;
 }
 
 /// How a filter proposes its particles at a measurement (see the [module docs](self)).
@@ -407,15 +424,24 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
                 }
             }
         }
-        let r = self.commit_mixture(&logs, motion);
+        // Which motion particles lie on the manifold the dual particles cover.
+        let mut on = vec![false; motion];
+        let next = &self.next;
+        for_chunks(&mut on, chunk, |c, out| {
+            for (k, o) in out.iter_mut().enumerate() {
+                *o = reading.log_density(&next[c * chunk + k]) > f64::NEG_INFINITY;
+            }
+        });
+        let r = self.commit_mixture(&logs, &on);
         self.log_scratch = logs;
         r
     }
 
     /// Makes the states in `next` the particles, with the unnormalised log weights `logs` (the
-    /// first `motion` of the motion particles, the rest of the dual ones), the two subsets
-    /// mixed by their effective sample sizes; or leaves the filter as it was.
-    fn commit_mixture(&mut self, logs: &[f64], motion: usize) -> Result<()> {
+    /// first `on.len()` of the motion particles, `on` telling which of them lie on the dual
+    /// proposal's manifold, the rest of the dual ones), the two subsets mixed on the manifold
+    /// by their effective sample sizes there; or leaves the filter as it was.
+    fn commit_mixture(&mut self, logs: &[f64], on: &[bool]) -> Result<()> {
         if let Some(index) = logs.iter().position(|l| l.is_nan() || *l == f64::INFINITY) {
             return Err(Error::InvalidLikelihood {
                 index,
@@ -428,28 +454,42 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
                 during: EvidenceSource::Measurement,
             });
         }
-        // Per subset: the sum and the sum of squares of the weights relative to `max`.
-        let mut totals = [(0.0, 0.0); 2];
+        let motion = on.len();
+        // The groups: 0 the motion particles on the manifold, 1 the dual ones, 2 the motion
+        // particles off it.
+        let group = |i: usize| match on.get(i) {
+            Some(true) => 0,
+            None => 1,
+            Some(false) => 2,
+        };
+        // Per group: the sum and the sum of squares of the weights relative to `max`.
+        let mut totals = [(0.0, 0.0); 3];
         for (i, (w, &l)) in self.next_w.iter_mut().zip(logs).enumerate() {
             *w = (l - max).exp();
-            let t = &mut totals[usize::from(i >= motion)];
+            let t = &mut totals[group(i)];
             (t.0, t.1) = (t.0 + *w, t.1 + *w * *w);
         }
-        let ess = totals.map(|(s, q)| if q > 0.0 { s * s / q } else { 0.0 });
+        let ess = [0, 1].map(|k| {
+            let (s, q) = totals[k];
+            if q > 0.0 { s * s / q } else { 0.0 }
+        });
         let counts = [motion, logs.len() - motion].map(|c| c.max(1) as f64);
-        let share = [0, 1].map(|k| ess[k] / (ess[0] + ess[1]));
-        // The evidence: the subsets' mean weights mixed by the same shares.
-        let z: f64 = (0..2).map(|k| share[k] * totals[k].0 / counts[k]).sum();
-        let scale = [0, 1].map(|k| {
-            if totals[k].0 > 0.0 {
-                share[k] * z / totals[k].0
-            } else {
-                0.0
-            }
+        let share = if ess[0] + ess[1] > 0.0 {
+            [0, 1].map(|k| ess[k] / (ess[0] + ess[1]))
+        } else {
+            [1.0, 0.0]
+        };
+        // The evidence on the manifold: the subsets' mean weights there mixed by the same
+        // shares; off it, the motion particles' mean weight.
+        let z_on: f64 = (0..2).map(|k| share[k] * totals[k].0 / counts[k]).sum();
+        let scale = [0, 1, 2].map(|k| match k {
+            2 => 1.0 / counts[0],
+            _ if totals[k].0 > 0.0 => share[k] * z_on / totals[k].0,
+            _ => 0.0,
         });
         let (mut sum, mut sq) = (0.0, 0.0);
         for (i, w) in self.next_w.iter_mut().enumerate() {
-            *w *= scale[usize::from(i >= motion)];
+            *w *= scale[group(i)];
             sum += *w;
             sq += *w * *w;
         }

@@ -267,15 +267,6 @@ impl<'a> BumperProposal<'a> {
         self.total
     }
 
-    /// `ln q(pose | z)` at any pose: `ln(n(pose) / sum_k |S_k|)`, `-inf` off the manifold or
-    /// when the reading leaves nothing to draw from.
-    pub fn log_density(&self, pose: &Isometry2) -> f64 {
-        let n = (0..self.components.len())
-            .filter(|&k| self.holds(k, pose))
-            .count();
-        self.log_density_of(n)
-    }
-
     /// `ln(n / sum_k |S_k|)`.
     fn log_density_of(&self, n: usize) -> f64 {
         if n == 0 || self.total <= 0.0 {
@@ -426,6 +417,15 @@ impl DualProposal<Isometry2> for BumperProposal<'_> {
     fn log_likelihood(&self, state: &Isometry2) -> f64 {
         self.world
             .pose_bumper_log_likelihood(self.radius, self.bumper, self.sides)(state)
+    }
+
+    /// `ln q(pose | z)` at any pose: `ln(n(pose) / sum_k |S_k|)`, `-inf` off the manifold or
+    /// when the reading leaves nothing to draw from.
+    fn log_density(&self, pose: &Isometry2) -> f64 {
+        let n = (0..self.components.len())
+            .filter(|&k| self.holds(k, pose))
+            .count();
+        self.log_density_of(n)
     }
 
     /// The probability that some side reading a touch truly touches, each side independently

@@ -3,7 +3,7 @@
 //! (`tests/manifold_rooms.rs`), on the rooms of `haptic_sim::rooms`.
 
 use haptic_core::{
-    Cell, ContactSensor, Grid2, GridFrame, GridMap, GridMarginal, Point2, WallReadings,
+    Cell, ContactSensor, Grid2, GridFrame, GridMap, GridMarginal, Point2, Vector2, WallReadings,
 };
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -12,34 +12,57 @@ use super::*;
 use crate::ParticleConfig;
 
 #[test]
-fn wall_draws_follow_the_likelihood() {
+fn wall_draws_follow_the_likelihood_on_the_manifold() {
     let frame = GridFrame::new(Grid2::new(6, 4).unwrap(), 0.5, Point2::new(-1.0, 2.0)).unwrap();
     let sensor = ContactSensor::new(0, 0.9, 0.1).unwrap();
+    // The left and top walls read a contact, the right one none.
     let walls = WallReadings::new([Some(true), Some(false), None, Some(true)]);
-    let map = GridMap::from_boxes(frame.grid(), &[(Cell([2, 1]), Cell([3, 2]))]).unwrap();
-    for q in [
-        WallContact::new(sensor, frame, &walls),
-        WallContact::on_map(sensor, frame, &map, &walls).unwrap(),
+    let boxes = [(Cell([2, 1]), Cell([3, 2]))];
+    let map = GridMap::from_boxes(frame.grid(), &boxes).unwrap();
+    let occupied = |x: i64, y: i64| (2..=3).contains(&x) && (1..=2).contains(&y);
+    for (q, obstacles) in [
+        (WallContact::new(sensor, frame, &walls), false),
+        (
+            WallContact::on_map(sensor, frame, &map, &walls).unwrap(),
+            true,
+        ),
     ] {
+        // The manifold: a free cell whose neighbour to the left or above is a wall (outside
+        // the grid) or, on the map, occupied.
+        let on = |c: Cell<2>| {
+            let (x, y) = (c.0[0] as i64, c.0[1] as i64);
+            let blocked = |x: i64, y: i64| x < 0 || y > 3 || (obstacles && occupied(x, y));
+            !(obstacles && occupied(x, y)) && (blocked(x - 1, y) || blocked(x, y + 1))
+        };
+        let l = |c: Cell<2>| q.log_likelihood(&frame.world_from_cell(c)).exp();
+        // q is proportional to the likelihood on the manifold, constant on the cell: its
+        // density is the likelihood over its integral there (cells of 0.25 m^2).
+        let z: f64 = frame.grid().cells().filter(|&c| on(c)).map(l).sum();
         let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for c in frame.grid().cells() {
+            let p = frame.world_from_cell(c) + Vector2::new(0.1, -0.2);
+            let want = if on(c) {
+                (l(c) / (0.25 * z)).ln()
+            } else {
+                f64::NEG_INFINITY
+            };
+            let got = q.log_density(&p);
+            assert!(
+                got == want || (got - want).abs() < 1e-9,
+                "{c:?}: {got} {want}"
+            );
+            // Off the manifold a false alarm is still possible.
+            assert!(
+                q.log_likelihood(&p) > f64::NEG_INFINITY
+                    || (obstacles && occupied(c.0[0] as i64, c.0[1] as i64))
+            );
+        }
+        for _ in 0..20 {
+            let (p, log_q) = q.sample(rng.random(), &mut rng).unwrap();
+            assert!((log_q - q.log_density(&p)).abs() < 1e-12);
+        }
         let n = 200_000;
         let mut counts = [0usize; 24];
-        for _ in 0..20 {
-            // q is proportional to the likelihood, constant on the cell: its density is the
-            // likelihood over its integral (cells of 0.25 m^2).
-            let (p, log_q) = q.sample(rng.random(), &mut rng).unwrap();
-            let z: f64 = frame
-                .grid()
-                .cells()
-                .map(|c| q.log_likelihood(&frame.world_from_cell(c)).exp() * 0.25)
-                .sum();
-            assert!((log_q - (q.log_likelihood(&p) - z.ln())).abs() < 1e-9);
-        }
-        let z: f64 = frame
-            .grid()
-            .cells()
-            .map(|c| q.log_likelihood(&frame.world_from_cell(c)).exp())
-            .sum();
         for _ in 0..n {
             let (p, _) = q.sample(rng.random(), &mut rng).unwrap();
             counts[frame
@@ -47,7 +70,7 @@ fn wall_draws_follow_the_likelihood() {
                 .index_inside(frame.cell_from_world(&p).unwrap())] += 1;
         }
         for c in frame.grid().cells() {
-            let want = q.log_likelihood(&frame.world_from_cell(c)).exp() / z;
+            let want = if on(c) { l(c) / z } else { 0.0 };
             let got = counts[frame.grid().index_inside(c)] as f64 / n as f64;
             assert!(
                 (got - want).abs() < 4.0 * (want / n as f64).sqrt() + 1e-4,
@@ -62,6 +85,7 @@ fn wall_draws_follow_the_likelihood() {
     let both = WallReadings::new([Some(true), Some(true), None, None]);
     let q = WallContact::new(ContactSensor::perfect(0), frame, &both);
     assert!(q.sample(0.5, &mut ChaCha8Rng::seed_from_u64(1)).is_none());
+    assert_eq!(q.log_density(&Point2::new(-0.75, 2.25)), f64::NEG_INFINITY);
 }
 
 #[test]

@@ -3,22 +3,29 @@
 
 use haptic_core::map::GridMap;
 use haptic_core::replay::{wall_log_likelihood, wall_log_likelihood_on};
-use haptic_core::{Cell, ContactSensor, GridFrame, Point, Result, WallFactors, WallReadings};
+use haptic_core::{
+    Cell, ContactSensor, Grid, GridFrame, Point, Result, Wall, WallFactors, WallReadings,
+};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 use super::DualProposal;
 
 /// The wall readings of one step by a [`ContactSensor`] on a [`GridFrame`] in 1 to 3
-/// dimensions, as a [`DualProposal`] over points: `q(x | z)` is proportional to `p(z | x)`,
-/// which is constant on each cell (a cell is drawn by its likelihood, then a point uniformly
-/// inside it).
+/// dimensions, as a [`DualProposal`] over points: `q(x | z)` is proportional to `p(z | x)` on
+/// the contact manifold, the cells that touch a wall (or, on a map, an obstacle) in a
+/// direction that reads a contact, and zero elsewhere. The likelihood is constant on each
+/// cell: a cell is drawn by its likelihood, then a point uniformly inside it. Off the manifold
+/// a reading of contact can only be a false alarm, and the filter weighs the states there by
+/// its motion particles alone.
 ///
 /// In the bare room ([`WallContact::new`]) the likelihood is a product of one factor per axis
-/// ([`ContactSensor::wall_log_factors`]), and so is `q`: one coordinate is drawn per axis, from
-/// a table of that axis's factors (building it costs the sum of the extents). On a known map
-/// ([`WallContact::on_map`]) the obstacles are walls too and `q` is a table over the cells
-/// (building it costs one likelihood per cell). The log-likelihood is
+/// ([`ContactSensor::wall_log_factors`]). With a sensor that never raises a false alarm every
+/// possible cell is on the manifold and `q` is that product: one coordinate is drawn per axis,
+/// from a table of that axis's factors (building it costs the sum of the extents). Otherwise
+/// `q` is a table over the cells of the walls read (building it costs their number). On a
+/// known map ([`WallContact::on_map`]) the obstacles are walls too and `q` is a table over the
+/// cells (building it costs one likelihood per cell). The log-likelihood is
 /// [`wall_log_likelihood`] or [`wall_log_likelihood_on`], value for value.
 ///
 /// The reading reports a contact when some wall reads `true`; its
@@ -41,6 +48,11 @@ use super::DualProposal;
 /// assert!(p.x < 1.0 && q.log_likelihood(&p) == 0.0);
 /// assert!((log_q - (0.25f64).ln()).abs() < 1e-12); // uniform on a 1 x 4 strip
 /// assert_eq!(q.log_likelihood(&Point2::new(2.5, 1.5)), f64::NEG_INFINITY);
+/// // A sensor with false alarms: a state off the left wall is possible, but not drawn.
+/// let noisy = WallContact::new(ContactSensor::new(0, 0.9, 0.05)?, frame, &walls);
+/// assert!(noisy.log_likelihood(&Point2::new(2.5, 1.5)) > f64::NEG_INFINITY);
+/// assert_eq!(noisy.log_density(&Point2::new(2.5, 1.5)), f64::NEG_INFINITY);
+/// assert!((noisy.log_density(&Point2::new(0.5, 1.5)) - (0.25f64).ln()).abs() < 1e-12);
 /// # Ok::<(), haptic_core::Error>(())
 /// ```
 pub struct WallContact<const D: usize> {
@@ -129,12 +141,50 @@ impl Categorical {
 
 #[derive(Clone, Debug)]
 enum Table<const D: usize> {
-    /// One table per axis (the bare room).
+    /// One table per axis (the bare room, no false alarms).
     Axes(Vec<Categorical>),
-    /// One table over the cells (a known map).
+    /// One table over every cell of the grid, in index order (a known map).
     Cells(Categorical),
-    /// Nothing to draw from: the reading is impossible everywhere.
+    /// One table over the listed cells (by index, increasing): the bare room's walls read.
+    Listed(Vec<usize>, Categorical),
+    /// Nothing to draw from: the reading is impossible on the manifold.
     Empty,
+}
+
+/// Whether an agent at `cell` touches, on `map`, a wall whose reading is a contact.
+fn on_manifold<const D: usize>(map: &GridMap<D>, walls: &WallReadings<D>, cell: Cell<D>) -> bool {
+    Wall::all(D).any(|w| walls.get(w) == Some(true) && map.touches(cell, w))
+}
+
+/// The bare room's cells on the walls that `walls` reads as a contact, by index (increasing),
+/// and the table of their log-likelihoods (the sums of the axis factors).
+fn wall_cells<const D: usize>(
+    grid: Grid<D>,
+    walls: &WallReadings<D>,
+    factors: &WallFactors<D>,
+) -> Option<(Vec<usize>, Categorical)> {
+    let mut cells = Vec::new();
+    for w in Wall::all(D).filter(|&w| walls.get(w) == Some(true)) {
+        // The face's cells: the wall's axis pinned, the others free.
+        let mut dims = grid.dims();
+        dims[w.axis] = 1;
+        let face = Grid::from_dims(dims).ok()?;
+        for i in 0..face.len() {
+            let mut c = face.cell_inside(i);
+            c.0[w.axis] = if w.max { grid.extent(w.axis) - 1 } else { 0 };
+            cells.push(grid.index_inside(c));
+        }
+    }
+    cells.sort_unstable();
+    cells.dedup();
+    let logs: Vec<f64> = cells
+        .iter()
+        .map(|&i| {
+            let c = grid.cell_inside(i);
+            (0..D).map(|k| factors.axis(k)[c.0[k]]).sum()
+        })
+        .collect();
+    Some((cells, Categorical::from_logs(&logs)?))
 }
 
 /// The contact probability of `walls` read by `sensor` (see [`WallContact`]).
@@ -154,13 +204,18 @@ impl<const D: usize> WallContact<D> {
         let grid = frame.grid();
         let mut factors = WallFactors::new(grid);
         sensor.wall_log_factors(grid, walls, &mut factors);
-        let axes: Option<Vec<Categorical>> = (0..D)
-            .map(|k| Categorical::from_logs(factors.axis(k)))
-            .collect();
+        let table = if sensor.p_false() == 0.0 {
+            let axes: Option<Vec<Categorical>> = (0..D)
+                .map(|k| Categorical::from_logs(factors.axis(k)))
+                .collect();
+            axes.map_or(Table::Empty, Table::Axes)
+        } else {
+            wall_cells(grid, walls, &factors).map_or(Table::Empty, |(c, t)| Table::Listed(c, t))
+        };
         WallContact {
             log_l: Box::new(wall_log_likelihood(sensor, frame, walls)),
             frame,
-            table: axes.map_or(Table::Empty, Table::Axes),
+            table,
             contact: contact_of(sensor, walls),
         }
     }
@@ -178,7 +233,14 @@ impl<const D: usize> WallContact<D> {
         grid.ensure_same(&map.grid())?;
         let log_l = wall_log_likelihood_on(sensor, frame, map, walls);
         let logs: Vec<f64> = (0..grid.len())
-            .map(|i| log_l(&frame.world_from_cell(grid.cell_inside(i))))
+            .map(|i| {
+                let c = grid.cell_inside(i);
+                if on_manifold(map, walls, c) {
+                    log_l(&frame.world_from_cell(c))
+                } else {
+                    f64::NEG_INFINITY
+                }
+            })
             .collect();
         Ok(WallContact {
             log_l: Box::new(log_l),
@@ -192,6 +254,25 @@ impl<const D: usize> WallContact<D> {
 impl<const D: usize> DualProposal<Point<D>> for WallContact<D> {
     fn log_likelihood(&self, state: &Point<D>) -> f64 {
         (self.log_l)(state)
+    }
+
+    /// The log-probability of the state's cell in the table, less the log of a cell's
+    /// volume; `-inf` outside the grid or off the manifold.
+    fn log_density(&self, state: &Point<D>) -> f64 {
+        let Some(c) = self.frame.cell_from_world(state) else {
+            return f64::NEG_INFINITY;
+        };
+        let grid = self.frame.grid();
+        let log_p = match &self.table {
+            Table::Empty => return f64::NEG_INFINITY,
+            Table::Axes(axes) => axes.iter().zip(c.0).map(|(a, i)| a.log_p[i]).sum(),
+            Table::Cells(t) => t.log_p[grid.index_inside(c)],
+            Table::Listed(cells, t) => match cells.binary_search(&grid.index_inside(c)) {
+                Ok(k) => t.log_p[k],
+                Err(_) => return f64::NEG_INFINITY,
+            },
+        };
+        log_p - D as f64 * self.frame.cell_size().ln()
     }
 
     fn contact_probability(&self) -> f64 {
@@ -221,6 +302,10 @@ impl<const D: usize> DualProposal<Point<D>> for WallContact<D> {
             Table::Cells(t) => {
                 let (i, l, _) = t.draw(u);
                 (grid.cell_inside(i), l)
+            }
+            Table::Listed(cells, t) => {
+                let (i, l, _) = t.draw(u);
+                (grid.cell_inside(cells[i]), l)
             }
         };
         let mut p = self.frame.world_from_cell(cell);
