@@ -177,7 +177,9 @@ fn gain_map(task: &TableTask) -> Result<InformationGainMap<3>, Box<dyn StdError>
     Ok(InformationGainMap::new(task.sensor(), cells, 0.01)?)
 }
 
-/// Demonstrations: every teacher searches `demos` times, from uniform starts.
+/// Demonstrations: every teacher searches `demos` times, search `j` from the starting area
+/// `j mod 4` of section 3.3 (in front of the table, over its left end, over its right end, on
+/// its top).
 fn demonstrate(
     s: &Setup,
     teachers: &[Teacher],
@@ -190,7 +192,8 @@ fn demonstrate(
         .par_iter()
         .map(|&(i, j)| -> Result<Demonstration, haptic::policy::Error> {
             let mut rng = ChaCha8Rng::seed_from_u64(seed_of(s.args.seed, &[2, i as u64, j as u64]));
-            let start = Start::uniform(&s.task, &mut rng);
+            // Search j from the starting area j mod 4 of section 3.3.
+            let start = Start::demonstration(&s.task, j % 4, &mut rng)?;
             let mut compressor = Compressor::new(s.compress)?;
             let mut teacher = teachers[i].clone();
             let episode = teacher.demonstrate(

@@ -35,8 +35,9 @@
 //! `y` away from the searcher (depth), `z` up. The searcher stands in front of the table
 //! (small `y`), facing `+y`. [`TableTask::standard`] is a 2.6 m x 1.8 m x 1.6 m room, a
 //! 1.5 m x 0.9 m table whose top is 0.75 m high (a solid box down to the floor), a 5 cm block
-//! on its top towards the back right, and a start region in the air in front of the table,
-//! reaching 30 cm over its front edge (figure 3.3, top right). The sensor's `beta` is 250 per
+//! on its top towards the back right, and a start region "on top of the table" (section 3.3,
+//! figure 3.3, top right): the 20 cm of air over the whole top, from the top itself, and a
+//! 15 cm strip of it before the front edge, where the searcher stands. The sensor's `beta` is 250 per
 //! metre: a feature 4 mm away is felt with probability `1/e`, 1 cm away with `exp(-6.25)`,
 //! about 0.002 (eq. 3.3).
 //!

@@ -16,11 +16,18 @@
 //! - [`Style::RiskProne`]: head for the believed goal from the start and leave the edges while
 //!   still uncertain; they fall back on an edge only when the block is not where they thought.
 //! - [`Style::Poor`]: as risk-averse, but with noisy headings, random wandering detours and
-//!   more corners before they trust their belief.
+//!   more corners before they trust their belief. The thesis's teachers all accomplish the
+//!   task, so [`Teacher::panel`] has none; the style remains for studies of poor teachers.
 //!
 //! "Certain" is a drop of the entropy below its value at the start by a per-teacher amount (5.5
-//! to 7 nats for risk-averse teachers: a factor of 250 to 1100 in the volume of the belief), so the teachers work with any belief compression whose entropy is in nats; a
-//! teacher that has felt one corner more than it needs trusts its belief anyway.
+//! to 7 nats for risk-averse teachers: a factor of 250 to 1100 in the volume of the belief),
+//! so the teachers work with any belief compression whose entropy is in nats; a teacher that
+//! has felt one corner more than it needs trusts its belief anyway. A corner counts whenever it
+//! is felt, in any phase. A teacher that is certain heads for the goal from wherever it is on
+//! the top, and one whose hand slides off an edge it was following (or seeking) comes back
+//! onto the top and takes up that edge again. When the block is not where the belief put it,
+//! the teacher localises again on the edges and trusts its belief only once certain again and
+//! after a corner (two corners after a second miss).
 //!
 //! ```
 //! use haptic_policy::compress::{Compress, CompressConfig, Compressor};
@@ -97,6 +104,8 @@ struct Memory {
     wander_left: usize,
     /// Times the block was not where the belief put it.
     misses: usize,
+    /// The edge followed when the hand slipped off the top, to take up again.
+    slipped: Option<usize>,
     /// The last heading chosen (unit).
     last: Vector3,
 }
@@ -200,14 +209,11 @@ impl Teacher {
         }
     }
 
-    /// A mixed panel of 15 teachers: 10 risk-averse, 3 risk-prone and 2 poor (section 3.6.1:
-    /// most human searches are risk-averse), each with its own habits.
+    /// A mixed panel of 15 teachers: 12 risk-averse and 3 risk-prone (section 3.6.1: most
+    /// human searches are risk-averse), each with its own habits. The thesis's teachers all
+    /// accomplish the task (section 3.2), so the panel has no [`Style::Poor`] teacher.
     pub fn panel(task: &TableTask, rng: &mut dyn Rng) -> Vec<Teacher> {
-        let styles = [
-            (Style::RiskAverse, 10),
-            (Style::RiskProne, 3),
-            (Style::Poor, 2),
-        ];
+        let styles = [(Style::RiskAverse, 12), (Style::RiskProne, 3)];
         styles
             .iter()
             .flat_map(|&(s, n)| std::iter::repeat_n(s, n))
@@ -305,8 +311,10 @@ impl Teacher {
     fn done_localising(&self, entropy: f64) -> bool {
         let u0 = self.memory.u0.unwrap_or(entropy);
         let certain = entropy < u0 - self.drop;
-        if self.memory.misses > 0 && self.memory.corners == 0 {
-            return false;
+        if self.memory.misses > 0 {
+            // The block was not where the belief put it: a corner again (two after a second
+            // miss) and certainty there, before trying once more.
+            return certain && self.memory.corners >= self.memory.misses.min(2);
         }
         match self.style {
             Style::RiskProne => certain || self.memory.corners >= 1,
@@ -350,6 +358,11 @@ impl Teacher {
         self.memory.steps += 1;
         self.memory.since_corner += 1;
         let contact = sensed[3] < 0.5;
+        if sensed[0] > 0.3 && self.memory.since_corner > 5 {
+            // A corner, felt in whatever phase: a landmark.
+            self.memory.corners += 1;
+            self.memory.since_corner = 0;
+        }
         if contact {
             self.memory.air = 0;
         } else {
@@ -415,6 +428,7 @@ impl Teacher {
             corner: sensed[0] > 0.3,
             down: Vector3::new(0.0, 0.0, -self.press),
             centre: Point3::from((self.table.min().coords + self.table.max().coords) * 0.5),
+            entropy: belief.entropy,
         };
         let (map, top, contact) = (f.map, f.top, f.contact);
         if contact
@@ -422,14 +436,18 @@ impl Teacher {
             && !self.over_table(&map, 0.0)
             && !matches!(self.memory.phase, Phase::Approach | Phase::Wander)
         {
-            // Believed on a side of the table, below its top: find the top again.
+            // Believed on a side of the table, below its top: find the top again (and the
+            // edge it was following, if any).
+            if self.memory.phase == Phase::FollowEdge {
+                self.memory.slipped = Some(self.memory.edge);
+            }
             self.enter(Phase::Approach);
             return None;
         }
         match self.memory.phase {
             Phase::Approach => self.approach(&f, rng),
             Phase::SeekEdge => self.seek_edge(&f),
-            Phase::FollowEdge => self.follow_edge(&f, belief.entropy),
+            Phase::FollowEdge => self.follow_edge(&f),
             Phase::ToGoal => self.head_for_goal(&f),
             Phase::Wander => self.wander(&f),
         }
@@ -449,6 +467,17 @@ impl Teacher {
                 // Against a side: up it, pressing towards the table.
                 let inward = unit(Vector3::new(centre.x - map.x, centre.y - map.y, 0.0));
                 return Some(inward * 0.5 + Vector3::z());
+            }
+            if self.done_localising(f.entropy) {
+                // Back on the top after slipping off it, and sure where: on to the goal.
+                self.enter(Phase::ToGoal);
+                return None;
+            }
+            if let Some(edge) = self.memory.slipped.take() {
+                // Back on the top after slipping off an edge: along it again.
+                self.memory.edge = edge;
+                self.enter(Phase::FollowEdge);
+                return None;
             }
             // The nearest edge, or now and then its neighbour.
             let nearest = self.nearest_edge(&map);
@@ -512,8 +541,15 @@ impl Teacher {
             down,
             ..
         } = *f;
-        if self.memory.air > 3 {
-            self.enter(Phase::Approach);
+        if self.memory.air > 0 && self.memory.steps > 1 {
+            // The hand slid off the top: over the edge it was seeking. Back onto it, and along.
+            self.memory.since_corner = 0;
+            self.enter(Phase::FollowEdge);
+            return None;
+        }
+        if self.done_localising(f.entropy) {
+            // Sure where it is: no more edges to find.
+            self.enter(Phase::ToGoal);
             return None;
         }
         if edge_felt || corner_felt {
@@ -535,7 +571,7 @@ impl Teacher {
     }
 
     /// Feeling along an edge, turning at its corners.
-    fn follow_edge(&mut self, f: &Felt, entropy: f64) -> Option<Vector3> {
+    fn follow_edge(&mut self, f: &Felt) -> Option<Vector3> {
         let Felt {
             map,
             top,
@@ -546,23 +582,24 @@ impl Teacher {
             ..
         } = *f;
         if self.memory.air > 6 {
+            self.memory.slipped = Some(self.memory.edge);
             self.enter(Phase::Approach);
             return None;
         }
         let edge = self.memory.edge;
-        let turn = (corner_felt && self.memory.since_corner > 5)
+        let turn = (corner_felt && self.memory.since_corner == 0)
             || self.past_end(edge, &map) > 0.03
             || self.memory.steps > 250;
         if turn {
-            // A corner felt, or the end of the edge passed (by the belief): a corner.
-            if corner_felt || self.past_end(edge, &map) > 0.03 {
+            // A corner felt (and counted), or the end of the edge passed (by the belief).
+            if !corner_felt && self.past_end(edge, &map) > 0.03 {
                 self.memory.corners += 1;
                 self.memory.since_corner = 0;
             }
             self.memory.edge = self.next_edge(edge);
             self.memory.steps = 0;
         }
-        if self.done_localising(entropy) {
+        if self.done_localising(f.entropy) {
             let (t, _) = self.edge_frame(self.memory.edge);
             let to_goal = self.goal - map;
             let ahead = to_goal.x * t.x + to_goal.y * t.y;
@@ -641,10 +678,12 @@ struct Felt {
     corner: bool,
     down: Vector3,
     centre: Point3,
+    /// The belief's entropy.
+    entropy: f64,
 }
 
-/// Records `per_teacher` searches by each teacher, each from a uniform start
-/// ([`Start::uniform`]), through the episode loop with the given belief compression. The
+/// Records `per_teacher` searches by each teacher, search `j` from the starting area `j mod 4`
+/// of section 3.3 ([`Start::demonstration`]), through the episode loop with the given belief compression. The
 /// thesis has 15 teachers with 10 searches each (150 searches, about 20,000 tuples,
 /// [`Demonstration::tuples`]); these teachers move up to 1.2 to 1.8 cm per step (their own
 /// largest step; 1 cm along an edge)
@@ -660,8 +699,8 @@ pub fn demonstrations(
 ) -> Result<Vec<Demonstration>> {
     let mut out = Vec::with_capacity(teachers.len() * per_teacher);
     for (i, teacher) in teachers.iter().enumerate() {
-        for _ in 0..per_teacher {
-            let start = Start::uniform(task, rng);
+        for j in 0..per_teacher {
+            let start = Start::demonstration(task, j % 4, rng)?;
             let mut t = teacher.clone();
             let episode = t.demonstrate(task, &start, features, config, rng)?;
             out.push(Demonstration {
@@ -736,12 +775,12 @@ mod tests {
             .unwrap();
             rates.push(demos.iter().filter(|d| d.episode.reached).count());
         }
-        // Measured 6 and 4 of 8 with these seeds (and 7 to 10 of 16 over other seeds): the
-        // teachers' localisation on the edges depends on a few surviving particles, as the
-        // sensor's range is millimetres, and a belief that has lost the truth sends them the
-        // wrong way.
-        assert!(rates[0] >= 4, "risk-prone: {} of 8", rates[0]);
-        assert!(rates[1] >= 2, "risk-averse: {} of 8", rates[1]);
+        // Measured 7 and 8 of 8 with these seeds, each from the first starting area (in
+        // front of the table). A search still fails when the belief loses the truth (the
+        // sensor's range is millimetres, and few particles survive a touch), which sends the
+        // teacher the wrong way.
+        assert!(rates[0] >= 6, "risk-prone: {} of 8", rates[0]);
+        assert!(rates[1] >= 7, "risk-averse: {} of 8", rates[1]);
     }
 
     #[test]
@@ -772,7 +811,7 @@ mod tests {
                 count(Style::RiskProne),
                 count(Style::Poor)
             ),
-            (10, 3, 2)
+            (12, 3, 0)
         );
         // Habits differ between teachers of one style.
         assert_ne!(panel[0], panel[1]);
@@ -787,7 +826,7 @@ mod tests {
         let demos = demonstrations(&task, &two, 2, &mut f, &small, &mut rng).unwrap();
         assert_eq!(demos.len(), 4);
         assert_eq!(demos[3].teacher, 1);
-        assert_eq!(demos[3].style, Style::Poor);
+        assert_eq!(demos[3].style, Style::RiskProne);
         for d in &demos {
             let tuples: Vec<_> = d.tuples().collect();
             assert!(!tuples.is_empty() && tuples.len() <= d.episode.steps);

@@ -48,20 +48,35 @@
 //! - [`SocketStyle::Direct`]: straight at the believed socket, following the belief's most
 //!   likely position as it moves.
 //! - [`SocketStyle::Poor`]: any of these routes, searched poorly: noisy headings; fast, sloppy
-//!   moves that slip off the wall's edges; detours that leave the wall (a chance of 1.5 to 3%
-//!   per step on it) and random wandering on it (2 to 4%); slow to trust the belief (a
-//!   certainty it seldom reaches, so that it feels a corner for 25 to 40 steps; half the time
-//!   or more the other top corner too; and after losing the wall, 30 to 60% of the time, a top
-//!   corner again).
+//!   moves that slip off the wall's edges; detours off the wall (a chance of 0.6 to 1.2% per
+//!   step on it: out for 3 to 8 steps in a random direction and about as far back) and random
+//!   wandering on it (1 to 2%, for 3 to 10 steps or until it feels an edge ahead); slow to
+//!   trust the belief (a certainty it seldom reaches, so that it feels a corner for 12 to 20
+//!   steps; 60 to 90% of the time the other top corner too; and after slipping off the wall,
+//!   30 to 60% of the time, once a search, a top corner again).
 //!
-//! When the socket is not where the belief puts it (the belief has the plug within 2.5 cm of
-//! the socket's centre and it touches nothing), a teacher searches around it: along the
-//! believed height, 25 to 35 cm one way and twice that back, when it knows its height but not
-//! its side; otherwise a growing square spiral (rings 4 to 7 cm apart, out to 10 to 16 cm for
-//! a direct teacher, 6 to 10 cm for the others) around the believed socket. When that fails
-//! too it localises at a top corner (the other one if it has felt one) and heads for the
-//! socket again. A teacher that loses the wall (over an edge, or pulling back by mistake)
-//! backs off it, approaches it again and moves carefully (60% of its speed) for a while.
+//! On the way to the socket a teacher follows the belief's most likely position as it moves,
+//! but, unless the belief is certain, not a jump of it by more than 6 cm from where its own
+//! moves have taken it (an uncertain belief's most likely cell flits between places) until
+//! the jump has held for four steps. It takes the socket as missed when the belief has the
+//! plug within 2.5 cm of the socket's centre and it touches nothing, when the belief's most
+//! likely position jumps away while the teacher takes itself to be within 7 cm of the socket,
+//! or when it has moved 1.3 times the distance to the socket it believed when it set off
+//! (plus 2.5 cm). It then searches around where it is: along the believed height, 25 to 35 cm
+//! one way and twice that back, when it knows its height but not its side; otherwise a growing
+//! square spiral (rings 5 to 7 cm apart, out to 9 to 12 cm for a direct teacher, 8 to 11 cm
+//! for the others) that turns early at an edge it feels ahead (the socket is not past it).
+//! When that fails too it localises at a top corner (the other one if it has felt one) and
+//! heads for the socket again.
+//!
+//! A teacher that loses the wall (over an edge, or pulling back by mistake) backs off it and
+//! approaches it again, coming back onto the wall away from the edges it felt last (or back
+//! the way it came), and moves carefully (60% of its speed) for a while. One that pushes
+//! forward 5 cm further than its belief moves forward without feeling anything (past an edge,
+//! against the frame behind the wall; 15 cm before it has touched the wall, whose distance the
+//! belief knows only to the start region's depth) backs off and comes again towards the
+//! middle of the wall as the belief has it. A phase that is interrupted (by losing the wall, a
+//! detour or wandering) is taken up where it was left.
 //!
 //! The teachers move 1.5 to 2 cm per step in the air and 1.2 to 1.8 cm on the wall, pressing
 //! on it. A careful (not poor) teacher never moves more than 95% of the edge band along `y` or
@@ -81,7 +96,7 @@
 //! it again as the plug moves on). The teachers ask at a corner: a careful one is usually
 //! certain at once or after a few small moves; one that stays uncertain trusts its belief
 //! anyway after feeling the corner for a while (8 to 20 steps; poor teachers, whose threshold
-//! is seldom reached, 25 to 40).
+//! is seldom reached, 12 to 20).
 //!
 //! ## Measured
 //! The panel of [`SocketTeacher::panel`] (seed 1 of `ChaCha8Rng`), teacher `i` searching from
@@ -90,22 +105,25 @@
 //!
 //! | teacher | style | found | mean path (m, all 15) | mean steps |
 //! |---|---|---|---|---|
-//! | 0 | TopEdge | 15/15 | 1.55 | 117 |
-//! | 1 | TopEdge | 15/15 | 1.60 | 109 |
-//! | 2 | TopEdge | 15/15 | 1.27 | 88 |
-//! | 3 | Corner | 15/15 | 1.51 | 90 |
-//! | 4 | Corner | 15/15 | 1.44 | 85 |
-//! | 5 | Corner | 15/15 | 1.52 | 102 |
-//! | 6 | Direct | 13/15 | 2.02 | 130 |
-//! | 7 | Direct | 12/15 | 1.56 | 124 |
-//! | 8 | Poor | 8/15 | 3.10 | 227 |
-//! | 9 | Poor | 8/15 | 3.37 | 230 |
+//! | 0 | TopEdge | 15/15 | 1.62 | 121 |
+//! | 1 | TopEdge | 15/15 | 1.56 | 104 |
+//! | 2 | TopEdge | 15/15 | 1.36 | 91 |
+//! | 3 | Corner | 15/15 | 1.53 | 92 |
+//! | 4 | Corner | 15/15 | 1.49 | 87 |
+//! | 5 | Corner | 15/15 | 1.46 | 100 |
+//! | 6 | Direct | 15/15 | 1.54 | 96 |
+//! | 7 | Direct | 15/15 | 1.88 | 145 |
+//! | 8 | Poor | 14/15 | 2.16 | 148 |
+//! | 9 | Poor | 12/15 | 2.57 | 166 |
 //!
-//! The panel finds the socket in 131 of the 150 searches (87%): the careful teachers in 12 to
-//! 15 of 15 with mean paths of 1.3 to 2 m, the poor ones in 8 each with the two longest paths,
-//! above 3 m. The 150 searches take 19,541 control steps, 23 s in a release build on one core;
-//! the filter's step (about 1 ms) is nearly all of it. The ignored test
-//! `socket_teacher_panel_numbers` prints these numbers.
+//! The panel finds the socket in 146 of the 150 searches (97%): the eight careful teachers in
+//! all of theirs with mean paths of 1.4 to 1.9 m, the poor ones in 14 and 12 of 15 with the
+//! two longest paths, 2.2 and 2.6 m, and the most steps. The panels of seeds 2 to 20 find it
+//! in 143 to 149 of 150, their poor teachers in 11 to 15 of 15, always with the two longest
+//! mean paths. The 150 searches take 17,243 control steps, 4 s in a release build on one core;
+//! the belief's update (about a quarter of a millisecond a step) is nearly all of it. The
+//! ignored test `socket_teacher_panel_numbers` prints these numbers (`SEEDS=1,2,3` for
+//! several panels).
 
 use super::{SocketConfig, SocketEpisode, SocketStart, SocketTask, Touch, run_search};
 use crate::{Error, Result};
@@ -129,8 +147,9 @@ pub enum SocketStyle {
     /// square spiral around the believed socket, then a top corner to localise.
     Direct,
     /// Any of the routes above, searched poorly: noisy headings and fast, sloppy moves that
-    /// slip off the wall's edges, detours that leave the wall, random wandering on it, and slow
-    /// to trust the belief (a stricter certainty, and now and then the other top corner too).
+    /// slip off the wall's edges, detours that leave the wall and come back, random wandering
+    /// on it, and slow to trust the belief (a stricter certainty, and mostly the other top
+    /// corner too).
     Poor,
 }
 
@@ -241,8 +260,8 @@ struct Layout {
 struct Memory {
     plan: Plan,
     phase: Phase,
-    /// The phase to go on with after a recovery, a detour or a wander.
-    resume: Option<Phase>,
+    /// The phase to go on with after a recovery, a detour or a wander, and how far it got.
+    resume: Option<Progress>,
     /// Steps in the current phase.
     steps: usize,
     /// Steps in the search.
@@ -276,6 +295,26 @@ struct Memory {
     careful: usize,
     /// The last command (metres).
     last: Vector3,
+    /// The last reading on the wall.
+    felt: Touch,
+    /// The way back onto the wall after leaving it (zero when on it).
+    inward: Vector2,
+    /// Forward travel through the air in the current approach (metres, as commanded).
+    reach: f64,
+    /// The belief's most likely `x` when the approach began.
+    x0: Option<f64>,
+    /// The travel allowed to the believed socket before taking it as missed (metres).
+    budget: Option<f64>,
+    /// Where the teacher takes itself to be on the way to the socket (the wall's plane).
+    track: Option<Vector2>,
+    /// Steps in a row the belief has disagreed with `track`.
+    doubt: usize,
+    /// A top corner was sought again after losing the wall (poor teachers, once a search).
+    distrusted: bool,
+    /// The wall has been touched in this search.
+    touched: bool,
+    /// The wall was lost unexpectedly (a slip), not left on purpose (a detour).
+    slipped: bool,
 }
 
 impl Memory {
@@ -284,6 +323,54 @@ impl Memory {
         self.steps = 0;
         self.odo = 0.0;
         self.leg = 0;
+        self.reach = 0.0;
+        self.x0 = None;
+        self.budget = None;
+        self.track = None;
+        self.doubt = 0;
+    }
+
+    /// How far the current phase has got.
+    fn pause(&self) -> Progress {
+        Progress {
+            phase: self.phase,
+            steps: self.steps,
+            odo: self.odo,
+            leg: self.leg,
+            budget: self.budget,
+        }
+    }
+
+    /// Takes up a phase where it was left.
+    fn take_up(&mut self, p: Progress) {
+        self.enter(p.phase);
+        self.steps = p.steps;
+        self.odo = p.odo;
+        self.leg = p.leg;
+        self.budget = p.budget;
+    }
+}
+
+/// How far a phase got before it was interrupted, to take it up again where it was left.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Progress {
+    phase: Phase,
+    steps: usize,
+    odo: f64,
+    leg: usize,
+    budget: Option<f64>,
+}
+
+impl Progress {
+    /// A phase from its start.
+    fn fresh(phase: Phase) -> Self {
+        Progress {
+            phase,
+            steps: 0,
+            odo: 0.0,
+            leg: 0,
+            budget: None,
+        }
     }
 }
 
@@ -328,6 +415,25 @@ fn unit2(v: Vector2) -> Vector2 {
 /// in the wall's plane) to the socket's centre without touching the socket.
 const ARRIVE: f64 = 0.025;
 
+/// On the way to the socket, the belief is not trusted when its most likely position jumps
+/// by more than this (metres) from where the teacher's own moves have taken it ...
+const JUMP: f64 = 0.06;
+
+/// ... unless it does so this many steps in a row.
+const INSIST: usize = 4;
+
+/// A teacher that believes itself this close (metres) to the socket when the belief's most
+/// likely position jumps away searches there.
+const NEAR: f64 = 0.07;
+
+/// The way to the believed socket is given up (the socket taken as missed) after moving this
+/// many times the distance believed at the outset (plus `ARRIVE`).
+const OVERSHOOT: f64 = 1.3;
+
+/// An approach is taken as past the wall's edge when the teacher has pushed forward this much
+/// (metres) more than the belief has moved forward, without feeling anything.
+const STALL: f64 = 0.05;
+
 /// Steps of pulling back off the wall in a recovery.
 const BACK_STEPS: usize = 3;
 
@@ -362,7 +468,7 @@ impl SocketTeacher {
                 uniform(rng, 4.5, 5.5)
             },
             patience: if poor {
-                25 + (rng.random::<f64>() * 15.0) as usize
+                12 + (rng.random::<f64>() * 8.0) as usize
             } else {
                 8 + (rng.random::<f64>() * 12.0) as usize
             },
@@ -370,16 +476,20 @@ impl SocketTeacher {
             keep_side: uniform(rng, 0.6, 0.9),
             corner_bias: uniform(rng, 0.3, 0.7),
             lean: uniform(rng, 0.7, 1.5),
-            spiral_step: uniform(rng, 0.04, 0.07),
+            spiral_step: uniform(rng, 0.05, 0.07),
             spiral_reach: if style == SocketStyle::Direct {
-                uniform(rng, 0.1, 0.16)
+                uniform(rng, 0.09, 0.12)
             } else {
-                uniform(rng, 0.06, 0.1)
+                uniform(rng, 0.08, 0.11)
             },
             sweep: uniform(rng, 0.25, 0.35),
-            detour: if poor { uniform(rng, 0.015, 0.03) } else { 0.0 },
-            wander: if poor { uniform(rng, 0.02, 0.04) } else { 0.0 },
-            second_corner: if poor { uniform(rng, 0.5, 0.8) } else { 0.0 },
+            detour: if poor {
+                uniform(rng, 0.006, 0.012)
+            } else {
+                0.0
+            },
+            wander: if poor { uniform(rng, 0.01, 0.02) } else { 0.0 },
+            second_corner: if poor { uniform(rng, 0.6, 0.9) } else { 0.0 },
             distrust: if poor { uniform(rng, 0.3, 0.6) } else { 0.0 },
         };
         SocketTeacher {
@@ -513,47 +623,17 @@ impl SocketTeacher {
                 reason: "no task yet: call begin (or demonstrate) first".into(),
             });
         };
-        let h = self.today;
         let m = &mut self.memory;
         m.u0.get_or_insert(belief.entropy);
         m.steps += 1;
         m.total += 1;
         m.careful = m.careful.saturating_sub(1);
         if touch.contact {
+            m.touched = true;
             m.top_known |= touch.up;
             m.side_known |= touch.left || touch.right;
         }
-        if m.phase.on_wall() && !touch.contact {
-            // Slipped off the wall (over an edge, or pulled back): back off, then come again.
-            let lateral = unit2(m.last.yz());
-            let inward = if lateral == Vector2::zeros() {
-                unit2(-belief.map.coords.yz())
-            } else {
-                -lateral
-            };
-            m.heading = Vector3::new(-1.0, 0.5 * inward.x, 0.5 * inward.y);
-            m.resume = Some(match m.phase {
-                Phase::Wander => m.resume.unwrap_or(Phase::ToSocket),
-                p => p,
-            });
-            m.enter(Phase::Recover);
-        } else if h.detour > 0.0 || h.wander > 0.0 {
-            let settled = m.phase.on_wall() && m.phase != Phase::Wander;
-            let u = rng.random::<f64>();
-            if settled && u < h.detour + h.wander {
-                let a = uniform(rng, 0.0, std::f64::consts::TAU);
-                m.resume = Some(m.phase);
-                if u < h.detour {
-                    m.heading = Vector3::new(-0.1, a.cos(), a.sin());
-                    m.length = 6 + (rng.random::<f64>() * 10.0) as usize;
-                    m.enter(Phase::Detour);
-                } else {
-                    m.heading = Vector3::new(0.0, a.cos(), a.sin());
-                    m.length = 4 + (rng.random::<f64>() * 10.0) as usize;
-                    m.enter(Phase::Wander);
-                }
-            }
-        }
+        self.notice(&layout, belief, touch, rng);
         // A phase may hand over to another within the step; a few hand-overs at most.
         let mut chosen = None;
         for _ in 0..6 {
@@ -565,11 +645,73 @@ impl SocketTeacher {
         let chosen = chosen.unwrap_or(Move::Wall(Vector2::new(0.0, 1.0), 1.0));
         let v = self.command(chosen, rng);
         let m = &mut self.memory;
-        if let Move::Wall(..) = chosen {
-            m.odo += v.yz().norm();
+        match chosen {
+            Move::Wall(..) => m.odo += v.yz().norm(),
+            Move::Air(..) => m.reach += v.x.max(0.0),
         }
         m.last = v;
         Ok(v)
+    }
+
+    /// What interrupts the current phase: losing the wall (back off and come again, onto
+    /// the wall away from the edges last felt) and, for a poor teacher, a detour off the
+    /// wall or wandering on it.
+    fn notice(
+        &mut self,
+        lay: &Layout,
+        belief: &BeliefFeatures<3>,
+        touch: &Touch,
+        rng: &mut dyn Rng,
+    ) {
+        let h = self.today;
+        let m = &mut self.memory;
+        if !m.phase.on_wall() {
+            return;
+        }
+        if !touch.contact {
+            // Slipped off the wall (over an edge, or pulled back): back off, then come
+            // again, away from the edges felt last, or back the way it came.
+            let f = m.felt;
+            let away = Vector2::new(
+                f64::from(u8::from(f.left)) - f64::from(u8::from(f.right)),
+                f64::from(u8::from(f.down)) - f64::from(u8::from(f.up)),
+            );
+            let lateral = unit2(m.last.yz());
+            let inward = if away != Vector2::zeros() {
+                unit2(away)
+            } else if lateral != Vector2::zeros() {
+                -lateral
+            } else {
+                towards_middle(lay, belief)
+            };
+            m.inward = inward;
+            m.slipped = true;
+            m.heading = Vector3::new(-1.0, 0.5 * inward.x, 0.5 * inward.y);
+            m.resume = Some(match m.phase {
+                Phase::Wander => m.resume.unwrap_or(Progress::fresh(Phase::ToSocket)),
+                _ => m.pause(),
+            });
+            m.enter(Phase::Recover);
+            return;
+        }
+        m.felt = *touch;
+        if m.phase == Phase::Wander || h.detour + h.wander <= 0.0 {
+            return;
+        }
+        let u = rng.random::<f64>();
+        if u < h.detour + h.wander {
+            let a = uniform(rng, 0.0, std::f64::consts::TAU);
+            m.resume = Some(m.pause());
+            m.heading = Vector3::new(0.0, a.cos(), a.sin());
+            if u < h.detour {
+                // Out and back again: a bounded detour.
+                m.length = 3 + (rng.random::<f64>() * 6.0) as usize;
+                m.enter(Phase::Detour);
+            } else {
+                m.length = 3 + (rng.random::<f64>() * 8.0) as usize;
+                m.enter(Phase::Wander);
+            }
+        }
     }
 
     /// The displacement of a move: noisy heading, the teacher's speed.
@@ -655,10 +797,10 @@ impl SocketTeacher {
             Phase::FeelCorner => self.feel_corner(belief, touch, rng),
             Phase::ToSocket => self.towards_socket(belief),
             Phase::Sweep => self.sweep(belief, touch),
-            Phase::Spiral => self.spiral(),
+            Phase::Spiral => self.spiral(touch),
             Phase::Recover => self.recover(),
             Phase::Detour => self.detour(),
-            Phase::Wander => self.wander(),
+            Phase::Wander => self.wander(touch),
         }
     }
 
@@ -683,21 +825,39 @@ impl SocketTeacher {
         let map = belief.map;
         let h = self.today;
         if touch.contact {
-            let mut next = self.memory.resume.take().unwrap_or(self.on_contact());
+            let first = Progress::fresh(self.on_contact());
             let m = &mut self.memory;
-            if m.steps > 1 && m.total > m.steps && rng.random::<f64>() < h.distrust {
-                // Back on the wall after losing it: not trusting the belief any more,
-                // localise again at a top corner.
+            let mut next = m.resume.take().unwrap_or(first);
+            m.inward = Vector2::zeros();
+            let slipped = std::mem::take(&mut m.slipped);
+            if slipped && m.corners > 0 && !m.distrusted && rng.random::<f64>() < h.distrust {
+                // Back on the wall after slipping off it: not trusting the belief any more,
+                // localise again at a top corner (once a search).
+                m.distrusted = true;
                 m.corners = 0;
-                next = Phase::ToCorner;
+                next = Progress::fresh(Phase::ToCorner);
             }
-            if next == Phase::ToCorner && m.corners == 0 && map.y.abs() > 0.05 {
+            if next.phase == Phase::ToCorner && m.corners == 0 && map.y.abs() > 0.05 {
                 // The nearer top corner by the belief, when it tells.
                 m.side = map.y.signum();
             }
-            m.enter(next);
+            m.take_up(next);
             return None;
         }
+        let mem = &mut self.memory;
+        let x0 = *mem.x0.get_or_insert(map.x);
+        // Before the wall has been touched the belief's `x` spans the start region's depth.
+        let slack = if mem.touched { STALL } else { STALL + 0.1 };
+        if mem.reach - (map.x - x0) > slack {
+            // Pushing forward without moving and without feeling the wall: past one of its
+            // edges, against the frame behind it. Back off and come again, further in.
+            let inward = towards_middle(lay, belief);
+            mem.inward = inward;
+            mem.heading = Vector3::new(-1.0, 0.4 * inward.x, 0.4 * inward.y);
+            mem.enter(Phase::Recover);
+            return None;
+        }
+        let drift = 0.4 * mem.inward;
         // Where the belief is beside or above the wall, first get in front of it.
         let m = 0.03;
         let target = Vector2::new(
@@ -710,7 +870,7 @@ impl SocketTeacher {
             let a = unit2(aside);
             return Some(Move::Air(Vector3::new(back, a.x, a.y)));
         }
-        Some(Move::Air(Vector3::x()))
+        Some(Move::Air(Vector3::new(1.0, drift.x, drift.y)))
     }
 
     /// Climb: up the wall until the top edge (or a side edge) is felt.
@@ -808,17 +968,41 @@ impl SocketTeacher {
     }
 
     /// To socket: along the wall to the believed socket, trusting only what has been felt;
-    /// on arrival without finding it, a sweep or a spiral.
+    /// on arrival without finding it (or after moving well past it), a sweep or a spiral.
     fn towards_socket(&mut self, belief: &BeliefFeatures<3>) -> Option<Move> {
-        let map = belief.map;
+        let map = belief.map.coords.yz();
+        let certain = self.certain(belief.entropy);
         let m = &mut self.memory;
+        // Where it takes itself to be: the belief's most likely position, unless that jumps
+        // away from where its own moves have taken it (an uncertain belief's most likely
+        // cell flits between places); a belief that insists is believed.
+        let here = match m.track {
+            Some(t) if !certain && m.doubt < INSIST => {
+                let moved = t + m.last.yz();
+                if (map - moved).norm() > JUMP {
+                    m.doubt += 1;
+                    moved
+                } else {
+                    m.doubt = 0;
+                    map
+                }
+            }
+            _ => {
+                m.doubt = 0;
+                map
+            }
+        };
+        m.track = Some(here);
         // Knowing the height from the top edge but not the side, only the height is
         // trusted.
         let known_y = m.side_known || m.corners > 0;
         let known_z = m.top_known || m.corners > 0;
-        let dy = if known_y || !known_z { -map.y } else { 0.0 };
-        let d = Vector2::new(dy, -map.z);
-        if d.norm() < ARRIVE || m.steps > 150 {
+        let dy = if known_y || !known_z { -here.x } else { 0.0 };
+        let d = Vector2::new(dy, -here.y);
+        let budget = *m.budget.get_or_insert(OVERSHOOT * d.norm() + ARRIVE);
+        // Nearly there when the belief loses its place: search here.
+        let lost_near = m.doubt == 1 && d.norm() < NEAR;
+        if d.norm() < ARRIVE || lost_near || m.odo > budget {
             let next = if m.top_known && !known_y {
                 Phase::Sweep
             } else {
@@ -858,28 +1042,31 @@ impl SocketTeacher {
         Some(Move::Wall(Vector2::new(m.sweep_dir, dz), 1.0))
     }
 
-    /// Spiral: a square spiral on the wall; once wider than its reach, localise again.
-    fn spiral(&mut self) -> Option<Move> {
+    /// Spiral: a square spiral on the wall, turning early at an edge (the socket is not
+    /// past it); once wider than its reach, localise again.
+    fn spiral(&mut self, touch: &Touch) -> Option<Move> {
         let h = self.today;
         let m = &mut self.memory;
         let reach = h.spiral_reach * (1.0 + m.misses.saturating_sub(3) as f64);
-        let mut len = h.spiral_step * (m.leg / 2 + 1) as f64;
-        if m.odo >= len {
-            m.leg += 1;
-            m.odo = 0.0;
-            len = h.spiral_step * (m.leg / 2 + 1) as f64;
-        }
-        if len > 2.0 * reach {
-            self.relocalise();
-            return None;
-        }
-        let d = match m.leg % 4 {
+        let dir = |leg: usize| match leg % 4 {
             0 => Vector2::new(1.0, 0.0),
             1 => Vector2::new(0.0, m.hand),
             2 => Vector2::new(-1.0, 0.0),
             _ => Vector2::new(0.0, -m.hand),
         };
-        Some(Move::Wall(d, 1.0))
+        let mut turns = 0;
+        while turns < 4
+            && (m.odo >= h.spiral_step * (m.leg / 2 + 1) as f64 || edge_ahead(touch, dir(m.leg)))
+        {
+            m.leg += 1;
+            m.odo = 0.0;
+            turns += 1;
+        }
+        if h.spiral_step * (m.leg / 2 + 1) as f64 > 2.0 * reach {
+            self.relocalise();
+            return None;
+        }
+        Some(Move::Wall(dir(m.leg), 1.0))
     }
 
     /// Recover: back off the wall for a few steps, then approach it again, carefully.
@@ -893,28 +1080,56 @@ impl SocketTeacher {
         None
     }
 
-    /// Detour: off the wall, along the committed heading, then approach again.
+    /// Detour: off the wall, out along the committed heading and back about as far, then
+    /// approach again.
     fn detour(&mut self) -> Option<Move> {
         let m = &mut self.memory;
+        let out = m.heading.yz();
         if m.steps <= 2 {
             return Some(Move::Air(-Vector3::x()));
         }
-        if m.steps > m.length {
-            m.enter(Phase::Approach);
-            return None;
+        if m.steps <= 2 + m.length {
+            return Some(Move::Air(Vector3::new(-0.1, out.x, out.y)));
         }
-        Some(Move::Air(m.heading))
+        if m.steps <= 2 + 2 * m.length {
+            return Some(Move::Air(Vector3::new(0.1, -out.x, -out.y)));
+        }
+        m.inward = -out;
+        m.enter(Phase::Approach);
+        None
     }
 
-    /// Wander: on the wall along the committed heading, then back to the phase it left.
-    fn wander(&mut self) -> Option<Move> {
+    /// Wander: on the wall along the committed heading, until an edge is felt ahead or for
+    /// its length, then back to the phase it left.
+    fn wander(&mut self, touch: &Touch) -> Option<Move> {
         let m = &mut self.memory;
-        if m.steps > m.length {
-            let next = m.resume.take().unwrap_or(Phase::ToSocket);
-            m.enter(next);
+        if m.steps > m.length || edge_ahead(touch, m.heading.yz()) {
+            let next = m.resume.take().unwrap_or(Progress::fresh(Phase::ToSocket));
+            m.take_up(next);
             return None;
         }
         Some(Move::Wall(m.heading.yz(), 1.0))
+    }
+}
+
+/// The unit direction in the wall's plane from the belief's most likely position towards
+/// the middle of the wall (down when the belief is there).
+fn towards_middle(lay: &Layout, belief: &BeliefFeatures<3>) -> Vector2 {
+    let middle = Vector2::new(0.5 * (lay.y.0 + lay.y.1), 0.5 * (lay.z.0 + lay.z.1));
+    let d = unit2(middle - belief.map.coords.yz());
+    if d == Vector2::zeros() {
+        Vector2::new(0.0, -1.0)
+    } else {
+        d
+    }
+}
+
+/// Whether an edge is felt in the main direction of `d` (in the wall's plane).
+fn edge_ahead(touch: &Touch, d: Vector2) -> bool {
+    if d.x.abs() >= d.y.abs() {
+        (d.x > 0.0 && touch.right) || (d.x < 0.0 && touch.left)
+    } else {
+        (d.y > 0.0 && touch.up) || (d.y < 0.0 && touch.down)
     }
 }
 

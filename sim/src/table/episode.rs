@@ -20,7 +20,8 @@ pub type TableFilter = PointFilter<ChaCha8Rng, 3>;
 /// What the particles are drawn from at the start of an episode.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Prior {
-    /// Uniform over the task's start region (figure 3.3, top right).
+    /// Uniform over the task's possible starts (figure 3.3, top right): the start region less
+    /// the inside of the block ([`TableTask::is_start`]).
     Uniform,
     /// A mixture: with probability `weight` a Gaussian blob of standard deviation `sigma`
     /// (metres, per axis) at `centre`, restricted to the start region; otherwise uniform over
@@ -47,7 +48,7 @@ impl Prior {
             weight,
         } = *self
         {
-            if !task.start.contains(centre) {
+            if !task.is_start(centre) {
                 return Err(invalid(
                     "prior",
                     format!("the believed start {centre:?} is outside the start region"),
@@ -78,7 +79,7 @@ impl Prior {
                 "at least one particle is needed".into(),
             ));
         }
-        let uniform = |rng: &mut dyn Rng| uniform_in(&task.start, rng);
+        let uniform = |rng: &mut dyn Rng| task.uniform_start(rng);
         Ok((0..n)
             .map(|_| match *self {
                 Prior::Mixture {
@@ -90,7 +91,7 @@ impl Prior {
                     // so this ends quickly; the centre itself after 64 misses).
                     (0..64)
                         .map(|_| centre + gaussian3(rng, Vector3::repeat(sigma)))
-                        .find(|p| task.start.contains(*p))
+                        .find(|p| task.is_start(*p))
                         .unwrap_or(centre)
                 }
                 _ => uniform(rng),
@@ -118,6 +119,9 @@ pub(crate) fn check_command(v: &Vector3) -> Result<()> {
     }
 }
 
+/// The spread of a demonstration's true start about its area's centre, per axis (metres).
+const DEMO_SIGMA: f64 = 0.03;
+
 /// How an episode starts: the true hand position and the prior of the belief.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Start {
@@ -128,10 +132,10 @@ pub struct Start {
 }
 
 impl Start {
-    /// A start, checked against the task: the truth in the start region (so inside the
+    /// A start, checked against the task: the truth a possible start (so inside the
     /// prior's support) and a valid prior.
     pub fn new(task: &TableTask, truth: Point3, prior: Prior) -> Result<Self> {
-        if !task.start.contains(truth) {
+        if !task.is_start(truth) {
             return Err(invalid(
                 "start",
                 format!(
@@ -144,12 +148,69 @@ impl Start {
     }
 
     /// The uniform experiment (section 3.6.3, "Uniform"): the true start drawn uniformly from
-    /// the start region and the belief uniform over it.
+    /// the possible starts and the belief uniform over them.
     pub fn uniform(task: &TableTask, rng: &mut dyn Rng) -> Self {
         Start {
-            truth: uniform_in(&task.start, rng),
+            truth: task.uniform_start(rng),
             prior: Prior::Uniform,
         }
+    }
+
+    /// The `k`-th of the four starting areas of the demonstrations (section 3.3, `k` in
+    /// `0..4`): the hand in front of the table (in the start region's air before the table's
+    /// front edge), to the left or to the right (over the table's left or right end, a tenth
+    /// of its length in), all three at the middle height of the region and the last two
+    /// halfway across the part of the region over the table; or on its top (at the middle of
+    /// that part); the true start
+    /// is drawn about the area's centre with a standard deviation of 3 cm per axis (on the
+    /// top, in the plane of the top), redrawn until it is a possible start. The belief is
+    /// uniform over the start region whatever the area (section 3.3). An error for `k` of 4 or
+    /// more, or when an area's centre is not a possible start.
+    pub fn demonstration(task: &TableTask, k: usize, rng: &mut dyn Rng) -> Result<Self> {
+        let (s, t) = (task.start, task.table);
+        let mid = |a: f64, b: f64| 0.5 * (a + b);
+        // The depth of the start region over the table, and the middle height of the region.
+        let (over_y, cz) = (
+            mid(s.min().y.max(t.min().y), s.max().y.min(t.max().y)),
+            mid(s.min().z, s.max().z),
+        );
+        let cx = mid(t.min().x, t.max().x);
+        let end = 0.1 * (t.max().x - t.min().x);
+        let (centre, spread) = match k {
+            0 => (
+                Point3::new(cx, mid(s.min().y, t.min().y), cz),
+                Vector3::repeat(DEMO_SIGMA),
+            ),
+            1 => (
+                Point3::new(t.min().x + end, over_y, cz),
+                Vector3::repeat(DEMO_SIGMA),
+            ),
+            2 => (
+                Point3::new(t.max().x - end, over_y, cz),
+                Vector3::repeat(DEMO_SIGMA),
+            ),
+            3 => (
+                Point3::new(cx, over_y, t.max().z),
+                Vector3::new(DEMO_SIGMA, DEMO_SIGMA, 0.0),
+            ),
+            _ => {
+                return Err(invalid(
+                    "demonstration start",
+                    format!("the starting areas of section 3.3 are 0 to 3, got {k}"),
+                ));
+            }
+        };
+        if !task.is_start(centre) {
+            return Err(invalid(
+                "demonstration start",
+                format!("the centre {centre:?} of starting area {k} is not a possible start"),
+            ));
+        }
+        let truth = (0..64)
+            .map(|_| centre + gaussian3(rng, spread))
+            .find(|p| task.is_start(*p))
+            .unwrap_or(centre);
+        Start::new(task, truth, Prior::Uniform)
     }
 
     /// The initialisations #1-#4 of figure 3.13 (`k` in `1..=4`), placed relative to the

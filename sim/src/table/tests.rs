@@ -134,7 +134,7 @@ fn experiments_and_priors() {
         let b = s.believed(&t);
         let over = |p: Point3| table.min().x < p.x && p.x < table.max().x && p.y > table.min().y;
         match k {
-            1 => assert!(!over(s.truth) && !over(b) && (s.truth - b).norm() > 1.5),
+            1 => assert!(!over(s.truth) && !over(b) && (s.truth - b).norm() > 1.2),
             2 => assert!(over(s.truth) && over(b) && (s.truth - b).norm() > 0.8),
             3 => assert!(!over(s.truth) && over(b)),
             _ => assert!((s.truth - b).norm() < 0.1),
@@ -152,7 +152,25 @@ fn experiments_and_priors() {
         sigma: 0.03,
         weight: 0.5,
     };
-    assert!(Start::new(&t, Point3::new(1.0, 1.0, 0.76), prior).is_err());
+    assert!(Start::new(&t, Point3::new(1.0, 0.3, 0.9), prior).is_err());
+    // Inside the block is no start either, though the start region holds it.
+    let inside = Point3::new(1.62, 1.22, 0.77);
+    assert!(t.start_region().contains(inside) && !t.is_start(inside));
+    assert!(Start::new(&t, inside, Prior::Uniform).is_err());
+    // The demonstrations' starting areas: in front, left end, right end, on the top.
+    let table = t.table();
+    for k in 0..4 {
+        let s = Start::demonstration(&t, k, &mut rng(9)).unwrap();
+        let p = s.truth;
+        match k {
+            0 => assert!(p.y < table.min().y && p.z > table.max().z),
+            1 => assert!(p.x < table.min().x + 0.3 && p.y > table.min().y),
+            2 => assert!(p.x > table.max().x - 0.3 && p.y > table.min().y),
+            _ => assert!(p.z == table.max().z && t.sense(p)[2] == 1.0),
+        }
+        assert_eq!(s.prior, Prior::Uniform);
+    }
+    assert!(Start::demonstration(&t, 4, &mut rng(9)).is_err());
     let bad = Prior::Mixture {
         centre: Point3::new(1.0, 0.5, 0.9),
         sigma: 0.03,
@@ -168,7 +186,12 @@ fn localising_run(
     sigma: f64,
     floor: f64,
 ) -> (Episode, Vec<BeliefFeatures<3>>) {
-    let t = TableTask::standard();
+    // The standard room, table and block, with a prior over the air in front of the table and
+    // over its first 30 cm (the block, and the physics that piles particles against its faces,
+    // out of the prior's reach): the belief is about the table's front edge and corners.
+    let s = TableTask::standard();
+    let front = AxisBox::new(Point3::new(0.35, 0.2, 0.8), Point3::new(2.25, 0.9, 1.0)).unwrap();
+    let t = TableTask::new(s.room(), s.table(), s.block(), front, 250.0, 0.015).unwrap();
     // The truth over the table, 20 cm behind the front edge at x = 1.2.
     let start = Start::new(&t, Point3::new(1.2, 0.8, 0.85), Prior::Uniform).unwrap();
     let mut compressor = Compressor::new(CompressConfig::default()).unwrap();

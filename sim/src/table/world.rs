@@ -39,7 +39,8 @@ impl TableTask {
     /// A task from its parts: the `room` the hand stays in; the `table`, a solid box inside
     /// the room; the goal `block`, a box standing on the table top (its bottom at the top's
     /// height, its footprint inside the top); the `start` region, a box of positive volume in
-    /// the room that overlaps neither solid; the sensor range `beta` (eq. 3.3, per metre) and
+    /// the room that does not overlap the table (it may hold the block: its points inside the
+    /// block are not starts, [`TableTask::is_start`]); the sensor range `beta` (eq. 3.3, per metre) and
     /// the `goal_radius` (metres, positive): the goal is reached when the hand is that close to
     /// the block.
     pub fn new(
@@ -72,10 +73,10 @@ impl TableTask {
                 "the start region must be a box of positive volume inside the room".into(),
             ));
         }
-        if start.interiors_overlap(&table) || start.interiors_overlap(&block) {
+        if start.interiors_overlap(&table) || block.contains_box(&start) {
             return Err(invalid(
                 "start",
-                "the start region must not overlap the table or the block".into(),
+                "the start region must not overlap the table nor lie inside the block".into(),
             ));
         }
         if !(goal_radius.is_finite() && goal_radius > 0.0) {
@@ -101,7 +102,7 @@ impl TableTask {
 
     /// The standard task (see the module docs): room 2.6 m x 1.8 m x 1.6 m; table
     /// `[0.55, 2.05] x [0.6, 1.5] x [0, 0.75]`; block `[1.6, 1.65] x [1.2, 1.25] x [0.75, 0.8]`;
-    /// start region `[0.35, 2.25] x [0.2, 0.9] x [0.8, 1.0]`; `beta = 250` per metre; goal
+    /// start region `[0.55, 2.05] x [0.45, 1.5] x [0.75, 0.95]`; `beta = 250` per metre; goal
     /// radius 1.5 cm.
     pub fn standard() -> Self {
         let b = |a: [f64; 3], c: [f64; 3]| {
@@ -111,11 +112,28 @@ impl TableTask {
             b([0.0, 0.0, 0.0], [2.6, 1.8, 1.6]),
             b([0.55, 0.6, 0.0], [2.05, 1.5, 0.75]),
             b([1.6, 1.2, 0.75], [1.65, 1.25, 0.8]),
-            b([0.35, 0.2, 0.8], [2.25, 0.9, 1.0]),
+            b([0.55, 0.45, 0.75], [2.05, 1.5, 0.95]),
             250.0,
             0.015,
         )
         .expect("the standard task is valid")
+    }
+
+    /// Whether `p` is a possible start: in the start region and not inside the block.
+    pub fn is_start(&self, p: Point3) -> bool {
+        let b = self.block;
+        self.start.contains(p) && !(0..3).all(|k| b.min()[k] < p[k] && p[k] < b.max()[k])
+    }
+
+    /// A point drawn uniformly from the possible starts (the start region less the block's
+    /// inside, by rejection).
+    pub fn uniform_start(&self, rng: &mut dyn Rng) -> Point3 {
+        loop {
+            let p = crate::table::uniform_in(&self.start, rng);
+            if self.is_start(p) {
+                return p;
+            }
+        }
     }
 
     /// The room: the hand never leaves it.

@@ -222,8 +222,8 @@ fn socket_teacher_rejects_bad_inputs() {
 }
 
 /// Every style finds the socket from the centre of the start region (in front of the
-/// socket's column, 10 cm above it): measured 12 of 12 seeds for the careful styles and 5
-/// of 12 for the poor one; asserted at 9 and 3.
+/// socket's column, 10 cm above it): measured 12 of 12 seeds for the careful styles and 11
+/// of 12 for the poor one; asserted at 10 and 8.
 #[test]
 #[cfg_attr(
     debug_assertions,
@@ -248,24 +248,17 @@ fn socket_teacher_each_style_reaches_the_socket_from_the_centre() {
                     .reached
             })
             .count();
-        let least = if style == SocketStyle::Poor { 3 } else { 9 };
+        let least = if style == SocketStyle::Poor { 8 } else { 10 };
         assert!(reached >= least, "{style:?}: {reached} of 12");
     }
 }
 
-/// The numbers of the module docs: the panel over the thesis's 150 starts, 15 per
-/// teacher. `SEED=n` picks another seed.
-#[test]
-#[ignore = "a measurement, 15 to 25 s in release: cargo test --release -p haptic-policy \
-            --lib socket_teacher_panel_numbers -- --ignored --nocapture"]
-fn socket_teacher_panel_numbers() {
+/// One panel's searches over the thesis's 150 starts, 15 per teacher: per teacher its style,
+/// searches that found the socket, mean path (metres) and steps; printed as it goes.
+fn panel_rows(seed: u64) -> Vec<(SocketStyle, usize, f64, usize)> {
     let task = task();
     let starts = SocketStart::grid(task, 3, 10, 5);
     let config = SocketConfig::default();
-    let seed = std::env::var("SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(1);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut panel = SocketTeacher::panel(&mut rng);
     let t0 = std::time::Instant::now();
@@ -294,18 +287,157 @@ fn socket_teacher_panel_numbers() {
         "panel (seed {seed}): reached {reached}/150, {steps} steps, {:.1} s",
         t0.elapsed().as_secs_f64()
     );
-    assert!((90..=147).contains(&reached), "{reached} of 150");
-    type Row = (SocketStyle, usize, f64, usize);
-    let (poor, good): (Vec<&Row>, Vec<&Row>) = rows.iter().partition(|r| r.0 == SocketStyle::Poor);
-    let longest = good.iter().map(|r| r.2).fold(0.0, f64::max);
-    let fewest = good.iter().map(|r| r.1).min().unwrap();
-    for r in &good {
-        assert!((1.0..=3.0).contains(&r.2), "{r:?}");
+    rows
+}
+
+/// The numbers of the module docs: the panel over the thesis's 150 starts, 15 per
+/// teacher. `SEED=n` picks another panel seed, `SEEDS=1,2,3` several; each must find the
+/// socket in at least 95% of the searches, every careful teacher in 13 of its 15 at least,
+/// and the poor teachers, in 10 at least, with the two longest mean paths.
+#[test]
+#[ignore = "a measurement, about 10 s a panel in release: cargo test --release -p haptic-sim \
+            --lib socket_teacher_panel_numbers -- --ignored --nocapture"]
+fn socket_teacher_panel_numbers() {
+    let seeds: Vec<u64> = std::env::var("SEEDS")
+        .or_else(|_| std::env::var("SEED"))
+        .unwrap_or_else(|_| "1".into())
+        .split(',')
+        .map(|s| s.trim().parse().expect("a panel seed"))
+        .collect();
+    for seed in seeds {
+        let rows = panel_rows(seed);
+        let reached: usize = rows.iter().map(|r| r.1).sum();
+        assert!(reached >= 143, "seed {seed}: {reached} of 150");
+        type Row = (SocketStyle, usize, f64, usize);
+        let (poor, good): (Vec<&Row>, Vec<&Row>) =
+            rows.iter().partition(|r| r.0 == SocketStyle::Poor);
+        let longest = good.iter().map(|r| r.2).fold(0.0, f64::max);
+        for r in &good {
+            assert!(
+                r.1 >= 13 && (1.0..=2.5).contains(&r.2),
+                "seed {seed}: {r:?}"
+            );
+        }
+        for r in &poor {
+            assert!(
+                r.1 >= 10 && r.2 > longest,
+                "seed {seed}: {r:?} against {longest} m"
+            );
+        }
     }
-    for r in &poor {
-        assert!(
-            r.2 > longest && r.1 <= fewest,
-            "{r:?} against {longest} m, {fewest}/15"
-        );
+}
+
+/// A teacher that pushes forward past where the wall should be, feeling nothing and not
+/// moving (past an edge, against the frame behind the wall), backs off and comes again
+/// towards the wall's middle, over and over, rather than pushing on.
+#[test]
+fn socket_teacher_backs_off_when_it_pushes_past_the_wall() {
+    let task = task();
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let mut t = SocketTeacher::new(SocketStyle::Corner, &mut rng);
+    t.begin(task, &mut rng);
+    let zero = Vector3::zeros();
+    // On the wall near its top, then nothing: it believes itself just in front of the wall.
+    let on = BeliefFeatures {
+        map: haptic_core::Point3::new(0.015, 0.1, 0.2),
+        entropy: -5.6,
+    };
+    let wall = Touch {
+        contact: true,
+        ..Touch::default()
+    };
+    t.act(&on, &wall, &zero, &mut rng).unwrap();
+    let off = BeliefFeatures {
+        map: haptic_core::Point3::new(-0.005, 0.1, 0.2),
+        ..on
+    };
+    let moves: Vec<Vector3> = (0..60)
+        .map(|_| t.act(&off, &Touch::default(), &zero, &mut rng).unwrap())
+        .collect();
+    let mut run = 0;
+    let mut longest = 0;
+    for v in &moves {
+        run = if v.x > 0.0 { run + 1 } else { 0 };
+        longest = longest.max(run);
     }
+    assert!(longest <= 10, "{longest} steps forward in a row");
+    let back: Vec<&Vector3> = moves[30..].iter().filter(|v| v.x < 0.0).collect();
+    assert!(back.len() >= 3, "{moves:?}");
+    // Backing off, it moves towards the wall's middle (down and left of the belief).
+    let aside: Vector3 = back.iter().copied().sum();
+    assert!(aside.y < 0.0 && aside.z < 0.0, "{aside:?}");
+}
+
+/// On its way to the socket, a teacher keeps its course when the belief's most likely
+/// position jumps for a step or two, follows a jump that persists, and gives the way up
+/// (and searches) once it has moved well past the distance it believed at the outset.
+#[test]
+fn socket_teacher_holds_its_course_and_gives_up_in_time() {
+    let task = task();
+    let zero = Vector3::zeros();
+    let wall = Touch {
+        contact: true,
+        ..Touch::default()
+    };
+    let at = |y: f64| BeliefFeatures {
+        map: haptic_core::Point3::new(0.015, y, 0.0),
+        entropy: -4.6,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(22);
+    let mut t = SocketTeacher::new(SocketStyle::Direct, &mut rng);
+    t.begin(task, &mut rng);
+    // The belief follows the teacher's moves from 25 cm right of the socket, but for a jump
+    // to the other side at steps 3 and 4, and from step 10 on for good.
+    let mut y = 0.25;
+    let mut dy = Vec::new();
+    for k in 0..16 {
+        let shown = if k == 3 || k == 4 || k >= 10 { -y } else { y };
+        let v = t.act(&at(shown), &wall, &zero, &mut rng).unwrap();
+        assert_eq!(t.memory.phase, Phase::ToSocket, "step {k}: {dy:?}");
+        y += v.y;
+        dy.push(v.y);
+    }
+    // Believed after insisting for four steps.
+    assert!(dy[..14].iter().all(|&d| d < 0.0), "{dy:?}");
+    assert!(dy[14] > 0.0 && dy[15] > 0.0, "{dy:?}");
+    // A belief that never comes nearer: given up after 1.3 times 25 cm (and a little).
+    let mut t = SocketTeacher::new(SocketStyle::Direct, &mut rng);
+    t.begin(task, &mut rng);
+    let steps = (1..=100)
+        .find(|_| {
+            t.act(&at(0.25), &wall, &zero, &mut rng).unwrap();
+            t.memory.phase != Phase::ToSocket
+        })
+        .unwrap();
+    assert_eq!(t.memory.phase, Phase::Spiral);
+    assert!((15..=40).contains(&steps), "{steps}");
+}
+
+/// A poor teacher's detour leaves the wall and comes back about as far, then approaches
+/// the wall again.
+#[test]
+fn socket_teacher_detours_come_back() {
+    let task = task();
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let mut t = SocketTeacher::new(SocketStyle::Poor, &mut rng);
+    t.begin(task, &mut rng);
+    let m = &mut t.memory;
+    m.resume = Some(Progress::fresh(Phase::ToSocket));
+    m.heading = Vector3::new(0.0, 0.0, 1.0);
+    m.length = 6;
+    m.enter(Phase::Detour);
+    let belief = BeliefFeatures {
+        map: haptic_core::Point3::new(-0.03, 0.0, 0.1),
+        entropy: -5.0,
+    };
+    let zero = Vector3::zeros();
+    let moves: Vec<Vector3> = (0..15)
+        .map(|_| t.act(&belief, &Touch::default(), &zero, &mut rng).unwrap())
+        .collect();
+    assert_eq!(t.memory.phase, Phase::Approach);
+    assert!(moves[14].x > 0.0, "{moves:?}");
+    let out: Vector3 = moves[2..8].iter().sum();
+    let net: Vector3 = moves[..14].iter().sum();
+    assert!(out.z > 0.05, "{out:?}");
+    assert!(net.z.abs() < 0.04, "{net:?}");
 }
