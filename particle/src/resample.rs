@@ -146,9 +146,7 @@ impl Resampler for Systematic {
         out: &mut [T],
         item: impl Fn(usize) -> T,
     ) {
-        // The offset `v = 1 - u`, uniform on the midpoints `(j + 1/2) 2^-52` of `(0, 1)`:
-        // never 0 (which would give a particle of weight zero at the front a slot) and never 1.
-        let v = ((rng.next_u64() >> 12) as f64 + 0.5) * f64::EPSILON;
+        let v = systematic_offset(rng);
         let n = out.len();
         let Some(last) = weights.iter().rposition(|&w| w > 0.0) else {
             out.fill(item(0));
@@ -212,8 +210,9 @@ pub(crate) fn systematic_chunked<T, R>(
     systematic_chunked_at(systematic_offset(rng), weights, total, chunk, out, item);
 }
 
-/// The one draw of a systematic resampling from `rng`: the offset in `(0, 1)` of its evenly
-/// spaced points (the same as `Systematic::fill` draws).
+/// The one draw of a systematic resampling from `rng`: the offset `v = 1 - u` of its evenly
+/// spaced points, uniform on the midpoints `(j + 1/2) 2^-52` of `(0, 1)`: never 0 (which would
+/// give a particle of weight zero at the front a slot) and never 1.
 pub(crate) fn systematic_offset<R: Rng + ?Sized>(rng: &mut R) -> f64 {
     ((rng.next_u64() >> 12) as f64 + 0.5) * f64::EPSILON
 }

@@ -215,12 +215,9 @@ impl<const D: usize, const P: usize> GmmPolicy<D, P> {
         speed: SpeedLaw<P>,
         rng: &mut dyn Rng,
     ) -> Result<(Self, BicReport)> {
-        let data = Self::fit_data(samples)?;
-        let samples = Samples::new(&data, D + P + 1)?;
-        Self::selected(
-            select_by_bic(samples, weights, candidates, config, rng)?,
-            speed,
-        )
+        Self::fit_by(samples, speed, |s| {
+            select_by_bic(s, weights, candidates, config, rng)
+        })
     }
 
     /// [`GmmPolicy::fit`] with [`select_by_bic_bracketed`]: the candidates widened until BIC's
@@ -235,12 +232,20 @@ impl<const D: usize, const P: usize> GmmPolicy<D, P> {
         speed: SpeedLaw<P>,
         rng: &mut dyn Rng,
     ) -> Result<(Self, BicReport)> {
+        Self::fit_by(samples, speed, |s| {
+            select_by_bic_bracketed(s, weights, candidates, config, restarts, rng)
+        })
+    }
+
+    /// The policy of the mixture that `select` chooses over the demonstrations' rows
+    /// `[direction, x_map, U]` (the directions normalised).
+    fn fit_by(
+        samples: &[(Vector<D>, BeliefFeatures<P>)],
+        speed: SpeedLaw<P>,
+        select: impl FnOnce(Samples<'_>) -> Result<BicSelection>,
+    ) -> Result<(Self, BicReport)> {
         let data = Self::fit_data(samples)?;
-        let samples = Samples::new(&data, D + P + 1)?;
-        Self::selected(
-            select_by_bic_bracketed(samples, weights, candidates, config, restarts, rng)?,
-            speed,
-        )
+        Self::selected(select(Samples::new(&data, D + P + 1)?)?, speed)
     }
 
     /// The policy of a selected mixture, with the default [`ControlConfig`], and the report.

@@ -8,6 +8,7 @@ use haptic_core::{
 };
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
+use std::sync::OnceLock;
 
 use super::DualProposal;
 
@@ -25,8 +26,9 @@ use super::DualProposal;
 /// from a table of that axis's factors (building it costs the sum of the extents). Otherwise
 /// `q` is a table over the cells of the walls read (building it costs their number). On a
 /// known map ([`WallContact::on_map`]) the obstacles are walls too and `q` is a table over the
-/// cells (building it costs one likelihood per cell). The log-likelihood is
-/// [`wall_log_likelihood`] or [`wall_log_likelihood_on`], value for value.
+/// cells (building it costs one likelihood per cell). A table is built at the first draw or
+/// density, so a step that draws no dual particle pays for the likelihood alone. The
+/// log-likelihood is [`wall_log_likelihood`] or [`wall_log_likelihood_on`], value for value.
 ///
 /// The reading reports a contact when some wall reads `true`; its
 /// [contact probability](DualProposal::contact_probability) is then the probability that a
@@ -55,14 +57,20 @@ use super::DualProposal;
 /// assert!((noisy.log_density(&Point2::new(0.5, 1.5)) - (0.25f64).ln()).abs() < 1e-12);
 /// # Ok::<(), haptic_core::Error>(())
 /// ```
-pub struct WallContact<const D: usize> {
+pub struct WallContact<'a, const D: usize> {
     log_l: Box<dyn Fn(&Point<D>) -> f64 + Send + Sync>,
     frame: GridFrame<D>,
-    table: Table<D>,
+    sensor: ContactSensor,
+    walls: WallReadings<D>,
+    /// The known map, `None` in the bare room.
+    map: Option<&'a GridMap<D>>,
+    /// The table `q` draws from, built at the first draw or density: a step that draws no
+    /// dual particle never builds it.
+    table: OnceLock<Table<D>>,
     contact: f64,
 }
 
-impl<const D: usize> std::fmt::Debug for WallContact<D> {
+impl<const D: usize> std::fmt::Debug for WallContact<'_, D> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("WallContact")
             .field("frame", &self.frame)
@@ -198,24 +206,16 @@ fn contact_of<const D: usize>(sensor: ContactSensor, walls: &WallReadings<D>) ->
     }
 }
 
-impl<const D: usize> WallContact<D> {
+impl<'a, const D: usize> WallContact<'a, D> {
     /// The readings `walls` of `sensor` in the bare room of `frame`'s grid.
     pub fn new(sensor: ContactSensor, frame: GridFrame<D>, walls: &WallReadings<D>) -> Self {
-        let grid = frame.grid();
-        let mut factors = WallFactors::new(grid);
-        sensor.wall_log_factors(grid, walls, &mut factors);
-        let table = if sensor.p_false() == 0.0 {
-            let axes: Option<Vec<Categorical>> = (0..D)
-                .map(|k| Categorical::from_logs(factors.axis(k)))
-                .collect();
-            axes.map_or(Table::Empty, Table::Axes)
-        } else {
-            wall_cells(grid, walls, &factors).map_or(Table::Empty, |(c, t)| Table::Listed(c, t))
-        };
         WallContact {
             log_l: Box::new(wall_log_likelihood(sensor, frame, walls)),
             frame,
-            table,
+            sensor,
+            walls: *walls,
+            map: None,
+            table: OnceLock::new(),
             contact: contact_of(sensor, walls),
         }
     }
@@ -226,32 +226,54 @@ impl<const D: usize> WallContact<D> {
     pub fn on_map(
         sensor: ContactSensor,
         frame: GridFrame<D>,
-        map: &GridMap<D>,
+        map: &'a GridMap<D>,
         walls: &WallReadings<D>,
     ) -> Result<Self> {
-        let grid = frame.grid();
-        grid.ensure_same(&map.grid())?;
-        let log_l = wall_log_likelihood_on(sensor, frame, map, walls);
-        let logs: Vec<f64> = (0..grid.len())
-            .map(|i| {
-                let c = grid.cell_inside(i);
-                if on_manifold(map, walls, c) {
-                    log_l(&frame.world_from_cell(c))
-                } else {
-                    f64::NEG_INFINITY
-                }
-            })
-            .collect();
+        frame.grid().ensure_same(&map.grid())?;
         Ok(WallContact {
-            log_l: Box::new(log_l),
+            log_l: Box::new(wall_log_likelihood_on(sensor, frame, map, walls)),
             frame,
-            table: Categorical::from_logs(&logs).map_or(Table::Empty, Table::Cells),
+            sensor,
+            walls: *walls,
+            map: Some(map),
+            table: OnceLock::new(),
             contact: contact_of(sensor, walls),
+        })
+    }
+
+    /// The table `q` draws from (built at the first call).
+    fn table(&self) -> &Table<D> {
+        self.table.get_or_init(|| {
+            let (grid, walls) = (self.frame.grid(), &self.walls);
+            if let Some(map) = self.map {
+                // One likelihood per cell of the manifold.
+                let logs: Vec<f64> = (0..grid.len())
+                    .map(|i| {
+                        let c = grid.cell_inside(i);
+                        if on_manifold(map, walls, c) {
+                            (self.log_l)(&self.frame.world_from_cell(c))
+                        } else {
+                            f64::NEG_INFINITY
+                        }
+                    })
+                    .collect();
+                return Categorical::from_logs(&logs).map_or(Table::Empty, Table::Cells);
+            }
+            let mut factors = WallFactors::new(grid);
+            self.sensor.wall_log_factors(grid, walls, &mut factors);
+            if self.sensor.p_false() == 0.0 {
+                let axes: Option<Vec<Categorical>> = (0..D)
+                    .map(|k| Categorical::from_logs(factors.axis(k)))
+                    .collect();
+                axes.map_or(Table::Empty, Table::Axes)
+            } else {
+                wall_cells(grid, walls, &factors).map_or(Table::Empty, |(c, t)| Table::Listed(c, t))
+            }
         })
     }
 }
 
-impl<const D: usize> DualProposal<Point<D>> for WallContact<D> {
+impl<const D: usize> DualProposal<Point<D>> for WallContact<'_, D> {
     fn log_likelihood(&self, state: &Point<D>) -> f64 {
         (self.log_l)(state)
     }
@@ -263,7 +285,7 @@ impl<const D: usize> DualProposal<Point<D>> for WallContact<D> {
             return f64::NEG_INFINITY;
         };
         let grid = self.frame.grid();
-        let log_p = match &self.table {
+        let log_p = match self.table() {
             Table::Empty => return f64::NEG_INFINITY,
             Table::Axes(axes) => axes.iter().zip(c.0).map(|(a, i)| a.log_p[i]).sum(),
             Table::Cells(t) => t.log_p[grid.index_inside(c)],
@@ -287,7 +309,7 @@ impl<const D: usize> DualProposal<Point<D>> for WallContact<D> {
     fn sample(&self, u: f64, rng: &mut ChaCha8Rng) -> Option<(Point<D>, f64)> {
         let h = self.frame.cell_size();
         let grid = self.frame.grid();
-        let (cell, log_p) = match &self.table {
+        let (cell, log_p) = match self.table() {
             Table::Empty => return None,
             Table::Axes(axes) => {
                 let mut c = [0; D];

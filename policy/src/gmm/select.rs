@@ -169,13 +169,7 @@ pub fn select_by_bic(
     rng: &mut dyn Rng,
 ) -> Result<BicSelection> {
     fit_candidates(data, weights, candidates, config, |_, cfg| {
-        let (g, report) = Gmm::fit(data, weights, cfg, rng)?;
-        let ll = report
-            .log_likelihood
-            .last()
-            .copied()
-            .unwrap_or(f64::NEG_INFINITY);
-        Ok((g, ll))
+        best_of(data, weights, cfg, 1, rng)
     })
 }
 
@@ -369,7 +363,8 @@ pub fn select_by_bic_bracketed(
             if let Some((_, g, ll)) = fitted.iter().find(|f| f.0 == k) {
                 return Ok((g.clone(), *ll));
             }
-            let (g, ll) = best_of(data, weights, cfg, restarts, candidate_stream(base, k))?;
+            let mut stream = candidate_stream(base, k);
+            let (g, ll) = best_of(data, weights, cfg, restarts, &mut stream)?;
             fitted.push((k, g.clone(), ll));
             Ok((g, ll))
         })?;
@@ -407,11 +402,11 @@ fn best_of(
     weights: Option<&[f64]>,
     config: &EmConfig,
     restarts: usize,
-    mut rng: ChaCha8Rng,
+    rng: &mut dyn Rng,
 ) -> Result<(Gmm, f64)> {
     let mut best: Option<(Gmm, f64)> = None;
     for _ in 0..restarts {
-        let (g, report) = Gmm::fit(data, weights, config, &mut rng)?;
+        let (g, report) = Gmm::fit(data, weights, config, rng)?;
         let ll = report
             .log_likelihood
             .last()
