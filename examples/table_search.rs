@@ -1,7 +1,7 @@
 //! The table-search study: search policies learned from demonstrations, compared with greedy
 //! and coastal navigation on a blindfolded search for a block on a table, in 3D.
 //!
-//! A hand starts in the air in front of a table, uncertain of where it is, and must find a block
+//! A hand starts over or in front of a table, uncertain of where it is, and must find a block
 //! at a fixed spot on the table top by touch (corner, edge, surface and air sensing, eq. 3.3,
 //! with a `1 - JSD` likelihood). A regularised SIR particle filter tracks its belief, compressed
 //! to the most likely position and the entropy (eq. 3.5-3.6). Synthetic teachers (scripted
@@ -64,12 +64,16 @@ struct Args {
     #[arg(long, default_value_t = 10)]
     demos: usize,
     /// Particles of the belief.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 2000)]
     particles: usize,
     /// Largest number of control steps of a search (a search that has not touched the block
     /// by then counts with the distance it travelled).
     #[arg(long, default_value_t = 600)]
     max_steps: usize,
+    /// The sensor's range `beta` of eq. 3.3, per metre: a feature at distance `d` is felt
+    /// with probability `exp(-(beta d)^2)` (250: 0.002 at 1 cm).
+    #[arg(long, default_value_t = 250.0)]
+    beta: f64,
     /// A small study (few runs and demonstrations), for a quick look.
     #[arg(long)]
     quick: bool,
@@ -148,7 +152,15 @@ fn parse_args() -> Result<Args, Box<dyn StdError>> {
 fn setup() -> Result<Setup, Box<dyn StdError>> {
     let args = parse_args()?;
     std::fs::create_dir_all(&args.out)?;
-    let task = TableTask::standard();
+    let standard = TableTask::standard();
+    let task = TableTask::new(
+        standard.room(),
+        standard.table(),
+        standard.block(),
+        standard.start_region(),
+        args.beta,
+        standard.goal_radius(),
+    )?;
     let config = EpisodeConfig {
         particles: args.particles,
         max_steps: args.max_steps,
@@ -562,10 +574,12 @@ impl Results {
             Some(_) => ", the only candidate",
         };
         println!(
-            "table_search: seed {}, {} particles, {} demonstration tuples; BIC over K = {:?} \
-             chose {}{edge} ({k} components left); hybrid switches below {threshold:.2} nats",
+            "table_search: seed {}, {} particles, sensing range {}/m, {} demonstration tuples; \
+             BIC over K = {:?} chose {}{edge} ({k} components left); hybrid switches below \
+             {threshold:.2} nats",
             args.seed,
             args.particles,
+            args.beta,
             tuples.len(),
             bic.scores.iter().map(|b| b.0).collect::<Vec<_>>(),
             bic.chosen,

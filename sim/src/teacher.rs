@@ -25,9 +25,16 @@
 //! has felt one corner more than it needs trusts its belief anyway. A corner counts whenever it
 //! is felt, in any phase. A teacher that is certain heads for the goal from wherever it is on
 //! the top, and one whose hand slides off an edge it was following (or seeking) comes back
-//! onto the top and takes up that edge again. When the block is not where the belief put it,
-//! the teacher localises again on the edges and trusts its belief only once certain again and
-//! after a corner (two corners after a second miss).
+//! onto the top and takes up that edge again (the next edge, when it slipped off near the
+//! end of the one it followed: it has gone round a corner, which counts). On the top a teacher
+//! keeps its heading to the goal for a few steps rather than re-aiming at every change of its
+//! belief, so that a belief split between two places either side of the goal does not have
+//! the hand go back and forth between them. At the believed goal with the block not felt, it
+//! feels around: a square spiral of lines 5 cm apart out to 20 cm, which meets the block if
+//! the belief was a few centimetres off (and heads for the goal again if the belief moves
+//! away on the way). When the block is still not found, the teacher localises again on the
+//! edges and trusts its belief only once certain again and after a corner (two corners after
+//! a second miss).
 //!
 //! ```
 //! use haptic_policy::compress::{Compress, CompressConfig, Compressor};
@@ -77,6 +84,8 @@ enum Phase {
     FollowEdge,
     /// Heading for the goal.
     ToGoal,
+    /// Feeling around the believed goal when the block was not there: a square spiral.
+    Sweep,
     /// A detour in a random direction.
     Wander,
 }
@@ -104,6 +113,11 @@ struct Memory {
     wander_left: usize,
     /// Times the block was not where the belief put it.
     misses: usize,
+    /// The leg of the sweep's spiral under way (from 0).
+    leg: usize,
+    /// The heading to the goal kept for `commit` more steps.
+    heading: Vector3,
+    commit: usize,
     /// The edge followed when the hand slipped off the top, to take up again.
     slipped: Option<usize>,
     /// The last heading chosen (unit).
@@ -329,6 +343,7 @@ impl Teacher {
         self.memory.phase = phase;
         self.memory.steps = 0;
         self.memory.air = 0;
+        self.memory.commit = 0;
     }
 
     /// The teacher's next displacement (metres) from its belief features, what it feels now
@@ -405,6 +420,7 @@ impl Teacher {
         let careful = match self.memory.phase {
             Phase::FollowEdge => 0.01,
             Phase::SeekEdge => 0.012,
+            Phase::Sweep => return Ok(noisy * SWEEP_STEP),
             _ => self.max_speed,
         };
         self.memory.last = noisy;
@@ -449,6 +465,7 @@ impl Teacher {
             Phase::SeekEdge => self.seek_edge(&f),
             Phase::FollowEdge => self.follow_edge(&f),
             Phase::ToGoal => self.head_for_goal(&f),
+            Phase::Sweep => self.sweep(&f),
             Phase::Wander => self.wander(&f),
         }
     }
@@ -581,12 +598,23 @@ impl Teacher {
             down,
             ..
         } = *f;
+        let edge = self.memory.edge;
         if self.memory.air > 6 {
-            self.memory.slipped = Some(self.memory.edge);
+            // Off the top. Near the end of the edge (by the belief) the hand has gone round
+            // the corner: a corner reached, and the next edge to take up; elsewhere the same
+            // edge again.
+            self.memory.slipped = Some(if self.past_end(edge, &map) > -CORNER_NEAR {
+                if self.memory.since_corner > 5 {
+                    self.memory.corners += 1;
+                }
+                self.memory.since_corner = 0;
+                self.next_edge(edge)
+            } else {
+                edge
+            });
             self.enter(Phase::Approach);
             return None;
         }
-        let edge = self.memory.edge;
         let turn = (corner_felt && self.memory.since_corner == 0)
             || self.past_end(edge, &map) > 0.03
             || self.memory.steps > 250;
@@ -633,12 +661,14 @@ impl Teacher {
         } = *f;
         let d = self.goal - map;
         let flat = Vector3::new(d.x, d.y, 0.0);
+        if flat.norm() < 0.02 && contact {
+            // At the believed goal, and the block not felt: feel around for it.
+            self.memory.leg = 0;
+            self.enter(Phase::Sweep);
+            return None;
+        }
         if flat.norm() < 0.02 || self.memory.steps > 250 {
-            // The block is not where the belief puts it: localise again, on a corner.
-            self.memory.misses += 1;
-            self.memory.corners = 0;
-            self.memory.edge = self.nearest_edge(&map);
-            self.enter(Phase::SeekEdge);
+            self.missed(&map);
             return None;
         }
         if self.style != Style::RiskProne && self.memory.air > 4 && self.over_table(&map, 0.0) {
@@ -646,13 +676,66 @@ impl Teacher {
             return None;
         }
         if contact || map.z <= top + 0.01 {
-            Some(unit(flat) + down)
+            // A heading kept for a few steps, not re-aimed at every change of the belief (a
+            // belief split between two places about the goal would have the hand go back and
+            // forth between them): up to GOAL_COMMIT steps, and for no more than half the way.
+            if self.memory.commit == 0 {
+                self.memory.heading = unit(flat);
+                let steps = (flat.norm() / (2.0 * self.max_speed)) as usize;
+                self.memory.commit = steps.clamp(1, GOAL_COMMIT);
+            }
+            self.memory.commit -= 1;
+            Some(self.memory.heading + down)
         } else {
             // Still in the air: towards the goal, coming down on the way.
             let mut h = d;
             h.z = h.z.min(-0.5 * flat.norm());
             Some(h)
         }
+    }
+
+    /// The block is not where the belief puts it: localise again, on a corner.
+    fn missed(&mut self, map: &Point3) {
+        self.memory.misses += 1;
+        self.memory.corners = 0;
+        self.memory.edge = self.nearest_edge(map);
+        self.enter(Phase::SeekEdge);
+    }
+
+    /// A square spiral on the top about the place the block was believed to be, legs of
+    /// [`SWEEP_SPACING`], twice [`SWEEP_SPACING`], ... (two of each length, turning the way
+    /// the teacher follows edges), [`SWEEP_STEP`] a step, out to [`SWEEP_LEGS`] legs; the
+    /// block is met on the way if the belief was a few centimetres off (the episode ends
+    /// when it is). Then the teacher has missed it. A belief that moves outside the spiral
+    /// on the way sends the teacher to the goal again.
+    fn sweep(&mut self, f: &Felt) -> Option<Vector3> {
+        let leg = self.memory.leg;
+        let length = SWEEP_SPACING * (leg / 2 + 1) as f64;
+        let off = self.goal - f.map;
+        if off.xy().norm() > length + SWEEP_SPACING {
+            // The belief has moved well outside the spiral (a feature felt on the way): the
+            // goal is elsewhere than where the sweep started. Head for it again.
+            self.enter(Phase::ToGoal);
+            return None;
+        }
+        if self.memory.steps as f64 * SWEEP_STEP > length + 1e-9 {
+            self.memory.leg += 1;
+            self.memory.steps = 1;
+            if self.memory.leg >= SWEEP_LEGS {
+                self.missed(&f.map);
+                return None;
+            }
+            return self.sweep(f);
+        }
+        let turn = if self.clockwise { 3 } else { 1 };
+        let (t, _) = self.edge_frame(0);
+        let along = match (leg * turn) % 4 {
+            0 => t,
+            1 => Vector3::new(-t.y, t.x, 0.0),
+            2 => -t,
+            _ => Vector3::new(t.y, -t.x, 0.0),
+        };
+        Some(along + f.down)
     }
 
     /// Wandering off after being lost.
@@ -667,6 +750,24 @@ impl Teacher {
         Some(self.memory.wander + down)
     }
 }
+
+/// The spacing (metres) of the lines of a teacher's sweep about the believed goal: the
+/// hand meets the 5 cm block when it passes within the goal radius of it, so lines this far
+/// apart cannot pass it by.
+const SWEEP_SPACING: f64 = 0.05;
+
+/// How near the end of an edge (metres, by the belief) a hand that slips off the top has
+/// reached its corner.
+const CORNER_NEAR: f64 = 0.05;
+
+/// The most steps a teacher on the top keeps its heading to the goal.
+const GOAL_COMMIT: usize = 8;
+
+/// A sweep's step (metres).
+const SWEEP_STEP: f64 = 0.01;
+
+/// The legs of a sweep: out to 20 cm legs, a square of 20 cm about where it started.
+const SWEEP_LEGS: usize = 8;
 
 /// What the hand feels and believes at a step, for the phases of `Teacher::heading`.
 #[derive(Clone, Copy)]
@@ -781,6 +882,50 @@ mod tests {
         // teacher the wrong way.
         assert!(rates[0] >= 6, "risk-prone: {} of 8", rates[0]);
         assert!(rates[1] >= 7, "risk-averse: {} of 8", rates[1]);
+    }
+
+    #[test]
+    fn a_teacher_feels_around_the_believed_goal_for_a_block_a_few_centimetres_off() {
+        // The belief says the hand is at the goal on the top, and stays so; the block is not
+        // felt. The commands, added up from where the hand truly is, pass within the goal
+        // radius of the block for a hand up to 8 cm off in any direction, then the teacher
+        // counts a miss.
+        let task = TableTask::standard();
+        let (goal, b) = (task.goal(), task.block());
+        let near_block = |p: Vector3| {
+            let dx = (b.min().x - p.x).max(p.x - b.max().x).max(0.0);
+            let dy = (b.min().y - p.y).max(p.y - b.max().y).max(0.0);
+            dx.hypot(dy) < task.goal_radius()
+        };
+        let belief = BeliefFeatures {
+            map: goal,
+            entropy: -9.0,
+        };
+        let on_top = [0.0, 0.0, 1.0, 0.0];
+        for (k, seed) in (0..16).zip(20..) {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let mut t = Teacher::new(&task, Style::RiskAverse, &mut rng);
+            t.memory.phase = Phase::ToGoal;
+            let a = std::f64::consts::TAU * k as f64 / 16.0;
+            let r = 0.04 + 0.04 * (k % 2) as f64;
+            let mut hand = goal.coords + Vector3::new(a.cos(), a.sin(), 0.0) * r;
+            let mut met = false;
+            for _ in 0..200 {
+                let v = t
+                    .velocity(&belief, &on_top, &Vector3::x(), &mut rng)
+                    .unwrap();
+                hand += Vector3::new(v.x, v.y, 0.0);
+                met |= near_block(hand);
+                if t.memory.misses > 0 {
+                    break;
+                }
+            }
+            assert!(
+                met,
+                "hand {r} m off at {a} rad: the sweep passed the block by"
+            );
+            assert_eq!(t.memory.misses, 1, "the sweep ends in a miss");
+        }
     }
 
     #[test]

@@ -305,13 +305,18 @@ pub struct EpisodeConfig {
     /// Resample when the effective sample size falls below this fraction of the particles.
     pub ess_fraction: f64,
     /// The regularisation kernel's bandwidth, as a multiple of the particles' standard
-    /// deviation per axis (`None`: Silverman's rule, `N^(-1/7)`). The default, 0.01, is far
-    /// below Silverman's rule (0.34 for 2000 particles): a belief spread along an edge or split
-    /// over distant corners has a standard deviation of tens of centimetres, and a kernel that
-    /// wide throws the particles off the corner they have just been localised on (measured on
-    /// the edge-to-corner search of the tests: with 2000 particles the belief ended within 3 cm
-    /// of the truth in 7 of 8 seeds at 0.01 and 3 mm of motion noise, in 0 to 3 of 8 with
-    /// Silverman's rule or 0.1 to 0.2).
+    /// deviation per axis (`None`: Silverman's rule, `N^(-1/7)`). The default, 0.16, is half
+    /// Silverman's rule for 2000 particles (0.34): a belief spread along an edge or split over
+    /// distant corners has a standard deviation of tens of centimetres, and a kernel that wide
+    /// throws the particles off the corner they have just been localised on; a kernel much
+    /// narrower leaves the particles where the resampling put them, a few centimetres apart
+    /// over the top, and the truth between them is lost (the particles nearest it die out
+    /// by chance). Measured over the 150 teachers' searches of the table study (seed 3, 2000
+    /// particles): the truth inside the belief's 95 % region ([`Episode::calibrated`]) after
+    /// 61 % of the readings at 0.01 (the teachers finding the block 125 times), 90 % at 0.1
+    /// (147), 95 % at 0.16 (143), 88 % at 0.2 (140), 95 % with Silverman's rule (134). The
+    /// wider kernel has a cost: a hand resting on a corner keeps a belief split between the
+    /// corner and the edge it came along.
     pub bandwidth: Option<f64>,
     /// While the true hand rests on a horizontal top, a command whose upward part is less
     /// than `hold_slope` times its horizontal part presses down by [`PRESS`] instead (0:
@@ -338,7 +343,7 @@ impl Default for EpisodeConfig {
             motion_sigma: 0.003,
             likelihood_floor: 0.0,
             ess_fraction: 0.5,
-            bandwidth: Some(0.01),
+            bandwidth: Some(0.16),
             hold_slope: 0.5,
             reset_below: 0.0,
             proposal: Proposal::manifold(),
@@ -441,11 +446,17 @@ pub struct Episode {
 /// The share of the belief's mass in the region [`Episode::calibrated`] checks.
 pub const CALIBRATION_LEVEL: f64 = 0.95;
 
-/// Whether `truth` lies in the `level` highest-probability region of the belief binned on its
-/// frame's cells: the truth's cell is in it when the cells more probable than it hold less than
-/// `level` of the mass (the region takes the cells in decreasing order of mass until it holds
-/// `level`; cells of equal mass are taken together). `bins` is scratch. A truth off the frame,
-/// or in a cell without mass, is outside.
+/// Whether `truth` lies in the `level` highest-probability region of the belief, its density
+/// estimated from the particles binned on the belief's frame cells (5 cm): every point is
+/// scored by the belief's mass in its cell, less its own weight for a particle (leave one
+/// out), and the truth is inside when the particles scoring above it hold less than `level`
+/// of the mass (cells of equal mass are taken together). The particles are treated as what
+/// they are, a sample of the belief: a truth drawn from the belief ranks among them
+/// uniformly, so it is inside with probability at least `level` however few particles share
+/// a cell (a conformal test; a rule that asked for particles in the truth's own cell would
+/// put a diffuse belief's truth outside whenever its cell happened to be empty). A truth off
+/// the frame is outside; one far from every particle of a concentrated belief scores zero
+/// while most of the mass scores above it. `bins` is scratch.
 pub fn in_highest_region(
     pf: &TableFilter,
     truth: Point3,
@@ -466,26 +477,18 @@ pub fn in_highest_region(
         }
     }
     bins.sort_unstable_by_key(|b| b.0);
-    // One entry per cell, in place.
-    let mut cells = 0;
-    for i in 0..bins.len() {
-        if cells > 0 && bins[cells - 1].0 == bins[i].0 {
-            bins[cells - 1].1 += bins[i].1;
-        } else {
-            bins[cells] = bins[i];
-            cells += 1;
-        }
+    let own: f64 = bins.iter().filter(|b| b.0 == at).map(|b| b.1).sum();
+    let (mut total, mut above) = (0.0, 0.0);
+    for cell in bins.chunk_by(|a, b| a.0 == b.0) {
+        let mass: f64 = cell.iter().map(|b| b.1).sum();
+        total += mass;
+        above += cell
+            .iter()
+            .filter(|b| mass - b.1 > own)
+            .map(|b| b.1)
+            .sum::<f64>();
     }
-    bins.truncate(cells);
-    let own = bins
-        .binary_search_by_key(&at, |b| b.0)
-        .map_or(0.0, |k| bins[k].1);
-    if own <= 0.0 {
-        return false;
-    }
-    let total: f64 = bins.iter().map(|b| b.1).sum();
-    let above: f64 = bins.iter().filter(|b| b.1 > own).map(|b| b.1).sum();
-    above < level * total
+    total > 0.0 && above < level * total
 }
 
 impl Episode {

@@ -240,11 +240,17 @@ fn localising_run(
     (ep, seen)
 }
 
-/// One edge-to-corner run: the hand ends on the front-left corner, having felt it, and the
+/// The narrow regularisation kernel of the edge-to-corner runs. The default kernel
+/// ([`EpisodeConfig::bandwidth`], 0.16) keeps the truth over long searches, but a hand that
+/// rests on a corner under it keeps a belief split between the corner and the edge: the
+/// final MAP of these runs is 26 to 85 cm off at 0.16 and at 0.1, over seeds 0..12.
+const NARROW: Option<f64> = Some(0.01);
+
+/// One edge-to-corner run (under [`NARROW`]): the hand ends on the front-left corner, having felt it, and the
 /// entropy has fallen by more than 5 nats. Returns the error of the final MAP (metres).
 fn edge_to_corner_error(seed: u64) -> f64 {
     let d = EpisodeConfig::default();
-    let (ep, seen) = localising_run(seed, d.bandwidth, 2000, d.motion_sigma, d.likelihood_floor);
+    let (ep, seen) = localising_run(seed, NARROW, 2000, d.motion_sigma, d.likelihood_floor);
     let last = ep.path.last().unwrap();
     assert!(
         (last - Point3::new(0.55, 0.6, 0.75)).norm() < 0.01,
@@ -441,4 +447,49 @@ fn the_highest_probability_region_takes_the_most_probable_cells_first() {
     assert!(!inside(centre(4.0), 0.85, &mut bins));
     assert!(!inside(centre(1.0), 0.999, &mut bins));
     assert!(!inside(Point3::new(-1.0, 0.5, 1.0), 0.999, &mut bins));
+}
+
+#[test]
+fn a_truth_drawn_from_the_belief_is_in_its_highest_region_as_often_as_the_level_says() {
+    // 300 particles uniform over the start region (a cell of 5 cm holds 0.12 of a particle
+    // on average) and the truth drawn from the same distribution: inside the 95 % region at
+    // least 95 % of the time, up to the sampling error of 2000 trials. A rule that asks for a
+    // particle in the truth's own cell would put it inside about one time in nine.
+    let t = TableTask::standard();
+    let frame = t.frame(0.05).unwrap();
+    let config = haptic_particle::ParticleConfig {
+        particles: 300,
+        ..haptic_particle::ParticleConfig::default()
+    };
+    let mut g = rng(21);
+    let mut bins = Vec::new();
+    let (mut inside, mut lost) = (0, 0);
+    for _ in 0..2000 {
+        let ps: Vec<Point3> = (0..300).map(|_| t.uniform_start(&mut g)).collect();
+        let pf: TableFilter =
+            haptic_particle::ParticleFilter::from_particles(frame, ps, config, rng(1)).unwrap();
+        inside += usize::from(in_highest_region(
+            &pf,
+            t.uniform_start(&mut g),
+            0.95,
+            &mut bins,
+        ));
+        // The same belief gathered into a 3 cm blob: a truth 30 cm away is outside.
+        let blob: Vec<Point3> = (0..300)
+            .map(|_| {
+                Point3::new(1.0, 1.0, 0.8)
+                    + (t.uniform_start(&mut g) - Point3::new(1.3, 0.975, 0.85)) * 0.02
+            })
+            .collect();
+        let pf: TableFilter =
+            haptic_particle::ParticleFilter::from_particles(frame, blob, config, rng(1)).unwrap();
+        lost += usize::from(in_highest_region(
+            &pf,
+            Point3::new(1.3, 1.0, 0.8),
+            0.95,
+            &mut bins,
+        ));
+    }
+    assert!(inside >= 1870, "{inside} of 2000 inside");
+    assert_eq!(lost, 0);
 }
