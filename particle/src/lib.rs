@@ -859,6 +859,73 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
         self.commit_weights(sum, sq, 0.0, EvidenceSource::Measurement, true)
     }
 
+    /// [`Self::update_likelihood`] with the likelihoods computed ahead, in one batch: `values[i]`
+    /// is the likelihood of the reading at particle `i` of [`Self::particles`] (finite,
+    /// non-negative). For likelihoods a vectorised model gives for all the particles at once
+    /// (a GPU, a numpy function). A `values` without one entry per particle is
+    /// [`Error::ShapeMismatch`]; on any error the filter is unchanged.
+    ///
+    /// ```
+    /// use haptic_core::{Belief, Grid2, GridFrame, GridMarginal, Point2};
+    /// use haptic_particle::{ParticleConfig, ParticleFilter};
+    /// use rand::SeedableRng;
+    ///
+    /// let frame = GridFrame::new(Grid2::new(4, 4)?, 1.0, Point2::new(0.0, 0.0))?;
+    /// let config = ParticleConfig { particles: 200, ..ParticleConfig::default() };
+    /// let rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    /// let mut pf = ParticleFilter::from_prior(frame, GridMarginal::uniform(frame.grid()), config, rng)?;
+    /// // Evidence for the left half, computed for every particle at once.
+    /// let values: Vec<f64> = pf.particles().iter().map(|p| if p.x < 2.0 { 1.0 } else { 0.1 }).collect();
+    /// pf.update_likelihoods(&values)?;
+    /// assert!(pf.map_estimate().x < 2.0);
+    /// assert!(pf.update_likelihoods(&values[1..]).is_err());
+    /// # Ok::<(), haptic_core::Error>(())
+    /// ```
+    pub fn update_likelihoods(&mut self, values: &[f64]) -> Result<()> {
+        self.check_batch(values)?;
+        self.update_likelihood_by_index(|i| values[i])
+    }
+
+    /// [`BayesFilter::update_log_likelihood`] with the log-likelihoods computed ahead, in one
+    /// batch: `values[i]` for particle `i` of [`Self::particles`] (`-inf` rules it out; NaN
+    /// and `+inf` are errors). A `values` without one entry per particle is
+    /// [`Error::ShapeMismatch`]; on any error the filter is unchanged.
+    pub fn update_log_likelihoods(&mut self, values: &[f64]) -> Result<()> {
+        self.check_batch(values)?;
+        let mut logs = std::mem::take(&mut self.log_scratch);
+        logs.clear();
+        logs.extend_from_slice(values);
+        self.weigh_by_logs(logs)
+    }
+
+    /// One value per particle, or the error of [`Self::update_likelihoods`].
+    fn check_batch(&self, values: &[f64]) -> Result<()> {
+        if values.len() == self.particles.len() {
+            Ok(())
+        } else {
+            Err(Error::ShapeMismatch {
+                what: "per-particle likelihoods",
+                expected: self.particles.len(),
+                found: values.len(),
+            })
+        }
+    }
+
+    /// [`Self::update_likelihood`] by particle index.
+    fn update_likelihood_by_index<F: Fn(usize) -> f64 + Sync>(&mut self, f: F) -> Result<()> {
+        let r = self.reweigh(|i, _| f(i));
+        let t = r.map_err(|index| Error::InvalidLikelihood {
+            index,
+            value: f(index),
+        })?;
+        if !t.exact() {
+            let logs: Vec<f64> = (0..self.particles.len()).map(|i| f(i).ln()).collect();
+            return self.weigh_by_logs(logs);
+        }
+        let (sum, sq) = (t.sum, t.squares);
+        self.commit_weights(sum, sq, 0.0, EvidenceSource::Measurement, true)
+    }
+
     /// A sampled motion model: every particle moves to `motion(rng, state)`, drawing from
     /// the per-chunk stream (so runs stay bit-identical for any thread count). Particles that
     /// leave the bounds get weight zero; if none is left the filter is unchanged and the

@@ -143,3 +143,69 @@ fn scenario_steps_move_by_cells_and_kernel_offsets() {
     let err = f.apply_step(&contact, sensor).unwrap_err();
     assert!(matches!(err, Error::ShapeMismatch { .. }), "{err}");
 }
+
+#[test]
+fn batch_likelihoods_give_the_closures_weights_and_evidence_bit_for_bit() {
+    // A regularised filter that resamples, so that the commit path is exercised too.
+    let frame = GridFrame::unit(Grid2::new(8, 8).unwrap());
+    let prior = haptic_core::GridMarginal::uniform(frame.grid());
+    let config = ParticleConfig {
+        particles: 500,
+        regularise: true,
+        ..ParticleConfig::default()
+    };
+    let fresh = || {
+        ParticleFilter::from_prior(frame, prior.clone(), config, ChaCha8Rng::seed_from_u64(3))
+            .unwrap()
+    };
+    let lik = |p: &Point2| (-(p.x - 5.0).powi(2)).exp();
+    let tiny = |p: &Point2| 1e-310 * (1.0 + p.y.abs());
+    let (mut by_closure, mut by_batch) = (fresh(), fresh());
+    for _ in 0..3 {
+        by_closure.update_likelihood(lik).unwrap();
+        let values: Vec<f64> = by_batch.particles().iter().map(lik).collect();
+        by_batch.update_likelihoods(&values).unwrap();
+        by_closure.update_likelihood(tiny).unwrap();
+        let values: Vec<f64> = by_batch.particles().iter().map(tiny).collect();
+        by_batch.update_likelihoods(&values).unwrap();
+        let log = |p: &Point2| -0.5 * p.y;
+        by_closure.update_log_likelihood(&log).unwrap();
+        let values: Vec<f64> = by_batch.particles().iter().map(log).collect();
+        by_batch.update_log_likelihoods(&values).unwrap();
+    }
+    assert_eq!(by_closure.particles(), by_batch.particles());
+    assert_eq!(by_closure.weights(), by_batch.weights());
+    assert_eq!(
+        by_closure.log_evidence().to_bits(),
+        by_batch.log_evidence().to_bits()
+    );
+    assert!(by_closure.resamplings() > 0);
+}
+
+#[test]
+fn bad_batches_are_errors_that_leave_the_filter_as_it_was() {
+    let mut pf = corridor();
+    let before = (pf.weights().to_vec(), pf.log_evidence());
+    let n = pf.particles().len();
+    assert!(matches!(
+        pf.update_likelihoods(&vec![1.0; n - 1]),
+        Err(Error::ShapeMismatch { expected, found, .. }) if expected == n && found == n - 1
+    ));
+    assert!(pf.update_log_likelihoods(&vec![0.0; n + 1]).is_err());
+    let mut nan = vec![1.0; n];
+    nan[7] = f64::NAN;
+    assert!(matches!(
+        pf.update_likelihoods(&nan),
+        Err(Error::InvalidLikelihood { index: 7, .. })
+    ));
+    assert!(pf.update_log_likelihoods(&nan).is_err());
+    assert!(matches!(
+        pf.update_likelihoods(&vec![0.0; n]),
+        Err(Error::ZeroEvidence { .. })
+    ));
+    assert!(
+        pf.update_log_likelihoods(&vec![f64::NEG_INFINITY; n])
+            .is_err()
+    );
+    assert_eq!((pf.weights().to_vec(), pf.log_evidence()), before);
+}

@@ -1,0 +1,54 @@
+"""The README's example runs, every class and method has a docstring, and the type stub names
+exactly the public API."""
+
+import ast
+import pathlib
+import re
+
+import haptic
+
+HERE = pathlib.Path(__file__).resolve().parents[1]
+CLASSES = [
+    haptic.ContactSensor,
+    haptic.HistogramFilter,
+    haptic.JointHistogram,
+    haptic.MeasurementMemoryFilter,
+    haptic.PointMassFilter,
+    haptic.ParticleFilter,
+]
+
+
+def test_the_readme_example_runs():
+    text = (HERE / "README.md").read_text()
+    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    assert len(code.strip().splitlines()) <= 12
+    exec(compile(code, "README.md", "exec"), {})
+
+
+def public(cls):
+    return [n for n in dir(cls) if not n.startswith("_")]
+
+
+def test_every_class_and_method_is_documented():
+    for cls in CLASSES:
+        assert cls.__doc__ and len(cls.__doc__) > 80, cls
+        assert cls.__module__ == "haptic"
+        for name in public(cls):
+            doc = getattr(cls, name).__doc__
+            assert doc and len(doc.strip()) > 10, f"{cls.__name__}.{name}"
+    assert haptic.replay.__doc__ and "ndarray" in haptic.replay.__doc__
+
+
+def test_the_stub_matches_the_module():
+    tree = ast.parse((HERE / "haptic" / "__init__.pyi").read_text())
+    stubbed = {}
+    for node in tree.body:
+        if isinstance(node, ast.ClassDef):
+            names = {n.name for n in node.body if isinstance(n, ast.FunctionDef)}
+            for base in node.bases:
+                if isinstance(base, ast.Name) and base.id in stubbed:
+                    names |= stubbed[base.id]
+            stubbed[node.name] = names
+    for cls in CLASSES:
+        assert set(public(cls)) == stubbed[cls.__name__] - {"__init__"}, cls.__name__
+    assert "replay" in {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
