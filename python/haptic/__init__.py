@@ -8,6 +8,15 @@ Backends (Rust, every step run with the GIL released):
 - ``PointMassFilter``: a grid belief on a frame in world units, continuous displacements.
 - ``ParticleFilter``: particles in R^2, R^3 or SE(2) (``state="r2" | "r3" | "se2"``).
 
+Search policies (the policy crate, thesis chapters 3 and 4):
+
+- ``Gmm``: Gaussian mixtures fitted by weighted EM, sized by BIC, conditioned (eq. 3.10) and
+  regressed (eq. 3.11); ``Generator``, the seeded stream every random draw can read.
+- ``SpeedLaw`` (eq. 3.14), ``Greedy``, ``GmmPolicy`` (section 3.5.3), ``Hybrid`` (section 3.6):
+  ``velocity(map, entropy, direction)`` and ``reset()``.
+- ``Lwr``, ``Transitions``, ``FittedPolicyEvaluation``, ``td_errors``, ``rescale_unit``,
+  ``q_em``, ``ActorCritic``: the critic and the Q-EM actor update (section 4.5).
+
 Conventions (those of the scenario format): grid sizes, cells and moves are x first
 (``(width, height, depth)``, ``(x, y, z)``); arrays over a grid (priors, likelihoods, marginals)
 have the numpy shape ``(depth, height, width)`` in C order, ``m[z, y, x]``. Wall readings are
@@ -24,25 +33,51 @@ from typing import Any, Dict, Union
 import numpy as _np
 
 from ._haptic import (
+    ActorCritic,
     ContactSensor,
+    FittedPolicyEvaluation,
+    Generator,
+    Gmm,
+    GmmPolicy,
+    Greedy,
     HistogramFilter,
+    Hybrid,
     JointHistogram,
+    Lwr,
     MeasurementMemoryFilter,
     ParticleFilter,
     PointMassFilter,
+    SpeedLaw,
+    Transitions,
     ZeroEvidence,
+    q_em,
+    rescale_unit,
+    td_errors,
 )
 from ._haptic import replay_json as _replay_json
 
 __all__ = [
+    "ActorCritic",
     "ContactSensor",
+    "FittedPolicyEvaluation",
+    "Generator",
+    "Gmm",
+    "GmmPolicy",
+    "Greedy",
     "HistogramFilter",
+    "Hybrid",
     "JointHistogram",
+    "Lwr",
     "MeasurementMemoryFilter",
     "ParticleFilter",
     "PointMassFilter",
+    "SpeedLaw",
+    "Transitions",
     "ZeroEvidence",
+    "q_em",
     "replay",
+    "rescale_unit",
+    "td_errors",
 ]
 
 ZeroEvidence.__module__ = "haptic"

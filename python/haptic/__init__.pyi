@@ -7,14 +7,27 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "ActorCritic",
     "ContactSensor",
+    "FittedPolicyEvaluation",
+    "Generator",
+    "Gmm",
+    "GmmPolicy",
+    "Greedy",
     "HistogramFilter",
+    "Hybrid",
     "JointHistogram",
+    "Lwr",
     "MeasurementMemoryFilter",
     "ParticleFilter",
     "PointMassFilter",
+    "SpeedLaw",
+    "Transitions",
     "ZeroEvidence",
+    "q_em",
     "replay",
+    "rescale_unit",
+    "td_errors",
 ]
 
 # A grid's sizes, x first: (width,), (width, height) or (width, height, depth).
@@ -231,3 +244,339 @@ def replay(
     cell_budget: Optional[int] = None,
     threads: int = 1,
 ) -> Dict[str, Any]: ...
+
+# ---- Search policies (the policy crate) ----
+
+Array = npt.NDArray[np.float64]
+# A seed: a non-negative integer (a fresh ChaCha8 generator) or a Generator (its stream continues).
+Seed = Optional[Union[int, "Generator"]]
+# A fit's report: iterations, log_likelihood (ndarray), converged, components.
+FitReport = Dict[str, Any]
+# A BIC report: chosen, scores [(K, BIC)], skipped [(K, reason)], at_edge (None or a string).
+BicReport = Dict[str, Any]
+
+class Generator:
+    """A seeded ChaCha8 generator whose stream continues from call to call."""
+
+    def __init__(self, seed: int = 0) -> None: ...
+    def random(self) -> float: ...
+    def to_json(self) -> str: ...
+    @staticmethod
+    def from_json(json: str) -> "Generator": ...
+
+class Gmm:
+    """A Gaussian mixture of K full-covariance components of dimension d (immutable)."""
+
+    def __init__(
+        self, weights: npt.ArrayLike, means: npt.ArrayLike, covariances: npt.ArrayLike
+    ) -> None: ...
+    @staticmethod
+    def fit(
+        data: npt.ArrayLike,
+        weights: Optional[npt.ArrayLike] = None,
+        *,
+        components: int = 1,
+        seed: Seed = None,
+        max_iterations: int = 200,
+        tolerance: float = 1e-6,
+        covariance_floor: float = 1e-6,
+    ) -> Tuple["Gmm", FitReport]: ...
+    @staticmethod
+    def fit_from_means(
+        data: npt.ArrayLike,
+        initial_means: npt.ArrayLike,
+        weights: Optional[npt.ArrayLike] = None,
+        *,
+        max_iterations: int = 200,
+        tolerance: float = 1e-6,
+        covariance_floor: float = 1e-6,
+    ) -> Tuple["Gmm", FitReport]: ...
+    @staticmethod
+    def fit_from_mixture(
+        data: npt.ArrayLike,
+        initial: "Gmm",
+        weights: Optional[npt.ArrayLike] = None,
+        *,
+        max_iterations: int = 200,
+        tolerance: float = 1e-6,
+        covariance_floor: float = 1e-6,
+    ) -> Tuple["Gmm", FitReport]: ...
+    @staticmethod
+    def select_by_bic(
+        data: npt.ArrayLike,
+        candidates: Sequence[int],
+        weights: Optional[npt.ArrayLike] = None,
+        *,
+        seed: Seed = None,
+        max_iterations: int = 200,
+        tolerance: float = 1e-6,
+        covariance_floor: float = 1e-6,
+    ) -> Tuple["Gmm", BicReport]: ...
+    @staticmethod
+    def select_by_bic_bracketed(
+        data: npt.ArrayLike,
+        candidates: Sequence[int],
+        weights: Optional[npt.ArrayLike] = None,
+        *,
+        restarts: int = 1,
+        seed: Seed = None,
+        max_iterations: int = 200,
+        tolerance: float = 1e-6,
+        covariance_floor: float = 1e-6,
+    ) -> Tuple["Gmm", BicReport]: ...
+    @staticmethod
+    def free_parameters(k: int, d: int) -> int: ...
+    @property
+    def dim(self) -> int: ...
+    def __len__(self) -> int: ...
+    @property
+    def weights(self) -> Array: ...
+    @property
+    def means(self) -> Array: ...
+    @property
+    def covariances(self) -> Array: ...
+    @property
+    def log_determinants(self) -> Array: ...
+    def parameters(self) -> int: ...
+    def log_pdf(self, points: npt.ArrayLike) -> Array: ...
+    def component_log_pdf(self, k: int, points: npt.ArrayLike) -> Array: ...
+    def responsibilities(self, points: npt.ArrayLike) -> Array: ...
+    def log_likelihood(
+        self, data: npt.ArrayLike, weights: Optional[npt.ArrayLike] = None
+    ) -> float: ...
+    def sample(self, n: int, seed: Seed = None) -> Array: ...
+    def condition(self, given: Sequence[int], values: npt.ArrayLike) -> "Gmm": ...
+    def regress(self, given: Sequence[int], values: npt.ArrayLike) -> Array: ...
+    def regress_with_covariance(
+        self, given: Sequence[int], values: npt.ArrayLike
+    ) -> Tuple[Array, Array]: ...
+    def to_json(self) -> str: ...
+    @staticmethod
+    def from_json(json: str) -> "Gmm": ...
+    def save(self, path: Union[str, "os.PathLike[str]"]) -> None: ...
+    @staticmethod
+    def load(path: Union[str, "os.PathLike[str]"]) -> "Gmm": ...
+
+class SpeedLaw:
+    """The speed law eq. 3.14: clamp(gain * |goal - map|, min, max)."""
+
+    def __init__(self, goal: Sequence[float], gain: float, min: float, max: float) -> None: ...
+    @property
+    def goal(self) -> List[float]: ...
+    @property
+    def gain(self) -> float: ...
+    @property
+    def min(self) -> float: ...
+    @property
+    def max_speed(self) -> float: ...
+    @property
+    def dim(self) -> int: ...
+    def speed(self, map: Sequence[float]) -> float: ...
+    def velocity(self, direction: Sequence[float], map: Sequence[float]) -> Array: ...
+
+# A policy of the Python classes that can be part of a Hybrid.
+AnyPolicy = Union["Greedy", "GmmPolicy", "Hybrid"]
+
+class Greedy:
+    """Straight from the believed position to the goal at the speed law's speed."""
+
+    def __init__(self, speed: SpeedLaw, seed: int = 0) -> None: ...
+    def velocity(
+        self,
+        map: Sequence[float],
+        entropy: float,
+        direction: Optional[Sequence[float]] = None,
+        seed: Seed = None,
+    ) -> Array: ...
+    def direction(self, map: Sequence[float]) -> Array: ...
+    def reset(self) -> None: ...
+    @property
+    def speed(self) -> SpeedLaw: ...
+
+class GmmPolicy:
+    """The GMM policy of section 3.5.3 over [direction (D), position (P), U]."""
+
+    def __init__(
+        self, gmm: Gmm, speed: SpeedLaw, vanish_threshold: float = 0.01, seed: int = 0
+    ) -> None: ...
+    @staticmethod
+    def fit(
+        directions: npt.ArrayLike,
+        maps: npt.ArrayLike,
+        entropies: npt.ArrayLike,
+        candidates: Sequence[int],
+        speed: SpeedLaw,
+        weights: Optional[npt.ArrayLike] = None,
+        *,
+        seed: Seed = None,
+        max_iterations: int = 200,
+        tolerance: float = 1e-6,
+        covariance_floor: float = 1e-6,
+    ) -> Tuple["GmmPolicy", BicReport]: ...
+    @staticmethod
+    def fit_bracketed(
+        directions: npt.ArrayLike,
+        maps: npt.ArrayLike,
+        entropies: npt.ArrayLike,
+        candidates: Sequence[int],
+        speed: SpeedLaw,
+        weights: Optional[npt.ArrayLike] = None,
+        *,
+        restarts: int = 1,
+        seed: Seed = None,
+        max_iterations: int = 200,
+        tolerance: float = 1e-6,
+        covariance_floor: float = 1e-6,
+    ) -> Tuple["GmmPolicy", BicReport]: ...
+    def velocity(
+        self,
+        map: Sequence[float],
+        entropy: float,
+        direction: Optional[Sequence[float]] = None,
+        seed: Seed = None,
+    ) -> Array: ...
+    def direction(
+        self,
+        map: Sequence[float],
+        entropy: float,
+        direction: Optional[Sequence[float]] = None,
+        seed: Seed = None,
+    ) -> Array: ...
+    def modes(
+        self, map: Sequence[float], entropy: float, count: int = 3
+    ) -> List[Tuple[Array, float]]: ...
+    def reset(self) -> None: ...
+    @property
+    def mode(self) -> Optional[int]: ...
+    @property
+    def gmm(self) -> Gmm: ...
+    @property
+    def speed(self) -> SpeedLaw: ...
+    @property
+    def vanish_threshold(self) -> float: ...
+    @property
+    def dims(self) -> Tuple[int, int]: ...
+
+class Hybrid:
+    """first until the entropy falls below threshold, then `then` for the rest of the run."""
+
+    def __init__(
+        self, first: AnyPolicy, then: AnyPolicy, threshold: float, seed: int = 0
+    ) -> None: ...
+    def velocity(
+        self,
+        map: Sequence[float],
+        entropy: float,
+        direction: Optional[Sequence[float]] = None,
+        seed: Seed = None,
+    ) -> Array: ...
+    def reset(self) -> None: ...
+    @property
+    def switched(self) -> bool: ...
+    @property
+    def threshold(self) -> float: ...
+
+class Lwr:
+    """Locally weighted regression (eq. 4.3-4.4) of a scalar function."""
+
+    def __init__(
+        self,
+        inputs: npt.ArrayLike,
+        targets: npt.ArrayLike,
+        bandwidths: Sequence[float],
+        neighbours: int,
+        weights: Optional[npt.ArrayLike] = None,
+    ) -> None: ...
+    def predict(self, x: npt.ArrayLike) -> Union[float, Array]: ...
+    def set_targets(self, targets: npt.ArrayLike) -> None: ...
+    @property
+    def targets(self) -> Array: ...
+    @property
+    def weights(self) -> Optional[Array]: ...
+    @property
+    def dim(self) -> int: ...
+    def __len__(self) -> int: ...
+
+class Transitions:
+    """A batch of transitions (b_t, r_{t+1}, b_{t+1}, terminal)."""
+
+    def __init__(
+        self,
+        beliefs: npt.ArrayLike,
+        rewards: npt.ArrayLike,
+        next_beliefs: npt.ArrayLike,
+        terminal: Optional[npt.ArrayLike] = None,
+    ) -> None: ...
+    @property
+    def dim(self) -> int: ...
+    def __len__(self) -> int: ...
+    @property
+    def beliefs(self) -> Array: ...
+    @property
+    def next_beliefs(self) -> Array: ...
+    @property
+    def rewards(self) -> Array: ...
+    @property
+    def terminal(self) -> npt.NDArray[np.bool_]: ...
+
+# An evaluation: value (Lwr), sweeps, residual, converged.
+ValueFit = Dict[str, Any]
+
+class FittedPolicyEvaluation:
+    """Fitted policy evaluation (algorithm 4.1) with an Lwr regressor."""
+
+    def __init__(
+        self,
+        gamma: float,
+        epsilon: float,
+        max_sweeps: int,
+        bandwidths: Sequence[float],
+        neighbours: int,
+    ) -> None: ...
+    def evaluate(self, transitions: Transitions) -> ValueFit: ...
+    def evaluate_weighted(self, transitions: Transitions, weights: npt.ArrayLike) -> ValueFit: ...
+    @property
+    def gamma(self) -> float: ...
+    @property
+    def bandwidths(self) -> List[float]: ...
+    @property
+    def neighbours(self) -> int: ...
+
+class ActorCritic:
+    """The offline actor-critic iteration: evaluation, TD errors, Q-EM, per round."""
+
+    def __init__(
+        self,
+        evaluation: FittedPolicyEvaluation,
+        rounds: int,
+        action: Sequence[int],
+        belief: Sequence[int],
+        max_ratio: float,
+        *,
+        max_iterations: int = 200,
+        tolerance: float = 1e-6,
+        covariance_floor: float = 1e-6,
+    ) -> None: ...
+    def improve(
+        self, transitions: Transitions, samples: npt.ArrayLike, initial: Gmm
+    ) -> Dict[str, Any]: ...
+    @property
+    def rounds(self) -> int: ...
+    @property
+    def action_dims(self) -> List[int]: ...
+    @property
+    def belief_dims(self) -> List[int]: ...
+    @property
+    def max_ratio(self) -> float: ...
+
+def td_errors(value: Lwr, transitions: Transitions, gamma: float) -> Array: ...
+def rescale_unit(values: npt.ArrayLike) -> Array: ...
+def q_em(
+    samples: npt.ArrayLike,
+    td_weights: npt.ArrayLike,
+    initial: Gmm,
+    *,
+    max_iterations: int = 200,
+    tolerance: float = 1e-6,
+    covariance_floor: float = 1e-6,
+) -> Tuple[Gmm, FitReport]: ...

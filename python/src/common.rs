@@ -54,6 +54,7 @@ pub fn bad(message: impl Into<String>) -> PyErr {
 }
 
 /// A value of one of the three dimensions: the classes hold their filter in one of these.
+#[derive(Clone)]
 pub enum ByDim<A, B, C> {
     /// On a 1D grid.
     D1(A),
@@ -120,6 +121,20 @@ pub fn shape<const D: usize>(grid: Grid<D>) -> Vec<usize> {
 /// integers are converted; other dtypes (complex, strings, objects) are rejected, as is any
 /// shape but `expected`. `what` names the argument in errors.
 pub fn float_array(obj: &Bound<'_, PyAny>, expected: &[usize], what: &str) -> PyResult<Vec<f64>> {
+    let (values, shape) = real_array(obj, what)?;
+    if shape != expected {
+        return Err(bad(format!(
+            "{what}: expected an array of shape {}, got shape {}",
+            show_shape(expected),
+            show_shape(&shape)
+        )));
+    }
+    Ok(values)
+}
+
+/// Converts `obj` (an ndarray or anything numpy takes) to float64 as [`float_array`] does, of
+/// any shape: its values in C order and its shape.
+pub fn real_array(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Vec<f64>, Vec<usize>)> {
     let py = obj.py();
     let np = py.import("numpy")?;
     let arr = np
@@ -133,24 +148,60 @@ pub fn float_array(obj: &Bound<'_, PyAny>, expected: &[usize], what: &str) -> Py
         )));
     }
     let shape: Vec<usize> = arr.getattr("shape")?.extract()?;
-    if shape != expected {
-        return Err(bad(format!(
-            "{what}: expected an array of shape {}, got shape {}",
-            show_shape(expected),
-            show_shape(&shape)
-        )));
-    }
     let arr = np.call_method1("ascontiguousarray", (arr, "float64"))?;
     let arr: PyReadonlyArrayDyn<'_, f64> = arr.extract()?;
     let values = arr
         .as_slice()
         .map_err(|e| bad(format!("{what}: {e}")))?
         .to_vec();
-    Ok(values)
+    Ok((values, shape))
+}
+
+/// A float64 array of `ndim` dimensions (see [`real_array`]) whose last dimension, if given,
+/// is `last`: its values in C order and its shape. `what` names the argument in errors.
+pub fn array_nd(
+    obj: &Bound<'_, PyAny>,
+    ndim: usize,
+    last: Option<usize>,
+    what: &str,
+) -> PyResult<(Vec<f64>, Vec<usize>)> {
+    let (values, shape) = real_array(obj, what)?;
+    let rows = match ndim {
+        1 => "a 1-D array".to_string(),
+        2 => format!(
+            "an (n, {}) array",
+            last.map_or("d".into(), |d| d.to_string())
+        ),
+        n => format!("a {n}-D array"),
+    };
+    if shape.len() != ndim {
+        return Err(bad(format!(
+            "{what}: expected {rows}, got shape {}",
+            show_shape(&shape)
+        )));
+    }
+    if let Some(d) = last
+        && shape[ndim - 1] != d
+    {
+        return Err(bad(format!(
+            "{what}: expected {rows}, got shape {}",
+            show_shape(&shape)
+        )));
+    }
+    Ok((values, shape))
+}
+
+/// A policy-crate error as the Python exception: the filters' own errors as [`to_py`] maps
+/// them, everything else `ValueError` with the Rust message.
+pub fn policy_err(e: haptic_policy::Error) -> PyErr {
+    match e {
+        haptic_policy::Error::Core(e) => to_py(e),
+        other => bad(other.to_string()),
+    }
 }
 
 /// A shape as Python writes it: `(3, 4)`, `(5,)`.
-fn show_shape(shape: &[usize]) -> String {
+pub fn show_shape(shape: &[usize]) -> String {
     match shape {
         [n] => format!("({n},)"),
         _ => format!(

@@ -1,7 +1,10 @@
 //! Python bindings of haptic (the extension module `haptic._haptic`, re-exported by the Python
 //! package `haptic`): the histogram filter, the joint histogram, the point-mass filter, the
 //! particle filter (R^2, R^3, SE(2)) and the Measurement Likelihood Memory Filter on grids of 1
-//! to 3 dimensions, and `haptic replay` in-process.
+//! to 3 dimensions, and `haptic replay` in-process; and the search policies of the policy
+//! crate: Gaussian mixtures (weighted EM, BIC, conditioning, regression), the speed law, the
+//! greedy, GMM and hybrid policies, locally weighted regression, fitted policy evaluation,
+//! Q-EM and the offline actor-critic iteration.
 //!
 //! Every filter step runs with the GIL released; every error is a Python exception with the
 //! Rust message (`ValueError`, or its subclass `ZeroEvidence` for contradictory evidence), and
@@ -10,9 +13,12 @@
 #![forbid(unsafe_code)]
 
 pub mod common;
+pub mod critic;
+pub mod gmm;
 pub mod grid;
 pub mod particle;
 pub mod pmf;
+pub mod policy;
 pub mod replay;
 
 use haptic_core::ContactSensor;
@@ -87,5 +93,18 @@ fn _haptic(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<pmf::PyPmf>()?;
     m.add_class::<particle::PyParticle>()?;
     m.add_function(wrap_pyfunction!(replay::replay_json, m)?)?;
+    m.add_class::<gmm::PyGenerator>()?;
+    m.add_class::<gmm::PyGmm>()?;
+    m.add_class::<policy::PySpeedLaw>()?;
+    m.add_class::<policy::PyGreedy>()?;
+    m.add_class::<policy::PyGmmPolicy>()?;
+    m.add_class::<policy::PyHybrid>()?;
+    m.add_class::<critic::PyLwr>()?;
+    m.add_class::<critic::PyTransitions>()?;
+    m.add_class::<critic::PyFpe>()?;
+    m.add_class::<critic::PyActorCritic>()?;
+    m.add_function(wrap_pyfunction!(critic::py_td_errors, m)?)?;
+    m.add_function(wrap_pyfunction!(critic::py_rescale_unit, m)?)?;
+    m.add_function(wrap_pyfunction!(critic::py_q_em, m)?)?;
     Ok(())
 }

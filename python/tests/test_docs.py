@@ -15,7 +15,18 @@ CLASSES = [
     haptic.MeasurementMemoryFilter,
     haptic.PointMassFilter,
     haptic.ParticleFilter,
+    haptic.Generator,
+    haptic.Gmm,
+    haptic.SpeedLaw,
+    haptic.Greedy,
+    haptic.GmmPolicy,
+    haptic.Hybrid,
+    haptic.Lwr,
+    haptic.Transitions,
+    haptic.FittedPolicyEvaluation,
+    haptic.ActorCritic,
 ]
+FUNCTIONS = [haptic.replay, haptic.td_errors, haptic.rescale_unit, haptic.q_em]
 
 
 def test_the_readme_example_runs():
@@ -37,6 +48,8 @@ def test_every_class_and_method_is_documented():
             doc = getattr(cls, name).__doc__
             assert doc and len(doc.strip()) > 10, f"{cls.__name__}.{name}"
     assert haptic.replay.__doc__ and "ndarray" in haptic.replay.__doc__
+    for f in FUNCTIONS:
+        assert f.__doc__ and len(f.__doc__) > 80, f.__name__
 
 
 def test_the_stub_matches_the_module():
@@ -50,5 +63,12 @@ def test_the_stub_matches_the_module():
                     names |= stubbed[base.id]
             stubbed[node.name] = names
     for cls in CLASSES:
-        assert set(public(cls)) == stubbed[cls.__name__] - {"__init__"}, cls.__name__
-    assert "replay" in {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
+        stub = {n for n in stubbed[cls.__name__] if not n.startswith("_")}
+        assert set(public(cls)) == stub, cls.__name__
+    functions = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
+    assert functions == {f.__name__ for f in FUNCTIONS}
+    exported = next(
+        n.value for n in tree.body
+        if isinstance(n, ast.Assign) and n.targets[0].id == "__all__"
+    )
+    assert sorted(ast.literal_eval(exported)) == sorted(haptic.__all__)
