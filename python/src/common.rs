@@ -12,7 +12,7 @@ use haptic_core::{
     Cell, ContactSensor, Error, Grid, GridFrame, GridMarginal, GridMove, NoiseKernel, Point,
     Reading, WallReadings,
 };
-use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn};
+use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyMemoryError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyString};
@@ -130,6 +130,28 @@ pub fn float_array(obj: &Bound<'_, PyAny>, expected: &[usize], what: &str) -> Py
         )));
     }
     Ok(values)
+}
+
+/// Calls `f` with the values of `obj`, checked as [`float_array`] checks them: borrowed from
+/// the array itself, with no copy and no call into numpy, when `obj` is already a C-contiguous
+/// float64 ndarray of the `expected` shape (the common case of a per-step likelihood); from a
+/// converted copy otherwise.
+pub fn with_float_array<T>(
+    obj: &Bound<'_, PyAny>,
+    expected: &[usize],
+    what: &str,
+    f: impl FnOnce(&[f64]) -> PyResult<T>,
+) -> PyResult<T> {
+    if let Ok(arr) = obj.cast::<PyArrayDyn<f64>>()
+        && arr.shape() == expected
+        && arr.is_c_contiguous()
+        && let Ok(view) = arr.try_readonly()
+        && let Ok(values) = view.as_slice()
+    {
+        return f(values);
+    }
+    let values = float_array(obj, expected, what)?;
+    f(&values)
 }
 
 /// Converts `obj` (an ndarray or anything numpy takes) to float64 as [`float_array`] does, of

@@ -127,8 +127,9 @@ impl PyPmf {
     fn update_likelihood(&mut self, py: Python<'_>, likelihood: &Bound<'_, PyAny>) -> PyResult<()> {
         by_dim!(&mut self.0, f => {
             let shape = common::shape(f.frame().grid());
-            let values = common::float_array(likelihood, &shape, "likelihood")?;
-            py.detach(|| f.update_likelihoods(&values)).map_err(to_py)
+            common::with_float_array(likelihood, &shape, "likelihood", |values| {
+                py.detach(|| f.update_likelihoods(values)).map_err(to_py)
+            })
         })
     }
 
@@ -141,9 +142,10 @@ impl PyPmf {
     ) -> PyResult<()> {
         by_dim!(&mut self.0, f => {
             let shape = common::shape(f.frame().grid());
-            let values = common::float_array(log_likelihood, &shape, "log-likelihood")?;
-            common::ensure_no_nan(&values, "log-likelihood")?;
-            py.detach(|| f.update_log_likelihoods(&values)).map_err(to_py)
+            common::with_float_array(log_likelihood, &shape, "log-likelihood", |values| {
+                common::ensure_no_nan(values, "log-likelihood")?;
+                py.detach(|| f.update_log_likelihoods(values)).map_err(to_py)
+            })
         })
     }
 
