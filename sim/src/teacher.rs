@@ -876,7 +876,7 @@ mod tests {
             .unwrap();
             rates.push(demos.iter().filter(|d| d.episode.reached).count());
         }
-        // Measured 7 and 8 of 8 with these seeds, each from the first starting area (in
+        // Measured 8 and 8 of 8 with these seeds, each from the first starting area (in
         // front of the table). A search still fails when the belief loses the truth (the
         // sensor's range is millimetres, and few particles survive a touch), which sends the
         // teacher the wrong way.
