@@ -847,16 +847,7 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
     /// evidence; one that is zero at every weighted particle is [`Error::ZeroEvidence`], with
     /// the filter unchanged.
     pub fn update_likelihood<F: Fn(&S) -> f64 + Sync>(&mut self, likelihood: F) -> Result<()> {
-        let r = self.reweigh(|_, p| likelihood(p));
-        let t = r.map_err(|index| Error::InvalidLikelihood {
-            index,
-            value: likelihood(&self.particles[index]),
-        })?;
-        if !t.exact() {
-            return self.update_log_likelihood(&|p: &S| likelihood(p).ln());
-        }
-        let (sum, sq) = (t.sum, t.squares);
-        self.commit_weights(sum, sq, 0.0, EvidenceSource::Measurement, true)
+        self.update_linear(|_, p| likelihood(p))
     }
 
     /// [`Self::update_likelihood`] with the likelihoods computed ahead, in one batch: `values[i]`
@@ -883,7 +874,7 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
     /// ```
     pub fn update_likelihoods(&mut self, values: &[f64]) -> Result<()> {
         self.check_batch(values)?;
-        self.update_likelihood_by_index(|i| values[i])
+        self.update_linear(|i, _| values[i])
     }
 
     /// [`BayesFilter::update_log_likelihood`] with the log-likelihoods computed ahead, in one
@@ -892,10 +883,8 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
     /// [`Error::ShapeMismatch`]; on any error the filter is unchanged.
     pub fn update_log_likelihoods(&mut self, values: &[f64]) -> Result<()> {
         self.check_batch(values)?;
-        let mut logs = std::mem::take(&mut self.log_scratch);
-        logs.clear();
-        logs.extend_from_slice(values);
-        self.weigh_by_logs(logs)
+        let (sum, squares, shift) = self.weigh_logs_into_next(values)?;
+        self.commit_weights(sum, squares, shift, EvidenceSource::Measurement, true)
     }
 
     /// One value per particle, or the error of [`Self::update_likelihoods`].
@@ -911,19 +900,29 @@ impl<S: ParticleState<D>, R: Rng, const D: usize> ParticleFilter<S, R, D> {
         }
     }
 
-    /// [`Self::update_likelihood`] by particle index.
-    fn update_likelihood_by_index<F: Fn(usize) -> f64 + Sync>(&mut self, f: F) -> Result<()> {
-        let r = self.reweigh(|i, _| f(i));
+    /// The weighing of [`Self::update_likelihood`] and [`Self::update_likelihoods`] by
+    /// `f(index, particle)`: linear in one pass, through the logarithms when products leave
+    /// the normal range.
+    fn update_linear<F: Fn(usize, &S) -> f64 + Sync>(&mut self, f: F) -> Result<()> {
+        let r = self.reweigh(&f);
         let t = r.map_err(|index| Error::InvalidLikelihood {
             index,
-            value: f(index),
+            value: f(index, &self.particles[index]),
         })?;
         if !t.exact() {
-            let logs: Vec<f64> = (0..self.particles.len()).map(|i| f(i).ln()).collect();
+            let chunk = self.config.chunk;
+            let particles = &self.particles;
+            let mut logs = std::mem::take(&mut self.log_scratch);
+            logs.resize(particles.len(), 0.0);
+            for_chunks(&mut logs, chunk, |c, ls| {
+                for (k, l) in ls.iter_mut().enumerate() {
+                    let i = c * chunk + k;
+                    *l = f(i, &particles[i]).ln();
+                }
+            });
             return self.weigh_by_logs(logs);
         }
-        let (sum, sq) = (t.sum, t.squares);
-        self.commit_weights(sum, sq, 0.0, EvidenceSource::Measurement, true)
+        self.commit_weights(t.sum, t.squares, 0.0, EvidenceSource::Measurement, true)
     }
 
     /// A sampled motion model: every particle moves to `motion(rng, state)`, drawing from
