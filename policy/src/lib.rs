@@ -69,6 +69,7 @@ use rand::Rng;
 /// A belief compressed to the features a search policy acts on (thesis, section 3.4): the most
 /// likely position and the uncertainty.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct BeliefFeatures<const D: usize> {
     /// The most likely position, `x_map` (eq. 3.6), in world coordinates (metres).
     pub map: Point<D>,

@@ -47,7 +47,10 @@ from ._haptic import (
     MeasurementMemoryFilter,
     ParticleFilter,
     PointMassFilter,
+    SocketStudy,
     SpeedLaw,
+    StudyPart,
+    TableStudy,
     Transitions,
     ZeroEvidence,
     q_em,
@@ -71,12 +74,17 @@ __all__ = [
     "MeasurementMemoryFilter",
     "ParticleFilter",
     "PointMassFilter",
+    "SocketStudy",
     "SpeedLaw",
+    "StudyPart",
+    "TableStudy",
     "Transitions",
     "ZeroEvidence",
     "q_em",
     "replay",
     "rescale_unit",
+    "socket_study",
+    "table_study",
     "td_errors",
 ]
 
@@ -142,3 +150,23 @@ def replay(
     if "steps" in out and out["steps"] is not None:
         result["steps"] = [_arrays(s) for s in out["steps"]]
     return result
+
+
+def table_study(seed: int = 3, quick: bool = False, **settings: Any) -> Dict[str, Any]:
+    """The table-search study (chapter 3; docs/policies.md), whole, in this process.
+
+    ``settings`` are those of ``TableStudy`` (``uniform_runs``, ``runs``, ``demos``,
+    ``particles``, ``max_steps``, ``beta``). Returns the report as a dict: the numbers
+    ``table_search --json`` prints for the same settings. The full study takes minutes.
+    """
+    return TableStudy(seed=seed, quick=quick, **settings).run()
+
+
+def socket_study(seed: int = 7, quick: bool = False, **settings: Any) -> Dict[str, Any]:
+    """The socket-search study (chapter 4; docs/policies.md), whole, in this process.
+
+    ``settings`` are those of ``SocketStudy`` (``runs``, ``demos``, ``explore``, ``rounds``,
+    ``max_steps``, ``grid``). Returns the report as a dict: the numbers
+    ``socket_search --json`` prints for the same settings. The full study takes minutes.
+    """
+    return SocketStudy(seed=seed, quick=quick, **settings).run()

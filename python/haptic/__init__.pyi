@@ -21,12 +21,17 @@ __all__ = [
     "MeasurementMemoryFilter",
     "ParticleFilter",
     "PointMassFilter",
+    "SocketStudy",
     "SpeedLaw",
+    "StudyPart",
+    "TableStudy",
     "Transitions",
     "ZeroEvidence",
     "q_em",
     "replay",
     "rescale_unit",
+    "socket_study",
+    "table_study",
     "td_errors",
 ]
 
@@ -580,3 +585,75 @@ def q_em(
     tolerance: float = 1e-6,
     covariance_floor: float = 1e-6,
 ) -> Tuple[Gmm, FitReport]: ...
+
+_Parts = Union["StudyPart", Sequence["StudyPart"]]
+_Format = Literal["dict", "json", "text"]
+
+
+class StudyPart:
+    """What one phase of a study made; pickles, for other processes."""
+    @property
+    def kind(self) -> str: ...
+    @property
+    def study(self) -> str: ...
+    def __len__(self) -> int: ...
+    def to_bytes(self) -> bytes: ...
+    @staticmethod
+    def from_bytes(data: bytes) -> "StudyPart": ...
+
+class TableStudy:
+    """The table-search study, whole (``run``) or in phases."""
+    def __init__(
+        self,
+        seed: int = 3,
+        quick: bool = False,
+        uniform_runs: Optional[int] = None,
+        runs: Optional[int] = None,
+        demos: Optional[int] = None,
+        particles: Optional[int] = None,
+        max_steps: Optional[int] = None,
+        beta: Optional[float] = None,
+    ) -> None: ...
+    @property
+    def config(self) -> Dict[str, Any]: ...
+    @property
+    def demonstration_count(self) -> int: ...
+    @property
+    def search_count(self) -> int: ...
+    def demonstrate(self, start: int = 0, stop: Optional[int] = None) -> StudyPart: ...
+    def learn(self, demonstrations: _Parts) -> StudyPart: ...
+    def search(self, learned: StudyPart, start: int = 0, stop: Optional[int] = None) -> StudyPart: ...
+    def report(
+        self, demonstrations: _Parts, learned: StudyPart, runs: _Parts, format: _Format = "dict"
+    ) -> Any: ...
+    def run(self, format: _Format = "dict") -> Any: ...
+
+class SocketStudy:
+    """The socket-search study, whole (``run``) or in phases."""
+    def __init__(
+        self,
+        seed: int = 7,
+        quick: bool = False,
+        runs: Optional[int] = None,
+        demos: Optional[int] = None,
+        explore: Optional[int] = None,
+        rounds: Optional[int] = None,
+        max_steps: Optional[int] = None,
+        grid: Optional[Tuple[int, int, int]] = None,
+    ) -> None: ...
+    @property
+    def config(self) -> Dict[str, Any]: ...
+    @property
+    def demonstration_count(self) -> int: ...
+    @property
+    def search_count(self) -> int: ...
+    def demonstrate(self, start: int = 0, stop: Optional[int] = None) -> StudyPart: ...
+    def learn(self, demonstrations: _Parts) -> StudyPart: ...
+    def search(self, learned: StudyPart, start: int = 0, stop: Optional[int] = None) -> StudyPart: ...
+    def report(
+        self, demonstrations: _Parts, learned: StudyPart, runs: _Parts, format: _Format = "dict"
+    ) -> Any: ...
+    def run(self, format: _Format = "dict") -> Any: ...
+
+def table_study(seed: int = 3, quick: bool = False, **settings: Any) -> Dict[str, Any]: ...
+def socket_study(seed: int = 7, quick: bool = False, **settings: Any) -> Dict[str, Any]: ...

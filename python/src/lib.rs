@@ -4,7 +4,8 @@
 //! to 3 dimensions, and `haptic replay` in-process; and the search policies of the policy
 //! crate: Gaussian mixtures (weighted EM, BIC, conditioning, regression), the speed law, the
 //! greedy, GMM and hybrid policies, locally weighted regression, fitted policy evaluation,
-//! Q-EM and the offline actor-critic iteration.
+//! Q-EM and the offline actor-critic iteration; and the two policy studies, whole or in
+//! phases that can run in other processes.
 //!
 //! Every filter step runs with the GIL released; every error is a Python exception with the
 //! Rust message (`ValueError`, or its subclass `ZeroEvidence` for contradictory evidence), and
@@ -20,6 +21,7 @@ pub mod particle;
 pub mod pmf;
 pub mod policy;
 pub mod replay;
+pub mod study;
 
 use haptic_core::ContactSensor;
 use pyo3::prelude::*;
@@ -106,5 +108,8 @@ fn _haptic(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(critic::py_td_errors, m)?)?;
     m.add_function(wrap_pyfunction!(critic::py_rescale_unit, m)?)?;
     m.add_function(wrap_pyfunction!(critic::py_q_em, m)?)?;
+    m.add_class::<study::PyStudyPart>()?;
+    m.add_class::<study::PyTableStudy>()?;
+    m.add_class::<study::PySocketStudy>()?;
     Ok(())
 }

@@ -25,8 +25,18 @@ CLASSES = [
     haptic.Transitions,
     haptic.FittedPolicyEvaluation,
     haptic.ActorCritic,
+    haptic.StudyPart,
+    haptic.TableStudy,
+    haptic.SocketStudy,
 ]
-FUNCTIONS = [haptic.replay, haptic.td_errors, haptic.rescale_unit, haptic.q_em]
+FUNCTIONS = [
+    haptic.replay,
+    haptic.td_errors,
+    haptic.rescale_unit,
+    haptic.q_em,
+    haptic.table_study,
+    haptic.socket_study,
+]
 
 
 def test_the_readme_example_runs():

@@ -41,11 +41,16 @@
 //! | [`socket`] | the power-socket search in 3D (sections 4.3-4.4): wall, socket and binary contact features, the point-mass belief, the episode loop, the starts of section 4.7, the experience the critic and the actor learn from; synthetic teachers in [`socket::teacher`] |
 //! | [`grid_world`] | the contact world on a grid in one to three dimensions: the true agent and objects behind a grid filter's readings ([`grid_world::GridWorld`]), and the seeded random walk through it that the filters are timed on ([`grid_world::RandomWalk`]) |
 //! | [`rooms`] | the workloads of the manifold-proposal studies: seeded agent-only rooms with their walls read by contact after every move ([`rooms::HardContactRoom`]), and the SE(2) disc robot with a bumper against a wall ([`rooms::BumperScene`]) |
-//! | [`study`] | the statistics of a comparison: summaries, one-way ANOVA (tables 3.3-3.4), Welch's t-test, the risk factor (table 3.1) |
+//! | [`table::study`], [`socket::study`] | the two studies, whole or in phases: demonstrations, learning, the policies' searches and the report (text and JSON) |
+//! | [`study`] | the statistics of a comparison: summaries, one-way ANOVA (tables 3.3-3.4), Welch's t-test, the risk factor (table 3.1); the seeds of a study's pieces |
 //!
-//! The studies that put them together are `examples/table_search.rs` (chapter 3) and
-//! `examples/socket_search.rs` (chapter 4), `cargo run --release --example table_search` and
-//! `--example socket_search`; their results are in `docs/policies.md`.
+//! The studies that put them together are [`table::study`] (chapter 3) and
+//! [`socket::study`] (chapter 4): each runs whole ([`table::study::TableStudy::run`]) or in
+//! phases whose searches are addressed by index range, so that a study can be split over
+//! processes or machines with the same result byte for byte (with the `serde` feature, the
+//! pieces serialise between phases). `cargo run --release --example table_search` and
+//! `--example socket_search` run them with a progress bar, print their tables and draw their
+//! pictures; their results are in `docs/policies.md`.
 //!
 //! ## Errors
 //! The tasks take and return the types of `haptic-policy` (a [`Policy`](haptic_policy::Policy)

@@ -287,6 +287,49 @@ pub fn risk_factors(gains: &[f64]) -> Result<Vec<f64>> {
 /// The risk above which a trajectory counts as risk-prone (section 3.6.1).
 pub const RISK_THRESHOLD: f64 = 0.5;
 
+/// An `InvalidParameter` error naming `name`.
+pub(crate) fn invalid(name: &'static str, reason: impl Into<String>) -> Error {
+    Error::InvalidParameter {
+        name,
+        reason: reason.into(),
+    }
+}
+
+/// Checks that a study's `range` of work lies within `0..count` (`what`: the work, in the
+/// plural).
+pub(crate) fn check_range(range: &std::ops::Range<usize>, count: usize, what: &str) -> Result<()> {
+    if range.start > range.end || range.end > count {
+        return Err(invalid(
+            "range",
+            format!("{range:?} is not within the study's {count} {what}"),
+        ));
+    }
+    Ok(())
+}
+
+/// A seed for one piece of a study (a teacher's search, a policy's run), from the study's
+/// seed and the piece's coordinates (SplitMix64 over `parts`): every piece draws from its own
+/// stream, so a study's result does not depend on the order, the threads or the processes its
+/// pieces run in.
+///
+/// ```
+/// use haptic_sim::study::seed_of;
+///
+/// assert_eq!(seed_of(3, &[5, 0, 1]), seed_of(3, &[5, 0, 1]));
+/// assert_ne!(seed_of(3, &[5, 0, 1]), seed_of(3, &[5, 1, 0]));
+/// assert_ne!(seed_of(3, &[1]), seed_of(4, &[1]));
+/// ```
+pub fn seed_of(seed: u64, parts: &[u64]) -> u64 {
+    let mut h = seed ^ 0x9e37_79b9_7f4a_7c15;
+    for &p in parts {
+        h = (h ^ p).wrapping_add(0x9e37_79b9_7f4a_7c15);
+        h = (h ^ (h >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        h = (h ^ (h >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        h ^= h >> 31;
+    }
+    h
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -74,6 +74,7 @@
 
 mod episode;
 mod point_mass;
+pub mod study;
 #[cfg(test)]
 mod tests;
 mod world;

@@ -63,6 +63,7 @@ use rand::{Rng, RngExt};
 
 /// How a teacher searches (section 3.6.1: humans are mostly risk-averse).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum Style {
     /// Localises on the table's edges and corners before heading for the goal.
     RiskAverse,
@@ -152,6 +153,7 @@ pub struct Teacher {
 
 /// One recorded demonstration.
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Demonstration {
     /// The teacher's index in the panel.
     pub teacher: usize,

@@ -109,6 +109,7 @@ pub struct ActorCritic {
 
 /// One round of [`ActorCritic::improve`].
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Round {
     /// The sweeps of the round's policy evaluation.
     pub sweeps: usize,

@@ -72,8 +72,17 @@ impl TryFrom<GmmFile> for Gmm {
                 Ok(DMatrix::from_fn(d, d, |i, j| rows[i][j]))
             })
             .collect::<Result<Vec<_>>>()?;
-        Gmm::new(f.weights, means, covariances)
+        Gmm::with_weights(f.weights, means, covariances, Normalise::UnlessRounding)
     }
+}
+
+/// When [`Gmm::with_weights`] divides the weights by their sum.
+#[derive(Clone, Copy)]
+enum Normalise {
+    /// Always ([`Gmm::new`]).
+    Always,
+    /// Unless the sum is 1 to within rounding (`1e-12`): a saved mixture loads as it was.
+    UnlessRounding,
 }
 
 impl From<Gmm> for GmmFile {
@@ -103,6 +112,16 @@ impl Gmm {
         means: Vec<DVector<f64>>,
         covariances: Vec<DMatrix<f64>>,
     ) -> Result<Gmm> {
+        Self::with_weights(weights, means, covariances, Normalise::Always)
+    }
+
+    /// [`Gmm::new`], with the weights renormalised as `normalise` says.
+    fn with_weights(
+        weights: Vec<f64>,
+        means: Vec<DVector<f64>>,
+        covariances: Vec<DMatrix<f64>>,
+        normalise: Normalise,
+    ) -> Result<Gmm> {
         let k = weights.len();
         if k == 0 {
             return Err(invalid("mixture", "no component".into()));
@@ -131,7 +150,13 @@ impl Gmm {
                 format!("the weights sum to {total}, not 1"),
             ));
         }
-        let weights: Vec<f64> = weights.iter().map(|w| w / total).collect();
+        // A saved mixture was normalised when it was made: dividing again by a sum that is 1
+        // only to within rounding would move its weights by an ulp, and the loaded mixture
+        // would not be the one saved.
+        let weights: Vec<f64> = match normalise {
+            Normalise::UnlessRounding if (total - 1.0).abs() <= 1e-12 => weights,
+            _ => weights.iter().map(|w| w / total).collect(),
+        };
         for (c, (m, s)) in means.iter().zip(&covariances).enumerate() {
             if m.len() != d || s.nrows() != d || s.ncols() != d {
                 return Err(invalid(

@@ -38,6 +38,7 @@ fn most_supported(size: f64, d: usize) -> usize {
 
 /// Why [`select_by_bic`] left a candidate out, unfitted.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[non_exhaustive]
 pub enum SkipReason {
     /// The candidate has at least as many free parameters ([`free_parameters`]) as the data
@@ -86,6 +87,7 @@ impl std::fmt::Display for SkipReason {
 
 /// A candidate [`select_by_bic`] did not fit, and why.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct SkippedCandidate {
     /// The candidate number of components.
     pub components: usize,
@@ -102,6 +104,7 @@ impl std::fmt::Display for SkippedCandidate {
 /// Where the choice of [`select_by_bic`] lies among the candidates it fitted, when that
 /// suggests looking further.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum CandidateEdge {
     /// The largest candidate fitted won: the BIC was still falling (or flat) there, and a
     /// larger candidate, if the data supports it, may score better.
@@ -115,6 +118,7 @@ pub enum CandidateEdge {
 
 /// What [`select_by_bic`] did, besides the mixture it chose.
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct BicReport {
     /// The candidate number of components of the chosen fit. The mixture may have fewer:
     /// components that die during EM are removed ([`Gmm::parameters`] counts what is left).

@@ -238,6 +238,38 @@ fn bic_picks_the_true_number_of_well_separated_clusters() {
 }
 
 #[test]
+fn a_saved_mixture_loads_bit_for_bit_even_when_its_weights_sum_to_1_only_within_rounding() {
+    // Normalised weights whose sum is 1 only to within an ulp: dividing by that sum again on
+    // load would move them, and the loaded mixture would differ from the saved one.
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut found = 0;
+    for _ in 0..200 {
+        let raw: Vec<f64> = (0..7).map(|_| rng.random::<f64>() + 0.01).collect();
+        let total: f64 = raw.iter().sum();
+        let weights = raw.iter().map(|w| w / total).collect();
+        let means = (0..7)
+            .map(|k| DVector::from_vec(vec![k as f64, 0.5]))
+            .collect();
+        let covs = (0..7).map(|_| DMatrix::identity(2, 2) * 0.3).collect();
+        let g = Gmm::new(weights, means, covs).unwrap();
+        if g.weights().iter().sum::<f64>() == 1.0 {
+            continue;
+        }
+        found += 1;
+        let back = Gmm::from_json(&g.to_json().unwrap()).unwrap();
+        assert_eq!(back, g);
+        assert_eq!(back.to_json().unwrap(), g.to_json().unwrap());
+    }
+    assert!(found > 20, "only {found} mixtures with a sum off 1");
+    // A file whose weights are off 1 by more than rounding is still renormalised.
+    let g = Gmm::from_json(
+        r#"{"weights":[0.5,0.5000001],"means":[[0],[1]],"covariances":[[[1]],[[1]]]}"#,
+    )
+    .unwrap();
+    assert!((g.weights().iter().sum::<f64>() - 1.0).abs() < 1e-15);
+}
+
+#[test]
 fn serde_round_trip_and_bad_files() {
     let g = two_blobs();
     let back = Gmm::from_json(&g.to_json().unwrap()).unwrap();

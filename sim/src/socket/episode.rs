@@ -20,6 +20,7 @@ use rand_chacha::ChaCha8Rng;
 /// position while the belief still covers the region: the set initial beliefs of experiments
 /// 2 and of the generalisation test (figures 4.7 and 4.14).
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct SocketStart {
     /// The plug's true position.
     pub truth: Point3,
@@ -222,6 +223,7 @@ impl SocketConfig {
 
 /// The record of one socket episode.
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct SocketEpisode {
     /// The true plug positions: the start, then one per step (`steps + 1` points).
     pub path: Vec<Point3>,

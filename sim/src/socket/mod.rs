@@ -78,7 +78,14 @@
 //! `sigma0^2 + k |v|` per axis ([`SocketConfig`]), so that the model is right about its
 //! sensor and a belief can still drift from the truth, as a blindfolded searcher's does. A
 //! hypothesis that the move would carry into a solid, or off the workspace, is ruled out.
+//!
+//! ## The study
+//! [`study`] holds the socket-search study of section 4.7 (the synthetic teachers'
+//! demonstrations, the GMM and Q-EM policies learned from them, and their comparison with
+//! Greedy), callable in phases whose work is addressed by index range, so that a study can be
+//! sharded over processes: [`study::SocketStudy`]. `examples/socket_search.rs` runs it.
 
+pub mod study;
 pub mod teacher;
 
 mod episode;

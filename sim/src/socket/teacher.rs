@@ -135,6 +135,7 @@ use rand::{Rng, RngExt};
 /// How a teacher searches (section 4.3: the humans localise on the wall's top edge and its
 /// corners, or head for the socket straight away; a few search poorly).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum SocketStyle {
     /// Forward to the wall and up to its top edge; then, by a habit drawn per demonstration,
     /// along the edge to a top corner and from there straight to the socket, or down to the

@@ -24,6 +24,7 @@ const TIE: f64 = 1e-9;
 
 /// The five binary contact features of the socket task (section 4.4.1).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Touch {
     /// The plug touches the wall or the socket.
     pub contact: bool,

@@ -19,6 +19,7 @@ pub type TableFilter = PointFilter<ChaCha8Rng, 3>;
 
 /// What the particles are drawn from at the start of an episode.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum Prior {
     /// Uniform over the task's possible starts (figure 3.3, top right): the start region less
     /// the inside of the block ([`TableTask::is_start`]).
@@ -124,6 +125,7 @@ const DEMO_SIGMA: f64 = 0.03;
 
 /// How an episode starts: the true hand position and the prior of the belief.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Start {
     /// The true start of the hand.
     pub truth: Point3,
@@ -415,6 +417,7 @@ impl EpisodeConfig {
 
 /// The record of one episode.
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Episode {
     /// The true hand positions: the start, then one per step (`steps + 1` points).
     pub path: Vec<Point3>,
