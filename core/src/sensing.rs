@@ -16,6 +16,9 @@
 //! - Binary contact with detection and false-alarm probabilities is
 //!   [`crate::ContactSensor`] on grids, and a bumper that feels which sides touch the room or a
 //!   box is [`crate::world_map::Bumper`] on continuous states.
+//! - [`RangeLikelihood`] (module [`range`]): the beam model of a range sensor (a Gaussian around
+//!   the expected range, a uniform outlier floor, a censored Gaussian for max-range readings),
+//!   with [`ln_normal_cdf`], the log of the normal CDF accurate far in the tails.
 //!
 //! ## Features of a box
 //! A box's features are the sets of its points where at least `k` coordinates sit on the box's
@@ -55,7 +58,10 @@
 //! # Ok::<(), haptic_core::Error>(())
 //! ```
 
+pub mod range;
+
 pub use crate::field::FeatureField;
+pub use range::{RangeLikelihood, ln_normal_cdf};
 
 use crate::error::{Error, Result};
 use crate::geometry::{Point, Vector};

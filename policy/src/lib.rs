@@ -34,6 +34,7 @@
 //! | [`coastal`], [`dijkstra`] | the information-gain map (eq. 3.9), coastal navigation (eq. 3.8) by Dijkstra on the grid |
 //! | crate root | [`Policy`], [`Greedy`], [`Hybrid`], [`SpeedLaw`], [`Noisy`] (exploration noise) |
 //! | [`planner`] | the information-seeking planner of the 2D search-and-map job, for any SLAM belief |
+//! | [`lookahead`] | one-step expected-entropy (information-gain) action selection over a weighted, discrete hypothesis set, the environment a [`lookahead::Simulator`] |
 //! | [`random`] | standard normals by Box-Muller in a fixed draw order ([`random::normal_pair`], [`random::gaussian3`]): the noise of [`Noisy`] and the draws of [`gmm::Gmm::sample`] |
 //!
 //! The studies that put them together are in `haptic-sim` (the table search and the socket
@@ -56,6 +57,7 @@ pub mod critic;
 pub mod dijkstra;
 mod error;
 pub mod gmm;
+pub mod lookahead;
 pub mod planner;
 pub mod random;
 

@@ -26,6 +26,18 @@ from the belief; the ``random`` agent moves at random with the same belief and p
 The agents never read ``info["prediction"]["target"]``; the script reads it only to draw the
 truth in the ``--plot`` figure, after the episode has been played.
 
+What is the library's and what is this script's: the range sensor's likelihood (a Gaussian
+around the expected range, a uniform outlier floor, a censored Gaussian for max-range readings)
+is ``haptic.RangeLikelihood``, the log normal CDF of LightDark's clipped readings is
+``haptic.ln_normal_cdf``, and the one-step expected-entropy planner (posterior entropies per
+action and truth, their mean, the best action) is ``haptic.expected_entropies``, which calls
+back into this script once per action with the batch of sampled truths. What stays here is a
+model of these particular environments, not a library algorithm: the ray marcher that mimics
+ap_gym's shapely corner semantics and its range table, the LightDark brightness law and its
+censored Gaussian, the envs' constants, the odometry quirk of the first step, how an action
+moves a hypothesis (stopped at walls; out of bounds), and the draws of the hypotheses and
+truths (from numpy's generator, so a seed gives the same runs as before).
+
     python ap_gym_agent.py --env LIDARLocRooms-v0 --episodes 100 --seed 0 --json
 """
 
@@ -42,11 +54,12 @@ from dataclasses import dataclass, field
 
 import haptic
 import numpy as np
-from scipy.special import log_ndtr
 
 # The environments' constants (ap_gym 0.7, envs/lidar_localization2d.py and envs/light_dark.py).
 LIDAR_RANGE = 5.0  # LIDARLocalization2DEnv's default lidar_range, in map pixels
 LIDAR_EPS = 1e-3  # the env subtracts this from every hit distance
+RANGE_SIGMA = 0.1  # the range model's noise, map pixels (covers the lattice rounding)
+RANGE_OUTLIER = 0.02  # the range model's uniform floor
 LIGHT_POS = np.array([0.0, -0.7])
 LIGHT_HEIGHT = 0.2
 LIGHT_NOISE = 0.3  # std = LIGHT_NOISE * (1 - brightness)
@@ -59,18 +72,12 @@ LIGHT_STEP = 0.15  # a unit action moves the LightDark agent this far
 
 
 def entropy(p: np.ndarray, axis: int = -1) -> np.ndarray:
-    """Shannon entropy in nats of (unnormalised, non-negative) weights along ``axis``."""
+    """Shannon entropy in nats of (unnormalised, non-negative) weights along ``axis`` (for the
+    plot's titles)."""
     p = p / p.sum(axis=axis, keepdims=True)
     with np.errstate(divide="ignore", invalid="ignore"):
         terms = np.where(p > 0, -p * np.log(p), 0.0)
     return terms.sum(axis=axis)
-
-
-def log_normalise(logw: np.ndarray, axis: int = -1) -> np.ndarray:
-    """Probabilities from log weights along ``axis`` (max-subtracted, so never all zero)."""
-    logw = logw - logw.max(axis=axis, keepdims=True)
-    w = np.exp(logw)
-    return w / w.sum(axis=axis, keepdims=True)
 
 
 def compass_directions(n: int = 8) -> np.ndarray:
@@ -159,28 +166,12 @@ def ray_distances(
 # ----------------------------------------------------------------------------------------------
 
 
-@dataclass
-class RangeNoise:
-    """The range model: a Gaussian of ``sigma`` pixels around the expected range, mixed with a
-    uniform floor of weight ``outlier``; a max-range reading has the probability that the
-    Gaussian reaches past the range (a censored Gaussian)."""
-
-    sigma: float = 0.1
-    outlier: float = 0.02
-    max_range: float = LIDAR_RANGE
-
-    def log_likelihood(self, z: np.ndarray, at_max: np.ndarray, expected: np.ndarray) -> np.ndarray:
-        """log p(readings | expected ranges), summed over the last (beam) axis.
-
-        z: observed ranges in pixels; at_max: bool, the reading is the maximum range;
-        expected: expected ranges (``inf`` for no hit); all broadcast together.
-        """
-        s = self.sigma
-        e = np.minimum(expected, self.max_range + 10.0 * s)
-        lp = -0.5 * ((z - e) / s) ** 2 - math.log(s * math.sqrt(2.0 * math.pi))
-        if np.any(at_max):
-            lp = np.where(at_max, log_ndtr((e - self.max_range) / s), lp)
-        return np.logaddexp(math.log1p(-self.outlier) + lp, math.log(self.outlier / self.max_range)).sum(-1)
+def range_model(sigma: float = RANGE_SIGMA) -> haptic.RangeLikelihood:
+    """The range model: ``haptic.RangeLikelihood``, a Gaussian of ``sigma`` pixels around the
+    expected range mixed with a uniform floor of weight ``RANGE_OUTLIER`` over
+    ``[0, LIDAR_RANGE]``; a max-range reading has the probability that the Gaussian reaches
+    past the range (a censored Gaussian)."""
+    return haptic.RangeLikelihood(sigma, RANGE_OUTLIER, LIDAR_RANGE)
 
 
 @dataclass
@@ -197,7 +188,7 @@ class LidarBelief:
     occupied: np.ndarray
     subdiv: int = 3
     lattice: int = 3
-    noise: RangeNoise = field(default_factory=RangeNoise)
+    noise: haptic.RangeLikelihood = field(default_factory=range_model)
     directions: np.ndarray = field(default_factory=compass_directions)
     filter: haptic.HistogramFilter = field(init=False)
     table: np.ndarray = field(init=False)
@@ -309,8 +300,9 @@ def lidar_expected_entropies(
     the wall, as the env does), read the lattice's ranges there, and every hypothesis j would
     be moved by the same measured displacement and weighed by the range model. A move that is
     blocked at once brings no update (a repeated reading from the same pose is not independent
-    evidence for this noise-free sensor). Returns the current entropy of the hypothesis set and
-    an array (len(steps), B) of expected entropies.
+    evidence for this noise-free sensor). The entropies are ``haptic.expected_entropies``'s;
+    this function is the environment (the hypotheses, the moves, the readings). Returns the
+    current entropy of the hypothesis set and an array (len(steps), B) of expected entropies.
     """
     m = belief.marginal().ravel()
     nz = np.flatnonzero(m > 0)
@@ -323,24 +315,24 @@ def lidar_expected_entropies(
     pos = belief.cell_positions(cells)  # (N, 2)
     truth = rng.choice(len(nz), size=samples, p=p)
     ranges_now = belief.ranges_at(pos[truth])  # (K, B)
-    logw = np.log(p)
-    h_now = float(entropy(p))
     dirs = belief.directions
-    out = np.empty((len(steps), len(dirs)))
-    for si, step in enumerate(steps):
-        for b, d in enumerate(dirs):
-            run = np.minimum(step, ranges_now[:, b])  # (K,)
-            disp = run[:, None] * d[None, :]  # (K, 2)
-            z = belief.ranges_at(pos[truth] + disp)  # (K, B)
-            at_max = z >= belief.noise.max_range
-            z = np.minimum(z, belief.noise.max_range)
-            e = belief.ranges_at(pos[None, :, :] + disp[:, None, :])  # (K, N, B)
-            ll = belief.noise.log_likelihood(z[:, None, :], at_max[:, None, :], e)
-            post = log_normalise(logw[None, :] + ll)
-            h = entropy(post)
-            h[run < 1e-6] = h_now
-            out[si, b] = h.mean()
-    return h_now, out
+    noise = belief.noise
+
+    def simulate(action: tuple[float, int], truths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The (K, N) log-likelihoods of the hypotheses given each truth's reading after the
+        move, and which truths moved at all (a move blocked at once brings no update)."""
+        step, b = action
+        run = np.minimum(step, ranges_now[:, b])  # (K,)
+        disp = run[:, None] * dirs[b][None, :]  # (K, 2)
+        z = belief.ranges_at(pos[truths] + disp)  # (K, B)
+        at_max = z >= noise.max_range
+        z = np.minimum(z, noise.max_range)
+        e = belief.ranges_at(pos[None, :, :] + disp[:, None, :])  # (K, N, B)
+        return noise.log_likelihood(z[:, None, :], at_max[:, None, :], e), run >= 1e-6
+
+    actions = [(step, b) for step in steps for b in range(len(dirs))]
+    plan = haptic.expected_entropies(np.log(p), truth, actions, simulate)
+    return plan.current, plan.expected.reshape(len(steps), len(dirs))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -381,8 +373,8 @@ class LightDarkBelief:
         lp = -0.5 * ((z - xy) / s) ** 2 - np.log(s * math.sqrt(2.0 * math.pi))
         hi, lo = z >= 2.0 - 1e-6, z <= -2.0 + 1e-6
         if np.any(hi) or np.any(lo):  # a clipped reading: the probability of the clip
-            lp = np.where(hi, log_ndtr((xy - 2.0) / s), lp)
-            lp = np.where(lo, log_ndtr((-2.0 - xy) / s), lp)
+            lp = np.where(hi, haptic.ln_normal_cdf((xy - 2.0) / s), lp)
+            lp = np.where(lo, haptic.ln_normal_cdf((-2.0 - xy) / s), lp)
         return lp.sum(-1)
 
     def measure(self, z: np.ndarray) -> None:
@@ -419,9 +411,9 @@ def light_dark_expected_entropies(
 
     Hypotheses and truths are drawn from the belief as in ``lidar_expected_entropies``; each
     truth's reading is drawn from the env's noise at its new position (the same draws for every
-    direction). Returns the entropy of the hypothesis set now, the expected entropies (D,) and
-    the belief's probability (D,) that the move takes the agent out of bounds (which ends the
-    episode), summed over the whole grid.
+    direction; the entropies are ``haptic.expected_entropies``'s). Returns the entropy of the
+    hypothesis set now, the expected entropies (D,) and the belief's probability (D,) that the
+    move takes the agent out of bounds (which ends the episode), summed over the whole grid.
     """
     full = belief.marginal()
     p_out = np.array(
@@ -439,15 +431,17 @@ def light_dark_expected_entropies(
     pos = belief.xy.reshape(-1, 2)[nz]
     truth = rng.choice(len(nz), size=samples, p=p)
     noise = rng.standard_normal((samples, 2))
-    logw = np.log(p)
-    h = np.empty(len(directions))
-    for k, d in enumerate(directions):
+
+    def simulate(d: np.ndarray, truths: np.ndarray) -> np.ndarray:
+        """The (K, N) log-likelihoods of the hypotheses given each truth's noisy reading after
+        the move (the same noise draws for every direction)."""
         disp = d * LIGHT_STEP
-        x_true = pos[truth] + disp
+        x_true = pos[truths] + disp
         z = np.clip(x_true + noise * light_dark_std(x_true)[:, None], -2.0, 2.0)
-        ll = belief.log_likelihood(z[:, None, :], (pos + disp)[None, :, :])  # (K, N)
-        h[k] = entropy(log_normalise(logw[None, :] + ll)).mean()
-    return float(entropy(p)), h, p_out
+        return belief.log_likelihood(z[:, None, :], (pos + disp)[None, :, :])
+
+    plan = haptic.expected_entropies(np.log(p), truth, directions, simulate)
+    return plan.current, plan.expected, p_out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -464,7 +458,7 @@ class Agent:
     rng: np.random.Generator
     subdiv: int = 3
     lattice: int = 3
-    sigma: float = 0.1
+    sigma: float = RANGE_SIGMA
     stop_entropy: float = 0.05
     belief: object = None
     size: np.ndarray = field(default_factory=lambda: np.ones(2))
@@ -479,7 +473,7 @@ class Agent:
                 raise ValueError("this agent needs the map in the observation (a non-static env)")
             occupied = obs["map"][..., 0] > 0.5
             self.belief = (
-                LidarBelief(occupied, self.subdiv, self.lattice, RangeNoise(sigma=self.sigma))
+                LidarBelief(occupied, self.subdiv, self.lattice, range_model(self.sigma))
                 if self.kind != "centre"
                 else None
             )
@@ -534,7 +528,7 @@ class Agent:
         when no single step gains anything (open space: every hypothesis would read max range
         again), the same directions are scored for straight runs of 2, 4 and 8 pixels."""
         b = self.belief
-        if entropy(b.marginal().ravel()) < self.stop_entropy:
+        if b.filter.entropy() < self.stop_entropy:
             return np.zeros(2, dtype=np.float32)
         h_now, h1 = lidar_expected_entropies(b, self.rng, [1.0])
         best = int(np.argmin(h1[0]))

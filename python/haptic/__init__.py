@@ -16,6 +16,9 @@ Search policies (the policy crate, thesis chapters 3 and 4):
   ``velocity(map, entropy, direction)`` and ``reset()``.
 - ``Lwr``, ``Transitions``, ``FittedPolicyEvaluation``, ``td_errors``, ``rescale_unit``,
   ``q_em``, ``ActorCritic``: the critic and the Q-EM actor update (section 4.5).
+- ``Lookahead``, ``expected_entropies``, ``Plan``: one-step expected-entropy (information
+  gain) action selection over a weighted, discrete hypothesis set, the environment a callable;
+  ``RangeLikelihood`` (a range sensor's beam model) and ``ln_normal_cdf``.
 
 Conventions (those of the scenario format): grid sizes, cells and moves are x first
 (``(width, height, depth)``, ``(x, y, z)``); arrays over a grid (priors, likelihoods, marginals)
@@ -43,16 +46,21 @@ from ._haptic import (
     HistogramFilter,
     Hybrid,
     JointHistogram,
+    Lookahead,
     Lwr,
     MeasurementMemoryFilter,
     ParticleFilter,
+    Plan,
     PointMassFilter,
+    RangeLikelihood,
     SocketStudy,
     SpeedLaw,
     StudyPart,
     TableStudy,
     Transitions,
     ZeroEvidence,
+    expected_entropies,
+    ln_normal_cdf,
     q_em,
     rescale_unit,
     td_errors,
@@ -70,16 +78,21 @@ __all__ = [
     "HistogramFilter",
     "Hybrid",
     "JointHistogram",
+    "Lookahead",
     "Lwr",
     "MeasurementMemoryFilter",
     "ParticleFilter",
+    "Plan",
     "PointMassFilter",
+    "RangeLikelihood",
     "SocketStudy",
     "SpeedLaw",
     "StudyPart",
     "TableStudy",
     "Transitions",
     "ZeroEvidence",
+    "expected_entropies",
+    "ln_normal_cdf",
     "q_em",
     "replay",
     "rescale_unit",

@@ -17,16 +17,21 @@ __all__ = [
     "HistogramFilter",
     "Hybrid",
     "JointHistogram",
+    "Lookahead",
     "Lwr",
     "MeasurementMemoryFilter",
     "ParticleFilter",
+    "Plan",
     "PointMassFilter",
+    "RangeLikelihood",
     "SocketStudy",
     "SpeedLaw",
     "StudyPart",
     "TableStudy",
     "Transitions",
     "ZeroEvidence",
+    "expected_entropies",
+    "ln_normal_cdf",
     "q_em",
     "replay",
     "rescale_unit",
@@ -589,6 +594,63 @@ def q_em(
 _Parts = Union["StudyPart", Sequence["StudyPart"]]
 _Format = Literal["dict", "json", "text"]
 
+
+def ln_normal_cdf(x: npt.ArrayLike) -> Any:
+    """ln Phi(x), accurate far into both tails: a float for a number, an array otherwise."""
+
+class RangeLikelihood:
+    """A range beam: Gaussian of sigma around the expected range, uniform outlier floor over
+    [0, max_range], censored Gaussian for max-range readings."""
+
+    def __init__(self, sigma: float, outlier: float, max_range: float) -> None: ...
+    @property
+    def sigma(self) -> float: ...
+    @property
+    def outlier(self) -> float: ...
+    @property
+    def max_range(self) -> float: ...
+    def log_likelihood(
+        self, z: npt.ArrayLike, at_max: npt.ArrayLike, expected: npt.ArrayLike
+    ) -> Any:
+        """Summed over the last (beam) axis of the broadcast shape; a float for one beam."""
+
+class Plan:
+    """The scores of a look-ahead."""
+
+    @property
+    def current(self) -> float: ...
+    @property
+    def expected(self) -> Array: ...
+    @property
+    def best(self) -> int: ...
+    @property
+    def truths(self) -> npt.NDArray[np.int64]: ...
+    @property
+    def gains(self) -> Array: ...
+
+# simulate(action, truths) -> (K, N) log-likelihoods, or ((K, N) log-likelihoods, (K,) update).
+Simulate = Callable[[Any, npt.NDArray[np.int64]], Any]
+
+class Lookahead:
+    """One-step expected-entropy look-ahead with ``samples`` truths drawn by weight."""
+
+    def __init__(self, samples: int = 24) -> None: ...
+    @property
+    def samples(self) -> int: ...
+    def plan(
+        self,
+        log_weights: npt.ArrayLike,
+        actions: Sequence[Any],
+        simulate: Simulate,
+        seed: Seed = None,
+    ) -> Plan: ...
+
+def expected_entropies(
+    log_weights: npt.ArrayLike,
+    truths: npt.ArrayLike,
+    actions: Sequence[Any],
+    simulate: Simulate,
+) -> Plan: ...
 
 class StudyPart:
     """What one phase of a study made; pickles, for other processes."""

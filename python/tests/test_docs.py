@@ -25,6 +25,9 @@ CLASSES = [
     haptic.Transitions,
     haptic.FittedPolicyEvaluation,
     haptic.ActorCritic,
+    haptic.RangeLikelihood,
+    haptic.Lookahead,
+    haptic.Plan,
     haptic.StudyPart,
     haptic.TableStudy,
     haptic.SocketStudy,
@@ -34,6 +37,8 @@ FUNCTIONS = [
     haptic.td_errors,
     haptic.rescale_unit,
     haptic.q_em,
+    haptic.expected_entropies,
+    haptic.ln_normal_cdf,
     haptic.table_study,
     haptic.socket_study,
 ]
