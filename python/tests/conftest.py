@@ -1,6 +1,7 @@
 """Shared helpers: the repository's scenario files, a driver that runs a scenario through the
 Python classes step by step, and the `haptic` command-line binary (from $HAPTIC_CLI)."""
 
+import importlib
 import json
 import os
 import pathlib
@@ -12,6 +13,14 @@ import pytest
 import haptic
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def optional(module):
+    """An optional test dependency (Ray, SciPy): the tests that need it are skipped without
+    it, unless HAPTIC_REQUIRE_OPTIONAL is set (as CI sets it), where its absence fails them."""
+    if os.environ.get("HAPTIC_REQUIRE_OPTIONAL"):
+        return importlib.import_module(module)
+    return pytest.importorskip(module)
 DATA = REPO / "tests" / "data"
 
 # Every scenario file of tests/data (the studies' files are not scenarios).

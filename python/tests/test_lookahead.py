@@ -12,7 +12,9 @@ import haptic
 import numpy as np
 import pytest
 
-scipy_special = pytest.importorskip("scipy.special")
+from conftest import optional
+
+scipy_special = optional("scipy.special")
 log_ndtr = scipy_special.log_ndtr
 
 EXAMPLE = pathlib.Path(__file__).resolve().parents[1] / "examples" / "ap_gym_agent.py"

@@ -13,7 +13,7 @@ import pytest
 
 import haptic
 
-from conftest import DATA, REPO
+from conftest import DATA, REPO, optional
 
 GOLDEN = DATA / "studies"
 
@@ -124,11 +124,7 @@ def test_settings_are_the_programs(table, socket):
 
 
 def test_the_study_sharded_over_ray_equals_the_serial_run():
-    # CI installs Ray and sets HAPTIC_REQUIRE_RAY, so that the test cannot skip there.
-    if os.environ.get("HAPTIC_REQUIRE_RAY"):
-        import ray  # noqa: F401
-    else:
-        pytest.importorskip("ray")
+    optional("ray")  # CI installs it, and sets HAPTIC_REQUIRE_OPTIONAL: no skip there
     script = REPO / "python" / "examples" / "study_on_ray.py"
     out = subprocess.run(
         [sys.executable, str(script), "--study", "table", "--shards", "4", "--quick", "--check",
